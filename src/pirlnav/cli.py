@@ -1,0 +1,199 @@
+"""The `pirlnav` command line.
+
+Bad input (a missing or corrupt file, an unknown category, an impossible size) ends with one
+line on stderr and exit code 2; nothing already on disk is damaged (all writes are atomic).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+EXIT_BAD_INPUT = 2
+
+
+class UsageError(ValueError):
+    """Invalid command-line values."""
+
+
+def _positive(name: str, value: int) -> int:
+    if value < 1:
+        raise UsageError(f"{name} must be at least 1, got {value}")
+    return value
+
+
+def _progress(iterable, desc: str, total: int | None = None):
+    from tqdm import tqdm
+
+    return tqdm(iterable, desc=desc, total=total, unit="house", dynamic_ncols=True, leave=False)
+
+
+def cmd_houses(args) -> None:
+    """Generate (or load from the cache) a range of houses of a split."""
+    from pirlnav.sim.generate import load_or_generate
+    from pirlnav.task.episodes import split_seeds
+
+    seeds = split_seeds(args.split, _positive("--num", args.num), args.start)
+    cache = Path(args.data_dir) / "houses"
+    rooms = storeys = 0
+    for seed in _progress(seeds, f"houses {args.preset}/{args.split}"):
+        house = load_or_generate(cache, args.preset, seed)
+        rooms += len(house.room_type)
+        storeys += house.num_storeys
+    n = len(seeds)
+    print(f"{n} {args.preset} houses of {args.split} in {cache}: "
+          f"{rooms / n:.1f} rooms and {storeys / n:.2f} storeys on average")  # fmt: skip
+
+
+def parse_categories(text: str | None) -> tuple[str, ...] | None:
+    """Comma-separated goal categories, validated; None means all."""
+    from pirlnav.sim.categories import GOAL_CATEGORIES, goal_category_id
+
+    if not text:
+        return None
+    names = tuple(c.strip() for c in text.split(",") if c.strip())
+    for name in names:
+        goal_category_id(name)
+    return names or GOAL_CATEGORIES
+
+
+def episodes_dir(data_dir: str, preset: str, split: str) -> Path:
+    """Where `pirlnav episodes` writes a split."""
+    return Path(data_dir) / "episodes" / preset / split
+
+
+def cmd_episodes(args) -> None:
+    """Sample a split's episodes and write them in Habitat's json.gz layout."""
+    from pirlnav.config import EpisodeConfig, SimConfig, TaskConfig
+    from pirlnav.sim.generate import load_or_generate
+    from pirlnav.sim.navmesh import build_navgrid
+    from pirlnav.task.dataset import EpisodeDataset, goal_key, write_dataset
+    from pirlnav.task.episodes import house_episodes, split_seeds
+
+    categories = parse_categories(args.categories)
+    cfg = EpisodeConfig(episodes_per_house=_positive("--per-house", args.per_house))
+    sim, task = SimConfig(), TaskConfig()
+    seeds = split_seeds(args.split, _positive("--houses", args.houses), args.start)
+    cache = Path(args.data_dir) / "houses"
+    dataset = EpisodeDataset()
+    for seed in _progress(seeds, f"episodes {args.preset}/{args.split}"):
+        house = load_or_generate(cache, args.preset, seed)
+        nav = build_navgrid(house, sim.agent_radius, sim.agent_height, sim.max_climb)
+        eps, goals = house_episodes(house, nav, sim, task, cfg, len(dataset.episodes),
+                                    categories=categories)  # fmt: skip
+        if not eps:
+            continue
+        dataset.episodes += eps
+        for cat, cat_goals in goals.items():
+            dataset.goals_by_category[goal_key(eps[0].scene_id, cat)] = cat_goals
+    if not dataset.episodes:
+        raise UsageError("no episode could be sampled: no house has a reachable goal category")
+    out = Path(args.out) if args.out else episodes_dir(args.data_dir, args.preset, args.split)
+    path = write_dataset(dataset, out, args.split)
+    print(f"{len(dataset.episodes)} episodes in {len(dataset.scenes)} houses -> {path}")
+
+
+def cmd_show(args) -> None:
+    """Draw one episode (egocentric views at its start and a top-down map) to a PNG."""
+    from pirlnav.sim.generate import load_or_generate
+    from pirlnav.sim.navmesh import build_navgrid
+    from pirlnav.task.dataset import read_dataset
+    from pirlnav.task.episodes import parse_scene_id
+    from pirlnav.task.show import draw_episode, save_figure_atomic
+
+    if args.resolution < 8 or args.resolution > 2048:
+        raise UsageError(f"--resolution must be in 8..2048, got {args.resolution}")
+    dataset = read_dataset(args.episodes)
+    by_id = {e.episode_id: e for e in dataset.episodes}
+    if args.episode is not None:
+        if args.episode not in by_id:
+            raise UsageError(f"{args.episodes}: no episode with id {args.episode!r}")
+        episode = by_id[args.episode]
+    else:
+        if not 0 <= args.index < len(dataset.episodes):
+            raise UsageError(f"--index must be in 0..{len(dataset.episodes) - 1}")
+        episode = dataset.episodes[args.index]
+    preset, seed = parse_scene_id(episode.scene_id)
+    house = load_or_generate(Path(args.data_dir) / "houses", preset, seed)
+    fig = draw_episode(house, build_navgrid(house), episode, dataset.goals_of(episode),
+                       resolution=args.resolution)  # fmt: skip
+    out = Path(args.out or f"episode-{house.name}-{episode.episode_id}.png")
+    save_figure_atomic(fig, out)
+    print(f"wrote {out}")
+
+
+def cmd_quickstart(args) -> None:
+    """Until the BC and RL stages land: generate S houses and episodes and draw a few."""
+    data = args.data_dir
+    base = ["--data-dir", data, "--preset", "S"]
+    main(["houses", *base, "--split", "train", "--num", "4"])
+    main(["episodes", *base, "--split", "val", "--houses", "2", "--per-house", "10"])
+    run_dir = Path(data) / "runs" / "quickstart"
+    for i in range(3):
+        main(["show", str(episodes_dir(data, "S", "val")), "--data-dir", data, "--index",
+              str(i * 7), "--out", str(run_dir / f"episode-{i}.png")])  # fmt: skip
+    print(f"quickstart: pictures of episodes in {run_dir}")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of every sub-command."""
+    parser = argparse.ArgumentParser(
+        prog="pirlnav",
+        description="PIRLNav on an embedded simulator of procedurally generated houses.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+
+    def add(name, func, help_text):
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        p.add_argument("--data-dir", default="data", help="root of houses/, episodes/, runs/ "
+                       "(default: ./data)")  # fmt: skip
+        p.set_defaults(func=func)
+        return p
+
+    p = add("houses", cmd_houses, "generate a split's houses into the cache (data/houses)")
+    p.add_argument("--preset", default="S", help="house size preset: S (1 floor, 3-6 rooms) or "
+                   "M (1-2 floors, 5-10 rooms)")  # fmt: skip
+    p.add_argument("--split", default="train", help="train, val or test (disjoint seed ranges)")
+    p.add_argument("--num", type=int, default=10, help="number of houses")
+    p.add_argument("--start", type=int, default=0, help="index of the first house in the split")
+
+    p = add("episodes", cmd_episodes, "sample ObjectNav episodes and write Habitat json.gz")
+    p.add_argument("--preset", default="S", help="house size preset (S, M)")
+    p.add_argument("--split", default="val", help="train, val or test")
+    p.add_argument("--houses", type=int, default=10, help="number of houses")
+    p.add_argument("--start", type=int, default=0, help="index of the first house in the split")
+    p.add_argument("--per-house", type=int, default=20, help="episodes per house")
+    p.add_argument("--categories", default=None, help="comma-separated goal categories "
+                   "(default: all six)")  # fmt: skip
+    p.add_argument("--out", default=None, help="output folder (default: "
+                   "DATA/episodes/PRESET/SPLIT)")  # fmt: skip
+
+    p = add("show", cmd_show, "draw an episode: egocentric views and a top-down map (PNG)")
+    p.add_argument("episodes", help="a split's <split>.json.gz or its folder")
+    p.add_argument("--episode", default=None, help="episode id (default: use --index)")
+    p.add_argument("--index", type=int, default=0, help="episode position in the file")
+    p.add_argument("--resolution", type=int, default=256, help="egocentric image size")
+    p.add_argument("--out", default=None, help="PNG path (default: episode-HOUSE-ID.png)")
+
+    add("quickstart", cmd_quickstart, "the main job (for now: houses, episodes and pictures)")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> None:
+    """Entry point of the `pirlnav` console script."""
+    args = build_parser().parse_args(argv)
+    try:
+        args.func(args)
+    # Library validation raises ValueError subclasses (sizes, names, files); PIRLNAV_DEBUG=1
+    # shows the traceback instead.
+    except (ValueError, FileNotFoundError) as err:
+        if os.environ.get("PIRLNAV_DEBUG"):
+            raise
+        print(f"pirlnav {args.command}: error: {err}", file=sys.stderr)
+        raise SystemExit(EXIT_BAD_INPUT) from None
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,205 @@
+"""Batched agent motion and geodesic look-ups over a bank of navigation grids.
+
+Habitat's discrete actions and body (REFERENCE.md): MOVE_FORWARD 0.25 m, TURN 30 degrees,
+LOOK 30 degrees; no sliding: a blocked forward step stops at the last free point on its
+straight line and never moves sideways. Poses are world foot positions (y on the walking
+plane), yaw about +y (0 faces -z; left turns increase it) and camera pitch (> 0 looks up).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba as nb
+import numpy as np
+
+from pirlnav.sim.navmesh import NavGrid
+
+STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT, LOOK_UP, LOOK_DOWN = range(6)
+ACTION_NAMES = ("STOP", "MOVE_FORWARD", "TURN_LEFT", "TURN_RIGHT", "LOOK_UP", "LOOK_DOWN")
+FORWARD_STEP = 0.25  # m, REFERENCE.md
+TURN_ANGLE = math.radians(30.0)  # REFERENCE.md
+TILT_ANGLE = math.radians(30.0)  # REFERENCE.md
+MAX_PITCH = math.radians(90.0)  # camera pitch is kept within +-90 degrees
+
+
+@dataclass(frozen=True, eq=False)
+class NavBank:
+    """K navigation grids packed into flat arrays (node index = off + (l * X + x) * Z + z)."""
+
+    dims: np.ndarray
+    """int64[K, 3]: (L, X, Z) of each grid."""
+    offset: np.ndarray
+    """int64[K]: start of each grid in the flat arrays."""
+    height: np.ndarray
+    """int32[sum L*X*Z]: voxel y of each node's walking plane, -1 for none."""
+    navigable: np.ndarray
+    """bool[sum L*X*Z]."""
+    origin: np.ndarray
+    """float64[K, 3]."""
+    voxel_size: np.ndarray
+    """float64[K]."""
+    climb: np.ndarray
+    """int64[K]: largest step between neighbouring nodes, voxels."""
+
+
+def build_nav_bank(grids: list[NavGrid]) -> NavBank:
+    """Pack navigation grids, in the same order as the houses of the world bank."""
+    sizes = [g.height.size for g in grids]
+    return NavBank(
+        dims=np.asarray([g.shape for g in grids], np.int64),
+        offset=np.concatenate([[0], np.cumsum(sizes)[:-1]]).astype(np.int64),
+        height=np.concatenate([g.height.ravel() for g in grids]).astype(np.int32),
+        navigable=np.concatenate([g.navigable.ravel() for g in grids]),
+        origin=np.asarray([g.origin for g in grids], np.float64),
+        voxel_size=np.asarray([g.voxel_size for g in grids], np.float64),
+        climb=np.asarray([g.climb for g in grids], np.int64),
+    )
+
+
+@nb.njit(cache=True)
+def _node_near(k, px, pz, h_ref, climb, dims, offset, height, navigable, origin, vs):
+    """Local node index (l*X + x)*Z + z of the navigable node in column (px, pz) whose
+    walking plane is nearest h_ref (voxel units) and within climb of it, or -1."""
+    L, X, Z = dims[k, 0], dims[k, 1], dims[k, 2]
+    x = int(math.floor((px - origin[k, 0]) / vs[k]))
+    z = int(math.floor((pz - origin[k, 2]) / vs[k]))
+    if x < 0 or z < 0 or x >= X or z >= Z:
+        return -1
+    best, best_gap = -1, 1e9
+    for layer in range(L):
+        local = (layer * X + x) * Z + z
+        i = offset[k] + local
+        if navigable[i]:
+            gap = abs(height[i] - h_ref)
+            if gap <= climb[k] and gap < best_gap:
+                best, best_gap = local, gap
+    return best
+
+
+@nb.njit(cache=True, inline="always")
+def _wrap(angle):
+    """Angle wrapped to [-pi, pi)."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@nb.njit(cache=True)
+def _step_kernel(
+    actions, house, pos, yaw, pitch, dims, offset, height, navigable, origin, vs, climb,
+    forward_step, turn, tilt, out_collided, out_moved,
+):  # fmt: skip
+    for e in range(actions.shape[0]):
+        a = actions[e]
+        out_collided[e] = False
+        out_moved[e] = 0.0
+        if a == TURN_LEFT:
+            yaw[e] = _wrap(yaw[e] + turn)
+        elif a == TURN_RIGHT:
+            yaw[e] = _wrap(yaw[e] - turn)
+        elif a == LOOK_UP:
+            pitch[e] = min(pitch[e] + tilt, MAX_PITCH)
+        elif a == LOOK_DOWN:
+            pitch[e] = max(pitch[e] - tilt, -MAX_PITCH)
+        elif a == MOVE_FORWARD:
+            k = house[e]
+            fx, fz = -math.sin(yaw[e]), -math.cos(yaw[e])
+            n_sub = int(math.ceil(forward_step / (0.5 * vs[k])))
+            h = (pos[e, 1] - origin[k, 1]) / vs[k]
+            x0, z0 = pos[e, 0], pos[e, 2]
+            done = 0.0
+            for i in range(1, n_sub + 1):
+                s = forward_step * i / n_sub
+                node = _node_near(
+                    k, x0 + s * fx, z0 + s * fz, h, climb, dims, offset, height, navigable,
+                    origin, vs,
+                )  # fmt: skip
+                if node < 0:
+                    out_collided[e] = True
+                    break
+                h = height[offset[k] + node]
+                done = s
+            pos[e, 0] = x0 + done * fx
+            pos[e, 2] = z0 + done * fz
+            pos[e, 1] = origin[k, 1] + h * vs[k]
+            out_moved[e] = done
+
+
+def step_agents(
+    bank: NavBank,
+    actions: np.ndarray,
+    house: np.ndarray,
+    pos: np.ndarray,
+    yaw: np.ndarray,
+    pitch: np.ndarray,
+    forward_step: float = FORWARD_STEP,
+    turn_angle: float = TURN_ANGLE,
+    tilt_angle: float = TILT_ANGLE,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Apply one action per agent in place; returns (collided bool[N], metres moved[N]).
+
+    Angles in radians. Positions, yaws and pitches are updated in the arrays given.
+    """
+    n = len(actions)
+    collided = np.empty(n, np.bool_)
+    moved = np.empty(n, np.float64)
+    _step_kernel(
+        np.asarray(actions, np.int64), house, pos, yaw, pitch, bank.dims, bank.offset,
+        bank.height, bank.navigable, bank.origin, bank.voxel_size, bank.climb,
+        float(forward_step), float(turn_angle), float(tilt_angle), collided, moved,
+    )  # fmt: skip
+    return collided, moved
+
+
+@nb.njit(cache=True)
+def _distance_kernel(
+    house, pos, field_offset, fields, dims, offset, height, navigable, origin, vs, climb, out
+):  # fmt: skip
+    for e in range(house.shape[0]):
+        k = house[e]
+        out[e] = np.inf
+        h = (pos[e, 1] - origin[k, 1]) / vs[k]
+        node = _node_near(
+            k, pos[e, 0], pos[e, 2], h, climb, dims, offset, height, navigable, origin, vs
+        )
+        if node < 0:
+            continue
+        L, X, Z = dims[k, 0], dims[k, 1], dims[k, 2]
+        h = height[offset[k] + node]
+        cx = (node // Z) % X
+        cz = node % Z
+        best = np.inf
+        # Nearest of the neighbouring columns' distances plus the straight hop to their centre.
+        for ddx in range(-1, 2):
+            for ddz in range(-1, 2):
+                x, z = cx + ddx, cz + ddz
+                if x < 0 or z < 0 or x >= X or z >= Z:
+                    continue
+                for layer in range(L):
+                    local = (layer * X + x) * Z + z
+                    i = offset[k] + local
+                    if not navigable[i] or abs(height[i] - h) > climb[k]:
+                        continue
+                    wx = origin[k, 0] + (x + 0.5) * vs[k]
+                    wz = origin[k, 2] + (z + 0.5) * vs[k]
+                    hop = math.hypot(pos[e, 0] - wx, pos[e, 2] - wz)
+                    d = fields[field_offset[e] + local] + hop
+                    if d < best:
+                        best = d
+        out[e] = best
+
+
+def geodesic_distance(
+    bank: NavBank, house: np.ndarray, pos: np.ndarray, fields: np.ndarray, field_offset: np.ndarray
+) -> np.ndarray:
+    """Geodesic distance (m) of each agent to its goal, from a per-node distance field.
+
+    `fields` is a flat float32 array of per-node fields; agent e's starts at field_offset[e]
+    and is laid out like its house's grid. inf where the agent is off the navigable grid.
+    """
+    out = np.empty(len(house), np.float64)
+    _distance_kernel(
+        house, pos, np.asarray(field_offset, np.int64), fields, bank.dims, bank.offset,
+        bank.height, bank.navigable, bank.origin, bank.voxel_size, bank.climb, out,
+    )  # fmt: skip
+    return out

@@ -1,0 +1,134 @@
+"""The House: a generated voxel world plus the tables that give its voxels meaning.
+
+Frame: Habitat's, y up, metres. Voxel (i, j, k) covers
+`origin + voxel_size * ([i, j, k], [i + 1, j + 1, k + 1])` along (x, y, z). Storey `s` walks on
+the top of its floor slab, voxel layer `storey_floor[s]` being the first empty layer above it.
+Houses are written as one `.npz` per (preset, seed) so a cache is a folder of them.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+import zipfile
+from dataclasses import dataclass, fields
+from pathlib import Path
+
+import numpy as np
+
+# Bump when generation changes: cached houses from another version are regenerated.
+GENERATOR_VERSION = 1
+
+
+class HouseFileError(ValueError):
+    """A house file is missing, unreadable or inconsistent."""
+
+
+@dataclass(frozen=True, eq=False)
+class House:
+    """A procedurally generated house (see the module docstring for the frame)."""
+
+    seed: int
+    """Generation seed; with `preset` and GENERATOR_VERSION it fixes every voxel."""
+    preset: str
+    """Size preset it was generated with (`S`, `M`, ...)."""
+    voxel_size: float
+    """Edge of one voxel in metres."""
+    origin: np.ndarray
+    """float64[3]: world position of the min corner of voxel (0, 0, 0)."""
+    material: np.ndarray
+    """uint16[X, Y, Z]: palette index of each voxel, 0 = empty (slabs included)."""
+    instance: np.ndarray
+    """int32[X, Y, Z]: instance id of each voxel, 0 = empty."""
+    storey_floor: np.ndarray
+    """int32[F]: voxel y index of the first empty layer above storey f's floor slab."""
+    storey_ceiling: np.ndarray
+    """int32[F]: voxel y index of the lowest layer of the slab above storey f."""
+    palette: np.ndarray
+    """float32[M, 3]: RGB in [0, 1] of each material; row 0 unused."""
+    texture: np.ndarray
+    """int8[M]: texture kind of each material (sim.categories.TEXTURE_*)."""
+    texture_scale: np.ndarray
+    """float32[M]: spatial period of each material's texture in metres."""
+    instance_category: np.ndarray
+    """int32[I]: category id (sim.categories.CATEGORIES) of each instance; row 0 unused (-1)."""
+    instance_room: np.ndarray
+    """int32[I]: room index of each instance, -1 for house-wide structure."""
+    instance_bbox: np.ndarray
+    """float32[I, 6]: world-space [xmin, ymin, zmin, xmax, ymax, zmax] of each instance."""
+    room_type: np.ndarray
+    """int32[R]: room type id (sim.categories.ROOM_TYPES) of each room."""
+    room_storey: np.ndarray
+    """int32[R]: storey index of each room."""
+    room_rect: np.ndarray
+    """float32[R, 4]: world-space floor rectangle [xmin, zmin, xmax, zmax] of each room."""
+
+    @property
+    def name(self) -> str:
+        """Scene name used in episode files (Habitat's `scene_id` basename)."""
+        return f"{self.preset}-{self.seed:06d}"
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """Voxel grid shape (X, Y, Z)."""
+        return tuple(self.material.shape)  # type: ignore[return-value]
+
+    @property
+    def num_storeys(self) -> int:
+        """Number of floors."""
+        return int(len(self.storey_floor))
+
+    def floor_height(self, storey: int) -> float:
+        """World y of the walking surface of a storey."""
+        return float(self.origin[1] + self.storey_floor[storey] * self.voxel_size)
+
+    def world_to_voxel(self, points: np.ndarray) -> np.ndarray:
+        """Integer voxel indices (..., 3) of world points (..., 3)."""
+        return np.floor((np.asarray(points) - self.origin) / self.voxel_size).astype(np.int64)
+
+    def voxel_center(self, index: np.ndarray) -> np.ndarray:
+        """World position (..., 3) of voxel centres (..., 3)."""
+        return self.origin + (np.asarray(index, dtype=np.float64) + 0.5) * self.voxel_size
+
+
+def house_path(cache_dir: str | os.PathLike, preset: str, seed: int) -> Path:
+    """Where a house lives in a cache folder."""
+    return Path(cache_dir) / f"v{GENERATOR_VERSION}" / f"{preset}-{seed:06d}.npz"
+
+
+def save_house(house: House, path: str | os.PathLike) -> None:
+    """Write a house atomically (temporary file in the same folder, then rename)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    arrays = {f.name: np.asarray(getattr(house, f.name)) for f in fields(House)}
+    arrays["generator_version"] = np.asarray(GENERATOR_VERSION)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            np.savez_compressed(fh, **arrays)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def load_house(path: str | os.PathLike) -> House:
+    """Read a house file; HouseFileError names the file and what is wrong."""
+    path = Path(path)
+    if not path.is_file():
+        raise HouseFileError(f"{path}: no such house file")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            values = {f.name: data[f.name] for f in fields(House)}
+            version = int(data["generator_version"])
+    except (OSError, KeyError, ValueError, zipfile.BadZipFile, EOFError) as err:
+        raise HouseFileError(f"{path}: not a readable house file ({err})") from None
+    if version != GENERATOR_VERSION:
+        raise HouseFileError(f"{path}: generator version {version}, expected {GENERATOR_VERSION}")
+    values["seed"] = int(values["seed"])
+    values["preset"] = str(values["preset"])
+    values["voxel_size"] = float(values["voxel_size"])
+    house = House(**values)
+    if house.material.shape != house.instance.shape or house.material.ndim != 3:
+        raise HouseFileError(f"{path}: material and instance grids disagree in shape")
+    return house

@@ -1,0 +1,259 @@
+"""The batched ObjectNav environment over the embedded simulator.
+
+`step(actions[N]) -> (obs, reward[N], done[N], info)` moves every agent, renders every view
+in one call, computes Habitat's sensors and measures (REFERENCE.md) and resets finished
+environments to their next episode in the same step (the returned observation is then the
+new episode's first). `info` holds per-env arrays; the episode-end metrics are valid where
+`done` is true.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from dataclasses import dataclass
+
+import numpy as np
+
+from pirlnav.config import EnvConfig
+from pirlnav.sim.agent import (
+    STOP,
+    build_nav_bank,
+    geodesic_distance,
+    step_agents,
+)
+from pirlnav.sim.categories import CATEGORIES, GOAL_CATEGORIES
+from pirlnav.sim.house import House
+from pirlnav.sim.navmesh import build_navgrid
+from pirlnav.sim.render import Renderer
+from pirlnav.sim.world import build_world_bank
+from pirlnav.task import metrics
+from pirlnav.task.dataset import DatasetError, EpisodeDataset, goal_key
+from pirlnav.task.episodes import goal_field, parse_scene_id
+
+NUM_ACTIONS = 6
+
+
+def load_houses(dataset: EpisodeDataset, cache_dir: str | os.PathLike) -> list[House]:
+    """The houses a dataset's scenes name, generated into (or read from) a cache folder."""
+    from pirlnav.sim.generate import load_or_generate
+
+    houses = []
+    for scene in dataset.scenes:
+        preset, seed = parse_scene_id(scene)
+        houses.append(load_or_generate(cache_dir, preset, seed))
+    return houses
+
+
+@dataclass
+class EpisodeTable:
+    """The episodes of a dataset as arrays, resolved against the env's houses and fields."""
+
+    house: np.ndarray
+    start_position: np.ndarray
+    start_yaw: np.ndarray
+    goal: np.ndarray
+    field_offset: np.ndarray
+    d0: np.ndarray
+
+
+class ObjectNavEnv:
+    """N ObjectNav environments over a bank of houses, stepped together."""
+
+    def __init__(
+        self,
+        dataset: EpisodeDataset,
+        houses: list[House],
+        config: EnvConfig | None = None,
+        shuffle: bool = True,
+    ):
+        self.config = config or EnvConfig()
+        self.dataset = dataset
+        if not dataset.episodes:
+            raise DatasetError("episode dataset is empty")
+        sim, task = self.config.sim, self.config.task
+        by_name = {h.name: h for h in houses}
+        scene_names = [os.path.basename(s) for s in dataset.scenes]
+        missing = [s for s in scene_names if s not in by_name]
+        if missing:
+            raise DatasetError(f"no house given for scenes {', '.join(missing[:3])}")
+        self.houses = [by_name[s] for s in scene_names]
+        self.navs = [
+            build_navgrid(h, sim.agent_radius, sim.agent_height, sim.max_climb) for h in self.houses
+        ]
+        self.world = build_world_bank(self.houses)
+        self.nav_bank = build_nav_bank(self.navs)
+        self.renderer = Renderer(self.world, sim.height, sim.width, sim.hfov)
+        self.episodes = self._episode_table(scene_names)
+        self.instance_category = [h.instance_category for h in self.houses]
+        self._rng = np.random.default_rng(self.config.seed)
+        self._shuffle = shuffle
+        self._queue: list[int] = []
+        n = self.num_envs = int(self.config.num_envs)
+        if n < 1:
+            raise ValueError(f"num_envs must be at least 1, got {n}")
+        self.house = np.zeros(n, np.int64)
+        self.position = np.zeros((n, 3))
+        self.yaw = np.zeros(n)
+        self.pitch = np.zeros(n)
+        self.episode_index = np.zeros(n, np.int64)
+        self.steps = np.zeros(n, np.int64)
+        self.path_length = np.zeros(n)
+        self.collisions = np.zeros(n, np.int64)
+        self.distance = np.zeros(n)
+
+    def _episode_table(self, scene_names: list[str]) -> EpisodeTable:
+        index = {name: k for k, name in enumerate(scene_names)}
+        fields, offsets, total = [], {}, 0
+        eps = self.dataset.episodes
+        house = np.array([index[os.path.basename(e.scene_id)] for e in eps], np.int64)
+        field_offset = np.zeros(len(eps), np.int64)
+        for i, ep in enumerate(eps):
+            key = goal_key(ep.scene_id, ep.object_category)
+            if key not in offsets:
+                fld = goal_field(self.navs[house[i]], self.dataset.goals_of(ep))
+                offsets[key] = total
+                fields.append(fld)
+                total += len(fld)
+            field_offset[i] = offsets[key]
+        self._fields = np.concatenate(fields).astype(np.float32)
+        start = np.array([e.start_position for e in eps], np.float64)
+        d0 = geodesic_distance(self.nav_bank, house, start, self._fields, field_offset)
+        bad = np.flatnonzero(~np.isfinite(d0))
+        if len(bad):
+            e = eps[bad[0]]
+            raise DatasetError(
+                f"episode {e.episode_id} in {e.scene_id}: start is off the navigable area or "
+                f"its goal is unreachable ({len(bad)} such episodes)"
+            )
+        goal = np.array([GOAL_CATEGORIES.index(e.object_category) for e in eps], np.int64)
+        yaw = np.array([e.start_yaw for e in eps], np.float64)
+        return EpisodeTable(house, start, yaw, goal, field_offset, d0)
+
+    # -- episodes -------------------------------------------------------------------------
+
+    def _next_episode(self) -> int:
+        if not self._queue:
+            n = len(self.dataset.episodes)
+            order = self._rng.permutation(n) if self._shuffle else np.arange(n)
+            self._queue = list(order[::-1])
+        return int(self._queue.pop())
+
+    def _start(self, envs: np.ndarray) -> None:
+        t = self.episodes
+        for e in envs:
+            i = self._next_episode()
+            self.episode_index[e] = i
+            self.house[e] = t.house[i]
+        idx = self.episode_index[envs]
+        self.position[envs] = t.start_position[idx]
+        self.yaw[envs] = t.start_yaw[idx]
+        self.pitch[envs] = 0.0
+        self.steps[envs] = 0
+        self.path_length[envs] = 0.0
+        self.collisions[envs] = 0
+        self.distance[envs] = t.d0[idx]
+
+    def reset(self, seed: int | None = None) -> dict[str, np.ndarray]:
+        """Start every environment on a new episode; returns the first observations."""
+        if seed is not None:
+            self._rng = np.random.default_rng(seed)
+        self._queue = []
+        self._start(np.arange(self.num_envs))
+        return self.observe()
+
+    # -- sensors --------------------------------------------------------------------------
+
+    def observe(self) -> dict[str, np.ndarray]:
+        """Habitat's ObjectNav sensors for the current poses (and semantic instance ids)."""
+        sim = self.config.sim
+        cam = self.position + np.array([0.0, sim.camera_height, 0.0])
+        out = self.renderer.render(self.house, cam, self.yaw, self.pitch)
+        depth = out["depth"]
+        if sim.normalize_depth:  # in place: the arrays are fresh every step
+            np.clip(depth, sim.depth_min, sim.depth_max, out=depth)
+            depth -= sim.depth_min
+            depth *= 1.0 / (sim.depth_max - sim.depth_min)
+        idx = self.episode_index
+        return {
+            "rgb": out["rgb"],
+            "depth": depth[..., None],
+            "semantic": out["instance"],
+            "gps": self.gps(),
+            "compass": self.compass()[:, None],
+            "objectgoal": self.episodes.goal[idx][:, None].copy(),
+        }
+
+    def gps(self) -> np.ndarray:
+        """float32 (N, 2): position in the start frame, [forward, right] (Habitat's [-z, x])."""
+        t = self.episodes
+        idx = self.episode_index
+        d = self.position - t.start_position[idx]
+        y0 = t.start_yaw[idx]
+        forward = -np.sin(y0) * d[:, 0] - np.cos(y0) * d[:, 2]
+        right = np.cos(y0) * d[:, 0] - np.sin(y0) * d[:, 2]
+        return np.stack([forward, right], axis=1).astype(np.float32)
+
+    def compass(self) -> np.ndarray:
+        """float32 (N,): heading relative to the start in [-pi, pi); left turns increase it."""
+        rel = self.yaw - self.episodes.start_yaw[self.episode_index]
+        return ((rel + math.pi) % (2 * math.pi) - math.pi).astype(np.float32)
+
+    def semantic_category(self, semantic: np.ndarray) -> np.ndarray:
+        """Category ids (sim.categories.CATEGORIES, -1 for none) of a batch of instance images."""
+        out = np.empty(semantic.shape, np.int32)
+        for e in range(len(semantic)):
+            table = self.instance_category[self.house[e]]
+            out[e] = table[semantic[e]]
+        return out
+
+    # -- stepping -------------------------------------------------------------------------
+
+    def step(self, actions: np.ndarray) -> tuple[dict, np.ndarray, np.ndarray, dict]:
+        """Advance every env one action; finished ones restart (see the module docstring)."""
+        task = self.config.task
+        actions = np.asarray(actions, np.int64).reshape(-1)
+        if actions.shape != (self.num_envs,):
+            raise ValueError(f"expected {self.num_envs} actions, got shape {actions.shape}")
+        if actions.min(initial=0) < 0 or actions.max(initial=0) >= NUM_ACTIONS:
+            raise ValueError(f"actions must be in 0..{NUM_ACTIONS - 1}")
+        sim = self.config.sim
+        collided, moved = step_agents(
+            self.nav_bank, actions, self.house, self.position, self.yaw, self.pitch,
+            sim.forward_step, math.radians(sim.turn_angle), math.radians(sim.tilt_angle),
+        )  # fmt: skip
+        self.steps += 1
+        self.path_length += moved
+        self.collisions += collided
+        t = self.episodes
+        idx = self.episode_index
+        dist = geodesic_distance(self.nav_bank, self.house, self.position, self._fields,
+                                 t.field_offset[idx])  # fmt: skip
+        stop = actions == STOP
+        succeeded = metrics.success(stop, dist, task.success_distance)
+        progress = np.where(np.isfinite(dist), self.distance - dist, 0.0)
+        reward = task.success_reward * succeeded + task.slack_reward
+        reward = reward + task.distance_reward_scale * progress
+        self.distance = dist
+        truncated = ~stop & (self.steps >= task.max_episode_steps)
+        done = stop | truncated
+        d0 = t.d0[idx]
+        info = {
+            "episode_index": idx.copy(),
+            "success": succeeded,
+            "spl": metrics.spl(succeeded, d0, self.path_length),
+            "soft_spl": metrics.soft_spl(dist, d0, self.path_length),
+            "distance_to_goal": dist,
+            "num_steps": self.steps.copy(),
+            "path_length": self.path_length.copy(),
+            "collisions": self.collisions.copy(),
+            "collided": collided,
+            "truncated": truncated,
+        }
+        if done.any():
+            self._start(np.flatnonzero(done))
+        return self.observe(), reward.astype(np.float32), done, info
+
+    def category_name(self, goal: int) -> str:
+        """Goal category name of an `objectgoal` id."""
+        return CATEGORIES[goal]

@@ -1,0 +1,243 @@
+"""ObjectNav episodes in a house: goal instances, their view points, and sampled starts.
+
+View points follow Habitat (REFERENCE.md): navigable positions within 1 m of a goal instance
+from which it is visible, here judged by casting rays from the camera (0.88 m) to a sample of
+the instance's voxels; `iou` is the fraction of those rays that reach it. The goal distance
+of an episode is the geodesic distance to the nearest view point of its category.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from pirlnav.config import EpisodeConfig, SimConfig, TaskConfig
+from pirlnav.sim.agent import NavBank, build_nav_bank, geodesic_distance
+from pirlnav.sim.categories import CATEGORIES, GOAL_CATEGORIES, ROOM_TYPES
+from pirlnav.sim.house import GENERATOR_VERSION, House
+from pirlnav.sim.navmesh import NavGrid
+from pirlnav.sim.render import cast_rays
+from pirlnav.sim.world import WorldBank, build_world_bank
+
+SPLIT_SEED_OFFSET = {"train": 0, "val": 1_000_000, "test": 2_000_000}
+"""Houses of a split have seeds offset + 0, 1, 2, ...: the splits never share a house."""
+TARGETS_PER_GOAL = 24
+
+
+def split_seeds(split: str, num_houses: int, start: int = 0) -> list[int]:
+    """House seeds of a split; ValueError for an unknown split."""
+    if split not in SPLIT_SEED_OFFSET:
+        raise ValueError(f"unknown split {split!r}; known: {', '.join(SPLIT_SEED_OFFSET)}")
+    if num_houses < 0 or start < 0 or start + num_houses > 1_000_000:
+        raise ValueError(f"house range [{start}, {start + num_houses}) is outside 0..1,000,000")
+    return [SPLIT_SEED_OFFSET[split] + start + i for i in range(num_houses)]
+
+
+def scene_id(house: House) -> str:
+    """Habitat `scene_id` of a house; its basename is the house name."""
+    return f"embedded/v{GENERATOR_VERSION}/{house.name}"
+
+
+def parse_scene_id(scene: str) -> tuple[str, int]:
+    """(preset, seed) of a scene id written by `scene_id`; ValueError otherwise."""
+    name = scene.rsplit("/", 1)[-1]
+    preset, _, seed = name.rpartition("-")
+    if not preset or not seed.isdigit():
+        raise ValueError(f"scene id {scene!r} does not name an embedded house (PRESET-SEED)")
+    if f"/v{GENERATOR_VERSION}/" not in f"/{scene}":
+        raise ValueError(f"scene id {scene!r} is not of house generator v{GENERATOR_VERSION}")
+    return preset, int(seed)
+
+
+def yaw_to_quaternion(yaw: float) -> list[float]:
+    """Habitat rotation [x, y, z, w] of a heading about +y."""
+    return [0.0, math.sin(yaw / 2.0), 0.0, math.cos(yaw / 2.0)]
+
+
+def quaternion_to_yaw(q: list[float] | np.ndarray) -> float:
+    """Heading about +y of a Habitat rotation [x, y, z, w] (other components ignored)."""
+    x, y, z, w = (float(v) for v in q)
+    return math.atan2(2.0 * (w * y + x * z), 1.0 - 2.0 * (y * y + x * x))
+
+
+@dataclass
+class Goal:
+    """One goal object instance and its view points (Habitat's ObjectGoal)."""
+
+    object_id: int
+    object_name: str
+    object_category: str
+    position: np.ndarray
+    """float[3]: centre of the instance's bounding box."""
+    radius: float
+    room_id: int
+    room_name: str
+    view_points: np.ndarray
+    """float[V, 3]: navigable positions (on the walking plane) it is visible from."""
+    view_point_iou: np.ndarray
+    """float[V]: fraction of rays to the instance that reach it from each view point."""
+
+
+@dataclass
+class Episode:
+    """One ObjectNav episode (Habitat's ObjectGoalNavEpisode, goals looked up by category)."""
+
+    episode_id: str
+    scene_id: str
+    start_position: np.ndarray
+    """float[3]: start foot position."""
+    start_yaw: float
+    """Start heading about +y, radians (stored as the quaternion `start_rotation`)."""
+    object_category: str
+    geodesic_distance: float
+    """d0: geodesic distance from the start to the nearest view point (m)."""
+    euclidean_distance: float = 0.0
+    start_room: str | None = None
+    info: dict = field(default_factory=dict)
+
+
+def _instance_storey(house: House, bbox: np.ndarray) -> int:
+    """Storey whose walking plane the instance stands on."""
+    floors = np.array([house.floor_height(s) for s in range(house.num_storeys)])
+    return int(np.max(np.nonzero(floors <= bbox[1] + 0.05)[0], initial=0))
+
+
+def find_goals(
+    house: House, nav: NavGrid, bank: WorldBank, k: int, sim: SimConfig, task: TaskConfig
+) -> dict[str, list[Goal]]:
+    """Goal instances of every goal category in house k of `bank`, each with view points."""
+    L, X, Z = nav.shape
+    nodes = np.flatnonzero(nav.navigable.ravel())
+    node_pos = nav.node_positions(nodes)
+    rng = np.random.default_rng([GENERATOR_VERSION, house.seed, 7])
+    goals: dict[str, list[Goal]] = {}
+    for inst in range(1, len(house.instance_category)):
+        cat = int(house.instance_category[inst])
+        if cat < 0 or cat >= len(GOAL_CATEGORIES):
+            continue
+        bbox = house.instance_bbox[inst].astype(np.float64)
+        floor_y = house.floor_height(_instance_storey(house, bbox))
+        gap_x = np.maximum(np.maximum(bbox[0] - node_pos[:, 0], node_pos[:, 0] - bbox[3]), 0.0)
+        gap_z = np.maximum(np.maximum(bbox[2] - node_pos[:, 2], node_pos[:, 2] - bbox[5]), 0.0)
+        near = (np.hypot(gap_x, gap_z) <= task.view_point_radius) & (
+            np.abs(node_pos[:, 1] - floor_y) < 0.5 * sim.max_climb
+        )
+        if not near.any():
+            continue
+        voxels = np.argwhere(house.instance == inst)
+        pick = rng.choice(len(voxels), size=min(TARGETS_PER_GOAL, len(voxels)), replace=False)
+        targets = house.voxel_center(voxels[pick])
+        cams = node_pos[near] + np.array([0.0, sim.camera_height, 0.0])
+        origins = np.repeat(cams, len(targets), axis=0)
+        dirs = np.tile(targets, (len(cams), 1)) - origins
+        _, hit = cast_rays(bank, k, origins, dirs)
+        seen = (hit == inst).reshape(len(cams), len(targets)).mean(axis=1)
+        visible = seen > 0
+        if not visible.any():
+            continue
+        room = int(house.instance_room[inst])
+        name = CATEGORIES[cat]
+        goals.setdefault(name, []).append(
+            Goal(
+                object_id=inst,
+                object_name=f"{name}_{inst}",
+                object_category=name,
+                position=0.5 * (bbox[:3] + bbox[3:]),
+                radius=float(0.5 * np.linalg.norm(bbox[3:] - bbox[:3])),
+                room_id=room,
+                room_name=ROOM_TYPES[house.room_type[room]] if room >= 0 else "",
+                view_points=node_pos[near][visible],
+                view_point_iou=seen[visible],
+            )
+        )
+    return goals
+
+
+def goal_field(nav: NavGrid, goals: list[Goal]) -> np.ndarray:
+    """Per-node geodesic distance (m) to the nearest view point of any of `goals`."""
+    points = np.concatenate([g.view_points for g in goals]) if goals else np.zeros((0, 3))
+    sources = nav.nodes_at(points)
+    return nav.distances_from(sources[sources >= 0])
+
+
+def room_at(house: House, position: np.ndarray) -> int:
+    """Index of the room whose floor rectangle holds a position on its storey, or -1."""
+    x, y, z = (float(v) for v in position)
+    for r in range(len(house.room_type)):
+        x0, z0, x1, z1 = house.room_rect[r]
+        if x0 <= x <= x1 and z0 <= z <= z1 and abs(house.floor_height(house.room_storey[r]) - y) < 0.5:
+            return r
+    return -1
+
+
+def sample_episodes(
+    house: House,
+    nav: NavGrid,
+    goals: dict[str, list[Goal]],
+    rng: np.random.Generator,
+    cfg: EpisodeConfig,
+    first_id: int = 0,
+) -> list[Episode]:
+    """Episodes with a start on a storey floor whose goal category is present and reachable."""
+    nav_bank: NavBank = build_nav_bank([nav])
+    L, X, Z = nav.shape
+    nodes = np.flatnonzero(nav.navigable.ravel())
+    node_pos = nav.node_positions(nodes)
+    floors = np.array([house.floor_height(s) for s in range(house.num_storeys)])
+    on_floor = np.min(np.abs(node_pos[:, 1:2] - floors[None]), axis=1) < 1e-6
+    per_category = {}
+    for name, cat_goals in goals.items():
+        fld = goal_field(nav, cat_goals)
+        d = geodesic_distance(
+            nav_bank, np.zeros(len(nodes), np.int64), node_pos, fld, np.zeros(len(nodes))
+        )
+        ok = on_floor & np.isfinite(d) & (d >= cfg.min_distance) & (d <= cfg.max_distance)
+        if ok.any():
+            per_category[name] = (np.flatnonzero(ok), d, cat_goals)
+    if not per_category:
+        return []
+    names = sorted(per_category)
+    episodes = []
+    for i in range(cfg.episodes_per_house):
+        name = names[int(rng.integers(len(names)))]
+        candidates, d, cat_goals = per_category[name]
+        j = int(candidates[rng.integers(len(candidates))])
+        start = node_pos[j]
+        nearest = np.concatenate([g.view_points for g in cat_goals])
+        room = room_at(house, start)
+        episodes.append(
+            Episode(
+                episode_id=str(first_id + i),
+                scene_id=scene_id(house),
+                start_position=start,
+                start_yaw=float(rng.uniform(-math.pi, math.pi)),
+                object_category=name,
+                geodesic_distance=float(d[j]),
+                euclidean_distance=float(np.min(np.linalg.norm(nearest - start, axis=1))),
+                start_room=ROOM_TYPES[house.room_type[room]] if room >= 0 else None,
+            )
+        )
+    return episodes
+
+
+def house_episodes(
+    house: House,
+    nav: NavGrid,
+    sim: SimConfig,
+    task: TaskConfig,
+    cfg: EpisodeConfig,
+    first_id: int = 0,
+    categories: tuple[str, ...] | None = None,
+) -> tuple[list[Episode], dict[str, list[Goal]]]:
+    """Goals and sampled episodes of one house, deterministic from its seed.
+
+    `categories` limits the episodes' goal categories (default: every goal category present).
+    """
+    bank = build_world_bank([house])
+    goals = find_goals(house, nav, bank, 0, sim, task)
+    if categories is not None:
+        goals = {c: g for c, g in goals.items() if c in categories}
+    rng = np.random.default_rng([GENERATOR_VERSION, house.seed, 11])
+    return sample_episodes(house, nav, goals, rng, cfg, first_id), goals

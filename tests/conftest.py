@@ -1,0 +1,41 @@
+"""Shared fixtures: small hand-built houses with known geometry and their episodes."""
+
+import numpy as np
+import pytest
+
+from pirlnav.config import EpisodeConfig, SimConfig, TaskConfig
+from pirlnav.sim.handmade import handmade_house
+from pirlnav.sim.navmesh import build_navgrid
+from pirlnav.task.dataset import EpisodeDataset, goal_key
+from pirlnav.task.episodes import house_episodes
+
+# A 6 m x 8 m room: bed against the far (-z) wall, a chair in the +x +z corner.
+ROOM_BOXES = [
+    ("bed", -1.0, 0.0, -4.0, 1.0, 0.5, -2.0),
+    ("chair", 2.0, 0.0, 2.0, 2.5, 0.9, 2.5),
+]
+
+
+@pytest.fixture(scope="session")
+def room():
+    """The hand-built test room."""
+    return handmade_house(6.0, 8.0, ROOM_BOXES)
+
+
+@pytest.fixture(scope="session")
+def room_nav(room):
+    """Its navigation grid."""
+    return build_navgrid(room)
+
+
+@pytest.fixture(scope="session")
+def room_dataset(room, room_nav):
+    """Ten episodes in the test room."""
+    eps, goals = house_episodes(room, room_nav, SimConfig(), TaskConfig(),
+                                EpisodeConfig(episodes_per_house=10))  # fmt: skip
+    return EpisodeDataset(eps, {goal_key(eps[0].scene_id, c): g for c, g in goals.items()})
+
+
+def rng(seed=0):
+    """A seeded generator."""
+    return np.random.default_rng(seed)
