@@ -27,7 +27,17 @@ def _positive(name: str, value: int) -> int:
 def _progress(iterable, desc: str, total: int | None = None):
     from tqdm import tqdm
 
-    return tqdm(iterable, desc=desc, total=total, unit="house", dynamic_ncols=True, leave=False)
+    # disable=None: a bar on a terminal, nothing in logs and pipes.
+    return tqdm(iterable, desc=desc, total=total, unit="house", dynamic_ncols=True, leave=False,
+                disable=None)  # fmt: skip
+
+
+def _check_preset(preset: str) -> str:
+    from pirlnav.sim.generate import HOUSE_PRESETS
+
+    if preset not in HOUSE_PRESETS:
+        raise UsageError(f"unknown house preset {preset!r}; known: {', '.join(HOUSE_PRESETS)}")
+    return preset
 
 
 def cmd_houses(args) -> None:
@@ -35,6 +45,7 @@ def cmd_houses(args) -> None:
     from pirlnav.sim.generate import load_or_generate
     from pirlnav.task.episodes import split_seeds
 
+    _check_preset(args.preset)
     seeds = split_seeds(args.split, _positive("--num", args.num), args.start)
     cache = Path(args.data_dir) / "houses"
     rooms = storeys = 0
@@ -72,6 +83,7 @@ def cmd_episodes(args) -> None:
     from pirlnav.task.dataset import EpisodeDataset, goal_key, write_dataset
     from pirlnav.task.episodes import house_episodes, split_seeds
 
+    _check_preset(args.preset)
     categories = parse_categories(args.categories)
     cfg = EpisodeConfig(episodes_per_house=_positive("--per-house", args.per_house))
     sim, task = SimConfig(), TaskConfig()

@@ -32,10 +32,17 @@ def _hash3(x, y, z):
 
 
 @nb.njit(cache=True, fastmath=True, inline="always")
+def _wave(x):
+    """A sine-like wave of period 1 in [-1, 1], without a libm call (hot path)."""
+    tri = 1.0 - 4.0 * abs(x - math.floor(x) - 0.5)
+    return tri * (1.5 - 0.5 * tri * tri)
+
+
+@nb.njit(cache=True, fastmath=True, inline="always")
 def _texture(kind, scale, u, v, ix, iy, iz):
     """Brightness factor of a procedural texture at in-face coordinates (u, v) in metres."""
     if kind == 1:  # wood: wavy grain along u
-        return 0.86 + 0.14 * math.sin(6.2832 * v / scale + 2.0 * math.sin(1.3 * u / scale))
+        return 0.86 + 0.14 * _wave(v / scale + 0.32 * _wave(0.2 * u / scale))
     if kind == 2:  # tiles with dark grout
         fu = u / scale - math.floor(u / scale)
         fv = v / scale - math.floor(v / scale)

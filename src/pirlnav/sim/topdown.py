@@ -22,6 +22,15 @@ ROOM_COLOURS = np.array(
 assert len(ROOM_COLOURS) == len(ROOM_TYPES)
 
 
+STRUCTURE_COLOURS = {
+    "wall": (0.42, 0.42, 0.46),
+    "floor": (0.25, 0.25, 0.28),
+    "ceiling": (0.6, 0.6, 0.62),
+    "stairs": (0.62, 0.45, 0.3),
+    "door_frame": (0.5, 0.38, 0.3),
+}
+
+
 def category_colours() -> np.ndarray:
     """A fixed, distinguishable RGB colour per category (goal categories saturated)."""
     import matplotlib
@@ -32,7 +41,7 @@ def category_colours() -> np.ndarray:
         if i < len(GOAL_CATEGORIES):
             out[i] = cmap(i)[:3]
         elif name in STRUCTURE_CATEGORIES:
-            out[i] = (0.35, 0.35, 0.38)
+            out[i] = STRUCTURE_COLOURS[name]
         else:
             out[i] = 0.55 + 0.35 * np.asarray(matplotlib.colormaps["Pastel2"](i % 8)[:3]) - 0.2
     return out
@@ -72,6 +81,8 @@ def storey_map(house: House, nav: NavGrid, storey: int) -> tuple[np.ndarray, tup
     has_obj = obj_cat >= 0
     img[has_obj] = colours[obj_cat[has_obj]]
     img[wall] = 0.08
+    stairs = (cat == CATEGORIES.index("stairs")).any(axis=1)
+    img[stairs] = STRUCTURE_COLOURS["stairs"]
     vs = house.voxel_size
     extent = (house.origin[0], house.origin[0] + X * vs, house.origin[2] + Z * vs, house.origin[2])
     return np.transpose(img, (1, 0, 2)), extent

@@ -1,0 +1,70 @@
+"""The command line end to end at a tiny scale, and its bad-input errors (exit 2, one line)."""
+
+import pytest
+
+from pirlnav.cli import main
+from pirlnav.sim.house import house_path
+from pirlnav.task.dataset import read_dataset
+
+
+def run_bad(argv, capsys, match):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and match in err, err
+    return err
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    root = tmp_path_factory.mktemp("data")
+    main(["episodes", "--data-dir", str(root), "--preset", "S", "--split", "val", "--houses", "2",
+          "--per-house", "4"])  # fmt: skip
+    return root
+
+
+def test_houses_and_episodes(data, capsys):
+    main(["houses", "--data-dir", str(data), "--preset", "S", "--split", "val", "--num", "2"])
+    assert "2 S houses of val" in capsys.readouterr().out
+    ds = read_dataset(data / "episodes" / "S" / "val")
+    assert len(ds.episodes) == 8 and len(ds.scenes) == 2
+
+
+def test_show_writes_png(data, tmp_path):
+    out = tmp_path / "ep.png"
+    main(["show", str(data / "episodes" / "S" / "val"), "--data-dir", str(data), "--index", "1",
+          "--resolution", "32", "--out", str(out)])  # fmt: skip
+    assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_episode_categories_filter(data, tmp_path):
+    main(["episodes", "--data-dir", str(data), "--preset", "S", "--split", "val", "--houses", "2",
+          "--per-house", "3", "--categories", "bed", "--out", str(tmp_path / "beds")])  # fmt: skip
+    assert {e.object_category for e in read_dataset(tmp_path / "beds").episodes} == {"bed"}
+
+
+def test_bad_inputs(data, tmp_path, capsys):
+    d = ["--data-dir", str(data)]
+    run_bad(["houses", *d, "--preset", "XL"], capsys, "unknown house preset")
+    run_bad(["houses", *d, "--num", "0"], capsys, "--num must be at least 1")
+    run_bad(["houses", *d, "--split", "dev"], capsys, "unknown split")
+    run_bad(["episodes", *d, "--categories", "bed,unicorn"], capsys, "unknown goal category")
+    run_bad(["show", str(tmp_path / "missing.json.gz"), *d], capsys, "no such episode file")
+    run_bad(["show", str(data / "episodes" / "S" / "val"), *d, "--index", "99"], capsys, "--index")
+    run_bad(["show", str(data / "episodes" / "S" / "val"), *d, "--resolution", "0"], capsys,
+            "--resolution")  # fmt: skip
+
+
+def test_corrupt_house_file_is_reported_and_left_alone(data, capsys):
+    path = house_path(data / "houses", "S", 1_000_000)
+    original = path.read_bytes()
+    path.write_bytes(original[: len(original) // 3])
+    truncated = path.read_bytes()
+    try:
+        err = run_bad(["houses", "--data-dir", str(data), "--split", "val", "--num", "1"], capsys,
+                      str(path.name))  # fmt: skip
+        assert "not a readable house file" in err
+        assert path.read_bytes() == truncated  # nothing overwritten behind the user's back
+    finally:
+        path.write_bytes(original)
