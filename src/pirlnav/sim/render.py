@@ -39,18 +39,18 @@ def _wave(x):
 
 
 @nb.njit(cache=True, fastmath=True, inline="always")
-def _texture(kind, scale, u, v, ix, iy, iz):
+def _texture(kind, freq, u, v, ix, iy, iz):
     """Brightness factor of a procedural texture at in-face coordinates (u, v) in metres."""
     if kind == 1:  # wood: wavy grain along u
-        return 0.86 + 0.14 * _wave(v / scale + 0.32 * _wave(0.2 * u / scale))
+        return 0.86 + 0.14 * _wave(v * freq + 0.32 * _wave(0.2 * u * freq))
     if kind == 2:  # tiles with dark grout
-        fu = u / scale - math.floor(u / scale)
-        fv = v / scale - math.floor(v / scale)
+        fu = u * freq - math.floor(u * freq)
+        fv = v * freq - math.floor(v * freq)
         return 0.62 if (fu < 0.08 or fv < 0.08) else 1.0
     if kind == 3:  # fabric: fine checker
-        return 0.88 if (int(math.floor(u / scale)) + int(math.floor(v / scale))) & 1 else 1.0
+        return 0.88 if (int(math.floor(u * freq)) + int(math.floor(v * freq))) & 1 else 1.0
     if kind == 4:  # stripes
-        return 0.76 if int(math.floor(u / scale)) & 1 else 1.0
+        return 0.76 if int(math.floor(u * freq)) & 1 else 1.0
     if kind == 5:  # per-voxel noise
         return 0.8 + 0.2 * _hash3(ix, iy, iz)
     return 1.0
@@ -59,7 +59,7 @@ def _texture(kind, scale, u, v, ix, iy, iz):
 @nb.njit(cache=True, fastmath=True, inline="always")
 def _shade(
     out_rgb, e, r, c, pm, face, wx, wy, wz, ix, iy, iz, t,
-    palette, texture, texture_scale, face_shade,
+    palette, texture, texture_frequency, face_shade,
 ):  # fmt: skip
     """Write the colour of a hit: material pm's colour x texture x face light x distance."""
     if face < 2:
@@ -68,7 +68,7 @@ def _shade(
         tu, tv = wx, wz
     else:
         tu, tv = wx, wy
-    tex = _texture(texture[pm], texture_scale[pm], tu, tv, ix, iy, iz)
+    tex = _texture(texture[pm], texture_frequency[pm], tu, tv, ix, iy, iz)
     light = face_shade[face] * tex / (1.0 + 0.035 * t)
     for ch in range(3):
         val = palette[pm, ch] * light * 255.0
@@ -79,7 +79,7 @@ def _shade(
 @nb.njit(cache=True, fastmath=True)
 def _cast_pixel(
     k, ox, oy, oz, dx, dy, dz,
-    dims, voxel_offset, material, instance, distance,
+    dims, voxel_offset, material, instance, distance, full_material, full_instance,
     slab_offset, slab_top_material, slab_top_instance, slab_bottom_material, slab_bottom_instance,
     storey_floor, storey_ceiling, num_storeys,
 ):  # fmt: skip
@@ -88,6 +88,8 @@ def _cast_pixel(
     Returns (t, material, instance, face, hx, hy, hz): t is the ray parameter (the camera
     z-depth when the direction's forward component is one voxel-size-scaled unit), face in
     0..5 for x+, x-, y+, y-, z+, z-, and the hit point in voxel units; material 0 on a miss.
+    Inside a slab's layers (through a stairwell hole, or a camera on the stairs) the ray steps
+    voxel by voxel against the full grid, so the hole's side faces are seen too.
     """
     X = dims[k, 0]
     Y = dims[k, 1]
@@ -116,6 +118,14 @@ def _cast_pixel(
     inv_x = 1.0 / dx if dx != 0.0 else inf
     inv_y = 1.0 / dy if dy != 0.0 else inf
     inv_z = 1.0 / dz if dz != 0.0 else inf
+    zone_end = -1.0  # ray parameter where the slab layers the ray is in end
+    for s in range(nst - 1):
+        if storey_ceiling[k, s] <= oy < storey_floor[k, s + 1]:
+            zone_end = inf
+            if dy < 0.0:
+                zone_end = (storey_ceiling[k, s] - oy) * inv_y
+            elif dy > 0.0:
+                zone_end = (storey_floor[k, s + 1] - oy) * inv_y
     t = 0.0
     face = 2
     for _ in range(MAX_ITERATIONS):
@@ -128,7 +138,12 @@ def _cast_pixel(
         if ix < 0 or iy < 0 or iz < 0 or ix >= X or iy >= Y or iz >= Z:
             return t, 0, 0, face, px, py, pz
         idx = voff + (ix * Y + iy) * Z + iz
-        d = distance[idx]
+        if t < zone_end:
+            if full_material[idx] != 0:
+                return t, full_material[idx], full_instance[idx], face, px, py, pz
+            d = 1
+        else:
+            d = distance[idx]
         if d == 0:
             return t, material[idx], instance[idx], face, px, py, pz
         # Leave the empty cube [i - d + 1, i + d) around this voxel along each axis.
@@ -155,7 +170,7 @@ def _cast_pixel(
         if tz < tn:
             tn = tz
             axis_face = 5 if dz > 0.0 else 4
-        if tn < t_plane:
+        if tn < t_plane or t < zone_end:
             t = tn + _EPS
             face = axis_face
             continue
@@ -171,6 +186,7 @@ def _cast_pixel(
                 return t_plane, m, slab_top_instance[sidx], 2, hx, oy + t_plane * dy, hz
             if plane == 0:
                 return t_plane, 0, 0, 2, hx, oy + t_plane * dy, hz
+            zone_end = (storey_ceiling[k, plane - 1] - oy) * inv_y
             plane -= 1
             t = t_plane + _EPS
             t_plane = (storey_floor[k, plane] - oy) / dy
@@ -181,6 +197,7 @@ def _cast_pixel(
                 return t_plane, m, slab_bottom_instance[sidx], 3, hx, oy + t_plane * dy, hz
             if plane == nst - 1:
                 return t_plane, 0, 0, 3, hx, oy + t_plane * dy, hz
+            zone_end = (storey_floor[k, plane + 1] - oy) * inv_y
             plane += 1
             t = t_plane + _EPS
             t_plane = (storey_ceiling[k, plane] - oy) / dy
@@ -191,10 +208,10 @@ def _cast_pixel(
 @nb.njit(parallel=True, cache=True, fastmath=True)
 def _render_kernel(
     envs, house_index, cam_pos, yaw, pitch, focal, height, width,
-    dims, voxel_offset, material, instance, distance,
+    dims, voxel_offset, material, instance, distance, full_material, full_instance,
     slab_offset, slab_top_material, slab_top_instance, slab_bottom_material, slab_bottom_instance,
     storey_floor, storey_ceiling, num_storeys, origin, voxel_size,
-    palette_offset, palette, texture, texture_scale, face_shade,
+    palette_offset, palette, texture, texture_frequency, face_shade,
     out_rgb, out_depth, out_inst,
 ):  # fmt: skip
     for row in nb.prange(envs.shape[0] * height):
@@ -221,7 +238,7 @@ def _render_kernel(
             dz = (fz + u * rz + v * uz) / vs
             t, m, inst, face, hx, hy, hz = _cast_pixel(
                 k, ox, oy, oz, dx, dy, dz,
-                dims, voxel_offset, material, instance, distance,
+                dims, voxel_offset, material, instance, distance, full_material, full_instance,
                 slab_offset, slab_top_material, slab_top_instance,
                 slab_bottom_material, slab_bottom_instance,
                 storey_floor, storey_ceiling, num_storeys,
@@ -236,7 +253,7 @@ def _render_kernel(
             _shade(
                 out_rgb, e, r, c, pal0 + m, face, hx * vs, hy * vs, hz * vs,
                 int(math.floor(hx)), int(math.floor(hy)), int(math.floor(hz)), t,
-                palette, texture, texture_scale, face_shade,
+                palette, texture, texture_frequency, face_shade,
             )  # fmt: skip
 
 
@@ -306,11 +323,11 @@ class Renderer:
         _render_kernel(
             np.flatnonzero(~level), house_index, cam_pos, yaw, pitch,
             self.focal, self.height, self.width,
-            b.dims, b.voxel_offset, b.material, b.instance, b.distance,
-            b.slab_offset, b.slab_top_material, b.slab_top_instance,
+            b.dims, b.voxel_offset, b.material, b.instance, b.distance, b.full_material,
+            b.full_instance, b.slab_offset, b.slab_top_material, b.slab_top_instance,
             b.slab_bottom_material, b.slab_bottom_instance,
             b.storey_floor, b.storey_ceiling, b.num_storeys, b.origin, b.voxel_size,
-            b.palette_offset, b.palette, b.texture, b.texture_scale, _FACE_SHADE,
+            b.palette_offset, b.palette, b.texture, b.texture_frequency, _FACE_SHADE,
             out["rgb"], out["depth"], out["instance"],
         )  # fmt: skip
         return out
@@ -319,7 +336,7 @@ class Renderer:
 @nb.njit(parallel=True, cache=True)
 def _rays_kernel(
     k, origins, directions,
-    dims, voxel_offset, material, instance, distance,
+    dims, voxel_offset, material, instance, distance, full_material, full_instance,
     slab_offset, slab_top_material, slab_top_instance, slab_bottom_material, slab_bottom_instance,
     storey_floor, storey_ceiling, num_storeys, origin, voxel_size,
     out_t, out_inst,
@@ -332,7 +349,7 @@ def _rays_kernel(
             (origins[i, 1] - origin[k, 1]) / vs,
             (origins[i, 2] - origin[k, 2]) / vs,
             directions[i, 0] / vs, directions[i, 1] / vs, directions[i, 2] / vs,
-            dims, voxel_offset, material, instance, distance,
+            dims, voxel_offset, material, instance, distance, full_material, full_instance,
             slab_offset, slab_top_material, slab_top_instance,
             slab_bottom_material, slab_bottom_instance,
             storey_floor, storey_ceiling, num_storeys,
@@ -353,8 +370,8 @@ def cast_rays(
         int(house),
         np.ascontiguousarray(origins, np.float64),
         np.ascontiguousarray(directions, np.float64),
-        b.dims, b.voxel_offset, b.material, b.instance, b.distance,
-        b.slab_offset, b.slab_top_material, b.slab_top_instance,
+        b.dims, b.voxel_offset, b.material, b.instance, b.distance, b.full_material,
+        b.full_instance, b.slab_offset, b.slab_top_material, b.slab_top_instance,
         b.slab_bottom_material, b.slab_bottom_instance,
         b.storey_floor, b.storey_ceiling, b.num_storeys, b.origin, b.voxel_size,
         out_t, out_inst,

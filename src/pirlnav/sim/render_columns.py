@@ -23,7 +23,7 @@ from pirlnav.sim.render import _shade
 def _write_hit(
     e, r, c, lam, face, k, ix, iy, iz, px, py, pz,
     dims, voxel_offset, full_material, full_instance, origin, vs,
-    palette_offset, palette, texture, texture_scale, face_shade,
+    palette_offset, palette, texture, texture_frequency, face_shade,
     out_rgb, out_depth, out_inst,
 ):  # fmt: skip
     Y = dims[k, 1]
@@ -34,7 +34,7 @@ def _write_hit(
     _shade(
         out_rgb, e, r, c, palette_offset[k] + full_material[idx], face,
         origin[k, 0] + px * vs, origin[k, 1] + py * vs, origin[k, 2] + pz * vs,
-        ix, iy, iz, lam, palette, texture, texture_scale, face_shade,
+        ix, iy, iz, lam, palette, texture, texture_frequency, face_shade,
     )  # fmt: skip
 
 
@@ -43,8 +43,8 @@ def _columns_kernel(
     envs, house_index, cam_pos, yaw, focal, height, width,
     dims, voxel_offset, full_material, full_instance, run_base, run_offset, run_lo, run_hi,
     column_skip, storey_floor, storey_ceiling, num_storeys,
-    origin, voxel_size, palette_offset, palette, texture, texture_scale, face_shade,
-    out_rgb, out_depth, out_inst,
+    origin, voxel_size, palette_offset, palette, texture, texture_frequency, face_shade,
+    row_v, row_inv, out_rgb, out_depth, out_inst,
 ):  # fmt: skip
     inf = 1e30
     c0 = 0.5 * height - 0.5  # row r looks along v = (c0 - r) / focal
@@ -54,6 +54,7 @@ def _columns_kernel(
         e = envs[j]
         k = house_index[e]
         vs = voxel_size[k]
+        inv_vs = 1.0 / vs
         X = dims[k, 0]
         Z = dims[k, 2]
         ox = (cam_pos[e, 0] - origin[k, 0]) / vs
@@ -94,7 +95,11 @@ def _columns_kernel(
             l1 = min(tmx, tmz)
             col = run_base[k] + ix * Z + iz
             d = column_skip[col]
-            if d > 0 and fl >= 0:
+            # Every unresolved ray must still be inside the camera's storey (not below its
+            # floor after dropping through a stairwell), rows lo..hi bounding their heights.
+            if d > 0 and fl >= 0 and (
+                oy + l0 * row_v[lo] * inv_vs < ce and oy + l0 * row_v[hi] * inv_vs >= fl
+            ):
                 # Leave the square of bare columns [i - d + 1, i + d) around this one.
                 ex = inf
                 if hx > 0.0:
@@ -117,10 +122,10 @@ def _columns_kernel(
                     for r in range(r0, r1 + 1):
                         if out_depth[e, r, c] >= 0.0:
                             continue
-                        dyl = (c0 - r) / focal / vs
+                        dyl = row_v[r] * inv_vs
                         if (plane == 0 and dyl >= 0.0) or (plane == 1 and dyl <= 0.0):
                             continue
-                        lam = (yp - oy) / dyl
+                        lam = (yp - oy) * vs * row_inv[r]
                         if lam < l0 or lam >= l_exit:
                             continue
                         px = ox + lam * hx
@@ -130,7 +135,7 @@ def _columns_kernel(
                         _write_hit(
                             e, r, c, lam, 2 + plane, k, jx, yp - 1 + plane, jz, px, yp, pz,
                             dims, voxel_offset, full_material, full_instance, origin, vs,
-                            palette_offset, palette, texture, texture_scale, face_shade,
+                            palette_offset, palette, texture, texture_frequency, face_shade,
                             out_rgb, out_depth, out_inst,
                         )  # fmt: skip
                 while lo <= hi and out_depth[e, lo, c] >= 0.0:
@@ -174,32 +179,32 @@ def _columns_kernel(
                 for r in range(r0, r1 + 1):
                     if out_depth[e, r, c] >= 0.0:
                         continue
-                    dyl = (c0 - r) / focal / vs
+                    dyl = row_v[r] * inv_vs
                     y0 = oy + l0 * dyl
                     if a <= y0 < b:
                         iy = min(max(int(math.floor(y0)), a), b - 1)
                         _write_hit(
                             e, r, c, l0, face, k, ix, iy, iz, ox + l0 * hx, y0, oz + l0 * hz,
                             dims, voxel_offset, full_material, full_instance, origin, vs,
-                            palette_offset, palette, texture, texture_scale, face_shade,
+                            palette_offset, palette, texture, texture_frequency, face_shade,
                             out_rgb, out_depth, out_inst,
                         )  # fmt: skip
                     elif y0 >= b and dyl < 0.0:
-                        lam = (b - oy) / dyl
+                        lam = (b - oy) * vs * row_inv[r]
                         if lam <= l1:
                             _write_hit(
                                 e, r, c, lam, 2, k, ix, b - 1, iz, ox + lam * hx, b, oz + lam * hz,
                                 dims, voxel_offset, full_material, full_instance, origin, vs,
-                                palette_offset, palette, texture, texture_scale, face_shade,
+                                palette_offset, palette, texture, texture_frequency, face_shade,
                                 out_rgb, out_depth, out_inst,
                             )  # fmt: skip
                     elif y0 < a and dyl > 0.0:
-                        lam = (a - oy) / dyl
+                        lam = (a - oy) * vs * row_inv[r]
                         if lam <= l1:
                             _write_hit(
                                 e, r, c, lam, 3, k, ix, a, iz, ox + lam * hx, a, oz + lam * hz,
                                 dims, voxel_offset, full_material, full_instance, origin, vs,
-                                palette_offset, palette, texture, texture_scale, face_shade,
+                                palette_offset, palette, texture, texture_frequency, face_shade,
                                 out_rgb, out_depth, out_inst,
                             )  # fmt: skip
                 while lo <= hi and out_depth[e, lo, c] >= 0.0:
@@ -229,10 +234,14 @@ def _columns_kernel(
 def render_level(renderer, envs: np.ndarray, house_index, cam_pos, yaw, out) -> None:
     """Render the level cameras `envs` of a batch into `out` (see Renderer.render)."""
     b = renderer.bank
+    row_v = (0.5 * renderer.height - 0.5 - np.arange(renderer.height)) / renderer.focal
+    with np.errstate(divide="ignore"):
+        row_inv = np.where(row_v != 0.0, 1.0 / np.where(row_v != 0.0, row_v, 1.0), 1e30)
     _columns_kernel(
         envs, house_index, cam_pos, yaw, renderer.focal, renderer.height, renderer.width,
         b.dims, b.voxel_offset, b.full_material, b.full_instance, b.run_base, b.run_offset,
         b.run_lo, b.run_hi, b.column_skip, b.storey_floor, b.storey_ceiling, b.num_storeys,
         b.origin, b.voxel_size, b.palette_offset, b.palette, b.texture,
-        b.texture_scale, renderer.face_shade, out["rgb"], out["depth"], out["instance"],
+        b.texture_frequency, renderer.face_shade, row_v, row_inv, out["rgb"], out["depth"],
+        out["instance"],
     )  # fmt: skip

@@ -75,8 +75,8 @@ class WorldBank:
     """float32[sum M, 3]."""
     texture: np.ndarray
     """int8[sum M]."""
-    texture_scale: np.ndarray
-    """float32[sum M]."""
+    texture_frequency: np.ndarray
+    """float32[sum M]: 1 / texture period (per metre), so kernels multiply."""
 
     @property
     def num_houses(self) -> int:
@@ -236,5 +236,6 @@ def build_world_bank(houses: list[House]) -> WorldBank:
         palette_offset=np.asarray(pal_off, np.int64),
         palette=np.concatenate([h.palette for h in houses]).astype(np.float32),
         texture=np.concatenate([h.texture for h in houses]).astype(np.int8),
-        texture_scale=np.concatenate([h.texture_scale for h in houses]).astype(np.float32),
+        texture_frequency=1.0
+        / np.maximum(np.concatenate([h.texture_scale for h in houses]), 1e-3).astype(np.float32),
     )
