@@ -53,8 +53,11 @@ def make_dataset(preset: str, num_houses: int, data_dir: Path):
     return dataset, houses
 
 
-def measure(dataset, houses, envs: int, res: int, seconds: float, mix: str, seed: int = 0):
-    """Steps per second of one configuration, and where the time goes."""
+def measure(
+    dataset, houses, envs: int, res: int, seconds: float, mix: str, repeats: int, seed: int = 0
+):
+    """Steps per second of one configuration (median of `repeats` windows), and where the
+    time goes. This machine is noisy, so the best window is reported too."""
     cfg = EnvConfig(sim=SimConfig(height=res, width=res), num_envs=envs, seed=seed)
     env = ObjectNavEnv(dataset, houses, cfg)
     rng = np.random.default_rng(seed)
@@ -75,17 +78,24 @@ def measure(dataset, houses, envs: int, res: int, seconds: float, mix: str, seed
         env.step(rng.choice(6, size=envs, p=p))
     render_time[0] = 0.0
     steps = level = episodes = 0
-    t0 = time.perf_counter()
-    while time.perf_counter() - t0 < seconds:
-        _, _, done, _ = env.step(rng.choice(6, size=envs, p=p))
-        steps += envs
-        level += int(np.sum(env.pitch == 0.0))
-        episodes += int(done.sum())
-    wall = time.perf_counter() - t0
+    rates, wall = [], 0.0
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        n = 0
+        while time.perf_counter() - t0 < seconds / repeats:
+            _, _, done, _ = env.step(rng.choice(6, size=envs, p=p))
+            n += envs
+            level += int(np.sum(env.pitch == 0.0))
+            episodes += int(done.sum())
+        dt = time.perf_counter() - t0
+        rates.append(n / dt)
+        steps += n
+        wall += dt
     return {
         "envs": envs,
         "resolution": res,
-        "steps_per_s": steps / wall,
+        "steps_per_s": float(np.median(rates)),
+        "steps_per_s_best": float(np.max(rates)),
         "render_fraction": render_time[0] / wall,
         "level_camera_fraction": level / max(steps, 1),
         "episodes_finished": episodes,
@@ -100,7 +110,8 @@ def main() -> None:
     ap.add_argument("--envs", default="32", help="comma-separated environment counts")
     ap.add_argument("--houses", default="S", help="house preset (S or M)")
     ap.add_argument("--num-houses", type=int, default=8, help="houses in the bank")
-    ap.add_argument("--seconds", type=float, default=5.0, help="measured seconds per config")
+    ap.add_argument("--seconds", type=float, default=6.0, help="measured seconds per config")
+    ap.add_argument("--repeats", type=int, default=3, help="windows per config (median reported)")
     ap.add_argument("--actions", choices=sorted(ACTION_MIX), default="nav")
     ap.add_argument("--data-dir", default="data", help="house cache root")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
@@ -113,11 +124,12 @@ def main() -> None:
     results = []
     for res in resolutions:
         for n in env_counts:
-            r = measure(dataset, houses, n, res, args.seconds, args.actions)
+            r = measure(dataset, houses, n, res, args.seconds, args.actions, args.repeats)
             results.append(r)
             if not args.json:
                 print(f"{args.houses} houses  {res:4d}x{res:<4d} {n:4d} envs  "
-                      f"{r['steps_per_s']:9.0f} steps/s  render {100 * r['render_fraction']:4.1f}%"
+                      f"{r['steps_per_s']:9.0f} steps/s (best {r['steps_per_s_best']:6.0f})  "
+                      f"render {100 * r['render_fraction']:4.1f}%"
                       f"  level cameras {100 * r['level_camera_fraction']:5.1f}%", flush=True)  # fmt: skip
     meta = {"houses": args.houses, "num_houses": len(houses), "actions": args.actions,
             "setup_seconds": setup, "machine": platform.machine(),

@@ -66,7 +66,7 @@ def test_floor_pixel_distance_and_pitch(box_room):
 
 
 def test_level_kernels_agree_on_random_views(box_room):
-    house, bank = box_room
+    _, bank = box_room
     g = np.random.default_rng(0)
     n = 16
     pos = np.c_[g.uniform(-1.5, 1.5, n), np.full(n, EYE), g.uniform(0.0, 2.5, n)]

@@ -72,6 +72,6 @@ def test_unknown_category_is_rejected(room_dataset, tmp_path):
 def test_rewrite_keeps_old_dataset_on_failure(room_dataset, tmp_path):
     write_dataset(room_dataset, tmp_path / "val", "val")
     broken = type(room_dataset)(episodes=room_dataset.episodes + [None], goals_by_category={})
-    with pytest.raises(Exception):
+    with pytest.raises(AttributeError):  # the None episode fails while being written
         write_dataset(broken, tmp_path / "val", "val")
     assert len(read_dataset(tmp_path / "val").episodes) == len(room_dataset.episodes)

@@ -115,6 +115,6 @@ def test_gymnasium_vector_env(room, room_dataset):
     obs, _ = venv.reset(seed=1)
     assert venv.observation_space.contains(obs)
     for _ in range(3):
-        obs, reward, terminated, truncated, infos = venv.step(venv.action_space.sample() * 0 + 2)
+        obs, _, terminated, truncated, infos = venv.step(np.full(4, TURN_LEFT))
     assert truncated.all() and not terminated.any()
     assert infos["_final_info"].all() and infos["final_info"]["num_steps"].tolist() == [3] * 4

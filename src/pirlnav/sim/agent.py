@@ -203,3 +203,29 @@ def geodesic_distance(
         bank.height, bank.navigable, bank.origin, bank.voxel_size, bank.climb, out,
     )  # fmt: skip
     return out
+
+
+@nb.njit(cache=True)
+def _pose_kernel(pos, yaw, start_pos, start_yaw, out_gps, out_compass):
+    for e in range(pos.shape[0]):
+        dx = pos[e, 0] - start_pos[e, 0]
+        dz = pos[e, 2] - start_pos[e, 2]
+        s, c = math.sin(start_yaw[e]), math.cos(start_yaw[e])
+        out_gps[e, 0] = -s * dx - c * dz
+        out_gps[e, 1] = c * dx - s * dz
+        out_compass[e, 0] = _wrap(yaw[e] - start_yaw[e])
+
+
+def pose_sensors(
+    pos: np.ndarray, yaw: np.ndarray, start_pos: np.ndarray, start_yaw: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Habitat's episodic GPS (N, 2) and compass (N, 1), float32, in each start frame.
+
+    GPS is [forward, right] of the start pose (Habitat's [-z, x]); the compass is the heading
+    change since the start in [-pi, pi), larger after left turns.
+    """
+    n = len(pos)
+    gps = np.empty((n, 2), np.float32)
+    compass = np.empty((n, 1), np.float32)
+    _pose_kernel(pos, yaw, start_pos, start_yaw, gps, compass)
+    return gps, compass

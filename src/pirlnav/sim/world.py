@@ -234,7 +234,7 @@ def build_world_bank(houses: list[House]) -> WorldBank:
         run_lo=np.concatenate(parts["rl"]),
         run_hi=np.concatenate(parts["rh"]),
         palette_offset=np.asarray(pal_off, np.int64),
-        palette=np.concatenate([h.palette for h in houses]).astype(np.float32),
+        palette=np.clip(np.concatenate([h.palette for h in houses]), 0.0, 1.0).astype(np.float32),
         texture=np.concatenate([h.texture for h in houses]).astype(np.int8),
         texture_frequency=1.0
         / np.maximum(np.concatenate([h.texture_scale for h in houses]), 1e-3).astype(np.float32),

@@ -16,14 +16,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from pirlnav.config import EnvConfig
-from pirlnav.sim.agent import (
-    STOP,
-    build_nav_bank,
-    geodesic_distance,
-    step_agents,
-)
+from pirlnav.sim.agent import STOP, build_nav_bank, geodesic_distance, pose_sensors, step_agents
 from pirlnav.sim.categories import CATEGORIES, GOAL_CATEGORIES
 from pirlnav.sim.house import House
+from pirlnav.sim.kernels import normalise_depth_inplace
 from pirlnav.sim.navmesh import build_navgrid
 from pirlnav.sim.render import Renderer
 from pirlnav.sim.world import build_world_bank
@@ -71,7 +67,7 @@ class ObjectNavEnv:
         self.dataset = dataset
         if not dataset.episodes:
             raise DatasetError("episode dataset is empty")
-        sim, task = self.config.sim, self.config.task
+        sim = self.config.sim
         by_name = {h.name: h for h in houses}
         scene_names = [os.path.basename(s) for s in dataset.scenes]
         missing = [s for s in scene_names if s not in by_name]
@@ -97,6 +93,9 @@ class ObjectNavEnv:
         self.yaw = np.zeros(n)
         self.pitch = np.zeros(n)
         self.episode_index = np.zeros(n, np.int64)
+        self.start_position = np.zeros((n, 3))
+        self.start_yaw = np.zeros(n)
+        self.goal = np.zeros(n, np.int64)
         self.steps = np.zeros(n, np.int64)
         self.path_length = np.zeros(n)
         self.collisions = np.zeros(n, np.int64)
@@ -146,6 +145,9 @@ class ObjectNavEnv:
             self.episode_index[e] = i
             self.house[e] = t.house[i]
         idx = self.episode_index[envs]
+        self.start_position[envs] = t.start_position[idx]
+        self.start_yaw[envs] = t.start_yaw[idx]
+        self.goal[envs] = t.goal[idx]
         self.position[envs] = t.start_position[idx]
         self.yaw[envs] = t.start_yaw[idx]
         self.pitch[envs] = 0.0
@@ -169,35 +171,17 @@ class ObjectNavEnv:
         sim = self.config.sim
         cam = self.position + np.array([0.0, sim.camera_height, 0.0])
         out = self.renderer.render(self.house, cam, self.yaw, self.pitch)
-        depth = out["depth"]
         if sim.normalize_depth:  # in place: the arrays are fresh every step
-            np.clip(depth, sim.depth_min, sim.depth_max, out=depth)
-            depth -= sim.depth_min
-            depth *= 1.0 / (sim.depth_max - sim.depth_min)
-        idx = self.episode_index
+            normalise_depth_inplace(out["depth"], sim.depth_min, sim.depth_max)
+        gps, compass = pose_sensors(self.position, self.yaw, self.start_position, self.start_yaw)
         return {
             "rgb": out["rgb"],
-            "depth": depth[..., None],
+            "depth": out["depth"][..., None],
             "semantic": out["instance"],
-            "gps": self.gps(),
-            "compass": self.compass()[:, None],
-            "objectgoal": self.episodes.goal[idx][:, None].copy(),
+            "gps": gps,
+            "compass": compass,
+            "objectgoal": self.goal[:, None].copy(),
         }
-
-    def gps(self) -> np.ndarray:
-        """float32 (N, 2): position in the start frame, [forward, right] (Habitat's [-z, x])."""
-        t = self.episodes
-        idx = self.episode_index
-        d = self.position - t.start_position[idx]
-        y0 = t.start_yaw[idx]
-        forward = -np.sin(y0) * d[:, 0] - np.cos(y0) * d[:, 2]
-        right = np.cos(y0) * d[:, 0] - np.sin(y0) * d[:, 2]
-        return np.stack([forward, right], axis=1).astype(np.float32)
-
-    def compass(self) -> np.ndarray:
-        """float32 (N,): heading relative to the start in [-pi, pi); left turns increase it."""
-        rel = self.yaw - self.episodes.start_yaw[self.episode_index]
-        return ((rel + math.pi) % (2 * math.pi) - math.pi).astype(np.float32)
 
     def semantic_category(self, semantic: np.ndarray) -> np.ndarray:
         """Category ids (sim.categories.CATEGORIES, -1 for none) of a batch of instance images."""

@@ -108,7 +108,6 @@ def find_goals(
     house: House, nav: NavGrid, bank: WorldBank, k: int, sim: SimConfig, task: TaskConfig
 ) -> dict[str, list[Goal]]:
     """Goal instances of every goal category in house k of `bank`, each with view points."""
-    L, X, Z = nav.shape
     nodes = np.flatnonzero(nav.navigable.ravel())
     node_pos = nav.node_positions(nodes)
     rng = np.random.default_rng([GENERATOR_VERSION, house.seed, 7])
@@ -182,7 +181,6 @@ def sample_episodes(
 ) -> list[Episode]:
     """Episodes with a start on a storey floor whose goal category is present and reachable."""
     nav_bank: NavBank = build_nav_bank([nav])
-    L, X, Z = nav.shape
     nodes = np.flatnonzero(nav.navigable.ravel())
     node_pos = nav.node_positions(nodes)
     floors = np.array([house.floor_height(s) for s in range(house.num_storeys)])
