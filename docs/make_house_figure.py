@@ -18,6 +18,17 @@ from pirlnav.task.episodes import house_episodes, split_seeds  # noqa: E402
 from pirlnav.task.show import draw_episode  # noqa: E402
 
 
+def view_interest(house, episode) -> float:
+    """Spread of depth in the start view: large when the view shows a room, not a wall."""
+    from pirlnav.sim.render import Renderer
+    from pirlnav.sim.world import build_world_bank
+
+    cam = episode.start_position + np.array([0.0, 0.88, 0.0])
+    out = Renderer(build_world_bank([house]), 32, 32).render(
+        np.zeros(1, np.int64), cam[None], np.array([episode.start_yaw]), np.zeros(1))
+    return float(out["depth"].std())
+
+
 def main() -> None:
     """Render three episode figures and stack them into one PNG."""
     ap = argparse.ArgumentParser(description=__doc__)
@@ -36,8 +47,9 @@ def main() -> None:
         house = load_or_generate(Path(args.data_dir) / "houses", preset, seed)
         nav = build_navgrid(house)
         eps, goals = house_episodes(house, nav, SimConfig(), TaskConfig(),
-                                    EpisodeConfig(episodes_per_house=1))  # fmt: skip
-        fig = draw_episode(house, nav, eps[0], goals[eps[0].object_category], resolution=160)
+                                    EpisodeConfig(episodes_per_house=12))  # fmt: skip
+        ep = max(eps, key=lambda e: view_interest(house, e))  # not a start facing a wall
+        fig = draw_episode(house, nav, ep, goals[ep.object_category], resolution=160)
         fig.canvas.draw()
         rows.append(np.asarray(fig.canvas.buffer_rgba())[..., :3])
         plt.close(fig)

@@ -82,6 +82,11 @@ class House:
         """World y of the walking surface of a storey."""
         return float(self.origin[1] + self.storey_floor[storey] * self.voxel_size)
 
+    def storey_at(self, y: float) -> int:
+        """Storey whose walking plane is the highest at or below height y (within 5 cm)."""
+        floors = [self.floor_height(s) for s in range(self.num_storeys)]
+        return max([s for s, f in enumerate(floors) if f <= y + 0.05], default=0)
+
     def world_to_voxel(self, points: np.ndarray) -> np.ndarray:
         """Integer voxel indices (..., 3) of world points (..., 3)."""
         return np.floor((np.asarray(points) - self.origin) / self.voxel_size).astype(np.int64)

@@ -98,12 +98,6 @@ class Episode:
     info: dict = field(default_factory=dict)
 
 
-def _instance_storey(house: House, bbox: np.ndarray) -> int:
-    """Storey whose walking plane the instance stands on."""
-    floors = np.array([house.floor_height(s) for s in range(house.num_storeys)])
-    return int(np.max(np.nonzero(floors <= bbox[1] + 0.05)[0], initial=0))
-
-
 def find_goals(
     house: House, nav: NavGrid, bank: WorldBank, k: int, sim: SimConfig, task: TaskConfig
 ) -> dict[str, list[Goal]]:
@@ -117,7 +111,7 @@ def find_goals(
         if cat < 0 or cat >= len(GOAL_CATEGORIES):
             continue
         bbox = house.instance_bbox[inst].astype(np.float64)
-        floor_y = house.floor_height(_instance_storey(house, bbox))
+        floor_y = house.floor_height(house.storey_at(bbox[1]))
         gap_x = np.maximum(np.maximum(bbox[0] - node_pos[:, 0], node_pos[:, 0] - bbox[3]), 0.0)
         gap_z = np.maximum(np.maximum(bbox[2] - node_pos[:, 2], node_pos[:, 2] - bbox[5]), 0.0)
         near = (np.hypot(gap_x, gap_z) <= task.view_point_radius) & (

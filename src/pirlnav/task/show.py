@@ -64,10 +64,10 @@ def draw_episode(
     cam = episode.start_position + np.array([0.0, sim.camera_height, 0.0])
     out = renderer.render(np.zeros(1, np.int64), cam[None], np.array([episode.start_yaw]),
                           np.zeros(1))  # fmt: skip
-    storey = int(np.argmin([abs(house.floor_height(s) - episode.start_position[1])
-                            for s in range(house.num_storeys)]))  # fmt: skip
-    fig = plt.figure(figsize=(15, 5.6))
-    grid = fig.add_gridspec(2, 5, width_ratios=[1, 1, 1, 0.05, 2.4])
+    start_storey = house.storey_at(episode.start_position[1])
+    storeys = house.num_storeys
+    fig = plt.figure(figsize=(8.5 + 6.5 * storeys, 5.6))
+    grid = fig.add_gridspec(2, 4 + storeys, width_ratios=[1, 1, 1, 0.05] + [2.4] * storeys)
     panels = [
         (out["rgb"][0], "RGB (start)", {}),
         (out["depth"][0], "depth (m)", {"cmap": "viridis", "vmin": 0.0, "vmax": 6.0}),
@@ -78,33 +78,42 @@ def draw_episode(
         ax.imshow(img, **kw)
         ax.set_title(title, fontsize=10)
         ax.axis("off")
-    ax = fig.add_subplot(grid[:, 4])
-    img, extent = storey_map(house, nav, storey)
-    ax.imshow(img, extent=extent, interpolation="nearest")
-    for r in np.flatnonzero(house.room_storey == storey):
-        x0, z0, x1, z1 = house.room_rect[r]
-        ax.text((x0 + x1) / 2, (z0 + z1) / 2, ROOM_TYPES[house.room_type[r]].replace("_", " "),
-                ha="center", va="center", fontsize=7, color="0.35")  # fmt: skip
     colours = category_colours()
-    for g in goals:
-        b = house.instance_bbox[g.object_id]
-        ax.add_patch(Rectangle((b[0], b[2]), b[3] - b[0], b[5] - b[2], fill=False, lw=2.0,
-                               ec="red"))  # fmt: skip
-        if len(g.view_points):
-            ax.scatter(g.view_points[:, 0], g.view_points[:, 2], s=2, c="red", alpha=0.35, lw=0)
-    if path is not None and len(path) > 1:
-        ax.plot(path[:, 0], path[:, 2], "-", color="royalblue", lw=1.6, label="path")
-    sx, sz = episode.start_position[0], episode.start_position[2]
-    fx, fz = -math.sin(episode.start_yaw), -math.cos(episode.start_yaw)
-    ax.scatter([sx], [sz], s=60, c="royalblue", edgecolors="white", zorder=5)
-    ax.arrow(sx, sz, 0.6 * fx, 0.6 * fz, width=0.05, color="royalblue", zorder=5)
+    for storey in range(storeys):
+        ax = fig.add_subplot(grid[:, 4 + storey])
+        img, extent = storey_map(house, nav, storey)
+        ax.imshow(img, extent=extent, interpolation="nearest")
+        for r in np.flatnonzero(house.room_storey == storey):
+            x0, z0, x1, z1 = house.room_rect[r]
+            ax.text((x0 + x1) / 2, (z0 + z1) / 2, ROOM_TYPES[house.room_type[r]].replace("_", " "),
+                    ha="center", va="center", fontsize=7, color="0.35")  # fmt: skip
+        for g in goals:
+            b = house.instance_bbox[g.object_id]
+            if house.storey_at(b[1]) != storey:
+                continue
+            ax.add_patch(Rectangle((b[0], b[2]), b[3] - b[0], b[5] - b[2], fill=False, lw=2.0,
+                                   ec="red"))  # fmt: skip
+            if len(g.view_points):
+                ax.scatter(g.view_points[:, 0], g.view_points[:, 2], s=2, c="red", alpha=0.35,
+                           lw=0)  # fmt: skip
+        if path is not None and len(path) > 1:
+            on = np.abs(path[:, 1] - house.floor_height(storey)) < 1.3
+            ax.plot(np.where(on, path[:, 0], np.nan), np.where(on, path[:, 2], np.nan), "-",
+                    color="royalblue", lw=1.6)  # fmt: skip
+        if storey == start_storey:
+            sx, sz = episode.start_position[0], episode.start_position[2]
+            fx, fz = -math.sin(episode.start_yaw), -math.cos(episode.start_yaw)
+            ax.scatter([sx], [sz], s=60, c="royalblue", edgecolors="white", zorder=5)
+            ax.arrow(sx, sz, 0.6 * fx, 0.6 * fz, width=0.05, color="royalblue", zorder=5)
+        ax.set_title(f"storey {storey}", fontsize=9)
+        ax.set_xlabel("x (m)")
+        ax.set_ylabel("z (m)")
     goal_id = CATEGORIES.index(episode.object_category)
-    ax.set_title(
-        f"{house.name} storey {storey}: find a {episode.object_category} "
-        f"(d0 {episode.geodesic_distance:.1f} m, {sum(len(g.view_points) for g in goals)} view points)",
-        fontsize=10, color=colours[goal_id] * 0.8,
+    fig.suptitle(
+        f"{house.name}, episode {episode.episode_id}: find a {episode.object_category} "
+        f"(d0 {episode.geodesic_distance:.1f} m, {len(goals)} instances, "
+        f"{sum(len(g.view_points) for g in goals)} view points)",
+        fontsize=11, color=colours[goal_id] * 0.8,
     )  # fmt: skip
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("z (m)")
     fig.tight_layout()
     return fig
