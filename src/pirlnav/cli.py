@@ -109,6 +109,7 @@ def cmd_episodes(args) -> None:
 
 def cmd_show(args) -> None:
     """Draw one episode (egocentric views at its start and a top-down map) to a PNG."""
+    from pirlnav.experts.demos import load_demos
     from pirlnav.sim.generate import load_or_generate
     from pirlnav.sim.navmesh import build_navgrid
     from pirlnav.task.dataset import read_dataset
@@ -117,23 +118,59 @@ def cmd_show(args) -> None:
 
     if args.resolution < 8 or args.resolution > 2048:
         raise UsageError(f"--resolution must be in 8..2048, got {args.resolution}")
-    dataset = read_dataset(args.episodes)
-    by_id = {e.episode_id: e for e in dataset.episodes}
+    is_demos = (Path(args.episodes) / "index.npz").is_file()
+    demos = load_demos(args.episodes) if is_demos else None
+    dataset = demos.episodes if demos else read_dataset(args.episodes)
+    ids = [e.episode_id for e in dataset.episodes]
     if args.episode is not None:
-        if args.episode not in by_id:
+        if args.episode not in ids:
             raise UsageError(f"{args.episodes}: no episode with id {args.episode!r}")
-        episode = by_id[args.episode]
+        index = ids.index(args.episode)
     else:
         if not 0 <= args.index < len(dataset.episodes):
             raise UsageError(f"--index must be in 0..{len(dataset.episodes) - 1}")
-        episode = dataset.episodes[args.index]
+        index = args.index
+    episode = dataset.episodes[index]
+    path = demos.poses_of(index)[0] if demos else None
     preset, seed = parse_scene_id(episode.scene_id)
     house = load_or_generate(Path(args.data_dir) / "houses", preset, seed)
-    fig = draw_episode(house, build_navgrid(house), episode, dataset.goals_of(episode),
+    fig = draw_episode(house, build_navgrid(house), episode, dataset.goals_of(episode), path=path,
                        resolution=args.resolution)  # fmt: skip
     out = Path(args.out or f"episode-{house.name}-{episode.episode_id}.png")
     save_figure_atomic(fig, out)
     print(f"wrote {out}")
+
+
+def cmd_demos(args) -> None:
+    """Generate a demo dataset (resumable), or print the statistics of one."""
+    from pirlnav.experts.collect import collect_demos
+    from pirlnav.experts.demos import load_demos
+
+    if args.action == "stats":
+        if not args.path:
+            raise UsageError("demos stats needs the dataset folder, e.g. data/demos/sp/S/train")
+        meta = load_demos(args.path).meta
+        hist = meta["action_histogram"]
+        print(f"{args.path}: {meta['demos']} {meta['source']} demos of {meta['split']} "
+              f"({meta.get('preset', '?')} houses, {len(meta['houses'])} houses)")
+        print(f"  steps {meta['steps']}, mean length {meta['mean_length']:.1f}, expert success "
+              f"{100 * meta['expert_success_rate']:.1f}% of {meta['attempted_episodes']} episodes")
+        print("  actions " + ", ".join(f"{k} {v / max(meta['steps'], 1):.1%}"
+                                       for k, v in hist.items()))  # fmt: skip
+        print(f"  inflection coefficient {meta['inflection_coefficient']:.4f} "
+              f"({meta['inflection_steps']} inflection steps)")
+        return
+    if args.path:
+        raise UsageError(f"unexpected argument {args.path!r} (did you mean `demos stats`?)")
+    _check_preset(args.preset)
+    _positive("--num", args.num)
+    folder = collect_demos(args.source, args.split, args.preset, args.num, args.data_dir,
+                           per_house=_positive("--per-house", args.per_house),
+                           num_envs=_positive("--envs", args.envs), resolution=args.resolution,
+                           keep_failed=args.keep_failed)  # fmt: skip
+    meta = load_demos(folder).meta
+    print(f"{meta['demos']} {args.source} demos ({meta['steps']} steps, expert success "
+          f"{100 * meta['expert_success_rate']:.1f}%) -> {folder}")
 
 
 def cmd_quickstart(args) -> None:
@@ -183,11 +220,27 @@ def build_parser() -> argparse.ArgumentParser:
                    "DATA/episodes/PRESET/SPLIT)")  # fmt: skip
 
     p = add("show", cmd_show, "draw an episode: egocentric views and a top-down map (PNG)")
-    p.add_argument("episodes", help="a split's <split>.json.gz or its folder")
+    p.add_argument("episodes", help="a split's <split>.json.gz or its folder, or a demo "
+                   "dataset folder (its path is drawn)")  # fmt: skip
     p.add_argument("--episode", default=None, help="episode id (default: use --index)")
     p.add_argument("--index", type=int, default=0, help="episode position in the file")
     p.add_argument("--resolution", type=int, default=256, help="egocentric image size")
     p.add_argument("--out", default=None, help="PNG path (default: episode-HOUSE-ID.png)")
+
+    p = add("demos", cmd_demos, "generate expert demonstrations (resumable), or `demos stats "
+            "PATH`")  # fmt: skip
+    p.add_argument("action", nargs="?", choices=["make", "stats"], default="make",
+                   help="make (default) or stats")  # fmt: skip
+    p.add_argument("path", nargs="?", help="dataset folder for `stats`")
+    p.add_argument("--source", default="sp", help="sp (shortest path) or fe (frontier "
+                   "exploration)")  # fmt: skip
+    p.add_argument("--split", default="train", help="train, val or test")
+    p.add_argument("--preset", default="S", help="house size preset (S, M)")
+    p.add_argument("--num", type=int, default=100, help="number of demos in the dataset")
+    p.add_argument("--per-house", type=int, default=20, help="episodes tried per house")
+    p.add_argument("--envs", type=int, default=32, help="environments run together")
+    p.add_argument("--resolution", type=int, default=64, help="camera size (FE maps from depth)")
+    p.add_argument("--keep-failed", action="store_true", help="also keep demos that fail")
 
     add("quickstart", cmd_quickstart, "the main job (for now: houses, episodes and pictures)")
     return parser

@@ -59,7 +59,7 @@ def build_nav_bank(grids: list[NavGrid]) -> NavBank:
 
 
 @nb.njit(cache=True)
-def _node_near(k, px, pz, h_ref, climb, dims, offset, height, navigable, origin, vs):
+def node_near(k, px, pz, h_ref, climb, dims, offset, height, navigable, origin, vs):
     """Local node index (l*X + x)*Z + z of the navigable node in column (px, pz) whose
     walking plane is nearest h_ref (voxel units) and within climb of it, or -1."""
     L, X, Z = dims[k, 0], dims[k, 1], dims[k, 2]
@@ -79,9 +79,28 @@ def _node_near(k, px, pz, h_ref, climb, dims, offset, height, navigable, origin,
 
 
 @nb.njit(cache=True, inline="always")
-def _wrap(angle):
+def wrap_angle(angle):
     """Angle wrapped to [-pi, pi)."""
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+@nb.njit(cache=True)
+def forward_move(k, x0, y0, z0, yaw, step, dims, offset, height, navigable, origin, vs, climb):
+    """Where a forward step of `step` metres from (x0, y0, z0) at heading `yaw` ends in house
+    k without sliding: (x, y, z, metres moved), stopping at the last free sub-step."""
+    fx, fz = -math.sin(yaw), -math.cos(yaw)
+    n_sub = int(math.ceil(step / (0.5 * vs[k])))
+    h = (y0 - origin[k, 1]) / vs[k]
+    done = 0.0
+    for i in range(1, n_sub + 1):
+        s = step * i / n_sub
+        node = node_near(k, x0 + s * fx, z0 + s * fz, h, climb, dims, offset, height, navigable,
+                         origin, vs)  # fmt: skip
+        if node < 0:
+            break
+        h = height[offset[k] + node]
+        done = s
+    return x0 + done * fx, origin[k, 1] + h * vs[k], z0 + done * fz, done
 
 
 @nb.njit(cache=True)
@@ -94,34 +113,21 @@ def _step_kernel(
         out_collided[e] = False
         out_moved[e] = 0.0
         if a == TURN_LEFT:
-            yaw[e] = _wrap(yaw[e] + turn)
+            yaw[e] = wrap_angle(yaw[e] + turn)
         elif a == TURN_RIGHT:
-            yaw[e] = _wrap(yaw[e] - turn)
+            yaw[e] = wrap_angle(yaw[e] - turn)
         elif a == LOOK_UP:
             pitch[e] = min(pitch[e] + tilt, MAX_PITCH)
         elif a == LOOK_DOWN:
             pitch[e] = max(pitch[e] - tilt, -MAX_PITCH)
         elif a == MOVE_FORWARD:
             k = house[e]
-            fx, fz = -math.sin(yaw[e]), -math.cos(yaw[e])
-            n_sub = int(math.ceil(forward_step / (0.5 * vs[k])))
-            h = (pos[e, 1] - origin[k, 1]) / vs[k]
-            x0, z0 = pos[e, 0], pos[e, 2]
-            done = 0.0
-            for i in range(1, n_sub + 1):
-                s = forward_step * i / n_sub
-                node = _node_near(
-                    k, x0 + s * fx, z0 + s * fz, h, climb, dims, offset, height, navigable,
-                    origin, vs,
-                )  # fmt: skip
-                if node < 0:
-                    out_collided[e] = True
-                    break
-                h = height[offset[k] + node]
-                done = s
-            pos[e, 0] = x0 + done * fx
-            pos[e, 2] = z0 + done * fz
-            pos[e, 1] = origin[k, 1] + h * vs[k]
+            x, y, z, done = forward_move(
+                k, pos[e, 0], pos[e, 1], pos[e, 2], yaw[e], forward_step, dims, offset, height,
+                navigable, origin, vs, climb,
+            )  # fmt: skip
+            out_collided[e] = done < forward_step
+            pos[e, 0], pos[e, 1], pos[e, 2] = x, y, z
             out_moved[e] = done
 
 
@@ -152,41 +158,44 @@ def step_agents(
 
 
 @nb.njit(cache=True)
+def point_distance(k, x, y, z, fields, field_offset, dims, offset, height, navigable, origin, vs,
+                   climb):  # fmt: skip
+    """Geodesic distance at a world point from a per-node field of house k: the smallest
+    neighbouring column's value plus the straight hop to its centre; inf off the grid."""
+    node = node_near(k, x, z, (y - origin[k, 1]) / vs[k], climb, dims, offset, height,
+                     navigable, origin, vs)  # fmt: skip
+    if node < 0:
+        return np.inf
+    L, X, Z = dims[k, 0], dims[k, 1], dims[k, 2]
+    h = height[offset[k] + node]
+    cx = (node // Z) % X
+    cz = node % Z
+    best = np.inf
+    for ddx in range(-1, 2):
+        for ddz in range(-1, 2):
+            nx, nz = cx + ddx, cz + ddz
+            if nx < 0 or nz < 0 or nx >= X or nz >= Z:
+                continue
+            for layer in range(L):
+                local = (layer * X + nx) * Z + nz
+                i = offset[k] + local
+                if not navigable[i] or abs(height[i] - h) > climb[k]:
+                    continue
+                wx = origin[k, 0] + (nx + 0.5) * vs[k]
+                wz = origin[k, 2] + (nz + 0.5) * vs[k]
+                best = min(best, fields[field_offset + local] + math.hypot(x - wx, z - wz))
+    return best
+
+
+@nb.njit(cache=True)
 def _distance_kernel(
     house, pos, field_offset, fields, dims, offset, height, navigable, origin, vs, climb, out
 ):  # fmt: skip
     for e in range(house.shape[0]):
-        k = house[e]
-        out[e] = np.inf
-        h = (pos[e, 1] - origin[k, 1]) / vs[k]
-        node = _node_near(
-            k, pos[e, 0], pos[e, 2], h, climb, dims, offset, height, navigable, origin, vs
-        )
-        if node < 0:
-            continue
-        L, X, Z = dims[k, 0], dims[k, 1], dims[k, 2]
-        h = height[offset[k] + node]
-        cx = (node // Z) % X
-        cz = node % Z
-        best = np.inf
-        # Nearest of the neighbouring columns' distances plus the straight hop to their centre.
-        for ddx in range(-1, 2):
-            for ddz in range(-1, 2):
-                x, z = cx + ddx, cz + ddz
-                if x < 0 or z < 0 or x >= X or z >= Z:
-                    continue
-                for layer in range(L):
-                    local = (layer * X + x) * Z + z
-                    i = offset[k] + local
-                    if not navigable[i] or abs(height[i] - h) > climb[k]:
-                        continue
-                    wx = origin[k, 0] + (x + 0.5) * vs[k]
-                    wz = origin[k, 2] + (z + 0.5) * vs[k]
-                    hop = math.hypot(pos[e, 0] - wx, pos[e, 2] - wz)
-                    d = fields[field_offset[e] + local] + hop
-                    if d < best:
-                        best = d
-        out[e] = best
+        out[e] = point_distance(
+            house[e], pos[e, 0], pos[e, 1], pos[e, 2], fields, field_offset[e], dims, offset,
+            height, navigable, origin, vs, climb,
+        )  # fmt: skip
 
 
 def geodesic_distance(
@@ -213,7 +222,7 @@ def _pose_kernel(pos, yaw, start_pos, start_yaw, out_gps, out_compass):
         s, c = math.sin(start_yaw[e]), math.cos(start_yaw[e])
         out_gps[e, 0] = -s * dx - c * dz
         out_gps[e, 1] = c * dx - s * dz
-        out_compass[e, 0] = _wrap(yaw[e] - start_yaw[e])
+        out_compass[e, 0] = wrap_angle(yaw[e] - start_yaw[e])
 
 
 def pose_sensors(

@@ -24,7 +24,7 @@ MAX_CLIMB = 0.2  # habitat-sim navmesh agent_max_climb (m)
 MAX_LAYERS = 4
 
 # (dx, dz, intermediate columns that must be walkable too)
-_MOVES = [(dx, dz, ()) for dx in (-1, 0, 1) for dz in (-1, 0, 1) if dx or dz] + [
+MOVES = [(dx, dz, ()) for dx in (-1, 0, 1) for dz in (-1, 0, 1) if dx or dz] + [
     (sx * a, sz * b, ((0, sz * 1) if a == 1 else (sx * 1, 0), (sx * 1, sz * 1)))
     for a, b in ((1, 2), (2, 1))
     for sx in (-1, 1)
@@ -162,7 +162,7 @@ def _build_graph(height: np.ndarray, climb: int, vs: float) -> sparse.csr_matrix
         ok = (other[None] >= 0) & (np.abs(other[None] - h[:, None]) <= climb)
         return ok.any(axis=1)
 
-    for dx, dz, between in _MOVES:
+    for dx, dz, between in MOVES:
         if (dx, dz) < (0, 0):
             continue  # each undirected edge once
         other = _shifted(height, dx, dz)

@@ -48,7 +48,7 @@ def goal_key(scene: str, category: str) -> str:
     return f"{os.path.basename(scene)}_{category}"
 
 
-def _category_maps() -> dict:
+def category_maps() -> dict:
     return {
         "category_to_task_category_id": {c: i for i, c in enumerate(GOAL_CATEGORIES)},
         "category_to_scene_annotation_category_id": {c: CATEGORY_ID[c] for c in GOAL_CATEGORIES},
@@ -160,7 +160,7 @@ def write_dataset(dataset: EpisodeDataset, folder: str | os.PathLike, split: str
     folder.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}."))
     try:
-        _write_json_gz(tmp / f"{split}.json.gz", {"episodes": [], **_category_maps(),
+        _write_json_gz(tmp / f"{split}.json.gz", {"episodes": [], **category_maps(),
                                                   "goals_by_category": {}})  # fmt: skip
         for scene in dataset.scenes:
             base = os.path.basename(scene)
@@ -168,7 +168,7 @@ def write_dataset(dataset: EpisodeDataset, folder: str | os.PathLike, split: str
                      if k.startswith(base + "_")}  # fmt: skip
             eps = [episode_to_json(e) for e in dataset.episodes if e.scene_id == scene]
             _write_json_gz(tmp / "content" / f"{base}.json.gz",
-                           {"episodes": eps, "goals_by_category": goals, **_category_maps()})  # fmt: skip
+                           {"episodes": eps, "goals_by_category": goals, **category_maps()})  # fmt: skip
         old = None
         if folder.exists():
             old = folder.with_name(f".{folder.name}.old")

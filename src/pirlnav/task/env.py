@@ -96,6 +96,7 @@ class ObjectNavEnv:
         self.start_position = np.zeros((n, 3))
         self.start_yaw = np.zeros(n)
         self.goal = np.zeros(n, np.int64)
+        self.field_offset = np.zeros(n, np.int64)
         self.steps = np.zeros(n, np.int64)
         self.path_length = np.zeros(n)
         self.collisions = np.zeros(n, np.int64)
@@ -115,9 +116,9 @@ class ObjectNavEnv:
                 fields.append(fld)
                 total += len(fld)
             field_offset[i] = offsets[key]
-        self._fields = np.concatenate(fields).astype(np.float32)
+        self.fields = np.concatenate(fields).astype(np.float32)
         start = np.array([e.start_position for e in eps], np.float64)
-        d0 = geodesic_distance(self.nav_bank, house, start, self._fields, field_offset)
+        d0 = geodesic_distance(self.nav_bank, house, start, self.fields, field_offset)
         bad = np.flatnonzero(~np.isfinite(d0))
         if len(bad):
             e = eps[bad[0]]
@@ -148,6 +149,7 @@ class ObjectNavEnv:
         self.start_position[envs] = t.start_position[idx]
         self.start_yaw[envs] = t.start_yaw[idx]
         self.goal[envs] = t.goal[idx]
+        self.field_offset[envs] = t.field_offset[idx]
         self.position[envs] = t.start_position[idx]
         self.yaw[envs] = t.start_yaw[idx]
         self.pitch[envs] = 0.0
@@ -193,8 +195,13 @@ class ObjectNavEnv:
 
     # -- stepping -------------------------------------------------------------------------
 
-    def step(self, actions: np.ndarray) -> tuple[dict, np.ndarray, np.ndarray, dict]:
-        """Advance every env one action; finished ones restart (see the module docstring)."""
+    def step(
+        self, actions: np.ndarray, observe: bool = True
+    ) -> tuple[dict | None, np.ndarray, np.ndarray, dict]:
+        """Advance every env one action; finished ones restart (see the module docstring).
+
+        `observe=False` skips rendering and sensors (obs is None), for experts that need none.
+        """
         task = self.config.task
         actions = np.asarray(actions, np.int64).reshape(-1)
         if actions.shape != (self.num_envs,):
@@ -211,8 +218,8 @@ class ObjectNavEnv:
         self.collisions += collided
         t = self.episodes
         idx = self.episode_index
-        dist = geodesic_distance(self.nav_bank, self.house, self.position, self._fields,
-                                 t.field_offset[idx])  # fmt: skip
+        dist = geodesic_distance(self.nav_bank, self.house, self.position, self.fields,
+                                 self.field_offset)  # fmt: skip
         stop = actions == STOP
         succeeded = metrics.success(stop, dist, task.success_distance)
         progress = np.where(np.isfinite(dist), self.distance - dist, 0.0)
@@ -233,10 +240,13 @@ class ObjectNavEnv:
             "collisions": self.collisions.copy(),
             "collided": collided,
             "truncated": truncated,
+            "position": self.position.copy(),  # the pose after the action, before any reset
+            "yaw": self.yaw.copy(),
         }
         if done.any():
             self._start(np.flatnonzero(done))
-        return self.observe(), reward.astype(np.float32), done, info
+        obs = self.observe() if observe else None
+        return obs, reward.astype(np.float32), done, info
 
     def category_name(self, goal: int) -> str:
         """Goal category name of an `objectgoal` id."""

@@ -1,0 +1,160 @@
+"""Generating demonstration datasets: run an expert over a split's episodes, house by house.
+
+Each house's demos are written as one shard, atomically, and the index is rebuilt after every
+batch, so an interrupted run leaves a smaller but complete dataset, and running again adds
+only the houses that are missing.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from pirlnav.config import EnvConfig, EpisodeConfig, SimConfig, TaskConfig
+from pirlnav.experts.demos import (
+    MAX_DEMO_STEPS,
+    SOURCES,
+    Demo,
+    Shard,
+    read_shard,
+    write_index,
+    write_shard,
+)
+from pirlnav.sim.house import House
+from pirlnav.sim.navmesh import build_navgrid
+from pirlnav.task.dataset import EpisodeDataset, goal_key
+from pirlnav.task.env import ObjectNavEnv
+from pirlnav.task.episodes import house_episodes, split_seeds
+
+
+def demos_dir(data_dir: str | os.PathLike, source: str, preset: str, split: str) -> Path:
+    """Where `pirlnav demos` writes a dataset."""
+    return Path(data_dir) / "demos" / source / preset / split
+
+
+def make_expert(source: str, env: ObjectNavEnv, seed: int):
+    """(act, reset, needs_observations) of a source's expert over `env`: act(obs) gives the
+    actions, reset(envs) (or None) forgets finished episodes."""
+    if source == "sp":
+        from pirlnav.experts.shortest_path import ShortestPathExpert
+
+        sp = ShortestPathExpert(env)
+        return (lambda obs: sp.act()), None, False
+    if source == "fe":
+        from pirlnav.experts.frontier import FrontierExpert
+
+        fe = FrontierExpert(env.num_envs, env.config.sim, seed=seed)
+
+        def act(obs):
+            elevation = env.position[:, 1] - env.start_position[:, 1]
+            return fe.act(obs, env.semantic_category(obs["semantic"]), elevation)
+
+        return act, fe.reset, True
+    raise ValueError(f"unknown demo source {source!r}; known: sp, fe (hd comes later)")
+
+
+def run_expert(
+    source: str, dataset: EpisodeDataset, houses: list[House], sim: SimConfig, num_envs: int,
+    seed: int = 0,
+) -> list[Demo]:  # fmt: skip
+    """Every episode of `dataset` once, driven by the expert; demos in episode order."""
+    n = min(num_envs, len(dataset.episodes))
+    env = ObjectNavEnv(dataset, houses, EnvConfig(sim=sim, num_envs=n, seed=seed), shuffle=False)
+    act, reset, observe = make_expert(source, env, seed)
+    obs = env.reset()
+    if reset is not None:
+        reset(np.arange(n))
+    trace: list[list] = [[[], [env.position[e].copy()], [env.yaw[e]]] for e in range(n)]
+    demos: dict[int, Demo] = {}
+    while len(demos) < len(dataset.episodes):
+        episode = env.episode_index.copy()
+        actions = act(obs)
+        obs, _, done, info = env.step(actions, observe=observe)
+        for e in range(n):
+            trace[e][0].append(actions[e])
+            trace[e][1].append(info["position"][e])
+            trace[e][2].append(info["yaw"][e])
+        for e in np.flatnonzero(done):
+            i = int(episode[e])
+            a, p, y = trace[e]
+            if i not in demos and len(a) <= MAX_DEMO_STEPS:
+                demos[i] = Demo(dataset.episodes[i], np.array(a, np.uint8),
+                                np.array(p, np.float32), np.array(y, np.float32),
+                                bool(info["success"][e]))  # fmt: skip
+            trace[e] = [[], [env.position[e].copy()], [env.yaw[e]]]
+        if reset is not None and done.any():
+            reset(np.flatnonzero(done))
+    return [demos[i] for i in range(len(dataset.episodes))]
+
+
+def collect_demos(
+    source: str,
+    split: str,
+    preset: str,
+    num: int,
+    data_dir: str | os.PathLike = "data",
+    per_house: int = 20,
+    num_envs: int = 32,
+    resolution: int = 64,
+    keep_failed: bool = False,
+    houses_per_batch: int = 4,
+    progress: bool = True,
+) -> Path:
+    """Make (or complete) a dataset of `num` demos; returns its folder."""
+    from tqdm import tqdm
+
+    from pirlnav.sim.generate import load_or_generate
+
+    if source not in SOURCES or source == "hd":
+        raise ValueError(f"unknown demo source {source!r}; known: sp, fe (hd comes later)")
+    if num < 1 or per_house < 1 or num_envs < 1 or resolution < 8:
+        raise ValueError("--num, --per-house and --envs must be at least 1, --resolution 8")
+    folder = demos_dir(data_dir, source, preset, split)
+    sim = SimConfig(height=resolution, width=resolution)
+    cfg = EpisodeConfig(episodes_per_house=per_house)
+    shards = [read_shard(p) for p in sorted((folder / "content").glob("*.json.gz"))]
+    done_seeds = {s.seed for s in shards}
+    total = sum(len(s.demos) for s in shards)
+    extra = {"preset": preset, "resolution": resolution, "keep_failed": keep_failed,
+             "episodes_per_house": per_house}  # fmt: skip
+    bar = tqdm(total=num, initial=min(total, num), desc=f"demos {source}/{preset}/{split}",
+               unit="demo", disable=None if progress else True, dynamic_ncols=True)  # fmt: skip
+    seeds = iter(s for s in split_seeds(split, 1_000_000) if s not in done_seeds)
+    cache = Path(data_dir) / "houses"
+    while total < num:
+        batch = []
+        for seed in seeds:
+            house = load_or_generate(cache, preset, seed)
+            eps, goals = house_episodes(house, build_navgrid(house), sim, TaskConfig(), cfg,
+                                        categories=None)  # fmt: skip
+            if eps:
+                batch.append((house, eps, goals))
+            if len(batch) == houses_per_batch:
+                break
+        if not batch:
+            break
+        dataset = EpisodeDataset([e for _, eps, _ in batch for e in eps])
+        for house, eps, goals in batch:
+            for cat, g in goals.items():
+                dataset.goals_by_category[goal_key(eps[0].scene_id, cat)] = g
+        demos = run_expert(source, dataset, [h for h, _, _ in batch], sim, num_envs, seed=total)
+        start = 0
+        for house, eps, goals in batch:
+            mine = demos[start : start + len(eps)]
+            start += len(eps)
+            if total >= num:
+                break
+            kept = [d for d in mine if d.success or keep_failed][: max(num - total, 0)]
+            keys = {goal_key(eps[0].scene_id, c): g for c, g in goals.items()}
+            shard = Shard(house.name, house.seed, kept, keys, len(mine))
+            write_shard(folder, shard)
+            shards.append(shard)
+            total += len(kept)
+            bar.update(min(len(kept), max(num - bar.n, 0)))
+        write_index(folder, split, source, shards, extra)
+    bar.close()
+    if not (folder / "index.npz").exists():
+        write_index(folder, split, source, shards, extra)
+    return folder
