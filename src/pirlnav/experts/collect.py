@@ -22,6 +22,7 @@ from pirlnav.experts.demos import (
     write_index,
     write_shard,
 )
+from pirlnav.sim.agent import STOP
 from pirlnav.sim.house import House
 from pirlnav.sim.navmesh import build_navgrid
 from pirlnav.task.dataset import EpisodeDataset, goal_key
@@ -66,24 +67,31 @@ def run_expert(
     obs = env.reset()
     if reset is not None:
         reset(np.arange(n))
-    trace: list[list] = [[[], [env.position[e].copy()], [env.yaw[e]]] for e in range(n)]
+    T = env.config.task.max_episode_steps
+    rows = np.arange(n)
+    acts = np.zeros((n, T), np.uint8)
+    pos = np.zeros((n, T + 1, 3), np.float32)
+    yaw = np.zeros((n, T + 1), np.float32)
+    t = np.zeros(n, np.int64)
+    pos[:, 0], yaw[:, 0] = env.position, env.yaw
     demos: dict[int, Demo] = {}
     while len(demos) < len(dataset.episodes):
         episode = env.episode_index.copy()
         actions = act(obs)
+        # Episodes run a second time (the queue wraps at the end) stop at once: no waste.
+        actions[np.isin(episode, list(demos))] = STOP
         obs, _, done, info = env.step(actions, observe=observe)
-        for e in range(n):
-            trace[e][0].append(actions[e])
-            trace[e][1].append(info["position"][e])
-            trace[e][2].append(info["yaw"][e])
+        acts[rows, t] = actions
+        t += 1
+        pos[rows, t], yaw[rows, t] = info["position"], info["yaw"]
         for e in np.flatnonzero(done):
             i = int(episode[e])
-            a, p, y = trace[e]
-            if i not in demos and len(a) <= MAX_DEMO_STEPS:
-                demos[i] = Demo(dataset.episodes[i], np.array(a, np.uint8),
-                                np.array(p, np.float32), np.array(y, np.float32),
+            if i not in demos and t[e] <= MAX_DEMO_STEPS:
+                demos[i] = Demo(dataset.episodes[i], acts[e, : t[e]].copy(),
+                                pos[e, : t[e] + 1].copy(), yaw[e, : t[e] + 1].copy(),
                                 bool(info["success"][e]))  # fmt: skip
-            trace[e] = [[], [env.position[e].copy()], [env.yaw[e]]]
+        t[done] = 0
+        pos[done, 0], yaw[done, 0] = env.position[done], env.yaw[done]
         if reset is not None and done.any():
             reset(np.flatnonzero(done))
     return [demos[i] for i in range(len(dataset.episodes))]

@@ -1,0 +1,160 @@
+"""SP expert, demo datasets (Habitat-Web layout, index, statistics), resumable collection, replay."""
+
+import gzip
+import json
+
+import numpy as np
+import pytest
+
+from pirlnav.cli import main
+from pirlnav.config import EnvConfig, EpisodeConfig, SimConfig, TaskConfig
+from pirlnav.experts.collect import collect_demos, run_expert
+from pirlnav.experts.demos import (
+    DemoFileError,
+    demo_statistics,
+    inflection_weights,
+    load_demos,
+    read_shard,
+)
+from pirlnav.experts.replay import DemoReplayer, verify_replay
+from pirlnav.sim.agent import MOVE_FORWARD, STOP, TURN_LEFT
+from pirlnav.sim.generate import generate_house
+from pirlnav.sim.navmesh import build_navgrid
+from pirlnav.task.dataset import EpisodeDataset, goal_key
+from pirlnav.task.env import load_houses
+from pirlnav.task.episodes import house_episodes, split_seeds
+
+
+def episodes_in(preset, seeds, per_house=6):
+    dataset, houses = EpisodeDataset(), []
+    for seed in seeds:
+        house = generate_house(preset, seed)
+        eps, goals = house_episodes(house, build_navgrid(house), SimConfig(), TaskConfig(),
+                                    EpisodeConfig(episodes_per_house=per_house),
+                                    len(dataset.episodes))  # fmt: skip
+        houses.append(house)
+        dataset.episodes += eps
+        for c, g in goals.items():
+            dataset.goals_by_category[goal_key(eps[0].scene_id, c)] = g
+    return dataset, houses
+
+
+@pytest.mark.parametrize("preset", ["S", "M", "L"])
+def test_sp_expert_succeeds_on_every_preset(preset):
+    dataset, houses = episodes_in(preset, split_seeds("val", 3))
+    demos = run_expert("sp", dataset, houses, SimConfig(height=8, width=8), num_envs=16)
+    success = np.mean([d.success for d in demos])
+    assert success >= 0.95, f"SP success {success:.2f} on {len(demos)} {preset} episodes"
+    for d in demos:
+        if d.success:
+            assert d.actions[-1] == STOP and np.sum(d.actions == STOP) == 1
+
+
+def test_inflection_weights_and_statistics():
+    actions = np.array([1, 1, 2, 2, 2, 1, 0], np.uint8)
+    w = inflection_weights(actions, 3.0)
+    # Inflections: t=0 (no previous action), t=2 (1->2), t=5 (2->1), t=6 (1->0).
+    assert w.tolist() == [3.0, 1.0, 3.0, 1.0, 1.0, 3.0, 3.0]
+    # Two demos back to back: the second's first step is an inflection even if equal.
+    both = np.concatenate([actions, [0, 0]]).astype(np.uint8)
+    stats = demo_statistics(both, np.array([0, 7, 9]))
+    assert stats["inflection_steps"] == 5 and stats["steps"] == 9
+    assert stats["inflection_coefficient"] == pytest.approx(9 / 5)
+    assert stats["action_histogram"]["STOP"] == 3 and stats["demos"] == 2
+
+
+@pytest.fixture(scope="module")
+def sp_data(tmp_path_factory):
+    root = tmp_path_factory.mktemp("demos")
+    folder = collect_demos("sp", "train", "S", 12, root, per_house=5, progress=False)
+    return root, folder
+
+
+def test_dataset_round_trip_and_habitat_web_layout(sp_data):
+    root, folder = sp_data
+    demos = load_demos(folder)
+    assert len(demos) == 12 and demos.meta["source"] == "sp"
+    assert demos.meta["steps"] == len(demos.actions) and demos.meta["houses"] == [0, 1, 2]
+    shards = [read_shard(p) for p in sorted((folder / "content").glob("*.json.gz"))]
+    flat = np.concatenate([d.actions for s in shards for d in s.demos])
+    assert np.array_equal(flat, demos.actions)
+    with gzip.open(next((folder / "content").glob("*.json.gz")), "rt") as fh:
+        ep = json.load(fh)["episodes"][0]
+    replay = ep["reference_replay"]
+    assert replay[0]["action"] == "STOP" and replay[-1]["action"] == "STOP"
+    assert replay[0]["agent_state"]["position"] == ep["start_position"]
+    assert replay[-1]["agent_state"] == replay[-2]["agent_state"]  # the final copy
+    assert set(replay[1]["agent_state"]) == {"position", "rotation", "sensor_data"}
+
+
+def test_replay_reproduces_trajectories(sp_data):
+    root, folder = sp_data
+    demos = load_demos(folder)
+    houses = load_houses(demos.episodes, root / "houses")
+    assert verify_replay(demos, houses, EnvConfig(num_envs=5)) == 12
+    # Deterministic observations: two replays give the same frames.
+    frames = []
+    for _ in range(2):
+        rep = DemoReplayer(demos, houses, EnvConfig(num_envs=3, sim=SimConfig(height=16, width=16)))
+        frames.append([rep.step()[0]["rgb"].copy() for _ in range(10)])
+    assert all(np.array_equal(a, b) for a, b in zip(*frames, strict=True))
+
+
+def test_collection_resumes(sp_data, tmp_path):
+    folder = collect_demos("sp", "train", "S", 5, tmp_path, per_house=5, progress=False)
+    first = (folder / "content" / "S-000000.json.gz").read_bytes()
+    folder = collect_demos("sp", "train", "S", 10, tmp_path, per_house=5, progress=False)
+    assert (folder / "content" / "S-000000.json.gz").read_bytes() == first  # not redone
+    assert len(load_demos(folder)) == 10 and load_demos(folder).meta["houses"] == [0, 1]
+
+
+def test_bad_demos_are_clear_errors(sp_data, tmp_path, capsys):
+    root, folder = sp_data
+    demos = load_demos(folder)
+    houses = load_houses(demos.episodes, root / "houses")
+    # A demo cut short does not end its episode when replayed.
+    cut = load_demos(folder)
+    cut.actions = cut.actions.copy()
+    cut.actions[cut.offsets[1] - 1] = TURN_LEFT  # first demo no longer calls STOP at its end
+    with pytest.raises(DemoFileError, match="does not replay"):
+        verify_replay(cut, houses, EnvConfig(num_envs=2))
+    bad = load_demos(folder)
+    bad.actions = bad.actions.copy()
+    bad.actions[0] = 9
+    with pytest.raises(DemoFileError, match="not an action"):
+        DemoReplayer(bad, houses)
+    # Truncated files: the index and a shard.
+    index = (folder / "index.npz").read_bytes()
+    try:
+        (folder / "index.npz").write_bytes(index[:100])
+        with pytest.raises(DemoFileError, match="index.npz"):
+            load_demos(folder)
+        with pytest.raises(SystemExit) as exc:
+            main(["demos", "stats", str(folder)])
+        assert exc.value.code == 2 and "index.npz" in capsys.readouterr().err
+    finally:
+        (folder / "index.npz").write_bytes(index)
+    shard = next((folder / "content").glob("*.json.gz"))
+    raw = shard.read_bytes()
+    try:
+        shard.write_bytes(raw[: len(raw) // 2])
+        with pytest.raises(DemoFileError, match=shard.name):
+            read_shard(shard)
+    finally:
+        shard.write_bytes(raw)
+    assert MOVE_FORWARD in demos.actions
+
+
+def test_cli_demos_and_stats(tmp_path, capsys):
+    main(["demos", "--data-dir", str(tmp_path), "--source", "sp", "--num", "4",
+          "--per-house", "4"])  # fmt: skip
+    folder = tmp_path / "demos" / "sp" / "S" / "train"
+    main(["demos", "stats", str(folder)])
+    out = capsys.readouterr().out
+    assert "4 sp demos" in out and "inflection coefficient" in out
+    png = tmp_path / "demo.png"
+    main(["show", str(folder), "--data-dir", str(tmp_path), "--resolution", "16", "--out", str(png)])
+    assert png.read_bytes()[:4] == b"\x89PNG"
+    with pytest.raises(SystemExit) as exc:
+        main(["demos", "--data-dir", str(tmp_path), "--source", "teleop"])
+    assert exc.value.code == 2 and "unknown demo source" in capsys.readouterr().err
