@@ -234,7 +234,7 @@ class ObjectNavEnv:
             "success": succeeded,
             "spl": metrics.spl(succeeded, d0, self.path_length),
             "soft_spl": metrics.soft_spl(dist, d0, self.path_length),
-            "distance_to_goal": dist,
+            "distance_to_goal": dist.copy(),  # self.distance is reset in place below
             "num_steps": self.steps.copy(),
             "path_length": self.path_length.copy(),
             "collisions": self.collisions.copy(),

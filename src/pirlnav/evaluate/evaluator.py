@@ -1,0 +1,217 @@
+"""Running an agent on a split's episodes and aggregating Habitat's metrics.
+
+An agent is anything with `reset(envs)` and `act(obs, env) -> actions`: a trained policy, a
+scripted baseline or an expert. Each episode of the split runs exactly once, batched over
+environments; results come back per episode and aggregated overall and per goal category
+with 95% confidence intervals.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+
+from pirlnav.config import EnvConfig
+from pirlnav.sim.agent import MOVE_FORWARD, STOP
+from pirlnav.sim.categories import GOAL_CATEGORIES
+from pirlnav.sim.house import House
+from pirlnav.task.dataset import EpisodeDataset
+from pirlnav.task.env import ObjectNavEnv
+
+METRICS = ("success", "spl", "soft_spl", "distance_to_goal")
+
+
+class Agent(Protocol):
+    """What the evaluator drives."""
+
+    def reset(self, envs: np.ndarray) -> None:
+        """Forget the memory of these envs (their episodes start)."""
+
+    def act(self, obs: dict, env: ObjectNavEnv) -> np.ndarray:
+        """Actions (N,) for the observations."""
+
+
+@dataclass
+class EpisodeResult:
+    """Metrics of one finished episode."""
+
+    episode_id: str
+    scene_id: str
+    category: str
+    success: float
+    spl: float
+    soft_spl: float
+    distance_to_goal: float
+    num_steps: int
+    path: np.ndarray | None = None
+    """float (T + 1, 3) positions, when recorded."""
+
+
+def mean_ci(values: np.ndarray) -> tuple[float, float]:
+    """Mean and the half-width of its 95% normal confidence interval (0 for one value)."""
+    v = np.asarray(values, np.float64)
+    if len(v) == 0:
+        return float("nan"), float("nan")
+    half = 1.96 * v.std(ddof=1) / math.sqrt(len(v)) if len(v) > 1 else 0.0
+    return float(v.mean()), float(half)
+
+
+@dataclass
+class Summary:
+    """Aggregated metrics: {metric: (mean, ci95)} overall and per category."""
+
+    episodes: int
+    overall: dict[str, tuple[float, float]]
+    per_category: dict[str, dict[str, tuple[float, float]]] = field(default_factory=dict)
+    counts: dict[str, int] = field(default_factory=dict)
+
+    def to_json(self) -> dict:
+        """A JSON-ready dict."""
+        def pack(d):
+            return {k: {"mean": m, "ci95": c} for k, (m, c) in d.items()}
+
+        return {
+            "episodes": self.episodes,
+            "overall": pack(self.overall),
+            "per_category": {c: {"episodes": self.counts[c], **pack(d)}
+                             for c, d in self.per_category.items()},  # fmt: skip
+        }
+
+    def to_markdown(self, title: str = "") -> str:
+        """The results as a Markdown table (percentages for success, SPL, soft SPL)."""
+        def cell(metric, mc):
+            m, c = mc
+            if metric == "distance_to_goal":
+                return f"{m:.2f} ± {c:.2f}"
+            return f"{100 * m:.1f} ± {100 * c:.1f}"
+
+        head = "| | episodes | success (%) | SPL (%) | soft SPL (%) | distance to goal (m) |"
+        lines = ([f"### {title}", ""] if title else []) + [head, "|" + " --- |" * 6]
+        rows = [("all", self.episodes, self.overall)] + [
+            (c, self.counts[c], d) for c, d in self.per_category.items()
+        ]
+        for name, n, d in rows:
+            lines.append(f"| {name} | {n} | " + " | ".join(cell(k, d[k]) for k in METRICS) + " |")
+        return "\n".join(lines) + "\n"
+
+
+def summarise(results: list[EpisodeResult]) -> Summary:
+    """Aggregate episode results (CIs over episodes)."""
+    def agg(rs):
+        return {k: mean_ci(np.array([getattr(r, k) for r in rs])) for k in METRICS}
+
+    per_cat = {}
+    counts = {}
+    for c in GOAL_CATEGORIES:
+        rs = [r for r in results if r.category == c]
+        if rs:
+            per_cat[c] = agg(rs)
+            counts[c] = len(rs)
+    return Summary(len(results), agg(results), per_cat, counts)
+
+
+def evaluate(
+    agent: Agent,
+    dataset: EpisodeDataset,
+    houses: list[House],
+    config: EnvConfig | None = None,
+    num_episodes: int | None = None,
+    record_paths: bool = False,
+    on_step=None,
+) -> list[EpisodeResult]:
+    """Run `agent` once on each of the first `num_episodes` episodes of `dataset`.
+
+    `on_step(env, obs, actions, done)`, when given, sees every step (videos use it).
+    """
+    eps = dataset.episodes[: num_episodes or len(dataset.episodes)]
+    subset = EpisodeDataset(eps, dataset.goals_by_category)
+    config = config or EnvConfig()
+    n = min(config.num_envs, len(eps))
+    env = ObjectNavEnv(subset, houses, EnvConfig(config.sim, config.task, n, config.seed),
+                       shuffle=False)  # fmt: skip
+    obs = env.reset()
+    agent.reset(np.arange(n))
+    paths = [[env.position[e].copy()] for e in range(n)]
+    results: dict[int, EpisodeResult] = {}
+    while len(results) < len(eps):
+        episode = env.episode_index.copy()
+        actions = np.asarray(agent.act(obs, env), np.int64)
+        actions[np.isin(episode, list(results))] = STOP  # repeats after the queue wraps
+        prev = obs
+        obs, _, done, info = env.step(actions)
+        if on_step is not None:
+            on_step(env, prev, actions, done, info)
+        if record_paths:
+            for e in range(n):
+                paths[e].append(info["position"][e].copy())
+        for e in np.flatnonzero(done):
+            i = int(episode[e])
+            if i not in results:
+                ep = eps[i]
+                results[i] = EpisodeResult(
+                    ep.episode_id, ep.scene_id, ep.object_category, float(info["success"][e]),
+                    float(info["spl"][e]), float(info["soft_spl"][e]),
+                    float(info["distance_to_goal"][e]), int(info["num_steps"][e]),
+                    np.array(paths[e]) if record_paths else None,
+                )  # fmt: skip
+            paths[e] = [env.position[e].copy()]
+        if done.any():
+            agent.reset(np.flatnonzero(done))
+    return [results[i] for i in range(len(eps))]
+
+
+class RandomAgent:
+    """Uniformly random actions (STOP included), a floor for every metric."""
+
+    def __init__(self, seed: int = 0, num_actions: int = 6):
+        self.rng = np.random.default_rng(seed)
+        self.num_actions = num_actions
+
+    def reset(self, envs: np.ndarray) -> None:
+        """Nothing to forget."""
+
+    def act(self, obs: dict, env: ObjectNavEnv) -> np.ndarray:
+        """Random actions."""
+        return self.rng.integers(0, self.num_actions, len(obs["gps"]))
+
+
+class ForwardAgent:
+    """Walks forward `steps` times, then calls STOP: the "walks forward and stops" baseline."""
+
+    def __init__(self, steps: int = 10):
+        self.steps = int(steps)
+        self.count: np.ndarray | None = None
+
+    def reset(self, envs: np.ndarray) -> None:
+        """Restart the step counter of these envs."""
+        if self.count is None:
+            self.count = np.zeros(int(np.max(envs)) + 1, np.int64)
+        self.count[envs] = 0
+
+    def act(self, obs: dict, env: ObjectNavEnv) -> np.ndarray:
+        """MOVE_FORWARD until the count, then STOP."""
+        assert self.count is not None
+        actions = np.where(self.count < self.steps, MOVE_FORWARD, STOP)
+        self.count += 1
+        return actions
+
+
+class OracleAgent:
+    """The shortest-path expert as an agent (privileged: it reads the true map)."""
+
+    def __init__(self):
+        self.expert = None
+
+    def reset(self, envs: np.ndarray) -> None:
+        """Nothing to forget."""
+
+    def act(self, obs: dict, env: ObjectNavEnv) -> np.ndarray:
+        """SP expert actions."""
+        from pirlnav.experts.shortest_path import ShortestPathExpert
+
+        if self.expert is None or self.expert.env is not env:
+            self.expert = ShortestPathExpert(env)
+        return self.expert.act()
