@@ -173,6 +173,49 @@ def cmd_demos(args) -> None:
           f"{100 * meta['expert_success_rate']:.1f}%) -> {folder}")
 
 
+BASELINE_AGENTS = ("random", "forward", "oracle")
+
+
+def make_agent(target: str, args):
+    """A baseline agent by name (checkpointed policies arrive with the BC trainer)."""
+    from pirlnav.evaluate.evaluator import ForwardAgent, OracleAgent, RandomAgent
+
+    if target == "random":
+        return RandomAgent(args.seed)
+    if target == "forward":
+        return ForwardAgent(args.forward_steps)
+    if target == "oracle":
+        return OracleAgent()
+    raise UsageError(f"{target}: not an agent; known: {', '.join(BASELINE_AGENTS)}")
+
+
+def cmd_eval(args) -> None:
+    """Evaluate an agent on a split: success, SPL, soft SPL, distance, per category, videos."""
+    from pirlnav.config import EnvConfig, SimConfig
+    from pirlnav.evaluate.run import run_evaluation
+    from pirlnav.task.dataset import read_dataset
+    from pirlnav.task.env import load_houses
+
+    agent = make_agent(args.target, args)
+    if args.video < 0 or args.resolution < 8:
+        raise UsageError("--video must be >= 0 and --resolution >= 8")
+    folder = Path(args.episodes) if args.episodes else episodes_dir(args.data_dir, args.preset,
+                                                                    args.split)  # fmt: skip
+    if not folder.exists() and not args.episodes:
+        main(["episodes", "--data-dir", args.data_dir, "--preset", args.preset, "--split",
+              args.split])  # fmt: skip
+    dataset = read_dataset(folder)
+    houses = load_houses(dataset, Path(args.data_dir) / "houses")
+    n = _positive("--episodes", args.num_episodes) if args.num_episodes else None
+    cfg = EnvConfig(sim=SimConfig(height=args.resolution, width=args.resolution),
+                    num_envs=_positive("--envs", args.envs), seed=args.seed)  # fmt: skip
+    out = Path(args.out or Path(args.data_dir) / "evals" / f"{args.target}-{args.preset}-{args.split}")
+    summary, _ = run_evaluation(agent, args.target, dataset, houses, out, cfg, n, args.video,
+                                {"split": args.split, "preset": args.preset})  # fmt: skip
+    print(summary.to_markdown(f"{args.target} on {args.preset}/{args.split}"))
+    print(f"results in {out}")
+
+
 def cmd_quickstart(args) -> None:
     """Until the BC and RL stages land: generate S houses and episodes and draw a few."""
     data = args.data_dir
@@ -241,6 +284,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--envs", type=int, default=32, help="environments run together")
     p.add_argument("--resolution", type=int, default=64, help="camera size (FE maps from depth)")
     p.add_argument("--keep-failed", action="store_true", help="also keep demos that fail")
+
+    p = add("eval", cmd_eval, "evaluate an agent on a split (success, SPL, soft SPL, per "
+            "category, 95% CIs; JSON, Markdown, GIFs)")  # fmt: skip
+    p.add_argument("target", help="agent to evaluate: random, forward or oracle")
+    p.add_argument("--split", default="val", help="split to evaluate on (default val, not the "
+                   "demonstration split)")  # fmt: skip
+    p.add_argument("--preset", default="S", help="house preset of the split")
+    p.add_argument("--episodes-file", dest="episodes", default=None,
+                   help="episode folder (default DATA/episodes/PRESET/SPLIT, made if missing)")
+    p.add_argument("--episodes", dest="num_episodes", type=int, default=None,
+                   help="evaluate the first N episodes (default all)")
+    p.add_argument("--envs", type=int, default=16, help="environments run together")
+    p.add_argument("--resolution", type=int, default=64, help="camera size")
+    p.add_argument("--video", type=int, default=0, help="write K episode GIFs")
+    p.add_argument("--seed", type=int, default=0, help="seed of stochastic agents")
+    p.add_argument("--forward-steps", type=int, default=10, help="steps of the forward agent")
+    p.add_argument("--out", default=None, help="output folder (default DATA/evals/NAME)")
 
     add("quickstart", cmd_quickstart, "the main job (for now: houses, episodes and pictures)")
     return parser

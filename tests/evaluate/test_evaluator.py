@@ -49,3 +49,22 @@ def test_summary_tables(room, room_dataset):
     md = s.to_markdown("oracle")
     assert md.count("\n| ") >= 2 and "success (%)" in md
     assert all(r.path.shape == (r.num_steps + 1, 3) for r in results)
+
+
+def test_cli_eval_writes_results_and_videos(tmp_path, capsys):
+    import json
+
+    from pirlnav.cli import main
+
+    d = ["--data-dir", str(tmp_path)]
+    main(["episodes", *d, "--split", "val", "--houses", "1", "--per-house", "3"])
+    main(["eval", "oracle", *d, "--video", "1", "--resolution", "16", "--out", str(tmp_path / "ev")])
+    out = capsys.readouterr().out
+    assert "| all | 3 | 100.0" in out
+    res = json.loads((tmp_path / "ev" / "results.json").read_text())
+    assert res["overall"]["success"]["mean"] == 1.0 and len(res["episodes_detail"]) == 3
+    gifs = list((tmp_path / "ev" / "videos").glob("*.gif"))
+    assert len(gifs) == 1 and gifs[0].read_bytes()[:3] == b"GIF"
+    with pytest.raises(SystemExit) as exc:
+        main(["eval", "nonexistent.pt", *d])
+    assert exc.value.code == 2 and "not an agent" in capsys.readouterr().err

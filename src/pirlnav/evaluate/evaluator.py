@@ -124,7 +124,8 @@ def evaluate(
 ) -> list[EpisodeResult]:
     """Run `agent` once on each of the first `num_episodes` episodes of `dataset`.
 
-    `on_step(env, obs, actions, done)`, when given, sees every step (videos use it).
+    `on_step(env, obs)`, when given, sees every observation before the agent acts on it
+    (videos use it).
     """
     eps = dataset.episodes[: num_episodes or len(dataset.episodes)]
     subset = EpisodeDataset(eps, dataset.goals_by_category)
@@ -138,12 +139,11 @@ def evaluate(
     results: dict[int, EpisodeResult] = {}
     while len(results) < len(eps):
         episode = env.episode_index.copy()
+        if on_step is not None:
+            on_step(env, obs)
         actions = np.asarray(agent.act(obs, env), np.int64)
         actions[np.isin(episode, list(results))] = STOP  # repeats after the queue wraps
-        prev = obs
         obs, _, done, info = env.step(actions)
-        if on_step is not None:
-            on_step(env, prev, actions, done, info)
         if record_paths:
             for e in range(n):
                 paths[e].append(info["position"][e].copy())
