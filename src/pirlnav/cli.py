@@ -177,8 +177,9 @@ BASELINE_AGENTS = ("random", "forward", "oracle")
 
 
 def make_agent(target: str, args):
-    """A baseline agent by name (checkpointed policies arrive with the BC trainer)."""
+    """A baseline agent by name, or the policy of a checkpoint file."""
     from pirlnav.evaluate.evaluator import ForwardAgent, OracleAgent, RandomAgent
+    from pirlnav.evaluate.policy_agent import PolicyAgent
 
     if target == "random":
         return RandomAgent(args.seed)
@@ -186,7 +187,46 @@ def make_agent(target: str, args):
         return ForwardAgent(args.forward_steps)
     if target == "oracle":
         return OracleAgent()
-    raise UsageError(f"{target}: not an agent; known: {', '.join(BASELINE_AGENTS)}")
+    if Path(target).suffix == ".pt" or Path(target).is_dir():
+        path = Path(target) / "checkpoints" / "last.pt" if Path(target).is_dir() else Path(target)
+        return PolicyAgent.from_checkpoint(path, sample=args.sample, seed=args.seed)
+    raise UsageError(f"{target}: not an agent; known: {', '.join(BASELINE_AGENTS)}, "
+                     "a checkpoint .pt or a run folder")  # fmt: skip
+
+
+def cmd_bc(args) -> None:
+    """Behaviour cloning on a demo dataset into data/runs/NAME (resumable)."""
+    from dataclasses import asdict
+
+    from pirlnav.experts.demos import load_demos
+    from pirlnav.learn.bc import BCConfig, BCTrainer
+    from pirlnav.learn.runs import RunDir
+    from pirlnav.task.env import load_houses
+
+    cfg = BCConfig(preset=args.preset, num_envs=args.envs, total_steps=args.steps,
+                   seed=args.seed, checkpoint_every=args.checkpoint_every,
+                   inflection_coef=args.inflection_coef)  # fmt: skip
+    cfg.validate()
+    from pirlnav.policy.config import preset as policy_preset
+
+    policy_preset(cfg.preset)  # unknown presets fail here, before any work
+    demos = load_demos(args.demos)
+    name = args.name or f"bc-{Path(args.demos).parts[-3]}-{args.preset}"
+    run = RunDir(Path(args.data_dir) / "runs" / name,
+                 {"command": "bc", "demos": str(args.demos), **asdict(cfg)},
+                 resume=args.resume)  # fmt: skip
+    if args.resume:
+        saved = {k: v for k, v in run.config.items() if k in BCConfig.__dataclass_fields__}
+        cfg = BCConfig(**{**saved, "total_steps": args.steps})
+    trainer = BCTrainer(cfg, demos, load_houses(demos.episodes, Path(args.data_dir) / "houses"), run)
+    state = run.load_last() if args.resume else None
+    if state is not None:
+        trainer.load_state_dict(state)
+        run.truncate_metrics(trainer.steps)
+        print(f"resuming {run.path} at step {trainer.steps} (update {trainer.update})")
+    metrics = trainer.train(max_updates=args.max_updates)
+    print(f"bc: {trainer.steps} steps, loss {metrics.get('loss', float('nan')):.4f} -> "
+          f"{run.path / 'checkpoints' / 'last.pt'}")
 
 
 def cmd_eval(args) -> None:
@@ -197,6 +237,8 @@ def cmd_eval(args) -> None:
     from pirlnav.task.env import load_houses
 
     agent = make_agent(args.target, args)
+    if getattr(agent, "image_size", None):
+        args.resolution = agent.image_size  # a policy sees what it was trained on
     if args.video < 0 or args.resolution < 8:
         raise UsageError("--video must be >= 0 and --resolution >= 8")
     folder = Path(args.episodes) if args.episodes else episodes_dir(args.data_dir, args.preset,
@@ -209,7 +251,8 @@ def cmd_eval(args) -> None:
     n = _positive("--episodes", args.num_episodes) if args.num_episodes else None
     cfg = EnvConfig(sim=SimConfig(height=args.resolution, width=args.resolution),
                     num_envs=_positive("--envs", args.envs), seed=args.seed)  # fmt: skip
-    out = Path(args.out or Path(args.data_dir) / "evals" / f"{args.target}-{args.preset}-{args.split}")
+    label = Path(args.target).stem if args.target not in BASELINE_AGENTS else args.target
+    out = Path(args.out or Path(args.data_dir) / "evals" / f"{label}-{args.preset}-{args.split}")
     summary, _ = run_evaluation(agent, args.target, dataset, houses, out, cfg, n, args.video,
                                 {"split": args.split, "preset": args.preset})  # fmt: skip
     print(summary.to_markdown(f"{args.target} on {args.preset}/{args.split}"))
@@ -285,9 +328,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resolution", type=int, default=64, help="camera size (FE maps from depth)")
     p.add_argument("--keep-failed", action="store_true", help="also keep demos that fail")
 
+    p = add("bc", cmd_bc, "behaviour cloning on demonstrations (inflection weighted, resumable)")
+    p.add_argument("--demos", required=True, help="demo dataset folder (pirlnav demos)")
+    p.add_argument("--preset", default="tiny", help="policy preset: tiny, small or paper")
+    p.add_argument("--steps", type=int, default=200_000, help="environment steps to train")
+    p.add_argument("--envs", type=int, default=16, help="environments replaying demos")
+    p.add_argument("--name", default=None, help="run name (default bc-SOURCE-PRESET)")
+    p.add_argument("--resume", action="store_true", help="continue the run from its last "
+                   "checkpoint, same schedule and optimiser state")  # fmt: skip
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--checkpoint-every", type=int, default=10, help="updates between checkpoints")
+    p.add_argument("--inflection-coef", type=float, default=None,
+                   help="default: the dataset's all steps / inflection steps")
+    p.add_argument("--max-updates", type=int, default=None, help=argparse.SUPPRESS)
+
     p = add("eval", cmd_eval, "evaluate an agent on a split (success, SPL, soft SPL, per "
             "category, 95% CIs; JSON, Markdown, GIFs)")  # fmt: skip
-    p.add_argument("target", help="agent to evaluate: random, forward or oracle")
+    p.add_argument("target", help="agent: random, forward, oracle, a checkpoint .pt or a run "
+                   "folder")  # fmt: skip
+    p.add_argument("--sample", action="store_true", help="sample policy actions (default argmax)")
     p.add_argument("--split", default="val", help="split to evaluate on (default val, not the "
                    "demonstration split)")  # fmt: skip
     p.add_argument("--preset", default="S", help="house preset of the split")

@@ -118,3 +118,19 @@ def test_gymnasium_vector_env(room, room_dataset):
         obs, _, terminated, truncated, infos = venv.step(np.full(4, TURN_LEFT))
     assert truncated.all() and not terminated.any()
     assert infos["_final_info"].all() and infos["final_info"]["num_steps"].tolist() == [3] * 4
+
+
+def test_state_dict_round_trip_continues_identically(room, room_dataset):
+    a = make_env(room, room_dataset, n=3)
+    a.reset(seed=3)
+    rng = np.random.default_rng(0)
+    acts = rng.integers(0, 4, (40, 3))
+    for t in range(20):
+        a.step(acts[t])
+    b = make_env(room, room_dataset, n=3)
+    b.load_state_dict(a.state_dict())
+    for t in range(20, 40):
+        oa, ra, da, ia = a.step(acts[t])
+        ob, rb, db, ib = b.step(acts[t])
+        assert np.array_equal(oa["rgb"], ob["rgb"]) and np.array_equal(da, db)
+        assert np.array_equal(ia["episode_index"], ib["episode_index"])

@@ -35,6 +35,22 @@ class DemoReplayer:
         self.step_in_demo = np.zeros(self.env.num_envs, np.int64)
         self.obs = self.env.reset()
 
+    def state_dict(self) -> dict:
+        """The env's state and each env's place in its demo (resume)."""
+        return {"env": self.env.state_dict(), "step_in_demo": self.step_in_demo.copy()}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Continue from a state_dict; the current observation is rendered again."""
+        self.env.load_state_dict(state["env"])
+        self.step_in_demo = np.asarray(state["step_in_demo"]).copy()
+        self.obs = self.env.observe()
+
+    def previous_actions(self) -> np.ndarray:
+        """Each env's previous demo action, -1 at the first step of a demo."""
+        d = self.demos
+        idx = d.offsets[self.env.episode_index] + self.step_in_demo - 1
+        return np.where(self.step_in_demo > 0, d.actions[np.maximum(idx, 0)], -1).astype(np.int64)
+
     def actions(self) -> np.ndarray:
         """The demo action each env takes next."""
         d = self.demos

@@ -166,6 +166,28 @@ class ObjectNavEnv:
         self._start(np.arange(self.num_envs))
         return self.observe()
 
+    _STATE = ("house", "position", "yaw", "pitch", "episode_index", "start_position",
+              "start_yaw", "goal", "field_offset", "steps", "path_length", "collisions",
+              "distance")  # fmt: skip
+
+    def state_dict(self) -> dict:
+        """Everything that moves: per-env state, the episode queue and its generator (resume)."""
+        state = {k: getattr(self, k).copy() for k in self._STATE}
+        state["queue"] = np.array(self._queue, np.int64)
+        state["rng"] = self._rng.bit_generator.state
+        return state
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore what state_dict saved (same dataset, houses and num_envs)."""
+        for k in self._STATE:
+            value = np.asarray(state[k])
+            if value.shape != getattr(self, k).shape:
+                raise ValueError(f"env state {k} has shape {value.shape}, expected "
+                                 f"{getattr(self, k).shape}")  # fmt: skip
+            setattr(self, k, value.copy())
+        self._queue = [int(i) for i in state["queue"]]
+        self._rng.bit_generator.state = state["rng"]
+
     # -- sensors --------------------------------------------------------------------------
 
     def observe(self) -> dict[str, np.ndarray]:

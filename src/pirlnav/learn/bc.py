@@ -1,0 +1,212 @@
+"""Behaviour cloning with inflection weighting, on demonstrations replayed through the simulator.
+
+Each update (REFERENCE.md, Behaviour cloning): N envs replay their demos for `rollout_length`
+steps (teacher forcing: the env takes the demo's action, whatever the policy would do); the
+policy then reads those observations as sequences, its recurrent state carried from the last
+rollout and reset where a demo starts, and minimises the inflection-weighted cross-entropy
+per env, sum(w * CE) / sum(w), averaged over the envs of each of `num_minibatches` groups.
+The inflection flag sits on the step whose label changed (the public code's is one late).
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import asdict, dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from pirlnav.config import EnvConfig, SimConfig
+from pirlnav.experts.demos import DemoDataset
+from pirlnav.experts.replay import DemoReplayer
+from pirlnav.learn.runs import RunDir
+from pirlnav.sim.house import House
+
+
+@dataclass
+class BCConfig:
+    """Behaviour-cloning hyperparameters; defaults are the paper's (REFERENCE.md)."""
+
+    preset: str = "tiny"
+    """Policy preset (pirlnav.policy.config.PRESETS)."""
+    num_envs: int = 16
+    """Environments replaying demos together (paper: 8 per GPU on 64 GPUs)."""
+    rollout_length: int = 64
+    """Steps per env per update (paper: 64)."""
+    num_minibatches: int = 2
+    """Groups of envs, one gradient step each, per update (paper: 2)."""
+    lr: float = 1e-3
+    """Peak learning rate, decayed linearly to 0 (paper: 1e-3)."""
+    eps: float = 1e-5
+    """Adam epsilon (paper: 1e-5)."""
+    weight_decay: float = 0.0
+    """Weight decay (paper: 0)."""
+    optimizer: str = "adam"
+    """adam (paper) or adamw (public code)."""
+    max_grad_norm: float = 0.2
+    """Gradient-norm clip (public code: 0.2)."""
+    total_steps: int = 200_000
+    """Environment steps of experience to train on (paper: 500M)."""
+    inflection_coef: float | None = None
+    """Weight of inflection steps; None takes the dataset's all-steps / inflection-steps."""
+    checkpoint_every: int = 10
+    """Updates between checkpoints (last.pt)."""
+    keep_every: int = 0
+    """Updates between kept checkpoints ckpt-STEP.pt (0: never)."""
+    seed: int = 0
+    """Seed of the weights, augmentations and demo order."""
+
+    def validate(self) -> None:
+        """ValueError naming the first bad field."""
+        for name in ("num_envs", "rollout_length", "num_minibatches", "total_steps"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
+        if self.num_envs % self.num_minibatches:
+            raise ValueError(f"num_envs ({self.num_envs}) must be a multiple of "
+                             f"num_minibatches ({self.num_minibatches})")  # fmt: skip
+        if self.optimizer not in ("adam", "adamw"):
+            raise ValueError(f"optimizer must be adam or adamw, got {self.optimizer!r}")
+        if not self.lr > 0:
+            raise ValueError(f"lr must be positive, got {self.lr}")
+
+
+def weighted_cross_entropy(logits: torch.Tensor, labels: torch.Tensor, weights: torch.Tensor):
+    """Per-env sum(w * CE) / sum(w) over time, averaged over envs: (T, N, A), (T, N), (T, N)."""
+    ce = F.cross_entropy(logits.flatten(0, 1), labels.flatten(), reduction="none").view_as(labels)
+    per_env = (weights * ce).sum(0) / weights.sum(0).clamp_min(1e-8)
+    return per_env.mean()
+
+
+class BCTrainer:
+    """Replays demos and trains a policy by inflection-weighted behaviour cloning."""
+
+    def __init__(self, cfg: BCConfig, demos: DemoDataset, houses: list[House],
+                 run: RunDir | None = None):  # fmt: skip
+        from pirlnav.policy.config import preset
+        from pirlnav.policy.net import ObjectNavPolicy
+
+        cfg.validate()
+        self.cfg, self.run = cfg, run
+        torch.manual_seed(cfg.seed)
+        self.policy_cfg = preset(cfg.preset)
+        self.policy = ObjectNavPolicy(self.policy_cfg)
+        size = self.policy_cfg.image_size
+        env_cfg = EnvConfig(sim=SimConfig(height=size, width=size), num_envs=cfg.num_envs,
+                            seed=cfg.seed)  # fmt: skip
+        self.replayer = DemoReplayer(demos, houses, env_cfg)
+        self.coef = cfg.inflection_coef or float(demos.meta.get("inflection_coefficient", 1.0))
+        opt = torch.optim.AdamW if cfg.optimizer == "adamw" else torch.optim.Adam
+        self.optimizer = opt(self.policy.parameters(), lr=cfg.lr, eps=cfg.eps,
+                             weight_decay=cfg.weight_decay)  # fmt: skip
+        self.num_updates = math.ceil(cfg.total_steps / (cfg.num_envs * cfg.rollout_length))
+        self.scheduler = torch.optim.lr_scheduler.LambdaLR(
+            self.optimizer, lambda u: max(0.0, 1.0 - u / self.num_updates)
+        )
+        self.hidden = self.policy.initial_hidden(cfg.num_envs)
+        self.update = 0
+        self.steps = 0
+
+    @property
+    def steps_per_update(self) -> int:
+        """Environment steps of experience in one update."""
+        return self.cfg.num_envs * self.cfg.rollout_length
+
+    def collect(self) -> dict[str, np.ndarray]:
+        """One rollout of demo replay: observations, labels, previous actions, masks, weights."""
+        T, rep = self.cfg.rollout_length, self.replayer
+        obs_t, labels, prev, masks, weights = [], [], [], [], []
+        for _ in range(T):
+            a, p = rep.actions(), rep.previous_actions()
+            first = rep.step_in_demo == 0
+            obs, _, _, _ = rep.step()
+            obs_t.append({k: obs[k] for k in ("rgb", "depth", "gps", "compass", "objectgoal")})
+            labels.append(a)
+            prev.append(p + 1)  # embedding index: 0 at a demo's start, else action + 1
+            masks.append(~first)
+            weights.append(np.where(first | (a != p), self.coef, 1.0))
+        batch = {k: np.stack([o[k] for o in obs_t]) for k in obs_t[0]}
+        batch.update(labels=np.stack(labels), prev_actions=np.stack(prev),
+                     masks=np.stack(masks).astype(np.float32),
+                     weights=np.stack(weights).astype(np.float32))  # fmt: skip
+        return batch
+
+    def learn(self, batch: dict[str, np.ndarray]) -> dict[str, float]:
+        """Gradient steps on one rollout, one per minibatch of envs."""
+        from pirlnav.policy.net import obs_to_tensors
+
+        cfg = self.cfg
+        envs = np.arange(cfg.num_envs)
+        losses, accs = [], []
+        for mb in np.array_split(envs, cfg.num_minibatches):
+            obs = obs_to_tensors({k: batch[k][:, mb] for k in
+                                  ("rgb", "depth", "gps", "compass", "objectgoal")})  # fmt: skip
+            labels = torch.from_numpy(batch["labels"][:, mb]).long()
+            logits, _, hidden = self.policy.forward_sequence(
+                obs, torch.from_numpy(batch["prev_actions"][:, mb]).long(),
+                torch.from_numpy(batch["masks"][:, mb]), self.hidden[:, mb],
+            )  # fmt: skip
+            loss = weighted_cross_entropy(logits, labels, torch.from_numpy(batch["weights"][:, mb]))
+            self.optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            torch.nn.utils.clip_grad_norm_(self.policy.parameters(), cfg.max_grad_norm)
+            self.optimizer.step()
+            self.hidden[:, mb] = hidden.detach()
+            losses.append(float(loss))
+            accs.append(float((logits.argmax(-1) == labels).float().mean()))
+        self.scheduler.step()
+        self.update += 1
+        self.steps += self.steps_per_update
+        return {"loss": float(np.mean(losses)), "accuracy": float(np.mean(accs)),
+                "lr": float(self.optimizer.param_groups[0]["lr"])}  # fmt: skip
+
+    def state_dict(self) -> dict:
+        """Everything needed to continue exactly: weights, optimiser, schedule, env, RNGs."""
+        return {
+            "policy": self.policy.state_dict(),
+            "policy_config": asdict(self.policy_cfg),
+            "bc_config": asdict(self.cfg),
+            "optimizer": self.optimizer.state_dict(),
+            "scheduler": self.scheduler.state_dict(),
+            "hidden": self.hidden.clone(),
+            "replayer": self.replayer.state_dict(),
+            "update": self.update,
+            "steps": self.steps,
+            "torch_rng": torch.get_rng_state(),
+        }
+
+    def load_state_dict(self, state: dict) -> None:
+        """Continue from a state_dict (same demos and config)."""
+        self.policy.load_state_dict(state["policy"])
+        self.optimizer.load_state_dict(state["optimizer"])
+        self.scheduler.load_state_dict(state["scheduler"])
+        self.hidden = state["hidden"].clone()
+        self.replayer.load_state_dict(state["replayer"])
+        self.update, self.steps = int(state["update"]), int(state["steps"])
+        torch.set_rng_state(state["torch_rng"])
+
+    def train(self, progress: bool = True, max_updates: int | None = None) -> dict[str, float]:
+        """Train to total_steps (or `max_updates` more updates), logging and checkpointing."""
+        from tqdm import tqdm
+
+        bar = tqdm(total=self.num_updates * self.steps_per_update, initial=self.steps,
+                   unit="step", unit_scale=True, desc="bc", dynamic_ncols=True,
+                   disable=None if progress else True)  # fmt: skip
+        metrics: dict[str, float] = {}
+        stop = self.num_updates if max_updates is None else min(self.num_updates,
+                                                                self.update + max_updates)  # fmt: skip
+        while self.update < stop:
+            t0 = time.perf_counter()
+            metrics = self.learn(self.collect())
+            metrics["steps_per_s"] = self.steps_per_update / (time.perf_counter() - t0)
+            bar.update(self.steps_per_update)
+            bar.set_postfix(loss=f"{metrics['loss']:.3f}", sps=f"{metrics['steps_per_s']:.0f}")
+            if self.run is not None:
+                self.run.log(self.steps, metrics)
+                last = self.update == self.num_updates
+                if last or self.update % self.cfg.checkpoint_every == 0:
+                    keep = bool(self.cfg.keep_every) and self.update % self.cfg.keep_every == 0
+                    self.run.save(self.state_dict(), self.steps, keep=keep or last)
+        bar.close()
+        return metrics

@@ -1,0 +1,123 @@
+"""A training run on disk: resolved config, metrics (JSON lines + TensorBoard), checkpoints.
+
+Checkpoints are written to a temporary file and renamed, so a run killed at any moment keeps
+its last complete checkpoint; on resume, metrics lines past that checkpoint are dropped.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import torch
+
+
+class RunError(ValueError):
+    """A run folder or checkpoint is unusable; the message names the file."""
+
+
+class RunDir:
+    """data/runs/{name}: config.json, metrics.jsonl, tb/, checkpoints/last.pt (+ ckpt-N.pt)."""
+
+    def __init__(self, path: str | os.PathLike, config: dict, resume: bool):
+        self.path = Path(path)
+        self.ckpt_dir = self.path / "checkpoints"
+        exists = (self.ckpt_dir / "last.pt").exists()
+        if exists and not resume:
+            raise RunError(f"{self.path}: a run is already there; pass --resume to continue it "
+                           "or choose another --name")  # fmt: skip
+        if resume and (self.path / "config.json").exists():
+            saved = json.loads((self.path / "config.json").read_text())
+            config = {**saved, **{k: v for k, v in config.items() if k in ("total_steps",)}}
+        self.config = config
+        self.path.mkdir(parents=True, exist_ok=True)
+        write_atomic(self.path / "config.json", json.dumps(config, indent=1, default=str).encode())
+        self._tb = None
+
+    def tensorboard(self):
+        """The run's TensorBoard writer (created on first use)."""
+        if self._tb is None:
+            from torch.utils.tensorboard import SummaryWriter
+
+            self._tb = SummaryWriter(str(self.path / "tb"))
+        return self._tb
+
+    def log(self, step: int, metrics: dict) -> None:
+        """Append one metrics line and the scalars to TensorBoard."""
+        with open(self.path / "metrics.jsonl", "a") as fh:
+            fh.write(json.dumps({"step": step, **metrics}) + "\n")
+        tb = self.tensorboard()
+        for k, v in metrics.items():
+            if isinstance(v, (int, float)):
+                tb.add_scalar(k, v, step)
+        tb.flush()
+
+    def truncate_metrics(self, step: int) -> None:
+        """Drop metrics lines logged after `step` (and any half-written last line)."""
+        path = self.path / "metrics.jsonl"
+        if not path.exists():
+            return
+        keep = []
+        for line in path.read_text().splitlines():
+            try:
+                if json.loads(line)["step"] <= step:
+                    keep.append(line)
+            except (ValueError, KeyError):
+                continue
+        write_atomic(path, ("\n".join(keep) + ("\n" if keep else "")).encode())
+
+    def save(self, state: dict, step: int, keep: bool = False) -> Path:
+        """Write checkpoints/last.pt atomically (and ckpt-STEP.pt when `keep`)."""
+        self.ckpt_dir.mkdir(parents=True, exist_ok=True)
+        path = self.ckpt_dir / "last.pt"
+        save_atomic(state, path)
+        if keep:
+            save_atomic(state, self.ckpt_dir / f"ckpt-{step:010d}.pt")
+        return path
+
+    def load_last(self) -> dict | None:
+        """The last checkpoint, or None when there is none."""
+        path = self.ckpt_dir / "last.pt"
+        return load_checkpoint(path) if path.exists() else None
+
+
+def write_atomic(path: Path, data: bytes) -> None:
+    """Write bytes through a temporary file in the same folder and a rename."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def save_atomic(obj, path: Path) -> None:
+    """torch.save through a temporary file and a rename."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    os.close(fd)
+    try:
+        torch.save(obj, tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def load_checkpoint(path: str | os.PathLike) -> dict:
+    """torch.load a checkpoint; RunError names the file when it is missing or corrupt."""
+    path = Path(path)
+    if not path.is_file():
+        raise RunError(f"{path}: no such checkpoint")
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=False)
+    except Exception as err:  # torch raises several types for corrupt files
+        raise RunError(f"{path}: not a readable checkpoint ({type(err).__name__}: {err})") from None
+    if not isinstance(state, dict) or "policy" not in state:
+        raise RunError(f"{path}: not a pirlnav checkpoint (no 'policy' weights)")
+    return state
