@@ -67,4 +67,7 @@ def test_cli_eval_writes_results_and_videos(tmp_path, capsys):
     assert len(gifs) == 1 and gifs[0].read_bytes()[:3] == b"GIF"
     with pytest.raises(SystemExit) as exc:
         main(["eval", "nonexistent.pt", *d])
+    assert exc.value.code == 2 and "nonexistent.pt: no such checkpoint" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        main(["eval", "teleporter", *d])
     assert exc.value.code == 2 and "not an agent" in capsys.readouterr().err
