@@ -34,14 +34,14 @@ class PolicyAgent:
     @property
     def image_size(self) -> int:
         """The resolution the policy was trained at."""
-        return self.policy.config.image_size
+        return self.policy.cfg.image_size
 
     def reset(self, envs: np.ndarray) -> None:
         """Episodes start in these envs: zero their state, previous action 'start'."""
         n = int(np.max(envs)) + 1
         if self.hidden is None or self.hidden.shape[1] < n:
             self.hidden = self.policy.initial_hidden(n)
-            self.prev = torch.zeros(n, dtype=torch.long)
+            self.prev = torch.zeros(n, dtype=torch.long)  # ignored where masks == 0
             self.masks = torch.zeros(n)
         idx = torch.as_tensor(np.asarray(envs), dtype=torch.long)
         self.hidden[:, idx] = 0.0
@@ -61,6 +61,6 @@ class PolicyAgent:
             actions = torch.multinomial(torch.softmax(logits, -1), 1, generator=self.generator)[:, 0]
         else:
             actions = logits.argmax(-1)
-        self.prev[:n] = actions + 1
+        self.prev[:n] = actions
         self.masks[:n] = 1.0
         return actions.numpy()

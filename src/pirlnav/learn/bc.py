@@ -91,7 +91,7 @@ class BCTrainer:
         self.cfg, self.run = cfg, run
         torch.manual_seed(cfg.seed)
         self.policy_cfg = preset(cfg.preset)
-        self.policy = ObjectNavPolicy(self.policy_cfg)
+        self.policy = ObjectNavPolicy(self.policy_cfg, torch.Generator().manual_seed(cfg.seed))
         size = self.policy_cfg.image_size
         env_cfg = EnvConfig(sim=SimConfig(height=size, width=size), num_envs=cfg.num_envs,
                             seed=cfg.seed)  # fmt: skip
@@ -105,6 +105,7 @@ class BCTrainer:
             self.optimizer, lambda u: max(0.0, 1.0 - u / self.num_updates)
         )
         self.hidden = self.policy.initial_hidden(cfg.num_envs)
+        self.augment_rng = torch.Generator().manual_seed(cfg.seed)
         self.update = 0
         self.steps = 0
 
@@ -123,7 +124,7 @@ class BCTrainer:
             obs, _, _, _ = rep.step()
             obs_t.append({k: obs[k] for k in ("rgb", "depth", "gps", "compass", "objectgoal")})
             labels.append(a)
-            prev.append(p + 1)  # embedding index: 0 at a demo's start, else action + 1
+            prev.append(np.maximum(p, 0))  # the policy embeds "start" itself where masks == 0
             masks.append(~first)
             weights.append(np.where(first | (a != p), self.coef, 1.0))
         batch = {k: np.stack([o[k] for o in obs_t]) for k in obs_t[0]}
@@ -145,7 +146,7 @@ class BCTrainer:
             labels = torch.from_numpy(batch["labels"][:, mb]).long()
             logits, _, hidden = self.policy.forward_sequence(
                 obs, torch.from_numpy(batch["prev_actions"][:, mb]).long(),
-                torch.from_numpy(batch["masks"][:, mb]), self.hidden[:, mb],
+                torch.from_numpy(batch["masks"][:, mb]), self.hidden[:, mb], self.augment_rng,
             )  # fmt: skip
             loss = weighted_cross_entropy(logits, labels, torch.from_numpy(batch["weights"][:, mb]))
             self.optimizer.zero_grad(set_to_none=True)
@@ -153,7 +154,7 @@ class BCTrainer:
             torch.nn.utils.clip_grad_norm_(self.policy.parameters(), cfg.max_grad_norm)
             self.optimizer.step()
             self.hidden[:, mb] = hidden.detach()
-            losses.append(float(loss))
+            losses.append(loss.item())
             accs.append(float((logits.argmax(-1) == labels).float().mean()))
         self.scheduler.step()
         self.update += 1
@@ -174,6 +175,7 @@ class BCTrainer:
             "update": self.update,
             "steps": self.steps,
             "torch_rng": torch.get_rng_state(),
+            "augment_rng": self.augment_rng.get_state(),
         }
 
     def load_state_dict(self, state: dict) -> None:
@@ -185,6 +187,7 @@ class BCTrainer:
         self.replayer.load_state_dict(state["replayer"])
         self.update, self.steps = int(state["update"]), int(state["steps"])
         torch.set_rng_state(state["torch_rng"])
+        self.augment_rng.set_state(state["augment_rng"])
 
     def train(self, progress: bool = True, max_updates: int | None = None) -> dict[str, float]:
         """Train to total_steps (or `max_updates` more updates), logging and checkpointing."""
