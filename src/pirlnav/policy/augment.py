@@ -1,0 +1,140 @@
+"""Batched image augmentations for BC and RL (REFERENCE.md "Behaviour cloning": colour jitter
+(0.4, 0.4, 0.4, 0.4) and random shift, pad 16 at 256 px).
+
+Every function takes a channels-first batch (B, C, H, W), uint8 or float in [0, 1], draws one
+set of parameters per image from an explicit `torch.Generator`, and returns the same shape and
+dtype. No Python loop over images.
+"""
+
+from __future__ import annotations
+
+import torch
+import torch.nn.functional as F
+from torch import Tensor
+
+_GRAY = (0.299, 0.587, 0.114)  # ITU-R 601 luma, as torchvision's rgb_to_grayscale
+
+
+def _as_float(x: Tensor) -> tuple[Tensor, bool]:
+    """Float copy in [0, 1] of a uint8 or float batch, and whether it was uint8."""
+    if x.dtype == torch.uint8:
+        return x.float().div_(255.0), True
+    return x, False
+
+
+def _back(x: Tensor, was_uint8: bool) -> Tensor:
+    """Undo `_as_float`: round back to uint8 when the input was uint8."""
+    return x.mul(255.0).round_().clamp_(0, 255).to(torch.uint8) if was_uint8 else x
+
+
+def _uniform(n: int, lo: float, hi: float, generator: torch.Generator, like: Tensor) -> Tensor:
+    """n draws from U[lo, hi], shaped (n, 1, 1, 1) for broadcasting over images."""
+    u = torch.rand(n, generator=generator, device=generator.device, dtype=torch.float32)
+    return (lo + (hi - lo) * u).to(like.device, like.dtype).view(n, 1, 1, 1)
+
+
+def _gray(x: Tensor) -> Tensor:
+    """Luma (B, 1, H, W) of RGB (B, 3, H, W)."""
+    w = torch.tensor(_GRAY, device=x.device, dtype=x.dtype).view(1, 3, 1, 1)
+    return (x * w).sum(1, keepdim=True)
+
+
+def _hue_parts(x: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+    """Of RGB (B, 3, H, W): max, max - min, and hue x 6 (in [-1, 5); any value where gray)."""
+    r, g, b = x.split(1, 1)
+    maxc = x.amax(1, keepdim=True)
+    delta = maxc - x.amin(1, keepdim=True)
+    # Hue sector by the largest channel: r: (g - b) / delta, g: 2 + (b - r) / delta,
+    # b: 4 + (r - g) / delta. (`where` on masks: max-with-indices is 20x slower on CPU.)
+    is_r = r == maxc
+    is_g = (g == maxc) & ~is_r
+    diff = torch.where(is_r, g - b, torch.where(is_g, b - r, r - g))
+    base = torch.where(is_r, 0.0, torch.where(is_g, 2.0, 4.0)).to(x.dtype)
+    return maxc, delta, diff.div_(delta.clamp_min(1e-12)).add_(base)
+
+
+def _from_hue(maxc: Tensor, delta: Tensor, h6: Tensor) -> Tensor:
+    """RGB from max, chroma (max - min) and hue x 6: c = max - delta * clamp(min(k, 4 - k), 0, 1)
+    with k = (n + 6h) mod 6, n = 5, 3, 1 for r, g, b (the closed form of the HSV table)."""
+    n = torch.tensor((5.0, 3.0, 1.0), device=h6.device, dtype=h6.dtype).view(1, 3, 1, 1)
+    k = torch.remainder(h6 + n, 6.0)
+    k = torch.minimum(k, 4.0 - k).clamp_(0.0, 1.0)
+    return maxc - delta * k
+
+
+def rgb_to_hsv(x: Tensor) -> Tensor:
+    """RGB in [0, 1] (B, 3, H, W) -> HSV in [0, 1] (B, 3, H, W); hue 0 where gray."""
+    maxc, delta, h6 = _hue_parts(x)
+    h = torch.where(delta > 0, torch.remainder(h6 / 6.0, 1.0), torch.zeros_like(h6))
+    s = delta / maxc.clamp_min(1e-12)
+    return torch.cat([h, s, maxc], 1)
+
+
+def hsv_to_rgb(x: Tensor) -> Tensor:
+    """HSV in [0, 1] (B, 3, H, W) -> RGB in [0, 1] (B, 3, H, W)."""
+    h, s, v = x.split(1, 1)
+    return _from_hue(v, v * s, h * 6.0)
+
+
+def adjust_hue(x: Tensor, shift: Tensor) -> Tensor:
+    """Rotate the hue of RGB (B, 3, H, W) by `shift` turns (B, 1, 1, 1), as in HSV space."""
+    maxc, delta, h6 = _hue_parts(x)
+    return _from_hue(maxc, delta, h6.add_(shift * 6.0))
+
+
+def color_jitter(x: Tensor, generator: torch.Generator, brightness: float = 0.4,
+                 contrast: float = 0.4, saturation: float = 0.4, hue: float = 0.4) -> Tensor:  # fmt: skip
+    """Per-image random brightness, contrast, saturation and hue, as torchvision's ColorJitter.
+
+    Factors are drawn as torchvision does (brightness etc. from [max(0, 1 - s), 1 + s], hue
+    shift from [-hue, hue]) but per image rather than one per batch, and applied in a fixed
+    order (torchvision shuffles the order per call). Channels past the first three (depth)
+    pass through unchanged.
+    """
+    xf, was_uint8 = _as_float(x)
+    rgb, rest = xf[:, :3], xf[:, 3:]
+    n = x.shape[0]
+    if brightness > 0:
+        f = _uniform(n, max(0.0, 1 - brightness), 1 + brightness, generator, rgb)
+        rgb = (rgb * f).clamp_(0, 1)
+    if contrast > 0:
+        f = _uniform(n, max(0.0, 1 - contrast), 1 + contrast, generator, rgb)
+        # The mean luma is the luma of the channel means (luma is linear).
+        w = torch.tensor(_GRAY, device=rgb.device, dtype=rgb.dtype)
+        mean = (rgb.mean(dim=(2, 3)) @ w).view(n, 1, 1, 1)
+        rgb = torch.addcmul((1 - f) * mean, rgb, f).clamp_(0, 1)
+    if saturation > 0:
+        f = _uniform(n, max(0.0, 1 - saturation), 1 + saturation, generator, rgb)
+        rgb = torch.addcmul(_gray(rgb).mul_(1 - f), rgb, f).clamp_(0, 1)
+    if hue > 0:
+        rgb = adjust_hue(rgb, _uniform(n, -hue, hue, generator, rgb))
+    out = torch.cat([rgb, rest], 1) if rest.shape[1] else rgb
+    return _back(out, was_uint8)
+
+
+def random_shift(x: Tensor, pad: int, generator: torch.Generator) -> Tensor:
+    """Per-image random translation by up to `pad` pixels with edge replication (DrQ-v2).
+
+    The public code does this with grid_sample at whole-pixel offsets; an integer gather gives
+    the same image, exactly, for any dtype and all channels alike.
+    """
+    if pad <= 0:
+        return x
+    n, _, h, w = x.shape
+    padded = F.pad(x.float() if x.dtype == torch.uint8 else x, (pad,) * 4, mode="replicate")
+    padded = padded.to(x.dtype)
+    off = torch.randint(0, 2 * pad + 1, (n, 2), generator=generator, device=generator.device)
+    off = off.to(x.device)
+    rows = (torch.arange(h, device=x.device).view(1, h) + off[:, :1]).view(n, 1, h, 1)
+    cols = (torch.arange(w, device=x.device).view(1, w) + off[:, 1:]).view(n, 1, 1, w)
+    c = x.shape[1]
+    wp = w + 2 * pad
+    flat = padded.flatten(2)  # (n, c, (h + 2 pad) * (w + 2 pad))
+    index = (rows * wp + cols).expand(n, c, h, w).reshape(n, c, h * w)
+    return flat.gather(2, index).view(n, c, h, w)
+
+
+def augment(x: Tensor, generator: torch.Generator, jitter: tuple[float, float, float, float],
+            pad: int) -> Tensor:  # fmt: skip
+    """Colour jitter (RGB channels) then random shift (all channels), per image."""
+    return random_shift(color_jitter(x, generator, *jitter), pad, generator)

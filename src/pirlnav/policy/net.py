@@ -1,0 +1,359 @@
+"""The recurrent ObjectNav actor-critic (REFERENCE.md "Policy"; public `ObjectNavILMAEPolicy`).
+
+    encoder(rgb[, depth]) -> Linear(., 512) + ReLU ─┐
+    gps -> Linear(2, 32)                            │
+    compass -> [cos, sin] -> Linear(2, 32)          ├─ concat -> GRU -> actor Linear(hidden, 6)
+    objectgoal -> Embedding(6, 32)                  │                 critic Linear(hidden, 1)
+    previous action -> Embedding(7, 32) ────────────┘
+
+Conventions. Observations are a dict of tensors: `rgb` uint8 (..., H, W, 3), `depth` float
+(..., H, W, 1), `gps` float (..., 2), `compass` float (..., 1) radians, `objectgoal` int
+(..., 1). `prev_actions` holds the action taken at the previous step (0..5; any value at an
+episode start); `masks` is 0 where a step starts an episode and 1 elsewhere. A zero mask resets
+the GRU state and selects the "episode start" previous-action embedding (index 0, else
+action + 1). Hidden states are (rnn_layers, N, hidden_size).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import Tensor, nn
+
+from pirlnav.policy.augment import augment
+from pirlnav.policy.config import PolicyConfig
+from pirlnav.policy.encoders import init_encoder, make_encoder
+
+OBS_KEYS = ("rgb", "depth", "gps", "compass", "objectgoal")
+PARAMETER_GROUPS = ("visual_encoder", "embeddings", "rnn", "actor", "critic")
+
+
+def obs_to_tensors(obs: Mapping[str, np.ndarray], device: torch.device | str = "cpu"
+                   ) -> dict[str, Tensor]:  # fmt: skip
+    """The env's numpy observations as tensors on `device` (RGB stays uint8: 4x less to copy)."""
+    dtypes = {"rgb": torch.uint8, "depth": torch.float32, "gps": torch.float32,
+              "compass": torch.float32, "objectgoal": torch.int64}  # fmt: skip
+    out = {}
+    for key, dtype in dtypes.items():
+        if key in obs:
+            t = torch.as_tensor(np.ascontiguousarray(obs[key]))
+            out[key] = t.to(device=device, dtype=dtype, non_blocking=True)
+    return out
+
+
+def _linear_init(m: nn.Linear, generator: torch.Generator) -> None:
+    """torch's default Linear init (Kaiming-uniform weight, fan-in bias), from `generator`."""
+    nn.init.kaiming_uniform_(m.weight, a=math.sqrt(5), generator=generator)
+    bound = 1.0 / math.sqrt(m.in_features)
+    nn.init.uniform_(m.bias, -bound, bound, generator=generator)
+
+
+class ObjectNavPolicy(nn.Module):
+    """PIRLNav's policy network at any `PolicyConfig` size; see the module doc for the API."""
+
+    def __init__(self, cfg: PolicyConfig, generator: torch.Generator | None = None) -> None:
+        super().__init__()
+        self.cfg = cfg
+        e = cfg.embed_size
+        self.visual_encoder = make_encoder(cfg)
+        self.visual_fc = nn.Sequential(
+            nn.Linear(self.visual_encoder.output_size, cfg.visual_size), nn.ReLU(inplace=True)
+        )
+        self.gps_embedding = nn.Linear(2, e)
+        self.compass_embedding = nn.Linear(2, e)
+        self.goal_embedding = nn.Embedding(cfg.num_goals, e)
+        self.prev_action_embedding = nn.Embedding(cfg.num_actions + 1, e)
+        self.rnn_input_size = cfg.visual_size + 4 * e
+        self.rnn = nn.GRU(self.rnn_input_size, cfg.hidden_size, cfg.rnn_layers)
+        self.actor = nn.Linear(cfg.hidden_size, cfg.num_actions)
+        self.critic = nn.Linear(cfg.hidden_size, 1)
+        self.reset_parameters(torch.Generator().manual_seed(0) if generator is None else generator)
+
+    @torch.no_grad()
+    def reset_parameters(self, generator: torch.Generator) -> None:
+        """Initialise every weight from `generator`, as habitat / OVRL / PIRLNav do."""
+        init_encoder(self.visual_encoder, generator)
+        for m in (self.visual_fc[0], self.gps_embedding, self.compass_embedding):
+            _linear_init(m, generator)
+        for m in (self.goal_embedding, self.prev_action_embedding):
+            nn.init.normal_(m.weight, generator=generator)
+        for name, p in self.rnn.named_parameters():  # habitat RNNStateEncoder
+            if "weight" in name:
+                nn.init.orthogonal_(p, generator=generator)
+            else:
+                p.zero_()
+        nn.init.orthogonal_(self.actor.weight, gain=0.01, generator=generator)  # CategoricalNet
+        self.actor.bias.zero_()
+        nn.init.orthogonal_(self.critic.weight, generator=generator)  # CriticHead
+        self.critic.bias.zero_()
+
+    @torch.no_grad()
+    def init_critic_near_zero(self, std: float = 1e-3,
+                              generator: torch.Generator | None = None) -> None:  # fmt: skip
+        """Critic weights ~ N(0, std^2), bias 0, before RL critic learning (REFERENCE.md "RL
+        finetuning", phase 1); std = 0 gives VPT's exactly-zero critic."""
+        g = torch.Generator().manual_seed(0) if generator is None else generator
+        if std > 0:
+            w = torch.randn(self.critic.weight.shape, generator=g) * std
+            self.critic.weight.copy_(w)
+        else:
+            self.critic.weight.zero_()
+        self.critic.bias.zero_()
+
+    def initial_hidden(self, n: int, device: torch.device | str | None = None) -> Tensor:
+        """Zero GRU state for `n` environments, (rnn_layers, n, hidden_size)."""
+        device = self.critic.weight.device if device is None else device
+        return torch.zeros(self.cfg.rnn_layers, n, self.cfg.hidden_size, device=device)
+
+    def parameter_groups(self) -> dict[str, list[nn.Parameter]]:
+        """Parameters by role, for finetune recipes: visual encoder (with its fc), embeddings
+        (GPS, compass, goal, previous action), rnn, actor and critic. They partition the model."""
+        mods: dict[str, list[nn.Module]] = {
+            "visual_encoder": [self.visual_encoder, self.visual_fc],
+            "embeddings": [self.gps_embedding, self.compass_embedding, self.goal_embedding,
+                           self.prev_action_embedding],  # fmt: skip
+            "rnn": [self.rnn],
+            "actor": [self.actor],
+            "critic": [self.critic],
+        }
+        return {k: [p for m in ms for p in m.parameters()] for k, ms in mods.items()}
+
+    def visual_features(self, obs: Mapping[str, Tensor],
+                        generator: torch.Generator | None = None) -> Tensor:  # fmt: skip
+        """Encoder + visual fc on flat frames (B, H, W, C) -> (B, visual_size).
+
+        With a generator and `cfg.augment`, RGB (and depth, shifted alike) is augmented first.
+        """
+        x = obs["rgb"].permute(0, 3, 1, 2)
+        if self.cfg.use_depth:
+            x = x.float().div_(255.0) if x.dtype == torch.uint8 else x
+            x = torch.cat([x, obs["depth"].permute(0, 3, 1, 2).to(x.dtype)], 1)
+        if generator is not None and self.cfg.augment:
+            x = x.float().div_(255.0) if x.dtype == torch.uint8 else x
+            x = augment(x, generator, self.cfg.jitter, self.cfg.shift_pad_px)
+        return self.visual_fc(self.visual_encoder(x))
+
+    def embed(self, obs: Mapping[str, Tensor], prev_actions: Tensor, masks: Tensor,
+              generator: torch.Generator | None = None) -> Tensor:  # fmt: skip
+        """GRU inputs (B, rnn_input_size) from flat observations, previous actions and masks."""
+        compass = obs["compass"].reshape(-1, 1).float()
+        start = masks.reshape(-1) == 0
+        prev = torch.where(start, 0, prev_actions.reshape(-1).long() + 1)
+        return torch.cat([
+            self.visual_features(obs, generator),
+            self.gps_embedding(obs["gps"].reshape(-1, 2).float()),
+            self.compass_embedding(torch.cat([compass.cos(), compass.sin()], 1)),
+            self.goal_embedding(obs["objectgoal"].reshape(-1).long()),
+            self.prev_action_embedding(prev),
+        ], 1)  # fmt: skip
+
+    def run_rnn(self, x: Tensor, masks: Tensor, hidden: Tensor, impl: str = "auto"
+                ) -> tuple[Tensor, Tensor]:  # fmt: skip
+        """GRU over time, x (T, N, F), masks (T, N), hidden (L, N, H) -> outputs (T, N, H), state.
+
+        The state is zeroed where masks == 0. `impl`: "loop" steps a hand-written GRU with the
+        resets inside its loop and a hand-written backward (fastest on CPUs: no per-step
+        autograd nodes); "torch" runs nn.GRU (cuDNN on GPUs) over whole chunks between the steps
+        where any env resets, as habitat's RNNStateEncoder; "auto" is "loop" on CPU.
+        """
+        if impl == "loop" or (impl == "auto" and x.device.type == "cpu"):
+            return gru_loop(self.rnn, x, masks, hidden)
+        if impl not in ("torch", "auto"):
+            raise ValueError(f"unknown rnn impl {impl!r}: expected auto, loop or torch")
+        t_len = x.shape[0]
+        resets = (masks[1:] == 0).any(1).nonzero().view(-1) + 1
+        bounds = [0, *resets.tolist(), t_len]
+        outs = []
+        for s, e in zip(bounds[:-1], bounds[1:]):
+            hidden = hidden * masks[s].view(1, -1, 1).to(hidden.dtype)
+            out, hidden = self.rnn(x[s:e], hidden)
+            outs.append(out)
+        return torch.cat(outs, 0) if len(outs) > 1 else outs[0], hidden
+
+    def forward_sequence(self, obs: Mapping[str, Tensor], prev_actions: Tensor, masks: Tensor,
+                         hidden: Tensor, generator: torch.Generator | None = None
+                         ) -> tuple[Tensor, Tensor, Tensor]:  # fmt: skip
+        """A rollout: obs with leading (T, N), prev_actions and masks (T, N), hidden (L, N, H)
+        -> logits (T, N, A), values (T, N, 1), final hidden. Frames are encoded in one batch."""
+        t_len, n = masks.shape
+        flat = {k: v.reshape(t_len * n, *v.shape[2:]) for k, v in obs.items() if k in OBS_KEYS}
+        x = self.embed(flat, prev_actions, masks, generator).view(t_len, n, -1)
+        out, hidden = self.run_rnn(x, masks, hidden)
+        return self.actor(out), self.critic(out), hidden
+
+    def forward(self, obs: Mapping[str, Tensor], prev_actions: Tensor, masks: Tensor,
+                hidden: Tensor, generator: torch.Generator | None = None
+                ) -> tuple[Tensor, Tensor, Tensor]:  # fmt: skip
+        """One step: obs with leading (N,), prev_actions and masks (N,), hidden (L, N, H)
+        -> logits (N, A), values (N, 1), new hidden."""
+        one = {k: v.unsqueeze(0) for k, v in obs.items() if k in OBS_KEYS}
+        logits, values, hidden = self.forward_sequence(
+            one, prev_actions.view(1, -1), masks.view(1, -1), hidden, generator
+        )
+        return logits[0], values[0], hidden
+
+
+def _gru_steps(gi: Tensor, masks: Tensor, h: Tensor, w_hh: Tensor, b_hh: Tensor,
+               reset: list[bool]) -> tuple[Tensor, Tensor, list[Tensor], list[Tensor]]:  # fmt: skip
+    """The GRU recurrence given input gates gi (T, N, 3H): outputs, last state, and per step the
+    (masked) previous state and the hidden gates, in nn.GRU's gate order (r, z, n)."""
+    hsz = h.shape[-1]
+    wt = w_hh.t()
+    prev, gates, outs = [], [], []
+    for t in range(gi.shape[0]):
+        if reset[t]:
+            h = h * masks[t].unsqueeze(1)
+        gh = torch.addmm(b_hh, h, wt)
+        g = gi[t]
+        rz = torch.sigmoid(g[:, : 2 * hsz] + gh[:, : 2 * hsz])
+        n = torch.tanh(torch.addcmul(g[:, 2 * hsz :], rz[:, :hsz], gh[:, 2 * hsz :]))
+        prev.append(h)
+        gates.append(gh)
+        h = torch.addcmul(n, rz[:, hsz:], h - n)  # (1 - z) n + z h
+        outs.append(h)
+    return torch.stack(outs), h, prev, gates
+
+
+class _GRULayer(torch.autograd.Function):
+    """One GRU layer over a sequence with in-loop resets and a hand-derived backward pass."""
+
+    @staticmethod
+    def forward(ctx, gi: Tensor, masks: Tensor, h0: Tensor, w_hh: Tensor,
+                b_hh: Tensor) -> tuple[Tensor, Tensor]:  # fmt: skip
+        """Outputs (T, N, H) and final state; saves the gate derivatives, vectorised over T."""
+        reset = masks.eq(0).any(1).tolist()
+        out, h, prev, gates = _gru_steps(gi, masks, h0, w_hh, b_hh, reset)
+        hp, gh = torch.stack(prev), torch.stack(gates)
+        hsz = h0.shape[-1]
+        rz = torch.sigmoid(gi[..., : 2 * hsz] + gh[..., : 2 * hsz])
+        r, z, ghn = rz[..., :hsz], rz[..., hsz:], gh[..., 2 * hsz :]
+        n = torch.tanh(gi[..., 2 * hsz :] + r * ghn)
+        a = (1 - z) * (1 - n * n)  # d h_t / d pre-activation of n
+        b = (hp - n) * z * (1 - z)  # d h_t / d pre-activation of z
+        c = ghn * r * (1 - r)  # d pre-activation of n / d pre-activation of r
+        ctx.save_for_backward(masks, w_hh, hp, r, z, a, b, c)
+        ctx.reset = reset
+        return out, h
+
+    @staticmethod
+    def backward(ctx, dout: Tensor, dh_last: Tensor | None):  # type: ignore[override]
+        """Back through time one small matmul per step; weight gradients in one matmul."""
+        masks, w_hh, hp, r, z, a, b, c = ctx.saved_tensors
+        t_len, n, hsz = hp.shape
+        dh = dout.new_zeros(n, hsz) if dh_last is None else dh_last
+        dgh_l: list[Tensor] = [dh] * t_len
+        dan_l: list[Tensor] = [dh] * t_len
+        for t in range(t_len - 1, -1, -1):
+            dh = dh + dout[t]
+            dan = dh * a[t]
+            dgh = torch.cat([dan * c[t], dh * b[t], dan * r[t]], 1)
+            dgh_l[t], dan_l[t] = dgh, dan
+            dh = torch.addmm(dh * z[t], dgh, w_hh)
+            if ctx.reset[t]:
+                dh = dh * masks[t].unsqueeze(1)
+        dgh = torch.stack(dgh_l)
+        dgi = torch.cat([dgh[..., : 2 * hsz], torch.stack(dan_l)], -1)
+        flat = dgh.reshape(-1, 3 * hsz)
+        return dgi, None, dh, flat.t() @ hp.reshape(-1, hsz), flat.sum(0)
+
+
+def gru_loop(rnn: nn.GRU, x: Tensor, masks: Tensor, hidden: Tensor) -> tuple[Tensor, Tensor]:
+    """`rnn`'s layers over x (T, N, F) with the state zeroed where masks (T, N) == 0."""
+    masks = masks.to(x.dtype)
+    grad = torch.is_grad_enabled()
+    finals = []
+    for layer in range(rnn.num_layers):
+        w_ih, b_ih, w_hh, b_hh = (getattr(rnn, f"{k}_l{layer}") for k in
+                                  ("weight_ih", "bias_ih", "weight_hh", "bias_hh"))  # fmt: skip
+        gi = F.linear(x, w_ih, b_ih)  # input gates for every step in one matmul
+        if grad and (gi.requires_grad or hidden.requires_grad or w_hh.requires_grad):
+            x, h = _GRULayer.apply(gi, masks, hidden[layer], w_hh, b_hh)
+        else:
+            x, h, _, _ = _gru_steps(gi, masks, hidden[layer], w_hh, b_hh,
+                                    masks.eq(0).any(1).tolist())  # fmt: skip
+        finals.append(h)
+    return x, torch.stack(finals)
+
+
+@dataclass
+class EncoderLoadReport:
+    """What `load_pretrained_encoder` did: keys loaded, left at init, ignored, or misshapen."""
+
+    path: str
+    loaded: list[str] = field(default_factory=list)
+    missing: list[str] = field(default_factory=list)
+    unexpected: list[str] = field(default_factory=list)
+    mismatched: list[str] = field(default_factory=list)
+
+    def summary(self) -> str:
+        """One line for the log."""
+        return (f"{self.path}: loaded {len(self.loaded)} encoder tensors, {len(self.missing)} "
+                f"missing, {len(self.unexpected)} unexpected, {len(self.mismatched)} misshapen")  # fmt: skip
+
+
+# Wrappers a checkpoint's keys may carry: DDP's `module.`, a habitat policy's `net.` and
+# `visual_encoder.`. OVRL's DINO teacher names the trunk `backbone.` (like our encoder).
+_STRIP_PREFIXES = ("module.", "net.", "visual_encoder.")
+
+
+def _normalise_key(key: str) -> str:
+    """A checkpoint key renamed to our encoder's `backbone.` / `compression.` namespace."""
+    changed = True
+    while changed:
+        changed = False
+        for p in _STRIP_PREFIXES:
+            if key.startswith(p):
+                key, changed = key[len(p) :], True
+    if not key.startswith(("backbone.", "compression.")):
+        key = "backbone." + key
+    return key
+
+
+def load_pretrained_encoder(policy: ObjectNavPolicy, path: str | Path) -> EncoderLoadReport:
+    """Load an OVRL-style checkpoint (state dict under `teacher`, `state_dict` or `model`, keys
+    maybe prefixed `module.` / `backbone.`) onto the policy's visual encoder, by name and shape.
+
+    Raises ValueError naming the file when it cannot be read or no tensor matches.
+    """
+    path = Path(path)
+    try:
+        ckpt = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as e:  # missing, truncated, not a torch file, or pickled code
+        raise ValueError(f"{path}: cannot read encoder checkpoint ({type(e).__name__}: {e})")
+    state = ckpt
+    if isinstance(ckpt, Mapping):
+        for key in ("teacher", "state_dict", "model"):
+            if isinstance(ckpt.get(key), Mapping):
+                state = ckpt[key]
+                break
+    if not isinstance(state, Mapping):
+        raise ValueError(f"{path}: encoder checkpoint holds {type(state).__name__}, not a dict")
+    target = policy.visual_encoder.state_dict()
+    report = EncoderLoadReport(str(path))
+    matched: dict[str, Tensor] = {}
+    for key, value in state.items():
+        if not isinstance(value, Tensor):
+            continue
+        name = _normalise_key(str(key))
+        if name not in target:
+            report.unexpected.append(str(key))
+        elif target[name].shape != value.shape:
+            report.mismatched.append(
+                f"{name}: {tuple(value.shape)} in file, {tuple(target[name].shape)} in model"
+            )
+        else:
+            matched[name] = value
+    if not matched:
+        raise ValueError(f"{path}: no tensor matches the policy's visual encoder "
+                         f"({len(report.unexpected)} unexpected keys, "
+                         f"{len(report.mismatched)} misshapen)")  # fmt: skip
+    policy.visual_encoder.load_state_dict(matched, strict=False)
+    report.loaded = sorted(matched)
+    report.missing = sorted(set(target) - set(matched))
+    return report

@@ -1,0 +1,138 @@
+"""Behaviour cloning: the weighted loss by hand, learning, exact resume, runs and bad input."""
+
+import io
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from pirlnav.cli import main
+from pirlnav.experts.collect import collect_demos
+from pirlnav.experts.demos import load_demos
+from pirlnav.learn.bc import BCConfig, BCTrainer, weighted_cross_entropy
+from pirlnav.learn.runs import load_checkpoint
+from pirlnav.task.env import load_houses
+
+
+def test_weighted_cross_entropy_by_hand():
+    logits = torch.log(torch.tensor([[[0.5, 0.5], [0.9, 0.1]], [[0.25, 0.75], [0.5, 0.5]]]))
+    labels = torch.tensor([[0, 0], [1, 1]])
+    weights = torch.tensor([[1.0, 2.0], [3.0, 1.0]])
+    ce = -torch.log(torch.tensor([[0.5, 0.9], [0.75, 0.5]]))
+    env0 = (1 * ce[0, 0] + 3 * ce[1, 0]) / 4
+    env1 = (2 * ce[0, 1] + 1 * ce[1, 1]) / 3
+    assert weighted_cross_entropy(logits, labels, weights).item() == pytest.approx(
+        ((env0 + env1) / 2).item())
+
+
+def test_bc_defaults_are_the_papers():
+    c = BCConfig()
+    assert (c.rollout_length, c.num_minibatches, c.lr, c.eps, c.weight_decay) == (
+        64, 2, 1e-3, 1e-5, 0.0)
+    assert c.max_grad_norm == 0.2 and c.optimizer == "adam"
+
+
+@pytest.fixture(scope="module")
+def demos(tmp_path_factory):
+    root = tmp_path_factory.mktemp("bc")
+    folder = collect_demos("sp", "train", "S", 12, root, per_house=6, progress=False)
+    d = load_demos(folder)
+    return root, folder, d, load_houses(d.episodes, root / "houses")
+
+
+def small_cfg(**kw):
+    return BCConfig(num_envs=4, rollout_length=16, total_steps=4 * 16 * 6, **kw)
+
+
+def test_weights_follow_demo_inflections(demos):
+    _, _, d, houses = demos
+    tr = BCTrainer(small_cfg(inflection_coef=5.0), d, houses)
+    batch = tr.collect()
+    a, w, m = batch["labels"][:, 0], batch["weights"][:, 0], batch["masks"][:, 0]
+    for t in range(len(a)):
+        start = m[t] == 0
+        assert w[t] == (5.0 if start or a[t] != a[t - 1] else 1.0)
+    assert np.array_equal(a[: len(d.actions_of(0))], d.actions_of(0)[: len(a)])  # env 0: demo 0
+
+
+def test_bc_lowers_loss_on_a_fixed_batch(demos):
+    _, _, d, houses = demos
+    tr = BCTrainer(small_cfg(), d, houses)
+    batch = tr.collect()
+    first = tr.learn(batch)["loss"]
+    for _ in range(15):
+        last = tr.learn(batch)["loss"]
+    assert last < 0.7 * first
+
+
+def params(trainer):
+    return torch.cat([p.detach().flatten() for p in trainer.policy.parameters()])
+
+
+def test_resume_gives_the_same_next_updates(demos):
+    _, _, d, houses = demos
+    a = BCTrainer(small_cfg(), d, houses)
+    for _ in range(2):
+        a.learn(a.collect())
+    blob = io.BytesIO()
+    torch.save(a.state_dict(), blob)  # as a checkpoint file would hold it
+    for _ in range(2):
+        a.learn(a.collect())
+    blob.seek(0)
+    b = BCTrainer(small_cfg(), d, houses)
+    b.load_state_dict(torch.load(blob, weights_only=False))
+    for _ in range(2):
+        b.learn(b.collect())
+    assert torch.equal(params(a), params(b))
+    assert a.scheduler.get_last_lr() == b.scheduler.get_last_lr()
+
+
+def test_cli_bc_killed_then_resumed(demos, tmp_path):
+    root, folder, _, _ = demos
+    run = root / "runs" / "killed"
+    cmd = [sys.executable, "-m", "pirlnav.cli", "bc", "--data-dir", str(root), "--demos",
+           str(folder), "--steps", str(4 * 64 * 40), "--envs", "4", "--name", "killed",
+           "--checkpoint-every", "1"]  # fmt: skip
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2] / "src")}
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        deadline = time.time() + 120
+        while not (run / "checkpoints" / "last.pt").exists() and time.time() < deadline:
+            time.sleep(0.2)
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.wait()
+    killed_at = load_checkpoint(run / "checkpoints" / "last.pt")["update"]
+    assert 1 <= killed_at < 40
+    main(["bc", "--data-dir", str(root), "--demos", str(folder), "--steps", str(4 * 64 * 40),
+          "--envs", "4", "--name", "killed", "--resume", "--max-updates", "2"])  # fmt: skip
+    assert load_checkpoint(run / "checkpoints" / "last.pt")["update"] == killed_at + 2
+    steps = [int(json.loads(line)["step"])
+             for line in (run / "metrics.jsonl").read_text().splitlines()]  # fmt: skip
+    assert steps == sorted(set(steps))  # no duplicate lines from before the kill
+
+
+def test_bad_inputs(demos, tmp_path, capsys):
+    root, folder, _, _ = demos
+
+    def bad(argv, match):
+        with pytest.raises(SystemExit) as exc:
+            main(argv)
+        err = capsys.readouterr().err
+        assert exc.value.code == 2 and match in err and len(err.strip().splitlines()) == 1, err
+
+    d = ["--data-dir", str(root)]
+    bad(["bc", *d, "--demos", str(tmp_path / "none")], "missing")
+    bad(["bc", *d, "--demos", str(folder), "--preset", "huge"], "unknown policy preset")
+    bad(["bc", *d, "--demos", str(folder), "--envs", "3"], "multiple of num_minibatches")
+    corrupt = tmp_path / "corrupt.pt"
+    corrupt.write_bytes(b"not a checkpoint")
+    bad(["eval", str(corrupt), *d], "corrupt.pt: not a readable checkpoint")
