@@ -1,0 +1,175 @@
+"""The frontier-exploration expert: it succeeds, explores, uses only what it has observed,
+is deterministic and gives up gracefully."""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from pirlnav.config import EnvConfig, EpisodeConfig, SimConfig, TaskConfig
+from pirlnav.experts.frontier import FrontierExpert
+from pirlnav.sim.agent import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
+from pirlnav.sim.categories import CATEGORIES, DISTRACTOR_CATEGORIES
+from pirlnav.sim.generate import generate_house
+from pirlnav.sim.navmesh import build_navgrid
+from pirlnav.task.dataset import EpisodeDataset, goal_key
+from pirlnav.task.env import ObjectNavEnv
+from pirlnav.task.episodes import house_episodes, split_seeds
+
+SIM = SimConfig(height=64, width=64)
+
+
+def make_dataset(preset, seeds, per_house):
+    """Episodes of some generated houses, and the houses."""
+    ds, houses = EpisodeDataset(), []
+    for seed in seeds:
+        house = generate_house(preset, seed)
+        eps, goals = house_episodes(house, build_navgrid(house), SimConfig(), TaskConfig(),
+                                    EpisodeConfig(episodes_per_house=per_house),
+                                    len(ds.episodes))  # fmt: skip
+        houses.append(house)
+        ds.episodes += eps
+        for cat, g in goals.items():
+            ds.goals_by_category[goal_key(eps[0].scene_id, cat)] = g
+    return ds, houses
+
+
+def run_episodes(ds, houses, seed=0, max_steps=500):
+    """Each env runs one episode (env e the dataset's episode e) with the expert.
+
+    Returns per env the actions, the episode-end info and the observations the expert saw.
+    """
+    n = len(ds.episodes)
+    env = ObjectNavEnv(ds, houses, EnvConfig(num_envs=n, sim=SIM), shuffle=False)
+    expert = FrontierExpert(n, SIM, seed=seed)
+    obs = env.reset()
+    actions = [[] for _ in range(n)]
+    seen = [[] for _ in range(n)]
+    final = [None] * n
+    for _ in range(max_steps):
+        cats = env.semantic_category(obs["semantic"])
+        act = expert.act(obs, cats, env.position[:, 1] - env.start_position[:, 1])
+        for e in range(n):
+            if final[e] is None:
+                actions[e].append(int(act[e]))
+                seen[e].append((obs["depth"][e].copy(), cats[e].copy(), obs["gps"][e].copy(),
+                                obs["compass"][e].copy()))  # fmt: skip
+        obs, _, done, info = env.step(act)
+        for e in np.flatnonzero(done):
+            if final[e] is None:
+                final[e] = {k: float(info[k][e]) for k in ("success", "spl", "path_length")}
+                final[e]["d0"] = float(env.episodes.d0[e])
+        expert.reset(np.flatnonzero(done))
+        if all(f is not None for f in final):
+            break
+    return actions, final, seen
+
+
+@pytest.fixture(scope="module")
+def s_val_runs():
+    """Twelve episodes in four S validation houses, run by the expert."""
+    ds, houses = make_dataset("S", split_seeds("val", 4), 3)
+    return ds, houses, run_episodes(ds, houses)
+
+
+def test_succeeds_on_most_episodes(s_val_runs):
+    _, _, (_, final, _) = s_val_runs
+    assert all(f is not None for f in final)
+    success = np.mean([f["success"] for f in final])
+    assert success >= 0.6, f"success {success:.2f} on {len(final)} S val episodes"
+
+
+def test_paths_explore_rather_than_go_straight(s_val_runs):
+    _, _, (_, final, _) = s_val_runs
+    ratio = np.mean([f["path_length"] / f["d0"] for f in final])
+    assert ratio > 1.3, f"mean path length / d0 = {ratio:.2f}"
+
+
+def test_same_seed_same_actions(s_val_runs):
+    ds, houses, (actions, _, _) = s_val_runs
+    again, _, _ = run_episodes(ds, houses, seed=0)
+    assert again == actions
+
+
+def without_farthest_furniture(house, start):
+    """The house with the distractor furniture farthest from `start` removed."""
+    cats = house.instance_category
+    cand = [i for i in range(1, len(cats)) if CATEGORIES[cats[i]] in DISTRACTOR_CATEGORIES]
+    centre = 0.5 * (house.instance_bbox[:, :3] + house.instance_bbox[:, 3:])
+    far = max(cand, key=lambda i: math.hypot(*(centre[i] - start)[[0, 2]]))
+    gone = house.instance == far
+    return dataclasses.replace(
+        house,
+        material=np.where(gone, 0, house.material).astype(house.material.dtype),
+        instance=np.where(gone, 0, house.instance).astype(house.instance.dtype),
+    )
+
+
+def test_acts_only_on_what_it_has_observed():
+    """Two houses that differ only in one far piece of furniture: until the agent sees the
+    difference it must act the same in both."""
+    ds, (house,) = make_dataset("S", split_seeds("val", 1, start=2), 4)
+    late = 0
+    for episode in ds.episodes:
+        one = EpisodeDataset([episode], ds.goals_by_category)
+        changed = without_farthest_furniture(house, episode.start_position)
+        assert not np.array_equal(changed.material, house.material)
+        (a1,), _, (v1,) = run_episodes(one, [house])
+        (a2,), _, (v2,) = run_episodes(one, [changed])
+        n = min(len(v1), len(v2))
+        same = [all(np.array_equal(p, q) for p, q in zip(v1[t], v2[t])) for t in range(n)]
+        first = same.index(False) if False in same else n
+        # Actions 0..first-1 (the last of them produced the first differing view) agree.
+        assert a1[:first] == a2[:first], f"episode {episode.episode_id}"
+        if 10 <= first < n:
+            late += 1
+    assert late, "no episode saw the change only after a while: the test proves nothing"
+
+
+def test_reset_forgets_an_episode(s_val_runs):
+    ds, houses, (actions, _, _) = s_val_runs
+    env = ObjectNavEnv(ds, houses, EnvConfig(num_envs=1, sim=SIM), shuffle=False)
+    expert = FrontierExpert(1, SIM, seed=0)
+    for _ in range(2):  # the second run starts from a reset expert: same actions
+        obs = env.reset()
+        expert.reset(np.array([0]))
+        got = []
+        for _ in range(30):
+            cats = env.semantic_category(obs["semantic"])
+            a = expert.act(obs, cats, env.position[:, 1] - env.start_position[:, 1])
+            got.append(int(a[0]))
+            obs, _, done, _ = env.step(a)
+            if done[0]:
+                break
+        assert got == actions[0][: len(got)]
+
+
+def test_gives_up_when_boxed_in():
+    """A wall 0.9 m away in every direction and no floor: it must end with STOP."""
+    expert = FrontierExpert(1, SIM, seed=0)
+    depth = np.full((1, 64, 64, 1), (0.9 - 0.5) / 4.5, np.float32)
+    cats = np.full((1, 64, 64), -1, np.int32)
+    compass = 0.0
+    for _ in range(500):
+        obs = {
+            "depth": depth,
+            "gps": np.zeros((1, 2), np.float32),
+            "compass": np.array([[compass]], np.float32),
+            "objectgoal": np.array([[1]]),
+        }
+        a = int(expert.act(obs, cats, np.zeros(1))[0])
+        assert a in (STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT)
+        if a == STOP:
+            break
+        turn = {TURN_LEFT: 1, TURN_RIGHT: -1}.get(a, 0) * math.radians(30)
+        compass = (compass + turn + math.pi) % (2 * math.pi) - math.pi
+    assert a == STOP
+
+
+def test_rejects_images_of_the_wrong_size():
+    expert = FrontierExpert(2, SIM)
+    obs = {"depth": np.zeros((2, 32, 32, 1), np.float32), "gps": np.zeros((2, 2)),
+           "compass": np.zeros((2, 1)), "objectgoal": np.zeros((2, 1), np.int64)}  # fmt: skip
+    with pytest.raises(ValueError, match="64x64"):
+        expert.act(obs, np.zeros((2, 32, 32), np.int32), np.zeros(2))
