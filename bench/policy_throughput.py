@@ -13,6 +13,8 @@ may be shared, so samples_per_s is from the median update (and the best one is p
 from __future__ import annotations
 
 import argparse
+import ast
+import dataclasses
 import json
 import sys
 import time
@@ -54,13 +56,21 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--augment", action="store_true", help="include RGB augmentation")
     ap.add_argument("--device", default="cpu")
+    ap.add_argument(
+        "--set",
+        nargs="*",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override PolicyConfig fields, e.g. hidden_size=512",
+    )
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     device = torch.device(args.device)
     t_len = min(args.seq, args.batch)
     n = max(1, args.batch // t_len)
-    policy = ObjectNavPolicy(preset(args.preset)).to(device)
+    overrides = {k: ast.literal_eval(v) for k, v in (kv.split("=", 1) for kv in args.set)}
+    policy = ObjectNavPolicy(dataclasses.replace(preset(args.preset), **overrides)).to(device)
     # fused: one kernel over all tensors; on 2 CPU cores ~7x faster than the default per-tensor
     # loop for the tiny preset's 2.4M parameters.
     opt = torch.optim.Adam(policy.parameters(), lr=1e-3, eps=1e-5, fused=True)
@@ -91,6 +101,7 @@ def main() -> None:
     median, best = times[len(times) // 2], times[0]
     result = {
         "preset": args.preset,
+        "overrides": overrides,
         "image_size": policy.cfg.image_size,
         "params": sum(p.numel() for p in policy.parameters()),
         "batch": t_len * n,
@@ -106,9 +117,11 @@ def main() -> None:
     if args.json:
         print(json.dumps(result))
     else:
-        print(f"{args.preset} @ {result['image_size']}px, {result['params'] / 1e6:.2f}M params, "
-              f"batch {result['batch']} ({n} x {t_len}): {result['samples_per_s']:.0f} samples/s, "
-              f"{result['ms_per_update']:.1f} ms/update")  # fmt: skip
+        print(
+            f"{args.preset} @ {result['image_size']}px, {result['params'] / 1e6:.2f}M params, "
+            f"batch {result['batch']} ({n} x {t_len}): {result['samples_per_s']:.0f} samples/s, "
+            f"{result['ms_per_update']:.1f} ms/update"
+        )
 
 
 if __name__ == "__main__":

@@ -9,10 +9,14 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from pirlnav.policy.augment import color_jitter, hsv_to_rgb, random_shift, rgb_to_hsv
+from pirlnav.policy.augment import adjust_hue, color_jitter, hsv_to_rgb, random_shift, rgb_to_hsv
 from pirlnav.policy.config import PRESETS, PolicyConfig, preset
-from pirlnav.policy.net import (PARAMETER_GROUPS, ObjectNavPolicy, load_pretrained_encoder,
-                                obs_to_tensors)  # fmt: skip
+from pirlnav.policy.net import (
+    PARAMETER_GROUPS,
+    ObjectNavPolicy,
+    load_pretrained_encoder,
+    obs_to_tensors,
+)
 
 
 def gen(seed: int = 0) -> torch.Generator:
@@ -40,8 +44,9 @@ def paper_policy() -> ObjectNavPolicy:
 
 def small_resnet_cfg(**kw) -> PolicyConfig:
     """A narrow ResNet-50-GN policy for fast tests of the ResNet code path."""
-    base = dict(encoder="resnet50_gn", base_planes=8, groups=4, image_size=64, rnn_layers=1,
-                hidden_size=32)  # fmt: skip
+    base = dict(
+        encoder="resnet50_gn", base_planes=8, groups=4, image_size=64, rnn_layers=1, hidden_size=32
+    )
     return PolicyConfig(**{**base, **kw})
 
 
@@ -121,7 +126,10 @@ def test_gru_loop_matches_nn_gru_with_resets():
     masks = torch.ones(t_len, n, dtype=torch.double)
     masks[0, 1] = masks[3, 0] = masks[3, 2] = masks[5, 1] = 0
     h0 = torch.randn(2, n, 16, dtype=torch.double, generator=gen(1))
-    w_out, w_h = torch.randn(t_len, n, 16, generator=gen(2)), torch.randn(2, n, 16, generator=gen(3))
+    w_out, w_h = (
+        torch.randn(t_len, n, 16, generator=gen(2)),
+        torch.randn(2, n, 16, generator=gen(3)),
+    )
     results = []
     for impl in ("loop", "torch"):
         xi, hi = x.clone().requires_grad_(), h0.clone().requires_grad_()
@@ -129,7 +137,7 @@ def test_gru_loop_matches_nn_gru_with_resets():
         loss = (out * w_out).sum() + (h * w_h).sum()
         grads = torch.autograd.grad(loss, [xi, hi, *policy.rnn.parameters()])
         results.append((out, h, *grads))
-    for a, b in zip(*results):
+    for a, b in zip(*results, strict=True):
         torch.testing.assert_close(a, b)
     with torch.no_grad():  # the no-grad path (rollouts) gives the same outputs
         out, h = policy.run_rnn(x, masks, h0, "loop")
@@ -159,9 +167,12 @@ def test_resnet18_depth_and_resize():
     obs = fake_obs(cfg, (2,))
     obs["rgb"] = torch.randint(0, 256, (2, 80, 96, 3), dtype=torch.uint8, generator=gen(4))
     obs["depth"] = torch.rand(2, 80, 96, 1, generator=gen(5))
-    logits, values, h = policy(obs, torch.zeros(2, dtype=torch.long), torch.zeros(2),
-                               policy.initial_hidden(2))  # fmt: skip
+    logits, values, h = policy(
+        obs, torch.zeros(2, dtype=torch.long), torch.zeros(2), policy.initial_hidden(2)
+    )
     assert logits.shape == (2, 6) and values.shape == (2, 1) and h.shape == (1, 2, 32)
+    with torch.no_grad():  # augmented RGB-D frames of another size: resized, then augmented
+        assert policy.visual_features(obs, gen(6)).shape == (2, cfg.visual_size)
 
 
 def test_obs_to_tensors_dtypes():
@@ -186,8 +197,9 @@ def test_critic_near_zero():
     assert policy.critic.weight.abs().max() < 1e-2 and policy.critic.bias.abs().max() == 0
     obs = fake_obs(policy.cfg, (3,))
     with torch.no_grad():
-        _, v, _ = policy(obs, torch.zeros(3, dtype=torch.long), torch.zeros(3),
-                         policy.initial_hidden(3))  # fmt: skip
+        _, v, _ = policy(
+            obs, torch.zeros(3, dtype=torch.long), torch.zeros(3), policy.initial_hidden(3)
+        )
     assert v.abs().max() < 0.05
     policy.init_critic_near_zero(std=0.0)
     assert policy.critic.weight.abs().max() == 0
@@ -225,6 +237,11 @@ def test_hsv_round_trip_and_hue_shift():
     assert hsv.flatten().tolist() == [0.0, 1.0, 1.0]
     hsv[:, 0] = 1 / 3  # a third of the way round: green
     torch.testing.assert_close(hsv_to_rgb(hsv).flatten(), torch.tensor([0.0, 1.0, 0.0]))
+    shift = torch.tensor([0.3, -0.4, 0.5, 1.2]).view(4, 1, 1, 1)
+    hsv = rgb_to_hsv(x)
+    hsv[:, :1] = torch.remainder(hsv[:, :1] + shift, 1.0)
+    torch.testing.assert_close(adjust_hue(x, shift), hsv_to_rgb(hsv), atol=1e-5, rtol=0)
+    torch.testing.assert_close(adjust_hue(x, torch.ones(4, 1, 1, 1)), x, atol=1e-5, rtol=0)
 
 
 def test_policy_applies_augmentation_only_with_a_generator():
@@ -243,13 +260,17 @@ def test_policy_applies_augmentation_only_with_a_generator():
 def test_ovrl_checkpoint_round_trip(tmp_path):
     cfg = small_resnet_cfg()
     src = ObjectNavPolicy(cfg, gen(1))
-    teacher = {f"module.backbone.{k}": v for k, v in src.visual_encoder.backbone.state_dict().items()}
+    teacher = {
+        f"module.backbone.{k}": v for k, v in src.visual_encoder.backbone.state_dict().items()
+    }
     teacher["module.head.mlp.0.weight"] = torch.zeros(4, 4)  # DINO head: not ours
     path = tmp_path / "ovrl.pth"
     torch.save({"teacher": teacher, "student": {}, "epoch": 3}, path)
 
     dst = ObjectNavPolicy(cfg, gen(2))
-    assert not torch.equal(dst.visual_encoder.backbone.conv1.weight, src.visual_encoder.backbone.conv1.weight)
+    assert not torch.equal(
+        dst.visual_encoder.backbone.conv1.weight, src.visual_encoder.backbone.conv1.weight
+    )
     report = load_pretrained_encoder(dst, path)
     for k, v in src.visual_encoder.backbone.state_dict().items():
         assert torch.equal(dst.visual_encoder.backbone.state_dict()[k], v), k

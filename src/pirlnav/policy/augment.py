@@ -44,20 +44,24 @@ def _hue_parts(x: Tensor) -> tuple[Tensor, Tensor, Tensor]:
     r, g, b = x.split(1, 1)
     maxc = x.amax(1, keepdim=True)
     delta = maxc - x.amin(1, keepdim=True)
-    # Hue sector by the largest channel: r: (g - b) / delta, g: 2 + (b - r) / delta,
-    # b: 4 + (r - g) / delta. (`where` on masks: max-with-indices is 20x slower on CPU.)
-    is_r = r == maxc
-    is_g = (g == maxc) & ~is_r
-    diff = torch.where(is_r, g - b, torch.where(is_g, b - r, r - g))
-    base = torch.where(is_r, 0.0, torch.where(is_g, 2.0, 4.0)).to(x.dtype)
-    return maxc, delta, diff.div_(delta.clamp_min(1e-12)).add_(base)
+    # By the largest channel, hue x 6 is r: (g - b) / d, g: 2 + (b - r) / d, b: 4 + (r - g) / d.
+    # (Masks and `where`: max-with-indices and gather are many times slower on CPU.)
+    diff = torch.where(
+        r == maxc,
+        g - b,
+        torch.where(
+            g == maxc, torch.add(b - r, delta, alpha=2.0), torch.add(r - g, delta, alpha=4.0)
+        ),
+    )
+    return maxc, delta, diff.div_(delta.clamp_min(1e-12))
 
 
 def _from_hue(maxc: Tensor, delta: Tensor, h6: Tensor) -> Tensor:
-    """RGB from max, chroma (max - min) and hue x 6: c = max - delta * clamp(min(k, 4 - k), 0, 1)
-    with k = (n + 6h) mod 6, n = 5, 3, 1 for r, g, b (the closed form of the HSV table)."""
-    n = torch.tensor((5.0, 3.0, 1.0), device=h6.device, dtype=h6.dtype).view(1, 3, 1, 1)
-    k = torch.remainder(h6 + n, 6.0)
+    """RGB from max, chroma (max - min) and hue x 6 in [-4, 8): c = max - delta * clamp(min(k,
+    4 - k), 0, 1), k = (n + 6h) mod 6, n = 5, 3, 1 for r, g, b (closed form of the HSV table)."""
+    # n + 6 keeps k positive, so `frac` gives the modulo (torch.remainder is slower on CPU).
+    n = torch.tensor((11.0, 9.0, 7.0), device=h6.device, dtype=h6.dtype).view(1, 3, 1, 1)
+    k = torch.frac((h6 + n).mul_(1 / 6)).mul_(6.0)
     k = torch.minimum(k, 4.0 - k).clamp_(0.0, 1.0)
     return maxc - delta * k
 
@@ -79,11 +83,18 @@ def hsv_to_rgb(x: Tensor) -> Tensor:
 def adjust_hue(x: Tensor, shift: Tensor) -> Tensor:
     """Rotate the hue of RGB (B, 3, H, W) by `shift` turns (B, 1, 1, 1), as in HSV space."""
     maxc, delta, h6 = _hue_parts(x)
+    shift = shift - torch.round(shift)  # into [-0.5, 0.5]: hue is periodic
     return _from_hue(maxc, delta, h6.add_(shift * 6.0))
 
 
-def color_jitter(x: Tensor, generator: torch.Generator, brightness: float = 0.4,
-                 contrast: float = 0.4, saturation: float = 0.4, hue: float = 0.4) -> Tensor:  # fmt: skip
+def color_jitter(
+    x: Tensor,
+    generator: torch.Generator,
+    brightness: float = 0.4,
+    contrast: float = 0.4,
+    saturation: float = 0.4,
+    hue: float = 0.4,
+) -> Tensor:
     """Per-image random brightness, contrast, saturation and hue, as torchvision's ColorJitter.
 
     Factors are drawn as torchvision does (brightness etc. from [max(0, 1 - s), 1 + s], hue
@@ -134,7 +145,8 @@ def random_shift(x: Tensor, pad: int, generator: torch.Generator) -> Tensor:
     return flat.gather(2, index).view(n, c, h, w)
 
 
-def augment(x: Tensor, generator: torch.Generator, jitter: tuple[float, float, float, float],
-            pad: int) -> Tensor:  # fmt: skip
+def augment(
+    x: Tensor, generator: torch.Generator, jitter: tuple[float, float, float, float], pad: int
+) -> Tensor:
     """Colour jitter (RGB channels) then random shift (all channels), per image."""
     return random_shift(color_jitter(x, generator, *jitter), pad, generator)

@@ -56,8 +56,18 @@ class PolicyConfig:
         """Reject values the network cannot be built from, with one clear line."""
         if self.encoder not in ENCODERS:
             raise ValueError(f"unknown policy encoder {self.encoder!r}; expected one of {ENCODERS}")
-        for name in ("base_planes", "groups", "image_size", "compressed_size", "visual_size",
-                     "embed_size", "rnn_layers", "hidden_size", "num_actions", "num_goals"):  # fmt: skip
+        for name in (
+            "base_planes",
+            "groups",
+            "image_size",
+            "compressed_size",
+            "visual_size",
+            "embed_size",
+            "rnn_layers",
+            "hidden_size",
+            "num_actions",
+            "num_goals",
+        ):
             if int(getattr(self, name)) <= 0:
                 raise ValueError(f"policy {name} must be positive, got {getattr(self, name)}")
         self.cnn_channels = tuple(int(c) for c in self.cnn_channels)
@@ -67,16 +77,21 @@ class PolicyConfig:
         if self.encoder == "cnn":
             n = len(self.cnn_channels)
             if n == 0 or self.cnn_stem <= 0 or self.image_size % (self.cnn_stem << (n - 1)):
-                raise ValueError(f"policy image_size {self.image_size} must be a multiple of "
-                                 f"cnn_stem x 2^(layers - 1) (cnn_stem {self.cnn_stem}, "
-                                 f"cnn_channels {self.cnn_channels})")  # fmt: skip
+                raise ValueError(
+                    f"policy image_size {self.image_size} must be a multiple of "
+                    f"cnn_stem x 2^(layers - 1) (cnn_stem {self.cnn_stem}, "
+                    f"cnn_channels {self.cnn_channels})"
+                )
         else:
             if self.image_size % 32:
-                raise ValueError(f"policy image_size must be a multiple of 32 for a ResNet, "
-                                 f"got {self.image_size}")  # fmt: skip
+                raise ValueError(
+                    f"policy image_size must be a multiple of 32 for a ResNet, "
+                    f"got {self.image_size}"
+                )
             if self.base_planes % self.groups:
-                raise ValueError(f"policy groups {self.groups} must divide base_planes "
-                                 f"{self.base_planes}")  # fmt: skip
+                raise ValueError(
+                    f"policy groups {self.groups} must divide base_planes {self.base_planes}"
+                )
         if self.shift_pad < 0:
             raise ValueError(f"policy shift_pad must be >= 0, got {self.shift_pad}")
 
@@ -99,18 +114,20 @@ def paper() -> PolicyConfig:
 def tiny() -> PolicyConfig:
     """A CPU policy: 64x64 RGB, a 4x4/4 stem and two stride-2 3x3 convs (64 x 4 x 4), GRU 1x256.
 
-    Sized for >= 5k BC samples/s on 2 cores (bench/policy_throughput.py): a 512-wide GRU or
-    twice the conv widths each cost about a third of that.
+    Sized to train at >= 5k BC samples/s on 2 CPU cores (bench/policy_throughput.py); a
+    512-wide GRU is about 40% slower there.
     """
-    return PolicyConfig(encoder="cnn", cnn_channels=(16, 32, 64), image_size=64,
-                        rnn_layers=1, hidden_size=256)  # fmt: skip
+    return PolicyConfig(
+        encoder="cnn", cnn_channels=(16, 32, 64), image_size=64, rnn_layers=1, hidden_size=256
+    )
 
 
 def small() -> PolicyConfig:
     """A larger CPU policy: 128x128 RGB, a 4x4/4 stem and three stride-2 3x3 convs
     (128 x 4 x 4 = 2048, as the paper's), GRU 1x512."""
-    return PolicyConfig(encoder="cnn", cnn_channels=(16, 32, 64, 128), image_size=128,
-                        rnn_layers=1, hidden_size=512)  # fmt: skip
+    return PolicyConfig(
+        encoder="cnn", cnn_channels=(16, 32, 64, 128), image_size=128, rnn_layers=1, hidden_size=512
+    )
 
 
 PRESETS: Mapping[str, Callable[[], PolicyConfig]] = MappingProxyType(

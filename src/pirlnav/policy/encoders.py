@@ -32,8 +32,14 @@ class BasicBlock(nn.Module):
 
     expansion = 1
 
-    def __init__(self, inplanes: int, planes: int, ngroups: int, stride: int = 1,
-                 downsample: nn.Module | None = None) -> None:  # fmt: skip
+    def __init__(
+        self,
+        inplanes: int,
+        planes: int,
+        ngroups: int,
+        stride: int = 1,
+        downsample: nn.Module | None = None,
+    ) -> None:
         super().__init__()
         self.conv1 = _conv3x3(inplanes, planes, stride)
         self.bn1 = nn.GroupNorm(ngroups, planes)
@@ -59,8 +65,14 @@ class Bottleneck(nn.Module):
 
     expansion = 4
 
-    def __init__(self, inplanes: int, planes: int, ngroups: int, stride: int = 1,
-                 downsample: nn.Module | None = None) -> None:  # fmt: skip
+    def __init__(
+        self,
+        inplanes: int,
+        planes: int,
+        ngroups: int,
+        stride: int = 1,
+        downsample: nn.Module | None = None,
+    ) -> None:
         super().__init__()
         self.conv1 = nn.Conv2d(inplanes, planes, kernel_size=1, bias=False)
         self.bn1 = nn.GroupNorm(ngroups, planes)
@@ -91,8 +103,14 @@ class ResNetGN(nn.Module):
     `layer1.0.downsample.0`, ...) so that OVRL checkpoints load by name.
     """
 
-    def __init__(self, in_channels: int, base_planes: int, ngroups: int,
-                 block: type[BasicBlock] | type[Bottleneck], layers: list[int]) -> None:  # fmt: skip
+    def __init__(
+        self,
+        in_channels: int,
+        base_planes: int,
+        ngroups: int,
+        block: type[BasicBlock] | type[Bottleneck],
+        layers: list[int],
+    ) -> None:
         super().__init__()
         self.inplanes = base_planes
         self.conv1 = nn.Conv2d(in_channels, base_planes, 7, stride=2, padding=3, bias=False)
@@ -106,8 +124,14 @@ class ResNetGN(nn.Module):
         self.final_channels = self.inplanes
         self.final_stride = 32
 
-    def _make_layer(self, block: type[BasicBlock] | type[Bottleneck], ngroups: int, planes: int,
-                    blocks: int, stride: int = 1) -> nn.Sequential:  # fmt: skip
+    def _make_layer(
+        self,
+        block: type[BasicBlock] | type[Bottleneck],
+        ngroups: int,
+        planes: int,
+        blocks: int,
+        stride: int = 1,
+    ) -> nn.Sequential:
         """One stage: a (possibly strided, projected) first block, then `blocks - 1` more."""
         out = planes * block.expansion
         downsample = None

@@ -28,17 +28,23 @@ from torch import Tensor, nn
 
 from pirlnav.policy.augment import augment
 from pirlnav.policy.config import PolicyConfig
-from pirlnav.policy.encoders import init_encoder, make_encoder
+from pirlnav.policy.encoders import fit_image, init_encoder, make_encoder
 
 OBS_KEYS = ("rgb", "depth", "gps", "compass", "objectgoal")
 PARAMETER_GROUPS = ("visual_encoder", "embeddings", "rnn", "actor", "critic")
 
 
-def obs_to_tensors(obs: Mapping[str, np.ndarray], device: torch.device | str = "cpu"
-                   ) -> dict[str, Tensor]:  # fmt: skip
+def obs_to_tensors(
+    obs: Mapping[str, np.ndarray], device: torch.device | str = "cpu"
+) -> dict[str, Tensor]:
     """The env's numpy observations as tensors on `device` (RGB stays uint8: 4x less to copy)."""
-    dtypes = {"rgb": torch.uint8, "depth": torch.float32, "gps": torch.float32,
-              "compass": torch.float32, "objectgoal": torch.int64}  # fmt: skip
+    dtypes = {
+        "rgb": torch.uint8,
+        "depth": torch.float32,
+        "gps": torch.float32,
+        "compass": torch.float32,
+        "objectgoal": torch.int64,
+    }
     out = {}
     for key, dtype in dtypes.items():
         if key in obs:
@@ -94,13 +100,14 @@ class ObjectNavPolicy(nn.Module):
         self.critic.bias.zero_()
 
     @torch.no_grad()
-    def init_critic_near_zero(self, std: float = 1e-3,
-                              generator: torch.Generator | None = None) -> None:  # fmt: skip
+    def init_critic_near_zero(
+        self, std: float = 1e-3, generator: torch.Generator | None = None
+    ) -> None:
         """Critic weights ~ N(0, std^2), bias 0, before RL critic learning (REFERENCE.md "RL
         finetuning", phase 1); std = 0 gives VPT's exactly-zero critic."""
         g = torch.Generator().manual_seed(0) if generator is None else generator
         if std > 0:
-            w = torch.randn(self.critic.weight.shape, generator=g) * std
+            w = torch.randn(self.critic.weight.shape, generator=g, device=g.device) * std
             self.critic.weight.copy_(w)
         else:
             self.critic.weight.zero_()
@@ -116,16 +123,21 @@ class ObjectNavPolicy(nn.Module):
         (GPS, compass, goal, previous action), rnn, actor and critic. They partition the model."""
         mods: dict[str, list[nn.Module]] = {
             "visual_encoder": [self.visual_encoder, self.visual_fc],
-            "embeddings": [self.gps_embedding, self.compass_embedding, self.goal_embedding,
-                           self.prev_action_embedding],  # fmt: skip
+            "embeddings": [
+                self.gps_embedding,
+                self.compass_embedding,
+                self.goal_embedding,
+                self.prev_action_embedding,
+            ],
             "rnn": [self.rnn],
             "actor": [self.actor],
             "critic": [self.critic],
         }
         return {k: [p for m in ms for p in m.parameters()] for k, ms in mods.items()}
 
-    def visual_features(self, obs: Mapping[str, Tensor],
-                        generator: torch.Generator | None = None) -> Tensor:  # fmt: skip
+    def visual_features(
+        self, obs: Mapping[str, Tensor], generator: torch.Generator | None = None
+    ) -> Tensor:
         """Encoder + visual fc on flat frames (B, H, W, C) -> (B, visual_size).
 
         With a generator and `cfg.augment`, RGB (and depth, shifted alike) is augmented first.
@@ -135,26 +147,40 @@ class ObjectNavPolicy(nn.Module):
             x = x.float().div_(255.0) if x.dtype == torch.uint8 else x
             x = torch.cat([x, obs["depth"].permute(0, 3, 1, 2).to(x.dtype)], 1)
         if generator is not None and self.cfg.augment:
+            # Planar (NCHW) layout first: the per-pixel colour maths reduces over channels,
+            # which is slower on the channels-last view the (N, H, W, C) frames give.
+            x = x.contiguous()
             x = x.float().div_(255.0) if x.dtype == torch.uint8 else x
+            # Resize first, as the public code does, so the pad is in model-resolution pixels.
+            x = fit_image(x, self.cfg.image_size)
             x = augment(x, generator, self.cfg.jitter, self.cfg.shift_pad_px)
         return self.visual_fc(self.visual_encoder(x))
 
-    def embed(self, obs: Mapping[str, Tensor], prev_actions: Tensor, masks: Tensor,
-              generator: torch.Generator | None = None) -> Tensor:  # fmt: skip
+    def embed(
+        self,
+        obs: Mapping[str, Tensor],
+        prev_actions: Tensor,
+        masks: Tensor,
+        generator: torch.Generator | None = None,
+    ) -> Tensor:
         """GRU inputs (B, rnn_input_size) from flat observations, previous actions and masks."""
         compass = obs["compass"].reshape(-1, 1).float()
         start = masks.reshape(-1) == 0
         prev = torch.where(start, 0, prev_actions.reshape(-1).long() + 1)
-        return torch.cat([
-            self.visual_features(obs, generator),
-            self.gps_embedding(obs["gps"].reshape(-1, 2).float()),
-            self.compass_embedding(torch.cat([compass.cos(), compass.sin()], 1)),
-            self.goal_embedding(obs["objectgoal"].reshape(-1).long()),
-            self.prev_action_embedding(prev),
-        ], 1)  # fmt: skip
+        return torch.cat(
+            [
+                self.visual_features(obs, generator),
+                self.gps_embedding(obs["gps"].reshape(-1, 2).float()),
+                self.compass_embedding(torch.cat([compass.cos(), compass.sin()], 1)),
+                self.goal_embedding(obs["objectgoal"].reshape(-1).long()),
+                self.prev_action_embedding(prev),
+            ],
+            1,
+        )
 
-    def run_rnn(self, x: Tensor, masks: Tensor, hidden: Tensor, impl: str = "auto"
-                ) -> tuple[Tensor, Tensor]:  # fmt: skip
+    def run_rnn(
+        self, x: Tensor, masks: Tensor, hidden: Tensor, impl: str = "auto"
+    ) -> tuple[Tensor, Tensor]:
         """GRU over time, x (T, N, F), masks (T, N), hidden (L, N, H) -> outputs (T, N, H), state.
 
         The state is zeroed where masks == 0. `impl`: "loop" steps a hand-written GRU with the
@@ -170,15 +196,20 @@ class ObjectNavPolicy(nn.Module):
         resets = (masks[1:] == 0).any(1).nonzero().view(-1) + 1
         bounds = [0, *resets.tolist(), t_len]
         outs = []
-        for s, e in zip(bounds[:-1], bounds[1:]):
+        for s, e in zip(bounds[:-1], bounds[1:], strict=True):
             hidden = hidden * masks[s].view(1, -1, 1).to(hidden.dtype)
             out, hidden = self.rnn(x[s:e], hidden)
             outs.append(out)
         return torch.cat(outs, 0) if len(outs) > 1 else outs[0], hidden
 
-    def forward_sequence(self, obs: Mapping[str, Tensor], prev_actions: Tensor, masks: Tensor,
-                         hidden: Tensor, generator: torch.Generator | None = None
-                         ) -> tuple[Tensor, Tensor, Tensor]:  # fmt: skip
+    def forward_sequence(
+        self,
+        obs: Mapping[str, Tensor],
+        prev_actions: Tensor,
+        masks: Tensor,
+        hidden: Tensor,
+        generator: torch.Generator | None = None,
+    ) -> tuple[Tensor, Tensor, Tensor]:
         """A rollout: obs with leading (T, N), prev_actions and masks (T, N), hidden (L, N, H)
         -> logits (T, N, A), values (T, N, 1), final hidden. Frames are encoded in one batch."""
         t_len, n = masks.shape
@@ -187,20 +218,26 @@ class ObjectNavPolicy(nn.Module):
         out, hidden = self.run_rnn(x, masks, hidden)
         return self.actor(out), self.critic(out), hidden
 
-    def forward(self, obs: Mapping[str, Tensor], prev_actions: Tensor, masks: Tensor,
-                hidden: Tensor, generator: torch.Generator | None = None
-                ) -> tuple[Tensor, Tensor, Tensor]:  # fmt: skip
+    def forward(
+        self,
+        obs: Mapping[str, Tensor],
+        prev_actions: Tensor,
+        masks: Tensor,
+        hidden: Tensor,
+        generator: torch.Generator | None = None,
+    ) -> tuple[Tensor, Tensor, Tensor]:
         """One step: obs with leading (N,), prev_actions and masks (N,), hidden (L, N, H)
         -> logits (N, A), values (N, 1), new hidden."""
         one = {k: v.unsqueeze(0) for k, v in obs.items() if k in OBS_KEYS}
         logits, values, hidden = self.forward_sequence(
-            one, prev_actions.view(1, -1), masks.view(1, -1), hidden, generator
+            one, prev_actions.reshape(1, -1), masks.reshape(1, -1), hidden, generator
         )
         return logits[0], values[0], hidden
 
 
-def _gru_steps(gi: Tensor, masks: Tensor, h: Tensor, w_hh: Tensor, b_hh: Tensor,
-               reset: list[bool]) -> tuple[Tensor, Tensor, list[Tensor], list[Tensor]]:  # fmt: skip
+def _gru_steps(
+    gi: Tensor, masks: Tensor, h: Tensor, w_hh: Tensor, b_hh: Tensor, reset: list[bool]
+) -> tuple[Tensor, Tensor, list[Tensor], list[Tensor]]:
     """The GRU recurrence given input gates gi (T, N, 3H): outputs, last state, and per step the
     (masked) previous state and the hidden gates, in nn.GRU's gate order (r, z, n)."""
     hsz = h.shape[-1]
@@ -224,8 +261,9 @@ class _GRULayer(torch.autograd.Function):
     """One GRU layer over a sequence with in-loop resets and a hand-derived backward pass."""
 
     @staticmethod
-    def forward(ctx, gi: Tensor, masks: Tensor, h0: Tensor, w_hh: Tensor,
-                b_hh: Tensor) -> tuple[Tensor, Tensor]:  # fmt: skip
+    def forward(
+        ctx, gi: Tensor, masks: Tensor, h0: Tensor, w_hh: Tensor, b_hh: Tensor
+    ) -> tuple[Tensor, Tensor]:
         """Outputs (T, N, H) and final state; saves the gate derivatives, vectorised over T."""
         reset = masks.eq(0).any(1).tolist()
         out, h, prev, gates = _gru_steps(gi, masks, h0, w_hh, b_hh, reset)
@@ -269,14 +307,16 @@ def gru_loop(rnn: nn.GRU, x: Tensor, masks: Tensor, hidden: Tensor) -> tuple[Ten
     grad = torch.is_grad_enabled()
     finals = []
     for layer in range(rnn.num_layers):
-        w_ih, b_ih, w_hh, b_hh = (getattr(rnn, f"{k}_l{layer}") for k in
-                                  ("weight_ih", "bias_ih", "weight_hh", "bias_hh"))  # fmt: skip
+        w_ih, b_ih, w_hh, b_hh = (
+            getattr(rnn, f"{k}_l{layer}") for k in ("weight_ih", "bias_ih", "weight_hh", "bias_hh")
+        )
         gi = F.linear(x, w_ih, b_ih)  # input gates for every step in one matmul
         if grad and (gi.requires_grad or hidden.requires_grad or w_hh.requires_grad):
             x, h = _GRULayer.apply(gi, masks, hidden[layer], w_hh, b_hh)
         else:
-            x, h, _, _ = _gru_steps(gi, masks, hidden[layer], w_hh, b_hh,
-                                    masks.eq(0).any(1).tolist())  # fmt: skip
+            x, h, _, _ = _gru_steps(
+                gi, masks, hidden[layer], w_hh, b_hh, masks.eq(0).any(1).tolist()
+            )
         finals.append(h)
     return x, torch.stack(finals)
 
@@ -293,8 +333,10 @@ class EncoderLoadReport:
 
     def summary(self) -> str:
         """One line for the log."""
-        return (f"{self.path}: loaded {len(self.loaded)} encoder tensors, {len(self.missing)} "
-                f"missing, {len(self.unexpected)} unexpected, {len(self.mismatched)} misshapen")  # fmt: skip
+        return (
+            f"{self.path}: loaded {len(self.loaded)} encoder tensors, {len(self.missing)} "
+            f"missing, {len(self.unexpected)} unexpected, {len(self.mismatched)} misshapen"
+        )
 
 
 # Wrappers a checkpoint's keys may carry: DDP's `module.`, a habitat policy's `net.` and
@@ -325,7 +367,7 @@ def load_pretrained_encoder(policy: ObjectNavPolicy, path: str | Path) -> Encode
     try:
         ckpt = torch.load(path, map_location="cpu", weights_only=True)
     except Exception as e:  # missing, truncated, not a torch file, or pickled code
-        raise ValueError(f"{path}: cannot read encoder checkpoint ({type(e).__name__}: {e})")
+        raise ValueError(f"{path}: cannot read encoder checkpoint ({type(e).__name__}: {e})") from e
     state = ckpt
     if isinstance(ckpt, Mapping):
         for key in ("teacher", "state_dict", "model"):
@@ -350,9 +392,11 @@ def load_pretrained_encoder(policy: ObjectNavPolicy, path: str | Path) -> Encode
         else:
             matched[name] = value
     if not matched:
-        raise ValueError(f"{path}: no tensor matches the policy's visual encoder "
-                         f"({len(report.unexpected)} unexpected keys, "
-                         f"{len(report.mismatched)} misshapen)")  # fmt: skip
+        raise ValueError(
+            f"{path}: no tensor matches the policy's visual encoder "
+            f"({len(report.unexpected)} unexpected keys, "
+            f"{len(report.mismatched)} misshapen)"
+        )
     policy.visual_encoder.load_state_dict(matched, strict=False)
     report.loaded = sorted(matched)
     report.missing = sorted(set(target) - set(matched))
