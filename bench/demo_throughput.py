@@ -19,12 +19,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
-from pirlnav.config import EpisodeConfig, SimConfig, TaskConfig  # noqa: E402
+from pirlnav.config import SimConfig  # noqa: E402
 from pirlnav.experts.collect import run_expert  # noqa: E402
 from pirlnav.sim.generate import load_or_generate  # noqa: E402
-from pirlnav.sim.navmesh import build_navgrid  # noqa: E402
-from pirlnav.task.dataset import EpisodeDataset, goal_key  # noqa: E402
-from pirlnav.task.episodes import house_episodes, split_seeds  # noqa: E402
+from pirlnav.task.dataset import EpisodeDataset, dataset_from_houses  # noqa: E402
+from pirlnav.task.episodes import split_seeds  # noqa: E402
 
 
 def main() -> None:
@@ -40,17 +39,9 @@ def main() -> None:
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     sim = SimConfig(height=args.resolution, width=args.resolution)
-    dataset, houses = EpisodeDataset(), []
-    for seed in split_seeds("val", args.num_houses):
-        house = load_or_generate(Path(args.data_dir) / "houses", args.houses, seed)
-        eps, goals = house_episodes(house, build_navgrid(house), sim, TaskConfig(),
-                                    EpisodeConfig(episodes_per_house=args.per_house),
-                                    len(dataset.episodes))  # fmt: skip
-        if eps:
-            houses.append(house)
-            dataset.episodes += eps
-            for c, g in goals.items():
-                dataset.goals_by_category[goal_key(eps[0].scene_id, c)] = g
+    cache = Path(args.data_dir) / "houses"
+    houses = (load_or_generate(cache, args.houses, s) for s in split_seeds("val", args.num_houses))
+    dataset, houses = dataset_from_houses(houses, args.per_house)
     run_expert(args.source, EpisodeDataset(dataset.episodes[:2], dataset.goals_by_category),
                houses, sim, 2)  # compile  # fmt: skip
     t0 = time.perf_counter()

@@ -23,12 +23,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
-from pirlnav.config import EnvConfig, EpisodeConfig, SimConfig, TaskConfig  # noqa: E402
+from pirlnav.config import EnvConfig, SimConfig  # noqa: E402
 from pirlnav.sim.generate import load_or_generate  # noqa: E402
-from pirlnav.sim.navmesh import build_navgrid  # noqa: E402
-from pirlnav.task.dataset import EpisodeDataset, goal_key  # noqa: E402
+from pirlnav.task.dataset import dataset_from_houses  # noqa: E402
 from pirlnav.task.env import ObjectNavEnv  # noqa: E402
-from pirlnav.task.episodes import house_episodes, split_seeds  # noqa: E402
+from pirlnav.task.episodes import split_seeds  # noqa: E402
 
 ACTION_MIX = {
     "nav": [0.02, 0.68, 0.15, 0.15, 0.0, 0.0],
@@ -38,18 +37,9 @@ ACTION_MIX = {
 
 def make_dataset(preset: str, num_houses: int, data_dir: Path):
     """Episodes in `num_houses` train houses of a preset (houses cached on disk)."""
-    sim, task, cfg = SimConfig(), TaskConfig(), EpisodeConfig(episodes_per_house=20)
-    dataset, houses = EpisodeDataset(), []
-    for seed in split_seeds("train", num_houses):
-        house = load_or_generate(data_dir / "houses", preset, seed)
-        eps, goals = house_episodes(house, build_navgrid(house), sim, task, cfg,
-                                    len(dataset.episodes))  # fmt: skip
-        if not eps:
-            continue
-        houses.append(house)
-        dataset.episodes += eps
-        for cat, g in goals.items():
-            dataset.goals_by_category[goal_key(eps[0].scene_id, cat)] = g
+    cache = data_dir / "houses"
+    houses = (load_or_generate(cache, preset, s) for s in split_seeds("train", num_houses))
+    dataset, houses = dataset_from_houses(houses)
     return dataset, houses
 
 

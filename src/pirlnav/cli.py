@@ -77,29 +77,17 @@ def episodes_dir(data_dir: str, preset: str, split: str) -> Path:
 
 def cmd_episodes(args) -> None:
     """Sample a split's episodes and write them in Habitat's json.gz layout."""
-    from pirlnav.config import EpisodeConfig, SimConfig, TaskConfig
     from pirlnav.sim.generate import load_or_generate
-    from pirlnav.sim.navmesh import build_navgrid
-    from pirlnav.task.dataset import EpisodeDataset, goal_key, write_dataset
-    from pirlnav.task.episodes import house_episodes, split_seeds
+    from pirlnav.task.dataset import dataset_from_houses, write_dataset
+    from pirlnav.task.episodes import split_seeds
 
     _check_preset(args.preset)
     categories = parse_categories(args.categories)
-    cfg = EpisodeConfig(episodes_per_house=_positive("--per-house", args.per_house))
-    sim, task = SimConfig(), TaskConfig()
     seeds = split_seeds(args.split, _positive("--houses", args.houses), args.start)
     cache = Path(args.data_dir) / "houses"
-    dataset = EpisodeDataset()
-    for seed in _progress(seeds, f"episodes {args.preset}/{args.split}"):
-        house = load_or_generate(cache, args.preset, seed)
-        nav = build_navgrid(house, sim.agent_radius, sim.agent_height, sim.max_climb)
-        eps, goals = house_episodes(house, nav, sim, task, cfg, len(dataset.episodes),
-                                    categories=categories)  # fmt: skip
-        if not eps:
-            continue
-        dataset.episodes += eps
-        for cat, cat_goals in goals.items():
-            dataset.goals_by_category[goal_key(eps[0].scene_id, cat)] = cat_goals
+    houses = (load_or_generate(cache, args.preset, s)
+              for s in _progress(seeds, f"episodes {args.preset}/{args.split}"))  # fmt: skip
+    dataset, _ = dataset_from_houses(houses, _positive("--per-house", args.per_house), categories)
     if not dataset.episodes:
         raise UsageError("no episode could be sampled: no house has a reachable goal category")
     out = Path(args.out) if args.out else episodes_dir(args.data_dir, args.preset, args.split)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from pirlnav.cli import main
-from pirlnav.config import EnvConfig, EpisodeConfig, SimConfig, TaskConfig
+from pirlnav.config import EnvConfig, SimConfig
 from pirlnav.experts.collect import collect_demos, run_expert
 from pirlnav.experts.demos import (
     DemoFileError,
@@ -19,24 +19,13 @@ from pirlnav.experts.demos import (
 from pirlnav.experts.replay import DemoReplayer, verify_replay
 from pirlnav.sim.agent import MOVE_FORWARD, STOP, TURN_LEFT
 from pirlnav.sim.generate import generate_house
-from pirlnav.sim.navmesh import build_navgrid
-from pirlnav.task.dataset import EpisodeDataset, goal_key
+from pirlnav.task.dataset import dataset_from_houses
 from pirlnav.task.env import load_houses
-from pirlnav.task.episodes import house_episodes, split_seeds
+from pirlnav.task.episodes import split_seeds
 
 
 def episodes_in(preset, seeds, per_house=6):
-    dataset, houses = EpisodeDataset(), []
-    for seed in seeds:
-        house = generate_house(preset, seed)
-        eps, goals = house_episodes(house, build_navgrid(house), SimConfig(), TaskConfig(),
-                                    EpisodeConfig(episodes_per_house=per_house),
-                                    len(dataset.episodes))  # fmt: skip
-        houses.append(house)
-        dataset.episodes += eps
-        for c, g in goals.items():
-            dataset.goals_by_category[goal_key(eps[0].scene_id, c)] = g
-    return dataset, houses
+    return dataset_from_houses((generate_house(preset, s) for s in seeds), per_house)
 
 
 @pytest.mark.parametrize("preset", ["S", "M", "L"])

@@ -7,32 +7,21 @@ import math
 import numpy as np
 import pytest
 
-from pirlnav.config import EnvConfig, EpisodeConfig, SimConfig, TaskConfig
+from pirlnav.config import EnvConfig, SimConfig
 from pirlnav.experts.frontier import FrontierExpert
 from pirlnav.sim.agent import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 from pirlnav.sim.categories import CATEGORIES, DISTRACTOR_CATEGORIES
 from pirlnav.sim.generate import generate_house
-from pirlnav.sim.navmesh import build_navgrid
-from pirlnav.task.dataset import EpisodeDataset, goal_key
+from pirlnav.task.dataset import EpisodeDataset, dataset_from_houses
 from pirlnav.task.env import ObjectNavEnv
-from pirlnav.task.episodes import house_episodes, split_seeds
+from pirlnav.task.episodes import split_seeds
 
 SIM = SimConfig(height=64, width=64)
 
 
 def make_dataset(preset, seeds, per_house):
     """Episodes of some generated houses, and the houses."""
-    ds, houses = EpisodeDataset(), []
-    for seed in seeds:
-        house = generate_house(preset, seed)
-        eps, goals = house_episodes(house, build_navgrid(house), SimConfig(), TaskConfig(),
-                                    EpisodeConfig(episodes_per_house=per_house),
-                                    len(ds.episodes))  # fmt: skip
-        houses.append(house)
-        ds.episodes += eps
-        for cat, g in goals.items():
-            ds.goals_by_category[goal_key(eps[0].scene_id, cat)] = g
-    return ds, houses
+    return dataset_from_houses((generate_house(preset, s) for s in seeds), per_house)
 
 
 def run_episodes(ds, houses, seed=0, max_steps=500):

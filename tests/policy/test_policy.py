@@ -9,7 +9,13 @@ import pytest
 import torch
 import torch.nn.functional as F
 
-from pirlnav.policy.augment import adjust_hue, color_jitter, hsv_to_rgb, random_shift, rgb_to_hsv
+from pirlnav.policy.augment import (
+    adjust_hue,
+    color_jitter,
+    hsv_to_rgb,
+    random_shift,
+    rgb_to_hsv,
+)
 from pirlnav.policy.config import PRESETS, PolicyConfig, preset
 from pirlnav.policy.net import (
     PARAMETER_GROUPS,

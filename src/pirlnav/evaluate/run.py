@@ -4,24 +4,21 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from pathlib import Path
 
+from pirlnav.atomic import write_text_atomic
 from pirlnav.config import EnvConfig
-from pirlnav.evaluate.evaluator import Agent, EpisodeResult, Summary, evaluate, summarise
+from pirlnav.evaluate.evaluator import (
+    Agent,
+    EpisodeResult,
+    Summary,
+    evaluate,
+    summarise,
+)
 from pirlnav.evaluate.video import EpisodeFilm
 from pirlnav.sim.house import House
 from pirlnav.sim.navmesh import build_navgrid
 from pirlnav.task.dataset import EpisodeDataset
-
-
-def write_text_atomic(path: Path, text: str) -> None:
-    """Write a text file through a temporary file and a rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    with os.fdopen(fd, "w") as fh:
-        fh.write(text)
-    os.replace(tmp, path)
 
 
 def run_evaluation(

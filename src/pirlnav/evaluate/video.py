@@ -7,11 +7,11 @@ or MP4 when imageio's ffmpeg plugin is installed and the path ends in .mp4.
 from __future__ import annotations
 
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
+from pirlnav.atomic import atomic_path
 from pirlnav.sim.house import House
 from pirlnav.sim.navmesh import NavGrid
 from pirlnav.sim.topdown import storey_map
@@ -83,15 +83,9 @@ class EpisodeFilm:
         import imageio.v3 as iio
 
         path = Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
-        os.close(fd)
-        try:
+        with atomic_path(path) as tmp:
             if path.suffix == ".mp4":
                 iio.imwrite(tmp, np.stack(self.frames), fps=fps)
             else:
                 iio.imwrite(tmp, np.stack(self.frames), duration=1000 / fps, loop=0)
-            os.replace(tmp, path)
-        finally:
-            Path(tmp).unlink(missing_ok=True)
         return path

@@ -17,13 +17,13 @@ from __future__ import annotations
 import gzip
 import json
 import os
-import tempfile
 import zipfile
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
+from pirlnav.atomic import atomic_path, write_bytes_atomic
 from pirlnav.sim.agent import ACTION_NAMES, STOP
 from pirlnav.sim.categories import GOAL_CATEGORIES
 from pirlnav.task.dataset import (
@@ -145,22 +145,10 @@ def actions_from_replay(replay: list[dict], where: str) -> np.ndarray:
         raise DemoFileError(f"{where}: reference_replay has an unknown action ({err})") from None
 
 
-def _atomic_write(path: Path, write) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            write(fh)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def write_json_gz(path: Path, obj) -> None:
     """Atomically write an object as gzip-compressed JSON."""
     data = json.dumps(obj, separators=(",", ":")).encode()
-    _atomic_write(path, lambda fh: fh.write(gzip.compress(data, compresslevel=5)))
+    write_bytes_atomic(path, gzip.compress(data, compresslevel=5))
 
 
 def read_json_gz(path: Path):
@@ -245,7 +233,8 @@ def write_index(folder: Path, split: str, source: str, shards: list[Shard], extr
         "object_category": np.array([e.object_category for e in eps], dtype=str),
         "geodesic_distance": np.array([e.geodesic_distance for e in eps]),
     }
-    _atomic_write(folder / "index.npz", lambda fh: np.savez(fh, **arrays))
+    with atomic_path(folder / "index.npz") as tmp, open(tmp, "wb") as fh:
+        np.savez(fh, **arrays)
     goals = {k: [goal_to_json(g) for g in v] for s in shards for k, v in s.goals.items()}
     write_json_gz(folder / "goals.json.gz", goals)
     write_json_gz(folder / f"{split}.json.gz", {"episodes": [], **category_maps()})
@@ -259,8 +248,7 @@ def write_index(folder: Path, split: str, source: str, shards: list[Shard], extr
         **demo_statistics(actions, offsets),
         **extra,
     }
-    data = json.dumps(meta, indent=1).encode()
-    _atomic_write(folder / "meta.json", lambda fh: fh.write(data))
+    write_bytes_atomic(folder / "meta.json", json.dumps(meta, indent=1).encode())
 
 
 def load_demos(folder: str | os.PathLike) -> DemoDataset:

@@ -28,8 +28,18 @@ import numpy as np
 
 from pirlnav.config import SimConfig
 from pirlnav.experts.mapping import (
-    BAD_TARGET, BLOCKED, BUMP, IGNORE, NEAR_GOAL, UNKNOWN, LayeredMaps, MapSpec, blocked_beside,
-    integrate_kernel, mark_disc, visible_goal,
+    BAD_TARGET,
+    BLOCKED,
+    BUMP,
+    IGNORE,
+    NEAR_GOAL,
+    UNKNOWN,
+    LayeredMaps,
+    MapSpec,
+    blocked_beside,
+    integrate_kernel,
+    mark_disc,
+    visible_goal,
 )  # fmt: skip
 from pirlnav.sim.agent import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 from pirlnav.sim.categories import CATEGORY_ID

@@ -8,10 +8,11 @@ from __future__ import annotations
 
 import json
 import os
-import tempfile
 from pathlib import Path
 
 import torch
+
+from pirlnav.atomic import atomic_path, write_bytes_atomic
 
 
 class RunError(ValueError):
@@ -33,7 +34,7 @@ class RunDir:
             config = {**saved, **{k: v for k, v in config.items() if k in ("total_steps",)}}
         self.config = config
         self.path.mkdir(parents=True, exist_ok=True)
-        write_atomic(self.path / "config.json", json.dumps(config, indent=1, default=str).encode())
+        write_bytes_atomic(self.path / "config.json", json.dumps(config, indent=1, default=str).encode())
         self._tb = None
 
     def tensorboard(self):
@@ -66,7 +67,7 @@ class RunDir:
                     keep.append(line)
             except (ValueError, KeyError):
                 continue
-        write_atomic(path, ("\n".join(keep) + ("\n" if keep else "")).encode())
+        write_bytes_atomic(path, ("\n".join(keep) + ("\n" if keep else "")).encode())
 
     def save(self, state: dict, step: int, keep: bool = False) -> Path:
         """Write checkpoints/last.pt atomically (and ckpt-STEP.pt when `keep`)."""
@@ -83,30 +84,10 @@ class RunDir:
         return load_checkpoint(path) if path.exists() else None
 
 
-def write_atomic(path: Path, data: bytes) -> None:
-    """Write bytes through a temporary file in the same folder and a rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
-
-
 def save_atomic(obj, path: Path) -> None:
     """torch.save through a temporary file and a rename."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         torch.save(obj, tmp)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def load_checkpoint(path: str | os.PathLike) -> dict:

@@ -18,9 +18,22 @@ from scipy import ndimage
 
 from . import floorplan as fp
 from . import furniture as fu
-from .categories import CATEGORY_ID, ROOM_TYPE_ID, TEXTURE_NOISE, TEXTURE_PLAIN, TEXTURE_STRIPES
+from .categories import (
+    CATEGORY_ID,
+    ROOM_TYPE_ID,
+    TEXTURE_NOISE,
+    TEXTURE_PLAIN,
+    TEXTURE_STRIPES,
+)
 from .floorplan import DM, FloorPlan, Placement
-from .house import GENERATOR_VERSION, House, HouseFileError, house_path, load_house, save_house
+from .house import (
+    GENERATOR_VERSION,
+    House,
+    HouseFileError,
+    house_path,
+    load_house,
+    save_house,
+)
 
 SLAB = 0.2
 STOREY_CLEAR = 2.4

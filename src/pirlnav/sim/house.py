@@ -9,12 +9,13 @@ Houses are written as one `.npz` per (preset, seed) so a cache is a folder of th
 from __future__ import annotations
 
 import os
-import tempfile
 import zipfile
 from dataclasses import dataclass, fields
 from pathlib import Path
 
 import numpy as np
+
+from pirlnav.atomic import atomic_path
 
 # Bump when generation changes: cached houses from another version are regenerated.
 GENERATOR_VERSION = 1
@@ -103,18 +104,10 @@ def house_path(cache_dir: str | os.PathLike, preset: str, seed: int) -> Path:
 
 def save_house(house: House, path: str | os.PathLike) -> None:
     """Write a house atomically (temporary file in the same folder, then rename)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
     arrays = {f.name: np.asarray(getattr(house, f.name)) for f in fields(House)}
     arrays["generator_version"] = np.asarray(GENERATOR_VERSION)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            np.savez_compressed(fh, **arrays)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        np.savez_compressed(fh, **arrays)
 
 
 def load_house(path: str | os.PathLike) -> House:

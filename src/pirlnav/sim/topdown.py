@@ -4,7 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from pirlnav.sim.categories import CATEGORIES, GOAL_CATEGORIES, ROOM_TYPES, STRUCTURE_CATEGORIES
+from pirlnav.sim.categories import (
+    CATEGORIES,
+    GOAL_CATEGORIES,
+    ROOM_TYPES,
+    STRUCTURE_CATEGORIES,
+)
 from pirlnav.sim.house import House
 from pirlnav.sim.navmesh import NavGrid
 

@@ -13,12 +13,14 @@ import os
 import shutil
 import tempfile
 import zlib
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from pirlnav.sim.categories import CATEGORY_ID, GOAL_CATEGORIES
+from pirlnav.sim.house import House
 from pirlnav.task.episodes import Episode, Goal, quaternion_to_yaw, yaw_to_quaternion
 
 
@@ -212,3 +214,33 @@ def read_dataset(path: str | os.PathLike) -> EpisodeDataset:
             raise DatasetError(f"{path}: episode {ep.episode_id} has no goals for "
                                f"{goal_key(ep.scene_id, ep.object_category)}")  # fmt: skip
     return dataset
+
+
+def dataset_from_houses(
+    houses: Iterable[House],
+    episodes_per_house: int = 20,
+    categories: tuple[str, ...] | None = None,
+) -> tuple[EpisodeDataset, list[House]]:
+    """Episodes sampled in each house (ids numbered across houses) and the houses that have any.
+
+    Uses Habitat's body and task defaults (SimConfig, TaskConfig); `categories` limits the
+    goal categories.
+    """
+    from pirlnav.config import EpisodeConfig, SimConfig, TaskConfig
+    from pirlnav.sim.navmesh import build_navgrid
+    from pirlnav.task.episodes import house_episodes
+
+    sim, task = SimConfig(), TaskConfig()
+    cfg = EpisodeConfig(episodes_per_house=episodes_per_house)
+    dataset, kept = EpisodeDataset(), []
+    for house in houses:
+        nav = build_navgrid(house, sim.agent_radius, sim.agent_height, sim.max_climb)
+        eps, goals = house_episodes(house, nav, sim, task, cfg, len(dataset.episodes),
+                                    categories=categories)  # fmt: skip
+        if not eps:
+            continue
+        kept.append(house)
+        dataset.episodes += eps
+        for cat, cat_goals in goals.items():
+            dataset.goals_by_category[goal_key(eps[0].scene_id, cat)] = cat_goals
+    return dataset, kept

@@ -16,7 +16,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from pirlnav.config import EnvConfig
-from pirlnav.sim.agent import STOP, build_nav_bank, geodesic_distance, pose_sensors, step_agents
+from pirlnav.sim.agent import (
+    STOP,
+    build_nav_bank,
+    geodesic_distance,
+    pose_sensors,
+    step_agents,
+)
 from pirlnav.sim.categories import CATEGORIES, GOAL_CATEGORIES
 from pirlnav.sim.house import House
 from pirlnav.sim.kernels import normalise_depth_inplace

@@ -8,11 +8,10 @@ from __future__ import annotations
 
 import math
 import os
-import tempfile
-from pathlib import Path
 
 import numpy as np
 
+from pirlnav.atomic import atomic_path
 from pirlnav.config import SimConfig
 from pirlnav.sim.categories import CATEGORIES, ROOM_TYPES
 from pirlnav.sim.house import House
@@ -25,15 +24,8 @@ from pirlnav.task.episodes import Episode, Goal
 
 def save_figure_atomic(fig, path: str | os.PathLike, dpi: int = 110) -> None:
     """savefig to a temporary file beside `path`, then rename it into place."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.stem}.", suffix=path.suffix)
-    os.close(fd)
-    try:
+    with atomic_path(path) as tmp:
         fig.savefig(tmp, dpi=dpi, bbox_inches="tight")
-        os.replace(tmp, path)
-    finally:
-        Path(tmp).unlink(missing_ok=True)
 
 
 def semantic_image(house: House, instance: np.ndarray) -> np.ndarray:
