@@ -308,6 +308,16 @@ def _write_hit(
     )  # fmt: skip
 
 
+@nb.njit(cache=True, inline="always")
+def _unresolved_bounds(out_depth, e, c, lo, hi):
+    """Narrow [lo, hi] to the first and last rows of image column c not yet resolved."""
+    while lo <= hi and out_depth[e, lo, c] >= 0.0:
+        lo += 1
+    while hi >= lo and out_depth[e, hi, c] >= 0.0:
+        hi -= 1
+    return lo, hi
+
+
 @nb.njit(parallel=True, cache=True, fastmath=True)
 def columns_kernel(
     envs, house_index, cam_pos, yaw, focal, height, width,
@@ -408,10 +418,7 @@ def columns_kernel(
                             palette_offset, palette, texture, texture_frequency, face_shade,
                             out_rgb, out_depth, out_inst,
                         )  # fmt: skip
-                while lo <= hi and out_depth[e, lo, c] >= 0.0:
-                    lo += 1
-                while hi >= lo and out_depth[e, hi, c] >= 0.0:
-                    hi -= 1
+                lo, hi = _unresolved_bounds(out_depth, e, c, lo, hi)
                 if lo > hi:
                     break
                 # Restart the 2D DDA in the column just past the square.
@@ -477,10 +484,7 @@ def columns_kernel(
                                 palette_offset, palette, texture, texture_frequency, face_shade,
                                 out_rgb, out_depth, out_inst,
                             )  # fmt: skip
-                while lo <= hi and out_depth[e, lo, c] >= 0.0:
-                    lo += 1
-                while hi >= lo and out_depth[e, hi, c] >= 0.0:
-                    hi -= 1
+                lo, hi = _unresolved_bounds(out_depth, e, c, lo, hi)
             if lo > hi:
                 break
             if tmx < tmz:

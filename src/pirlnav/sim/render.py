@@ -10,7 +10,13 @@ import math
 
 import numpy as np
 
-from pirlnav.sim.kernels import FACE_SHADE, columns_kernel, pixel_kernel, rays_kernel
+from pirlnav.sim.kernels import (
+    FACE_SHADE,
+    columns_kernel,
+    normalise_depth_inplace,
+    pixel_kernel,
+    rays_kernel,
+)
 from pirlnav.sim.world import WorldBank
 
 HFOV_DEG = 79.0  # REFERENCE.md: RGB and depth HFOV
@@ -22,9 +28,12 @@ def focal_length(width: int, hfov_deg: float = HFOV_DEG) -> float:
     return 0.5 * width / math.tan(math.radians(hfov_deg) / 2.0)
 
 
-def normalise_depth(depth: np.ndarray) -> np.ndarray:
-    """Habitat's normalised depth: clip to [0.5, 5] m, then map to [0, 1]."""
-    return (np.clip(depth, DEPTH_MIN, DEPTH_MAX) - DEPTH_MIN) / (DEPTH_MAX - DEPTH_MIN)
+def normalise_depth(depth: np.ndarray, lo: float = DEPTH_MIN, hi: float = DEPTH_MAX) -> np.ndarray:
+    """Habitat's normalised depth: clip to [lo, hi] m, then map to [0, 1] (a float32 copy; the
+    env applies the same kernel in place)."""
+    out = np.array(depth, np.float32)
+    normalise_depth_inplace(out, lo, hi)
+    return out
 
 
 class Renderer:
