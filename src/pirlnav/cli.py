@@ -7,6 +7,7 @@ line on stderr and exit code 2; nothing already on disk is damaged (all writes a
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import sys
 from pathlib import Path
@@ -247,6 +248,85 @@ def cmd_eval(args) -> None:
     print(f"results in {out}")
 
 
+def _train_episodes(args):
+    """The RL training episodes: --episodes-file, else DATA/episodes/PRESET/train (made if
+    missing)."""
+    from pirlnav.task.dataset import read_dataset
+    from pirlnav.task.env import load_houses
+
+    folder = Path(args.episodes) if args.episodes else episodes_dir(args.data_dir, args.preset,
+                                                                    "train")  # fmt: skip
+    if not folder.exists() and not args.episodes:
+        main(["episodes", "--data-dir", args.data_dir, "--preset", args.preset, "--split",
+              "train", "--houses", str(args.houses), "--per-house", "20"])  # fmt: skip
+    dataset = read_dataset(folder)
+    return dataset, load_houses(dataset, Path(args.data_dir) / "houses")
+
+
+def cmd_finetune(args) -> None:
+    """RL finetuning of a BC checkpoint with a recipe (or PPO from scratch), resumable, DD-PPO
+    under torchrun."""
+    from dataclasses import asdict
+
+    from pirlnav.learn.distributed import init_from_env
+    from pirlnav.learn.finetune import recipe as get_recipe
+    from pirlnav.learn.ppo import PPOConfig, PPOTrainer
+    from pirlnav.learn.runs import RunDir, load_checkpoint
+    from pirlnav.policy.config import preset as policy_preset
+
+    r = get_recipe(args.recipe)
+    fields = PPOConfig.__dataclass_fields__
+    overrides = {k: getattr(args, k) for k in ("critic_until", "warmup_until", "critic_lr",
+                                               "final_lr", "scratch_lr", "entropy_coef")
+                 if getattr(args, k, None) is not None}  # fmt: skip
+    cfg = PPOConfig(recipe=args.recipe, preset=args.preset_policy, num_envs=args.envs,
+                    total_steps=args.steps, seed=args.seed,
+                    checkpoint_every=args.checkpoint_every, **overrides)  # fmt: skip
+    cfg.validate()
+    init = None
+    if r.from_bc:
+        if not args.init:
+            raise UsageError(f"recipe {args.recipe} needs --from BC_CHECKPOINT (a .pt or a run "
+                             "folder)")  # fmt: skip
+        path = Path(args.init)
+        init = load_checkpoint(path / "checkpoints" / "last.pt" if path.is_dir() else path)
+    else:
+        policy_preset(cfg.preset)
+    workers = init_from_env(cfg.sync_frac)
+    main_rank = workers is None or workers.is_main
+    dataset, houses = _train_episodes(args)
+    name = args.name or f"{args.recipe}-{Path(args.init).stem if args.init else cfg.preset}"
+    run_path = Path(args.data_dir) / "runs" / name
+    ckpt = run_path / "checkpoints" / "last.pt"
+    if args.resume and (run_path / "config.json").exists():  # every rank reads the saved config
+        saved = json.loads((run_path / "config.json").read_text())
+        cfg = PPOConfig(**{**{k: v for k, v in saved.items() if k in fields},
+                           "total_steps": args.steps})  # fmt: skip
+    run_cfg = {"command": args.command, "from": args.init, "episodes": args.episodes,
+               **asdict(cfg)}  # fmt: skip
+    run = RunDir(run_path, run_cfg, args.resume) if main_rank else None
+    trainer = PPOTrainer(cfg, dataset, houses, init, run, workers)
+    if args.resume and ckpt.exists():
+        trainer.load_state_dict(load_checkpoint(ckpt), envs=workers is None)
+        if run is not None:
+            run.truncate_metrics(trainer.steps)
+            print(f"resuming {run.path} at step {trainer.steps} (update {trainer.update})")
+    metrics = trainer.train(max_updates=args.max_updates)
+    if main_rank:
+        print(f"{args.recipe}: {trainer.steps} steps, training success "
+              f"{metrics.get('success', float('nan')):.3f} -> {run.path / 'checkpoints' / 'last.pt'}")
+
+
+def cmd_plot(args) -> None:
+    """Success, critic loss and learning rates against env steps for several runs (PNG)."""
+    from pirlnav.learn.plot import plot_runs
+
+    out = Path(args.out)
+    plot_runs([Path(r) for r in args.runs], out, labels=args.labels.split(",") if args.labels
+              else None)  # fmt: skip
+    print(f"plot of {len(args.runs)} runs -> {out}")
+
+
 def cmd_quickstart(args) -> None:
     """Until the BC and RL stages land: generate S houses and episodes and draw a few."""
     data = args.data_dir
@@ -348,6 +428,52 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of stochastic agents")
     p.add_argument("--forward-steps", type=int, default=10, help="steps of the forward agent")
     p.add_argument("--out", default=None, help="output folder (default DATA/evals/NAME)")
+
+    for cmd, func, text in (
+        ("finetune", cmd_finetune, "RL-finetune a BC checkpoint with a recipe (pirlnav, naive, "
+         "critic-only, critic-decay, actor-warmup, vpt); DD-PPO under torchrun"),
+        ("ppo", cmd_finetune, "PPO from scratch (the `scratch` recipe); DD-PPO under torchrun"),
+    ):  # fmt: skip
+        p = add(cmd, func, text)
+        if cmd == "finetune":
+            p.add_argument("--from", dest="init", default=None,
+                           help="BC checkpoint .pt or run folder to start from")
+            p.add_argument("--recipe", default="pirlnav", help="pirlnav (default), naive, "
+                           "critic-only, critic-decay, actor-warmup or vpt")  # fmt: skip
+        else:
+            p.set_defaults(recipe="scratch", init=None)
+        p.add_argument("--policy", dest="preset_policy", default="tiny",
+                       help="policy preset for PPO from scratch (tiny, small, paper)")
+        p.add_argument("--steps", type=int, default=1_000_000, help="env steps over all workers")
+        p.add_argument("--envs", type=int, default=16, help="environments per worker")
+        p.add_argument("--preset", default="S", help="house preset of the training episodes")
+        p.add_argument("--episodes-file", dest="episodes", default=None,
+                       help="training episodes folder (default DATA/episodes/PRESET/train, made "
+                       "if missing)")  # fmt: skip
+        p.add_argument("--houses", type=int, default=50, help="houses of the default training "
+                       "episodes when they are made")  # fmt: skip
+        p.add_argument("--critic-until", type=float, default=None, help="end of the critic "
+                       "phase in env steps, or a fraction of --steps if <= 1 (paper: 8e6)")
+        p.add_argument("--warmup-until", type=float, default=None, help="end of the "
+                       "transition window, steps or fraction (paper: 12e6)")  # fmt: skip
+        p.add_argument("--critic-lr", type=float, default=None, help="critic rate in phase 1 "
+                       "(paper: 2.5e-4)")  # fmt: skip
+        p.add_argument("--final-lr", type=float, default=None, help="actor / critic rate after "
+                       "the window (paper: 1.5e-5)")  # fmt: skip
+        p.add_argument("--scratch-lr", type=float, default=None, help="PPO-from-scratch rate")
+        p.add_argument("--entropy-coef", type=float, default=None, help="entropy bonus (0.01)")
+        p.add_argument("--name", default=None, help="run name (default RECIPE-CHECKPOINT)")
+        p.add_argument("--resume", action="store_true", help="continue the run from its last "
+                       "checkpoint")  # fmt: skip
+        p.add_argument("--seed", type=int, default=0)
+        p.add_argument("--checkpoint-every", type=int, default=10, help="updates between "
+                       "checkpoints")  # fmt: skip
+        p.add_argument("--max-updates", type=int, default=None, help=argparse.SUPPRESS)
+
+    p = add("plot", cmd_plot, "plot success, critic loss and learning rates of runs (PNG)")
+    p.add_argument("runs", nargs="+", help="run folders (with metrics.jsonl)")
+    p.add_argument("--out", default="runs.png", help="PNG path (default runs.png)")
+    p.add_argument("--labels", default=None, help="comma-separated legend labels")
 
     add("quickstart", cmd_quickstart, "the main job (for now: houses, episodes and pictures)")
     return parser

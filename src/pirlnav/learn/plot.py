@@ -1,0 +1,79 @@
+"""Training curves of several runs in one picture: success, critic loss, learning rates.
+
+Reads each run's metrics.jsonl (one line per update), so it works on BC, PPO and finetune
+runs alike (panels a run has no metric for stay empty for it).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+PANELS = (
+    ("success", "training success (last 100 episodes)", False),
+    ("value_loss", "critic loss", True),
+    ("lr_actor", "actor learning rate (solid) / critic (dashed)", False),
+)
+
+
+def read_metrics(run: Path) -> list[dict]:
+    """The metrics lines of a run folder; ValueError names a run without any."""
+    path = run / "metrics.jsonl"
+    if not path.is_file():
+        raise ValueError(f"{run}: no metrics.jsonl (not a run folder?)")
+    rows = []
+    for line in path.read_text().splitlines():
+        try:
+            rows.append(json.loads(line))
+        except ValueError:
+            continue  # a half-written last line of a killed run
+    if not rows:
+        raise ValueError(f"{path}: no metrics yet")
+    return rows
+
+
+def series(rows: list[dict], key: str) -> tuple[list[float], list[float]]:
+    """(steps, values) of one metric, skipping lines without it or with NaN."""
+    xs, ys = [], []
+    for r in rows:
+        v = r.get(key)
+        if isinstance(v, (int, float)) and v == v:
+            xs.append(r["step"])
+            ys.append(v)
+    return xs, ys
+
+
+def plot_runs(runs: list[Path], out: Path, labels: list[str] | None = None) -> None:
+    """Write a PNG with one panel per PANELS entry and one line per run."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from pirlnav.task.show import save_figure_atomic
+
+    if labels is not None and len(labels) != len(runs):
+        raise ValueError(f"{len(labels)} labels for {len(runs)} runs")
+    data = [read_metrics(r) for r in runs]
+    fig, axes = plt.subplots(1, len(PANELS), figsize=(5 * len(PANELS), 3.6))
+    for k, (rows, run) in enumerate(zip(data, runs, strict=True)):
+        label = labels[k] if labels else run.name
+        colour = f"C{k % 10}"
+        for ax, (key, title, log) in zip(axes, PANELS, strict=True):
+            xs, ys = series(rows, key)
+            if xs:
+                ax.plot(xs, ys, color=colour, label=label, lw=1.4)
+            if key == "lr_actor":
+                cx, cy = series(rows, "lr_critic")
+                if cx:
+                    ax.plot(cx, cy, color=colour, ls="--", lw=1.0)
+            ax.set_title(title, fontsize=10)
+            ax.set_xlabel("env steps")
+            if log:
+                ax.set_yscale("log")
+    axes[0].legend(fontsize=8)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    save_figure_atomic(fig, out)
+    plt.close(fig)
