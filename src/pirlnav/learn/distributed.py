@@ -97,3 +97,63 @@ def init_from_env(sync_frac: float = 0.6):
     if not dist.is_initialized():
         dist.init_process_group("gloo")  # the trainer's tensors live on the CPU
     return Workers(sync_frac)
+
+
+def _free_port() -> int:
+    """A TCP port free now on this machine (the next one up is the preemption store's)."""
+    import socket
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _entry(rank: int, world_size: int, port: int, fn, args: tuple) -> None:
+    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank),
+                      WORLD_SIZE=str(world_size))  # fmt: skip
+    torch.set_num_threads(1)  # one core per worker, as torchrun's OMP_NUM_THREADS=1
+    dist.init_process_group("gloo", init_method=f"tcp://127.0.0.1:{port}", rank=rank,
+                            world_size=world_size)  # fmt: skip
+    try:
+        fn(rank, *args)
+    finally:
+        dist.destroy_process_group()
+
+
+def spawn_local(world_size: int, fn, *args) -> None:
+    """Run `fn(rank, *args)` in `world_size` local processes joined in a gloo group (tests and
+    benchmarks; real runs use torchrun). `fn` must be importable (a module-level function)."""
+    import torch.multiprocessing as mp
+
+    mp.spawn(_entry, args=(world_size, _free_port(), fn, args), nprocs=world_size, join=True)
+
+
+def train_worker(rank: int, spec: dict) -> None:
+    """One DD-PPO worker for `spawn_local`: train `spec["updates"]` updates and save this
+    rank's final weights, metrics and preemption count to spec["out"]/rank-R.pt.
+
+    spec: cfg (PPOConfig fields), episodes (folder), houses (cache folder), init (checkpoint
+    path or None), updates, out, and optionally slow_rank and slow_step_s.
+    """
+    from pathlib import Path
+
+    from pirlnav.learn.ppo import PPOConfig, PPOTrainer
+    from pirlnav.learn.runs import load_checkpoint, save_atomic
+    from pirlnav.task.dataset import read_dataset
+    from pirlnav.task.env import load_houses
+
+    cfg = PPOConfig(**spec["cfg"])
+    dataset = read_dataset(spec["episodes"])
+    houses = load_houses(dataset, spec["houses"])
+    init = load_checkpoint(spec["init"]) if spec.get("init") else None
+    workers = Workers(cfg.sync_frac, slow_rank=spec.get("slow_rank", -1),
+                      slow_step_s=spec.get("slow_step_s", 0.0))  # fmt: skip
+    trainer = PPOTrainer(cfg, dataset, houses, init, None, workers)
+    metrics, t0 = [], time.perf_counter()
+    for _ in range(spec["updates"]):
+        metrics.append(trainer.train_update())
+    seconds = time.perf_counter() - t0
+    flat = torch.cat([p.detach().flatten() for p in trainer.policy.parameters()])
+    save_atomic({"params": flat, "metrics": metrics, "preempted": workers.preempted,
+                 "steps": trainer.steps, "seconds": seconds},
+                Path(spec["out"]) / f"rank-{rank}.pt")  # fmt: skip

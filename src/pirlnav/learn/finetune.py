@@ -90,7 +90,7 @@ def learning_rates(r: Recipe, step: float, total_steps: int, critic_until: float
         actor, critic = 0.0, critic_lr
     else:
         frac = 1.0 if c1 <= c0 else min(1.0, (step - c0) / (c1 - c0))
-        critic = critic_lr + (final_lr - critic_lr) * frac if r.critic_decay else final_lr
+        critic = critic_lr * (1 - frac) + final_lr * frac if r.critic_decay else final_lr
         actor = final_lr * frac if r.actor_warmup else final_lr
     rates = {"actor": actor, "critic": critic, "rnn": min(actor, critic),
              "visual_encoder": actor, "embeddings": actor}  # fmt: skip

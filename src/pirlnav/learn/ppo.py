@@ -113,6 +113,13 @@ class PPOConfig:
             raise ValueError("critic_until and warmup_until must be >= 0")
 
 
+def kl_divergence(bc_logits: torch.Tensor, logits: torch.Tensor) -> torch.Tensor:
+    """KL(pi_BC || pi) per step over the last axis; differentiable in `logits` (VPT's term; the
+    public code computes it under no_grad, so it never shapes the policy)."""
+    bc_logp = F.log_softmax(bc_logits, -1)
+    return (bc_logp.exp() * (bc_logp - F.log_softmax(logits, -1))).sum(-1)
+
+
 class SingleProcess:
     """The data-parallel layer for one process: nothing to share, never preempted."""
 
@@ -319,8 +326,7 @@ class PPOTrainer:
                 loss = policy_loss + cfg.value_loss_coef * value_loss
                 kl_bc = torch.zeros(())
                 if self.bc_policy is not None:
-                    bc_logp = F.log_softmax(st.bc_logits[:t_len, envs], -1)
-                    kl_bc = (bc_logp.exp() * (bc_logp - logp_all)).sum(-1).mean()
+                    kl_bc = kl_divergence(st.bc_logits[:t_len, envs], logits).mean()
                     loss = loss + self.rho * kl_bc
                 else:
                     loss = loss - cfg.entropy_coef * entropy

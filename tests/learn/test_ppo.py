@@ -1,0 +1,262 @@
+"""PPO, the finetune recipes, VPT's KL, DD-PPO and resume."""
+
+import io
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from dataclasses import asdict, replace
+from pathlib import Path
+
+import pytest
+import torch
+
+from pirlnav.cli import main
+from pirlnav.learn.finetune import RECIPES, learning_rates, recipe
+from pirlnav.learn.ppo import PPOConfig, PPOTrainer, kl_divergence
+from pirlnav.learn.rollout import gae
+from pirlnav.learn.runs import load_checkpoint, save_atomic
+from pirlnav.policy.config import preset
+from pirlnav.policy.net import ObjectNavPolicy
+from pirlnav.task.dataset import read_dataset
+from pirlnav.task.env import load_houses
+
+
+def test_ppo_defaults_are_the_papers():
+    c = PPOConfig()
+    assert (c.rollout_length, c.ppo_epochs, c.num_minibatches, c.clip) == (64, 2, 2, 0.2)
+    assert (c.gamma, c.gae_lambda, c.value_loss_coef, c.max_grad_norm, c.eps) == (
+        0.99, 0.95, 0.5, 0.2, 1e-5)  # fmt: skip
+    assert c.normalize_advantage is False and c.sync_frac == 0.6
+    assert (c.critic_lr, c.final_lr, c.critic_until, c.warmup_until) == (2.5e-4, 1.5e-5, 8e6,
+                                                                          12e6)  # fmt: skip
+    assert (c.kl_coef, c.kl_decay) == (0.2, 0.995)
+
+
+def test_gae_by_hand_with_an_episode_end_inside():
+    g, lam = 0.9, 0.5
+    r = torch.tensor([[1.0], [0.0], [2.0]])
+    v = torch.tensor([[0.5], [1.0], [0.2]])
+    done = torch.tensor([[False], [True], [False]])  # the episode ends with step 1
+    nv = torch.tensor([3.0])
+    d2 = 2.0 + g * 3.0 - 0.2
+    d1 = 0.0 - 1.0  # no bootstrap across the end
+    d0 = 1.0 + g * 1.0 - 0.5
+    a2, a1 = d2, d1  # the trace is cut at the end too
+    a0 = d0 + g * lam * a1
+    adv, ret = gae(r, v, done, nv, g, lam)
+    assert torch.allclose(adv[:, 0], torch.tensor([a0, a1, a2]))
+    assert torch.allclose(ret, adv + v)
+
+
+PAPER = dict(total_steps=300_000_000, critic_until=8e6, warmup_until=12e6, critic_lr=2.5e-4,
+             final_lr=1.5e-5, scratch_lr=2.5e-4)  # fmt: skip
+
+
+def rates(name, step, **kw):
+    return learning_rates(recipe(name), step, **{**PAPER, **kw})
+
+
+def test_pirlnav_schedule_at_chosen_steps():
+    r = rates("pirlnav", 4e6)
+    assert (r["critic"], r["actor"], r["rnn"]) == (2.5e-4, 0.0, 0.0)
+    r = rates("pirlnav", 10e6)  # half way through the window
+    assert r["critic"] == pytest.approx((2.5e-4 + 1.5e-5) / 2)
+    assert r["actor"] == pytest.approx(0.75e-5) and r["rnn"] == r["actor"]
+    r = rates("pirlnav", 50e6)
+    assert r["critic"] == r["actor"] == r["rnn"] == pytest.approx(1.5e-5)
+    for name in RECIPES:
+        if name != "scratch":
+            assert rates(name, 10e6)["visual_encoder"] == rates(name, 10e6)["embeddings"] == 0
+
+
+def test_ablation_schedules():
+    assert rates("naive", 0) == rates("vpt", 0) == rates("naive", 50e6)
+    assert rates("naive", 0)["critic"] == rates("naive", 0)["actor"] == 1.5e-5
+    for name in ("critic-only", "critic-decay", "actor-warmup"):
+        assert rates(name, 1e6)["actor"] == 0 and rates(name, 1e6)["critic"] == 2.5e-4
+    mid = {n: rates(n, 10e6) for n in ("critic-only", "critic-decay", "actor-warmup")}
+    assert mid["critic-only"]["actor"] == mid["critic-only"]["critic"] == 1.5e-5
+    assert mid["critic-decay"]["actor"] == 1.5e-5 and mid["critic-decay"]["critic"] > 1e-4
+    assert mid["actor-warmup"]["critic"] == 1.5e-5 and mid["actor-warmup"]["actor"] < 1e-5
+    assert set(rates("scratch", 0).values()) == {2.5e-4}
+    # fractions of the run for short runs: the same shape at 1/1000 of the length
+    short = rates("pirlnav", 10e3, total_steps=100_000, critic_until=0.08, warmup_until=0.12)
+    assert short["critic"] == pytest.approx(rates("pirlnav", 10e6)["critic"])
+
+
+def test_kl_to_bc_has_a_gradient():
+    bc = torch.tensor([[2.0, 0.0, -1.0]])
+    logits = torch.tensor([[0.0, 1.0, 0.0]], requires_grad=True)
+    kl = kl_divergence(bc, logits).sum()
+    (grad,) = torch.autograd.grad(kl, logits)
+    # d KL(p_bc || softmax(z)) / dz = softmax(z) - p_bc
+    assert torch.allclose(grad, torch.softmax(logits, -1) - torch.softmax(bc, -1))
+    assert kl_divergence(bc, bc.clone()).abs().max() < 1e-6
+
+
+@pytest.fixture(scope="module")
+def world(tmp_path_factory):
+    root = tmp_path_factory.mktemp("ppo")
+    main(["episodes", "--data-dir", str(root), "--split", "train", "--houses", "3",
+          "--per-house", "6"])  # fmt: skip
+    folder = root / "episodes" / "S" / "train"
+    dataset = read_dataset(folder)
+    houses = load_houses(dataset, root / "houses")
+    policy = ObjectNavPolicy(preset("tiny"), torch.Generator().manual_seed(3))
+    ckpt = root / "bc.pt"
+    save_atomic({"policy": policy.state_dict(), "policy_config": asdict(policy.cfg)}, ckpt)
+    return root, folder, dataset, houses, load_checkpoint(ckpt)
+
+
+def small(**kw):
+    base = dict(num_envs=4, rollout_length=8, total_steps=4 * 8 * 10, critic_until=0.3,
+                warmup_until=0.6)  # fmt: skip
+    return PPOConfig(**{**base, **kw})
+
+
+def snapshot(policy):
+    return {g: torch.cat([p.detach().flatten().clone() for p in ps])
+            for g, ps in policy.parameter_groups().items()}  # fmt: skip
+
+
+def test_phase1_trains_only_the_critic_then_phase2_the_actor(world):
+    _, _, dataset, houses, bc = world
+    tr = PPOTrainer(small(), dataset, houses, bc)
+    assert tr.policy.critic.weight.abs().max() < 0.01  # near zero
+    before = snapshot(tr.policy)
+    tr.train_update()  # step 0: phase 1
+    after = snapshot(tr.policy)
+    for g in ("visual_encoder", "embeddings", "rnn", "actor"):
+        assert torch.equal(before[g], after[g]), g
+    assert not torch.equal(before["critic"], after["critic"])
+    while tr.steps < 0.6 * tr.cfg.total_steps:
+        tr.train_update()
+    mid = snapshot(tr.policy)
+    tr.train_update()
+    end = snapshot(tr.policy)
+    for g in ("visual_encoder", "embeddings"):
+        assert torch.equal(mid[g], end[g]) and torch.equal(before[g], end[g]), g
+    for g in ("rnn", "actor", "critic"):
+        assert not torch.equal(mid[g], end[g]), g
+
+
+def test_phase1_actions_are_sampled_from_the_bc_policy(world):
+    _, _, dataset, houses, bc = world
+    tr = PPOTrainer(replace(small(), rollout_length=32), dataset, houses, bc)
+    tr._apply_rates()
+    tr.collect()
+    st = tr.storage
+    with torch.no_grad():
+        logits, _ = tr._evaluate_actions(torch.arange(st.n), st.t)
+    logp = torch.log_softmax(logits, -1)
+    assert torch.allclose(st.logprobs, logp.gather(-1, st.actions[..., None])[..., 0], atol=1e-5)
+    assert (st.actions != logits.argmax(-1)).any()  # not argmax
+    # the BC network itself chose them: its weights are the checkpoint's
+    assert torch.equal(tr.policy.actor.weight, bc["policy"]["actor.weight"])
+
+
+def test_vpt_starts_with_a_zero_critic_and_decays_rho(world):
+    _, _, dataset, houses, bc = world
+    tr = PPOTrainer(small(recipe="vpt"), dataset, houses, bc)
+    assert tr.policy.critic.weight.abs().max() == 0
+    m0 = tr.train_update()
+    m1 = tr.train_update()
+    assert m0["rho"] == pytest.approx(0.2) and m1["rho"] == pytest.approx(0.2 * 0.995)
+    assert m1["kl_bc"] > 0  # the actor has moved away from BC and the term sees it
+
+
+def test_scratch_trains_every_group(world):
+    _, _, dataset, houses, _ = world
+    tr = PPOTrainer(small(recipe="scratch"), dataset, houses, None)
+    before = snapshot(tr.policy)
+    tr.train_update()
+    after = snapshot(tr.policy)
+    for g in before:
+        assert not torch.equal(before[g], after[g]), g
+    with pytest.raises(ValueError, match="BC policy"):
+        PPOTrainer(small(), dataset, houses, None)
+
+
+def params(trainer):
+    return torch.cat([p.detach().flatten() for p in trainer.policy.parameters()])
+
+
+def test_resume_gives_the_same_next_updates(world):
+    _, _, dataset, houses, bc = world
+    a = PPOTrainer(small(), dataset, houses, bc)
+    for _ in range(3):
+        a.train_update()
+    blob = io.BytesIO()
+    torch.save(a.state_dict(), blob)
+    ma = [a.train_update() for _ in range(3)]
+    blob.seek(0)
+    b = PPOTrainer(small(), dataset, houses, bc)
+    b.load_state_dict(torch.load(blob, weights_only=False))
+    mb = [b.train_update() for _ in range(3)]
+    assert torch.equal(params(a), params(b))
+    assert [m["value_loss"] for m in ma] == [m["value_loss"] for m in mb]
+
+
+def test_two_gloo_workers_stay_identical_and_preempt_a_slow_one(world, tmp_path):
+    from pirlnav.learn.distributed import spawn_local, train_worker
+
+    root, folder, _, _, _ = world
+    cfg = asdict(replace(small(recipe="pirlnav", critic_until=0.0, warmup_until=0.0),
+                         rollout_length=16, sync_frac=0.5))  # fmt: skip
+    spec = {"cfg": cfg, "episodes": str(folder), "houses": str(root / "houses"),
+            "init": str(root / "bc.pt"), "updates": 2, "out": str(tmp_path),
+            "slow_rank": 1, "slow_step_s": 0.25}  # fmt: skip
+    spawn_local(2, train_worker, spec)
+    r0, r1 = (torch.load(tmp_path / f"rank-{r}.pt", weights_only=False) for r in (0, 1))
+    assert torch.equal(r0["params"], r1["params"])
+    assert r1["preempted"] == 2 and r0["preempted"] == 0  # the slow worker is cut short
+    assert r0["steps"] == r1["steps"] < 2 * 2 * 4 * 16  # global steps: fewer than two full
+
+
+def test_cli_finetune_killed_then_resumed_and_plotted(world):
+    root, folder, _, _, _ = world
+    run = root / "runs" / "killed"
+    args = ["finetune", "--data-dir", str(root), "--from", str(root / "bc.pt"),
+            "--steps", str(4 * 64 * 60), "--envs", "4", "--name", "killed",
+            "--checkpoint-every", "1", "--critic-until", "0.1", "--warmup-until", "0.2"]
+    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2] / "src")}
+    proc = subprocess.Popen([sys.executable, "-m", "pirlnav.cli", *args], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    try:
+        deadline = time.time() + 120
+        while not (run / "checkpoints" / "last.pt").exists() and time.time() < deadline:
+            time.sleep(0.2)
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.wait()
+    killed_at = load_checkpoint(run / "checkpoints" / "last.pt")["update"]
+    assert 1 <= killed_at < 60
+    main([*args, "--resume", "--max-updates", "2"])
+    assert load_checkpoint(run / "checkpoints" / "last.pt")["update"] == killed_at + 2
+    lines = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
+    steps = [int(m["step"]) for m in lines]
+    assert steps == sorted(set(steps))
+    assert {"success", "value_loss", "lr_actor", "lr_critic", "lr_rnn"} <= set(lines[-1])
+    main(["plot", str(run), "--out", str(root / "curves.png")])
+    assert (root / "curves.png").stat().st_size > 10_000
+
+
+def test_bad_inputs(world, tmp_path, capsys):
+    root, _, _, _, _ = world
+
+    def bad(argv, match):
+        with pytest.raises(SystemExit) as exc:
+            main(argv)
+        err = capsys.readouterr().err
+        assert exc.value.code == 2 and match in err and len(err.strip().splitlines()) == 1, err
+
+    d = ["--data-dir", str(root)]
+    bad(["finetune", *d], "needs --from")
+    bad(["finetune", *d, "--from", str(tmp_path / "none.pt")], "no such checkpoint")
+    bad(["finetune", *d, "--from", str(root / "bc.pt"), "--recipe", "magic"], "unknown recipe")
+    bad(["ppo", *d, "--policy", "huge"], "unknown policy preset")
+    bad(["plot", str(tmp_path)], "no metrics.jsonl")
