@@ -4,6 +4,11 @@
 Every function takes a channels-first batch (B, C, H, W), uint8 or float in [0, 1], draws one
 set of parameters per image from an explicit `torch.Generator`, and returns the same shape and
 dtype. No Python loop over images.
+
+The draws are split from the maths (`jitter_factors`, `shift_offsets`; then
+`apply_color_jitter`, `apply_shift`) so that `pirlnav.policy.fused_augment`, one numba pass
+from uint8 NHWC frames to the encoder's normalised float NCHW input, can use the very same
+parameters; these torch functions are its reference and the path on GPUs.
 """
 
 from __future__ import annotations
@@ -87,6 +92,57 @@ def adjust_hue(x: Tensor, shift: Tensor) -> Tensor:
     return _from_hue(maxc, delta, h6.add_(shift * 6.0))
 
 
+def jitter_factors(
+    n: int,
+    generator: torch.Generator,
+    brightness: float = 0.4,
+    contrast: float = 0.4,
+    saturation: float = 0.4,
+    hue: float = 0.4,
+) -> Tensor:
+    """Per-image jitter parameters (n, 4) float32 on the generator's device: brightness,
+    contrast and saturation factors from [max(0, 1 - s), 1 + s], hue shift (turns) from
+    [-hue, hue], as torchvision draws them. A zero strength draws nothing and gives the identity
+    (factor 1, shift 0), so the generator advances only for the jitters in use."""
+    out = torch.tensor([1.0, 1.0, 1.0, 0.0], device=generator.device).repeat(n, 1)
+    for i, s in enumerate((brightness, contrast, saturation)):
+        if s > 0:
+            out[:, i] = _uniform(n, max(0.0, 1 - s), 1 + s, generator, out).view(n)
+    if hue > 0:
+        out[:, 3] = _uniform(n, -hue, hue, generator, out).view(n)
+    return out
+
+
+def apply_color_jitter(
+    x: Tensor, factors: Tensor, active: tuple[bool, bool, bool, bool] = (True,) * 4
+) -> Tensor:
+    """Brightness, contrast, saturation then hue (that fixed order) on the RGB channels of x
+    (B, C, H, W) with `factors` (B, 4) from `jitter_factors`; `active` skips steps (their
+    identity factors would only add rounding). Other channels (depth) pass through.
+
+    Brightness: x f. Contrast: blend with the image's mean luma (ITU-R 601), m (1 - f) + x f.
+    Saturation: blend with the pixel's luma. Hue: rotate the HSV hue by the shift. Each step
+    clamps to [0, 1], as torchvision's functional ops do.
+    """
+    xf, was_uint8 = _as_float(x)
+    rgb, rest = xf[:, :3], xf[:, 3:]
+    n = x.shape[0]
+    f = factors.to(rgb.device, rgb.dtype).view(n, 4, 1, 1)
+    if active[0]:
+        rgb = (rgb * f[:, 0:1]).clamp_(0, 1)
+    if active[1]:
+        # The mean luma is the luma of the channel means (luma is linear).
+        w = torch.tensor(_GRAY, device=rgb.device, dtype=rgb.dtype)
+        mean = (rgb.mean(dim=(2, 3)) @ w).view(n, 1, 1, 1)
+        rgb = torch.addcmul((1 - f[:, 1:2]) * mean, rgb, f[:, 1:2]).clamp_(0, 1)
+    if active[2]:
+        rgb = torch.addcmul(_gray(rgb).mul_(1 - f[:, 2:3]), rgb, f[:, 2:3]).clamp_(0, 1)
+    if active[3]:
+        rgb = adjust_hue(rgb, f[:, 3:4])
+    out = torch.cat([rgb, rest], 1) if rest.shape[1] else rgb
+    return _back(out, was_uint8)
+
+
 def color_jitter(
     x: Tensor,
     generator: torch.Generator,
@@ -97,30 +153,37 @@ def color_jitter(
 ) -> Tensor:
     """Per-image random brightness, contrast, saturation and hue, as torchvision's ColorJitter.
 
-    Factors are drawn as torchvision does (brightness etc. from [max(0, 1 - s), 1 + s], hue
-    shift from [-hue, hue]) but per image rather than one per batch, and applied in a fixed
-    order (torchvision shuffles the order per call). Channels past the first three (depth)
-    pass through unchanged.
+    Factors are drawn as torchvision does (`jitter_factors`) but per image rather than one per
+    batch, and applied in a fixed order (torchvision shuffles the order per call; see
+    `apply_color_jitter`). Channels past the first three (depth) pass through unchanged.
     """
-    xf, was_uint8 = _as_float(x)
-    rgb, rest = xf[:, :3], xf[:, 3:]
-    n = x.shape[0]
-    if brightness > 0:
-        f = _uniform(n, max(0.0, 1 - brightness), 1 + brightness, generator, rgb)
-        rgb = (rgb * f).clamp_(0, 1)
-    if contrast > 0:
-        f = _uniform(n, max(0.0, 1 - contrast), 1 + contrast, generator, rgb)
-        # The mean luma is the luma of the channel means (luma is linear).
-        w = torch.tensor(_GRAY, device=rgb.device, dtype=rgb.dtype)
-        mean = (rgb.mean(dim=(2, 3)) @ w).view(n, 1, 1, 1)
-        rgb = torch.addcmul((1 - f) * mean, rgb, f).clamp_(0, 1)
-    if saturation > 0:
-        f = _uniform(n, max(0.0, 1 - saturation), 1 + saturation, generator, rgb)
-        rgb = torch.addcmul(_gray(rgb).mul_(1 - f), rgb, f).clamp_(0, 1)
-    if hue > 0:
-        rgb = adjust_hue(rgb, _uniform(n, -hue, hue, generator, rgb))
-    out = torch.cat([rgb, rest], 1) if rest.shape[1] else rgb
-    return _back(out, was_uint8)
+    strengths = (brightness, contrast, saturation, hue)
+    if max(strengths) <= 0:
+        return x
+    factors = jitter_factors(x.shape[0], generator, *strengths)
+    return apply_color_jitter(x, factors, tuple(s > 0 for s in strengths))  # type: ignore[arg-type]
+
+
+def shift_offsets(n: int, pad: int, generator: torch.Generator) -> Tensor:
+    """Per-image crop offsets (n, 2) int64 (row, column) into the image padded by `pad`, each
+    uniform in 0 .. 2 pad; offset pad is no shift."""
+    return torch.randint(0, 2 * pad + 1, (n, 2), generator=generator, device=generator.device)
+
+
+def apply_shift(x: Tensor, offsets: Tensor, pad: int) -> Tensor:
+    """Crop x (B, C, H, W), edge-padded by `pad`, at per-image `offsets` (B, 2): pixel (i, j)
+    of the result is x[clip(i + dy - pad), clip(j + dx - pad)]."""
+    n, _, h, w = x.shape
+    padded = F.pad(x.float() if x.dtype == torch.uint8 else x, (pad,) * 4, mode="replicate")
+    padded = padded.to(x.dtype)
+    off = offsets.to(x.device)
+    rows = (torch.arange(h, device=x.device).view(1, h) + off[:, :1]).view(n, 1, h, 1)
+    cols = (torch.arange(w, device=x.device).view(1, w) + off[:, 1:]).view(n, 1, 1, w)
+    c = x.shape[1]
+    wp = w + 2 * pad
+    flat = padded.flatten(2)  # (n, c, (h + 2 pad) * (w + 2 pad))
+    index = (rows * wp + cols).expand(n, c, h, w).reshape(n, c, h * w)
+    return flat.gather(2, index).view(n, c, h, w)
 
 
 def random_shift(x: Tensor, pad: int, generator: torch.Generator) -> Tensor:
@@ -131,18 +194,7 @@ def random_shift(x: Tensor, pad: int, generator: torch.Generator) -> Tensor:
     """
     if pad <= 0:
         return x
-    n, _, h, w = x.shape
-    padded = F.pad(x.float() if x.dtype == torch.uint8 else x, (pad,) * 4, mode="replicate")
-    padded = padded.to(x.dtype)
-    off = torch.randint(0, 2 * pad + 1, (n, 2), generator=generator, device=generator.device)
-    off = off.to(x.device)
-    rows = (torch.arange(h, device=x.device).view(1, h) + off[:, :1]).view(n, 1, h, 1)
-    cols = (torch.arange(w, device=x.device).view(1, w) + off[:, 1:]).view(n, 1, 1, w)
-    c = x.shape[1]
-    wp = w + 2 * pad
-    flat = padded.flatten(2)  # (n, c, (h + 2 pad) * (w + 2 pad))
-    index = (rows * wp + cols).expand(n, c, h, w).reshape(n, c, h * w)
-    return flat.gather(2, index).view(n, c, h, w)
+    return apply_shift(x, shift_offsets(x.shape[0], pad, generator), pad)
 
 
 def augment(

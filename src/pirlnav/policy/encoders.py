@@ -188,6 +188,14 @@ class VisualEncoder(nn.Module):
         x = fit_image(x, self.image_size)
         return torch.addcmul(self.shift.to(x.dtype), x, scale.to(x.dtype))
 
+    def encode(self, x: Tensor) -> Tensor:
+        """Already prepared (resized, normalised) frames (B, C, S, S) -> features (B, D)."""
+        raise NotImplementedError
+
+    def forward(self, x: Tensor) -> Tensor:
+        """Frames (B, C, H, W), uint8 or floats in [0, 1] -> features (B, output_size)."""
+        return self.encode(self.prepare(x))
+
 
 def fit_image(x: Tensor, size: int) -> Tensor:
     """Resize the shortest edge to `size` and centre-crop to size x size (REFERENCE.md RGB row)."""
@@ -222,9 +230,9 @@ class ResNetEncoder(VisualEncoder):
         self.output_shape = (channels, spatial, spatial)
         self.output_size = channels * spatial * spatial
 
-    def forward(self, x: Tensor) -> Tensor:
-        """Frames (B, C, H, W) -> features (B, output_size)."""
-        return self.compression(self.backbone(self.prepare(x))).flatten(1)
+    def encode(self, x: Tensor) -> Tensor:
+        """Prepared frames (B, C, S, S) -> features (B, output_size)."""
+        return self.compression(self.backbone(x)).flatten(1)
 
 
 class SimpleCNN(VisualEncoder):
@@ -247,9 +255,9 @@ class SimpleCNN(VisualEncoder):
         self.output_shape = (c0, spatial, spatial)
         self.output_size = c0 * spatial * spatial
 
-    def forward(self, x: Tensor) -> Tensor:
-        """Frames (B, C, H, W) -> features (B, output_size)."""
-        return self.backbone(self.prepare(x)).flatten(1)
+    def encode(self, x: Tensor) -> Tensor:
+        """Prepared frames (B, C, S, S) -> features (B, output_size)."""
+        return self.backbone(x).flatten(1)
 
 
 def make_encoder(cfg: PolicyConfig) -> VisualEncoder:

@@ -29,6 +29,7 @@ from torch import Tensor, nn
 from pirlnav.policy.augment import augment
 from pirlnav.policy.config import PolicyConfig
 from pirlnav.policy.encoders import fit_image, init_encoder, make_encoder
+from pirlnav.policy.fused_augment import augment_frames, can_fuse
 
 OBS_KEYS = ("rgb", "depth", "gps", "compass", "objectgoal")
 PARAMETER_GROUPS = ("visual_encoder", "embeddings", "rnn", "actor", "critic")
@@ -140,8 +141,17 @@ class ObjectNavPolicy(nn.Module):
     ) -> Tensor:
         """Encoder + visual fc on flat frames (B, H, W, C) -> (B, visual_size).
 
-        With a generator and `cfg.augment`, RGB (and depth, shifted alike) is augmented first.
+        With a generator and `cfg.augment`, RGB (and depth, shifted alike) is augmented first:
+        by one numba pass straight into the encoder's input for uint8 CPU frames at the model's
+        resolution (`fused_augment`), else by the torch ops of `augment` (the same draws).
         """
+        enc = self.visual_encoder
+        depth = obs["depth"] if self.cfg.use_depth else None
+        fuse = generator is not None and self.cfg.augment
+        if fuse and can_fuse(obs["rgb"], enc.image_size, depth):
+            x = augment_frames(obs["rgb"], generator, self.cfg.jitter, self.cfg.shift_pad_px,
+                               enc.scale, enc.shift, depth)  # fmt: skip
+            return self.visual_fc(enc.encode(x))
         x = obs["rgb"].permute(0, 3, 1, 2)
         if self.cfg.use_depth:
             x = x.float().div_(255.0) if x.dtype == torch.uint8 else x
@@ -154,7 +164,7 @@ class ObjectNavPolicy(nn.Module):
             # Resize first, as the public code does, so the pad is in model-resolution pixels.
             x = fit_image(x, self.cfg.image_size)
             x = augment(x, generator, self.cfg.jitter, self.cfg.shift_pad_px)
-        return self.visual_fc(self.visual_encoder(x))
+        return self.visual_fc(enc(x))
 
     def embed(
         self,
