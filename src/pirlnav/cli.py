@@ -328,16 +328,10 @@ def cmd_plot(args) -> None:
 
 
 def cmd_quickstart(args) -> None:
-    """Until the BC and RL stages land: generate S houses and episodes and draw a few."""
-    data = args.data_dir
-    base = ["--data-dir", data, "--preset", "S"]
-    main(["houses", *base, "--split", "train", "--num", "4"])
-    main(["episodes", *base, "--split", "val", "--houses", "2", "--per-house", "10"])
-    run_dir = Path(data) / "runs" / "quickstart"
-    for i in range(3):
-        main(["show", str(episodes_dir(data, "S", "val")), "--data-dir", data, "--index",
-              str(i * 7), "--out", str(run_dir / f"episode-{i}.png")])  # fmt: skip
-    print(f"quickstart: pictures of episodes in {run_dir}")
+    """The main job: houses, FE demos, BC, PIRLNav finetuning, evaluation and a report."""
+    from pirlnav.experiments.quickstart import quickstart
+
+    quickstart(args.data_dir, args.scale, args.out)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -475,7 +469,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="runs.png", help="PNG path (default runs.png)")
     p.add_argument("--labels", default=None, help="comma-separated legend labels")
 
-    add("quickstart", cmd_quickstart, "the main job (for now: houses, episodes and pictures)")
+    p = add("quickstart", cmd_quickstart, "the main job: S houses, FE demos, BC, PIRLNav RL "
+            "finetuning, val evaluation and a report (cached stages: rerun to resume)")
+    p.add_argument("--scale", default="default", help="default (about 25 min on 2 cores) or "
+                   "tiny (a minute, for tests)")  # fmt: skip
+    p.add_argument("--out", default=None, help="report folder (default DATA/runs/quickstart)")
     return parser
 
 

@@ -1,4 +1,5 @@
-"""Training curves of several runs in one picture: success, critic loss, learning rates.
+"""Training curves of several runs in one picture: success, critic loss, learning rates
+(or, for BC runs, loss, accuracy and learning rate).
 
 Reads each run's metrics.jsonl (one line per update), so it works on BC, PPO and finetune
 runs alike (panels a run has no metric for stay empty for it).
@@ -9,10 +10,15 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-PANELS = (
+RL_PANELS = (
     ("success", "training success (last 100 episodes)", False),
     ("value_loss", "critic loss", True),
     ("lr_actor", "actor learning rate (solid) / critic (dashed)", False),
+)
+BC_PANELS = (
+    ("loss", "BC loss (inflection weighted)", True),
+    ("accuracy", "action accuracy on demos", False),
+    ("lr", "learning rate", False),
 )
 
 
@@ -44,7 +50,8 @@ def series(rows: list[dict], key: str) -> tuple[list[float], list[float]]:
 
 
 def plot_runs(runs: list[Path], out: Path, labels: list[str] | None = None) -> None:
-    """Write a PNG with one panel per PANELS entry and one line per run."""
+    """Write a PNG with one line per run: RL panels (success, critic loss, rates), or BC
+    panels (loss, accuracy, rate) when no run has RL metrics."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -55,11 +62,13 @@ def plot_runs(runs: list[Path], out: Path, labels: list[str] | None = None) -> N
     if labels is not None and len(labels) != len(runs):
         raise ValueError(f"{len(labels)} labels for {len(runs)} runs")
     data = [read_metrics(r) for r in runs]
-    fig, axes = plt.subplots(1, len(PANELS), figsize=(5 * len(PANELS), 3.6))
+    rl = any("value_loss" in row for rows in data for row in rows[:1])
+    panels = RL_PANELS if rl else BC_PANELS
+    fig, axes = plt.subplots(1, len(panels), figsize=(5 * len(panels), 3.6))
     for k, (rows, run) in enumerate(zip(data, runs, strict=True)):
         label = labels[k] if labels else run.name
         colour = f"C{k % 10}"
-        for ax, (key, title, log) in zip(axes, PANELS, strict=True):
+        for ax, (key, title, log) in zip(axes, panels, strict=True):
             xs, ys = series(rows, key)
             if xs:
                 ax.plot(xs, ys, color=colour, label=label, lw=1.4)

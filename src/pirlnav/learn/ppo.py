@@ -248,6 +248,7 @@ class PPOTrainer:
         st.start(self.hidden, self.bc_hidden)
         self.workers.start_rollout(self.update)
         done_eps = succ = 0
+        env_s = 0.0
         while not st.full() and not self.workers.preempt(st.t, st.t_len):
             obs = self._policy_obs(self.obs)
             x = p.embed(obs, self.prev_actions, self.masks)
@@ -263,7 +264,9 @@ class PPOTrainer:
                                                                 self.bc_hidden)  # fmt: skip
                 step["bc_logits"] = self.bc_policy.actor(bc_out[0])
             step.update({"features": x} if self.cache_features else {k: obs[k] for k in st.obs})
+            t_env = time.perf_counter()
             self.obs, reward, done, info = self.env.step(action.numpy())
+            env_s += time.perf_counter() - t_env
             step["rewards"] = torch.from_numpy(reward)
             step["dones"] = torch.from_numpy(done)
             st.insert(step)
@@ -275,7 +278,7 @@ class PPOTrainer:
             done_eps += int(done.sum())
             succ += int(info["success"][done].sum())
         self.workers.finish_rollout(self.update)
-        return {"episodes": done_eps, "successes": succ, "steps": st.t * st.n}
+        return {"episodes": done_eps, "successes": succ, "steps": st.t * st.n, "env_s": env_s}
 
     # -- learning -----------------------------------------------------------------------
 
@@ -370,9 +373,9 @@ class PPOTrainer:
             success=w_succ / w_n if w_n else float("nan"),
             spl=w_spl / w_n if w_n else float("nan"),
             soft_spl=w_soft / w_n if w_n else float("nan"),
-            episodes=int(eps), rollout_success=succ / eps if eps else float("nan"),
+            episodes=int(eps), update_steps=int(steps), rollout_success=succ / eps if eps else float("nan"),
             rho=self.rho if self.bc_policy is not None else 0.0,
-            rollout_s=t1 - t0, learn_s=t2 - t1,
+            rollout_s=t1 - t0, env_s=counts["env_s"], learn_s=t2 - t1,
             steps_per_s=steps / (t2 - t0),
             **{f"lr_{g}": rates[g] for g in ("actor", "critic", "rnn")},
         )  # fmt: skip

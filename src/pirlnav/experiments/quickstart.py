@@ -1,0 +1,186 @@
+"""`pirlnav quickstart`: from nothing to a BC -> RL policy and its report, on this machine.
+
+Stages (each cached; see stages.py): S houses and train / val episodes, FE demonstrations,
+BC pretraining, RL finetuning with the `pirlnav` recipe, evaluation of BC and of BC -> RL on
+val, and the report: data/runs/quickstart/{report.md, results.json, curves.png, videos}.
+Every stage is one of the ordinary commands, so what the quickstart does a user can redo
+step by step.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from pirlnav.atomic import write_text_atomic
+from pirlnav.experiments.stages import Stage, fmt_seconds, run_stages
+
+
+@dataclass(frozen=True)
+class QuickstartScale:
+    """Sizes of one quickstart; `default` fits the 30-minute budget on 2 CPU cores."""
+
+    demos: int = 1500
+    """FE demonstrations (20 per train house, so about demos / 20 houses)."""
+    bc_steps: int = 1_000_000
+    rl_steps: int = 1_500_000
+    val_houses: int = 10
+    val_per_house: int = 20
+    eval_episodes: int = 200
+    videos: int = 3
+    envs: int = 16
+    critic_until: float = 0.1
+    """End of the critic phase, as a fraction of rl_steps (paper: 8M of 300M)."""
+    warmup_until: float = 0.2
+    """End of the transition window, fraction of rl_steps (paper: 12M of 300M)."""
+    final_lr: float = 1.5e-5
+    """Actor / critic rate after the window (paper: 1.5e-5)."""
+    estimates: tuple[float, ...] = (20, 150, 450, 650, 90, 90, 5)
+    """Seconds per stage on the 2-core machine, for the time-left display."""
+
+
+SCALES = {
+    "default": QuickstartScale(),
+    "tiny": QuickstartScale(demos=12, bc_steps=4 * 64 * 3, rl_steps=4 * 64 * 3, val_houses=2,
+                            val_per_house=3, eval_episodes=6, videos=1, envs=4,
+                            estimates=(5, 10, 10, 10, 5, 5, 1)),  # fmt: skip
+}
+
+
+def _done_run(run: Path, steps: int) -> bool:
+    """A run folder whose last checkpoint reached `steps`."""
+    meta = run / "metrics.jsonl"
+    if not (run / "checkpoints" / "last.pt").exists() or not meta.exists():
+        return False
+    lines = meta.read_text().splitlines()
+    return bool(lines) and json.loads(lines[-1])["step"] >= steps
+
+
+def quickstart(data_dir: str = "data", scale: str = "default", out: str | None = None) -> dict:
+    """Run (or finish) the quickstart; returns what results.json holds."""
+    from pirlnav.cli import main
+    from pirlnav.experts.collect import demos_dir
+
+    if scale not in SCALES:
+        raise ValueError(f"unknown quickstart scale {scale!r}; expected one of {', '.join(SCALES)}")
+    sc = SCALES[scale]
+    data = Path(data_dir)
+    root = Path(out) if out else data / "runs" / "quickstart"
+    d = ["--data-dir", str(data)]
+    demos = demos_dir(data, "fe", "S", "train")
+    train_houses = max(1, -(-sc.demos // 20))
+    bc_run, rl_run = root / "bc", root / "pirlnav"
+    runs_rel = lambda p: str(p.relative_to(data / "runs"))  # noqa: E731 -- run names
+    ep = data / "episodes" / "S"
+
+    def demo_count() -> int:
+        meta = demos / "meta.json"
+        return json.loads(meta.read_text())["demos"] if meta.exists() else 0
+
+    def episodes():
+        if not (ep / "val").exists():
+            main(["episodes", *d, "--split", "val", "--houses", str(sc.val_houses),
+                  "--per-house", str(sc.val_per_house)])  # fmt: skip
+        if not (ep / "train").exists():
+            main(["episodes", *d, "--split", "train", "--houses", str(train_houses),
+                  "--per-house", "20"])  # fmt: skip
+
+    def train(cmd: list[str], run: Path):
+        resume = ["--resume"] if (run / "checkpoints" / "last.pt").exists() else []
+        main([*cmd, *d, "--name", runs_rel(run), "--envs", str(sc.envs), *resume])
+
+    def evaluate(name: str, run: Path):
+        main(["eval", str(run), *d, "--split", "val", "--episodes", str(sc.eval_episodes),
+              "--envs", str(sc.envs), "--video", str(sc.videos), "--out",
+              str(root / "evals" / name)])  # fmt: skip
+
+    stages = [
+        Stage("houses and episodes", sc.estimates[0],
+              lambda: (ep / "val").exists() and (ep / "train").exists(), episodes),
+        Stage(f"{sc.demos} FE demonstrations", sc.estimates[1], lambda: demo_count() >= sc.demos,
+              lambda: main(["demos", *d, "--source", "fe", "--num", str(sc.demos),
+                            "--envs", str(2 * sc.envs)])),
+        Stage(f"BC, {sc.bc_steps:,} steps", sc.estimates[2],
+              lambda: _done_run(bc_run, sc.bc_steps),
+              lambda: train(["bc", "--demos", str(demos), "--steps", str(sc.bc_steps)], bc_run)),
+        Stage(f"RL finetuning (pirlnav), {sc.rl_steps:,} steps", sc.estimates[3],
+              lambda: _done_run(rl_run, sc.rl_steps),
+              lambda: train(["finetune", "--from", str(bc_run), "--recipe", "pirlnav",
+                             "--steps", str(sc.rl_steps), "--houses", str(train_houses),
+                             "--critic-until", str(sc.critic_until),
+                             "--warmup-until", str(sc.warmup_until),
+                             "--final-lr", str(sc.final_lr)], rl_run)),
+        Stage("evaluate BC on val", sc.estimates[4],
+              lambda: (root / "evals" / "bc" / "results.json").exists(),
+              lambda: evaluate("bc", bc_run)),
+        Stage("evaluate BC -> RL on val", sc.estimates[5],
+              lambda: (root / "evals" / "pirlnav" / "results.json").exists(),
+              lambda: evaluate("pirlnav", rl_run)),
+    ]  # fmt: skip
+    times_path = root / "stage_seconds.json"
+    previous = json.loads(times_path.read_text()) if times_path.exists() else {}
+    seconds = run_stages(stages, "quickstart")
+    seconds = {k: v or previous.get(k, 0.0) for k, v in seconds.items()}  # cached: earlier time
+    write_text_atomic(times_path, json.dumps(seconds, indent=1))
+    results = write_report(root, bc_run, rl_run, seconds, sc, scale)
+    print(f"quickstart: BC success {100 * results['bc']['success']:.1f}%, BC -> RL "
+          f"{100 * results['pirlnav']['success']:.1f}% on {sc.eval_episodes} val episodes; "
+          f"report in {root / 'report.md'}")  # fmt: skip
+    return results
+
+
+def _overall(path: Path) -> dict:
+    o = json.loads(path.read_text())["overall"]
+    return {k: o[k]["mean"] for k in ("success", "spl", "soft_spl")} | {
+        f"{k}_ci95": o[k]["ci95"] for k in ("success", "spl", "soft_spl")
+    }
+
+
+def write_report(root: Path, bc_run: Path, rl_run: Path, seconds: dict, sc: QuickstartScale,
+                 scale: str) -> dict:  # fmt: skip
+    """report.md, results.json and curves.png from the runs and evaluations under `root`."""
+    from pirlnav.learn.plot import plot_runs
+
+    bc, rl = _overall(root / "evals" / "bc" / "results.json"), _overall(
+        root / "evals" / "pirlnav" / "results.json")
+    total = float(sum(seconds.values()))
+    results = {"bc": bc, "pirlnav": rl, "seconds": total, "scale": scale,
+               "sizes": {k: v for k, v in asdict(sc).items() if k != "estimates"}}  # fmt: skip
+    plot_runs([rl_run], root / "curves.png", labels=["BC -> RL (pirlnav)"])
+    plot_runs([bc_run], root / "bc_curve.png", labels=["BC"])
+    videos = []
+    for name in ("bc", "pirlnav"):
+        src = root / "evals" / name / "videos"
+        for gif in sorted(src.glob("*.gif")) if src.exists() else []:
+            dst = root / "videos" / f"{name}-{gif.name}"
+            dst.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(gif, dst)
+            videos.append(dst.relative_to(root))
+    gain = 100 * (rl["success"] - bc["success"])
+    verdict = ("BC -> RL is above BC" if rl["success"] - rl["success_ci95"] > bc["success"]
+               else "BC -> RL is not clearly above BC at this scale (the intervals overlap)")
+    row = lambda n, r: (f"| {n} | {100 * r['success']:.1f} ± {100 * r['success_ci95']:.1f} | "  # noqa: E731
+                        f"{100 * r['spl']:.1f} ± {100 * r['spl_ci95']:.1f} | "
+                        f"{100 * r['soft_spl']:.1f} ± {100 * r['soft_spl_ci95']:.1f} |")
+    lines = [
+        "# Quickstart: BC -> RL on embedded S houses", "",
+        f"{sc.demos} frontier-exploration demos, BC for {sc.bc_steps:,} steps, RL finetuning "
+        f"with the PIRLNav recipe for {sc.rl_steps:,} steps (critic only for the first "
+        f"{sc.critic_until:.0%}, transition window to {sc.warmup_until:.0%}), evaluated on "
+        f"{sc.eval_episodes} val episodes in unseen houses (95% intervals).", "",
+        "| policy | success (%) | SPL (%) | soft SPL (%) |", "| --- | --- | --- | --- |",
+        row("BC", bc), row("BC -> RL (pirlnav)", rl), "",
+        f"Success {gain:+.1f} points: {verdict}. Total time {fmt_seconds(total)} "
+        f"(scale `{scale}`).", "",
+        "## Stages", "", "| stage | seconds |", "| --- | ---: |",
+        *[f"| {k} | {v:.0f} |" for k, v in seconds.items()], "",
+        "## Learning curves", "", "RL finetuning: training success, critic loss and learning "
+        "rates (actor solid, critic dashed).", "", "![RL curves](curves.png)", "",
+        "BC:", "", "![BC curve](bc_curve.png)", "",
+        "## Episodes", "", *[f"![{v.stem}]({v.as_posix()})" for v in videos], "",
+    ]  # fmt: skip
+    write_text_atomic(root / "report.md", "\n".join(lines))
+    write_text_atomic(root / "results.json", json.dumps(results, indent=1))
+    return results
