@@ -334,6 +334,13 @@ def cmd_quickstart(args) -> None:
     quickstart(args.data_dir, args.scale, args.out)
 
 
+def cmd_reproduce(args) -> None:
+    """One of the paper's experiments at a scale this machine can run, with a report."""
+    from pirlnav.experiments.reproduce import reproduce
+
+    reproduce(args.experiment, args.data_dir, args.scale, args.seeds, args.out)
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every sub-command."""
     parser = argparse.ArgumentParser(
@@ -474,6 +481,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scale", default="default", help="default (about 25 min on 2 cores) or "
                    "tiny (a minute, for tests)")  # fmt: skip
     p.add_argument("--out", default=None, help="report folder (default DATA/runs/quickstart)")
+
+    p = add("reproduce", cmd_reproduce, "reproduce a paper experiment (table2, sources, "
+            "scaling) at a chosen scale, with a report beside the paper's numbers")
+    p.add_argument("experiment", help="table2 (RL-finetuning ablations and VPT), sources (SP "
+                   "vs FE demos) or scaling (success against the number of demos)")
+    p.add_argument("--scale", default="default", help="tiny (tests), small (under an hour) or "
+                   "default (a few hours on 2 cores)")  # fmt: skip
+    p.add_argument("--seeds", type=int, default=None, help="RL seeds per method (default: "
+                   "the scale's)")  # fmt: skip
+    p.add_argument("--out", default=None, help="report folder (default "
+                   "DATA/reproduce/EXPERIMENT)")  # fmt: skip
     return parser
 
 
