@@ -92,6 +92,8 @@ def test_deterministic_per_seed():
     b = augment_frames(x, gen(7), JITTER, 3, *norm())
     c = augment_frames(x, gen(8), JITTER, 3, *norm())
     assert torch.equal(a, b) and not torch.equal(a, c)
+    cl = augment_frames(x, gen(7), JITTER, 3, *norm(), channels_last=True)
+    assert cl.is_contiguous(memory_format=torch.channels_last) and torch.equal(cl, a)
 
 
 def test_can_fuse_and_bad_normalisation():

@@ -128,6 +128,7 @@ def augment_frames(
     scale: Tensor,
     shift: Tensor,
     depth: Tensor | None = None,
+    channels_last: bool = False,
 ) -> Tensor:
     """Jittered, shifted and normalised encoder input (B, 3 [+1], H, W) float32 from uint8 RGB
     (B, H, W, 3) and optional depth (B, H, W, 1) in [0, 1], on the CPU.
@@ -135,6 +136,7 @@ def augment_frames(
     Equal (to float rounding) to `apply_shift(apply_color_jitter(rgb / 255 [+ depth]), pad)
     * scale + shift` with the parameters `augment.augment` would draw from `generator`, which
     advances exactly as there. `scale` and `shift` hold one value per output channel.
+    `channels_last` lays the result out in torch's channels_last memory format (same shape).
     """
     n = rgb.shape[0]
     factors = jitter_factors(n, generator, *jitter).cpu().numpy()
@@ -154,6 +156,10 @@ def augment_frames(
     sh = np.ascontiguousarray(shift.detach().reshape(-1).to(torch.float32).numpy())
     if sc.shape[0] != c or sh.shape[0] != c:
         raise ValueError(f"augment_frames: scale and shift need {c} values, got {sc.shape[0]}")
-    out = torch.empty((n, c, frames.shape[1], frames.shape[2]), dtype=torch.float32)
+    h, w = frames.shape[1], frames.shape[2]
+    if channels_last:
+        out = torch.empty((n, h, w, c), dtype=torch.float32).permute(0, 3, 1, 2)
+    else:
+        out = torch.empty((n, c, h, w), dtype=torch.float32)
     _augment_kernel(frames, d, factors, offsets, max(pad, 0), sc, sh, out.numpy())
     return out

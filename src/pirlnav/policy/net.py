@@ -149,8 +149,9 @@ class ObjectNavPolicy(nn.Module):
         depth = obs["depth"] if self.cfg.use_depth else None
         fuse = generator is not None and self.cfg.augment
         if fuse and can_fuse(obs["rgb"], enc.image_size, depth):
+            # channels_last: oneDNN's convolutions (backward most) are faster on NHWC on CPUs.
             x = augment_frames(obs["rgb"], generator, self.cfg.jitter, self.cfg.shift_pad_px,
-                               enc.scale, enc.shift, depth)  # fmt: skip
+                               enc.scale, enc.shift, depth, channels_last=True)  # fmt: skip
             return self.visual_fc(enc.encode(x))
         x = obs["rgb"].permute(0, 3, 1, 2)
         if self.cfg.use_depth:
