@@ -35,8 +35,9 @@ def fmt_seconds(s: float) -> str:
     return f"{s / 3600:.1f} h"
 
 
-def run_stages(stages: list[Stage], title: str, out=sys.stdout) -> dict[str, float]:
+def run_stages(stages: list[Stage], title: str, out=None) -> dict[str, float]:
     """Run the stages not yet done, in order; returns seconds per stage run (0 when cached)."""
+    out = out or sys.stdout
     seconds: dict[str, float] = {}
     spent = estimated = 0.0
     n = len(stages)

@@ -1,0 +1,59 @@
+"""The quickstart end to end at the tiny scale, and its resume after an interruption."""
+
+import json
+
+import pytest
+
+import pirlnav.cli as cli
+from pirlnav.experiments.quickstart import SCALES, QuickstartScale
+from pirlnav.experiments.stages import Stage, run_stages
+
+
+def test_default_scale_is_the_paper_recipe_shape():
+    sc = SCALES["default"]
+    assert sc.critic_until < sc.warmup_until < 1  # fractions of the RL steps
+    assert isinstance(sc, QuickstartScale) and sc.eval_episodes >= 200
+
+
+def test_stages_skip_what_is_done(capsys):
+    ran = []
+    stages = [Stage("a", 1, lambda: True, lambda: ran.append("a")),
+              Stage("b", 1, lambda: False, lambda: ran.append("b"))]  # fmt: skip
+    seconds = run_stages(stages, "t")
+    assert ran == ["b"] and seconds["a"] == 0.0
+    assert "skipped" in capsys.readouterr().out
+
+
+def test_quickstart_tiny_interrupted_then_resumed(tmp_path, monkeypatch):
+    real_main = cli.main
+
+    def failing_main(argv):
+        if argv[0] == "finetune":
+            raise KeyboardInterrupt  # the user presses ^C during RL
+        return real_main(argv)
+
+    monkeypatch.setattr(cli, "main", failing_main)
+    with pytest.raises(KeyboardInterrupt):
+        cli.cmd_quickstart(type("A", (), {"data_dir": str(tmp_path), "scale": "tiny",
+                                          "out": None})())  # fmt: skip
+    root = tmp_path / "runs" / "quickstart"
+    bc_ckpt = root / "bc" / "checkpoints" / "last.pt"
+    assert bc_ckpt.exists() and not (root / "report.md").exists()
+    stamp = bc_ckpt.stat().st_mtime_ns
+    monkeypatch.setattr(cli, "main", real_main)
+    real_main(["quickstart", "--data-dir", str(tmp_path), "--scale", "tiny"])
+    assert bc_ckpt.stat().st_mtime_ns == stamp  # BC was not redone
+    results = json.loads((root / "results.json").read_text())
+    for name in ("bc", "pirlnav"):
+        assert set(results[name]) >= {"success", "spl", "soft_spl"}
+        assert 0.0 <= results[name]["success"] <= 1.0
+    assert results["seconds"] > 0
+    report = (root / "report.md").read_text()
+    assert "| BC |" in report and "| BC -> RL (pirlnav) |" in report
+    assert (root / "curves.png").exists() and list((root / "videos").glob("*.gif"))
+
+
+def test_unknown_scale_is_one_line(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["quickstart", "--data-dir", str(tmp_path), "--scale", "huge"])
+    assert exc.value.code == 2 and "unknown quickstart scale" in capsys.readouterr().err
