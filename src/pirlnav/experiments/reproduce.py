@@ -1,0 +1,499 @@
+"""`pirlnav reproduce EXPERIMENT`: one of the paper's experiments at a scale this machine runs.
+
+    table2   RL-finetuning ablations and VPT from one FE BC checkpoint (paper Tables 1-2)
+    sources  SP against FE demonstrations: BC, then BC -> RL, at equal BC steps and at equal
+             BC train success (paper section 6)
+    scaling  BC and BC -> RL against the number of FE demonstrations (the paper's teaser)
+
+Every step is a cached `Stage` that calls an ordinary command (`pirlnav episodes`, `demos`,
+`bc`, `finetune`, `eval`, `plot`) through `pirlnav.cli.main`, so a second run skips what is
+done and an interrupted one resumes. The report (report.md beside the paper's numbers,
+results.json, PNGs) goes to DATA/reproduce/EXPERIMENT or --out; runs and evaluations to
+DATA/runs/reproduce/EXPERIMENT/SCALE, episodes to DATA/episodes/S/reproduce-SCALE, so scales
+never mix and a new --out reuses everything already computed.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from pirlnav.atomic import atomic_path, write_text_atomic
+from pirlnav.experiments.quickstart import _done_run
+from pirlnav.experiments.stages import Stage, run_stages
+
+EXPERIMENTS = ("table2", "sources", "scaling")
+TABLE2_RECIPES = ("naive", "critic-only", "critic-decay", "actor-warmup", "vpt", "pirlnav")
+SOURCES = ("sp", "fe")
+
+
+@dataclass(frozen=True)
+class ReproduceScale:
+    """Sizes of one reproduction; `default` is a few hours per experiment on 2 CPU cores."""
+
+    demos: int = 1500
+    """Demonstrations per source for table2 and sources (the paper: 20k HD, 240k SP, 70k FE)."""
+    scaling_demos: tuple[int, ...] = (250, 500, 1000, 1500)
+    """FE demo counts of the scaling experiment (each BC uses the first n of one dataset)."""
+    bc_steps: int = 1_000_000
+    """BC env steps of every BC run (paper: 500M for Table 2, ~12M per source in section 6)."""
+    rl_steps: int = 600_000
+    """RL env steps of every finetuning run (paper: 300M)."""
+    seeds: int = 2
+    """RL seeds per method (--seeds overrides)."""
+    critic_until: float = 0.1
+    """End of the critic phase, fraction of rl_steps (paper: 8M of 300M)."""
+    warmup_until: float = 0.2
+    """End of the transition window, fraction of rl_steps (paper: 12M of 300M)."""
+    final_lr: float = 1e-4
+    """Actor / critic rate after the window (paper: 1.5e-5; larger here for short runs)."""
+    val_houses: int = 10
+    val_per_house: int = 20
+    eval_episodes: int = 200
+    """Val episodes of every evaluation (unseen houses)."""
+    train_eval_episodes: int = 100
+    """Train-split episodes of each BC checkpoint's train-success evaluation (sources)."""
+    bc_keeps: int = 5
+    """BC checkpoints kept along each sources BC run (for the equal-train-success variant)."""
+    envs: int = 16
+    """Environments per BC / RL / eval run."""
+
+
+SCALES = {
+    "default": ReproduceScale(),
+    "small": ReproduceScale(demos=500, scaling_demos=(100, 250, 500), bc_steps=200_000,
+                            rl_steps=150_000, seeds=1, val_houses=5, val_per_house=20,
+                            eval_episodes=100, train_eval_episodes=50, bc_keeps=4),
+    "tiny": ReproduceScale(demos=8, scaling_demos=(4, 8), bc_steps=4 * 64 * 3,
+                           rl_steps=4 * 64 * 3, seeds=1, critic_until=0.34, warmup_until=0.67,
+                           val_houses=1, val_per_house=3, eval_episodes=2,
+                           train_eval_episodes=2, bc_keeps=3, envs=4),
+}  # fmt: skip
+
+# Seconds per unit on the 2-core reference machine (quickstart timings), for the time left.
+RATES = {"demo": 0.1, "bc": 1 / 2200, "rl": 1 / 2300, "eval": 0.45}
+OVERHEAD_S = 1.0
+
+
+def _last_step(run: Path) -> int:
+    """Env steps of a run's last metrics line (0 without one)."""
+    meta = run / "metrics.jsonl"
+    lines = meta.read_text().splitlines() if meta.exists() else []
+    if not lines or not (run / "checkpoints" / "last.pt").exists():
+        return 0
+    return json.loads(lines[-1])["step"]
+
+
+def _demo_count(folder: Path) -> int:
+    meta = folder / "meta.json"
+    return json.loads(meta.read_text())["demos"] if meta.exists() else 0
+
+
+def write_first_demos(src: Path, dst: Path, n: int) -> Path:
+    """A demo dataset of the first `n` demos of `src` (in its index order), written with the
+    ordinary shard / index writers, so BC on it sees exactly those demos."""
+    from pirlnav.experts.demos import Shard, read_shard, write_index, write_shard
+
+    meta = json.loads((src / "meta.json").read_text())
+    if meta["demos"] < n:
+        raise ValueError(f"{src}: {meta['demos']} demos, fewer than the {n} asked for")
+    paths = sorted((src / "content").glob("*.json.gz"))
+    shards = {s.seed: s for s in map(read_shard, paths)}
+    if dst.exists():
+        shutil.rmtree(dst)  # an earlier, interrupted subset: start again
+    kept, total = [], 0
+    for seed in meta["houses"]:
+        s = shards[seed]
+        take = s.demos[: n - total]
+        if not take:
+            break
+        shard = Shard(s.scene, s.seed, take, s.goals, s.attempted)
+        write_shard(dst, shard)
+        kept.append(shard)
+        total += len(take)
+    extra = {k: meta[k] for k in ("preset", "resolution", "keep_failed", "episodes_per_house")
+             if k in meta} | {"first_of": str(src), "first": n}  # fmt: skip
+    write_index(dst, meta["split"], meta["source"], kept, extra)
+    return dst
+
+
+class Pipeline:
+    """The stages of one experiment and the ordinary commands they run."""
+
+    def __init__(self, experiment: str, scale: str, data: Path, seeds: int, root: Path):
+        self.experiment, self.data, self.sc, self.seeds = experiment, data, SCALES[scale], seeds
+        self.root = root
+        # Runs, evaluations and episodes are per scale, so scales never mix in one data folder.
+        self.runs = data / "runs" / "reproduce" / experiment / scale
+        self.evals = self.runs / "evals"
+        self.episode_dirs = {split: data / "episodes" / "S" / f"reproduce-{scale}" / split
+                             for split in ("train", "val")}  # fmt: skip
+        sc = self.sc
+        self.d = ["--data-dir", str(data)]
+        self.stages: list[Stage] = []
+        self.train_houses = max(1, -(-max(sc.demos, *sc.scaling_demos) // 20))
+        """Houses of the RL training episodes (20 each): those the demos mostly come from."""
+
+    def add(self, name: str, estimate: float, done, run) -> None:
+        self.stages.append(Stage(name, OVERHEAD_S + estimate, done, run))
+
+    def main(self, argv: list[str]) -> None:
+        from pirlnav.cli import main
+
+        main([*argv, *self.d])
+
+    def rel(self, run: Path) -> str:
+        return str(run.relative_to(self.data / "runs"))
+
+    # -- data ------------------------------------------------------------------------------
+    def episodes(self) -> None:
+        ep, sc = self.episode_dirs, self.sc
+
+        def run():
+            if not ep["val"].exists():
+                self.main(["episodes", "--split", "val", "--houses", str(sc.val_houses),
+                           "--per-house", str(sc.val_per_house), "--out", str(ep["val"])])
+            if not ep["train"].exists():
+                self.main(["episodes", "--split", "train", "--houses", str(self.train_houses),
+                           "--per-house", "20", "--out", str(ep["train"])])  # fmt: skip
+
+        self.add("houses and episodes", 20, lambda: ep["val"].exists() and ep["train"].exists(),
+                 run)  # fmt: skip
+
+    def demos(self, source: str, n: int) -> None:
+        """Make the source's dataset hold at least `n` demos."""
+        from pirlnav.experts.collect import demos_dir
+
+        folder = demos_dir(self.data, source, "S", "train")
+        self.add(f"{n} {source.upper()} demonstrations", RATES["demo"] * n,
+                 lambda: _demo_count(folder) >= n,
+                 lambda: self.main(["demos", "--source", source, "--num", str(n),
+                                    "--envs", str(2 * self.sc.envs)]))  # fmt: skip
+
+    def first_demos(self, source: str, n: int) -> _FirstDemos:
+        """The folder holding exactly the first `n` demos of the source (a stage writes a
+        subset folder when the dataset has more)."""
+        from pirlnav.experts.collect import demos_dir
+
+        full = demos_dir(self.data, source, "S", "train")
+        sub = full.parent / f"train-first{n}"
+        self.add(f"first {n} {source.upper()} demos", 2, lambda: _demo_count(full) == n
+                 or _demo_count(sub) == n, lambda: write_first_demos(full, sub, n))  # fmt: skip
+        return _FirstDemos(full, sub, n)
+
+    # -- training --------------------------------------------------------------------------
+    def bc(self, run: Path, demos, keeps: int = 1) -> None:
+        """BC for bc_steps; with keeps > 1 it runs in `keeps` resumed pieces of one schedule
+        (the hidden --max-updates) and keeps the checkpoint after each as ckpt-STEP.pt."""
+        sc = self.sc
+        spu = sc.envs * 64
+        _, chunk = _bc_pieces(sc, keeps)
+        every = 10 if chunk % 10 == 0 else chunk  # last.pt must land on every piece's end
+        ckpts = run / "checkpoints"
+
+        def keep(step: int) -> None:  # the last piece keeps its own ckpt-STEP.pt
+            kept = ckpts / f"ckpt-{step:010d}.pt"
+            if 0 < step < sc.bc_steps and (step // spu) % chunk == 0 and not kept.exists():
+                with atomic_path(kept) as tmp:
+                    shutil.copyfile(ckpts / "last.pt", tmp)
+
+        def go():
+            step = _last_step(run)
+            keep(step)  # an interrupted earlier call may have stopped before keeping it
+            while not _done_run(run, sc.bc_steps):
+                resume = ["--resume"] if (ckpts / "last.pt").exists() else []
+                to_next = chunk - (step // spu) % chunk  # back onto the grid after a kill
+                self.main(["bc", "--demos", str(Path(demos)), "--steps", str(sc.bc_steps),
+                           "--envs", str(sc.envs), "--name", self.rel(run), "--checkpoint-every",
+                           str(every), "--max-updates", str(to_next), *resume])  # fmt: skip
+                before, step = step, _last_step(run)
+                if step <= before:
+                    raise RuntimeError(f"{run}: BC made no progress past step {step}")
+                keep(step)
+
+        self.add(f"BC {self.rel(run)}, {sc.bc_steps:,} steps", RATES["bc"] * sc.bc_steps,
+                 lambda: _done_run(run, sc.bc_steps), go)  # fmt: skip
+
+    def run_finetune(self, run: Path, init, recipe: str, seed: int) -> None:
+        """`pirlnav finetune` of a BC run folder or checkpoint into `run` (resumed if begun)."""
+        sc = self.sc
+        resume = ["--resume"] if (run / "checkpoints" / "last.pt").exists() else []
+        self.main(["finetune", "--from", str(init), "--recipe", recipe, "--steps",
+                   str(sc.rl_steps), "--critic-until", str(sc.critic_until), "--warmup-until",
+                   str(sc.warmup_until), "--final-lr", str(sc.final_lr), "--seed", str(seed),
+                   "--envs", str(sc.envs), "--episodes-file", str(self.episode_dirs["train"]),
+                   "--name", self.rel(run), *resume])  # fmt: skip
+
+    def finetune(self, run: Path, init, recipe: str, seed: int) -> None:
+        """A stage: RL finetuning of `init` with a recipe."""
+        sc = self.sc
+        self.add(f"RL {self.rel(run)} ({recipe}, seed {seed}), {sc.rl_steps:,} steps",
+                 RATES["rl"] * sc.rl_steps, lambda: _done_run(run, sc.rl_steps),
+                 lambda: self.run_finetune(run, init, recipe, seed))  # fmt: skip
+
+    def run_eval(self, out: Path, target, split: str = "val", episodes: int | None = None) -> None:
+        """`pirlnav eval` of a run folder or checkpoint into `out`."""
+        n = episodes or self.sc.eval_episodes
+        self.main(["eval", str(target), "--split", split, "--episodes-file",
+                   str(self.episode_dirs[split]), "--episodes", str(n), "--envs",
+                   str(self.sc.envs), "--out", str(out)])  # fmt: skip
+
+    def evaluate(self, out: Path, target, split: str = "val", episodes: int | None = None) -> None:
+        """A stage: evaluation of a run folder or checkpoint into `out`."""
+        n = episodes or self.sc.eval_episodes
+        self.add(f"evaluate {out.relative_to(self.evals)} on {n} {split} episodes",
+                 RATES["eval"] * n, lambda: (out / "results.json").exists(),
+                 lambda: self.run_eval(out, target, split, n))  # fmt: skip
+
+    def execute(self) -> dict[str, float]:
+        """Run the stages; seconds per stage, an earlier run's where cached."""
+        times_path = self.runs / "stage_seconds.json"
+        previous = json.loads(times_path.read_text()) if times_path.exists() else {}
+        seconds = run_stages(self.stages, f"reproduce {self.experiment}")
+        seconds = {k: v or previous.get(k, 0.0) for k, v in seconds.items()}
+        write_text_atomic(times_path, json.dumps(seconds, indent=1))
+        return seconds
+
+
+class _FirstDemos:
+    """os.PathLike of the first-n demo folder, resolved when a stage runs (the full dataset
+    serves when it holds exactly n)."""
+
+    def __init__(self, full: Path, sub: Path, n: int):
+        self.full, self.sub, self.n = full, sub, n
+
+    def __fspath__(self) -> str:
+        return str(self.full if _demo_count(self.full) == self.n else self.sub)
+
+
+def overall(path: Path) -> dict:
+    """success / SPL / soft SPL means and 95% intervals of one results.json."""
+    r = json.loads(path.read_text())
+    o = r["overall"]
+    return {k: o[k]["mean"] for k in ("success", "spl", "soft_spl")} | {
+        f"{k}_ci95": o[k]["ci95"] for k in ("success", "spl", "soft_spl")
+    } | {"episodes": r["episodes"]}
+
+
+def reproduce(experiment: str, data_dir: str = "data", scale: str = "default",
+              seeds: int | None = None, out: str | None = None) -> dict:  # fmt: skip
+    """Run (or finish) one experiment; returns what its results.json holds."""
+    from pirlnav.experiments import reproduce_report as report
+
+    if experiment not in EXPERIMENTS:
+        raise ValueError(f"unknown experiment {experiment!r}; expected one of "
+                         f"{', '.join(EXPERIMENTS)}")  # fmt: skip
+    if scale not in SCALES:
+        raise ValueError(f"unknown reproduce scale {scale!r}; expected one of {', '.join(SCALES)}")
+    sc = SCALES[scale]
+    n_seeds = sc.seeds if seeds is None else seeds
+    if n_seeds < 1:
+        raise ValueError(f"--seeds must be at least 1, got {n_seeds}")
+    data = Path(data_dir)
+    root = Path(out) if out else data / "reproduce" / experiment
+    p = Pipeline(experiment, scale, data, n_seeds, root)
+    p.episodes()
+    build = {"table2": _table2, "sources": _sources, "scaling": _scaling}[experiment]
+    finish = build(p)
+    seconds = p.execute()
+    results = finish()
+    meta = {"experiment": experiment, "scale": scale, "seeds": n_seeds,
+            "sizes": asdict(sc), "seconds": float(sum(seconds.values())),
+            "stage_seconds": seconds,
+            "train_episodes": report.count_episodes(p.episode_dirs["train"]),
+            "val_episodes": report.count_episodes(p.episode_dirs["val"]),
+            "runs": str(p.runs), "data_dir": str(data)}  # fmt: skip
+    results = {**meta, **results}
+    report.write(root, results)
+    print(f"reproduce {experiment}: report in {root / 'report.md'}")
+    return results
+
+
+def _table2(p: Pipeline):
+    """One FE BC checkpoint, every Table 2 recipe for `seeds` seeds, all evaluated on val."""
+    from pirlnav.experiments import reproduce_report as report
+
+    sc, ev = p.sc, p.evals
+    p.demos("fe", sc.demos)
+    demos = p.first_demos("fe", sc.demos)
+    bc = p.runs / "bc"
+    p.bc(bc, demos)
+    p.evaluate(ev / "bc", bc)
+    runs = {r: [p.runs / f"{r}-s{s}" for s in range(p.seeds)] for r in TABLE2_RECIPES}
+    for r, seed_runs in runs.items():
+        for s, run in enumerate(seed_runs):
+            p.finetune(run, bc, r, s)
+            p.evaluate(ev / run.name, run)
+    curves = p.root / "curves.png"
+    p.add("curves of seed 0 of every recipe", 3, lambda: curves.exists(),
+          lambda: p.main(["plot", *[str(v[0]) for v in runs.values()], "--out", str(curves),
+                          "--labels", ",".join(runs)]))  # fmt: skip
+
+    def finish() -> dict:
+        rows = [report.row("BC", "bc", [overall(ev / "bc" / "results.json")])]
+        for r, seed_runs in runs.items():
+            row = report.row(report.TABLE2_NAMES[r], r,
+                             [overall(ev / run.name / "results.json") for run in seed_runs])
+            row["training_success"] = report.early_late(seed_runs[0], sc.critic_until)
+            rows.append(row)
+        for row in rows:
+            row["paper_success"], row["paper_spl"] = report.PAPER_TABLE2[row["key"]]
+        return {"rows": rows, "figures": ["curves.png"]}
+
+    return finish
+
+
+def _sources(p: Pipeline):
+    """BC on SP and on FE demos (checkpoints kept along the way), BC -> RL at equal BC steps
+    and from the checkpoints of closest-to-equal BC train success."""
+    from pirlnav.experiments import reproduce_report as report
+
+    sc, ev = p.sc, p.evals
+    bcs = {src: p.runs / f"bc-{src}" for src in SOURCES}
+    steps = _chunk_steps(sc)
+    final = steps[-1]
+
+    def ckpt_at(src: str, step: int) -> Path:
+        return bcs[src] / "checkpoints" / f"ckpt-{step:010d}.pt"
+
+    def rl_run(src: str, step: int, seed: int) -> Path:
+        return p.runs / f"rl-{src}-{step:010d}-s{seed}"
+
+    def train_eval(src: str, step: int) -> Path:
+        return ev / "train" / f"{src}-{step:010d}"
+
+    for src in SOURCES:
+        p.demos(src, sc.demos)
+    for src in SOURCES:
+        p.bc(bcs[src], p.first_demos(src, sc.demos), keeps=sc.bc_keeps)
+        p.evaluate(ev / f"bc-{src}", bcs[src])
+    # BC train success of every kept checkpoint: the paper compares sources after BC to equal
+    # train success (~48%), REFERENCE.md "Demonstration sources".
+    for src in SOURCES:
+        for st in steps:
+            p.evaluate(train_eval(src, st), ckpt_at(src, st), "train", sc.train_eval_episodes)
+    for src in SOURCES:  # equal BC steps: the final checkpoints
+        for s in range(p.seeds):
+            p.finetune(rl_run(src, final, s), ckpt_at(src, final), "pirlnav", s)
+            p.evaluate(ev / rl_run(src, final, s).name, rl_run(src, final, s))
+
+    def train_success() -> dict[str, list[tuple[int, float]]]:
+        return {src: [(st, overall(train_eval(src, st) / "results.json")["success"])
+                      for st in steps] for src in SOURCES}  # fmt: skip
+
+    def selection() -> dict | None:
+        """The common target (the highest train success every source reaches) and, per
+        source, the kept checkpoint closest to it (the later one on ties); None until the
+        train evaluations exist."""
+        if not all((train_eval(src, st) / "results.json").exists() for src in SOURCES
+                   for st in steps):  # fmt: skip
+            return None
+        return pick_equal_train_success(train_success())
+
+    def picked(src: str, seed: int) -> Path | None:
+        sel = selection()
+        return None if sel is None else rl_run(src, sel["picked"][src]["step"], seed)
+
+    for src in SOURCES:  # equal train success: runs named by their BC step, so a pick of the
+        for s in range(p.seeds):  # final checkpoint reuses the equal-steps run
+            def rl_done(src=src, s=s) -> bool:
+                run = picked(src, s)
+                return run is not None and _done_run(run, sc.rl_steps)
+
+            def rl_go(src=src, s=s) -> None:
+                step = selection()["picked"][src]["step"]
+                p.run_finetune(rl_run(src, step, s), ckpt_at(src, step), "pirlnav", s)
+
+            def ev_done(src=src, s=s) -> bool:
+                run = picked(src, s)
+                return run is not None and (ev / run.name / "results.json").exists()
+
+            def ev_go(src=src, s=s) -> None:
+                p.run_eval(ev / picked(src, s).name, picked(src, s))
+
+            p.add(f"RL (pirlnav, seed {s}) from the {src.upper()} BC checkpoint nearest the "
+                  "common train success", RATES["rl"] * sc.rl_steps, rl_done, rl_go)
+            p.add(f"evaluate it on {sc.eval_episodes} val episodes",
+                  RATES["eval"] * sc.eval_episodes, ev_done, ev_go)  # fmt: skip
+
+    def finish() -> dict:
+        sel, ts = selection(), train_success()
+        rows = []
+        for src in SOURCES:
+            st = sel["picked"][src]["step"]
+            rows.append({
+                "source": src,
+                "bc_steps": final,
+                "bc": overall(ev / f"bc-{src}" / "results.json"),
+                "bc_train_success": dict(ts[src])[final],
+                "rl_equal_steps": report.seed_stats(
+                    [overall(ev / rl_run(src, final, s).name / "results.json")
+                     for s in range(p.seeds)]),
+                "equal_train_success": {
+                    "bc_step": st, "bc_train_success": sel["picked"][src]["train_success"],
+                    "rl": report.seed_stats([overall(ev / rl_run(src, st, s).name /
+                                                     "results.json") for s in range(p.seeds)]),
+                },
+                "train_success_along_bc": [{"step": a, "success": b} for a, b in ts[src]],
+                **report.PAPER_SOURCES[src],
+            })  # fmt: skip
+        return {"rows": rows, "train_success_target": sel["target"], "figures": []}
+
+    return finish
+
+
+def pick_equal_train_success(train_success: dict[str, list[tuple[int, float]]]) -> dict:
+    """Given each source's (BC step, train success) of its kept checkpoints: the common
+    target, the highest train success that every source reaches, and per source the
+    checkpoint closest to it (the later one on ties)."""
+    target = min(max(v for _, v in rows) for rows in train_success.values())
+    pick = {src: min(rows, key=lambda x: (abs(x[1] - target), -x[0]))
+            for src, rows in train_success.items()}  # fmt: skip
+    return {"target": target, "picked": {src: {"step": st, "train_success": v}
+                                         for src, (st, v) in pick.items()}}  # fmt: skip
+
+
+def _bc_pieces(sc: ReproduceScale, keeps: int) -> tuple[int, int]:
+    """(BC updates, updates per piece) of a BC run kept at `keeps` points; pieces are whole
+    tens of updates when long enough, so the usual checkpoint every 10 updates lands on them."""
+    updates = math.ceil(sc.bc_steps / (sc.envs * 64))  # the CLI's BC rollouts are 64 steps
+    chunk = max(1, math.ceil(updates / keeps))
+    return updates, (math.ceil(chunk / 10) * 10 if updates >= 10 * keeps else chunk)
+
+
+def _chunk_steps(sc: ReproduceScale) -> list[int]:
+    """Env steps of the checkpoints kept along a sources BC run (see Pipeline.bc)."""
+    updates, chunk = _bc_pieces(sc, sc.bc_keeps)
+    return [min(u, updates) * sc.envs * 64 for u in range(chunk, updates + chunk, chunk)]
+
+
+def _scaling(p: Pipeline):
+    """BC on the first n FE demos for every n, BC -> RL (pirlnav) of each."""
+    from pirlnav.experiments import reproduce_report as report
+
+    sc, ev = p.sc, p.evals
+    ns = sorted(set(sc.scaling_demos))
+    p.demos("fe", ns[-1])
+    for n in ns:
+        bc = p.runs / f"bc-n{n}"
+        p.bc(bc, p.first_demos("fe", n))
+        p.evaluate(ev / bc.name, bc)
+        for s in range(p.seeds):
+            run = p.runs / f"pirlnav-n{n}-s{s}"
+            p.finetune(run, bc, "pirlnav", s)
+            p.evaluate(ev / run.name, run)
+
+    def finish() -> dict:
+        rows = []
+        for n in ns:
+            bc = overall(ev / f"bc-n{n}" / "results.json")
+            rl = report.seed_stats([overall(ev / f"pirlnav-n{n}-s{s}" / "results.json")
+                                    for s in range(p.seeds)])  # fmt: skip
+            rows.append({"demos": n, "bc": bc, "rl": rl, "gain": rl["success"] - bc["success"]})
+        report.plot_scaling(rows, p.root / "scaling.png")
+        return {"rows": rows, "paper": report.PAPER_SCALING, "figures": ["scaling.png"]}
+
+    return finish

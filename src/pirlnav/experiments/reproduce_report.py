@@ -1,0 +1,244 @@
+"""Reports of `pirlnav reproduce`: the paper's numbers, per-seed statistics, report.md,
+results.json and the scaling figure."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from pirlnav.atomic import write_text_atomic
+from pirlnav.experiments.stages import fmt_seconds
+
+# REFERENCE.md "Baselines and ablations" (paper Tables 1-2, 20k human demos, HM3D val).
+PAPER_TABLE2 = {
+    "bc": (52.0, 20.6),
+    "naive": (53.6, 28.6),
+    "critic-only": (56.7, 27.7),
+    "critic-decay": (59.4, 26.9),
+    "actor-warmup": (58.2, 26.7),
+    "vpt": (59.7, 28.6),
+    "pirlnav": (61.9, 27.9),
+}
+TABLE2_NAMES = {
+    "naive": "BC → RL-FT (naive)",
+    "critic-only": "+ critic learning",
+    "critic-decay": "+ critic learning, critic decay",
+    "actor-warmup": "+ critic learning, actor warm-up",
+    "vpt": "BC → RL-FT with VPT",
+    "pirlnav": "PIRLNav",
+}
+# REFERENCE.md "Demonstration sources" (paper section 6). The RL-FT column starts from BC
+# checkpoints of equal BC *train* success (~48%), not from equal BC steps.
+PAPER_SOURCES = {
+    "sp": {"paper_demos": 240_000, "paper_bc_success": 6.4, "paper_rl_success": 43.6},
+    "fe": {"paper_demos": 70_000, "paper_bc_success": 44.9, "paper_rl_success": 51.3},
+}
+# The paper's teaser (human demos): the RL-FT gain over BC shrinks as the BC data grows.
+PAPER_SCALING = [{"demos": 20_000, "gain": 10.1}, {"demos": 77_000, "gain": 6.3}]
+
+METRICS = ("success", "spl", "soft_spl")
+
+
+def seed_stats(evals: list[dict]) -> dict:
+    """Mean and standard deviation over seeds (ddof 1; 0 for one seed) of each metric, the
+    mean 95% interval of one evaluation, and the per-seed values."""
+    out: dict = {"runs": len(evals)}
+    for k in METRICS:
+        v = np.array([e[k] for e in evals], float)
+        out[k] = float(v.mean())
+        out[f"{k}_std"] = float(v.std(ddof=1)) if len(v) > 1 else 0.0
+        out[f"{k}_ci95"] = float(np.mean([e[f"{k}_ci95"] for e in evals]))
+        out[f"{k}_per_seed"] = v.tolist()
+    out["episodes"] = int(evals[0]["episodes"])
+    return out
+
+
+def row(method: str, key: str, evals: list[dict]) -> dict:
+    """One Table 2 row: a method and its statistics over seeds."""
+    return {"method": method, "key": key, **seed_stats(evals)}
+
+
+def early_late(run: Path, critic_until: float) -> dict:
+    """Training success (last 100 episodes) of a run: at its first update, lowest in the
+    first half (naive's drop, paper section 5), and at its end."""
+    from pirlnav.learn.plot import read_metrics, series
+
+    _, ys = series(read_metrics(run), "success")
+    if not ys:
+        return {"start": float("nan"), "min_first_half": float("nan"), "end": float("nan")}
+    return {"start": ys[0], "min_first_half": min(ys[: max(1, len(ys) // 2)]), "end": ys[-1]}
+
+
+def count_episodes(folder: Path) -> int:
+    """Episodes of a split folder (0 when missing)."""
+    from pirlnav.task.dataset import read_dataset
+
+    return len(read_dataset(folder).episodes) if folder.exists() else 0
+
+
+def plot_scaling(rows: list[dict], out: Path) -> None:
+    """Val success against the number of demos, BC and BC -> RL (std over RL seeds)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from pirlnav.task.show import save_figure_atomic
+
+    n = [r["demos"] for r in rows]
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    ax.errorbar(n, [100 * r["bc"]["success"] for r in rows],
+                yerr=[100 * r["bc"]["success_ci95"] for r in rows], marker="o", capsize=3,
+                label="BC (95% CI of the evaluation)")  # fmt: skip
+    ax.errorbar(n, [100 * r["rl"]["success"] for r in rows],
+                yerr=[100 * r["rl"]["success_std"] for r in rows], marker="s", capsize=3,
+                label="BC → RL, PIRLNav (std over seeds)")  # fmt: skip
+    ax.set_xscale("log")
+    ax.minorticks_off()
+    ax.set_xticks(n, [str(v) for v in n])
+    top = max([r["bc"]["success"] + r["bc"]["success_ci95"] for r in rows]
+              + [r["rl"]["success"] + r["rl"]["success_std"] for r in rows])  # fmt: skip
+    ax.set_ylim(0, max(10.0, 100 * top + 5))
+    ax.set_xlabel("FE demonstrations")
+    ax.set_ylabel("val success (%)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    save_figure_atomic(fig, out)
+    plt.close(fig)
+
+
+def _pm(r: dict, k: str) -> str:
+    """'mean ± std' in percent (just the mean for one seed)."""
+    if r.get("runs", 1) > 1:
+        return f"{100 * r[k]:.1f} ± {100 * r[f'{k}_std']:.1f}"
+    return f"{100 * r[k]:.1f}"
+
+
+def _setup(res: dict) -> list[str]:
+    sz = res["sizes"]
+    return [
+        f"Scale `{res['scale']}`: every BC run trains for {sz['bc_steps']:,} env steps, every RL "
+        f"run for {sz['rl_steps']:,} (critic phase to {sz['critic_until']:.0%} of the run, "
+        f"transition window to {sz['warmup_until']:.0%}), {res['seeds']} RL seed(s) per "
+        f"method, tiny policy preset, S houses ({res['train_episodes']} RL training episodes "
+        f"in the houses the demos come from); each evaluation uses "
+        f"{min(sz['eval_episodes'], res['val_episodes'])} val episodes in unseen houses "
+        f"(greedy actions). Runs and evaluations: `{res['runs']}`.", "",
+        f"**Final learning rate {sz['final_lr']:g}.** The paper's actor / critic rate after "
+        "the window is 1.5e-5 over 300M steps"
+        + ("; our runs are hundreds of times shorter, so this scale uses the larger value "
+           "above (chosen for run length, not tuned). It is a parameter of the scale "
+           "(`ReproduceScale.final_lr`), not the paper's setting." if sz["final_lr"] != 1.5e-5
+           else ", as here."), "",
+        "The paper's numbers come from HM3D with 20k-240k demos, a ResNet-50 policy and "
+        "hundreds of millions of steps; ours from procedurally generated houses at a tiny "
+        "fraction of that, so only the direction of the differences is comparable, and "
+        "differences smaller than the evaluation's 95% interval are noise.", "",
+    ]  # fmt: skip
+
+
+def _footer(res: dict) -> list[str]:
+    lines = ["## Scale", "", "| field | value |", "| --- | --- |"]
+    lines += [f"| {k} | {v} |" for k, v in res["sizes"].items()]
+    lines += ["", "## Stages", "", "| stage | seconds |", "| --- | ---: |"]
+    lines += [f"| {k} | {v:.0f} |" for k, v in res["stage_seconds"].items()]
+    lines += ["", f"Total {fmt_seconds(res['seconds'])} of stage time.", ""]
+    return lines
+
+
+def _table2(res: dict) -> list[str]:
+    rows = res["rows"]
+    lines = [
+        "# Table 2: RL-finetuning ablations and VPT (embedded S houses)", "",
+        f"One BC checkpoint on {res['sizes']['demos']} FE demonstrations, then every "
+        "finetuning recipe from it; success and SPL on val, mean ± std over seeds.", "",
+        *_setup(res),
+        "| method | runs | success (%) | SPL (%) | eval 95% CI of success (±) | paper success "
+        "| paper SPL |", "| --- | ---: | ---: | ---: | ---: | ---: | ---: |",
+        *[f"| {r['method']} | {r['runs']} | {_pm(r, 'success')} | {_pm(r, 'spl')} | "
+          f"{100 * r['success_ci95']:.1f} | {r['paper_success']} | {r['paper_spl']} |"
+          for r in rows], "",
+        "## Training success along RL (seed 0)", "",
+        "The paper's naive finetuning drops sharply early (its critic is untrained) and then "
+        "recovers; PIRLNav's critic phase avoids the drop.", "",
+        "| method | first update | lowest in the first half | last update |",
+        "| --- | ---: | ---: | ---: |",
+        *[f"| {r['method']} | {100 * r['training_success']['start']:.1f} | "
+          f"{100 * r['training_success']['min_first_half']:.1f} | "
+          f"{100 * r['training_success']['end']:.1f} |" for r in rows if "training_success" in r],
+        "", "![RL curves of seed 0 of every recipe](curves.png)", "",
+    ]  # fmt: skip
+    return lines
+
+
+def _sources(res: dict) -> list[str]:
+    rows = res["rows"]
+    tgt = res["train_success_target"]
+    lines = [
+        "# Demonstration sources: SP against FE (embedded S houses)", "",
+        f"BC on {res['sizes']['demos']} demos of each source, then RL finetuning (PIRLNav "
+        "recipe); success on val.", "", *_setup(res),
+        "## Equal BC steps", "",
+        "Both sources' final BC checkpoints, after the same number of BC steps.", "",
+        "| source | BC val success (%) | BC val SPL (%) | BC train success (%) | BC → RL val "
+        "success (%) | BC → RL val SPL (%) | paper BC | paper RL-FT* |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+        *[f"| {r['source'].upper()} | {100 * r['bc']['success']:.1f} | {100 * r['bc']['spl']:.1f}"
+          f" | {100 * r['bc_train_success']:.1f} | {_pm(r['rl_equal_steps'], 'success')} | "
+          f"{_pm(r['rl_equal_steps'], 'spl')} | {r['paper_bc_success']} | "
+          f"{r['paper_rl_success']} |" for r in rows], "",
+        "\\* The paper's RL-FT column starts from checkpoints of equal BC *train* success "
+        "(~48%), which is the variant below, not this one.", "",
+        "## Equal BC train success", "",
+        f"Each BC run kept {res['sizes']['bc_keeps']} checkpoints along one schedule (the run "
+        "is trained in resumed pieces and the checkpoint after each piece is kept); each was "
+        f"evaluated on {res['sizes']['train_eval_episodes']} train-split episodes (the houses "
+        "the demos come from). The common target is the highest train success every source "
+        f"reaches, {100 * tgt:.1f}%; per source the checkpoint closest to it is finetuned "
+        "(the later one on ties; the paper's target is ~48%).", "",
+        "| source | BC checkpoint (steps) | BC train success (%) | BC → RL val success (%) | "
+        "BC → RL val SPL (%) | paper RL-FT |", "| --- | ---: | ---: | ---: | ---: | ---: |",
+        *[f"| {r['source'].upper()} | {r['equal_train_success']['bc_step']:,} | "
+          f"{100 * r['equal_train_success']['bc_train_success']:.1f} | "
+          f"{_pm(r['equal_train_success']['rl'], 'success')} | "
+          f"{_pm(r['equal_train_success']['rl'], 'spl')} | {r['paper_rl_success']} |"
+          for r in rows], "",
+        "Train success along BC:", "",
+        "| source | " + " | ".join(f"{t['step']:,}" for t in rows[0]["train_success_along_bc"])
+        + " |", "| --- |" + " ---: |" * len(rows[0]["train_success_along_bc"]),
+        *[f"| {r['source'].upper()} | " + " | ".join(f"{100 * t['success']:.1f}"
+                                                     for t in r["train_success_along_bc"])
+          + " |" for r in rows], "",
+        f"Paper: SP {PAPER_SOURCES['sp']['paper_bc_success']}% / FE "
+        f"{PAPER_SOURCES['fe']['paper_bc_success']}% BC success (~12M steps each), then "
+        f"{PAPER_SOURCES['sp']['paper_rl_success']}% / {PAPER_SOURCES['fe']['paper_rl_success']}%"
+        " after RL-FT from equal train success.", "",
+    ]  # fmt: skip
+    return lines
+
+
+def _scaling(res: dict) -> list[str]:
+    rows = res["rows"]
+    lines = [
+        "# Scaling: success against the number of FE demonstrations (embedded S houses)", "",
+        "BC on the first n demos of one FE dataset (same BC steps for every n), then RL "
+        "finetuning (PIRLNav recipe) of each; success on val.", "", *_setup(res),
+        "| demos | BC val success (%) | BC → RL val success (%) | RL gain (points) | BC val SPL "
+        "(%) | BC → RL val SPL (%) |", "| ---: | ---: | ---: | ---: | ---: | ---: |",
+        *[f"| {r['demos']} | {100 * r['bc']['success']:.1f} | {_pm(r['rl'], 'success')} | "
+          f"{100 * r['gain']:+.1f} | {100 * r['bc']['spl']:.1f} | {_pm(r['rl'], 'spl')} |"
+          for r in rows], "",
+        "Paper (human demos, HM3D): the RL gain shrinks as the demos grow: "
+        + ", ".join(f"+{p['gain']} points at {p['demos'] // 1000}k" for p in PAPER_SCALING)
+        + ".", "", "![val success against demos](scaling.png)", "",
+    ]  # fmt: skip
+    return lines
+
+
+def write(root: Path, res: dict) -> None:
+    """report.md and results.json of one experiment."""
+    body = {"table2": _table2, "sources": _sources, "scaling": _scaling}[res["experiment"]](res)
+    write_text_atomic(root / "report.md", "\n".join([*body, *_footer(res)]))
+    write_text_atomic(root / "results.json", json.dumps(res, indent=1))

@@ -1,0 +1,224 @@
+"""`pirlnav reproduce` end to end at the tiny scale (one data folder shared by the three
+experiments), its cache, and its bad input."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+import pirlnav.cli as cli
+from pirlnav.experiments.reproduce import (
+    SCALES,
+    ReproduceScale,
+    pick_equal_train_success,
+    reproduce,
+)
+from pirlnav.experiments.reproduce_report import PAPER_TABLE2, TABLE2_NAMES
+from pirlnav.experts.demos import load_demos
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory):
+    return tmp_path_factory.mktemp("reproduce")
+
+
+@pytest.fixture(scope="module")
+def table2(data):
+    return reproduce("table2", str(data), "tiny", out=str(data / "out" / "table2"))
+
+
+@pytest.fixture(scope="module")
+def sources(data):
+    return reproduce("sources", str(data), "tiny", out=str(data / "out" / "sources"))
+
+
+@pytest.fixture(scope="module")
+def scaling(data):
+    return reproduce("scaling", str(data), "tiny", out=str(data / "out" / "scaling"))
+
+
+def numbers_ok(stats: dict) -> None:
+    for k in ("success", "spl", "soft_spl"):
+        assert 0.0 <= stats[k] <= 1.0 and math.isfinite(stats[f"{k}_ci95"])
+
+
+def test_scales_are_frozen_and_shaped_like_the_paper():
+    for sc in SCALES.values():
+        assert isinstance(sc, ReproduceScale)
+        assert 0 < sc.critic_until < sc.warmup_until < 1 and sc.final_lr > 0
+        assert sc.envs % 2 == 0  # BC splits the envs into 2 mini-batches
+    d = SCALES["default"]
+    assert d.demos == 1500 and d.bc_steps == 1_000_000 and d.rl_steps == 600_000
+    assert d.eval_episodes == 200 and d.seeds == 2 and d.final_lr == 1e-4
+    with pytest.raises(AttributeError):
+        d.seeds = 3  # frozen
+
+
+def test_table2(data, table2):
+    root = data / "out" / "table2"
+    rows = table2["rows"]
+    assert [r["key"] for r in rows] == ["bc", "naive", "critic-only", "critic-decay",
+                                        "actor-warmup", "vpt", "pirlnav"]  # fmt: skip
+    for r in rows:
+        numbers_ok(r)
+        assert r["runs"] == 1 and r["success_std"] == 0.0
+        assert (r["paper_success"], r["paper_spl"]) == PAPER_TABLE2[r["key"]]
+    assert set(rows[-1]["training_success"]) == {"start", "min_first_half", "end"}
+    saved = json.loads((root / "results.json").read_text())
+    assert saved["rows"] == rows and saved["sizes"]["final_lr"] == SCALES["tiny"].final_lr
+    report = (root / "report.md").read_text()
+    for key, name in TABLE2_NAMES.items():
+        assert f"| {name} |" in report
+        assert f"| {PAPER_TABLE2[key][0]} | {PAPER_TABLE2[key][1]} |" in report
+    assert "| BC | 1 |" in report and "1.5e-5" in report and "(curves.png)" in report
+    assert (root / "curves.png").stat().st_size > 0
+
+
+def test_sources(data, sources, table2):
+    root = data / "out" / "sources"
+    rows = sources["rows"]
+    assert [r["source"] for r in rows] == ["sp", "fe"]
+    steps = [t["step"] for t in rows[0]["train_success_along_bc"]]
+    assert steps == [256, 512, 768]  # bc_keeps = 3 checkpoints along one schedule
+    for r in rows:
+        numbers_ok(r["bc"])
+        numbers_ok(r["rl_equal_steps"])
+        numbers_ok(r["equal_train_success"]["rl"])
+        assert r["equal_train_success"]["bc_step"] in steps
+        assert 0.0 <= r["bc_train_success"] <= 1.0
+    assert (rows[0]["paper_bc_success"], rows[1]["paper_rl_success"]) == (6.4, 51.3)
+    report = (root / "report.md").read_text()
+    assert "## Equal BC steps" in report and "## Equal BC train success" in report
+    assert "| SP |" in report and "| FE |" in report and "| 6.4 | 43.6 |" in report
+    for src in ("sp", "fe"):
+        ckpts = sorted(p.name for p in (data / "runs/reproduce/sources/tiny" / f"bc-{src}" /
+                                        "checkpoints").glob("ckpt-*.pt"))  # fmt: skip
+        assert ckpts == [f"ckpt-{s:010d}.pt" for s in steps]
+    # BC in resumed pieces is the same run as BC in one go (table2's: same demos, steps, seed).
+    pieces = (data / "runs/reproduce/sources/tiny/bc-fe/metrics.jsonl").read_text().splitlines()
+    whole = (data / "runs/reproduce/table2/tiny/bc/metrics.jsonl").read_text().splitlines()
+    assert _without_speed(pieces) == _without_speed(whole)
+
+
+def _without_speed(lines: list[str]) -> list[dict]:
+    return [{k: v for k, v in json.loads(x).items() if k != "steps_per_s"} for x in lines]
+
+
+def test_scaling(data, scaling):
+    root = data / "out" / "scaling"
+    rows = scaling["rows"]
+    assert [r["demos"] for r in rows] == [4, 8]
+    for r in rows:
+        numbers_ok(r["bc"])
+        numbers_ok(r["rl"])
+        assert r["gain"] == pytest.approx(r["rl"]["success"] - r["bc"]["success"])
+    report = (root / "report.md").read_text()
+    assert "| 4 |" in report and "| 8 |" in report and "+10.1 points at 20k" in report
+    assert (root / "scaling.png").stat().st_size > 0
+    full = load_demos(data / "demos/fe/S/train")
+    first = load_demos(data / "demos/fe/S/train-first4")
+    assert len(full) == 8 and len(first) == 4
+    assert np.array_equal(first.actions, full.actions[: first.offsets[-1]])
+    assert [e.episode_id for e in first.episodes.episodes] == [
+        e.episode_id for e in full.episodes.episodes[:4]]  # fmt: skip
+
+
+def test_second_call_is_cached(data, table2, sources, scaling, capsys):
+    stamps = {p: p.stat().st_mtime_ns for p in (data / "runs").rglob("*.pt")}
+    stamps |= {p: p.stat().st_mtime_ns for p in (data / "runs").rglob("results.json")}
+    assert len(stamps) > 40
+    capsys.readouterr()
+    for name, first in (("table2", table2), ("sources", sources), ("scaling", scaling)):
+        again = cli.main(["reproduce", name, "--scale", "tiny", "--data-dir", str(data),
+                          "--out", str(data / "out" / name)])  # fmt: skip
+        assert again is None
+        out = capsys.readouterr().out
+        stage_lines = [x for x in out.splitlines() if x.startswith(f"[reproduce {name} ")]
+        assert stage_lines and all("done already, skipped" in x for x in stage_lines), out
+        saved = json.loads((data / "out" / name / "results.json").read_text())
+        assert saved["rows"] == first["rows"]
+    assert {p: p.stat().st_mtime_ns for p in stamps} == stamps
+
+
+def test_equal_train_success_finetunes_the_picked_checkpoint(data, sources, monkeypatch):
+    """Tiny BC never succeeds, so every pick is the final checkpoint; force an earlier one to
+    check that the variant finetunes and evaluates the checkpoint it picked."""
+    import pirlnav.experiments.reproduce as rp
+
+    def first(ts):
+        return {"target": 0.5, "picked": {s: {"step": v[0][0], "train_success": v[0][1]}
+                                          for s, v in ts.items()}}  # fmt: skip
+
+    monkeypatch.setattr(rp, "pick_equal_train_success", first)
+    res = reproduce("sources", str(data), "tiny", out=str(data / "out" / "sources-early"))
+    runs = data / "runs/reproduce/sources/tiny"
+    for row in res["rows"]:
+        assert row["equal_train_success"]["bc_step"] == 256 and row["bc_steps"] == 768
+        numbers_ok(row["equal_train_success"]["rl"])
+        cfg = json.loads((runs / f"rl-{row['source']}-0000000256-s0/config.json").read_text())
+        assert cfg["from"].endswith(f"bc-{row['source']}/checkpoints/ckpt-0000000256.pt")
+        assert (runs / f"evals/rl-{row['source']}-0000000256-s0/results.json").exists()
+    assert "| 256 |" in (data / "out/sources-early/report.md").read_text()
+
+
+def test_bc_pieces_keep_checkpoints_on_the_save_grid():
+    from pirlnav.experiments.reproduce import _chunk_steps
+
+    d = SCALES["default"]  # 977 updates of 1024 steps, 5 kept checkpoints
+    assert _chunk_steps(d) == [u * 1024 for u in (200, 400, 600, 800, 977)]
+    assert _chunk_steps(SCALES["tiny"]) == [256, 512, 768]
+
+
+def test_pick_equal_train_success():
+    ts = {"sp": [(100, 0.05), (200, 0.20), (300, 0.30)],
+          "fe": [(100, 0.10), (200, 0.40), (300, 0.60)]}  # fmt: skip
+    sel = pick_equal_train_success(ts)
+    assert sel["target"] == 0.30  # the highest level both reach
+    assert sel["picked"]["sp"] == {"step": 300, "train_success": 0.30}
+    assert sel["picked"]["fe"]["step"] == 200  # |0.40 - 0.30| < |0.10 - 0.30|
+    tie = pick_equal_train_success({"a": [(1, 0.0), (2, 0.0)], "b": [(1, 0.0), (2, 0.0)]})
+    assert tie["picked"]["a"]["step"] == 2  # the later checkpoint on ties
+
+
+@pytest.mark.parametrize("argv, match", [
+    (["reproduce", "table3"], "unknown experiment 'table3'"),
+    (["reproduce", "table2", "--scale", "huge"], "unknown reproduce scale 'huge'"),
+    (["reproduce", "scaling", "--seeds", "0"], "--seeds must be at least 1"),
+])  # fmt: skip
+def test_bad_input_exits_2(tmp_path, capsys, argv, match):
+    with pytest.raises(SystemExit) as exc:
+        cli.main([*argv, "--data-dir", str(tmp_path)])
+    err = capsys.readouterr().err.strip()
+    assert exc.value.code == 2 and len(err.splitlines()) == 1 and match in err, err
+    assert not any(tmp_path.iterdir())  # nothing made before the check
+
+
+def test_bc_pieces_resume_after_a_kill(data, table2, monkeypatch):
+    """Killed right after its second piece (before keeping it), BC in pieces resumes, keeps
+    every piece's checkpoint and is still the one-go run."""
+    from pirlnav.experiments.reproduce import Pipeline
+
+    real_main, calls = cli.main, []
+
+    def killed_main(argv):
+        real_main(argv)
+        calls.append(argv[0])
+        if calls.count("bc") == 2:
+            raise KeyboardInterrupt
+
+    p = Pipeline("killed", "tiny", data, 1, data / "out" / "killed")
+    run = p.runs / "bc"
+    p.bc(run, data / "demos/fe/S/train", keeps=3)
+    monkeypatch.setattr(cli, "main", killed_main)
+    with pytest.raises(KeyboardInterrupt):
+        p.stages[0].run()
+    assert sorted(x.name for x in (run / "checkpoints").glob("ckpt-*.pt")) == [
+        "ckpt-0000000256.pt"]  # fmt: skip
+    monkeypatch.setattr(cli, "main", real_main)
+    p.stages[0].run()
+    assert sorted(x.name for x in (run / "checkpoints").glob("ckpt-*.pt")) == [
+        f"ckpt-{s:010d}.pt" for s in (256, 512, 768)]  # fmt: skip
+    whole = data / "runs/reproduce/table2/tiny/bc/metrics.jsonl"
+    assert _without_speed((run / "metrics.jsonl").read_text().splitlines()) == _without_speed(
+        whole.read_text().splitlines())  # fmt: skip
