@@ -217,7 +217,7 @@ def test_two_gloo_workers_stay_identical_and_preempt_a_slow_one(world, tmp_path)
 
 
 def test_cli_finetune_killed_then_resumed_and_plotted(world):
-    root, folder, _, _, _ = world
+    root = world[0]
     run = root / "runs" / "killed"
     args = ["finetune", "--data-dir", str(root), "--from", str(root / "bc.pt"),
             "--steps", str(4 * 64 * 60), "--envs", "4", "--name", "killed",

@@ -35,8 +35,14 @@ class QuickstartScale:
     """End of the critic phase, as a fraction of rl_steps (paper: 8M of 300M)."""
     warmup_until: float = 0.2
     """End of the transition window, fraction of rl_steps (paper: 12M of 300M)."""
-    final_lr: float = 1.5e-5
-    """Actor / critic rate after the window (paper: 1.5e-5)."""
+    critic_lr: float = 1e-3
+    """Critic rate in phase 1 (paper: 2.5e-4 over 300M steps; larger for a run this short)."""
+    final_lr: float = 2.5e-4
+    """Actor / critic rate after the window (paper: 1.5e-5; at 1.5e-5 and 1e-4 the policy did
+    not move measurably in 600k steps, docs/results.md)."""
+    entropy_coef: float = 0.0
+    """Entropy bonus (public code: 0.01; it raised the entropy 0.70 -> 1.06 and halved the
+    training success in 270k steps, docs/results.md)."""
     estimates: tuple[float, ...] = (20, 150, 450, 650, 90, 90, 5)
     """Seconds per stage on the 2-core machine, for the time-left display."""
 
@@ -111,7 +117,8 @@ def quickstart(data_dir: str = "data", scale: str = "default", out: str | None =
                              "--steps", str(sc.rl_steps), "--houses", str(train_houses),
                              "--critic-until", str(sc.critic_until),
                              "--warmup-until", str(sc.warmup_until),
-                             "--final-lr", str(sc.final_lr)], rl_run)),
+                             "--critic-lr", str(sc.critic_lr), "--final-lr", str(sc.final_lr),
+                             "--entropy-coef", str(sc.entropy_coef)], rl_run)),
         Stage("evaluate BC on val", sc.estimates[4],
               lambda: (root / "evals" / "bc" / "results.json").exists(),
               lambda: evaluate("bc", bc_run)),
@@ -168,7 +175,9 @@ def write_report(root: Path, bc_run: Path, rl_run: Path, seconds: dict, sc: Quic
         "# Quickstart: BC -> RL on embedded S houses", "",
         f"{sc.demos} frontier-exploration demos, BC for {sc.bc_steps:,} steps, RL finetuning "
         f"with the PIRLNav recipe for {sc.rl_steps:,} steps (critic only for the first "
-        f"{sc.critic_until:.0%}, transition window to {sc.warmup_until:.0%}), evaluated on "
+        f"{sc.critic_until:.0%}, transition window to {sc.warmup_until:.0%}; critic rate "
+        f"{sc.critic_lr:g} then {sc.final_lr:g} for both, entropy bonus {sc.entropy_coef:g}; the "
+        "paper's rates are 2.5e-4 and 1.5e-5 over 300M steps), evaluated on "
         f"{sc.eval_episodes} val episodes in unseen houses (95% intervals).", "",
         "| policy | success (%) | SPL (%) | soft SPL (%) |", "| --- | --- | --- | --- |",
         row("BC", bc), row("BC -> RL (pirlnav)", rl), "",

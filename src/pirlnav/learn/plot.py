@@ -8,6 +8,7 @@ runs alike (panels a run has no metric for stay empty for it).
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 RL_PANELS = (
@@ -43,10 +44,23 @@ def series(rows: list[dict], key: str) -> tuple[list[float], list[float]]:
     xs, ys = [], []
     for r in rows:
         v = r.get(key)
-        if isinstance(v, (int, float)) and v == v:
+        if isinstance(v, (int, float)) and not math.isnan(v):
             xs.append(r["step"])
             ys.append(v)
     return xs, ys
+
+
+def smooth(ys: list[float]) -> list[float]:
+    """Moving average over about 1/50 of the points (at least 1), for noisy per-update curves."""
+    import numpy as np
+
+    w = max(1, len(ys) // 50)
+    if w == 1:
+        return ys
+    y = np.asarray(ys, np.float64)
+    c = np.cumsum(np.insert(y, 0, 0.0))
+    out = (c[w:] - c[:-w]) / w  # mean of the w points ending at each index
+    return list(np.concatenate([y[: w - 1], out]))
 
 
 def plot_runs(runs: list[Path], out: Path, labels: list[str] | None = None) -> None:
@@ -71,7 +85,8 @@ def plot_runs(runs: list[Path], out: Path, labels: list[str] | None = None) -> N
         for ax, (key, title, log) in zip(axes, panels, strict=True):
             xs, ys = series(rows, key)
             if xs:
-                ax.plot(xs, ys, color=colour, label=label, lw=1.4)
+                ax.plot(xs, ys if key.startswith("lr") else smooth(ys), color=colour,
+                        label=label, lw=1.4)  # fmt: skip
             if key == "lr_actor":
                 cx, cy = series(rows, "lr_critic")
                 if cx:

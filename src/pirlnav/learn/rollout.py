@@ -47,9 +47,12 @@ class RolloutStorage:
                  feature_size: int | None, obs_keys: tuple[str, ...], num_actions: int,
                  with_bc_logits: bool):  # fmt: skip
         self.t_len, self.n, self.t = t_len, n, 0
+
+        def z(*shape, dtype=torch.float32):
+            return torch.zeros(t_len, n, *shape, dtype=dtype)
+
         self.hidden0 = hidden.clone()  # GRU state before step 0
         self.bc_hidden0 = hidden.clone()
-        z = lambda *s, dtype=torch.float32: torch.zeros(t_len, n, *s, dtype=dtype)  # noqa: E731
         self.features = z(feature_size) if feature_size else None
         self.obs = {} if feature_size else {
             k: z(*OBS_SPECS[k][1](image_size), dtype=OBS_SPECS[k][0]) for k in obs_keys
