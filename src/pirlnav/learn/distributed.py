@@ -90,10 +90,22 @@ def _default_store() -> dist.Store:
     return dist.TCPStore(host, port, dist.get_world_size(), dist.get_rank() == 0)
 
 
+def share_cores(local_workers: int) -> None:
+    """Give each of `local_workers` processes on this machine its share of the cores, for
+    torch and for the numba renderer (oversubscribed threads spin: 2 workers on 2 cores ran 5x
+    slower than one before this)."""
+    import numba
+
+    n = max(1, (os.cpu_count() or 1) // local_workers)
+    torch.set_num_threads(n)
+    numba.set_num_threads(min(n, numba.config.NUMBA_NUM_THREADS))
+
+
 def init_from_env(sync_frac: float = 0.6):
     """Workers for a torchrun launch (WORLD_SIZE > 1 in the environment), else None."""
     if int(os.environ.get("WORLD_SIZE", "1")) <= 1:
         return None
+    share_cores(int(os.environ.get("LOCAL_WORLD_SIZE", os.environ["WORLD_SIZE"])))
     if not dist.is_initialized():
         dist.init_process_group("gloo")  # the trainer's tensors live on the CPU
     return Workers(sync_frac)
@@ -111,7 +123,7 @@ def _free_port() -> int:
 def _entry(rank: int, world_size: int, port: int, fn, args: tuple) -> None:
     os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank),
                       WORLD_SIZE=str(world_size))  # fmt: skip
-    torch.set_num_threads(1)  # one core per worker, as torchrun's OMP_NUM_THREADS=1
+    share_cores(world_size)
     dist.init_process_group("gloo", init_method=f"tcp://127.0.0.1:{port}", rank=rank,
                             world_size=world_size)  # fmt: skip
     try:
