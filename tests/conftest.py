@@ -1,5 +1,12 @@
 """Shared fixtures: small hand-built houses with known geometry and their episodes."""
 
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -39,3 +46,28 @@ def room_dataset(room, room_nav):
 def rng(seed=0):
     """A seeded generator."""
     return np.random.default_rng(seed)
+
+
+SRC = str(Path(__file__).resolve().parents[1] / "src")
+
+
+def _kill_after_checkpoint(args: list[str], checkpoint: Path, timeout: float = 120.0) -> None:
+    """Start `python -m pirlnav.cli ARGS`, wait for `checkpoint`, let it run a moment, kill it."""
+    env = {**os.environ, "PYTHONPATH": SRC}
+    proc = subprocess.Popen([sys.executable, "-m", "pirlnav.cli", *args], env=env,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    try:
+        deadline = time.time() + timeout
+        while not checkpoint.exists() and time.time() < deadline:
+            time.sleep(0.2)
+        time.sleep(1.0)
+        proc.send_signal(signal.SIGKILL)
+    finally:
+        proc.wait()
+
+
+@pytest.fixture
+def kill_after_checkpoint():
+    """Run `python -m pirlnav.cli ARGS` in a subprocess and SIGKILL it once `checkpoint` exists
+    (tests of --resume after a real kill)."""
+    return _kill_after_checkpoint

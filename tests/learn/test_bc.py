@@ -2,12 +2,6 @@
 
 import io
 import json
-import os
-import signal
-import subprocess
-import sys
-import time
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -94,22 +88,12 @@ def test_resume_gives_the_same_next_updates(demos):
     assert a.scheduler.get_last_lr() == b.scheduler.get_last_lr()
 
 
-def test_cli_bc_killed_then_resumed(demos, tmp_path):
+def test_cli_bc_killed_then_resumed(demos, kill_after_checkpoint):
     root, folder, _, _ = demos
     run = root / "runs" / "killed"
-    cmd = [sys.executable, "-m", "pirlnav.cli", "bc", "--data-dir", str(root), "--demos",
-           str(folder), "--steps", str(4 * 64 * 40), "--envs", "4", "--name", "killed",
-           "--checkpoint-every", "1"]  # fmt: skip
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2] / "src")}
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    try:
-        deadline = time.time() + 120
-        while not (run / "checkpoints" / "last.pt").exists() and time.time() < deadline:
-            time.sleep(0.2)
-        time.sleep(1.0)
-        proc.send_signal(signal.SIGKILL)
-    finally:
-        proc.wait()
+    kill_after_checkpoint(["bc", "--data-dir", str(root), "--demos", str(folder), "--steps",
+                           str(4 * 64 * 40), "--envs", "4", "--name", "killed",
+                           "--checkpoint-every", "1"], run / "checkpoints" / "last.pt")
     killed_at = load_checkpoint(run / "checkpoints" / "last.pt")["update"]
     assert 1 <= killed_at < 40
     main(["bc", "--data-dir", str(root), "--demos", str(folder), "--steps", str(4 * 64 * 40),

@@ -2,13 +2,7 @@
 
 import io
 import json
-import os
-import signal
-import subprocess
-import sys
-import time
 from dataclasses import asdict, replace
-from pathlib import Path
 
 import pytest
 import torch
@@ -216,23 +210,13 @@ def test_two_gloo_workers_stay_identical_and_preempt_a_slow_one(world, tmp_path)
     assert r0["steps"] == r1["steps"] < 2 * 2 * 4 * 16  # global steps: fewer than two full
 
 
-def test_cli_finetune_killed_then_resumed_and_plotted(world):
+def test_cli_finetune_killed_then_resumed_and_plotted(world, kill_after_checkpoint):
     root = world[0]
     run = root / "runs" / "killed"
     args = ["finetune", "--data-dir", str(root), "--from", str(root / "bc.pt"),
             "--steps", str(4 * 64 * 60), "--envs", "4", "--name", "killed",
             "--checkpoint-every", "1", "--critic-until", "0.1", "--warmup-until", "0.2"]
-    env = {**os.environ, "PYTHONPATH": str(Path(__file__).resolve().parents[2] / "src")}
-    proc = subprocess.Popen([sys.executable, "-m", "pirlnav.cli", *args], env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
-    try:
-        deadline = time.time() + 120
-        while not (run / "checkpoints" / "last.pt").exists() and time.time() < deadline:
-            time.sleep(0.2)
-        time.sleep(1.0)
-        proc.send_signal(signal.SIGKILL)
-    finally:
-        proc.wait()
+    kill_after_checkpoint(args, run / "checkpoints" / "last.pt")
     killed_at = load_checkpoint(run / "checkpoints" / "last.pt")["update"]
     assert 1 <= killed_at < 60
     main([*args, "--resume", "--max-updates", "2"])

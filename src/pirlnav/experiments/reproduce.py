@@ -48,8 +48,14 @@ class ReproduceScale:
     """End of the critic phase, fraction of rl_steps (paper: 8M of 300M)."""
     warmup_until: float = 0.2
     """End of the transition window, fraction of rl_steps (paper: 12M of 300M)."""
-    final_lr: float = 1e-4
-    """Actor / critic rate after the window (paper: 1.5e-5; larger here for short runs)."""
+    critic_lr: float = 1e-3
+    """Critic rate in phase 1 (paper: 2.5e-4 over 300M steps; larger here for short runs)."""
+    final_lr: float = 2.5e-4
+    """Actor / critic rate after the window (paper: 1.5e-5; larger here for short runs: at 1.5e-5
+    and 1e-4 the policy did not move measurably in 600k steps, docs/results.md)."""
+    entropy_coef: float = 0.0
+    """Entropy bonus (public code 0.01: with this sparse reward it dominated and halved the
+    training success, docs/results.md)."""
     val_houses: int = 10
     val_per_house: int = 20
     eval_episodes: int = 200
@@ -223,7 +229,8 @@ class Pipeline:
         resume = ["--resume"] if (run / "checkpoints" / "last.pt").exists() else []
         self.main(["finetune", "--from", str(init), "--recipe", recipe, "--steps",
                    str(sc.rl_steps), "--critic-until", str(sc.critic_until), "--warmup-until",
-                   str(sc.warmup_until), "--final-lr", str(sc.final_lr), "--seed", str(seed),
+                   str(sc.warmup_until), "--critic-lr", str(sc.critic_lr), "--final-lr",
+                   str(sc.final_lr), "--entropy-coef", str(sc.entropy_coef), "--seed", str(seed),
                    "--envs", str(sc.envs), "--episodes-file", str(self.episode_dirs["train"]),
                    "--name", self.rel(run), *resume])  # fmt: skip
 

@@ -126,8 +126,10 @@ def _setup(res: dict) -> list[str]:
         f"in the houses the demos come from); each evaluation uses "
         f"{min(sz['eval_episodes'], res['val_episodes'])} val episodes in unseen houses "
         f"(greedy actions). Runs and evaluations: `{res['runs']}`.", "",
-        f"**Final learning rate {sz['final_lr']:g}.** The paper's actor / critic rate after "
-        "the window is 1.5e-5 over 300M steps"
+        f"**Learning rates {sz.get('critic_lr', 2.5e-4):g} (critic, phase 1) and "
+        f"{sz['final_lr']:g} (both, after the window); entropy bonus "
+        f"{sz.get('entropy_coef', 0.01):g}.** The paper's rates are 2.5e-4 and 1.5e-5 "
+        "over 300M steps"
         + ("; our runs are hundreds of times shorter, so this scale uses the larger value "
            "above (chosen for run length, not tuned). It is a parameter of the scale "
            "(`ReproduceScale.final_lr`), not the paper's setting." if sz["final_lr"] != 1.5e-5
