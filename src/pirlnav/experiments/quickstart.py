@@ -31,6 +31,10 @@ class QuickstartScale:
     eval_episodes: int = 200
     videos: int = 3
     envs: int = 16
+    """Environments of demo collection (x2), BC and evaluation."""
+    rl_envs: int = 64
+    """Environments per RL update (64 x 64 = 4,096 steps, half the paper's 8,192 per update;
+    with 16 the finetuned policy collapsed late in a 1.5M-step run)."""
     critic_until: float = 0.1
     """End of the critic phase, as a fraction of rl_steps (paper: 8M of 300M)."""
     warmup_until: float = 0.2
@@ -40,9 +44,9 @@ class QuickstartScale:
     final_lr: float = 2.5e-4
     """Actor / critic rate after the window (paper: 1.5e-5; at 1.5e-5 and 1e-4 the policy did
     not move measurably in 600k steps, docs/results.md)."""
-    entropy_coef: float = 0.0
-    """Entropy bonus (public code: 0.01; it raised the entropy 0.70 -> 1.06 and halved the
-    training success in 270k steps, docs/results.md)."""
+    entropy_coef: float = 0.001
+    """Entropy bonus (public code: 0.01 raised the entropy 0.70 -> 1.06 and halved the
+    training success in 270k steps; 0 let it fall to 0.2-0.4; docs/results.md)."""
     estimates: tuple[float, ...] = (20, 150, 450, 650, 90, 90, 5)
     """Seconds per stage on the 2-core machine, for the time-left display."""
 
@@ -50,7 +54,7 @@ class QuickstartScale:
 SCALES = {
     "default": QuickstartScale(),
     "tiny": QuickstartScale(demos=12, bc_steps=4 * 64 * 3, rl_steps=4 * 64 * 3, val_houses=2,
-                            val_per_house=3, eval_episodes=6, videos=1, envs=4,
+                            val_per_house=3, eval_episodes=6, videos=1, envs=4, rl_envs=4,
                             estimates=(5, 10, 10, 10, 5, 5, 1)),  # fmt: skip
 }
 
@@ -93,13 +97,13 @@ def quickstart(data_dir: str = "data", scale: str = "default", out: str | None =
             main(["episodes", *d, "--split", "train", "--houses", str(train_houses),
                   "--per-house", "20"])  # fmt: skip
 
-    def train(cmd: list[str], run: Path):
+    def train(cmd: list[str], run: Path, envs: int):
         resume = ["--resume"] if (run / "checkpoints" / "last.pt").exists() else []
-        main([*cmd, *d, "--name", runs_rel(run), "--envs", str(sc.envs), *resume])
+        main([*cmd, *d, "--name", runs_rel(run), "--envs", str(envs), *resume])
 
     def evaluate(name: str, run: Path):
         main(["eval", str(run), *d, "--split", "val", "--episodes", str(sc.eval_episodes),
-              "--envs", str(sc.envs), "--video", str(sc.videos), "--out",
+              "--envs", str(sc.envs), "--sample", "--video", str(sc.videos), "--out",
               str(root / "evals" / name)])  # fmt: skip
 
     stages = [
@@ -110,7 +114,8 @@ def quickstart(data_dir: str = "data", scale: str = "default", out: str | None =
                             "--envs", str(2 * sc.envs)])),
         Stage(f"BC, {sc.bc_steps:,} steps", sc.estimates[2],
               lambda: _done_run(bc_run, sc.bc_steps),
-              lambda: train(["bc", "--demos", str(demos), "--steps", str(sc.bc_steps)], bc_run)),
+              lambda: train(["bc", "--demos", str(demos), "--steps", str(sc.bc_steps)], bc_run,
+                            sc.envs)),
         Stage(f"RL finetuning (pirlnav), {sc.rl_steps:,} steps", sc.estimates[3],
               lambda: _done_run(rl_run, sc.rl_steps),
               lambda: train(["finetune", "--from", str(bc_run), "--recipe", "pirlnav",
@@ -118,7 +123,7 @@ def quickstart(data_dir: str = "data", scale: str = "default", out: str | None =
                              "--critic-until", str(sc.critic_until),
                              "--warmup-until", str(sc.warmup_until),
                              "--critic-lr", str(sc.critic_lr), "--final-lr", str(sc.final_lr),
-                             "--entropy-coef", str(sc.entropy_coef)], rl_run)),
+                             "--entropy-coef", str(sc.entropy_coef)], rl_run, sc.rl_envs)),
         Stage("evaluate BC on val", sc.estimates[4],
               lambda: (root / "evals" / "bc" / "results.json").exists(),
               lambda: evaluate("bc", bc_run)),
@@ -175,10 +180,12 @@ def write_report(root: Path, bc_run: Path, rl_run: Path, seconds: dict, sc: Quic
         "# Quickstart: BC -> RL on embedded S houses", "",
         f"{sc.demos} frontier-exploration demos, BC for {sc.bc_steps:,} steps, RL finetuning "
         f"with the PIRLNav recipe for {sc.rl_steps:,} steps (critic only for the first "
-        f"{sc.critic_until:.0%}, transition window to {sc.warmup_until:.0%}; critic rate "
+        f"{sc.critic_until:.0%}, transition window to {sc.warmup_until:.0%}; {sc.rl_envs} envs "
+        f"x 64 steps per update; critic rate "
         f"{sc.critic_lr:g} then {sc.final_lr:g} for both, entropy bonus {sc.entropy_coef:g}; the "
         "paper's rates are 2.5e-4 and 1.5e-5 over 300M steps), evaluated on "
-        f"{sc.eval_episodes} val episodes in unseen houses (95% intervals).", "",
+        f"{sc.eval_episodes} val episodes in unseen houses, actions sampled from each policy "
+        "as in RL training (95% intervals).", "",
         "| policy | success (%) | SPL (%) | soft SPL (%) |", "| --- | --- | --- | --- |",
         row("BC", bc), row("BC -> RL (pirlnav)", rl), "",
         f"Success {gain:+.1f} points: {verdict}. Total time {fmt_seconds(total)} "

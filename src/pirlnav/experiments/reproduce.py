@@ -53,9 +53,11 @@ class ReproduceScale:
     final_lr: float = 2.5e-4
     """Actor / critic rate after the window (paper: 1.5e-5; larger here for short runs: at 1.5e-5
     and 1e-4 the policy did not move measurably in 600k steps, docs/results.md)."""
-    entropy_coef: float = 0.0
+    entropy_coef: float = 0.001
     """Entropy bonus (public code 0.01: with this sparse reward it dominated and halved the
     training success, docs/results.md)."""
+    rl_envs: int = 64
+    """Environments per RL update (64 x 64 = 4,096 steps; paper: 128 x 64)."""
     val_houses: int = 10
     val_per_house: int = 20
     eval_episodes: int = 200
@@ -72,11 +74,11 @@ SCALES = {
     "default": ReproduceScale(),
     "small": ReproduceScale(demos=500, scaling_demos=(100, 250, 500), bc_steps=200_000,
                             rl_steps=150_000, seeds=1, val_houses=5, val_per_house=20,
-                            eval_episodes=100, train_eval_episodes=50, bc_keeps=4),
+                            eval_episodes=100, train_eval_episodes=50, bc_keeps=4, rl_envs=32),
     "tiny": ReproduceScale(demos=8, scaling_demos=(4, 8), bc_steps=4 * 64 * 3,
                            rl_steps=4 * 64 * 3, seeds=1, critic_until=0.34, warmup_until=0.67,
                            val_houses=1, val_per_house=3, eval_episodes=2,
-                           train_eval_episodes=2, bc_keeps=3, envs=4),
+                           train_eval_episodes=2, bc_keeps=3, envs=4, rl_envs=4),
 }  # fmt: skip
 
 # Seconds per unit on the 2-core reference machine (quickstart timings), for the time left.
@@ -231,7 +233,7 @@ class Pipeline:
                    str(sc.rl_steps), "--critic-until", str(sc.critic_until), "--warmup-until",
                    str(sc.warmup_until), "--critic-lr", str(sc.critic_lr), "--final-lr",
                    str(sc.final_lr), "--entropy-coef", str(sc.entropy_coef), "--seed", str(seed),
-                   "--envs", str(sc.envs), "--episodes-file", str(self.episode_dirs["train"]),
+                   "--envs", str(sc.rl_envs), "--episodes-file", str(self.episode_dirs["train"]),
                    "--name", self.rel(run), *resume])  # fmt: skip
 
     def finetune(self, run: Path, init, recipe: str, seed: int) -> None:
@@ -246,7 +248,7 @@ class Pipeline:
         n = episodes or self.sc.eval_episodes
         self.main(["eval", str(target), "--split", split, "--episodes-file",
                    str(self.episode_dirs[split]), "--episodes", str(n), "--envs",
-                   str(self.sc.envs), "--out", str(out)])  # fmt: skip
+                   str(self.sc.envs), "--sample", "--out", str(out)])  # fmt: skip
 
     def evaluate(self, out: Path, target, split: str = "val", episodes: int | None = None) -> None:
         """A stage: evaluation of a run folder or checkpoint into `out`."""

@@ -125,7 +125,7 @@ def _setup(res: dict) -> list[str]:
         f"method, tiny policy preset, S houses ({res['train_episodes']} RL training episodes "
         f"in the houses the demos come from); each evaluation uses "
         f"{min(sz['eval_episodes'], res['val_episodes'])} val episodes in unseen houses "
-        f"(greedy actions). Runs and evaluations: `{res['runs']}`.", "",
+        f"(actions sampled from the policy, as in RL training). Runs and evaluations: `{res['runs']}`.", "",
         f"**Learning rates {sz.get('critic_lr', 2.5e-4):g} (critic, phase 1) and "
         f"{sz['final_lr']:g} (both, after the window); entropy bonus "
         f"{sz.get('entropy_coef', 0.01):g}.** The paper's rates are 2.5e-4 and 1.5e-5 "

@@ -4,7 +4,7 @@ Each stage says how to tell it is done (its output exists) and how to run it; a 
 done is skipped, so a second run, or a run after an interruption, picks up where it stopped
 (the long stages, BC and RL, also resume inside themselves from their last checkpoint).
 Time left is the remaining stages' estimates scaled by how fast the finished ones ran against
-theirs.
+theirs (smoothed by a prior of PRIOR_S seconds run as estimated).
 """
 
 from __future__ import annotations
@@ -13,6 +13,10 @@ import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+
+
+PRIOR_S = 120.0
+"""Seconds of 'as estimated' the pace starts from, so one quick stage does not rescale all."""
 
 
 @dataclass
@@ -47,7 +51,7 @@ def run_stages(stages: list[Stage], title: str, out=None) -> dict[str, float]:
             seconds[stage.name] = 0.0
             print(f"[{title} {i + 1}/{n}] {stage.name}: done already, skipped", file=out)
             continue
-        pace = spent / estimated if estimated else 1.0
+        pace = (spent + PRIOR_S) / (estimated + PRIOR_S)  # short stages barely move it
         left = pace * sum(s.estimate_s for s in stages[i:] if not s.done())
         print(f"[{title} {i + 1}/{n}] {stage.name} (about {fmt_seconds(pace * stage.estimate_s)};"
               f" about {fmt_seconds(left)} left in all)", file=out, flush=True)  # fmt: skip
