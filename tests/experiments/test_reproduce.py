@@ -50,7 +50,8 @@ def test_scales_are_frozen_and_shaped_like_the_paper():
         assert sc.envs % 2 == 0  # BC splits the envs into 2 mini-batches
     d = SCALES["default"]
     assert d.demos == 1500 and d.bc_steps == 1_000_000 and d.rl_steps == 600_000
-    assert d.eval_episodes == 200 and d.seeds == 2 and d.final_lr == 1e-4
+    assert d.eval_episodes == 200 and d.seeds == 2 and d.final_lr == 2.5e-4
+    assert d.critic_lr == 1e-3 and d.entropy_coef == 0.001 and d.rl_envs == 64
     with pytest.raises(AttributeError):
         d.seeds = 3  # frozen
 
