@@ -57,3 +57,18 @@ def test_unknown_scale_is_one_line(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         cli.main(["quickstart", "--data-dir", str(tmp_path), "--scale", "huge"])
     assert exc.value.code == 2 and "unknown quickstart scale" in capsys.readouterr().err
+
+
+def test_paired_difference_by_hand(tmp_path):
+    from pirlnav.experiments.quickstart import paired_difference
+
+    def write(name, successes):
+        detail = [{"episode_id": str(i), "success": float(s)} for i, s in enumerate(successes)]
+        (tmp_path / name).write_text(json.dumps({"episodes_detail": detail}))
+        return tmp_path / name
+
+    bc = write("bc.json", [1, 0, 0, 0])
+    rl = write("rl.json", [1, 1, 1, 0])
+    mean, half, only_rl, only_bc = paired_difference(bc, rl)
+    assert (mean, only_rl, only_bc) == (0.5, 2, 0)
+    assert half == pytest.approx(1.96 * 0.5773502691896257 / 2)  # std of [0, 1, 1, 0], n = 4

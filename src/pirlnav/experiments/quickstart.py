@@ -150,6 +150,17 @@ def _overall(path: Path) -> dict:
     }
 
 
+def paired_difference(bc_path: Path, rl_path: Path) -> tuple[float, float, int, int]:
+    """Success of RL minus BC over the same episodes: mean, 95% half-width, episodes only RL
+    solved, episodes only BC solved (pairing removes the episodes' own difficulty)."""
+    import numpy as np
+
+    a, b = (json.loads(p.read_text())["episodes_detail"] for p in (bc_path, rl_path))
+    d = np.array([y["success"] - x["success"] for x, y in zip(a, b, strict=True)])
+    half = 1.96 * d.std(ddof=1) / np.sqrt(len(d)) if len(d) > 1 else 0.0
+    return float(d.mean()), float(half), int((d > 0).sum()), int((d < 0).sum())
+
+
 def write_report(root: Path, bc_run: Path, rl_run: Path, seconds: dict, sc: QuickstartScale,
                  scale: str) -> dict:  # fmt: skip
     """report.md, results.json and curves.png from the runs and evaluations under `root`."""
@@ -170,9 +181,12 @@ def write_report(root: Path, bc_run: Path, rl_run: Path, seconds: dict, sc: Quic
             dst.parent.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(gif, dst)
             videos.append(dst.relative_to(root))
-    gain = 100 * (rl["success"] - bc["success"])
-    verdict = ("BC -> RL is above BC" if rl["success"] - rl["success_ci95"] > bc["success"]
-               else "BC -> RL is not clearly above BC at this scale (the intervals overlap)")
+    diff, half, only_rl, only_bc = paired_difference(root / "evals" / "bc" / "results.json",
+                                                     root / "evals" / "pirlnav" / "results.json")
+    results["paired_success_difference"] = {"mean": diff, "ci95": half, "only_rl": only_rl,
+                                            "only_bc": only_bc}  # fmt: skip
+    verdict = ("BC -> RL is above BC" if diff - half > 0 else
+               "BC -> RL is not clearly above BC at this scale (the paired interval includes 0)")
     row = lambda n, r: (f"| {n} | {100 * r['success']:.1f} ± {100 * r['success_ci95']:.1f} | "  # noqa: E731
                         f"{100 * r['spl']:.1f} ± {100 * r['spl_ci95']:.1f} | "
                         f"{100 * r['soft_spl']:.1f} ± {100 * r['soft_spl_ci95']:.1f} |")
@@ -188,8 +202,9 @@ def write_report(root: Path, bc_run: Path, rl_run: Path, seconds: dict, sc: Quic
         "as in RL training (95% intervals).", "",
         "| policy | success (%) | SPL (%) | soft SPL (%) |", "| --- | --- | --- | --- |",
         row("BC", bc), row("BC -> RL (pirlnav)", rl), "",
-        f"Success {gain:+.1f} points: {verdict}. Total time {fmt_seconds(total)} "
-        f"(scale `{scale}`).", "",
+        f"Success {100 * diff:+.1f} ± {100 * half:.1f} points over the same episodes (RL "
+        f"solved {only_rl} that BC did not, BC {only_bc} that RL did not): {verdict}. Total "
+        f"time {fmt_seconds(total)} (scale `{scale}`).", "",
         "## Stages", "", "| stage | seconds |", "| --- | ---: |",
         *[f"| {k} | {v:.0f} |" for k, v in seconds.items()], "",
         "## Learning curves", "", "RL finetuning: training success, critic loss and learning "
