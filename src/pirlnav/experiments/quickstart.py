@@ -25,7 +25,7 @@ class QuickstartScale:
     demos: int = 1500
     """FE demonstrations (20 per train house, so about demos / 20 houses)."""
     bc_steps: int = 1_000_000
-    rl_steps: int = 1_500_000
+    rl_steps: int = 3_000_000
     val_houses: int = 10
     val_per_house: int = 20
     eval_episodes: int = 200
@@ -47,7 +47,7 @@ class QuickstartScale:
     entropy_coef: float = 0.001
     """Entropy bonus (public code: 0.01 raised the entropy 0.70 -> 1.06 and halved the
     training success in 270k steps; 0 let it fall to 0.2-0.4; docs/results.md)."""
-    estimates: tuple[float, ...] = (20, 150, 450, 650, 90, 90, 5)
+    estimates: tuple[float, ...] = (15, 210, 270, 720, 15, 15, 5)
     """Seconds per stage on the 2-core machine, for the time-left display."""
 
 
