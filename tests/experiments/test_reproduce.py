@@ -223,3 +223,13 @@ def test_bc_pieces_resume_after_a_kill(data, table2, monkeypatch):
     whole = data / "runs/reproduce/table2/tiny/bc/metrics.jsonl"
     assert _without_speed((run / "metrics.jsonl").read_text().splitlines()) == _without_speed(
         whole.read_text().splitlines())  # fmt: skip
+
+
+def test_curves_older_than_their_runs_are_redrawn(data, table2):
+    import os
+
+    out = data / "out" / "table2"
+    curves = out / "curves.png"
+    os.utime(curves, (1_000_000, 1_000_000))  # as if left by another scale long ago
+    reproduce("table2", str(data), "tiny", out=str(out))
+    assert curves.stat().st_mtime > 1_000_000

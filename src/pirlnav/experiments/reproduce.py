@@ -337,7 +337,13 @@ def _table2(p: Pipeline):
             p.finetune(run, bc, r, s)
             p.evaluate(ev / run.name, run)
     curves = p.root / "curves.png"
-    p.add("curves of seed 0 of every recipe", 3, lambda: curves.exists(),
+
+    def curves_done() -> bool:  # the report folder may hold another scale's picture
+        metrics = [v[0] / "metrics.jsonl" for v in runs.values()]
+        return curves.exists() and all(
+            m.exists() and m.stat().st_mtime <= curves.stat().st_mtime for m in metrics)
+
+    p.add("curves of seed 0 of every recipe", 3, curves_done,
           lambda: p.main(["plot", *[str(v[0]) for v in runs.values()], "--out", str(curves),
                           "--labels", ",".join(runs)]))  # fmt: skip
 
