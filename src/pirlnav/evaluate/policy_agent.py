@@ -22,14 +22,9 @@ class PolicyAgent:
     @classmethod
     def from_checkpoint(cls, path, sample: bool = False, seed: int = 0) -> PolicyAgent:
         """Load the policy of a BC or RL checkpoint (RunError names a bad file)."""
-        from pirlnav.policy.config import PolicyConfig
-        from pirlnav.policy.net import ObjectNavPolicy
+        from pirlnav.policy.net import policy_from_state
 
-        state = load_checkpoint(path)
-        cfg = PolicyConfig(**state["policy_config"])
-        policy = ObjectNavPolicy(cfg)
-        policy.load_state_dict(state["policy"])
-        return cls(policy, sample, seed)
+        return cls(policy_from_state(load_checkpoint(path)), sample, seed)
 
     @property
     def image_size(self) -> int:

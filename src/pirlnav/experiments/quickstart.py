@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from pirlnav.atomic import write_text_atomic
-from pirlnav.experiments.stages import Stage, fmt_seconds, run_stages
+from pirlnav.experiments.stages import Stage, demo_count, fmt_seconds, run_reached, run_stages
 
 
 @dataclass(frozen=True)
@@ -59,15 +59,6 @@ SCALES = {
 }
 
 
-def _done_run(run: Path, steps: int) -> bool:
-    """A run folder whose last checkpoint reached `steps`."""
-    meta = run / "metrics.jsonl"
-    if not (run / "checkpoints" / "last.pt").exists() or not meta.exists():
-        return False
-    lines = meta.read_text().splitlines()
-    return bool(lines) and json.loads(lines[-1])["step"] >= steps
-
-
 def quickstart(data_dir: str = "data", scale: str = "default", out: str | None = None) -> dict:
     """Run (or finish) the quickstart; returns what results.json holds."""
     from pirlnav.cli import main
@@ -84,10 +75,6 @@ def quickstart(data_dir: str = "data", scale: str = "default", out: str | None =
     bc_run, rl_run = root / "bc", root / "pirlnav"
     runs_rel = lambda p: str(p.relative_to(data / "runs"))  # noqa: E731 -- run names
     ep = data / "episodes" / "S"
-
-    def demo_count() -> int:
-        meta = demos / "meta.json"
-        return json.loads(meta.read_text())["demos"] if meta.exists() else 0
 
     def episodes():
         if not (ep / "val").exists():
@@ -109,15 +96,16 @@ def quickstart(data_dir: str = "data", scale: str = "default", out: str | None =
     stages = [
         Stage("houses and episodes", sc.estimates[0],
               lambda: (ep / "val").exists() and (ep / "train").exists(), episodes),
-        Stage(f"{sc.demos} FE demonstrations", sc.estimates[1], lambda: demo_count() >= sc.demos,
+        Stage(f"{sc.demos} FE demonstrations", sc.estimates[1],
+              lambda: demo_count(demos) >= sc.demos,
               lambda: main(["demos", *d, "--source", "fe", "--num", str(sc.demos),
                             "--envs", str(2 * sc.envs)])),
         Stage(f"BC, {sc.bc_steps:,} steps", sc.estimates[2],
-              lambda: _done_run(bc_run, sc.bc_steps),
+              lambda: run_reached(bc_run, sc.bc_steps),
               lambda: train(["bc", "--demos", str(demos), "--steps", str(sc.bc_steps)], bc_run,
                             sc.envs)),
         Stage(f"RL finetuning (pirlnav), {sc.rl_steps:,} steps", sc.estimates[3],
-              lambda: _done_run(rl_run, sc.rl_steps),
+              lambda: run_reached(rl_run, sc.rl_steps),
               lambda: train(["finetune", "--from", str(bc_run), "--recipe", "pirlnav",
                              "--steps", str(sc.rl_steps), "--houses", str(train_houses),
                              "--critic-until", str(sc.critic_until),

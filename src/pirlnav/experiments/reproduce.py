@@ -22,8 +22,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from pirlnav.atomic import atomic_path, write_text_atomic
-from pirlnav.experiments.quickstart import _done_run
-from pirlnav.experiments.stages import Stage, run_stages
+from pirlnav.experiments.stages import Stage, demo_count, last_step, run_reached, run_stages
 
 EXPERIMENTS = ("table2", "sources", "scaling")
 TABLE2_RECIPES = ("naive", "critic-only", "critic-decay", "actor-warmup", "vpt", "pirlnav")
@@ -84,20 +83,6 @@ SCALES = {
 # Seconds per unit on the 2-core reference machine (quickstart timings), for the time left.
 RATES = {"demo": 0.1, "bc": 1 / 2200, "rl": 1 / 2300, "eval": 0.45}
 OVERHEAD_S = 1.0
-
-
-def _last_step(run: Path) -> int:
-    """Env steps of a run's last metrics line (0 without one)."""
-    meta = run / "metrics.jsonl"
-    lines = meta.read_text().splitlines() if meta.exists() else []
-    if not lines or not (run / "checkpoints" / "last.pt").exists():
-        return 0
-    return json.loads(lines[-1])["step"]
-
-
-def _demo_count(folder: Path) -> int:
-    meta = folder / "meta.json"
-    return json.loads(meta.read_text())["demos"] if meta.exists() else 0
 
 
 def write_first_demos(src: Path, dst: Path, n: int) -> Path:
@@ -177,7 +162,7 @@ class Pipeline:
 
         folder = demos_dir(self.data, source, "S", "train")
         self.add(f"{n} {source.upper()} demonstrations", RATES["demo"] * n,
-                 lambda: _demo_count(folder) >= n,
+                 lambda: demo_count(folder) >= n,
                  lambda: self.main(["demos", "--source", source, "--num", str(n),
                                     "--envs", str(2 * self.sc.envs)]))  # fmt: skip
 
@@ -188,8 +173,8 @@ class Pipeline:
 
         full = demos_dir(self.data, source, "S", "train")
         sub = full.parent / f"train-first{n}"
-        self.add(f"first {n} {source.upper()} demos", 2, lambda: _demo_count(full) == n
-                 or _demo_count(sub) == n, lambda: write_first_demos(full, sub, n))  # fmt: skip
+        self.add(f"first {n} {source.upper()} demos", 2, lambda: demo_count(full) == n
+                 or demo_count(sub) == n, lambda: write_first_demos(full, sub, n))  # fmt: skip
         return _FirstDemos(full, sub, n)
 
     # -- training --------------------------------------------------------------------------
@@ -209,21 +194,21 @@ class Pipeline:
                     shutil.copyfile(ckpts / "last.pt", tmp)
 
         def go():
-            step = _last_step(run)
+            step = last_step(run)
             keep(step)  # an interrupted earlier call may have stopped before keeping it
-            while not _done_run(run, sc.bc_steps):
+            while not run_reached(run, sc.bc_steps):
                 resume = ["--resume"] if (ckpts / "last.pt").exists() else []
                 to_next = chunk - (step // spu) % chunk  # back onto the grid after a kill
                 self.main(["bc", "--demos", str(Path(demos)), "--steps", str(sc.bc_steps),
                            "--envs", str(sc.envs), "--name", self.rel(run), "--checkpoint-every",
                            str(every), "--max-updates", str(to_next), *resume])  # fmt: skip
-                before, step = step, _last_step(run)
+                before, step = step, last_step(run)
                 if step <= before:
                     raise RuntimeError(f"{run}: BC made no progress past step {step}")
                 keep(step)
 
         self.add(f"BC {self.rel(run)}, {sc.bc_steps:,} steps", RATES["bc"] * sc.bc_steps,
-                 lambda: _done_run(run, sc.bc_steps), go)  # fmt: skip
+                 lambda: run_reached(run, sc.bc_steps), go)  # fmt: skip
 
     def run_finetune(self, run: Path, init, recipe: str, seed: int) -> None:
         """`pirlnav finetune` of a BC run folder or checkpoint into `run` (resumed if begun)."""
@@ -240,7 +225,7 @@ class Pipeline:
         """A stage: RL finetuning of `init` with a recipe."""
         sc = self.sc
         self.add(f"RL {self.rel(run)} ({recipe}, seed {seed}), {sc.rl_steps:,} steps",
-                 RATES["rl"] * sc.rl_steps, lambda: _done_run(run, sc.rl_steps),
+                 RATES["rl"] * sc.rl_steps, lambda: run_reached(run, sc.rl_steps),
                  lambda: self.run_finetune(run, init, recipe, seed))  # fmt: skip
 
     def run_eval(self, out: Path, target, split: str = "val", episodes: int | None = None) -> None:
@@ -275,7 +260,7 @@ class _FirstDemos:
         self.full, self.sub, self.n = full, sub, n
 
     def __fspath__(self) -> str:
-        return str(self.full if _demo_count(self.full) == self.n else self.sub)
+        return str(self.full if demo_count(self.full) == self.n else self.sub)
 
 
 def overall(path: Path) -> dict:
@@ -416,7 +401,7 @@ def _sources(p: Pipeline):
         for s in range(p.seeds):  # final checkpoint reuses the equal-steps run
             def rl_done(src=src, s=s) -> bool:
                 run = picked(src, s)
-                return run is not None and _done_run(run, sc.rl_steps)
+                return run is not None and run_reached(run, sc.rl_steps)
 
             def rl_go(src=src, s=s) -> None:
                 step = selection()["picked"][src]["step"]

@@ -9,10 +9,12 @@ theirs (smoothed by a prior of PRIOR_S seconds run as estimated).
 
 from __future__ import annotations
 
+import json
 import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from pathlib import Path
 
 
 PRIOR_S = 120.0
@@ -28,6 +30,26 @@ class Stage:
     """Rough seconds on the 2-core reference machine (for the time-left display)."""
     done: Callable[[], bool]
     run: Callable[[], None]
+
+
+def last_step(run: Path) -> int:
+    """Env steps of a run folder's last metrics line (0 without one or without a checkpoint)."""
+    meta = run / "metrics.jsonl"
+    lines = meta.read_text().splitlines() if meta.exists() else []
+    if not lines or not (run / "checkpoints" / "last.pt").exists():
+        return 0
+    return json.loads(lines[-1])["step"]
+
+
+def run_reached(run: Path, steps: int) -> bool:
+    """A run folder whose last checkpoint reached `steps` (> 0)."""
+    return last_step(run) >= steps
+
+
+def demo_count(folder: Path) -> int:
+    """Demos in a demo dataset folder (0 when it has none yet)."""
+    meta = folder / "meta.json"
+    return json.loads(meta.read_text())["demos"] if meta.exists() else 0
 
 
 def fmt_seconds(s: float) -> str:

@@ -146,16 +146,6 @@ class SingleProcess:
         """This worker has collected its rollout."""
 
 
-def _load_bc_policy(state: dict):
-    """The policy stored in a BC (or RL) checkpoint state."""
-    from pirlnav.policy.config import PolicyConfig
-    from pirlnav.policy.net import ObjectNavPolicy
-
-    policy = ObjectNavPolicy(PolicyConfig(**state["policy_config"]))
-    policy.load_state_dict(state["policy"])
-    return policy
-
-
 class PPOTrainer:
     """PPO on ObjectNav envs with a finetune recipe; see the module docstring."""
 
@@ -163,7 +153,7 @@ class PPOTrainer:
                  init_state: dict | None = None, run: RunDir | None = None,
                  workers=None):  # fmt: skip
         from pirlnav.policy.config import preset
-        from pirlnav.policy.net import ObjectNavPolicy
+        from pirlnav.policy.net import ObjectNavPolicy, policy_from_state
 
         cfg.validate()
         self.cfg, self.run = cfg, run
@@ -174,7 +164,7 @@ class PPOTrainer:
         torch.manual_seed(cfg.seed)
         gen = torch.Generator().manual_seed(cfg.seed)
         if self.recipe.from_bc:
-            self.policy = _load_bc_policy(init_state)
+            self.policy = policy_from_state(init_state)
             if self.recipe.critic_init != "random":
                 std = 1e-3 if self.recipe.critic_init == "near_zero" else 0.0
                 self.policy.init_critic_near_zero(std, gen)
@@ -245,24 +235,24 @@ class PPOTrainer:
     def collect(self) -> dict[str, float]:
         """One rollout (maybe preempted); returns finished-episode counts."""
         p, st = self.policy, self.storage
-        st.start(self.hidden, self.bc_hidden)
+        st.start(self.hidden)
         self.workers.start_rollout(self.update)
         done_eps = succ = 0
         env_s = 0.0
         while not st.full() and not self.workers.preempt(st.t, st.t_len):
             obs = self._policy_obs(self.obs)
             x = p.embed(obs, self.prev_actions, self.masks)
-            out, self.hidden = p.run_rnn(x[None], self.masks[None], self.hidden)
-            logits, value = p.actor(out[0]), p.critic(out[0])[:, 0]
+            logits, value, self.hidden = p.heads(x[None], self.masks[None], self.hidden)
+            logits, value = logits[0], value[0, :, 0]
             probs = torch.softmax(logits, -1)
             action = torch.multinomial(probs, 1, generator=self.sample_rng)[:, 0]
             step = {"prev_actions": self.prev_actions, "masks": self.masks, "actions": action,
                     "logprobs": torch.log(probs.gather(1, action[:, None])[:, 0]),
                     "values": value}  # fmt: skip
             if self.bc_policy is not None:
-                bc_out, self.bc_hidden = self.bc_policy.run_rnn(x[None], self.masks[None],
-                                                                self.bc_hidden)  # fmt: skip
-                step["bc_logits"] = self.bc_policy.actor(bc_out[0])
+                bc_logits, _, self.bc_hidden = self.bc_policy.heads(x[None], self.masks[None],
+                                                                    self.bc_hidden)  # fmt: skip
+                step["bc_logits"] = bc_logits[0]
             step.update({"features": x} if self.cache_features else {k: obs[k] for k in st.obs})
             t_env = time.perf_counter()
             self.obs, reward, done, info = self.env.step(action.numpy())
@@ -292,18 +282,17 @@ class PPOTrainer:
             flat = {k: v[:t_len, envs].flatten(0, 1) for k, v in st.obs.items()}
             x = p.embed(flat, st.prev_actions[:t_len, envs].flatten(), masks.flatten())
             x = x.view(t_len, len(envs), -1)
-        out, _ = p.run_rnn(x, masks, st.hidden0[:, envs])
-        return p.actor(out), p.critic(out)[..., 0]
+        logits, values, _ = p.heads(x, masks, st.hidden0[:, envs])
+        return logits, values[..., 0]
 
-    def learn(self, rates: dict[str, float]) -> dict[str, float]:
+    def learn(self) -> dict[str, float]:
         """PPO epochs over the stored rollout."""
         cfg, st, p = self.cfg, self.storage, self.policy
         t_len = st.t
         with torch.no_grad():
             obs = self._policy_obs(self.obs)
             x = p.embed(obs, self.prev_actions, self.masks)
-            out, _ = p.run_rnn(x[None], self.masks[None], self.hidden)
-            next_value = p.critic(out[0])[:, 0]
+            next_value = p.heads(x[None], self.masks[None], self.hidden)[1][0, :, 0]
         adv, returns = gae(st.rewards[:t_len], st.values[:t_len], st.dones[:t_len], next_value,
                            cfg.gamma, cfg.gae_lambda)  # fmt: skip
         if cfg.normalize_advantage:
@@ -356,7 +345,7 @@ class PPOTrainer:
         rates = self._apply_rates()
         counts = self.collect()
         t1 = time.perf_counter()
-        losses = self.learn(rates)
+        losses = self.learn()
         t2 = time.perf_counter()
         w = self.workers
         keys = sorted(losses)
@@ -373,7 +362,8 @@ class PPOTrainer:
             success=w_succ / w_n if w_n else float("nan"),
             spl=w_spl / w_n if w_n else float("nan"),
             soft_spl=w_soft / w_n if w_n else float("nan"),
-            episodes=int(eps), update_steps=int(steps), rollout_success=succ / eps if eps else float("nan"),
+            episodes=int(eps), update_steps=int(steps),
+            rollout_success=succ / eps if eps else float("nan"),
             rho=self.rho if self.bc_policy is not None else 0.0,
             rollout_s=t1 - t0, env_s=counts["env_s"], learn_s=t2 - t1,
             steps_per_s=steps / (t2 - t0),

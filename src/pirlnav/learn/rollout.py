@@ -52,7 +52,6 @@ class RolloutStorage:
             return torch.zeros(t_len, n, *shape, dtype=dtype)
 
         self.hidden0 = hidden.clone()  # GRU state before step 0
-        self.bc_hidden0 = hidden.clone()
         self.features = z(feature_size) if feature_size else None
         self.obs = {} if feature_size else {
             k: z(*OBS_SPECS[k][1](image_size), dtype=OBS_SPECS[k][0]) for k in obs_keys
@@ -66,12 +65,10 @@ class RolloutStorage:
         self.dones = z(dtype=torch.bool)
         self.bc_logits = z(num_actions) if with_bc_logits else None
 
-    def start(self, hidden: Tensor, bc_hidden: Tensor | None = None) -> None:
-        """Begin a new rollout from these recurrent states."""
+    def start(self, hidden: Tensor) -> None:
+        """Begin a new rollout from this recurrent state."""
         self.t = 0
         self.hidden0.copy_(hidden)
-        if bc_hidden is not None:
-            self.bc_hidden0.copy_(bc_hidden)
 
     def insert(self, step: dict[str, Tensor]) -> None:
         """Store one step; keys as the attributes (and `features` or the observation keys)."""

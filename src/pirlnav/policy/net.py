@@ -226,6 +226,11 @@ class ObjectNavPolicy(nn.Module):
         t_len, n = masks.shape
         flat = {k: v.reshape(t_len * n, *v.shape[2:]) for k, v in obs.items() if k in OBS_KEYS}
         x = self.embed(flat, prev_actions, masks, generator).view(t_len, n, -1)
+        return self.heads(x, masks, hidden)
+
+    def heads(self, x: Tensor, masks: Tensor, hidden: Tensor) -> tuple[Tensor, Tensor, Tensor]:
+        """GRU inputs x (T, N, F) -> logits (T, N, A), values (T, N, 1), final hidden (what
+        follows `embed`; RL reuses stored inputs through it when the encoder is frozen)."""
         out, hidden = self.run_rnn(x, masks, hidden)
         return self.actor(out), self.critic(out), hidden
 
@@ -244,6 +249,13 @@ class ObjectNavPolicy(nn.Module):
             one, prev_actions.reshape(1, -1), masks.reshape(1, -1), hidden, generator
         )
         return logits[0], values[0], hidden
+
+
+def policy_from_state(state: Mapping) -> ObjectNavPolicy:
+    """The policy a checkpoint state holds (its `policy_config` and `policy` weights)."""
+    policy = ObjectNavPolicy(PolicyConfig(**state["policy_config"]))
+    policy.load_state_dict(state["policy"])
+    return policy
 
 
 def _gru_steps(
