@@ -177,8 +177,10 @@ def make_agent(target: str, args):
     if target == "oracle":
         return OracleAgent()
     if Path(target).suffix == ".pt" or Path(target).is_dir():
-        path = Path(target) / "checkpoints" / "last.pt" if Path(target).is_dir() else Path(target)
-        return PolicyAgent.from_checkpoint(path, sample=args.sample, seed=args.seed)
+        from pirlnav.learn.runs import checkpoint_file
+
+        return PolicyAgent.from_checkpoint(checkpoint_file(target), sample=args.sample,
+                                           seed=args.seed)  # fmt: skip
     raise UsageError(f"{target}: not an agent; known: {', '.join(BASELINE_AGENTS)}, "
                      "a checkpoint .pt or a run folder")  # fmt: skip
 
@@ -271,7 +273,7 @@ def cmd_finetune(args) -> None:
     from pirlnav.learn.distributed import init_from_env
     from pirlnav.learn.finetune import recipe as get_recipe
     from pirlnav.learn.ppo import PPOConfig, PPOTrainer
-    from pirlnav.learn.runs import RunDir, load_checkpoint
+    from pirlnav.learn.runs import RunDir, checkpoint_file, load_checkpoint
     from pirlnav.policy.config import preset as policy_preset
 
     r = get_recipe(args.recipe)
@@ -288,8 +290,7 @@ def cmd_finetune(args) -> None:
         if not args.init:
             raise UsageError(f"recipe {args.recipe} needs --from BC_CHECKPOINT (a .pt or a run "
                              "folder)")  # fmt: skip
-        path = Path(args.init)
-        init = load_checkpoint(path / "checkpoints" / "last.pt" if path.is_dir() else path)
+        init = load_checkpoint(checkpoint_file(args.init))
     else:
         policy_preset(cfg.preset)
     workers = init_from_env(cfg.sync_frac)

@@ -90,6 +90,12 @@ def save_atomic(obj, path: Path) -> None:
         torch.save(obj, tmp)
 
 
+def checkpoint_file(path: str | os.PathLike) -> Path:
+    """A checkpoint .pt as given, or a run folder's checkpoints/last.pt."""
+    path = Path(path)
+    return path / "checkpoints" / "last.pt" if path.is_dir() else path
+
+
 def load_checkpoint(path: str | os.PathLike) -> dict:
     """torch.load a checkpoint; RunError names the file when it is missing or corrupt."""
     path = Path(path)
