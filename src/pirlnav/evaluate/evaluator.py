@@ -124,9 +124,28 @@ def evaluate(
 ) -> list[EpisodeResult]:
     """Run `agent` once on each of the first `num_episodes` episodes of `dataset`.
 
-    `on_step(env, obs)`, when given, sees every observation before the agent acts on it
-    (videos use it).
+    `on_step(env, obs)`, when given, sees every observation before the agent acts on it.
     """
+    results, _ = _run(agent, dataset, houses, config, num_episodes, record_paths, on_step, False)
+    return results
+
+
+def evaluate_with_trajectories(
+    agent: Agent,
+    dataset: EpisodeDataset,
+    houses: list[House],
+    config: EnvConfig | None = None,
+    num_episodes: int | None = None,
+) -> tuple[list[EpisodeResult], dict[str, np.ndarray]]:
+    """`evaluate` that also records every step (evaluate.trajectory): the results and the
+    arrays of trajectories.npz (with each episode's context and the render settings)."""
+    return _run(agent, dataset, houses, config, num_episodes, True, None, True)
+
+
+def _run(agent, dataset, houses, config, num_episodes, record_paths, on_step, record):
+    """The evaluation loop; with `record`, also the trajectory arrays (else None)."""
+    from pirlnav.evaluate.trajectory import CELL_SIZE, TrajectoryRecorder, episode_context
+
     eps = dataset.episodes[: num_episodes or len(dataset.episodes)]
     subset = EpisodeDataset(eps, dataset.goals_by_category)
     config = config or EnvConfig()
@@ -135,21 +154,29 @@ def evaluate(
                        shuffle=False)  # fmt: skip
     obs = env.reset()
     agent.reset(np.arange(n))
+    recorder = TrajectoryRecorder(env) if record else None
     paths = [[env.position[e].copy()] for e in range(n)]
     results: dict[int, EpisodeResult] = {}
+    # Once the queue wraps, an env may start an episode again (even one still running in
+    # another env): only each episode's first start counts; repeats STOP at once.
+    started = set(env.episode_index.tolist())
+    counted = np.ones(n, bool)
     while len(results) < len(eps):
         episode = env.episode_index.copy()
         if on_step is not None:
             on_step(env, obs)
+        seen = recorder.before(obs) if recorder else None
         actions = np.asarray(agent.act(obs, env), np.int64)
-        actions[np.isin(episode, list(results))] = STOP  # repeats after the queue wraps
+        actions[~counted] = STOP
         obs, _, done, info = env.step(actions)
+        if recorder:
+            recorder.after(seen, actions, info, done, counted)
         if record_paths:
             for e in range(n):
                 paths[e].append(info["position"][e].copy())
         for e in np.flatnonzero(done):
             i = int(episode[e])
-            if i not in results:
+            if counted[e]:
                 ep = eps[i]
                 results[i] = EpisodeResult(
                     ep.episode_id, ep.scene_id, ep.object_category, float(info["success"][e]),
@@ -158,9 +185,28 @@ def evaluate(
                     np.array(paths[e]) if record_paths else None,
                 )  # fmt: skip
             paths[e] = [env.position[e].copy()]
+            counted[e] = int(env.episode_index[e]) not in started
+            started.add(int(env.episode_index[e]))
         if done.any():
             agent.reset(np.flatnonzero(done))
-    return [results[i] for i in range(len(eps))]
+    ordered = [results[i] for i in range(len(eps))]
+    if recorder is None:
+        return ordered, None
+    arrays = recorder.arrays([e.episode_id for e in eps])
+    last = arrays["step_offset"][1:] - 1
+    arrays |= episode_context(env, list(arrays["position"][last].astype(np.float64)))
+    sim = env.config.sim
+    arrays |= {
+        "episode_id": np.array([e.episode_id for e in eps]),
+        "scene_id": np.array([e.scene_id for e in eps]),
+        "success": np.array([r.success for r in ordered], np.float32),
+        "image_height": np.asarray(sim.height), "image_width": np.asarray(sim.width),
+        "hfov": np.asarray(sim.hfov), "camera_height": np.asarray(sim.camera_height),
+        "success_distance": np.asarray(env.config.task.success_distance),
+        "max_episode_steps": np.asarray(env.config.task.max_episode_steps),
+        "cell_size": np.asarray(CELL_SIZE),
+    }  # fmt: skip
+    return ordered, arrays
 
 
 class RandomAgent:

@@ -1,4 +1,8 @@
-"""One evaluation on disk: results.json, results.md and a few episode videos."""
+"""One evaluation on disk: results.json, results.md, trajectories.npz and a few episode GIFs.
+
+The GIFs are chosen after the run from the recorded trajectories (their views rendered
+again): a mix of successes and failures of different modes, not the first K episodes.
+"""
 
 from __future__ import annotations
 
@@ -6,19 +10,69 @@ import json
 import os
 from pathlib import Path
 
+import numpy as np
+
 from pirlnav.atomic import write_text_atomic
-from pirlnav.config import EnvConfig
+from pirlnav.config import EnvConfig, SimConfig
 from pirlnav.evaluate.evaluator import (
     Agent,
     EpisodeResult,
     Summary,
-    evaluate,
+    evaluate_with_trajectories,
     summarise,
 )
-from pirlnav.evaluate.video import EpisodeFilm
+from pirlnav.evaluate.failures import MODES, EpisodeLabel, label_failures
+from pirlnav.evaluate.trajectory import (
+    FILE_NAME,
+    FORMAT_VERSION,
+    Trajectories,
+    save_trajectories,
+)
+from pirlnav.evaluate.video import film_trajectory
 from pirlnav.sim.house import House
 from pirlnav.sim.navmesh import build_navgrid
 from pirlnav.task.dataset import EpisodeDataset
+
+
+def pick_videos(success: np.ndarray, labels: list[EpisodeLabel], k: int) -> list[int]:
+    """Up to k episode indices: successes and each failure mode in turn (most common mode
+    first), the earliest episodes of each group, so K GIFs show what happens, not the first K."""
+    groups = [[int(i) for i in np.flatnonzero(np.asarray(success) > 0)]]
+    by_mode = {m: [lab.index for lab in labels if lab.mode == m] for m in MODES}
+    groups += sorted((g for g in by_mode.values() if g), key=len, reverse=True)
+    picked: list[int] = []
+    while len(picked) < k and any(groups):
+        for g in groups:
+            if g and len(picked) < k:
+                picked.append(g.pop(0))
+    return picked
+
+
+def write_videos(traj: Trajectories, labels: list[EpisodeLabel], indices: list[int],
+                 houses: dict[str, House], out_dir: Path, name: str = "") -> list[Path]:  # fmt: skip
+    """GIFs of episodes of a trajectory file (houses by scene name), the decisive step of a
+    failure marked, named INDEX-CATEGORY-success.gif or INDEX-CATEGORY-failure-MODE.gif."""
+    from pirlnav.sim.categories import GOAL_CATEGORIES
+
+    sim = SimConfig(height=int(traj["image_height"]), width=int(traj["image_width"]),
+                    hfov=float(traj["hfov"]), camera_height=float(traj["camera_height"]))
+    by_index = {lab.index: lab for lab in labels}
+    navs: dict[str, object] = {}
+    paths = []
+    for i in indices:
+        house = houses[os.path.basename(str(traj["scene_id"][i]))]
+        if house.name not in navs:
+            navs[house.name] = build_navgrid(house)
+        r = traj.rows(i)
+        rows = {k: traj[k][r] for k in ("position", "yaw", "pitch")}
+        lab = by_index.get(i)
+        cat = GOAL_CATEGORIES[int(traj["goal_category"][i])]
+        film = film_trajectory(house, navs[house.name], rows, sim, f"{name}: {cat}",
+                               traj.ragged("goal_instance", "goal_offset", i),
+                               lab.step if lab else None, lab.mode.replace("_", " ") if lab else "")
+        tag = f"failure-{lab.mode}" if lab else "success"
+        paths.append(film.write(out_dir / f"{i:03d}-{cat}-{tag}.gif"))
+    return paths
 
 
 def run_evaluation(
@@ -32,33 +86,16 @@ def run_evaluation(
     videos: int = 0,
     extra: dict | None = None,
 ) -> tuple[Summary, list[EpisodeResult]]:
-    """Evaluate, write results.json / results.md (and videos/*.gif) into out_dir."""
+    """Evaluate, write results.json / results.md / trajectories.npz (and videos/*.gif)."""
     out_dir = Path(out_dir)
-    by_name = {h.name: h for h in houses}
-    films: dict[int, EpisodeFilm] = {}
-    navs: dict[str, object] = {}
-
-    def film(env, obs):
-        for e in range(env.num_envs):
-            i = int(env.episode_index[e])
-            if i >= videos:
-                continue
-            if i not in films:
-                ep = env.dataset.episodes[i]
-                house = by_name[os.path.basename(ep.scene_id)]
-                if house.name not in navs:
-                    navs[house.name] = build_navgrid(house)
-                films[i] = EpisodeFilm(house, navs[house.name], f"{name}: {ep.object_category}")
-            if len(films[i].frames) <= env.steps[e]:
-                films[i].add(obs["rgb"][e], env.position[e], float(env.yaw[e]))
-
-    results = evaluate(agent, dataset, houses, config, num_episodes, record_paths=True,
-                       on_step=film if videos else None)  # fmt: skip
+    results, arrays = evaluate_with_trajectories(agent, dataset, houses, config, num_episodes)
     summary = summarise(results)
-    for i, f in films.items():
-        r = results[i]
-        tag = "success" if r.success else "failure"
-        f.write(out_dir / "videos" / f"{i:03d}-{r.category}-{tag}.gif")
+    save_trajectories(out_dir / FILE_NAME, arrays)
+    if videos:
+        traj = Trajectories({**arrays, "format_version": np.asarray(FORMAT_VERSION)})
+        labels = label_failures(traj)
+        picked = pick_videos(traj["success"], labels, videos)
+        write_videos(traj, labels, picked, {h.name: h for h in houses}, out_dir / "videos", name)
     payload = {"agent": name, **(extra or {}), **summary.to_json(),
                "episodes_detail": [{"episode_id": r.episode_id, "scene_id": r.scene_id,
                                     "category": r.category, "success": r.success, "spl": r.spl,

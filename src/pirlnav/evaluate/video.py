@@ -33,32 +33,68 @@ def _pad(img: np.ndarray, height: int) -> np.ndarray:
     return np.pad(img, ((0, height - img.shape[0]), (0, 4), (0, 0)), constant_values=255)
 
 
+def _label(frame: np.ndarray, text: str) -> np.ndarray:
+    """A red border and a caption on a frame (the decisive event)."""
+    from PIL import Image, ImageDraw
+
+    out = frame.copy()
+    out[:4], out[-4:], out[:, :4], out[:, -4:] = (220, 30, 30), (220, 30, 30), (220, 30, 30), (220, 30, 30)
+    img = Image.fromarray(out)
+    draw = ImageDraw.Draw(img)
+    draw.rectangle([6, 6, 12 + 6 * len(text), 20], fill=(220, 30, 30))
+    draw.text((9, 8), text, fill=(255, 255, 255))
+    return np.asarray(img)
+
+
 class EpisodeFilm:
     """Accumulates the frames of one episode in one house."""
 
-    def __init__(self, house: House, nav: NavGrid, title: str = ""):
+    def __init__(self, house: House, nav: NavGrid, title: str = "",
+                 goals: np.ndarray | None = None):  # fmt: skip
         self.house, self.nav, self.title = house, nav, title
+        self.goals = goals
+        """Instance ids outlined in green on the map (the episode's goal objects)."""
         self.maps: dict[int, tuple[np.ndarray, float]] = {}
         self.frames: list[np.ndarray] = []
         self.path: list[np.ndarray] = []
+        self.event: tuple[np.ndarray, str] | None = None
+
+    def _to_px(self, p: np.ndarray, scale: float) -> tuple[float, float]:
+        """Map image (row, column) of a world point: rows along +z, columns along +x."""
+        o, vs = self.house.origin, self.house.voxel_size
+        return ((p[2] - o[2]) / vs * scale, (p[0] - o[0]) / vs * scale)
 
     def _map(self, storey: int) -> tuple[np.ndarray, float]:
         if storey not in self.maps:
             img, _ = storey_map(self.house, self.nav, storey)
-            self.maps[storey] = _resize_nearest((img * 255).astype(np.uint8), PANEL)
+            base, scale = _resize_nearest((img * 255).astype(np.uint8), PANEL)
+            for inst in self.goals if self.goals is not None else ():
+                box = self.house.instance_bbox[int(inst)].astype(np.float64)
+                if self.house.storey_at(float(box[1])) != storey:
+                    continue
+                r0, c0 = self._to_px(box[:3], scale)
+                r1, c1 = self._to_px(box[3:], scale)
+                r0, c0 = max(int(r0) - 2, 0), max(int(c0) - 2, 0)
+                r1, c1 = min(int(r1) + 2, base.shape[0] - 1), min(int(c1) + 2, base.shape[1] - 1)
+                for rr in (slice(r0, r0 + 2), slice(r1 - 1, r1 + 1)):
+                    base[rr, c0 : c1 + 1] = (20, 200, 60)
+                for cc in (slice(c0, c0 + 2), slice(c1 - 1, c1 + 1)):
+                    base[r0 : r1 + 1, cc] = (20, 200, 60)
+            self.maps[storey] = base, scale
         return self.maps[storey]
 
-    def add(self, rgb: np.ndarray, position: np.ndarray, yaw: float) -> None:
-        """One step: the egocentric RGB (H, W, 3) and the agent's pose."""
+    def add(self, rgb: np.ndarray, position: np.ndarray, yaw: float, event: str = "") -> None:
+        """One step: the egocentric RGB (H, W, 3) and the agent's pose; a non-empty `event`
+        marks this step (a red border, the label, and a cross on the map from now on)."""
         self.path.append(np.asarray(position, np.float64))
         storey = self.house.storey_at(float(position[1]))
         base, scale = self._map(storey)
         frame_map = base.copy()
-        vs = self.house.voxel_size
+        if event:
+            self.event = (np.asarray(position, np.float64), event)
 
-        def to_px(p):  # map image: rows along +z, columns along +x
-            o = self.house.origin
-            return ((p[2] - o[2]) / vs * scale, (p[0] - o[0]) / vs * scale)
+        def to_px(p):
+            return self._to_px(p, scale)
 
         pts = np.array([to_px(p) for p in self.path])
         if len(pts) > 1:  # the path so far, as densely sampled segments
@@ -74,9 +110,19 @@ class EpisodeFilm:
                 frame_map[rr, cc] = (230, 40, 40)
         rr, cc = np.ogrid[: frame_map.shape[0], : frame_map.shape[1]]
         frame_map[(rr - r0) ** 2 + (cc - c0) ** 2 <= 9] = (230, 40, 40)
+        if self.event is not None:  # a cross where the decisive event happened
+            er, ec = to_px(self.event[0])
+            for t in range(-5, 6):
+                for dr, dc in ((t, t), (t, -t)):
+                    rr, cc = int(er + dr), int(ec + dc)
+                    if 0 <= rr < frame_map.shape[0] and 0 <= cc < frame_map.shape[1]:
+                        frame_map[rr, cc] = (240, 160, 0)
         ego, _ = _resize_nearest(np.asarray(rgb, np.uint8), PANEL)
         h = max(ego.shape[0], frame_map.shape[0])
-        self.frames.append(np.concatenate([_pad(ego, h), _pad(frame_map, h)], axis=1))
+        frame = np.concatenate([_pad(ego, h), _pad(frame_map, h)], axis=1)
+        if event:
+            frame = _label(frame, event)
+        self.frames.append(frame)
 
     def write(self, path: str | os.PathLike, fps: int = 8) -> Path:
         """Write the frames as GIF (or MP4), atomically."""
@@ -89,3 +135,27 @@ class EpisodeFilm:
             else:
                 iio.imwrite(tmp, np.stack(self.frames), duration=1000 / fps, loop=0)
         return path
+
+
+def film_trajectory(house: House, nav: NavGrid, rows: dict[str, np.ndarray], sim,
+                    title: str = "", goals: np.ndarray | None = None,
+                    event_step: int | None = None, event: str = "",
+                    hold: int = 8) -> EpisodeFilm:  # fmt: skip
+    """An EpisodeFilm of a recorded trajectory, its views rendered again (the same renderer
+    and poses give the frames the agent saw); the frame of `event_step` is marked with
+    `event` and held `hold` frames. `rows`: position, yaw, pitch (T + 1,); `sim`: SimConfig."""
+    from pirlnav.sim.render import Renderer
+    from pirlnav.sim.world import build_world_bank
+
+    renderer = Renderer(build_world_bank([house]), sim.height, sim.width, sim.hfov)
+    pos = np.asarray(rows["position"], np.float64)
+    cam = pos + np.array([0.0, sim.camera_height, 0.0])
+    n = len(pos)
+    rgb = renderer.render(np.zeros(n, np.int64), cam, rows["yaw"], rows["pitch"])["rgb"]
+    film = EpisodeFilm(house, nav, title, goals)
+    for t in range(n):
+        mark = event if t == event_step else ""
+        film.add(rgb[t], pos[t], float(rows["yaw"][t]), mark)
+        if mark:
+            film.frames += [film.frames[-1]] * hold
+    return film

@@ -47,3 +47,15 @@ def goal_category_id(name: str) -> int:
     if name not in GOAL_CATEGORIES:
         raise ValueError(f"unknown goal category {name!r}; known: {', '.join(GOAL_CATEGORIES)}")
     return GOAL_CATEGORIES.index(name)
+
+
+# Objects an agent may take for a goal (paper section 7, "semantic confusion": an armchair for
+# a sofa). Goal category -> categories that look or serve alike; used by failure analysis.
+SIMILAR_CATEGORIES: dict[str, tuple[str, ...]] = {
+    "chair": ("armchair", "sofa", "desk"),
+    "bed": ("sofa", "nightstand", "table"),
+    "plant": ("lamp",),
+    "toilet": ("sink", "bathtub"),
+    "tv_monitor": ("cabinet", "table", "shelf", "desk"),  # what a TV stands on or near
+    "sofa": ("armchair", "bed", "chair"),
+}
