@@ -339,7 +339,21 @@ def cmd_reproduce(args) -> None:
     """One of the paper's experiments at a scale this machine can run, with a report."""
     from pirlnav.experiments.reproduce import reproduce
 
-    reproduce(args.experiment, args.data_dir, args.scale, args.seeds, args.out)
+    reproduce(args.experiment, args.data_dir, args.scale, args.seeds, args.out,
+              evals=args.evals)
+
+
+def cmd_failures(args) -> None:
+    """Label every failed episode of evaluations with a failure mode; failures.json, .md, PNG."""
+    from pirlnav.evaluate.failures_report import failures_report
+
+    bodies = failures_report(args.evals, args.out, args.data_dir, gifs=not args.no_gifs)
+    for name, b in bodies.items():
+        top = sorted(b["modes"].items(), key=lambda kv: -kv[1]["count"])
+        print(f"{name}: {b['failed']} of {b['episodes']} episodes failed; " + ", ".join(
+            f"{m} {v['count']}" for m, v in top if v["count"]))  # fmt: skip
+    out = args.out or (args.evals[0] if len(args.evals) == 1 else "failures")
+    print(f"report in {Path(out) / 'failures.md'}")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -477,6 +491,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="runs.png", help="PNG path (default runs.png)")
     p.add_argument("--labels", default=None, help="comma-separated legend labels")
 
+    p = add("failures", cmd_failures, "label every failed episode of evaluations with a "
+            "failure mode (paper section 7); failures.json, failures.md, a bar chart, GIFs")
+    p.add_argument("evals", nargs="+", help="evaluation folders (pirlnav eval's output)")
+    p.add_argument("--out", default=None, help="report folder (default: the evaluation "
+                   "folder when one is given, else ./failures)")  # fmt: skip
+    p.add_argument("--no-gifs", action="store_true", help="skip the GIF of each mode")
+
     p = add("quickstart", cmd_quickstart, "the main job: S houses, FE demos, BC, PIRLNav RL "
             "finetuning, val evaluation and a report (cached stages: rerun to resume)")
     p.add_argument("--scale", default="default", help="default (about 20 min on 2 cores) or "
@@ -486,13 +507,16 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("reproduce", cmd_reproduce, "reproduce a paper experiment (table2, sources, "
             "scaling) at a chosen scale, with a report beside the paper's numbers")
     p.add_argument("experiment", help="table2 (RL-finetuning ablations and VPT), sources (SP "
-                   "vs FE demos) or scaling (success against the number of demos)")
+                   "vs FE demos), scaling (success against the number of demos) or failures "
+                   "(failure modes of the quickstart's policies)")
     p.add_argument("--scale", default="default", help="tiny (tests), small (under an hour) or "
                    "default (a few hours on 2 cores)")  # fmt: skip
     p.add_argument("--seeds", type=int, default=None, help="RL seeds per method (default: "
                    "the scale's)")  # fmt: skip
     p.add_argument("--out", default=None, help="report folder (default "
                    "DATA/reproduce/EXPERIMENT)")  # fmt: skip
+    p.add_argument("--evals", nargs="*", default=None, help="failures: more evaluation "
+                   "folders beside the quickstart's BC and BC -> RL")
     return parser
 
 

@@ -24,7 +24,7 @@ from pathlib import Path
 from pirlnav.atomic import atomic_path, write_text_atomic
 from pirlnav.experiments.stages import Stage, demo_count, last_step, run_reached, run_stages
 
-EXPERIMENTS = ("table2", "sources", "scaling")
+EXPERIMENTS = ("table2", "sources", "scaling", "failures")
 TABLE2_RECIPES = ("naive", "critic-only", "critic-decay", "actor-warmup", "vpt", "pirlnav")
 SOURCES = ("sp", "fe")
 
@@ -273,13 +273,19 @@ def overall(path: Path) -> dict:
 
 
 def reproduce(experiment: str, data_dir: str = "data", scale: str = "default",
-              seeds: int | None = None, out: str | None = None) -> dict:  # fmt: skip
-    """Run (or finish) one experiment; returns what its results.json holds."""
+              seeds: int | None = None, out: str | None = None,
+              evals: list[str] | None = None) -> dict:  # fmt: skip
+    """Run (or finish) one experiment; returns what its results.json holds. `evals`: more
+    evaluation folders for `failures`."""
     from pirlnav.experiments import reproduce_report as report
 
     if experiment not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {experiment!r}; expected one of "
                          f"{', '.join(EXPERIMENTS)}")  # fmt: skip
+    if experiment == "failures":
+        return reproduce_failures(data_dir, out, evals)
+    if evals:
+        raise ValueError("--evals is for `reproduce failures` only")
     if scale not in SCALES:
         raise ValueError(f"unknown reproduce scale {scale!r}; expected one of {', '.join(SCALES)}")
     sc = SCALES[scale]
@@ -497,3 +503,37 @@ def _scaling(p: Pipeline):
         return {"rows": rows, "paper": report.PAPER_SCALING, "figures": ["scaling.png"]}
 
     return finish
+
+
+def reproduce_failures(data_dir: str = "data", out: str | None = None,
+                       evals: list[str] | None = None) -> dict:  # fmt: skip
+    """Failure modes (paper section 7) of the quickstart's BC and BC -> RL evaluations and of
+    any other evaluation folders, beside the paper's figure: DATA/reproduce/failures."""
+    from pirlnav.evaluate.failures_report import failures_report
+    from pirlnav.experiments import reproduce_report as report
+
+    data = Path(data_dir)
+    quick = data / "runs" / "quickstart" / "evals"
+    folders = {"BC": quick / "bc", "BC -> RL": quick / "pirlnav"}
+    for name, folder in folders.items():
+        if not (folder / "results.json").is_file():
+            raise ValueError(f"{folder}: no quickstart evaluation of {name}; run `pirlnav "
+                             f"quickstart --data-dir {data}` first")  # fmt: skip
+        if not (folder / "trajectories.npz").is_file():
+            raise ValueError(f"{folder}: evaluated before trajectories were recorded; delete "
+                             f"the folder and run `pirlnav quickstart --data-dir {data}` again "
+                             "(it re-evaluates)")  # fmt: skip
+    extra = [Path(e) for e in evals or []]
+    names = list(folders) + [e.name for e in extra]
+    if len(set(names)) != len(names):
+        names = list(folders) + [str(e) for e in extra]
+    root = Path(out) if out else data / "reproduce" / "failures"
+    bodies = failures_report([*folders.values(), *extra], root, data, names=names)
+    results = {"experiment": "failures", "data_dir": str(data),
+               "evaluations": {n: str(f) for n, f in zip(names, [*folders.values(), *extra])},
+               "failures": {n: {k: b[k] for k in ("episodes", "failed", "modes")}
+                            for n, b in bodies.items()},
+               "paper": report.PAPER_FAILURES}  # fmt: skip
+    report.write_failures(root, results)
+    print(f"reproduce failures: report in {root / 'report.md'}")
+    return results

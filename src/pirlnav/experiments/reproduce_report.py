@@ -39,6 +39,28 @@ PAPER_SOURCES = {
 PAPER_SCALING = [{"demos": 20_000, "gain": 10.1}, {"demos": 77_000, "gain": 6.3}]
 
 METRICS = ("success", "spl", "soft_spl")
+# Paper section 7, "Failure Modes": 592 failed HM3D val episodes of the best BC -> RL agent,
+# annotated by hand (percent), and the modes of evaluate.failures each corresponds to.
+PAPER_FAILURES = {
+    "missing annotations": 27,
+    "inter-floor navigation": 21,
+    "recognition failure": 20,
+    "last-mile navigation": 12,
+    "navmesh failure": 9,
+    "semantic confusion": 5,
+    "looping": 4,
+    "exploration failure": 2,
+}
+PAPER_FAILURE_MODES = {
+    "missing annotations": (),
+    "inter-floor navigation": ("inter_floor",),
+    "recognition failure": ("recognition",),
+    "last-mile navigation": ("last_mile",),
+    "navmesh failure": (),
+    "semantic confusion": ("semantic_confusion",),
+    "looping": ("looping",),
+    "exploration failure": ("exploration", "early_stop"),  # a catch-all with early stops
+}
 
 
 def seed_stats(evals: list[dict]) -> dict:
@@ -243,4 +265,49 @@ def write(root: Path, res: dict) -> None:
     """report.md and results.json of one experiment."""
     body = {"table2": _table2, "sources": _sources, "scaling": _scaling}[res["experiment"]](res)
     write_text_atomic(root / "report.md", "\n".join([*body, *_footer(res)]))
+    write_text_atomic(root / "results.json", json.dumps(res, indent=1))
+
+
+def write_failures(root: Path, res: dict) -> None:
+    """report.md and results.json of `reproduce failures`: our shares beside the paper's,
+    and the failure chart with the paper's figure as one more bar group."""
+    from pirlnav.evaluate.failures_report import plot_modes
+
+    evals = res["failures"]
+    names = list(evals)
+    dataset = sum(v for k, v in PAPER_FAILURES.items() if not PAPER_FAILURE_MODES[k])
+    lines = [
+        "# Failure modes: the paper's section 7 on embedded S houses", "",
+        "Every failed val episode of each evaluation labelled automatically from the "
+        "simulator's ground truth (`pirlnav failures`; definitions in docs/failures.md), beside "
+        "the paper's hand annotation of 592 failed HM3D val episodes of its best agent.", "",
+        f"Missing annotations and navmesh failures ({dataset}% of the paper's failures) cannot "
+        "happen here by construction, so the last column renormalises the paper's shares "
+        f"over its other {100 - dataset}%. The paper's exploration failure is a catch-all that "
+        "includes early termination; ours splits early stop from it, so the two are summed "
+        "for the comparison.", "",
+        "| paper mode | " + " | ".join(f"{n} (%)" for n in names) + " | paper (%) | paper "
+        "without dataset issues (%) |", "| --- |" + " ---: |" * (len(names) + 2),
+    ]  # fmt: skip
+    for mode, share in PAPER_FAILURES.items():
+        ours = PAPER_FAILURE_MODES[mode]
+        cells = [f"{100 * sum(evals[n]['modes'][m]['share'] for m in ours):.1f}" if ours
+                 else "— (cannot happen)" for n in names]  # fmt: skip
+        renorm = f"{100 * share / (100 - dataset):.1f}" if ours else "—"
+        lines.append(f"| {mode} | " + " | ".join(cells) + f" | {share} | {renorm} |")
+    lines += ["| failed / episodes | " + " | ".join(
+        f"{evals[n]['failed']} / {evals[n]['episodes']}" for n in names) + " | 592 / — | |", "",
+        "With few failed episodes a share moves by 100 / failed points per episode; read "
+        "differences against that.", "", "![failure modes](failures_vs_paper.png)", "",
+        "Per-category, start-distance and floor breakdowns, flags and one GIF per mode: "
+        "[failures.md](failures.md). Evaluations: "
+        + ", ".join(f"`{p}`" for p in res["evaluations"].values()) + ".", ""]  # fmt: skip
+    groups = {n: {m: v["share"] for m, v in evals[n]["modes"].items()} for n in names}
+    paper = {m: 0.0 for m in next(iter(groups.values()))}
+    for mode, share in PAPER_FAILURES.items():
+        if PAPER_FAILURE_MODES[mode]:  # into our first mode of it (early stop stays 0)
+            paper[PAPER_FAILURE_MODES[mode][0]] += share / (100 - dataset)
+    groups["paper (HM3D, without dataset issues)"] = paper
+    plot_modes(groups, root / "failures_vs_paper.png", "failure modes: ours and the paper's")
+    write_text_atomic(root / "report.md", "\n".join(lines))
     write_text_atomic(root / "results.json", json.dumps(res, indent=1))

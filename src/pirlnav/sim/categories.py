@@ -53,7 +53,7 @@ def goal_category_id(name: str) -> int:
 # a sofa). Goal category -> categories that look or serve alike; used by failure analysis.
 SIMILAR_CATEGORIES: dict[str, tuple[str, ...]] = {
     "chair": ("armchair", "sofa", "desk"),
-    "bed": ("sofa", "nightstand", "table"),
+    "bed": ("sofa", "nightstand"),
     "plant": ("lamp",),
     "toilet": ("sink", "bathtub"),
     "tv_monitor": ("cabinet", "table", "shelf", "desk"),  # what a TV stands on or near
