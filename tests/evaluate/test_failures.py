@@ -9,7 +9,13 @@ import pytest
 
 from pirlnav.config import EnvConfig, SimConfig, TaskConfig
 from pirlnav.evaluate.evaluator import evaluate_with_trajectories
-from pirlnav.evaluate.failures import MODES, FailureConfig, label_episode, label_failures, summarise_failures
+from pirlnav.evaluate.failures import (
+    MODES,
+    FailureConfig,
+    label_episode,
+    label_failures,
+    summarise_failures,
+)
 from pirlnav.evaluate.run import pick_videos
 from pirlnav.evaluate.trajectory import FORMAT_VERSION, Trajectories
 from pirlnav.sim.agent import LOOK_DOWN, MOVE_FORWARD, STOP, TURN_LEFT
@@ -139,8 +145,8 @@ def test_trajectory_rows_and_views_match_a_direct_count(recorded, hall):
     for i, r in enumerate(results):
         rows = traj.rows(i)
         assert rows.stop - rows.start == r.num_steps + 1
-        assert traj["action"][rows][-1] == -1 and traj["action"][rows][0] == EPISODES[i][4][0] \
-            if EPISODES[i][4] else True
+        script = EPISODES[i][4] or [STOP]
+        assert traj["action"][rows][-1] == -1 and traj["action"][rows][0] == script[0]
         assert traj["distance"][rows][-1] == pytest.approx(r.distance_to_goal, abs=1e-4)
     # The recognition episode's first view, rendered again and counted pixel by pixel.
     from pirlnav.sim.render import Renderer
@@ -167,4 +173,5 @@ def test_pick_videos_mixes_successes_and_modes(recorded):
     modes = {lab.mode for lab in labels if lab.index in picked}
     assert len(modes) == 3
     assert pick_videos(np.zeros(3), [], 5) == []
-    dataclasses.replace(FailureConfig())  # frozen, documented defaults
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        FailureConfig().min_view_share = 0.0

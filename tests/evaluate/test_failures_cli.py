@@ -50,7 +50,8 @@ def test_failures_command_writes_json_md_png(evals, capsys):
         assert set(body["modes"]) == set(MODES)
         assert sum(m["count"] for m in body["modes"].values()) == failed
         assert len(body["per_episode"]) == failed
-        assert abs(sum(m["share"] for m in body["modes"].values()) - (1.0 if failed else 0.0)) < 1e-9
+        shares = sum(m["share"] for m in body["modes"].values())
+        assert shares == pytest.approx(1.0 if failed else 0.0)
     md = (out / "failures.md").read_text()
     assert "| mode | random | forward |" in md and "start distance" in md
     assert (out / "failures.png").read_bytes()[:4] == b"\x89PNG"

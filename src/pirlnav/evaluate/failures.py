@@ -115,7 +115,8 @@ def episode_facts(traj: Trajectories, i: int, cfg: FailureConfig) -> EpisodeFact
     goals = traj.ragged("goal_instance", "goal_offset", i)
     v = traj.views(i)
     pixels = int(traj["image_height"]) * int(traj["image_width"])
-    visible = (v["pixels"] >= cfg.min_view_share * pixels) & (v["distance"] <= cfg.max_view_distance)
+    visible = (v["pixels"] >= cfg.min_view_share * pixels) & (
+        v["distance"] <= cfg.max_view_distance)
     is_goal = v["category"] == goal_cat
     annotated = np.isin(v["instance"], goals)
     seen_rows = v["row"][visible & is_goal & annotated]
@@ -190,7 +191,9 @@ def decisive_step(mode: str, f: EpisodeFacts) -> int:
     }[mode]
 
 
-def label_episode(traj: Trajectories, i: int, cfg: FailureConfig | None = None) -> EpisodeLabel | None:
+def label_episode(
+    traj: Trajectories, i: int, cfg: FailureConfig | None = None
+) -> EpisodeLabel | None:
     """The label of episode i, or None when it succeeded."""
     cfg = cfg or FailureConfig()
     if float(traj["success"][i]) > 0:

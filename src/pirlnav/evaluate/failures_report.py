@@ -85,7 +85,9 @@ def breakdowns(traj: Trajectories, labels: list[EpisodeLabel]) -> dict:
     return out
 
 
-def analyse(folder: str | os.PathLike, cfg: FailureConfig | None = None) -> tuple[dict, Trajectories, list[EpisodeLabel]]:
+def analyse(
+    folder: str | os.PathLike, cfg: FailureConfig | None = None
+) -> tuple[dict, Trajectories, list[EpisodeLabel]]:
     """failures.json's content for one evaluation folder, its trajectories and labels."""
     results, traj = load_eval(folder)
     labels = label_failures(traj, cfg)
@@ -167,7 +169,8 @@ def report_markdown(bodies: dict[str, dict], gifs: dict[str, dict[str, str]],
              "mode whose test holds, in this order: "
              + ", ".join(MODE_NAMES[m] for m in MODES) + " (definitions and thresholds: "
              "docs/failures.md).", "",
-             "| mode | " + " | ".join(names) + " |", "| --- |" + " ---: |" * len(names)]  # fmt: skip
+             "| mode | " + " | ".join(names) + " |",
+             "| --- |" + " ---: |" * len(names)]  # fmt: skip
     lines.append("| failed / episodes | " + " | ".join(
         f"{b['failed']} / {b['episodes']}" for b in bodies.values()) + " |")
     for m in MODES:

@@ -48,8 +48,14 @@ def pick_videos(success: np.ndarray, labels: list[EpisodeLabel], k: int) -> list
     return picked
 
 
-def write_videos(traj: Trajectories, labels: list[EpisodeLabel], indices: list[int],
-                 houses: dict[str, House], out_dir: Path, name: str = "") -> list[Path]:  # fmt: skip
+def write_videos(
+    traj: Trajectories,
+    labels: list[EpisodeLabel],
+    indices: list[int],
+    houses: dict[str, House],
+    out_dir: Path,
+    name: str = "",
+) -> list[Path]:
     """GIFs of episodes of a trajectory file (houses by scene name), the decisive step of a
     failure marked, named INDEX-CATEGORY-success.gif or INDEX-CATEGORY-failure-MODE.gif."""
     from pirlnav.sim.categories import GOAL_CATEGORIES

@@ -293,8 +293,8 @@ class Trajectories:
         off = self.arrays["view_offset"]
         a, b = int(off[r.start]), int(off[r.stop])
         row = np.repeat(np.arange(r.stop - r.start), np.diff(off[r.start : r.stop + 1]))
-        return {"row": row, **{k: self.arrays[f"view_{k}"][a:b]
-                               for k in ("instance", "category", "pixels", "distance")}}  # fmt: skip
+        keys = ("instance", "category", "pixels", "distance")
+        return {"row": row, **{k: self.arrays[f"view_{k}"][a:b] for k in keys}}
 
 
 def load_trajectories(path: str | os.PathLike) -> Trajectories:

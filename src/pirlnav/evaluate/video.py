@@ -38,7 +38,8 @@ def _label(frame: np.ndarray, text: str) -> np.ndarray:
     from PIL import Image, ImageDraw
 
     out = frame.copy()
-    out[:4], out[-4:], out[:, :4], out[:, -4:] = (220, 30, 30), (220, 30, 30), (220, 30, 30), (220, 30, 30)
+    red = (220, 30, 30)
+    out[:4], out[-4:], out[:, :4], out[:, -4:] = red, red, red, red
     img = Image.fromarray(out)
     draw = ImageDraw.Draw(img)
     draw.rectangle([6, 6, 12 + 6 * len(text), 20], fill=(220, 30, 30))
