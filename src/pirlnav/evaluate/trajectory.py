@@ -3,7 +3,9 @@
 For every episode and step: position, heading, pitch, action, collision, geodesic distance to
 the nearest goal view point, floor, and the object instances in view with their pixel counts
 and mean depth (from the instance and depth images the env renders anyway). Each step costs
-one bincount over (env, instance) pairs of the whole batch; nothing loops over pixels or envs.
+one compiled pass over the batch's pixels into an (env, instance) table (numba; a NumPy
+bincount over (env, instance) keys measured about twice as slow); no Python loop over pixels
+or envs.
 
 On disk, `trajectories.npz` beside results.json holds flat arrays with offsets (a CSR layout):
 episode i's rows are `step_offset[i]:step_offset[i + 1]`, `num_steps + 1` of them (row t is the
@@ -20,6 +22,7 @@ import zipfile
 from dataclasses import dataclass
 from pathlib import Path
 
+import numba as nb
 import numpy as np
 
 from pirlnav.atomic import atomic_path
@@ -71,6 +74,17 @@ def reachable_cells(house: House, nav: NavGrid, cell: float = CELL_SIZE) -> int:
     return int(len(np.unique(cells_of(pos, floors, cell), axis=0)))
 
 
+@nb.njit(cache=True)
+def _instance_histogram(semantic, depth, lo, scale, count, depth_sum):
+    """Pixel count and depth sum (lo + scale * value, metres) of every (env, instance) pair
+    of a batch of instance images (N, P) into (N, I) tables: one pass over the pixels."""
+    for e in range(semantic.shape[0]):
+        for p in range(semantic.shape[1]):
+            i = semantic[e, p]
+            count[e, i] += 1
+            depth_sum[e, i] += lo + scale * depth[e, p]
+
+
 class TrajectoryRecorder:
     """Collects the rows of a batched evaluation; call `before` and `after` around each step."""
 
@@ -110,19 +124,18 @@ class TrajectoryRecorder:
         """(n, 5) rows [row id, instance, category, pixels, mean depth m] of kept envs."""
         env = self.env
         n, inst = len(semantic), self.num_instances
-        key = (np.arange(n)[:, None] * inst + semantic.reshape(n, -1)).ravel()
-        count = np.bincount(key, minlength=n * inst)
-        d = depth.reshape(-1).astype(np.float64)
-        if self.depth_range is not None:
-            lo, hi = self.depth_range
-            d = lo + d * (hi - lo)
-        dsum = np.bincount(key, weights=d, minlength=n * inst)
-        e, i = np.divmod(np.flatnonzero(count), inst)
+        count = np.zeros((n, inst), np.int32)
+        dsum = np.zeros((n, inst), np.float64)
+        lo, hi = self.depth_range or (0.0, 1.0)
+        scale = hi - lo if self.depth_range else 1.0
+        _instance_histogram(semantic.reshape(n, -1), depth.reshape(n, -1), float(lo),
+                            float(scale), count, dsum)  # fmt: skip
+        e, i = np.nonzero(count)
         cat = self.category_table[env.house[e], i]
         ok = (i > 0) & (cat >= 0) & (cat < NUM_OBJECT_CATEGORIES) & keep[e]
         e, i, cat = e[ok], i[ok], cat[ok]
-        flat = e * inst + i
-        return np.stack([first_row + e, i, cat, count[flat], dsum[flat] / count[flat]], axis=1)
+        c = count[e, i]
+        return np.stack([first_row + e, i, cat, c, dsum[e, i] / c], axis=1)
 
     def after(self, seen: dict, actions: np.ndarray, info: dict, done: np.ndarray,
               keep: np.ndarray) -> None:  # fmt: skip
