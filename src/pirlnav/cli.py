@@ -13,6 +13,10 @@ import sys
 from pathlib import Path
 
 EXIT_BAD_INPUT = 2
+PAPER_CRITIC_FRACTION = 8e6 / 300e6
+"""The paper's critic phase ends at 8M of 300M steps: `finetune`'s default, as a fraction."""
+PAPER_WARMUP_FRACTION = 12e6 / 300e6
+"""The paper's transition window ends at 12M of 300M steps."""
 
 
 class UsageError(ValueError):
@@ -285,6 +289,7 @@ def cmd_finetune(args) -> None:
                     total_steps=args.steps, seed=args.seed,
                     checkpoint_every=args.checkpoint_every, **overrides)  # fmt: skip
     cfg.validate()
+    cfg = cfg.resolved()  # window boundaries in absolute steps, saved so a resume keeps them
     init = None
     if r.from_bc:
         if not args.init:
@@ -303,6 +308,7 @@ def cmd_finetune(args) -> None:
         saved = json.loads((run_path / "config.json").read_text())
         cfg = PPOConfig(**{**{k: v for k, v in saved.items() if k in fields},
                            "total_steps": args.steps})  # fmt: skip
+        cfg.validate()
     run_cfg = {"command": args.command, "from": args.init, "episodes": args.episodes,
                **asdict(cfg)}  # fmt: skip
     run = RunDir(run_path, run_cfg, args.resume) if main_rank else None
@@ -468,10 +474,12 @@ def build_parser() -> argparse.ArgumentParser:
                        "if missing)")  # fmt: skip
         p.add_argument("--houses", type=int, default=50, help="houses of the default training "
                        "episodes when they are made")  # fmt: skip
-        p.add_argument("--critic-until", type=float, default=None, help="end of the critic "
-                       "phase in env steps, or a fraction of --steps if <= 1 (paper: 8e6)")
-        p.add_argument("--warmup-until", type=float, default=None, help="end of the "
-                       "transition window, steps or fraction (paper: 12e6)")  # fmt: skip
+        p.add_argument("--critic-until", type=float, default=PAPER_CRITIC_FRACTION,
+                       help="end of the critic phase in env steps, or a fraction of --steps if "
+                       "<= 1 (default 8/300: the paper's 8M of 300M at any run length)")
+        p.add_argument("--warmup-until", type=float, default=PAPER_WARMUP_FRACTION,
+                       help="end of the transition window, steps or fraction (default 12/300: "
+                       "the paper's 12M of 300M)")  # fmt: skip
         p.add_argument("--critic-lr", type=float, default=None, help="critic rate in phase 1 "
                        "(paper: 2.5e-4)")  # fmt: skip
         p.add_argument("--final-lr", type=float, default=None, help="actor / critic rate after "

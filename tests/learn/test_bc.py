@@ -48,12 +48,32 @@ def small_cfg(**kw):
 def test_weights_follow_demo_inflections(demos):
     _, _, d, houses = demos
     tr = BCTrainer(small_cfg(inflection_coef=5.0), d, houses)
+    first = int(tr.replayer.env.episode_index[0])
     batch = tr.collect()
     a, w, m = batch["labels"][:, 0], batch["weights"][:, 0], batch["masks"][:, 0]
     for t in range(len(a)):
         start = m[t] == 0
         assert w[t] == (5.0 if start or a[t] != a[t - 1] else 1.0)
-    assert np.array_equal(a[: len(d.actions_of(0))], d.actions_of(0)[: len(a)])  # env 0: demo 0
+    want = d.actions_of(first)
+    assert np.array_equal(a[: len(want)], want[: len(a)])  # env 0 replays its demo's actions
+
+
+def test_demo_order_is_a_new_permutation_every_epoch(demos):
+    from pirlnav.config import EnvConfig
+    from pirlnav.experts.replay import DemoReplayer
+
+    _, _, d, houses = demos
+    rep = DemoReplayer(d, houses, EnvConfig(num_envs=1, seed=3), shuffle=True)
+    order = [int(rep.env.episode_index[0])]
+    while len(order) < 2 * len(d):
+        _, _, done, _ = rep.step()
+        if done[0]:
+            order.append(int(rep.env.episode_index[0]))
+    first, second = order[: len(d)], order[len(d) :]
+    assert sorted(first) == sorted(second) == list(range(len(d)))  # each demo once per epoch
+    assert first != second and first != sorted(first)
+    fixed = DemoReplayer(d, houses, EnvConfig(num_envs=1), shuffle=False)
+    assert int(fixed.env.episode_index[0]) == 0  # shuffle=False keeps the dataset order
 
 
 def test_bc_lowers_loss_on_a_fixed_batch(demos):

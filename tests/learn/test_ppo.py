@@ -243,4 +243,36 @@ def test_bad_inputs(world, tmp_path, capsys):
     bad(["finetune", *d, "--from", str(tmp_path / "none.pt")], "no such checkpoint")
     bad(["finetune", *d, "--from", str(root / "bc.pt"), "--recipe", "magic"], "unknown recipe")
     bad(["ppo", *d, "--policy", "huge"], "unknown policy preset")
+    bad(["finetune", *d, "--from", str(root / "bc.pt"), "--steps", "1000000", "--critic-until",
+         "2e6"], "critic_until (--critic-until) is at step 2,000,000, at or past the end")
+    bad(["finetune", *d, "--from", str(root / "bc.pt"), "--steps", "1000000", "--warmup-until",
+         "1.0"], "warmup_until (--warmup-until) is at step 1,000,000")  # fmt: skip
     bad(["plot", str(tmp_path)], "no metrics.jsonl")
+
+
+def test_window_boundaries_are_saved_absolute_and_kept_on_resume(world):
+    root = world[0]
+    run = root / "runs" / "window"
+    args = ["finetune", "--data-dir", str(root), "--from", str(root / "bc.pt"), "--envs", "4",
+            "--name", "window", "--critic-until", "0.5", "--warmup-until", "0.75",
+            "--max-updates", "1"]  # fmt: skip
+    main([*args, "--steps", str(4 * 64 * 4)])
+    saved = json.loads((run / "config.json").read_text())
+    assert (saved["critic_until"], saved["warmup_until"]) == (512, 768)
+    main([*args, "--steps", str(4 * 64 * 8), "--resume"])  # longer: the window stays put
+    saved = json.loads((run / "config.json").read_text())
+    assert (saved["critic_until"], saved["warmup_until"], saved["total_steps"]) == (512, 768,
+                                                                                   2048)
+    cfg = PPOConfig(**{k: v for k, v in saved.items() if k in PPOConfig.__dataclass_fields__})
+    r = learning_rates(recipe("pirlnav"), 600, cfg.total_steps, cfg.critic_until,
+                       cfg.warmup_until, cfg.critic_lr, cfg.final_lr, cfg.scratch_lr)
+    assert r["actor"] > 0  # in the window at 600 (a window moved to 1024 would still be off)
+
+
+def test_default_window_is_the_papers_fraction():
+    from pirlnav.cli import build_parser
+
+    args = build_parser().parse_args(["finetune", "--from", "x.pt", "--steps", "300000000"])
+    cfg = PPOConfig(total_steps=args.steps, critic_until=args.critic_until,
+                    warmup_until=args.warmup_until).resolved()
+    assert (cfg.critic_until, cfg.warmup_until) == pytest.approx((8e6, 12e6))

@@ -107,10 +107,13 @@ def collect_demos(
     num_envs: int = 32,
     resolution: int = 64,
     keep_failed: bool = False,
-    houses_per_batch: int = 4,
+    houses_per_batch: int | None = None,
     progress: bool = True,
 ) -> Path:
-    """Make (or complete) a dataset of `num` demos; returns its folder."""
+    """Make (or complete) a dataset of `num` demos; returns its folder.
+
+    `houses_per_batch` houses run together (default: enough for two episodes per env, at
+    least 4, so few episodes per house still fill the envs)."""
     from tqdm import tqdm
 
     from pirlnav.sim.generate import load_or_generate
@@ -120,6 +123,8 @@ def collect_demos(
     if num < 1 or per_house < 1 or num_envs < 1 or resolution < 8:
         raise ValueError("--num, --per-house and --envs must be at least 1, --resolution 8")
     folder = demos_dir(data_dir, source, preset, split)
+    if houses_per_batch is None:
+        houses_per_batch = max(4, -(-2 * num_envs // per_house))
     sim = SimConfig(height=resolution, width=resolution)
     cfg = EpisodeConfig(episodes_per_house=per_house)
     shards = [read_shard(p) for p in sorted((folder / "content").glob("*.json.gz"))]

@@ -17,13 +17,17 @@ from pirlnav.task.env import ObjectNavEnv
 
 
 class DemoReplayer:
-    """N envs stepping through demos in order, each env taking its demo's next action.
+    """N envs stepping through demos, each env taking its demo's next action.
 
     `step()` returns (obs before the action, the demo actions, done, info); with teacher
-    forcing these are exactly BC's inputs and labels.
+    forcing these are exactly BC's inputs and labels. With `shuffle` the demos come in a new
+    seeded order every epoch (the env's episode queue, saved by state_dict), so the envs of one
+    minibatch hold demos of many houses; without it they come in dataset order, which groups
+    them by house.
     """
 
-    def __init__(self, demos: DemoDataset, houses: list[House], config: EnvConfig | None = None):
+    def __init__(self, demos: DemoDataset, houses: list[House], config: EnvConfig | None = None,
+                 shuffle: bool = False):  # fmt: skip
         config = config or EnvConfig()
         self.demos = demos
         bad = np.flatnonzero(np.diff(demos.offsets) == 0)
@@ -31,7 +35,7 @@ class DemoReplayer:
             raise DemoFileError(f"demo {demos.episodes.episodes[bad[0]].episode_id} has no actions")
         if len(demos.actions) and int(demos.actions.max()) >= len(ACTION_NAMES):
             raise DemoFileError(f"a demo has action id {int(demos.actions.max())}, not an action")
-        self.env = ObjectNavEnv(demos.episodes, houses, config, shuffle=False)
+        self.env = ObjectNavEnv(demos.episodes, houses, config, shuffle=shuffle)
         self.step_in_demo = np.zeros(self.env.num_envs, np.int64)
         self.obs = self.env.reset()
 

@@ -57,6 +57,9 @@ class BCConfig:
     """Updates between kept checkpoints ckpt-STEP.pt (0: never)."""
     seed: int = 0
     """Seed of the weights, augmentations and demo order."""
+    shuffle_demos: bool = True
+    """Replay the demos in a new seeded order every epoch (False: dataset order, grouped by
+    house, as before; measured in docs/agent.md)."""
 
     def validate(self) -> None:
         """ValueError naming the first bad field."""
@@ -95,7 +98,7 @@ class BCTrainer:
         size = self.policy_cfg.image_size
         env_cfg = EnvConfig(sim=SimConfig(height=size, width=size), num_envs=cfg.num_envs,
                             seed=cfg.seed)  # fmt: skip
-        self.replayer = DemoReplayer(demos, houses, env_cfg)
+        self.replayer = DemoReplayer(demos, houses, env_cfg, shuffle=cfg.shuffle_demos)
         self.coef = cfg.inflection_coef or float(demos.meta.get("inflection_coefficient", 1.0))
         opt = torch.optim.AdamW if cfg.optimizer == "adamw" else torch.optim.Adam
         # fused: one kernel for all parameters, ~6 ms less per step on CPU for small models

@@ -21,14 +21,14 @@ import copy
 import math
 import time
 from collections import deque
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 import torch
 import torch.nn.functional as F
 
-from pirlnav.config import EnvConfig, SimConfig
-from pirlnav.learn.finetune import GROUPS, learning_rates, recipe
+from pirlnav.config import EnvConfig, SimConfig, TaskConfig
+from pirlnav.learn.finetune import GROUPS, learning_rates, recipe, resolve_steps
 from pirlnav.learn.rollout import RolloutStorage, gae
 from pirlnav.learn.runs import RunDir
 from pirlnav.sim.house import House
@@ -86,6 +86,11 @@ class PPOConfig:
     """VPT: rho is multiplied by this after each update (paper: 0.995)."""
     sync_frac: float = 0.6
     """DD-PPO: preempt once this fraction of workers finished their rollout (paper: 0.6)."""
+    slack_reward: float = 0.0
+    """Reward added every step (paper: none; the public code's -1e-3 is never read)."""
+    distance_reward: float = 0.0
+    """Weight of the decrease in geodesic distance to the goal per step (paper: 0, sparse
+    success only; PPO from scratch here uses it as a reference, docs/agent.md)."""
     total_steps: int = 1_000_000
     """Env steps of experience over all workers (paper: 300M)."""
     success_window: int = 100
@@ -111,6 +116,22 @@ class PPOConfig:
             raise ValueError(f"sync_frac must be in (0, 1], got {self.sync_frac}")
         if min(self.critic_until, self.warmup_until) < 0:
             raise ValueError("critic_until and warmup_until must be >= 0")
+        if recipe(self.recipe).critic_phase:
+            for name in ("critic_until", "warmup_until"):
+                at = resolve_steps(getattr(self, name), self.total_steps)
+                if at >= self.total_steps:
+                    raise ValueError(
+                        f"{name} (--{name.replace('_', '-')}) is at step {at:,.0f}, at or past the end of the run "
+                        f"({self.total_steps:,} steps), so the actor would never train fully; "
+                        f"give it as a fraction of the run (e.g. 0.1) or train longer"
+                    )
+
+    def resolved(self) -> PPOConfig:
+        """A copy whose window boundaries are absolute env steps (fractions resolved against
+        total_steps), as saved in a run's config.json, so a resume with other --steps keeps
+        them where they were."""
+        return replace(self, critic_until=resolve_steps(self.critic_until, self.total_steps),
+                       warmup_until=resolve_steps(self.warmup_until, self.total_steps))  # fmt: skip
 
 
 def kl_divergence(bc_logits: torch.Tensor, logits: torch.Tensor) -> torch.Tensor:
@@ -185,8 +206,9 @@ class PPOTrainer:
         # Frozen throughout: the update reuses the GRU inputs computed while acting.
         self.cache_features = {"visual_encoder", "embeddings"} <= set(self.recipe.frozen)
         size = self.policy_cfg.image_size
-        env_cfg = EnvConfig(sim=SimConfig(height=size, width=size), num_envs=cfg.num_envs,
-                            seed=cfg.seed + 1000 * self.workers.rank)  # fmt: skip
+        task = TaskConfig(slack_reward=cfg.slack_reward, distance_reward_scale=cfg.distance_reward)
+        env_cfg = EnvConfig(sim=SimConfig(height=size, width=size), task=task,
+                            num_envs=cfg.num_envs, seed=cfg.seed + 1000 * self.workers.rank)
         self.env = ObjectNavEnv(dataset, houses, env_cfg, shuffle=True)
         self.obs = self.env.reset()
         n = cfg.num_envs

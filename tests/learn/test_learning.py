@@ -1,0 +1,97 @@
+"""Learning works: PPO solves a tiny task, BC fits a handful of demos.
+
+Each test would fail under a sign error in the surrogate, the advantage or the cross-entropy
+(the policy would move away from what it should learn), unlike tests that only check that
+weights moved.
+"""
+
+from dataclasses import asdict, replace
+
+import numpy as np
+import pytest
+import torch
+
+from pirlnav.experts.demos import Demo, DemoDataset
+from pirlnav.learn.bc import BCConfig, BCTrainer
+from pirlnav.learn.ppo import PPOConfig, PPOTrainer
+from pirlnav.policy.config import preset
+from pirlnav.policy.net import ObjectNavPolicy
+from pirlnav.sim.agent import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
+from pirlnav.task.dataset import EpisodeDataset
+
+
+@pytest.fixture(scope="module")
+def stop_task(room, room_dataset):
+    """Episodes that start on a view point of their goal: STOP at once is the best action
+    (a per-step penalty makes every later STOP worth less, moving away can fail)."""
+    eps = []
+    for i, ep in enumerate(room_dataset.episodes):
+        vp = room_dataset.goals_of(ep)[0].view_points
+        eps.append(replace(ep, episode_id=f"s{i}", start_position=vp[i % len(vp)].copy(),
+                           geodesic_distance=0.0))  # fmt: skip
+    return EpisodeDataset(eps, dict(room_dataset.goals_by_category)), [room]
+
+
+def random_bc_state(seed=0):
+    policy = ObjectNavPolicy(preset("tiny"), torch.Generator().manual_seed(seed))
+    return {"policy": policy.state_dict(), "policy_config": asdict(policy.cfg)}
+
+
+def stats(metrics):
+    return metrics["update_steps"] / max(metrics["episodes"], 1), metrics["rollout_success"]
+
+
+def test_ppo_learns_to_stop_on_the_goal(stop_task):
+    dataset, houses = stop_task
+    cfg = PPOConfig(recipe="naive", num_envs=8, rollout_length=16, total_steps=10**6,
+                    final_lr=3e-3, entropy_coef=0.0, slack_reward=-0.1, seed=1)  # fmt: skip
+    tr = PPOTrainer(cfg, dataset, houses, random_bc_state())
+    length0, _ = stats(tr.train_update())
+    assert length0 > 2.5  # a random policy stops after about 6 steps
+    for _ in range(40):
+        m = tr.train_update()
+    length, success = stats(m)
+    assert length < 1.5 and success > 0.9, (length0, length, success)
+
+
+def test_ppo_with_the_surrogate_sign_flipped_does_not_learn(stop_task, monkeypatch):
+    """The learning test above can fail: with a reversed advantage it must."""
+    import pirlnav.learn.ppo as ppo
+
+    dataset, houses = stop_task
+    real = ppo.gae
+    monkeypatch.setattr(ppo, "gae", lambda *a, **k: tuple(-x if i == 0 else x
+                                                          for i, x in enumerate(real(*a, **k))))
+    cfg = PPOConfig(recipe="naive", num_envs=8, rollout_length=16, total_steps=10**6,
+                    final_lr=3e-3, entropy_coef=0.0, slack_reward=-0.1, seed=1)  # fmt: skip
+    tr = PPOTrainer(cfg, dataset, houses, random_bc_state())
+    for _ in range(41):
+        m = tr.train_update()
+    length, _ = stats(m)
+    assert length > 2.5
+
+
+def hand_demos(dataset: EpisodeDataset, n: int) -> DemoDataset:
+    """n demos of a fixed, action-rich script (turns, forwards, stop), replayable anywhere
+    in the open room (a blocked forward step simply does not move)."""
+    script = np.array([TURN_LEFT, MOVE_FORWARD, MOVE_FORWARD, TURN_RIGHT, TURN_RIGHT,
+                       MOVE_FORWARD, TURN_LEFT, MOVE_FORWARD, STOP], np.uint8)  # fmt: skip
+    eps = dataset.episodes[:n]
+    offsets = np.arange(n + 1) * len(script)
+    T = len(script)
+    return DemoDataset(EpisodeDataset(list(eps), dict(dataset.goals_by_category)),
+                       np.tile(script, n), offsets, np.zeros(((T + 1) * n, 3), np.float32),
+                       np.zeros((T + 1) * n, np.float32), np.zeros(n, bool),
+                       {"inflection_coefficient": 1.0})  # fmt: skip
+
+
+def test_bc_overfits_a_handful_of_demos(room, room_dataset):
+    demos = hand_demos(room_dataset, 4)
+    cfg = BCConfig(num_envs=4, rollout_length=9, num_minibatches=1, total_steps=4 * 9 * 150,
+                   lr=3e-3, seed=0)  # fmt: skip
+    tr = BCTrainer(cfg, demos, [room])
+    first = tr.learn(tr.collect())
+    for _ in range(tr.num_updates - 1):
+        m = tr.learn(tr.collect())
+    assert first["accuracy"] < 0.6
+    assert m["accuracy"] > 0.97 and m["loss"] < 0.2, m
