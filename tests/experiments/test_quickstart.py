@@ -72,3 +72,26 @@ def test_paired_difference_by_hand(tmp_path):
     mean, half, only_rl, only_bc = paired_difference(bc, rl)
     assert (mean, only_rl, only_bc) == (0.5, 2, 0)
     assert half == pytest.approx(1.96 * 0.5773502691896257 / 2)  # std of [0, 1, 1, 0], n = 4
+
+
+def test_changed_settings_rerun_what_they_touch_and_the_report_follows_the_runs(tmp_path,
+                                                                               monkeypatch):
+    from dataclasses import replace
+
+    import pirlnav.experiments.quickstart as qs
+
+    cli.main(["quickstart", "--data-dir", str(tmp_path), "--scale", "tiny"])
+    root = tmp_path / "runs" / "quickstart"
+    bc_ckpt = root / "bc" / "checkpoints" / "last.pt"
+    bc_eval, rl_eval = (root / "evals" / n / "results.json" for n in ("bc", "pirlnav"))
+    before = {p: p.stat().st_mtime_ns for p in (bc_ckpt, bc_eval, rl_eval)}
+    longer = replace(qs.SCALES["tiny"], rl_steps=2 * qs.SCALES["tiny"].rl_steps)
+    monkeypatch.setitem(qs.SCALES, "tiny", longer)
+    cli.main(["quickstart", "--data-dir", str(tmp_path), "--scale", "tiny"])
+    assert bc_ckpt.stat().st_mtime_ns == before[bc_ckpt]  # BC untouched
+    assert bc_eval.stat().st_mtime_ns == before[bc_eval]  # so is its evaluation
+    assert rl_eval.stat().st_mtime_ns > before[rl_eval]  # the new RL run is evaluated again
+    assert (root / "pirlnav.stale-1" / "checkpoints" / "last.pt").exists()  # set aside
+    results = json.loads((root / "results.json").read_text())
+    assert results["sizes"]["rl_steps"] == longer.rl_steps  # from the run's own config
+    assert f"for {longer.rl_steps:,} steps" in (root / "report.md").read_text()

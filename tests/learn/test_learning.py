@@ -13,6 +13,7 @@ import torch
 
 from pirlnav.experts.demos import Demo, DemoDataset
 from pirlnav.learn.bc import BCConfig, BCTrainer
+from pirlnav.learn.diagnose import demo_agreement
 from pirlnav.learn.ppo import PPOConfig, PPOTrainer
 from pirlnav.policy.config import preset
 from pirlnav.policy.net import ObjectNavPolicy
@@ -95,3 +96,16 @@ def test_bc_overfits_a_handful_of_demos(room, room_dataset):
         m = tr.learn(tr.collect())
     assert first["accuracy"] < 0.6
     assert m["accuracy"] > 0.97 and m["loss"] < 0.2, m
+    # the agreement tool sees the same: the fitted policy agrees with its demos at every step
+    agree = demo_agreement(tr.policy.eval(), demos, [room], num_envs=2)
+    assert agree["accuracy"] > 0.95 and agree["per_action"]["STOP"]["accuracy"] == 1.0
+
+
+def test_agreement_scores_every_demo_step_once(room, room_dataset):
+    demos = hand_demos(room_dataset, 5)
+    policy = ObjectNavPolicy(preset("tiny"), torch.Generator().manual_seed(0)).eval()
+    r = demo_agreement(policy, demos, [room], num_envs=3)  # 5 demos on 3 envs: some wrap
+    assert (r["demos"], r["steps"]) == (5, 5 * 9)
+    rows = np.array(r["confusion"]).sum(1)
+    assert rows[STOP] == 5 and rows[MOVE_FORWARD] == 5 * 4 and rows[TURN_LEFT] == 5 * 2
+    assert r["inflection_accuracy"] <= 1 and len(r["along_demo"]) == 4

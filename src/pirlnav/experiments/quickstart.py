@@ -11,11 +11,21 @@ from __future__ import annotations
 
 import json
 import shutil
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 from pathlib import Path
 
 from pirlnav.atomic import write_text_atomic
-from pirlnav.experiments.stages import Stage, demo_count, fmt_seconds, run_reached, run_stages
+from pirlnav.experiments.stages import (
+    Stage,
+    demo_count,
+    demo_meta,
+    fmt_seconds,
+    output_done,
+    run_output_stage,
+    run_stages,
+    run_training,
+    train_done,
+)
 
 
 @dataclass(frozen=True)
@@ -23,7 +33,13 @@ class QuickstartScale:
     """Sizes of one quickstart; `default` fits the 30-minute budget on 2 CPU cores."""
 
     demos: int = 1500
-    """FE demonstrations (20 per train house, so about demos / 20 houses)."""
+    """FE demonstrations."""
+    demos_per_house: int = 5
+    """Episodes tried per train house, so about demos / demos_per_house houses (the first
+    quickstart took 20: 75 houses; 5 gives 300, measured in docs/agent.md)."""
+    rl_houses: int = 400
+    """Train houses of the RL episodes (20 each): beyond the demos', so RL does not finetune
+    on the very episodes BC memorised (docs/agent.md)."""
     bc_steps: int = 1_000_000
     rl_steps: int = 3_000_000
     val_houses: int = 10
@@ -53,7 +69,8 @@ class QuickstartScale:
 
 SCALES = {
     "default": QuickstartScale(),
-    "tiny": QuickstartScale(demos=12, bc_steps=4 * 64 * 3, rl_steps=4 * 64 * 3, val_houses=2,
+    "tiny": QuickstartScale(demos=12, demos_per_house=6, rl_houses=3, bc_steps=4 * 64 * 3,
+                            rl_steps=4 * 64 * 3, val_houses=2,
                             val_per_house=3, eval_episodes=6, videos=1, envs=4, rl_envs=4,
                             estimates=(5, 10, 10, 10, 5, 5, 1)),  # fmt: skip
 }
@@ -63,6 +80,7 @@ def quickstart(data_dir: str = "data", scale: str = "default", out: str | None =
     """Run (or finish) the quickstart; returns what results.json holds."""
     from pirlnav.cli import main
     from pirlnav.experts.collect import demos_dir
+    from pirlnav.learn.runs import checkpoint_file
 
     if scale not in SCALES:
         raise ValueError(f"unknown quickstart scale {scale!r}; expected one of {', '.join(SCALES)}")
@@ -71,71 +89,89 @@ def quickstart(data_dir: str = "data", scale: str = "default", out: str | None =
     root = Path(out) if out else data / "runs" / "quickstart"
     d = ["--data-dir", str(data)]
     demos = demos_dir(data, "fe", "S", "train")
-    train_houses = max(1, -(-sc.demos // 20))
     bc_run, rl_run = root / "bc", root / "pirlnav"
     runs_rel = lambda p: str(p.relative_to(data / "runs"))  # noqa: E731 -- run names
-    ep = data / "episodes" / "S"
+    ep = {split: data / "episodes" / "S" / f"quickstart-{scale}" / split
+          for split in ("train", "val")}  # fmt: skip
+    ep_argv = {
+        "val": ["episodes", *d, "--split", "val", "--houses", str(sc.val_houses),
+                "--per-house", str(sc.val_per_house), "--out", str(ep["val"])],
+        "train": ["episodes", *d, "--split", "train", "--houses", str(sc.rl_houses),
+                  "--per-house", "20", "--out", str(ep["train"])],
+    }  # fmt: skip
+    demo_argv = ["demos", *d, "--source", "fe", "--num", str(sc.demos), "--per-house",
+                 str(sc.demos_per_house), "--envs", str(2 * sc.envs)]  # fmt: skip
+    bc_argv = ["bc", *d, "--demos", str(demos), "--steps", str(sc.bc_steps), "--name",
+               runs_rel(bc_run), "--envs", str(sc.envs)]  # fmt: skip
+    rl_argv = ["finetune", *d, "--from", str(bc_run), "--recipe", "pirlnav", "--steps",
+               str(sc.rl_steps), "--episodes-file", str(ep["train"]),
+               "--critic-until", str(sc.critic_until), "--warmup-until", str(sc.warmup_until),
+               "--critic-lr", str(sc.critic_lr), "--final-lr", str(sc.final_lr),
+               "--entropy-coef", str(sc.entropy_coef), "--name", runs_rel(rl_run),
+               "--envs", str(sc.rl_envs)]  # fmt: skip
+
+    def episodes_done() -> bool:
+        return all(output_done(ep[s], ep_argv[s], made=f"{s}.json.gz") for s in ep)
 
     def episodes():
-        if not (ep / "val").exists():
-            main(["episodes", *d, "--split", "val", "--houses", str(sc.val_houses),
-                  "--per-house", str(sc.val_per_house)])  # fmt: skip
-        if not (ep / "train").exists():
-            main(["episodes", *d, "--split", "train", "--houses", str(train_houses),
-                  "--per-house", "20"])  # fmt: skip
+        for s in ep:
+            if not output_done(ep[s], ep_argv[s], made=f"{s}.json.gz"):
+                run_output_stage(main, ep[s], ep_argv[s])
 
-    def train(cmd: list[str], run: Path, envs: int):
-        resume = ["--resume"] if (run / "checkpoints" / "last.pt").exists() else []
-        main([*cmd, *d, "--name", runs_rel(run), "--envs", str(envs), *resume])
+    def eval_argv(name: str, run: Path) -> list[str]:
+        return ["eval", str(run), *d, "--episodes-file", str(ep["val"]), "--episodes",
+                str(sc.eval_episodes), "--envs", str(sc.envs), "--sample", "--video",
+                str(sc.videos), "--out", str(root / "evals" / name)]  # fmt: skip
 
-    def evaluate(name: str, run: Path):
-        main(["eval", str(run), *d, "--split", "val", "--episodes", str(sc.eval_episodes),
-              "--envs", str(sc.envs), "--sample", "--video", str(sc.videos), "--out",
-              str(root / "evals" / name)])  # fmt: skip
+    def eval_stage(name: str, run: Path) -> Stage:
+        argv, out = eval_argv(name, run), root / "evals" / name
+        return Stage(f"evaluate {'BC' if name == 'bc' else 'BC -> RL'} on val",
+                     sc.estimates[4 if name == "bc" else 5],
+                     lambda: output_done(out, argv, (checkpoint_file(run),)),
+                     lambda: run_output_stage(main, out, argv, (checkpoint_file(run),)))
+
+    def demos_done() -> bool:
+        return demo_count(demos) >= sc.demos and demo_meta(demos).get(
+            "episodes_per_house", sc.demos_per_house) == sc.demos_per_house
+
+    def collect():
+        per = demo_meta(demos).get("episodes_per_house") if demo_count(demos) else None
+        if per is not None and per != sc.demos_per_house:
+            raise ValueError(f"{demos}: demos of {per} episodes per house, the quickstart "
+                             f"wants {sc.demos_per_house}; remove the folder or use another "
+                             "--data-dir")  # fmt: skip
+        main(demo_argv)
 
     stages = [
-        Stage("houses and episodes", sc.estimates[0],
-              lambda: (ep / "val").exists() and (ep / "train").exists(), episodes),
-        Stage(f"{sc.demos} FE demonstrations", sc.estimates[1],
-              lambda: demo_count(demos) >= sc.demos,
-              lambda: main(["demos", *d, "--source", "fe", "--num", str(sc.demos),
-                            "--envs", str(2 * sc.envs)])),
+        Stage("houses and episodes", sc.estimates[0], episodes_done, episodes),
+        Stage(f"{sc.demos} FE demonstrations", sc.estimates[1], demos_done, collect),
         Stage(f"BC, {sc.bc_steps:,} steps", sc.estimates[2],
-              lambda: run_reached(bc_run, sc.bc_steps),
-              lambda: train(["bc", "--demos", str(demos), "--steps", str(sc.bc_steps)], bc_run,
-                            sc.envs)),
+              lambda: train_done(bc_run, bc_argv, sc.bc_steps),
+              lambda: run_training(main, bc_run, bc_argv)),
         Stage(f"RL finetuning (pirlnav), {sc.rl_steps:,} steps", sc.estimates[3],
-              lambda: run_reached(rl_run, sc.rl_steps),
-              lambda: train(["finetune", "--from", str(bc_run), "--recipe", "pirlnav",
-                             "--steps", str(sc.rl_steps), "--houses", str(train_houses),
-                             "--critic-until", str(sc.critic_until),
-                             "--warmup-until", str(sc.warmup_until),
-                             "--critic-lr", str(sc.critic_lr), "--final-lr", str(sc.final_lr),
-                             "--entropy-coef", str(sc.entropy_coef)], rl_run, sc.rl_envs)),
-        Stage("evaluate BC on val", sc.estimates[4],
-              lambda: (root / "evals" / "bc" / "results.json").exists(),
-              lambda: evaluate("bc", bc_run)),
-        Stage("evaluate BC -> RL on val", sc.estimates[5],
-              lambda: (root / "evals" / "pirlnav" / "results.json").exists(),
-              lambda: evaluate("pirlnav", rl_run)),
+              lambda: train_done(rl_run, rl_argv, sc.rl_steps),
+              lambda: run_training(main, rl_run, rl_argv)),
+        eval_stage("bc", bc_run),
+        eval_stage("pirlnav", rl_run),
     ]  # fmt: skip
     times_path = root / "stage_seconds.json"
     previous = json.loads(times_path.read_text()) if times_path.exists() else {}
     seconds = run_stages(stages, "quickstart")
     seconds = {k: v or previous.get(k, 0.0) for k, v in seconds.items()}  # cached: earlier time
     write_text_atomic(times_path, json.dumps(seconds, indent=1))
-    results = write_report(root, bc_run, rl_run, seconds, sc, scale)
+    results = write_report(root, bc_run, rl_run, seconds, scale)
     print(f"quickstart: BC success {100 * results['bc']['success']:.1f}%, BC -> RL "
-          f"{100 * results['pirlnav']['success']:.1f}% on {sc.eval_episodes} val episodes; "
-          f"report in {root / 'report.md'}")  # fmt: skip
+          f"{100 * results['pirlnav']['success']:.1f}% on {results['pirlnav']['episodes']} val "
+          f"episodes; report in {root / 'report.md'}")  # fmt: skip
     return results
 
 
 def _overall(path: Path) -> dict:
-    o = json.loads(path.read_text())["overall"]
+    r = json.loads(path.read_text())
+    o = r["overall"]
     return {k: o[k]["mean"] for k in ("success", "spl", "soft_spl")} | {
         f"{k}_ci95": o[k]["ci95"] for k in ("success", "spl", "soft_spl")
-    }
+    } | {"episodes": r["episodes"]}
 
 
 def paired_difference(bc_path: Path, rl_path: Path) -> tuple[float, float, int, int]:
@@ -149,16 +185,31 @@ def paired_difference(bc_path: Path, rl_path: Path) -> tuple[float, float, int, 
     return float(d.mean()), float(half), int((d > 0).sum()), int((d < 0).sum())
 
 
-def write_report(root: Path, bc_run: Path, rl_run: Path, seconds: dict, sc: QuickstartScale,
-                 scale: str) -> dict:  # fmt: skip
+def run_settings(bc_run: Path, rl_run: Path) -> dict:
+    """What the two runs were trained with, from their own config.json files and the demo
+    dataset's meta.json (never from the code's current defaults)."""
+    bc = json.loads((bc_run / "config.json").read_text())
+    rl = json.loads((rl_run / "config.json").read_text())
+    meta = json.loads((Path(bc["demos"]) / "meta.json").read_text())
+    return {
+        "demos": meta["demos"], "demo_houses": len(meta["houses"]), "bc_steps": bc["total_steps"],
+        "bc_envs": bc["num_envs"], "shuffle_demos": bc.get("shuffle_demos", False),
+        "rl_steps": rl["total_steps"], "rl_envs": rl["num_envs"],
+        "rl_episodes": rl.get("episodes"), "critic_until": rl["critic_until"],
+        "warmup_until": rl["warmup_until"], "critic_lr": rl["critic_lr"],
+        "final_lr": rl["final_lr"], "entropy_coef": rl["entropy_coef"],
+    }  # fmt: skip
+
+
+def write_report(root: Path, bc_run: Path, rl_run: Path, seconds: dict, scale: str) -> dict:
     """report.md, results.json and curves.png from the runs and evaluations under `root`."""
     from pirlnav.learn.plot import plot_runs
 
     bc, rl = _overall(root / "evals" / "bc" / "results.json"), _overall(
         root / "evals" / "pirlnav" / "results.json")
     total = float(sum(seconds.values()))
-    results = {"bc": bc, "pirlnav": rl, "seconds": total, "scale": scale,
-               "sizes": {k: v for k, v in asdict(sc).items() if k != "estimates"}}  # fmt: skip
+    st = run_settings(bc_run, rl_run)
+    results = {"bc": bc, "pirlnav": rl, "seconds": total, "scale": scale, "sizes": st}
     plot_runs([rl_run], root / "curves.png", labels=["BC -> RL (pirlnav)"])
     plot_runs([bc_run], root / "bc_curve.png", labels=["BC"])
     videos = []
@@ -178,16 +229,20 @@ def write_report(root: Path, bc_run: Path, rl_run: Path, seconds: dict, sc: Quic
     row = lambda n, r: (f"| {n} | {100 * r['success']:.1f} ± {100 * r['success_ci95']:.1f} | "  # noqa: E731
                         f"{100 * r['spl']:.1f} ± {100 * r['spl_ci95']:.1f} | "
                         f"{100 * r['soft_spl']:.1f} ± {100 * r['soft_spl_ci95']:.1f} |")
+    frac = lambda x: f"{x / st['rl_steps']:.0%}"  # noqa: E731
     lines = [
         "# Quickstart: BC -> RL on embedded S houses", "",
-        f"{sc.demos} frontier-exploration demos, BC for {sc.bc_steps:,} steps, RL finetuning "
-        f"with the PIRLNav recipe for {sc.rl_steps:,} steps (critic only for the first "
-        f"{sc.critic_until:.0%}, transition window to {sc.warmup_until:.0%}; {sc.rl_envs} envs "
-        f"x 64 steps per update; critic rate "
-        f"{sc.critic_lr:g} then {sc.final_lr:g} for both, entropy bonus {sc.entropy_coef:g}; the "
-        "paper's rates are 2.5e-4 and 1.5e-5 over 300M steps), evaluated on "
-        f"{sc.eval_episodes} val episodes in unseen houses, actions sampled from each policy "
-        "as in RL training (95% intervals).", "",
+        f"{st['demos']} frontier-exploration demos from {st['demo_houses']} train houses, BC "
+        f"for {st['bc_steps']:,} steps ({st['bc_envs']} envs, demos "
+        f"{'shuffled every epoch' if st['shuffle_demos'] else 'in dataset order'}), RL "
+        f"finetuning with the PIRLNav recipe for {st['rl_steps']:,} steps on the episodes of "
+        f"`{st['rl_episodes']}` (critic only for the first {frac(st['critic_until'])}, "
+        f"transition window to {frac(st['warmup_until'])}; {st['rl_envs']} envs x 64 steps "
+        f"per update; critic rate {st['critic_lr']:g} then {st['final_lr']:g} for both, "
+        f"entropy bonus {st['entropy_coef']:g}; the paper's rates are 2.5e-4 and 1.5e-5 over "
+        f"300M steps), evaluated on {rl['episodes']} val episodes in unseen houses, actions "
+        "sampled from each policy as in RL training (95% intervals). Settings are read from "
+        "the runs' own config.json.", "",
         "| policy | success (%) | SPL (%) | soft SPL (%) |", "| --- | --- | --- | --- |",
         row("BC", bc), row("BC -> RL (pirlnav)", rl), "",
         f"Success {100 * diff:+.1f} ± {100 * half:.1f} points over the same episodes (RL "

@@ -22,7 +22,21 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from pirlnav.atomic import atomic_path, write_text_atomic
-from pirlnav.experiments.stages import Stage, demo_count, last_step, run_reached, run_stages
+from pirlnav.experiments.stages import (
+    Stage,
+    demo_count,
+    last_step,
+    output_done,
+    run_output_stage,
+    run_reached,
+    run_stages,
+    run_training,
+    set_aside_if_stale,
+    stage_key,
+    train_done,
+    write_stamp,
+)
+from pirlnav.learn.runs import checkpoint_file
 
 EXPERIMENTS = ("table2", "sources", "scaling", "failures")
 TABLE2_RECIPES = ("naive", "critic-only", "critic-decay", "actor-warmup", "vpt", "pirlnav")
@@ -144,17 +158,20 @@ class Pipeline:
     # -- data ------------------------------------------------------------------------------
     def episodes(self) -> None:
         ep, sc = self.episode_dirs, self.sc
+        argv = {"val": ["episodes", "--split", "val", "--houses", str(sc.val_houses),
+                        "--per-house", str(sc.val_per_house), "--out", str(ep["val"])],
+                "train": ["episodes", "--split", "train", "--houses", str(self.train_houses),
+                          "--per-house", "20", "--out", str(ep["train"])]}  # fmt: skip
+
+        def done(split: str) -> bool:
+            return output_done(ep[split], argv[split], made=f"{split}.json.gz")
 
         def run():
-            if not ep["val"].exists():
-                self.main(["episodes", "--split", "val", "--houses", str(sc.val_houses),
-                           "--per-house", str(sc.val_per_house), "--out", str(ep["val"])])
-            if not ep["train"].exists():
-                self.main(["episodes", "--split", "train", "--houses", str(self.train_houses),
-                           "--per-house", "20", "--out", str(ep["train"])])  # fmt: skip
+            for split in ep:
+                if not done(split):
+                    run_output_stage(self.main, ep[split], argv[split])
 
-        self.add("houses and episodes", 20, lambda: ep["val"].exists() and ep["train"].exists(),
-                 run)  # fmt: skip
+        self.add("houses and episodes", 20, lambda: all(map(done, ep)), run)
 
     def demos(self, source: str, n: int) -> None:
         """Make the source's dataset hold at least `n` demos."""
@@ -193,53 +210,75 @@ class Pipeline:
                 with atomic_path(kept) as tmp:
                     shutil.copyfile(ckpts / "last.pt", tmp)
 
+        def argv() -> list[str]:  # the demo folder is resolved when the stage runs
+            return ["bc", "--demos", str(Path(demos)), "--steps", str(sc.bc_steps), "--envs",
+                    str(sc.envs), "--name", self.rel(run), "--checkpoint-every", str(every)]
+
         def go():
+            key = stage_key(argv())
+            set_aside_if_stale(run, key)
+            write_stamp(run, key)
             step = last_step(run)
             keep(step)  # an interrupted earlier call may have stopped before keeping it
             while not run_reached(run, sc.bc_steps):
                 resume = ["--resume"] if (ckpts / "last.pt").exists() else []
                 to_next = chunk - (step // spu) % chunk  # back onto the grid after a kill
-                self.main(["bc", "--demos", str(Path(demos)), "--steps", str(sc.bc_steps),
-                           "--envs", str(sc.envs), "--name", self.rel(run), "--checkpoint-every",
-                           str(every), "--max-updates", str(to_next), *resume])  # fmt: skip
+                self.main([*argv(), "--max-updates", str(to_next), *resume])
                 before, step = step, last_step(run)
                 if step <= before:
                     raise RuntimeError(f"{run}: BC made no progress past step {step}")
                 keep(step)
 
         self.add(f"BC {self.rel(run)}, {sc.bc_steps:,} steps", RATES["bc"] * sc.bc_steps,
-                 lambda: run_reached(run, sc.bc_steps), go)  # fmt: skip
+                 lambda: train_done(run, argv(), sc.bc_steps), go)  # fmt: skip
+
+    def finetune_argv(self, run: Path, init, recipe: str, seed: int) -> list[str]:
+        """`pirlnav finetune` of a BC run folder or checkpoint into `run`."""
+        sc = self.sc
+        return ["finetune", "--from", str(init), "--recipe", recipe, "--steps",
+                str(sc.rl_steps), "--critic-until", str(sc.critic_until), "--warmup-until",
+                str(sc.warmup_until), "--critic-lr", str(sc.critic_lr), "--final-lr",
+                str(sc.final_lr), "--entropy-coef", str(sc.entropy_coef), "--seed", str(seed),
+                "--envs", str(sc.rl_envs), "--episodes-file", str(self.episode_dirs["train"]),
+                "--name", self.rel(run)]  # fmt: skip
+
+    def finetune_done(self, run: Path, init, recipe: str, seed: int) -> bool:
+        """The run exists, made by this command line, and reached rl_steps."""
+        return train_done(run, self.finetune_argv(run, init, recipe, seed), self.sc.rl_steps)
 
     def run_finetune(self, run: Path, init, recipe: str, seed: int) -> None:
-        """`pirlnav finetune` of a BC run folder or checkpoint into `run` (resumed if begun)."""
-        sc = self.sc
-        resume = ["--resume"] if (run / "checkpoints" / "last.pt").exists() else []
-        self.main(["finetune", "--from", str(init), "--recipe", recipe, "--steps",
-                   str(sc.rl_steps), "--critic-until", str(sc.critic_until), "--warmup-until",
-                   str(sc.warmup_until), "--critic-lr", str(sc.critic_lr), "--final-lr",
-                   str(sc.final_lr), "--entropy-coef", str(sc.entropy_coef), "--seed", str(seed),
-                   "--envs", str(sc.rl_envs), "--episodes-file", str(self.episode_dirs["train"]),
-                   "--name", self.rel(run), *resume])  # fmt: skip
+        """Finetune into `run` (resumed if begun with the same command line)."""
+        run_training(self.main, run, self.finetune_argv(run, init, recipe, seed))
 
     def finetune(self, run: Path, init, recipe: str, seed: int) -> None:
         """A stage: RL finetuning of `init` with a recipe."""
         sc = self.sc
         self.add(f"RL {self.rel(run)} ({recipe}, seed {seed}), {sc.rl_steps:,} steps",
-                 RATES["rl"] * sc.rl_steps, lambda: run_reached(run, sc.rl_steps),
+                 RATES["rl"] * sc.rl_steps, lambda: self.finetune_done(run, init, recipe, seed),
                  lambda: self.run_finetune(run, init, recipe, seed))  # fmt: skip
 
-    def run_eval(self, out: Path, target, split: str = "val", episodes: int | None = None) -> None:
+    def eval_argv(self, out: Path, target, split: str, episodes: int | None) -> list[str]:
         """`pirlnav eval` of a run folder or checkpoint into `out`."""
         n = episodes or self.sc.eval_episodes
-        self.main(["eval", str(target), "--split", split, "--episodes-file",
-                   str(self.episode_dirs[split]), "--episodes", str(n), "--envs",
-                   str(self.sc.envs), "--sample", "--out", str(out)])  # fmt: skip
+        return ["eval", str(target), "--split", split, "--episodes-file",
+                str(self.episode_dirs[split]), "--episodes", str(n), "--envs",
+                str(self.sc.envs), "--sample", "--out", str(out)]  # fmt: skip
+
+    def eval_done(self, out: Path, target, split: str = "val", episodes: int | None = None):
+        """results.json exists, made by this command line from the checkpoint as it is now."""
+        return output_done(out, self.eval_argv(out, target, split, episodes),
+                           (checkpoint_file(target),))  # fmt: skip
+
+    def run_eval(self, out: Path, target, split: str = "val", episodes: int | None = None) -> None:
+        """Evaluate into `out`, stamped with the command line and the checkpoint."""
+        run_output_stage(self.main, out, self.eval_argv(out, target, split, episodes),
+                         (checkpoint_file(target),))  # fmt: skip
 
     def evaluate(self, out: Path, target, split: str = "val", episodes: int | None = None) -> None:
         """A stage: evaluation of a run folder or checkpoint into `out`."""
         n = episodes or self.sc.eval_episodes
         self.add(f"evaluate {out.relative_to(self.evals)} on {n} {split} episodes",
-                 RATES["eval"] * n, lambda: (out / "results.json").exists(),
+                 RATES["eval"] * n, lambda: self.eval_done(out, target, split, n),
                  lambda: self.run_eval(out, target, split, n))  # fmt: skip
 
     def execute(self) -> dict[str, float]:
@@ -407,7 +446,8 @@ def _sources(p: Pipeline):
         for s in range(p.seeds):  # final checkpoint reuses the equal-steps run
             def rl_done(src=src, s=s) -> bool:
                 run = picked(src, s)
-                return run is not None and run_reached(run, sc.rl_steps)
+                step = run is not None and selection()["picked"][src]["step"]
+                return run is not None and p.finetune_done(run, ckpt_at(src, step), "pirlnav", s)
 
             def rl_go(src=src, s=s) -> None:
                 step = selection()["picked"][src]["step"]
@@ -415,7 +455,7 @@ def _sources(p: Pipeline):
 
             def ev_done(src=src, s=s) -> bool:
                 run = picked(src, s)
-                return run is not None and (ev / run.name / "results.json").exists()
+                return run is not None and p.eval_done(ev / run.name, run)
 
             def ev_go(src=src, s=s) -> None:
                 p.run_eval(ev / picked(src, s).name, picked(src, s))

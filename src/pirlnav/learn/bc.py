@@ -60,6 +60,9 @@ class BCConfig:
     shuffle_demos: bool = True
     """Replay the demos in a new seeded order every epoch (False: dataset order, grouped by
     house, as before; measured in docs/agent.md)."""
+    encoder: str | None = None
+    """Pretrained visual-encoder file loaded before BC (`pirlnav pretrain-encoder`; OVRL-style
+    layouts too); None starts from random weights."""
 
     def validate(self) -> None:
         """ValueError naming the first bad field."""
@@ -82,6 +85,46 @@ def weighted_cross_entropy(logits: torch.Tensor, labels: torch.Tensor, weights: 
     return per_env.mean()
 
 
+BATCH_OBS = ("rgb", "depth", "gps", "compass", "objectgoal")
+
+
+def replay_rollout(replayer: DemoReplayer, steps: int, coef: float) -> dict[str, np.ndarray]:
+    """`steps` steps of teacher-forced demo replay: observations (T, N, ...), labels, previous
+    actions, masks (0 where a demo starts) and inflection weights (coef on the first step of a
+    demo and where the action changes)."""
+    obs_t, labels, prev, masks, weights = [], [], [], [], []
+    for _ in range(steps):
+        a, p = replayer.actions(), replayer.previous_actions()
+        first = replayer.step_in_demo == 0
+        obs, _, _, _ = replayer.step()
+        obs_t.append({k: obs[k] for k in BATCH_OBS})
+        labels.append(a)
+        prev.append(np.maximum(p, 0))  # the policy embeds "start" itself where masks == 0
+        masks.append(~first)
+        weights.append(np.where(first | (a != p), coef, 1.0))
+    batch = {k: np.stack([o[k] for o in obs_t]) for k in obs_t[0]}
+    batch.update(labels=np.stack(labels), prev_actions=np.stack(prev),
+                 masks=np.stack(masks).astype(np.float32),
+                 weights=np.stack(weights).astype(np.float32))  # fmt: skip
+    return batch
+
+
+def bc_loss(policy, batch: dict[str, np.ndarray], envs: np.ndarray, hidden: torch.Tensor,
+            generator: torch.Generator | None = None):  # fmt: skip
+    """Inflection-weighted cross-entropy of `policy` on the envs `envs` of a replayed batch,
+    from recurrent state `hidden`: (loss, logits (T, n, A), labels (T, n), final hidden)."""
+    from pirlnav.policy.net import obs_to_tensors
+
+    obs = obs_to_tensors({k: batch[k][:, envs] for k in BATCH_OBS})
+    labels = torch.from_numpy(batch["labels"][:, envs]).long()
+    logits, _, hidden = policy.forward_sequence(
+        obs, torch.from_numpy(batch["prev_actions"][:, envs]).long(),
+        torch.from_numpy(batch["masks"][:, envs]), hidden, generator,
+    )  # fmt: skip
+    loss = weighted_cross_entropy(logits, labels, torch.from_numpy(batch["weights"][:, envs]))
+    return loss, logits, labels, hidden
+
+
 class BCTrainer:
     """Replays demos and trains a policy by inflection-weighted behaviour cloning."""
 
@@ -95,6 +138,11 @@ class BCTrainer:
         torch.manual_seed(cfg.seed)
         self.policy_cfg = preset(cfg.preset)
         self.policy = ObjectNavPolicy(self.policy_cfg, torch.Generator().manual_seed(cfg.seed))
+        self.encoder_report = None
+        if cfg.encoder:  # the paper's OVRL initialisation, here from our own pretraining
+            from pirlnav.policy.net import load_pretrained_encoder
+
+            self.encoder_report = load_pretrained_encoder(self.policy, cfg.encoder)
         size = self.policy_cfg.image_size
         env_cfg = EnvConfig(sim=SimConfig(height=size, width=size), num_envs=cfg.num_envs,
                             seed=cfg.seed)  # fmt: skip
@@ -120,39 +168,16 @@ class BCTrainer:
 
     def collect(self) -> dict[str, np.ndarray]:
         """One rollout of demo replay: observations, labels, previous actions, masks, weights."""
-        T, rep = self.cfg.rollout_length, self.replayer
-        obs_t, labels, prev, masks, weights = [], [], [], [], []
-        for _ in range(T):
-            a, p = rep.actions(), rep.previous_actions()
-            first = rep.step_in_demo == 0
-            obs, _, _, _ = rep.step()
-            obs_t.append({k: obs[k] for k in ("rgb", "depth", "gps", "compass", "objectgoal")})
-            labels.append(a)
-            prev.append(np.maximum(p, 0))  # the policy embeds "start" itself where masks == 0
-            masks.append(~first)
-            weights.append(np.where(first | (a != p), self.coef, 1.0))
-        batch = {k: np.stack([o[k] for o in obs_t]) for k in obs_t[0]}
-        batch.update(labels=np.stack(labels), prev_actions=np.stack(prev),
-                     masks=np.stack(masks).astype(np.float32),
-                     weights=np.stack(weights).astype(np.float32))  # fmt: skip
-        return batch
+        return replay_rollout(self.replayer, self.cfg.rollout_length, self.coef)
 
     def learn(self, batch: dict[str, np.ndarray]) -> dict[str, float]:
         """Gradient steps on one rollout, one per minibatch of envs."""
-        from pirlnav.policy.net import obs_to_tensors
-
         cfg = self.cfg
         envs = np.arange(cfg.num_envs)
         losses, accs = [], []
         for mb in np.array_split(envs, cfg.num_minibatches):
-            obs = obs_to_tensors({k: batch[k][:, mb] for k in
-                                  ("rgb", "depth", "gps", "compass", "objectgoal")})  # fmt: skip
-            labels = torch.from_numpy(batch["labels"][:, mb]).long()
-            logits, _, hidden = self.policy.forward_sequence(
-                obs, torch.from_numpy(batch["prev_actions"][:, mb]).long(),
-                torch.from_numpy(batch["masks"][:, mb]), self.hidden[:, mb], self.augment_rng,
-            )  # fmt: skip
-            loss = weighted_cross_entropy(logits, labels, torch.from_numpy(batch["weights"][:, mb]))
+            loss, logits, labels, hidden = bc_loss(self.policy, batch, mb, self.hidden[:, mb],
+                                                   self.augment_rng)  # fmt: skip
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(self.policy.parameters(), cfg.max_grad_norm)

@@ -14,6 +14,7 @@ fractions of the run's total steps, so short runs keep the paper's shape.
     critic-decay  critic phase, critic decays over the window, actor at 1.5e-5 at once
     actor-warmup  critic phase, actor warms up over the window, critic at 1.5e-5 at once
     vpt           zero critic, everything at 1.5e-5, entropy -> rho * KL(pi_BC || pi)
+    dapg          pirlnav's schedule + bc_loss_coef * BC loss on replayed demos (not the paper's)
     scratch       random weights, everything trains (encoder included) at the PPO rate
 
 Throughout every BC recipe the visual encoder and the non-visual embeddings stay frozen (paper
@@ -45,6 +46,8 @@ class Recipe:
     kl_to_bc: bool = False
     """VPT: replace the entropy bonus by rho * KL(pi_BC || pi)."""
     frozen: tuple[str, ...] = ("visual_encoder", "embeddings")
+    bc_loss: bool = False
+    """DAPG-style: add a BC loss on replayed demos to the PPO loss (not in the paper)."""
 
 
 RECIPES = {
@@ -58,6 +61,8 @@ RECIPES = {
         Recipe("actor-warmup", "+ critic learning, actor warm-up", critic_decay=False),
         Recipe("vpt", "zero critic, KL to the BC policy instead of entropy (VPT)",
                critic_init="zero", critic_phase=False, kl_to_bc=True),  # fmt: skip
+        Recipe("dapg", "PIRLNav's schedule plus a decaying BC loss on replayed demos (DAPG-"
+               "style; not in the paper)", bc_loss=True),  # fmt: skip
         Recipe("scratch", "PPO from random weights, every group trains", from_bc=False,
                critic_init="random", critic_phase=False, frozen=()),  # fmt: skip
     )

@@ -86,6 +86,14 @@ class PPOConfig:
     """VPT: rho is multiplied by this after each update (paper: 0.995)."""
     sync_frac: float = 0.6
     """DD-PPO: preempt once this fraction of workers finished their rollout (paper: 0.6)."""
+    demos: str | None = None
+    """DAPG recipe: the demo dataset folder replayed for its BC loss."""
+    bc_loss_coef: float = 0.1
+    """DAPG: weight of the inflection-weighted BC loss at the start."""
+    bc_loss_decay: float = 0.999
+    """DAPG: the weight is multiplied by this after each update."""
+    bc_envs: int = 16
+    """DAPG: envs replaying demos, 64-step rollouts, split like the PPO minibatches."""
     slack_reward: float = 0.0
     """Reward added every step (paper: none; the public code's -1e-3 is never read)."""
     distance_reward: float = 0.0
@@ -172,7 +180,7 @@ class PPOTrainer:
 
     def __init__(self, cfg: PPOConfig, dataset: EpisodeDataset, houses: list[House],
                  init_state: dict | None = None, run: RunDir | None = None,
-                 workers=None):  # fmt: skip
+                 workers=None, demos=None, demo_houses: list[House] | None = None):  # fmt: skip
         from pirlnav.policy.config import preset
         from pirlnav.policy.net import ObjectNavPolicy, policy_from_state
 
@@ -227,6 +235,18 @@ class PPOTrainer:
         self.update = 0
         self.steps = 0
         self.rho = cfg.kl_coef
+        self.demo_replay = None
+        self.bc_coef = cfg.bc_loss_coef
+        if self.recipe.bc_loss:
+            from pirlnav.experts.replay import DemoReplayer
+
+            if demos is None:
+                raise ValueError(f"recipe {cfg.recipe} replays demos: give --demos")
+            demo_cfg = EnvConfig(sim=env_cfg.sim, num_envs=cfg.bc_envs,
+                                 seed=cfg.seed + 1000 * self.workers.rank + 17)  # fmt: skip
+            self.demo_replay = DemoReplayer(demos, demo_houses or houses, demo_cfg, shuffle=True)
+            self.demo_coef = float(demos.meta.get("inflection_coefficient", 1.0))
+            self.demo_hidden = self.policy.initial_hidden(cfg.bc_envs)
 
     # -- schedule -----------------------------------------------------------------------
 
@@ -307,9 +327,13 @@ class PPOTrainer:
         logits, values, _ = p.heads(x, masks, st.hidden0[:, envs])
         return logits, values[..., 0]
 
-    def learn(self) -> dict[str, float]:
-        """PPO epochs over the stored rollout."""
+    def learn(self, demo_batch: dict | None = None) -> dict[str, float]:
+        """PPO epochs over the stored rollout (plus the DAPG BC loss on `demo_batch`)."""
+        from pirlnav.learn.bc import bc_loss
+
         cfg, st, p = self.cfg, self.storage, self.policy
+        demo_chunks = (np.array_split(np.arange(cfg.bc_envs), cfg.num_minibatches)
+                       if demo_batch is not None else [])  # fmt: skip
         t_len = st.t
         with torch.no_grad():
             obs = self._policy_obs(self.obs)
@@ -321,7 +345,7 @@ class PPOTrainer:
             adv = (adv - adv.mean()) / (adv.std() + 1e-5)
         trainable = [q for q in p.parameters() if q.requires_grad]
         sums = {k: 0.0 for k in ("policy_loss", "value_loss", "entropy", "kl_bc", "clip_frac",
-                                 "approx_kl", "grad_norm")}  # fmt: skip
+                                 "approx_kl", "grad_norm", "bc_loss")}  # fmt: skip
         count = 0
         for _ in range(cfg.ppo_epochs):
             order = torch.randperm(st.n, generator=self.sample_rng)
@@ -344,6 +368,13 @@ class PPOTrainer:
                     loss = loss + self.rho * kl_bc
                 else:
                     loss = loss - cfg.entropy_coef * entropy
+                demo_loss = torch.zeros(())
+                if demo_chunks:
+                    chunk = demo_chunks[count % len(demo_chunks)]
+                    demo_loss, _, _, h = bc_loss(p, demo_batch, chunk, self.demo_hidden[:, chunk])
+                    loss = loss + self.bc_coef * demo_loss
+                    if count >= len(demo_chunks) * (cfg.ppo_epochs - 1):  # the last epoch's
+                        self.demo_hidden[:, chunk] = h.detach()
                 self.optimizer.zero_grad(set_to_none=True)
                 if trainable:
                     loss.backward()
@@ -356,6 +387,7 @@ class PPOTrainer:
                     sums["value_loss"] += float(value_loss)
                     sums["entropy"] += float(entropy)
                     sums["kl_bc"] += float(kl_bc)
+                    sums["bc_loss"] += float(demo_loss)
                     sums["clip_frac"] += float(((ratio - 1).abs() > cfg.clip).float().mean())
                     sums["approx_kl"] += float((st.logprobs[:t_len, envs] - logp).mean())
                 count += 1
@@ -366,8 +398,13 @@ class PPOTrainer:
         t0 = time.perf_counter()
         rates = self._apply_rates()
         counts = self.collect()
+        demo_batch = None
+        if self.demo_replay is not None and rates["actor"] > 0:  # nothing to shape before
+            from pirlnav.learn.bc import replay_rollout
+
+            demo_batch = replay_rollout(self.demo_replay, self.cfg.rollout_length, self.demo_coef)
         t1 = time.perf_counter()
-        losses = self.learn()
+        losses = self.learn(demo_batch)
         t2 = time.perf_counter()
         w = self.workers
         keys = sorted(losses)
@@ -391,8 +428,11 @@ class PPOTrainer:
             steps_per_s=steps / (t2 - t0),
             **{f"lr_{g}": rates[g] for g in ("actor", "critic", "rnn")},
         )  # fmt: skip
+        metrics["bc_loss_coef"] = self.bc_coef if self.demo_replay is not None else 0.0
         if self.bc_policy is not None:
             self.rho *= self.cfg.kl_decay
+        if demo_batch is not None:
+            self.bc_coef *= self.cfg.bc_loss_decay
         return metrics
 
     @property
@@ -420,6 +460,9 @@ class PPOTrainer:
             "update": self.update,
             "steps": self.steps,
             "rho": self.rho,
+            "bc_coef": self.bc_coef,
+            "demo_replay": None if self.demo_replay is None else self.demo_replay.state_dict(),
+            "demo_hidden": None if self.demo_replay is None else self.demo_hidden.clone(),
             "torch_rng": torch.get_rng_state(),
             "sample_rng": self.sample_rng.get_state(),
         }
@@ -440,6 +483,10 @@ class PPOTrainer:
             self.prev_actions, self.masks = state["prev_actions"].clone(), state["masks"].clone()
             self.episodes = deque(state["episodes"], maxlen=self.cfg.success_window)
         self.update, self.steps, self.rho = int(state["update"]), int(state["steps"]), state["rho"]
+        self.bc_coef = state.get("bc_coef", self.cfg.bc_loss_coef)
+        if self.demo_replay is not None and envs and state.get("demo_replay") is not None:
+            self.demo_replay.load_state_dict(state["demo_replay"])
+            self.demo_hidden = state["demo_hidden"].clone()
         torch.set_rng_state(state["torch_rng"])
         self.sample_rng.set_state(state["sample_rng"])
 

@@ -1,0 +1,86 @@
+"""How well a policy imitates its expert: per-action accuracy and per-step agreement on demos.
+
+Each demo is replayed once with teacher forcing (the env takes the demo's action, as in BC)
+while the policy reads the same observations with its recurrent state carried along the demo;
+at every step its argmax action is compared with the expert's. Run on held-out demos (houses
+BC never saw) it separates "cannot imitate" from "imitates, but imitation does not transfer".
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from pirlnav.config import EnvConfig, SimConfig
+from pirlnav.experts.demos import DemoDataset
+from pirlnav.experts.replay import DemoReplayer
+from pirlnav.sim.agent import ACTION_NAMES
+from pirlnav.sim.house import House
+
+NUM_POLICY_ACTIONS = 6
+PHASE_BINS = (0.0, 0.25, 0.5, 0.75, 1.0001)
+"""Bins of the position in a demo (step / length) for agreement along demos."""
+
+
+@torch.no_grad()
+def demo_agreement(policy, demos: DemoDataset, houses: list[House], num_envs: int = 16) -> dict:
+    """Replay every demo once; returns accuracy overall, per expert action (with the confusion
+    matrix, rows the expert's action, columns the policy's), on inflection and other steps, and
+    along the demo (quarters of its length)."""
+    from pirlnav.policy.net import obs_to_tensors
+
+    size = policy.cfg.image_size
+    n = min(num_envs, len(demos))
+    rep = DemoReplayer(demos, houses, EnvConfig(sim=SimConfig(height=size, width=size),
+                                                num_envs=n), shuffle=False)  # fmt: skip
+    lengths = np.diff(demos.offsets)
+    hidden = policy.initial_hidden(n)
+    masks = torch.zeros(n)
+    confusion = np.zeros((NUM_POLICY_ACTIONS, NUM_POLICY_ACTIONS), np.int64)
+    phase_hits = np.zeros(len(PHASE_BINS) - 1)
+    phase_count = np.zeros(len(PHASE_BINS) - 1)
+    infl = np.zeros((2, 2), np.int64)  # [inflection step?][policy agrees?]
+    idx = rep.env.episode_index.copy()
+    started = set(idx.tolist())
+    counting = np.ones(n, bool)  # an env replaying a demo a second time is not scored
+    scored: set[int] = set()
+    while len(scored) < len(demos):
+        step_in = rep.step_in_demo.copy()
+        want, prev = rep.actions(), rep.previous_actions()
+        obs = obs_to_tensors({k: rep.obs[k] for k in ("rgb", "depth", "gps", "compass",
+                                                      "objectgoal")})  # fmt: skip
+        x = policy.embed(obs, torch.from_numpy(np.maximum(prev, 0)), masks)
+        logits, _, hidden = policy.heads(x[None], masks[None], hidden)
+        got = logits[0].argmax(-1).numpy()
+        c, hit = counting, want == got
+        np.add.at(confusion, (want[c], got[c]), 1)
+        phase = np.digitize(step_in / lengths[idx], PHASE_BINS) - 1
+        np.add.at(phase_hits, phase[c], hit[c])
+        np.add.at(phase_count, phase[c], 1)
+        is_infl = (step_in == 0) | (want != prev)
+        np.add.at(infl, (is_infl[c].astype(int), hit[c].astype(int)), 1)
+        _, _, done, _ = rep.step()
+        masks = torch.from_numpy((~done).astype(np.float32))
+        for e in np.flatnonzero(done):
+            if counting[e]:
+                scored.add(int(idx[e]))
+            new = int(rep.env.episode_index[e])
+            counting[e] = new not in started
+            started.add(new)
+        idx = rep.env.episode_index.copy()
+    total = confusion.sum()
+    per_action = {ACTION_NAMES[a]: {"steps": int(confusion[a].sum()),
+                                    "accuracy": float(confusion[a, a] / max(confusion[a].sum(), 1))}
+                  for a in range(NUM_POLICY_ACTIONS) if confusion[a].sum()}  # fmt: skip
+    return {
+        "demos": len(scored),
+        "steps": int(total),
+        "accuracy": float(np.trace(confusion) / max(total, 1)),
+        "per_action": per_action,
+        "confusion": confusion.tolist(),
+        "inflection_accuracy": float(infl[1, 1] / max(infl[1].sum(), 1)),
+        "other_accuracy": float(infl[0, 1] / max(infl[0].sum(), 1)),
+        "along_demo": [{"from": PHASE_BINS[i], "to": min(PHASE_BINS[i + 1], 1.0),
+                        "accuracy": float(phase_hits[i] / max(phase_count[i], 1))}
+                       for i in range(len(PHASE_BINS) - 1)],  # fmt: skip
+    }
