@@ -200,11 +200,16 @@ def cmd_bc(args) -> None:
 
     cfg = BCConfig(preset=args.preset, num_envs=args.envs, total_steps=args.steps,
                    seed=args.seed, checkpoint_every=args.checkpoint_every,
-                   inflection_coef=args.inflection_coef)  # fmt: skip
+                   inflection_coef=args.inflection_coef,
+                   encoder=str(Path(args.encoder).resolve()) if args.encoder else None)  # fmt: skip
     cfg.validate()
     from pirlnav.policy.config import preset as policy_preset
 
     policy_preset(cfg.preset)  # unknown presets fail here, before any work
+    if cfg.encoder and not args.resume:  # a bad encoder file fails before the run folder exists
+        from pirlnav.policy.pretrain import check_encoder_file
+
+        check_encoder_file(cfg.encoder, cfg.preset)
     demos = load_demos(args.demos)
     name = args.name or f"bc-{Path(args.demos).parts[-3]}-{args.preset}"
     run = RunDir(Path(args.data_dir) / "runs" / name,
@@ -215,6 +220,8 @@ def cmd_bc(args) -> None:
         cfg = BCConfig(**{**saved, "total_steps": args.steps})
     trainer = BCTrainer(cfg, demos, load_houses(demos.episodes, Path(args.data_dir) / "houses"), run)
     state = run.load_last() if args.resume else None
+    if trainer.encoder_report is not None and state is None:
+        print(trainer.encoder_report.summary())
     if state is not None:
         trainer.load_state_dict(state)
         run.truncate_metrics(trainer.steps)
@@ -222,6 +229,26 @@ def cmd_bc(args) -> None:
     metrics = trainer.train(max_updates=args.max_updates)
     print(f"bc: {trainer.steps} steps, loss {metrics.get('loss', float('nan')):.4f} -> "
           f"{run.path / 'checkpoints' / 'last.pt'}")
+
+
+def cmd_pretrain_encoder(args) -> None:
+    """Self-supervised visual-encoder pretraining on frames of train-split houses."""
+    from pirlnav.policy.pretrain import PretrainConfig, pretrain_encoder, train_houses
+
+    cfg = PretrainConfig(preset=args.preset, house_preset=args.house_preset, houses=args.houses,
+                         frames=args.frames, steps=args.steps, batch=args.batch,
+                         momentum=args.momentum, flip=args.flip, seed=args.seed)  # fmt: skip
+    cfg.validate()
+    from pirlnav.policy.config import preset as policy_preset
+
+    policy_preset(cfg.preset)
+    name = f"{args.preset}-{args.house_preset}.pt"
+    out = Path(args.out or Path(args.data_dir) / "encoders" / name)
+    meta = pretrain_encoder(cfg, train_houses(args.data_dir, cfg.house_preset, cfg.houses), out)
+    print(f"pretrain-encoder: {meta['steps']} steps on {meta['frames']} frames of "
+          f"{meta['houses']} houses, loss {meta['final_loss']:.4f}, embedding std "
+          f"{meta['final_std']:.4f} (spread ~{meta['std_if_spread']:.4f}, collapsed 0), "
+          f"{meta['seconds']:.0f} s -> {out}")
 
 
 def cmd_eval(args) -> None:
@@ -283,7 +310,9 @@ def cmd_finetune(args) -> None:
     r = get_recipe(args.recipe)
     fields = PPOConfig.__dataclass_fields__
     overrides = {k: getattr(args, k) for k in ("critic_until", "warmup_until", "critic_lr",
-                                               "final_lr", "scratch_lr", "entropy_coef")
+                                               "final_lr", "scratch_lr", "entropy_coef",
+                                               "demos", "bc_loss_coef", "bc_loss_decay",
+                                               "slack_reward", "distance_reward")
                  if getattr(args, k, None) is not None}  # fmt: skip
     cfg = PPOConfig(recipe=args.recipe, preset=args.preset_policy, num_envs=args.envs,
                     total_steps=args.steps, seed=args.seed,
@@ -312,7 +341,16 @@ def cmd_finetune(args) -> None:
     run_cfg = {"command": args.command, "from": args.init, "episodes": args.episodes,
                **asdict(cfg)}  # fmt: skip
     run = RunDir(run_path, run_cfg, args.resume) if main_rank else None
-    trainer = PPOTrainer(cfg, dataset, houses, init, run, workers)
+    demos = None
+    if r.bc_loss:
+        from pirlnav.experts.demos import load_demos
+
+        if not cfg.demos:
+            raise UsageError(f"recipe {args.recipe} replays demos: give --demos DEMO_FOLDER")
+        demos = load_demos(cfg.demos)
+    trainer = PPOTrainer(cfg, dataset, houses, init, run, workers, demos,
+                         load_houses(demos.episodes, Path(args.data_dir) / "houses")
+                         if demos else None)  # fmt: skip
     if args.resume and ckpt.exists():
         trainer.load_state_dict(load_checkpoint(ckpt), envs=workers is None)
         if run is not None:
@@ -322,6 +360,32 @@ def cmd_finetune(args) -> None:
     if main_rank:
         print(f"{args.recipe}: {trainer.steps} steps, training success "
               f"{metrics.get('success', float('nan')):.3f} -> {run.path / 'checkpoints' / 'last.pt'}")
+
+
+def cmd_agreement(args) -> None:
+    """Per-action accuracy and per-step agreement of a policy with the expert along demos."""
+    from pirlnav.experts.demos import load_demos
+    from pirlnav.learn.diagnose import demo_agreement
+    from pirlnav.learn.runs import checkpoint_file, load_checkpoint
+    from pirlnav.policy.net import policy_from_state
+    from pirlnav.task.env import load_houses
+
+    policy = policy_from_state(load_checkpoint(checkpoint_file(args.target))).eval()
+    demos = load_demos(args.demos)
+    houses = load_houses(demos.episodes, Path(args.data_dir) / "houses")
+    r = demo_agreement(policy, demos, houses, _positive("--envs", args.envs))
+    print(f"{args.target} on {r['demos']} demos of {args.demos} ({r['steps']} steps): "
+          f"agreement {100 * r['accuracy']:.1f}% (inflection steps "
+          f"{100 * r['inflection_accuracy']:.1f}%, others {100 * r['other_accuracy']:.1f}%)")
+    for name, a in r["per_action"].items():
+        print(f"  {name:<13} {a['steps']:>7} steps  {100 * a['accuracy']:5.1f}%")
+    print("  along the demo: " + ", ".join(f"{b['from']:.0%}-{b['to']:.0%} "
+                                           f"{100 * b['accuracy']:.1f}%" for b in r["along_demo"]))
+    if args.out:
+        from pirlnav.atomic import write_text_atomic
+
+        write_text_atomic(Path(args.out), json.dumps(r, indent=1))
+        print(f"-> {args.out}")
 
 
 def cmd_plot(args) -> None:
@@ -431,6 +495,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--inflection-coef", type=float, default=None,
                    help="default: the dataset's all steps / inflection steps")
     p.add_argument("--max-updates", type=int, default=None, help=argparse.SUPPRESS)
+    p.add_argument("--encoder", default=None, help="start from a pretrained visual encoder "
+                   "(a `pirlnav pretrain-encoder` .pt, or an OVRL-style checkpoint); default: "
+                   "random init")  # fmt: skip
+
+    p = add("pretrain-encoder", cmd_pretrain_encoder, "self-supervised pretraining (BYOL, no "
+            "labels) of a policy preset's visual encoder on frames rendered from random poses "
+            "in train-split houses; for `pirlnav bc --encoder`")  # fmt: skip
+    p.add_argument("--preset", default="tiny", help="policy preset whose encoder and "
+                   "resolution are pretrained: tiny, small or paper")  # fmt: skip
+    p.add_argument("--house-preset", default="S", help="house size preset (S, M)")
+    p.add_argument("--houses", type=int, default=100, help="first N train-split houses to "
+                   "render in (generated into DATA/houses if missing)")  # fmt: skip
+    p.add_argument("--frames", type=int, default=16384, help="frames rendered once, reused "
+                   "every step (uint8: 12 KB each at 64 px)")  # fmt: skip
+    p.add_argument("--steps", type=int, default=1000, help="gradient steps (about 0.1-0.2 s "
+                   "each for tiny at --batch 256 on 2 cores)")  # fmt: skip
+    p.add_argument("--batch", type=int, default=256, help="frames per step, two views each")
+    p.add_argument("--momentum", type=float, default=0.99, help="EMA rate of the target "
+                   "network (BYOL); 0 gives SimSiam")  # fmt: skip
+    p.add_argument("--flip", action="store_true", help="also mirror views left-right (off: "
+                   "it makes the encoder blind to left vs right)")  # fmt: skip
+    p.add_argument("--seed", type=int, default=0, help="seed of poses, weights, augmentations")
+    p.add_argument("--out", default=None, help="encoder .pt (a .json of what made it is "
+                   "written beside it; default DATA/encoders/PRESET-HOUSEPRESET.pt)")
 
     p = add("eval", cmd_eval, "evaluate an agent on a split (success, SPL, soft SPL, per "
             "category, 95% CIs; JSON, Markdown, GIFs)")  # fmt: skip
@@ -461,7 +549,8 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("--from", dest="init", default=None,
                            help="BC checkpoint .pt or run folder to start from")
             p.add_argument("--recipe", default="pirlnav", help="pirlnav (default), naive, "
-                           "critic-only, critic-decay, actor-warmup or vpt")  # fmt: skip
+                           "critic-only, critic-decay, actor-warmup, vpt, or dapg (pirlnav + a "
+                           "BC loss on --demos; not in the paper)")  # fmt: skip
         else:
             p.set_defaults(recipe="scratch", init=None)
         p.add_argument("--policy", dest="preset_policy", default="tiny",
@@ -486,6 +575,16 @@ def build_parser() -> argparse.ArgumentParser:
                        "the window (paper: 1.5e-5)")  # fmt: skip
         p.add_argument("--scratch-lr", type=float, default=None, help="PPO-from-scratch rate")
         p.add_argument("--entropy-coef", type=float, default=None, help="entropy bonus (0.01)")
+        p.add_argument("--demos", default=None, help="dapg recipe: demo dataset folder whose "
+                       "replay gives the BC loss")  # fmt: skip
+        p.add_argument("--bc-loss-coef", type=float, default=None, help="dapg: weight of the "
+                       "BC loss at the start (0.1)")  # fmt: skip
+        p.add_argument("--bc-loss-decay", type=float, default=None, help="dapg: the weight's "
+                       "factor per update (0.999)")  # fmt: skip
+        p.add_argument("--slack-reward", type=float, default=None, help="reward every step "
+                       "(paper: 0)")  # fmt: skip
+        p.add_argument("--distance-reward", type=float, default=None, help="weight of the "
+                       "decrease in geodesic distance to the goal (paper: 0, sparse success)")
         p.add_argument("--name", default=None, help="run name (default RECIPE-CHECKPOINT)")
         p.add_argument("--resume", action="store_true", help="continue the run from its last "
                        "checkpoint")  # fmt: skip
@@ -494,6 +593,13 @@ def build_parser() -> argparse.ArgumentParser:
                        "checkpoints")  # fmt: skip
         p.add_argument("--max-updates", type=int, default=None, help=argparse.SUPPRESS)
 
+    p = add("agreement", cmd_agreement, "how a policy imitates its expert: per-action "
+            "accuracy and agreement along demos, replayed with teacher forcing (use held-out "
+            "demos, e.g. `pirlnav demos --split val`)")  # fmt: skip
+    p.add_argument("target", help="checkpoint .pt or run folder")
+    p.add_argument("--demos", required=True, help="demo dataset folder")
+    p.add_argument("--envs", type=int, default=16, help="environments replaying together")
+    p.add_argument("--out", default=None, help="also write the numbers as JSON")
     p = add("plot", cmd_plot, "plot success, critic loss and learning rates of runs (PNG)")
     p.add_argument("runs", nargs="+", help="run folders (with metrics.jsonl)")
     p.add_argument("--out", default="runs.png", help="PNG path (default runs.png)")

@@ -109,3 +109,18 @@ def test_agreement_scores_every_demo_step_once(room, room_dataset):
     rows = np.array(r["confusion"]).sum(1)
     assert rows[STOP] == 5 and rows[MOVE_FORWARD] == 5 * 4 and rows[TURN_LEFT] == 5 * 2
     assert r["inflection_accuracy"] <= 1 and len(r["along_demo"]) == 4
+
+
+def test_dapg_bc_term_fits_the_demos_during_rl(room, room_dataset):
+    demos = hand_demos(room_dataset, 4)
+    cfg = PPOConfig(recipe="dapg", num_envs=4, rollout_length=9, total_steps=10**6,
+                    critic_until=0.0, warmup_until=0.0, final_lr=3e-3, bc_envs=4,
+                    bc_loss_coef=5.0, bc_loss_decay=1.0, seed=0)  # fmt: skip
+    tr = PPOTrainer(cfg, room_dataset, [room], random_bc_state(), demos=demos)
+    first = tr.train_update()
+    for _ in range(60):
+        m = tr.train_update()
+    assert first["bc_loss"] > 1.0 and m["bc_loss"] < 0.3 * first["bc_loss"], (first, m)
+    assert m["bc_loss_coef"] == 5.0
+    with pytest.raises(ValueError, match="give --demos"):
+        PPOTrainer(cfg, room_dataset, [room], random_bc_state())

@@ -159,7 +159,22 @@ def test_vpt_starts_with_a_zero_critic_and_decays_rho(world):
     m0 = tr.train_update()
     m1 = tr.train_update()
     assert m0["rho"] == pytest.approx(0.2) and m1["rho"] == pytest.approx(0.2 * 0.995)
-    assert m1["kl_bc"] > 0  # the actor has moved away from BC and the term sees it
+
+
+def test_vpt_kl_term_holds_the_policy_near_bc(world):
+    """The KL term has a gradient that pulls towards BC: with a large rho the policy ends
+    nearer the BC policy than the same run with rho = 0."""
+    _, _, dataset, houses, bc = world
+    kl = {}
+    for rho in (0.0, 20.0):
+        # a per-step penalty gives every step an advantage, so PPO moves the actor
+        tr = PPOTrainer(small(recipe="vpt", final_lr=2e-3, kl_coef=rho, kl_decay=1.0,
+                              slack_reward=-0.1), dataset, houses, bc)  # fmt: skip
+        for _ in range(4):
+            m = tr.train_update()
+        kl[rho] = m["kl_bc"]
+    assert kl[0.0] > 1e-4, kl  # free to move, it moves away from BC
+    assert kl[20.0] < 0.5 * kl[0.0], kl
 
 
 def test_scratch_trains_every_group(world):
