@@ -16,6 +16,7 @@ from pirlnav.policy.pretrain import (
     PretrainConfig,
     embedding_std,
     pretrain_encoder,
+    random_resized_crop,
     render_frames,
 )
 
@@ -46,6 +47,17 @@ def test_embedding_std_tells_spread_from_collapse():
     spread = torch.randn(4096, 64, generator=g)
     assert embedding_std(spread) == pytest.approx(1 / 8, rel=0.05)
     assert embedding_std(torch.ones(16, 64) + 1e-3 * spread[:16]) < 1e-2
+
+
+def test_crops_mirror_only_when_asked():
+    ramp = torch.linspace(0, 1, 16).expand(64, 3, 16, 16).contiguous()  # brighter to the right
+    for flip, want_mirrored in ((False, 0), (True, 32)):
+        out = random_resized_crop(ramp, 0.35, torch.Generator().manual_seed(0), flip)
+        d = out[:, 0, 8].diff(dim=-1)  # one row of each crop, left to right
+        assert ((d >= -1e-6).all(1) | (d <= 1e-6).all(1)).all()  # a crop of the ramp stays monotone
+        mirrored = int((d.sum(1) < 0).sum())
+        assert abs(mirrored - want_mirrored) <= (12 if flip else 0), mirrored
+        assert out.min() >= 0 and out.max() <= 1 and d.abs().sum(1).min() > 0.3  # >= 35% area
 
 
 def test_ssl_loss_falls_and_does_not_collapse(frames):

@@ -69,6 +69,9 @@ class PretrainConfig:
     """Output width of the projector and predictor."""
     crop_scale: float = 0.35
     """Smallest area fraction of the random resized crop."""
+    flip: bool = False
+    """Mirror half the views left-right. Off by default: navigation is not mirror-symmetric
+    (TURN_LEFT vs TURN_RIGHT), and an encoder trained flip-invariant left BC stuck (docs)."""
     pitch_prob: float = 0.1
     """Fraction of frames with the camera tilted up or down by one LOOK step (30 degrees)."""
     seed: int = 0
@@ -149,9 +152,12 @@ def render_frames(
 # -- augmentation -----------------------------------------------------------------------------
 
 
-def random_resized_crop(x: Tensor, min_scale: float, generator: torch.Generator) -> Tensor:
+def random_resized_crop(
+    x: Tensor, min_scale: float, generator: torch.Generator, flip: bool = True
+) -> Tensor:
     """Per-image random crop of area fraction in [min_scale, 1] and aspect ratio in [3/4, 4/3],
-    mirrored left-right half the time, resized back to x's size (bilinear): (B, C, H, W) float."""
+    mirrored left-right half the time when `flip`, resized back to x's size (bilinear):
+    (B, C, H, W) float."""
     n = x.shape[0]
     r = torch.rand(n, 5, generator=generator)
     area = min_scale + (1.0 - min_scale) * r[:, 0]
@@ -160,7 +166,7 @@ def random_resized_crop(x: Tensor, min_scale: float, generator: torch.Generator)
     sy = (area / ratio).sqrt().clamp(max=1.0)
     tx = (2 * r[:, 2] - 1) * (1 - sx)
     ty = (2 * r[:, 3] - 1) * (1 - sy)
-    flip = torch.where(r[:, 4] < 0.5, -1.0, 1.0)
+    flip = torch.where(r[:, 4] < 0.5, -1.0, 1.0) if flip else torch.ones(n)
     theta = torch.zeros(n, 2, 3)
     theta[:, 0, 0], theta[:, 0, 2] = sx * flip, tx
     theta[:, 1, 1], theta[:, 1, 2] = sy, ty
@@ -177,13 +183,13 @@ def random_grayscale(x: Tensor, p: float, generator: torch.Generator) -> Tensor:
 
 def make_view(
     frames: Tensor, cfg: PolicyConfig, encoder: VisualEncoder, crop_scale: float,
-    g: torch.Generator,
+    g: torch.Generator, flip: bool = False,
 ) -> Tensor:  # fmt: skip
     """One augmented view of uint8 frames (B, H, W, 3), ready for `encoder.encode`: random
-    resized crop + flip and random grayscale, then the policy's own colour jitter and random
+    resized crop (+ flip) and random grayscale, then the policy's own colour jitter and random
     shift and the encoder's normalisation (one fused numba pass on CPU, as in BC)."""
     x = frames.permute(0, 3, 1, 2).float().div_(255.0)
-    x = random_grayscale(random_resized_crop(x, crop_scale, g), 0.2, g)
+    x = random_grayscale(random_resized_crop(x, crop_scale, g, flip), 0.2, g)
     u8 = x.mul_(255.0).round_().clamp_(0, 255).to(torch.uint8).permute(0, 2, 3, 1)
     if can_fuse(u8, encoder.image_size):
         return augment_frames(u8, g, cfg.jitter, cfg.shift_pad_px, encoder.scale, encoder.shift,
@@ -260,8 +266,8 @@ class EncoderPretrainer:
         cfg, g = self.cfg, self.generator
         idx = torch.randint(0, len(self.frames), (cfg.batch,), generator=g)
         batch = self.frames[idx]
-        views = torch.cat([make_view(batch, self.policy_cfg, self.encoder, cfg.crop_scale, g)
-                           for _ in "12"])  # fmt: skip
+        views = torch.cat([make_view(batch, self.policy_cfg, self.encoder, cfg.crop_scale, g,
+                                     cfg.flip) for _ in "12"])  # fmt: skip
         views = views.contiguous(memory_format=torch.channels_last)  # faster convs on CPU
         self.online.train()
         z = self.projector(self.encoder.encode(views))
