@@ -344,6 +344,7 @@ def cmd_finetune(args) -> None:
     demos = None
     if r.bc_loss:
         from pirlnav.experts.demos import load_demos
+        from pirlnav.task.env import load_houses
 
         if not cfg.demos:
             raise UsageError(f"recipe {args.recipe} replays demos: give --demos DEMO_FOLDER")
@@ -514,8 +515,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--batch", type=int, default=256, help="frames per step, two views each")
     p.add_argument("--momentum", type=float, default=0.99, help="EMA rate of the target "
                    "network (BYOL); 0 gives SimSiam")  # fmt: skip
-    p.add_argument("--flip", action="store_true", help="also mirror views left-right (off: "
-                   "it makes the encoder blind to left vs right)")  # fmt: skip
+    p.add_argument("--flip", action="store_true", help="also mirror views left-right (off by "
+                   "default: left and right matter for navigation)")  # fmt: skip
     p.add_argument("--seed", type=int, default=0, help="seed of poses, weights, augmentations")
     p.add_argument("--out", default=None, help="encoder .pt (a .json of what made it is "
                    "written beside it; default DATA/encoders/PRESET-HOUSEPRESET.pt)")

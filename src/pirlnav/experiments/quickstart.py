@@ -40,7 +40,9 @@ class QuickstartScale:
     rl_houses: int = 400
     """Train houses of the RL episodes (20 each): beyond the demos', so RL does not finetune
     on the very episodes BC memorised (docs/agent.md)."""
-    bc_steps: int = 1_000_000
+    bc_steps: int = 3_000_000
+    """BC env steps (1M underfits: training accuracy 0.63-0.68; 3M reached 0.75 and 20.5% val
+    success, docs/agent.md)."""
     rl_steps: int = 3_000_000
     val_houses: int = 10
     val_per_house: int = 20
@@ -63,7 +65,7 @@ class QuickstartScale:
     entropy_coef: float = 0.001
     """Entropy bonus (public code: 0.01 raised the entropy 0.70 -> 1.06 and halved the
     training success in 270k steps; 0 let it fall to 0.2-0.4; docs/results.md)."""
-    estimates: tuple[float, ...] = (15, 210, 270, 720, 15, 15, 5)
+    estimates: tuple[float, ...] = (60, 300, 660, 720, 15, 15, 5)
     """Seconds per stage on the 2-core machine, for the time-left display."""
 
 
@@ -130,21 +132,14 @@ def quickstart(data_dir: str = "data", scale: str = "default", out: str | None =
                      lambda: output_done(out, argv, (checkpoint_file(run),)),
                      lambda: run_output_stage(main, out, argv, (checkpoint_file(run),)))
 
-    def demos_done() -> bool:
+    def demos_done() -> bool:  # collect_demos refuses a folder of another --per-house
         return demo_count(demos) >= sc.demos and demo_meta(demos).get(
-            "episodes_per_house", sc.demos_per_house) == sc.demos_per_house
-
-    def collect():
-        per = demo_meta(demos).get("episodes_per_house") if demo_count(demos) else None
-        if per is not None and per != sc.demos_per_house:
-            raise ValueError(f"{demos}: demos of {per} episodes per house, the quickstart "
-                             f"wants {sc.demos_per_house}; remove the folder or use another "
-                             "--data-dir")  # fmt: skip
-        main(demo_argv)
+            "episodes_per_house") == sc.demos_per_house
 
     stages = [
         Stage("houses and episodes", sc.estimates[0], episodes_done, episodes),
-        Stage(f"{sc.demos} FE demonstrations", sc.estimates[1], demos_done, collect),
+        Stage(f"{sc.demos} FE demonstrations", sc.estimates[1], demos_done,
+              lambda: main(demo_argv)),
         Stage(f"BC, {sc.bc_steps:,} steps", sc.estimates[2],
               lambda: train_done(bc_run, bc_argv, sc.bc_steps),
               lambda: run_training(main, bc_run, bc_argv)),

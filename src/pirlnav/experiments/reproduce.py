@@ -49,6 +49,10 @@ class ReproduceScale:
 
     demos: int = 1500
     """Demonstrations per source for table2 and sources (the paper: 20k HD, 240k SP, 70k FE)."""
+    demos_per_house: int = 5
+    """Episodes tried per train house for the demos (more houses, more varied demos)."""
+    rl_houses: int = 400
+    """Train houses of the RL episodes (20 each): beyond the demos' (docs/agent.md)."""
     scaling_demos: tuple[int, ...] = (250, 500, 1000, 1500)
     """FE demo counts of the scaling experiment (each BC uses the first n of one dataset)."""
     bc_steps: int = 1_000_000
@@ -86,10 +90,12 @@ class ReproduceScale:
 SCALES = {
     "default": ReproduceScale(),
     "small": ReproduceScale(demos=500, scaling_demos=(100, 250, 500), bc_steps=200_000,
-                            rl_steps=150_000, seeds=1, val_houses=5, val_per_house=20,
-                            eval_episodes=100, train_eval_episodes=50, bc_keeps=4, rl_envs=32),
-    "tiny": ReproduceScale(demos=8, scaling_demos=(4, 8), bc_steps=4 * 64 * 3,
-                           rl_steps=4 * 64 * 3, seeds=1, critic_until=0.34, warmup_until=0.67,
+                            rl_steps=150_000, rl_houses=150, seeds=1, val_houses=5,
+                            val_per_house=20, eval_episodes=100, train_eval_episodes=50,
+                            bc_keeps=4, rl_envs=32),
+    "tiny": ReproduceScale(demos=8, demos_per_house=6, rl_houses=2, scaling_demos=(4, 8),
+                           bc_steps=4 * 64 * 3, rl_steps=4 * 64 * 3, seeds=1,
+                           critic_until=0.34, warmup_until=0.67,
                            val_houses=1, val_per_house=3, eval_episodes=2,
                            train_eval_episodes=2, bc_keeps=3, envs=4, rl_envs=4),
 }  # fmt: skip
@@ -141,8 +147,8 @@ class Pipeline:
         sc = self.sc
         self.d = ["--data-dir", str(data)]
         self.stages: list[Stage] = []
-        self.train_houses = max(1, -(-max(sc.demos, *sc.scaling_demos) // 20))
-        """Houses of the RL training episodes (20 each): those the demos mostly come from."""
+        self.train_houses = sc.rl_houses
+        """Houses of the RL training episodes (20 each)."""
 
     def add(self, name: str, estimate: float, done, run) -> None:
         self.stages.append(Stage(name, OVERHEAD_S + estimate, done, run))
@@ -181,6 +187,7 @@ class Pipeline:
         self.add(f"{n} {source.upper()} demonstrations", RATES["demo"] * n,
                  lambda: demo_count(folder) >= n,
                  lambda: self.main(["demos", "--source", source, "--num", str(n),
+                                    "--per-house", str(self.sc.demos_per_house),
                                     "--envs", str(2 * self.sc.envs)]))  # fmt: skip
 
     def first_demos(self, source: str, n: int) -> _FirstDemos:
