@@ -140,3 +140,16 @@ def test_bad_inputs(demos, tmp_path, capsys):
     corrupt = tmp_path / "corrupt.pt"
     corrupt.write_bytes(b"not a checkpoint")
     bad(["eval", str(corrupt), *d], "corrupt.pt: not a readable checkpoint")
+
+
+def test_cli_dapg_finetunes_with_the_demos_bc_loss(demos):
+    root, folder, _, _ = demos
+    d = ["--data-dir", str(root)]
+    main(["bc", *d, "--demos", str(folder), "--steps", str(4 * 64), "--envs", "4", "--name",
+          "bc-for-dapg"])  # fmt: skip
+    main(["finetune", *d, "--from", str(root / "runs" / "bc-for-dapg"), "--recipe", "dapg",
+          "--demos", str(folder), "--episodes-file", str(folder / "train.json.gz"), "--steps",
+          str(4 * 64 * 4), "--envs", "4", "--critic-until", "0", "--warmup-until", "0",
+          "--name", "dapg", "--max-updates", "1"])  # fmt: skip
+    line = json.loads((root / "runs" / "dapg" / "metrics.jsonl").read_text().splitlines()[-1])
+    assert line["bc_loss"] > 0 and line["bc_loss_coef"] == 0.1
