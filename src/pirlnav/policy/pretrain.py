@@ -15,6 +15,11 @@ spread over the sphere, 0 when collapsed.
 
 The file written is `{"state_dict": encoder weights, "meta": ...}`, the layout
 `pirlnav.policy.net.load_pretrained_encoder` reads, and a json beside it says what made it.
+
+Measured (tiny preset, 1,500 FE demos, seed 0): BC from these encoders (with or without flips,
+with or without crops) stayed at the majority action for 1M steps (training accuracy 0.41,
+random init 0.67), though the same file path with random-init weights trains as random init
+does. Not yet a lever: the cause is open.
 """
 
 from __future__ import annotations
@@ -70,8 +75,8 @@ class PretrainConfig:
     crop_scale: float = 0.35
     """Smallest area fraction of the random resized crop."""
     flip: bool = False
-    """Mirror half the views left-right. Off by default: navigation is not mirror-symmetric
-    (TURN_LEFT vs TURN_RIGHT), and an encoder trained flip-invariant left BC stuck (docs)."""
+    """Mirror half the views left-right (BYOL does). Off by default: navigation is not
+    mirror-symmetric (TURN_LEFT vs TURN_RIGHT); measured, it did not change BC (both stuck)."""
     pitch_prob: float = 0.1
     """Fraction of frames with the camera tilted up or down by one LOOK step (30 degrees)."""
     seed: int = 0
