@@ -15,10 +15,10 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from pirlnav.atomic import write_text_atomic
+from pirlnav.experts.demos import demo_meta
 from pirlnav.experiments.stages import (
     Stage,
     demo_count,
-    demo_meta,
     fmt_seconds,
     output_done,
     run_output_stage,

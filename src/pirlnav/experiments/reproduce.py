@@ -28,13 +28,11 @@ from pirlnav.experiments.stages import (
     last_step,
     output_done,
     run_output_stage,
-    run_reached,
     run_stages,
     run_training,
-    set_aside_if_stale,
     stage_key,
+    stamp_matches,
     train_done,
-    write_stamp,
 )
 from pirlnav.learn.runs import checkpoint_file
 
@@ -222,15 +220,12 @@ class Pipeline:
                     str(sc.envs), "--name", self.rel(run), "--checkpoint-every", str(every)]
 
         def go():
-            key = stage_key(argv())
-            set_aside_if_stale(run, key)
-            write_stamp(run, key)
-            step = last_step(run)
+            # a run made otherwise is set aside by the first run_training: nothing of it kept
+            step = last_step(run) if stamp_matches(run, stage_key(argv())) else 0
             keep(step)  # an interrupted earlier call may have stopped before keeping it
-            while not run_reached(run, sc.bc_steps):
-                resume = ["--resume"] if (ckpts / "last.pt").exists() else []
+            while not train_done(run, argv(), sc.bc_steps):
                 to_next = chunk - (step // spu) % chunk  # back onto the grid after a kill
-                self.main([*argv(), "--max-updates", str(to_next), *resume])
+                run_training(self.main, run, [*argv(), "--max-updates", str(to_next)])
                 before, step = step, last_step(run)
                 if step <= before:
                     raise RuntimeError(f"{run}: BC made no progress past step {step}")
@@ -452,9 +447,11 @@ def _sources(p: Pipeline):
     for src in SOURCES:  # equal train success: runs named by their BC step, so a pick of the
         for s in range(p.seeds):  # final checkpoint reuses the equal-steps run
             def rl_done(src=src, s=s) -> bool:
-                run = picked(src, s)
-                step = run is not None and selection()["picked"][src]["step"]
-                return run is not None and p.finetune_done(run, ckpt_at(src, step), "pirlnav", s)
+                sel = selection()
+                if sel is None:
+                    return False
+                step = sel["picked"][src]["step"]
+                return p.finetune_done(rl_run(src, step, s), ckpt_at(src, step), "pirlnav", s)
 
             def rl_go(src=src, s=s) -> None:
                 step = selection()["picked"][src]["step"]

@@ -16,6 +16,8 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
+from pirlnav.experts.demos import demo_meta
+
 
 PRIOR_S = 120.0
 """Seconds of 'as estimated' the pace starts from, so one quick stage does not rescale all."""
@@ -136,16 +138,10 @@ def run_output_stage(main: Callable[[list[str]], None], out: Path, argv: list[st
     write_stamp(out, key)
 
 
-def demo_meta(folder: Path) -> dict:
-    """A demo dataset's meta.json ({} when it has none yet)."""
-    meta = Path(folder) / "meta.json"
-    return json.loads(meta.read_text()) if meta.exists() else {}
-
-
 def demo_count(folder: Path) -> int:
     """Demos in a demo dataset folder (0 when it has none yet)."""
-    meta = folder / "meta.json"
-    return json.loads(meta.read_text())["demos"] if meta.exists() else 0
+    meta = demo_meta(folder)
+    return meta["demos"] if meta else 0
 
 
 def fmt_seconds(s: float) -> str:

@@ -18,6 +18,7 @@ from pirlnav.experts.demos import (
     SOURCES,
     Demo,
     Shard,
+    demo_meta,
     read_shard,
     write_index,
     write_shard,
@@ -127,14 +128,10 @@ def collect_demos(
         houses_per_batch = max(4, -(-2 * num_envs // per_house))
     sim = SimConfig(height=resolution, width=resolution)
     cfg = EpisodeConfig(episodes_per_house=per_house)
-    meta_path = folder / "meta.json"
-    if meta_path.exists():  # completing a dataset: it must be the same kind of dataset
-        import json
-
-        had = json.loads(meta_path.read_text()).get("episodes_per_house", per_house)
-        if had != per_house:
-            raise ValueError(f"{folder}: its demos were made with --per-house {had}, not "
-                             f"{per_house}; use --per-house {had}, or another --data-dir")
+    had = demo_meta(folder).get("episodes_per_house", per_house)
+    if had != per_house:  # completing a dataset: it must be the same kind of dataset
+        raise ValueError(f"{folder}: its demos were made with --per-house {had}, not "
+                         f"{per_house}; use --per-house {had}, or another --data-dir")
     shards = [read_shard(p) for p in sorted((folder / "content").glob("*.json.gz"))]
     done_seeds = {s.seed for s in shards}
     total = sum(len(s.demos) for s in shards)

@@ -45,6 +45,12 @@ class DemoFileError(ValueError):
     """A demo dataset file is missing, corrupt or inconsistent; the message names the file."""
 
 
+def demo_meta(folder: str | os.PathLike) -> dict:
+    """A demo dataset's meta.json ({} when the folder has none yet)."""
+    meta = Path(folder) / "meta.json"
+    return json.loads(meta.read_text()) if meta.exists() else {}
+
+
 @dataclass
 class Demo:
     """One demonstration: an episode and the actions taken, with the pose after each."""

@@ -22,6 +22,7 @@ from pirlnav.config import EnvConfig, SimConfig
 from pirlnav.experts.demos import DemoDataset
 from pirlnav.experts.replay import DemoReplayer
 from pirlnav.learn.runs import RunDir
+from pirlnav.policy.net import OBS_KEYS, obs_to_tensors
 from pirlnav.sim.house import House
 
 
@@ -85,7 +86,10 @@ def weighted_cross_entropy(logits: torch.Tensor, labels: torch.Tensor, weights: 
     return per_env.mean()
 
 
-BATCH_OBS = ("rgb", "depth", "gps", "compass", "objectgoal")
+def inflection_coefficient(demos: DemoDataset, override: float | None = None) -> float:
+    """The weight of inflection steps: `override`, else the dataset's all-steps /
+    inflection-steps ratio (meta.json), else 1."""
+    return override or float(demos.meta.get("inflection_coefficient", 1.0))
 
 
 def replay_rollout(replayer: DemoReplayer, steps: int, coef: float) -> dict[str, np.ndarray]:
@@ -97,7 +101,7 @@ def replay_rollout(replayer: DemoReplayer, steps: int, coef: float) -> dict[str,
         a, p = replayer.actions(), replayer.previous_actions()
         first = replayer.step_in_demo == 0
         obs, _, _, _ = replayer.step()
-        obs_t.append({k: obs[k] for k in BATCH_OBS})
+        obs_t.append({k: obs[k] for k in OBS_KEYS})
         labels.append(a)
         prev.append(np.maximum(p, 0))  # the policy embeds "start" itself where masks == 0
         masks.append(~first)
@@ -113,9 +117,7 @@ def bc_loss(policy, batch: dict[str, np.ndarray], envs: np.ndarray, hidden: torc
             generator: torch.Generator | None = None):  # fmt: skip
     """Inflection-weighted cross-entropy of `policy` on the envs `envs` of a replayed batch,
     from recurrent state `hidden`: (loss, logits (T, n, A), labels (T, n), final hidden)."""
-    from pirlnav.policy.net import obs_to_tensors
-
-    obs = obs_to_tensors({k: batch[k][:, envs] for k in BATCH_OBS})
+    obs = obs_to_tensors({k: batch[k][:, envs] for k in OBS_KEYS})
     labels = torch.from_numpy(batch["labels"][:, envs]).long()
     logits, _, hidden = policy.forward_sequence(
         obs, torch.from_numpy(batch["prev_actions"][:, envs]).long(),
@@ -147,7 +149,7 @@ class BCTrainer:
         env_cfg = EnvConfig(sim=SimConfig(height=size, width=size), num_envs=cfg.num_envs,
                             seed=cfg.seed)  # fmt: skip
         self.replayer = DemoReplayer(demos, houses, env_cfg, shuffle=cfg.shuffle_demos)
-        self.coef = cfg.inflection_coef or float(demos.meta.get("inflection_coefficient", 1.0))
+        self.coef = inflection_coefficient(demos, cfg.inflection_coef)
         opt = torch.optim.AdamW if cfg.optimizer == "adamw" else torch.optim.Adam
         # fused: one kernel for all parameters, ~6 ms less per step on CPU for small models
         self.optimizer = opt(self.policy.parameters(), lr=cfg.lr, eps=cfg.eps,

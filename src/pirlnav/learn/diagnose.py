@@ -14,6 +14,7 @@ import torch
 from pirlnav.config import EnvConfig, SimConfig
 from pirlnav.experts.demos import DemoDataset
 from pirlnav.experts.replay import DemoReplayer
+from pirlnav.policy.net import OBS_KEYS, obs_to_tensors
 from pirlnav.sim.agent import ACTION_NAMES
 from pirlnav.sim.house import House
 
@@ -27,8 +28,6 @@ def demo_agreement(policy, demos: DemoDataset, houses: list[House], num_envs: in
     """Replay every demo once; returns accuracy overall, per expert action (with the confusion
     matrix, rows the expert's action, columns the policy's), on inflection and other steps, and
     along the demo (quarters of its length)."""
-    from pirlnav.policy.net import obs_to_tensors
-
     size = policy.cfg.image_size
     n = min(num_envs, len(demos))
     rep = DemoReplayer(demos, houses, EnvConfig(sim=SimConfig(height=size, width=size),
@@ -47,8 +46,7 @@ def demo_agreement(policy, demos: DemoDataset, houses: list[House], num_envs: in
     while len(scored) < len(demos):
         step_in = rep.step_in_demo.copy()
         want, prev = rep.actions(), rep.previous_actions()
-        obs = obs_to_tensors({k: rep.obs[k] for k in ("rgb", "depth", "gps", "compass",
-                                                      "objectgoal")})  # fmt: skip
+        obs = obs_to_tensors({k: rep.obs[k] for k in OBS_KEYS})
         x = policy.embed(obs, torch.from_numpy(np.maximum(prev, 0)), masks)
         logits, _, hidden = policy.heads(x[None], masks[None], hidden)
         got = logits[0].argmax(-1).numpy()

@@ -28,6 +28,7 @@ import torch
 import torch.nn.functional as F
 
 from pirlnav.config import EnvConfig, SimConfig, TaskConfig
+from pirlnav.learn.bc import bc_loss, inflection_coefficient, replay_rollout
 from pirlnav.learn.finetune import GROUPS, learning_rates, recipe, resolve_steps
 from pirlnav.learn.rollout import RolloutStorage, gae
 from pirlnav.learn.runs import RunDir
@@ -93,7 +94,8 @@ class PPOConfig:
     bc_loss_decay: float = 0.999
     """DAPG: the weight is multiplied by this after each update."""
     bc_envs: int = 16
-    """DAPG: envs replaying demos, 64-step rollouts, split like the PPO minibatches."""
+    """DAPG: envs replaying demos, rollout_length steps per update, split into the PPO
+    minibatches."""
     slack_reward: float = 0.0
     """Reward added every step (paper: none; the public code's -1e-3 is never read)."""
     distance_reward: float = 0.0
@@ -245,7 +247,7 @@ class PPOTrainer:
             demo_cfg = EnvConfig(sim=env_cfg.sim, num_envs=cfg.bc_envs,
                                  seed=cfg.seed + 1000 * self.workers.rank + 17)  # fmt: skip
             self.demo_replay = DemoReplayer(demos, demo_houses or houses, demo_cfg, shuffle=True)
-            self.demo_coef = float(demos.meta.get("inflection_coefficient", 1.0))
+            self.demo_coef = inflection_coefficient(demos)
             self.demo_hidden = self.policy.initial_hidden(cfg.bc_envs)
 
     # -- schedule -----------------------------------------------------------------------
@@ -329,8 +331,6 @@ class PPOTrainer:
 
     def learn(self, demo_batch: dict | None = None) -> dict[str, float]:
         """PPO epochs over the stored rollout (plus the DAPG BC loss on `demo_batch`)."""
-        from pirlnav.learn.bc import bc_loss
-
         cfg, st, p = self.cfg, self.storage, self.policy
         demo_chunks = (np.array_split(np.arange(cfg.bc_envs), cfg.num_minibatches)
                        if demo_batch is not None else [])  # fmt: skip
@@ -400,8 +400,6 @@ class PPOTrainer:
         counts = self.collect()
         demo_batch = None
         if self.demo_replay is not None and rates["actor"] > 0:  # nothing to shape before
-            from pirlnav.learn.bc import replay_rollout
-
             demo_batch = replay_rollout(self.demo_replay, self.cfg.rollout_length, self.demo_coef)
         t1 = time.perf_counter()
         losses = self.learn(demo_batch)
