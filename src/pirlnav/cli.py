@@ -312,7 +312,8 @@ def cmd_finetune(args) -> None:
     overrides = {k: getattr(args, k) for k in ("critic_until", "warmup_until", "critic_lr",
                                                "final_lr", "scratch_lr", "entropy_coef",
                                                "demos", "bc_loss_coef", "bc_loss_decay",
-                                               "slack_reward", "distance_reward")
+                                               "slack_reward", "distance_reward",
+                                               "ppo_epochs", "num_minibatches", "rollout_length")
                  if getattr(args, k, None) is not None}  # fmt: skip
     cfg = PPOConfig(recipe=args.recipe, preset=args.preset_policy, num_envs=args.envs,
                     total_steps=args.steps, seed=args.seed,
@@ -576,6 +577,12 @@ def build_parser() -> argparse.ArgumentParser:
                        "the window (paper: 1.5e-5)")  # fmt: skip
         p.add_argument("--scratch-lr", type=float, default=None, help="PPO-from-scratch rate")
         p.add_argument("--entropy-coef", type=float, default=None, help="entropy bonus (0.01)")
+        p.add_argument("--ppo-epochs", type=int, default=None, help="passes over each rollout "
+                       "(paper: 2)")  # fmt: skip
+        p.add_argument("--minibatches", dest="num_minibatches", type=int, default=None,
+                       help="minibatches per pass, split by environment (paper: 2)")
+        p.add_argument("--rollout-length", type=int, default=None, help="steps per env per "
+                       "update (paper: 64)")  # fmt: skip
         p.add_argument("--demos", default=None, help="dapg recipe: demo dataset folder whose "
                        "replay gives the BC loss")  # fmt: skip
         p.add_argument("--bc-loss-coef", type=float, default=None, help="dapg: weight of the "
