@@ -177,6 +177,13 @@ class Shard:
     demos: list[Demo]
     goals: dict
     attempted: int
+    _goals_json: dict | None = field(default=None, init=False, repr=False, compare=False)
+
+    def goals_json(self) -> dict:
+        """goals_by_category as Habitat JSON, made once: the index rewrites it every batch."""
+        if self._goals_json is None:
+            self._goals_json = {k: [goal_to_json(g) for g in v] for k, v in self.goals.items()}
+        return self._goals_json
 
 
 def write_shard(folder: Path, shard: Shard) -> None:
@@ -187,9 +194,8 @@ def write_shard(folder: Path, shard: Shard) -> None:
         ep["reference_replay"] = reference_replay(demo)
         ep["info"]["success"] = bool(demo.success)
         episodes.append(ep)
-    goals = {k: [goal_to_json(g) for g in v] for k, v in shard.goals.items()}
     write_json_gz(folder / "content" / f"{shard.scene}.json.gz",
-                  {"episodes": episodes, "goals_by_category": goals,
+                  {"episodes": episodes, "goals_by_category": shard.goals_json(),
                    "pirlnav": {"seed": shard.seed, "attempted": shard.attempted}})  # fmt: skip
 
 
@@ -241,8 +247,7 @@ def write_index(folder: Path, split: str, source: str, shards: list[Shard], extr
     }
     with atomic_path(folder / "index.npz") as tmp, open(tmp, "wb") as fh:
         np.savez(fh, **arrays)
-    goals = {k: [goal_to_json(g) for g in v] for s in shards for k, v in s.goals.items()}
-    write_json_gz(folder / "goals.json.gz", goals)
+    write_json_gz(folder / "goals.json.gz", {k: v for s in shards for k, v in s.goals_json().items()})
     write_json_gz(folder / f"{split}.json.gz", {"episodes": [], **category_maps()})
     attempted = sum(s.attempted for s in shards)
     meta = {

@@ -94,13 +94,13 @@ class LayeredMaps:
 
     def reset(self, envs: np.ndarray) -> None:
         """Forget everything about these environments."""
-        for e in np.asarray(envs, np.int64).reshape(-1):
-            self.height[e] = UNKNOWN
-            self.low[e] = UNKNOWN
-            self.flags[e] = 0
-            self.clear2[e] = self.spec.clear_cap**2
-            self.sem[e] = 0
-            self.goal_cells[e] = 0
+        e = np.asarray(envs, np.int64).reshape(-1)
+        self.height[e] = UNKNOWN
+        self.low[e] = UNKNOWN
+        self.flags[e] = 0
+        self.clear2[e] = self.spec.clear_cap**2
+        self.sem[e] = 0
+        self.goal_cells[e] = 0
 
 
 @nb.njit(cache=True, inline="always")
@@ -163,7 +163,7 @@ def _fill_segment(height, low, box, e, x0, y0, x1, y1, h, stairs, bases, band, c
         _put_all(height, low, box, e, i, j, h, stairs, bases, band, size, only_unknown)
 
 
-@nb.njit(cache=True)
+@nb.njit(cache=True, parallel=True)
 def integrate_kernel(
     depth, cats, gps, compass, foot, goal, bump_xy, has_bump, stairs_id,
     height, low, flags, clear2, sem, goal_cells,
@@ -174,18 +174,18 @@ def integrate_kernel(
     n_env, H, W = depth.shape[0], depth.shape[1], depth.shape[2]
     L, size = height.shape[1], height.shape[2]
     half = size // 2
-    px = np.empty((H, W))
-    py = np.empty((H, W))
-    ph = np.empty((H, W), np.int32)
-    ok = np.empty((H, W), np.bool_)
-    box = np.empty((L, 4), np.int64)
-    bases = np.empty(L, np.int64)
-    new_goal = np.empty((H * W, 3), np.int64)
     band_cm = int(round(band * 100.0))
     cap_h = int(round(cam_h * 100.0)) + 5
     sem_lo, sem_hi = -30, int(round((floor_spacing - 0.3) * 100.0))
     fill_cm = 3
-    for e in range(n_env):
+    for e in nb.prange(n_env):  # envs touch only their own maps: one thread each, same result
+        px = np.empty((H, W))
+        py = np.empty((H, W))
+        ph = np.empty((H, W), np.int32)
+        ok = np.empty((H, W), np.bool_)
+        box = np.empty((L, 4), np.int64)
+        bases = np.empty(L, np.int64)
+        new_goal = np.empty((H * W, 3), np.int64)
         th = float(compass[e])
         ct, st = math.cos(th), math.sin(th)
         gx, gy = float(gps[e, 0]), float(gps[e, 1])
