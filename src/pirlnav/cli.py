@@ -313,7 +313,8 @@ def cmd_finetune(args) -> None:
                                                "final_lr", "scratch_lr", "entropy_coef",
                                                "demos", "bc_loss_coef", "bc_loss_decay",
                                                "slack_reward", "distance_reward",
-                                               "ppo_epochs", "num_minibatches", "rollout_length")
+                                               "ppo_epochs", "num_minibatches", "rollout_length",
+                                               "normalize_advantage")
                  if getattr(args, k, None) is not None}  # fmt: skip
     cfg = PPOConfig(recipe=args.recipe, preset=args.preset_policy, num_envs=args.envs,
                     total_steps=args.steps, seed=args.seed,
@@ -583,6 +584,8 @@ def build_parser() -> argparse.ArgumentParser:
                        help="minibatches per pass, split by environment (paper: 2)")
         p.add_argument("--rollout-length", type=int, default=None, help="steps per env per "
                        "update (paper: 64)")  # fmt: skip
+        p.add_argument("--normalize-advantage", action=argparse.BooleanOptionalAction,
+                       default=None, help="standardise advantages per update (paper: off)")
         p.add_argument("--demos", default=None, help="dapg recipe: demo dataset folder whose "
                        "replay gives the BC loss")  # fmt: skip
         p.add_argument("--bc-loss-coef", type=float, default=None, help="dapg: weight of the "

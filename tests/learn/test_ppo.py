@@ -301,8 +301,10 @@ def test_update_shape_flags_reach_the_run(world):
     run = root / "runs" / "shape"
     main(["finetune", "--data-dir", str(root), "--from", str(root / "bc.pt"), "--envs", "4",
           "--name", "shape", "--steps", str(4 * 16 * 8), "--ppo-epochs", "3", "--minibatches",
-          "4", "--rollout-length", "16", "--max-updates", "1"])  # fmt: skip
+          "4", "--rollout-length", "16", "--normalize-advantage",
+          "--max-updates", "1"])  # fmt: skip
     saved = json.loads((run / "config.json").read_text())
     assert (saved["ppo_epochs"], saved["num_minibatches"], saved["rollout_length"]) == (3, 4, 16)
+    assert saved["normalize_advantage"] is True
     first = json.loads((run / "metrics.jsonl").read_text().splitlines()[0])
     assert int(first["step"]) == 4 * 16  # one update of 4 envs x 16 steps
