@@ -1,8 +1,15 @@
 """Episode datasets in Habitat's ObjectNav json.gz layout (REFERENCE.md, Data formats).
 
 A split folder holds `{split}.json.gz` (category maps, no episodes) and one
-`content/{scene}.json.gz` per house with its episodes and `goals_by_category`, keyed
-`"<scene basename>_<category>"`. Episodes are read from both places, as habitat-lab does.
+`content/{scene}.json.gz` per scene with its episodes and `goals_by_category`, keyed
+`"<scene basename>_<category>"`; the content file is named after the scene's basename without
+extensions (`TEEsavR23oF.basis.glb` -> `TEEsavR23oF.json.gz`). Episodes are read from both
+places, as habitat-lab does; goals written inside episodes are regrouped by category, and a
+missing `object_category` is taken from the episode's first goal.
+
+Files from elsewhere (HM3D, Habitat-Web) round-trip without loss: every episode and goal keeps
+the dict it was read from (`raw`), and the writer gives back each raw value whose field was not
+changed since it was read, so extra keys, nulls and string ids come out as they went in.
 """
 
 from __future__ import annotations
@@ -34,6 +41,10 @@ class EpisodeDataset:
 
     episodes: list[Episode] = field(default_factory=list)
     goals_by_category: dict[str, list[Goal]] = field(default_factory=dict)
+    header: dict | None = None
+    """Top-level keys of the `{split}.json.gz` read (None: the project's category maps)."""
+    content_headers: dict[str, dict] = field(default_factory=dict)
+    """Per content file name: its top-level keys other than `episodes` (as read)."""
 
     def goals_of(self, episode: Episode) -> list[Goal]:
         """The goal instances of an episode's category in its scene."""
@@ -50,7 +61,13 @@ def goal_key(scene: str, category: str) -> str:
     return f"{os.path.basename(scene)}_{category}"
 
 
+def content_name(scene: str) -> str:
+    """Habitat's content file name of a scene: its basename without extensions."""
+    return os.path.basename(scene).split(".")[0]
+
+
 def category_maps() -> dict:
+    """The project's category maps (task ids and scene annotation ids of the goal categories)."""
     return {
         "category_to_task_category_id": {c: i for i, c in enumerate(GOAL_CATEGORIES)},
         "category_to_scene_annotation_category_id": {c: CATEGORY_ID[c] for c in GOAL_CATEGORIES},
@@ -61,22 +78,56 @@ def _round(values, ndigits: int = 4) -> list[float]:
     return [round(float(v), ndigits) for v in values]
 
 
+def quaternion_json(yaw: float) -> list[float]:
+    """A heading as Habitat's [x, y, z, w], rounded to 6 decimals and renormalised (|q| = 1
+    to 1e-6; at 4 decimals it was off by up to 7e-5)."""
+    q = np.round(yaw_to_quaternion(yaw), 6)
+    return [round(float(v), 6) for v in q / np.linalg.norm(q)]
+
+
+def _same(a, b) -> bool:
+    """Equal JSON values (NaN equal to NaN)."""
+    if isinstance(a, float) and isinstance(b, float) and a != a and b != b:
+        return True
+    if isinstance(a, dict) and isinstance(b, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, list | tuple) and isinstance(b, list | tuple):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    return type(a) is type(b) and a == b
+
+
+def merge_raw(raw: dict | None, new: dict, fresh: dict) -> dict:
+    """`new` written over the dict it was read from: a field whose value is what reading `raw`
+    and writing it again gives (`fresh`) was not changed, so raw's value is kept; raw's extra
+    keys are kept in their order; keys `raw` lacks are added only when they changed."""
+    if raw is None:
+        return new
+    out = {k: (v if k not in new or _same(new[k], fresh.get(k)) else new[k]) for k, v in raw.items()}
+    out.update({k: v for k, v in new.items() if k not in raw and not _same(v, fresh.get(k))})
+    return out
+
+
 def goal_to_json(goal: Goal) -> dict:
-    """Habitat ObjectGoal dict, view points facing the object."""
+    """Habitat ObjectGoal dict, view points facing the object (or the dict it was read from)."""
+    new = _goal_json(goal)
+    return new if goal.raw is None else merge_raw(goal.raw, new, _goal_json(goal_from_json(goal.raw)))
+
+
+def _goal_json(goal: Goal) -> dict:
     vps = []
     for p, iou in zip(goal.view_points, goal.view_point_iou):
         dx, dz = goal.position[0] - p[0], goal.position[2] - p[2]
         yaw = float(np.arctan2(-dx, -dz))  # facing the object: forward (-sin, -cos) along (dx, dz)
         vps.append(
             {
-                "agent_state": {"position": _round(p), "rotation": _round(yaw_to_quaternion(yaw))},
+                "agent_state": {"position": _round(p), "rotation": quaternion_json(yaw)},
                 "iou": round(float(iou), 4),
             }
         )
     return {
         "position": _round(goal.position),
         "radius": round(goal.radius, 4),
-        "object_id": int(goal.object_id),
+        "object_id": goal.object_id,
         "object_name": goal.object_name,
         "object_category": goal.object_category,
         "room_id": str(goal.room_id),
@@ -85,31 +136,47 @@ def goal_to_json(goal: Goal) -> dict:
     }
 
 
+def _int_or_str(value) -> int | str:
+    """An id as Habitat files hold it: an int where it is one, else the string as it is."""
+    try:
+        return int(value)
+    except (TypeError, ValueError):
+        return str(value)
+
+
 def goal_from_json(d: dict) -> Goal:
-    """Inverse of goal_to_json."""
+    """Inverse of goal_to_json; the dict is kept as `raw` (nulls, extra keys, string ids)."""
     vps = d.get("view_points") or []
+    room = _int_or_str(d.get("room_id"))
     return Goal(
-        object_id=int(d["object_id"]),
+        object_id=_int_or_str(d["object_id"]),
         object_name=str(d.get("object_name", "")),
         object_category=str(d["object_category"]),
         position=np.asarray(d["position"], np.float64),
         radius=float(d.get("radius") or 0.0),
-        room_id=int(d.get("room_id") or -1),
+        room_id=room if isinstance(room, int) else -1,
         room_name=str(d.get("room_name") or ""),
         view_points=np.asarray([v["agent_state"]["position"] for v in vps], np.float64).reshape(-1, 3),
         view_point_iou=np.asarray([v.get("iou", 1.0) for v in vps], np.float64),
+        raw=d,
     )
 
 
 def episode_to_json(ep: Episode) -> dict:
-    """Habitat ObjectGoalNavEpisode dict (goals empty: they come from goals_by_category)."""
+    """Habitat ObjectGoalNavEpisode dict (goals empty: they come from goals_by_category), or
+    the dict it was read from with the fields changed since."""
+    new = _episode_json(ep)
+    return new if ep.raw is None else merge_raw(ep.raw, new, _episode_json(episode_from_json(ep.raw)))
+
+
+def _episode_json(ep: Episode) -> dict:
     info = {"geodesic_distance": round(ep.geodesic_distance, 4),
             "euclidean_distance": round(ep.euclidean_distance, 4), **ep.info}  # fmt: skip
     return {
         "episode_id": ep.episode_id,
         "scene_id": ep.scene_id,
         "start_position": _round(ep.start_position),
-        "start_rotation": _round(yaw_to_quaternion(ep.start_yaw), 6),
+        "start_rotation": quaternion_json(ep.start_yaw),
         "info": info,
         "goals": [],
         "start_room": ep.start_room,
@@ -119,21 +186,24 @@ def episode_to_json(ep: Episode) -> dict:
 
 
 def episode_from_json(d: dict) -> Episode:
-    """Inverse of episode_to_json; extra keys (e.g. `reference_replay`) are kept in `info`."""
+    """Inverse of episode_to_json; the dict is kept as `raw`, so its extra keys (e.g.
+    `reference_replay`, `scene_dataset_config`) are written back where they were. A missing
+    `object_category` is the first goal's, as in habitat-lab."""
     info = dict(d.get("info") or {})
-    known = {"episode_id", "scene_id", "start_position", "start_rotation", "info", "goals",
-             "start_room", "shortest_paths", "object_category"}  # fmt: skip
-    extra = {k: v for k, v in d.items() if k not in known}
+    category = d.get("object_category")
+    if category is None and d.get("goals"):
+        category = d["goals"][0]["object_category"]
     return Episode(
         episode_id=str(d["episode_id"]),
         scene_id=str(d["scene_id"]),
         start_position=np.asarray(d["start_position"], np.float64),
         start_yaw=quaternion_to_yaw(d["start_rotation"]),
-        object_category=str(d["object_category"]),
+        object_category=str(category),
         geodesic_distance=float(info.pop("geodesic_distance", np.nan)),
         euclidean_distance=float(info.pop("euclidean_distance", np.nan)),
         start_room=d.get("start_room"),
-        info={**info, **extra},
+        info=info,
+        raw=d,
     )
 
 
@@ -156,21 +226,34 @@ def _read_json_gz(path: Path) -> dict:
     return data
 
 
+def content_file(dataset: EpisodeDataset, scene: str) -> dict:
+    """The content file of one scene: its episodes and goals, over the header it was read with."""
+    base = os.path.basename(scene)
+    name = content_name(scene)
+    header = dataset.content_headers.get(name)
+    eps = [episode_to_json(e) for e in dataset.episodes if e.scene_id == scene]
+    goals = {k: [goal_to_json(g) for g in v] for k, v in dataset.goals_by_category.items()
+             if k.startswith(base + "_")}  # fmt: skip
+    if header is None:
+        return {"episodes": eps, "goals_by_category": goals, **category_maps()}
+    out = {"episodes": eps, **header}
+    if "goals_by_category" in header:  # a file with goals inside its episodes stays that way
+        out["goals_by_category"] = goals
+    return {k: out[k] for k in ["episodes", *header] if k in out}
+
+
 def write_dataset(dataset: EpisodeDataset, folder: str | os.PathLike, split: str) -> Path:
     """Write a split folder atomically (built beside it, then renamed into place)."""
     folder = Path(folder)
     folder.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}."))
     try:
-        _write_json_gz(tmp / f"{split}.json.gz", {"episodes": [], **category_maps(),
-                                                  "goals_by_category": {}})  # fmt: skip
+        header = dataset.header if dataset.header is not None else {
+            **category_maps(), "goals_by_category": {}}  # fmt: skip
+        _write_json_gz(tmp / f"{split}.json.gz", {"episodes": [], **header})
         for scene in dataset.scenes:
-            base = os.path.basename(scene)
-            goals = {k: [goal_to_json(g) for g in v] for k, v in dataset.goals_by_category.items()
-                     if k.startswith(base + "_")}  # fmt: skip
-            eps = [episode_to_json(e) for e in dataset.episodes if e.scene_id == scene]
-            _write_json_gz(tmp / "content" / f"{base}.json.gz",
-                           {"episodes": eps, "goals_by_category": goals, **category_maps()})  # fmt: skip
+            _write_json_gz(tmp / "content" / f"{content_name(scene)}.json.gz",
+                           content_file(dataset, scene))  # fmt: skip
         old = None
         if folder.exists():
             old = folder.with_name(f".{folder.name}.old")
@@ -185,29 +268,52 @@ def write_dataset(dataset: EpisodeDataset, folder: str | os.PathLike, split: str
     return folder / f"{split}.json.gz"
 
 
-def _add(dataset: EpisodeDataset, data: dict, path: Path) -> None:
+def add_file(dataset: EpisodeDataset, data: dict, path: Path) -> list[Episode]:
+    """Add one file's episodes and goals (goals inside episodes regrouped, first one wins, as
+    habitat-lab's dedup_goals does); DatasetError names the file when it is malformed."""
     try:
         for key, goals in (data.get("goals_by_category") or {}).items():
             dataset.goals_by_category[key] = [goal_from_json(g) for g in goals]
-        dataset.episodes.extend(episode_from_json(e) for e in data["episodes"])
-    except (KeyError, TypeError, ValueError) as err:
+        eps = [episode_from_json(e) for e in data["episodes"]]
+        for ep, d in zip(eps, data["episodes"]):
+            key = goal_key(ep.scene_id, ep.object_category)
+            if d.get("goals") and key not in dataset.goals_by_category:
+                dataset.goals_by_category[key] = [goal_from_json(g) for g in d["goals"]]
+    except (KeyError, TypeError, ValueError, IndexError) as err:
         raise DatasetError(f"{path}: malformed episode or goal ({type(err).__name__}: {err})") from None
+    dataset.episodes.extend(eps)
+    return eps
 
 
-def read_dataset(path: str | os.PathLike) -> EpisodeDataset:
-    """Read `{split}.json.gz` (or its folder) and every `content/*.json.gz` beside it."""
+def split_file(path: Path) -> Path:
+    """The `{split}.json.gz` of a split folder (beside it a demo folder's goals.json.gz)."""
+    if (path / f"{path.name}.json.gz").is_file():
+        return path / f"{path.name}.json.gz"
+    tops = [p for p in sorted(path.glob("*.json.gz")) if p.name != "goals.json.gz"]
+    if len(tops) != 1:
+        raise DatasetError(f"{path}: expected one <split>.json.gz, found {len(tops)}")
+    return tops[0]
+
+
+def read_dataset(path: str | os.PathLike, check_categories: bool = True) -> EpisodeDataset:
+    """Read `{split}.json.gz` (or its folder) and every `content/*.json.gz` beside it.
+
+    `check_categories=False` takes categories outside the six goal categories (to read and
+    re-write another dataset as it is)."""
     path = Path(path)
     if path.is_dir():
-        tops = sorted(path.glob("*.json.gz"))
-        if len(tops) != 1:
-            raise DatasetError(f"{path}: expected one <split>.json.gz, found {len(tops)}")
-        path = tops[0]
+        path = split_file(path)
     dataset = EpisodeDataset()
-    _add(dataset, _read_json_gz(path), path)
+    top = _read_json_gz(path)
+    dataset.header = {k: v for k, v in top.items() if k != "episodes"}
+    add_file(dataset, top, path)
     for content in sorted((path.parent / "content").glob("*.json.gz")):
-        _add(dataset, _read_json_gz(content), content)
+        data = _read_json_gz(content)
+        add_file(dataset, data, content)
+        name = content.name.removesuffix(".json.gz")
+        dataset.content_headers[name] = {k: v for k, v in data.items() if k != "episodes"}
     for ep in dataset.episodes:
-        if ep.object_category not in GOAL_CATEGORIES:
+        if check_categories and ep.object_category not in GOAL_CATEGORIES:
             raise DatasetError(f"{path}: episode {ep.episode_id} has unknown category "
                                f"{ep.object_category!r}; known: {', '.join(GOAL_CATEGORIES)}")  # fmt: skip
         if not dataset.goals_of(ep):

@@ -66,7 +66,8 @@ def quaternion_to_yaw(q: list[float] | np.ndarray) -> float:
 class Goal:
     """One goal object instance and its view points (Habitat's ObjectGoal)."""
 
-    object_id: int
+    object_id: int | str
+    """Instance id (an int in the embedded houses; kept as the file has it otherwise)."""
     object_name: str
     object_category: str
     position: np.ndarray
@@ -78,6 +79,8 @@ class Goal:
     """float[V, 3]: navigable positions (on the walking plane) it is visible from."""
     view_point_iou: np.ndarray
     """float[V]: fraction of rays to the instance that reach it from each view point."""
+    raw: dict | None = field(default=None, repr=False, compare=False)
+    """The Habitat dict it was read from, if any (written back unchanged where unchanged)."""
 
 
 @dataclass
@@ -96,6 +99,8 @@ class Episode:
     euclidean_distance: float = 0.0
     start_room: str | None = None
     info: dict = field(default_factory=dict)
+    raw: dict | None = field(default=None, repr=False, compare=False)
+    """The Habitat dict it was read from, if any (written back unchanged where unchanged)."""
 
 
 def find_goals(
