@@ -139,19 +139,11 @@ def cmd_demos(args) -> None:
     from pirlnav.experts.collect import collect_demos
     from pirlnav.experts.demos import load_demos
 
-    if args.action == "stats":
+    if args.action in ("stats", "check"):
         if not args.path:
-            raise UsageError("demos stats needs the dataset folder, e.g. data/demos/sp/S/train")
-        meta = load_demos(args.path).meta
-        hist = meta["action_histogram"]
-        print(f"{args.path}: {meta['demos']} {meta['source']} demos of {meta['split']} "
-              f"({meta.get('preset', '?')} houses, {len(meta['houses'])} houses)")
-        print(f"  steps {meta['steps']}, mean length {meta['mean_length']:.1f}, expert success "
-              f"{100 * meta['expert_success_rate']:.1f}% of {meta['attempted_episodes']} episodes")
-        print("  actions " + ", ".join(f"{k} {v / max(meta['steps'], 1):.1%}"
-                                       for k, v in hist.items()))  # fmt: skip
-        print(f"  inflection coefficient {meta['inflection_coefficient']:.4f} "
-              f"({meta['inflection_steps']} inflection steps)")
+            raise UsageError(f"demos {args.action} needs the dataset folder, e.g. "
+                             "data/demos/sp/S/train, or a Habitat-Web demo file")  # fmt: skip
+        _demo_stats(Path(args.path), check=args.action == "check")
         return
     if args.path:
         raise UsageError(f"unexpected argument {args.path!r} (did you mean `demos stats`?)")
@@ -164,6 +156,56 @@ def cmd_demos(args) -> None:
     meta = load_demos(folder).meta
     print(f"{meta['demos']} {args.source} demos ({meta['steps']} steps, expert success "
           f"{100 * meta['expert_success_rate']:.1f}%) -> {folder}")
+
+
+def _demo_stats(path: Path, check: bool) -> None:
+    """`demos stats` / `demos check`: a project folder through its index (and, for check, its
+    Habitat-Web copy against it); a Habitat-Web file or folder without an index from its JSON."""
+    import numpy as np
+
+    from pirlnav.experts.demos import FORK_MAX_REPLAY, check_demos, load_demos, read_habitat_demos
+    from pirlnav.task.episodes import parse_scene_id
+
+    if (path / "index.npz").is_file():
+        demos = load_demos(path)
+        meta = demos.meta
+        print(f"{path}: {meta['demos']} {meta['source']} demos of {meta['split']} "
+              f"({meta.get('preset', '?')} houses, {len(meta['houses'])} houses)")
+        print(f"  steps {meta['steps']}, mean length {meta['mean_length']:.1f}, expert success "
+              f"{100 * meta['expert_success_rate']:.1f}% of {meta['attempted_episodes']} episodes")
+    else:
+        if check:
+            raise UsageError(f"{path}: no index.npz to check the Habitat-Web files against")
+        demos = read_habitat_demos(path)
+        meta = demos.meta
+        print(f"{path}: {meta['demos']} Habitat-Web demos in {meta['files']} file(s), "
+              f"{len(demos.episodes.scenes)} scenes")
+        print(f"  steps {meta['steps']}, mean length {meta['mean_length']:.1f}")
+    lengths = np.diff(demos.offsets)
+    if len(lengths):
+        print(f"  length min {lengths.min()}, median {int(np.median(lengths))}, max "
+              f"{lengths.max()}; {int((lengths + 1 > FORK_MAX_REPLAY).sum())} demos over "
+              f"PIRLNav's limit (reference_replay > {FORK_MAX_REPLAY} entries: its loader drops "
+              "them)")  # fmt: skip
+    steps = max(meta["steps"], 1)
+    print("  actions " + ", ".join(f"{k} {v / steps:.1%}" for k, v in meta["action_histogram"].items()))
+    print(f"  inflection coefficient {meta['inflection_coefficient']:.4f} "
+          f"({meta['inflection_steps']} inflection steps)")
+    if not (path / "index.npz").is_file():
+        foreign = []
+        for scene in demos.episodes.scenes:
+            try:
+                parse_scene_id(scene)
+            except ValueError:
+                foreign.append(scene)
+        if foreign:
+            print(f"  not checked: {len(foreign)} scenes are not embedded houses (e.g. "
+                  f"{foreign[0]}), so the demos cannot be replayed here: success, SPL and "
+                  "poses are not verified; statistics come from the actions alone")  # fmt: skip
+    if check:
+        n = check_demos(path)
+        print(f"  check: content/*.json.gz and index.npz agree on all {n} demos "
+              "(keys, actions, poses, success)")
 
 
 BASELINE_AGENTS = ("random", "forward", "oracle")
@@ -470,10 +512,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="PNG path (default: episode-HOUSE-ID.png)")
 
     p = add("demos", cmd_demos, "generate expert demonstrations (resumable), or `demos stats "
-            "PATH`")  # fmt: skip
-    p.add_argument("action", nargs="?", choices=["make", "stats"], default="make",
-                   help="make (default) or stats")  # fmt: skip
-    p.add_argument("path", nargs="?", help="dataset folder for `stats`")
+            "PATH` / `demos check PATH`")  # fmt: skip
+    p.add_argument("action", nargs="?", choices=["make", "stats", "check"], default="make",
+                   help="make (default); stats (also of a Habitat-Web demo file or folder); "
+                   "check (content/*.json.gz against index.npz)")  # fmt: skip
+    p.add_argument("path", nargs="?", help="dataset folder (or Habitat-Web file) for "
+                   "`stats` and `check`")  # fmt: skip
     p.add_argument("--source", default="sp", help="sp (shortest path) or fe (frontier "
                    "exploration)")  # fmt: skip
     p.add_argument("--split", default="train", help="train, val or test")

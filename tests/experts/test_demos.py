@@ -17,7 +17,7 @@ from pirlnav.experts.demos import (
     read_shard,
 )
 from pirlnav.experts.replay import DemoReplayer, verify_replay
-from pirlnav.sim.agent import MOVE_FORWARD, STOP, TURN_LEFT
+from pirlnav.sim.agent import ACTION_NAMES, MOVE_FORWARD, STOP, TURN_LEFT
 from pirlnav.sim.generate import generate_house
 from pirlnav.task.dataset import dataset_from_houses
 from pirlnav.task.env import load_houses
@@ -67,12 +67,16 @@ def test_dataset_round_trip_and_habitat_web_layout(sp_data):
     shards = [read_shard(p) for p in sorted((folder / "content").glob("*.json.gz"))]
     flat = np.concatenate([d.actions for s in shards for d in s.demos])
     assert np.array_equal(flat, demos.actions)
-    with gzip.open(next((folder / "content").glob("*.json.gz")), "rt") as fh:
+    with gzip.open(sorted((folder / "content").glob("*.json.gz"))[0], "rt") as fh:
         ep = json.load(fh)["episodes"][0]
     replay = ep["reference_replay"]
-    assert replay[0]["action"] == "STOP" and replay[-1]["action"] == "STOP"
-    assert replay[0]["agent_state"]["position"] == ep["start_position"]
-    assert replay[-1]["agent_state"] == replay[-2]["agent_state"]  # the final copy
+    # Habitat-Web's layout: a STOP copy of the first action's entry, then one entry per action,
+    # the last being the agent's STOP (T + 1 entries; no second STOP copy).
+    first = shards[0].demos[0]
+    assert len(replay) == len(first.actions) + 1 and first.actions[-1] == STOP
+    assert replay[0] == {**replay[1], "action": "STOP"}
+    assert [s["action"] for s in replay[1:]] == [ACTION_NAMES[a] for a in first.actions]
+    assert replay[-2]["action"] != "STOP"
     assert set(replay[1]["agent_state"]) == {"position", "rotation", "sensor_data"}
 
 
@@ -147,3 +151,32 @@ def test_cli_demos_and_stats(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["demos", "--data-dir", str(tmp_path), "--source", "teleop"])
     assert exc.value.code == 2 and "unknown demo source" in capsys.readouterr().err
+
+
+def test_check_finds_a_content_file_that_disagrees_with_the_index(sp_data, tmp_path, capsys):
+    import shutil
+
+    root, folder = sp_data
+    copy = tmp_path / "train"
+    shutil.copytree(folder, copy)
+    main(["demos", "check", str(copy)])
+    assert "agree on all 12 demos" in capsys.readouterr().out
+    shard = sorted((copy / "content").glob("*.json.gz"))[1]
+    with gzip.open(shard, "rt") as fh:
+        data = json.load(fh)
+    ep = data["episodes"][0]
+    ep["reference_replay"] = ep["reference_replay"][:-3]  # a demo cut short
+    shard.write_bytes(gzip.compress(json.dumps(data).encode()))
+    with pytest.raises(SystemExit) as exc:
+        main(["demos", "check", str(copy)])
+    err = capsys.readouterr().err.strip()
+    assert exc.value.code == 2 and len(err.splitlines()) == 1
+    assert shard.name in err and f"'{ep['episode_id']}')" in err and "lengths" in err
+    # stats alone reads the index, as BC does; check reads both
+    main(["demos", "stats", str(copy)])
+    assert "inflection coefficient" in capsys.readouterr().out
+    shard.write_bytes(shard.read_bytes()[:50])  # a corrupt shard: one line, exit 2
+    with pytest.raises(SystemExit) as exc:
+        main(["demos", "check", str(copy)])
+    err = capsys.readouterr().err.strip()
+    assert exc.value.code == 2 and len(err.splitlines()) == 1 and shard.name in err

@@ -2,9 +2,15 @@
 
 A dataset folder (`data/demos/{source}/{split}/`) holds
 - `{split}.json.gz` and `content/{scene}.json.gz`: Habitat's ObjectNav layout, each episode
-  carrying `reference_replay` as PIRLNav loads it (REFERENCE.md): a first step copying the start
-  with action STOP, one step per action with the pose after it, and a last step copying the
-  final pose with action STOP;
+  carrying `reference_replay` as Habitat-Web writes it (its parse_objectnav_dataset.py): a
+  first entry copying the first action's entry with action STOP, then one entry per action with
+  the pose after it. Habitat-Web's recorded actions have no STOP, so it appends a copy of the
+  last entry as the agent's STOP; ours end with the agent's own STOP, which is that entry. So a
+  demo of T actions has T + 1 entries, and PIRLNav's loader (which drops `len > 500`) keeps
+  demos of up to 499 actions. Files written before this layout (T + 2 entries, a copy of the
+  final STOP at the end) are still read: their `pirlnav` block has no `reference_replay` key.
+  Habitat-Web files from elsewhere (no `pirlnav` block; HM3D's have `agent_state: null`) are
+  read too, their poses NaN where the file has none;
 - `index.npz`: every demo's actions, poses and episode fields as flat arrays, so training
   never parses the JSON;
 - `goals.json.gz`: the goals the episodes refer to;
@@ -28,17 +34,23 @@ from pirlnav.sim.agent import ACTION_NAMES, STOP
 from pirlnav.sim.categories import GOAL_CATEGORIES
 from pirlnav.task.dataset import (
     EpisodeDataset,
+    add_file,
     category_maps,
-    episode_from_json,
+    content_file,
     episode_to_json,
     goal_from_json,
     goal_to_json,
+    quaternion_json,
 )
-from pirlnav.task.episodes import Episode, quaternion_to_yaw, yaw_to_quaternion
+from pirlnav.task.episodes import Episode, parse_scene_id, quaternion_to_yaw
 
 SOURCES = ("sp", "fe", "hd")
 """Demonstration sources: shortest paths, frontier exploration, human (a later issue)."""
 MAX_DEMO_STEPS = 500  # REFERENCE.md: PIRLNav drops demos longer than 500 steps
+FORK_MAX_REPLAY = 500
+"""PIRLNav's ObjectNav-v2 loader drops an episode whose `reference_replay` is longer."""
+REPLAY_LAYOUT = "habitat-web"
+"""The `pirlnav` block's `reference_replay` value for the T + 1 layout (see the docstring)."""
 
 
 class DemoFileError(ValueError):
@@ -130,25 +142,41 @@ def reference_replay(demo: Demo) -> list[dict]:
             "action": ACTION_NAMES[action],
             "agent_state": {
                 "position": [round(float(v), 4) for v in demo.positions[t]],
-                "rotation": [round(v, 6) for v in yaw_to_quaternion(float(demo.yaws[t]))],
+                "rotation": quaternion_json(float(demo.yaws[t])),
                 "sensor_data": {},
             },
         }
 
-    T = len(demo.actions)
-    return [step(STOP, 0)] + [step(int(a), t + 1) for t, a in enumerate(demo.actions)] + [
-        step(STOP, T)
-    ]
+    steps = [step(int(a), t + 1) for t, a in enumerate(demo.actions)]
+    first = dict(steps[0] if steps else step(STOP, 0), action=ACTION_NAMES[STOP])
+    return [first] + steps
 
 
-def actions_from_replay(replay: list[dict], where: str) -> np.ndarray:
-    """Action ids of a `reference_replay` (its first and last copies dropped)."""
+def actions_from_replay(replay: list[dict], where: str, trailing_copy: bool = False) -> np.ndarray:
+    """Action ids of a `reference_replay`: every entry after the first (and before the last,
+    for the project's files written with a trailing copy of the final STOP)."""
     ids = {name: i for i, name in enumerate(ACTION_NAMES)}
     try:
-        names = [s["action"] for s in replay[1:-1]]
+        names = [s["action"] for s in replay[1 : len(replay) - trailing_copy]]
         return np.array([ids[n] if isinstance(n, str) else int(n) for n in names], np.uint8)
     except (KeyError, TypeError, ValueError) as err:
         raise DemoFileError(f"{where}: reference_replay has an unknown action ({err})") from None
+
+
+def replay_poses(replay: list[dict], episode: Episode, trailing_copy: bool) -> tuple:
+    """(positions (T + 1, 3), yaws (T + 1,)): the start, then each entry's pose; NaN where an
+    entry has no agent_state (HM3D's Habitat-Web files)."""
+    steps = replay[: len(replay) - 1] if trailing_copy else [None, *replay[1:]]
+    pos = np.full((len(steps), 3), np.nan, np.float32)
+    yaw = np.full(len(steps), np.nan, np.float32)
+    pos[0], yaw[0] = episode.start_position, episode.start_yaw
+    for t, s in enumerate(steps[1:], 1):
+        state = s.get("agent_state") if isinstance(s, dict) else None
+        if state and state.get("position") is not None:
+            pos[t] = state["position"]
+        if state and state.get("rotation") is not None:
+            yaw[t] = quaternion_to_yaw(state["rotation"])
+    return pos, yaw
 
 
 def write_json_gz(path: Path, obj) -> None:
@@ -177,6 +205,8 @@ class Shard:
     demos: list[Demo]
     goals: dict
     attempted: int
+    header: dict | None = None
+    """Top-level keys of the file it was read from, other than `episodes` (None: ours)."""
     _goals_json: dict | None = field(default=None, init=False, repr=False, compare=False)
 
     def goals_json(self) -> dict:
@@ -186,53 +216,76 @@ class Shard:
         return self._goals_json
 
 
+def demo_to_json(demo: Demo) -> dict:
+    """A demo's episode dict with its `reference_replay` (the one read, if its actions are)."""
+    ep = episode_to_json(demo.episode)
+    raw = demo.episode.raw or {}
+    replay = raw.get("reference_replay")
+    if replay is None or not np.array_equal(actions_from_replay(replay, ""), demo.actions):
+        ep["reference_replay"] = reference_replay(demo)
+    if not raw or "success" in (raw.get("info") or {}):
+        ep["info"] = {**ep["info"], "success": bool(demo.success)}
+    return ep
+
+
 def write_shard(folder: Path, shard: Shard) -> None:
     """Write one house's demos in the Habitat-Web layout (atomically)."""
-    episodes = []
-    for demo in shard.demos:
-        ep = episode_to_json(demo.episode)
-        ep["reference_replay"] = reference_replay(demo)
-        ep["info"]["success"] = bool(demo.success)
-        episodes.append(ep)
-    write_json_gz(folder / "content" / f"{shard.scene}.json.gz",
-                  {"episodes": episodes, "goals_by_category": shard.goals_json(),
-                   "pirlnav": {"seed": shard.seed, "attempted": shard.attempted}})  # fmt: skip
+    header = dict(shard.header) if shard.header is not None else {"goals_by_category": {}}
+    if shard.header is None or "pirlnav" in header:
+        header["pirlnav"] = {"seed": shard.seed, "attempted": shard.attempted,
+                             "reference_replay": REPLAY_LAYOUT}  # fmt: skip
+    obj = content_file([demo_to_json(d) for d in shard.demos], shard.goals_json(), header)
+    write_json_gz(folder / "content" / f"{shard.scene}.json.gz", obj)
 
 
 def read_shard(path: Path) -> Shard:
-    """Read one house's demos back; DemoFileError on anything malformed."""
+    """Read one house's demos back (or a Habitat-Web file's); DemoFileError on anything
+    malformed. A file without our `pirlnav` block gets its seed from the scene id where that
+    names an embedded house (else -1) and counts every demo as attempted."""
     data = read_json_gz(path)
     try:
-        info = data["pirlnav"]
-        goals = {k: [goal_from_json(g) for g in v] for k, v in data["goals_by_category"].items()}
+        info = data.get("pirlnav")
+        old = info is not None and "reference_replay" not in info
+        scratch = EpisodeDataset()
+        add_file(scratch, data, path)
         demos = []
-        for ep in data["episodes"]:
-            replay = ep.pop("reference_replay")
-            episode = episode_from_json(ep)
-            success = bool(episode.info.pop("success", False))
-            actions = actions_from_replay(replay, str(path))
-            pos = np.array([s["agent_state"]["position"] for s in replay[:-1]], np.float32)
-            yaw = np.array([quaternion_to_yaw(s["agent_state"]["rotation"]) for s in replay[:-1]],
-                           np.float32)  # fmt: skip
+        for episode, ep in zip(scratch.episodes, data["episodes"]):
+            replay = ep["reference_replay"]
+            if old:  # written again in the Habitat-Web layout
+                episode.raw = {k: v for k, v in ep.items() if k != "reference_replay"}
+            success = bool(episode.info.pop("success", info is None))
+            actions = actions_from_replay(replay, str(path), old)
+            pos, yaw = replay_poses(replay, episode, old)
             if episode.object_category not in GOAL_CATEGORIES:
                 raise DemoFileError(f"{path}: unknown category {episode.object_category!r}")
             demos.append(Demo(episode, actions, pos, yaw, success))
-        return Shard(path.name.removesuffix(".json.gz"), int(info["seed"]), demos, goals,
-                     int(info["attempted"]))  # fmt: skip
+        header = {k: v for k, v in data.items() if k != "episodes"}
+        scene = path.name.removesuffix(".json.gz")
+        if info is not None:
+            return Shard(scene, int(info["seed"]), demos, scratch.goals_by_category,
+                         int(info["attempted"]), header)  # fmt: skip
+        seed = _seed_of(demos[0].episode.scene_id) if demos else -1
+        return Shard(scene, seed, demos, scratch.goals_by_category, len(demos), header)
     except (KeyError, TypeError, IndexError, ValueError) as err:
         if isinstance(err, DemoFileError):
             raise
         raise DemoFileError(f"{path}: malformed demo episode ({type(err).__name__}: {err})") from None
 
 
-def write_index(folder: Path, split: str, source: str, shards: list[Shard], extra: dict) -> None:
-    """Write index.npz, goals.json.gz, {split}.json.gz and meta.json from complete shards."""
-    demos = [d for s in shards for d in s.demos]
+def _seed_of(scene: str) -> int:
+    try:
+        return parse_scene_id(scene)[1]
+    except ValueError:
+        return -1
+
+
+def index_arrays(demos: list[Demo]) -> dict[str, np.ndarray]:
+    """The flat arrays of index.npz (see DemoDataset) of a list of demos."""
     actions = np.concatenate([d.actions for d in demos]) if demos else np.zeros(0, np.uint8)
     lengths = np.array([len(d.actions) for d in demos], np.int64)
     offsets = np.concatenate([[0], np.cumsum(lengths)]).astype(np.int64)
     eps = [d.episode for d in demos]
-    arrays = {
+    return {
         "actions": actions.astype(np.uint8),
         "offsets": offsets,
         "positions": np.concatenate([d.positions for d in demos]) if demos else np.zeros((0, 3)),
@@ -245,6 +298,13 @@ def write_index(folder: Path, split: str, source: str, shards: list[Shard], extr
         "object_category": np.array([e.object_category for e in eps], dtype=str),
         "geodesic_distance": np.array([e.geodesic_distance for e in eps]),
     }
+
+
+def write_index(folder: Path, split: str, source: str, shards: list[Shard], extra: dict) -> None:
+    """Write index.npz, goals.json.gz, {split}.json.gz and meta.json from complete shards."""
+    demos = [d for s in shards for d in s.demos]
+    arrays = index_arrays(demos)
+    actions, offsets = arrays["actions"], arrays["offsets"]
     with atomic_path(folder / "index.npz") as tmp, open(tmp, "wb") as fh:
         np.savez(fh, **arrays)
     write_json_gz(folder / "goals.json.gz", {k: v for s in shards for k, v in s.goals_json().items()})
@@ -297,3 +357,70 @@ def load_demos(folder: str | os.PathLike) -> DemoDataset:
         raise DemoFileError(f"{index_path}: inconsistent index ({err})") from None
     return DemoDataset(EpisodeDataset(eps, goals), a["actions"], offsets, a["positions"],
                        a["yaws"], a["success"], meta)  # fmt: skip
+
+
+def shard_paths(folder: Path) -> list[Path]:
+    """The content files of a demo folder, in index order."""
+    return sorted((Path(folder) / "content").glob("*.json.gz"))
+
+
+def read_habitat_demos(path: str | os.PathLike) -> DemoDataset:
+    """Demos straight from Habitat-Web files: one content file, or a folder with `content/`
+    (PIRLNav's, Habitat-Web's or ours), without index.npz or meta.json. The scenes need not
+    exist here: actions and episode fields are all that is read (poses NaN where absent)."""
+    path = Path(path)
+    paths = shard_paths(path) if path.is_dir() else [path]
+    if not paths:
+        raise DemoFileError(f"{path}: no content/*.json.gz demo files")
+    shards = [read_shard(p) for p in paths]
+    demos = [d for s in shards for d in s.demos]
+    empty = [d.episode for d in demos if len(d.actions) == 0]
+    if empty:
+        raise DemoFileError(f"{path}: demo {empty[0].episode_id} ({empty[0].scene_id}) has "
+                            "no actions")  # fmt: skip
+    a = index_arrays(demos)
+    goals = {k: v for s in shards for k, v in s.goals.items()}
+    meta = {"source": "habitat-web", "files": len(paths),
+            "attempted_episodes": sum(s.attempted for s in shards),
+            **demo_statistics(a["actions"], a["offsets"])}  # fmt: skip
+    return DemoDataset(EpisodeDataset([d.episode for d in demos], goals), a["actions"],
+                       a["offsets"], a["positions"], a["yaws"], a["success"], meta)  # fmt: skip
+
+
+def check_demos(folder: str | os.PathLike) -> int:
+    """Check that a demo folder's Habitat-Web copy (content/*.json.gz) and its index.npz hold
+    the same demos: keys (scene_id, episode_id), actions, poses and success. Returns the
+    number of demos; DemoFileError names the first difference (or the unreadable file)."""
+    folder = Path(folder)
+    index = load_demos(folder)
+    where = {(e.scene_id, e.episode_id): i for i, e in enumerate(index.episodes.episodes)}
+    seen = 0
+    for path in shard_paths(folder):
+        for d in read_shard(path).demos:
+            key = (d.episode.scene_id, d.episode.episode_id)
+            if key not in where:
+                raise DemoFileError(f"{path}: demo {key} is not in index.npz")
+            i = where[key]
+            pos, yaw = index.poses_of(i)
+            diff = _first_difference(d, index.actions_of(i), pos, yaw, bool(index.success[i]))
+            if diff:
+                raise DemoFileError(f"{path}: demo {key}: {diff} differ from index.npz")
+            seen += 1
+    if seen != len(index):
+        raise DemoFileError(f"{folder / 'content'}: {seen} demos, index.npz has {len(index)}")
+    return seen
+
+
+def _first_difference(d: Demo, actions, pos, yaw, success: bool) -> str | None:
+    if len(d.actions) != len(actions):
+        return f"lengths ({len(d.actions)} actions in content, {len(actions)} in the index)"
+    if not np.array_equal(d.actions, actions):
+        return f"actions (first at step {int(np.flatnonzero(d.actions != actions)[0])})"
+    if not np.allclose(d.positions, pos, atol=2e-4, equal_nan=True):
+        return "positions"
+    turn = np.angle(np.exp(1j * (d.yaws.astype(np.float64) - yaw)))
+    if np.nanmax(np.abs(turn), initial=0.0) > 1e-4:
+        return "headings"
+    if d.success != success:
+        return "success flags"
+    return None

@@ -226,20 +226,22 @@ def _read_json_gz(path: Path) -> dict:
     return data
 
 
-def content_file(dataset: EpisodeDataset, scene: str) -> dict:
-    """The content file of one scene: its episodes and goals, over the header it was read with."""
-    base = os.path.basename(scene)
-    name = content_name(scene)
-    header = dataset.content_headers.get(name)
-    eps = [episode_to_json(e) for e in dataset.episodes if e.scene_id == scene]
-    goals = {k: [goal_to_json(g) for g in v] for k, v in dataset.goals_by_category.items()
-             if k.startswith(base + "_")}  # fmt: skip
+def content_file(episodes: list[dict], goals_json: dict, header: dict | None) -> dict:
+    """A content file: episode dicts and goals_by_category JSON over the header it was read
+    with (None: the project's). A file read with goals inside its episodes and no
+    `goals_by_category` stays so."""
     if header is None:
-        return {"episodes": eps, "goals_by_category": goals, **category_maps()}
-    out = {"episodes": eps, **header}
-    if "goals_by_category" in header:  # a file with goals inside its episodes stays that way
-        out["goals_by_category"] = goals
-    return {k: out[k] for k in ["episodes", *header] if k in out}
+        return {"episodes": episodes, "goals_by_category": goals_json, **category_maps()}
+    out = {"episodes": episodes, **header}
+    if "goals_by_category" in header:
+        out["goals_by_category"] = goals_json
+    return out
+
+
+def scene_goals(dataset: EpisodeDataset, scene: str) -> dict[str, list[Goal]]:
+    """The goals_by_category entries of one scene."""
+    base = os.path.basename(scene)
+    return {k: v for k, v in dataset.goals_by_category.items() if k.startswith(base + "_")}
 
 
 def write_dataset(dataset: EpisodeDataset, folder: str | os.PathLike, split: str) -> Path:
@@ -252,8 +254,11 @@ def write_dataset(dataset: EpisodeDataset, folder: str | os.PathLike, split: str
             **category_maps(), "goals_by_category": {}}  # fmt: skip
         _write_json_gz(tmp / f"{split}.json.gz", {"episodes": [], **header})
         for scene in dataset.scenes:
-            _write_json_gz(tmp / "content" / f"{content_name(scene)}.json.gz",
-                           content_file(dataset, scene))  # fmt: skip
+            name = content_name(scene)
+            eps = [episode_to_json(e) for e in dataset.episodes if e.scene_id == scene]
+            goals = {k: [goal_to_json(g) for g in v] for k, v in scene_goals(dataset, scene).items()}
+            _write_json_gz(tmp / "content" / f"{name}.json.gz",
+                           content_file(eps, goals, dataset.content_headers.get(name)))  # fmt: skip
         old = None
         if folder.exists():
             old = folder.with_name(f".{folder.name}.old")
