@@ -83,10 +83,13 @@ def episodes_dir(data_dir: str, preset: str, split: str) -> Path:
 def cmd_episodes(args) -> None:
     """Sample a split's episodes and write them in Habitat's json.gz layout."""
     from pirlnav.sim.generate import load_or_generate
-    from pirlnav.task.dataset import dataset_from_houses, write_dataset
-    from pirlnav.task.episodes import split_seeds
+    from pirlnav.task.dataset import dataset_from_houses, with_scene_format, write_dataset
+    from pirlnav.task.episodes import SCENE_FORMATS, split_seeds
 
     _check_preset(args.preset)
+    if args.scene_format not in SCENE_FORMATS:
+        raise UsageError(f"--scene-format must be one of {', '.join(SCENE_FORMATS)}, got "
+                         f"{args.scene_format!r}")  # fmt: skip
     categories = parse_categories(args.categories)
     seeds = split_seeds(args.split, _positive("--houses", args.houses), args.start)
     cache = Path(args.data_dir) / "houses"
@@ -95,9 +98,24 @@ def cmd_episodes(args) -> None:
     dataset, _ = dataset_from_houses(houses, _positive("--per-house", args.per_house), categories)
     if not dataset.episodes:
         raise UsageError("no episode could be sampled: no house has a reachable goal category")
+    if args.scene_format != "embedded":
+        dataset = with_scene_format(dataset, args.scene_format)
     out = Path(args.out) if args.out else episodes_dir(args.data_dir, args.preset, args.split)
     path = write_dataset(dataset, out, args.split)
     print(f"{len(dataset.episodes)} episodes in {len(dataset.scenes)} houses -> {path}")
+
+
+def cmd_export_scene(args) -> None:
+    """Write an embedded house as a habitat-sim scene (glb, semantics, configs)."""
+    from pirlnav.sim.export import export_scene
+    from pirlnav.sim.generate import load_or_generate
+    from pirlnav.task.episodes import parse_house_name
+
+    preset, seed = parse_house_name(args.house)
+    house = load_or_generate(Path(args.data_dir) / "houses", _check_preset(preset), seed)
+    paths = export_scene(house, args.out)
+    n = int((house.instance_category[1:] >= 0).sum())
+    print(f"{house.name}: {n} instances -> " + ", ".join(str(p) for p in paths.values()))
 
 
 def cmd_show(args) -> None:
@@ -502,6 +520,16 @@ def build_parser() -> argparse.ArgumentParser:
                    "(default: all six)")  # fmt: skip
     p.add_argument("--out", default=None, help="output folder (default: "
                    "DATA/episodes/PRESET/SPLIT)")  # fmt: skip
+
+    p.add_argument("--scene-format", default="embedded", help="scene_id form: embedded "
+                   "(embedded/v1/S-000000) or glb (embedded/v1/S-000000.glb, the file "
+                   "`export-scene` writes; put it in a scenes folder's embedded/v1/)")  # fmt: skip
+
+    p = add("export-scene", cmd_export_scene, "write a house as a habitat-sim scene: .glb, "
+            ".semantic.glb, .semantic.txt (HM3D layout), stage and scene dataset configs")  # fmt: skip
+    p.add_argument("house", help="house name, e.g. S-1000000 (generated into DATA/houses when "
+                   "missing)")  # fmt: skip
+    p.add_argument("--out", required=True, help="output folder")
 
     p = add("show", cmd_show, "draw an episode: egocentric views and a top-down map (PNG)")
     p.add_argument("episodes", help="a split's <split>.json.gz or its folder, or a demo "

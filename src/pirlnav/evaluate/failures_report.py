@@ -137,12 +137,12 @@ def plot_modes(groups: dict[str, dict[str, float]], out: Path, title: str = "") 
 def _houses(traj: Trajectories, data_dir: str | os.PathLike, indices: list[int]) -> dict:
     """The houses of some episodes, from the house cache (generated again when absent)."""
     from pirlnav.sim.generate import load_or_generate
-    from pirlnav.task.episodes import parse_scene_id
+    from pirlnav.task.episodes import parse_scene_id, scene_name
 
     out = {}
     for i in indices:
         scene = str(traj["scene_id"][i])
-        name = os.path.basename(scene)
+        name = scene_name(scene)
         if name not in out:
             preset, seed = parse_scene_id(scene)
             out[name] = load_or_generate(Path(data_dir) / "houses", preset, seed)

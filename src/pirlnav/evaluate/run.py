@@ -32,6 +32,7 @@ from pirlnav.evaluate.video import film_trajectory
 from pirlnav.sim.house import House
 from pirlnav.sim.navmesh import build_navgrid
 from pirlnav.task.dataset import EpisodeDataset
+from pirlnav.task.episodes import scene_name
 
 
 def pick_videos(success: np.ndarray, labels: list[EpisodeLabel], k: int) -> list[int]:
@@ -66,7 +67,7 @@ def write_videos(
     navs: dict[str, object] = {}
     paths = []
     for i in indices:
-        house = houses[os.path.basename(str(traj["scene_id"][i]))]
+        house = houses[scene_name(str(traj["scene_id"][i]))]
         if house.name not in navs:
             navs[house.name] = build_navgrid(house)
         r = traj.rows(i)

@@ -21,14 +21,14 @@ import shutil
 import tempfile
 import zlib
 from collections.abc import Iterable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
 from pirlnav.sim.categories import CATEGORY_ID, GOAL_CATEGORIES
 from pirlnav.sim.house import House
-from pirlnav.task.episodes import Episode, Goal, quaternion_to_yaw, yaw_to_quaternion
+from pirlnav.task.episodes import Episode, Goal, quaternion_to_yaw, scene_name, yaw_to_quaternion
 
 
 class DatasetError(ValueError):
@@ -61,9 +61,19 @@ def goal_key(scene: str, category: str) -> str:
     return f"{os.path.basename(scene)}_{category}"
 
 
-def content_name(scene: str) -> str:
-    """Habitat's content file name of a scene: its basename without extensions."""
-    return os.path.basename(scene).split(".")[0]
+def with_scene_format(dataset: EpisodeDataset, scene_format: str) -> EpisodeDataset:
+    """The dataset with its embedded houses' scene ids in another form (task.episodes
+    SCENE_FORMATS), goals re-keyed to match."""
+    from pirlnav.task.episodes import parse_scene_id, scene_id
+
+    ids = {}
+    for scene in dataset.scenes:
+        parse_scene_id(scene)  # ValueError for a scene that is no embedded house
+        ids[scene] = scene_id(scene_name(scene), scene_format)
+    goals = {goal_key(ids[ep.scene_id], ep.object_category): dataset.goals_of(ep)
+             for ep in dataset.episodes}  # fmt: skip
+    eps = [replace(ep, scene_id=ids[ep.scene_id]) for ep in dataset.episodes]
+    return EpisodeDataset(eps, goals)
 
 
 def category_maps() -> dict:
@@ -254,7 +264,7 @@ def write_dataset(dataset: EpisodeDataset, folder: str | os.PathLike, split: str
             **category_maps(), "goals_by_category": {}}  # fmt: skip
         _write_json_gz(tmp / f"{split}.json.gz", {"episodes": [], **header})
         for scene in dataset.scenes:
-            name = content_name(scene)
+            name = scene_name(scene)
             eps = [episode_to_json(e) for e in dataset.episodes if e.scene_id == scene]
             goals = {k: [goal_to_json(g) for g in v] for k, v in scene_goals(dataset, scene).items()}
             _write_json_gz(tmp / "content" / f"{name}.json.gz",

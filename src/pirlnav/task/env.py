@@ -31,7 +31,7 @@ from pirlnav.sim.render import Renderer
 from pirlnav.sim.world import build_world_bank
 from pirlnav.task import metrics
 from pirlnav.task.dataset import DatasetError, EpisodeDataset, goal_key
-from pirlnav.task.episodes import goal_field, parse_scene_id
+from pirlnav.task.episodes import goal_field, parse_scene_id, scene_name
 
 NUM_ACTIONS = 6
 
@@ -75,7 +75,7 @@ class ObjectNavEnv:
             raise DatasetError("episode dataset is empty")
         sim = self.config.sim
         by_name = {h.name: h for h in houses}
-        scene_names = [os.path.basename(s) for s in dataset.scenes]
+        scene_names = [scene_name(s) for s in dataset.scenes]
         missing = [s for s in scene_names if s not in by_name]
         if missing:
             raise DatasetError(f"no house given for scenes {', '.join(missing[:3])}")
@@ -112,7 +112,7 @@ class ObjectNavEnv:
         index = {name: k for k, name in enumerate(scene_names)}
         fields, offsets, total = [], {}, 0
         eps = self.dataset.episodes
-        house = np.array([index[os.path.basename(e.scene_id)] for e in eps], np.int64)
+        house = np.array([index[scene_name(e.scene_id)] for e in eps], np.int64)
         field_offset = np.zeros(len(eps), np.int64)
         for i, ep in enumerate(eps):
             key = goal_key(ep.scene_id, ep.object_category)

@@ -9,6 +9,7 @@ of an episode is the geodesic distance to the nearest view point of its category
 from __future__ import annotations
 
 import math
+import os
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -35,17 +36,40 @@ def split_seeds(split: str, num_houses: int, start: int = 0) -> list[int]:
     return [SPLIT_SEED_OFFSET[split] + start + i for i in range(num_houses)]
 
 
-def scene_id(house: House) -> str:
-    """Habitat `scene_id` of a house; its basename is the house name."""
-    return f"embedded/v{GENERATOR_VERSION}/{house.name}"
+SCENE_FORMATS = ("embedded", "glb")
+"""`scene_id` forms: the embedded house's name, or the `.glb` that `export-scene` writes."""
+
+
+def scene_id(house: House | str, scene_format: str = "embedded") -> str:
+    """Habitat `scene_id` of a house (or house name); its basename is the house name, plus
+    `.glb` in the glb format: the file `pirlnav export-scene` writes, to be put in a scenes
+    folder's embedded/vN/."""
+    if scene_format not in SCENE_FORMATS:
+        raise ValueError(f"unknown scene format {scene_format!r}; known: {', '.join(SCENE_FORMATS)}")
+    name = house if isinstance(house, str) else house.name
+    return f"embedded/v{GENERATOR_VERSION}/{name}{'.glb' if scene_format == 'glb' else ''}"
+
+
+def scene_name(scene: str) -> str:
+    """A scene id's name: its basename without extensions (`TEEsavR23oF.basis.glb` ->
+    `TEEsavR23oF`, `embedded/v1/S-000001.glb` -> `S-000001`); Habitat names content files so."""
+    return os.path.basename(scene).split(".")[0]
+
+
+def parse_house_name(name: str) -> tuple[str, int]:
+    """(preset, seed) of a house name such as `S-000001`; ValueError otherwise."""
+    preset, _, seed = name.rpartition("-")
+    if not preset or not seed.isdigit():
+        raise ValueError(f"{name!r} does not name an embedded house (PRESET-SEED)")
+    return preset, int(seed)
 
 
 def parse_scene_id(scene: str) -> tuple[str, int]:
     """(preset, seed) of a scene id written by `scene_id`; ValueError otherwise."""
-    name = scene.rsplit("/", 1)[-1]
-    preset, _, seed = name.rpartition("-")
-    if not preset or not seed.isdigit():
-        raise ValueError(f"scene id {scene!r} does not name an embedded house (PRESET-SEED)")
+    try:
+        preset, seed = parse_house_name(scene_name(scene))
+    except ValueError:
+        raise ValueError(f"scene id {scene!r} does not name an embedded house (PRESET-SEED)") from None
     if f"/v{GENERATOR_VERSION}/" not in f"/{scene}":
         raise ValueError(f"scene id {scene!r} is not of house generator v{GENERATOR_VERSION}")
     return preset, int(seed)
