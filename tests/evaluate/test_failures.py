@@ -135,7 +135,10 @@ def test_successes_never_labelled_and_counts_sum(recorded):
     assert body["episodes"] == len(EPISODES) and body["failed"] == len(EPISODES) - 1
     assert sum(m["count"] for m in body["modes"].values()) == body["failed"]
     assert str(len(EPISODES) - 1) not in [e["episode_id"] for e in body["per_episode"]]
-    assert set(body["per_episode"][0]) == {"episode_id", "mode", "flags"}
+    assert set(body["per_episode"][0]) == {"scene_id", "episode_id", "mode", "flags"}
+    # examples name episodes by scene and id (habitat numbers episodes per content file)
+    first = body["per_episode"][0]
+    assert f"{first['scene_id']}/{first['episode_id']}" in body["modes"][first["mode"]]["examples"]
     # A success with every failure test true is still not labelled.
     assert label_episode(with_arrays(traj, success=np.ones(traj.num_episodes)), 1) is None
 

@@ -62,16 +62,22 @@ def test_unknown_scale_is_one_line(tmp_path, capsys):
 def test_paired_difference_by_hand(tmp_path):
     from pirlnav.experiments.quickstart import paired_difference
 
-    def write(name, successes):
-        detail = [{"episode_id": str(i), "success": float(s)} for i, s in enumerate(successes)]
+    def write(name, successes, order=(0, 1, 2, 3)):
+        # two scenes, each numbering its episodes from 0 (as habitat does per content file)
+        detail = [{"scene_id": f"embedded/v1/S-00000{i // 2}", "episode_id": str(i % 2),
+                   "success": float(s)} for i, s in enumerate(successes)]  # fmt: skip
+        detail = [detail[i] for i in order]
         (tmp_path / name).write_text(json.dumps({"episodes_detail": detail}))
         return tmp_path / name
 
     bc = write("bc.json", [1, 0, 0, 0])
-    rl = write("rl.json", [1, 1, 1, 0])
+    rl = write("rl.json", [1, 1, 1, 0], order=(3, 2, 1, 0))  # joined by key, not by position
     mean, half, only_rl, only_bc = paired_difference(bc, rl)
     assert (mean, only_rl, only_bc) == (0.5, 2, 0)
     assert half == pytest.approx(1.96 * 0.5773502691896257 / 2)  # std of [0, 1, 1, 0], n = 4
+    other = write("other.json", [1, 1, 1])
+    with pytest.raises(ValueError, match="different episodes"):
+        paired_difference(bc, other)
 
 
 def test_changed_settings_rerun_what_they_touch_and_the_report_follows_the_runs(tmp_path,

@@ -80,6 +80,13 @@ class EpisodeLabel:
     flags: list[str] = field(default_factory=list)
     step: int = 0
     """The decisive step (what the GIF marks): see `decisive_step`."""
+    scene_id: str = ""
+
+    @property
+    def key(self) -> str:
+        """`scene_id/episode_id`: Habitat numbers episodes per content file, so an id alone
+        does not name an episode across scenes."""
+        return f"{self.scene_id}/{self.episode_id}"
 
 
 @dataclass
@@ -209,7 +216,8 @@ def label_episode(
         "goal_seen": f.goal_seen_step >= 0,
     }
     flags += [k for k in EXTRA_FLAGS if extra[k]]
-    return EpisodeLabel(i, str(traj["episode_id"][i]), mode, flags, decisive_step(mode, f))
+    return EpisodeLabel(i, str(traj["episode_id"][i]), mode, flags, decisive_step(mode, f),
+                        str(traj["scene_id"][i]))  # fmt: skip
 
 
 def label_failures(traj: Trajectories, cfg: FailureConfig | None = None) -> list[EpisodeLabel]:
@@ -225,15 +233,15 @@ def summarise_failures(traj: Trajectories, labels: list[EpisodeLabel], examples:
     failed = len(labels)
     modes = {}
     for m in MODES:
-        ids = [lab.episode_id for lab in labels if lab.mode == m]
+        ids = [lab.key for lab in labels if lab.mode == m]
         modes[m] = {"count": len(ids), "share": len(ids) / failed if failed else 0.0,
                     "examples": ids[:examples]}  # fmt: skip
     return {
         "episodes": traj.num_episodes,
         "failed": failed,
         "modes": modes,
-        "per_episode": [{"episode_id": lab.episode_id, "mode": lab.mode, "flags": lab.flags}
-                        for lab in labels],  # fmt: skip
+        "per_episode": [{"scene_id": lab.scene_id, "episode_id": lab.episode_id,
+                         "mode": lab.mode, "flags": lab.flags} for lab in labels],  # fmt: skip
         "precedence": list(MODES),
         "thresholds": asdict(cfg or FailureConfig()),
         "dataset_checks": {

@@ -94,7 +94,7 @@ def analyse(
     body = summarise_failures(traj, labels, cfg=cfg)
     body["agent"] = results.get("agent", "")
     body["breakdowns"] = breakdowns(traj, labels)
-    body["decisive_steps"] = {lab.episode_id: lab.step for lab in labels}
+    body["decisive_steps"] = {lab.key: lab.step for lab in labels}
     return body, traj, labels
 
 

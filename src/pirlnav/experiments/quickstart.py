@@ -174,8 +174,11 @@ def paired_difference(bc_path: Path, rl_path: Path) -> tuple[float, float, int, 
     solved, episodes only BC solved (pairing removes the episodes' own difficulty)."""
     import numpy as np
 
-    a, b = (json.loads(p.read_text())["episodes_detail"] for p in (bc_path, rl_path))
-    d = np.array([y["success"] - x["success"] for x, y in zip(a, b, strict=True)])
+    a, b = ({(e["scene_id"], e["episode_id"]): e["success"] for e in
+             json.loads(p.read_text())["episodes_detail"]} for p in (bc_path, rl_path))  # fmt: skip
+    if a.keys() != b.keys():  # joined on (scene_id, episode_id): habitat renumbers per scene
+        raise ValueError(f"{bc_path} and {rl_path} evaluated different episodes")
+    d = np.array([b[k] - a[k] for k in a])
     half = 1.96 * d.std(ddof=1) / np.sqrt(len(d)) if len(d) > 1 else 0.0
     return float(d.mean()), float(half), int((d > 0).sum()), int((d < 0).sum())
 
