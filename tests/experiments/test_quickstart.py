@@ -75,7 +75,7 @@ def test_paired_difference_by_hand(tmp_path):
     mean, half, only_rl, only_bc = paired_difference(bc, rl)
     assert (mean, only_rl, only_bc) == (0.5, 2, 0)
     assert half == pytest.approx(1.96 * 0.5773502691896257 / 2)  # std of [0, 1, 1, 0], n = 4
-    other = write("other.json", [1, 1, 1])
+    other = write("other.json", [1, 1, 1], order=(0, 1, 2))
     with pytest.raises(ValueError, match="different episodes"):
         paired_difference(bc, other)
 
