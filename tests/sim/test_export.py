@@ -138,3 +138,23 @@ def test_cli_export_scene_and_glb_scene_ids(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["export-scene", "nohouse", "--out", str(tmp_path / "x")])
     assert exc.value.code == 2 and "nohouse" in capsys.readouterr().err
+
+
+def test_glb_is_gltf2_binary_with_vertex_colours_and_named_nodes(exported):
+    """What habitat-sim's glTF importer reads: a glTF 2.0 binary, one node per instance, each
+    primitive with positions and COLOR_0 (no textures)."""
+    import struct
+
+    house, paths = exported
+    data = paths["glb"].read_bytes()
+    magic, version, length = struct.unpack("<4sII", data[:12])
+    assert (magic, version, length) == (b"glTF", 2, len(data))
+    size, kind = struct.unpack("<I4s", data[12:20])
+    gltf = json.loads(data[20 : 20 + size])
+    assert kind == b"JSON" and gltf["asset"]["version"] == "2.0"
+    names = [n["name"] for n in gltf["nodes"]]
+    assert len(names) == len(present(house)) == len(set(names))
+    for mesh in gltf["meshes"]:
+        for prim in mesh["primitives"]:
+            assert {"POSITION", "COLOR_0"} <= set(prim["attributes"])
+    assert "images" not in gltf and "textures" not in gltf
