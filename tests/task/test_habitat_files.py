@@ -161,3 +161,16 @@ def test_raw_dicts_are_not_shared_with_the_caller(hm3d_split, tmp_path):
     before = copy.deepcopy(ds.episodes[0].raw)
     write_dataset(ds, tmp_path / "out", "val")
     assert ds.episodes[0].raw == before
+
+
+def test_other_categories_are_refused_unless_asked(tmp_path):
+    ep = hm3d_episode("5", "couch")
+    content = {"episodes": [ep], "goals_by_category": {
+        "TEEsavR23oF.basis.glb_couch": [hm3d_goal(3, "couch")]}, **MAPS}  # fmt: skip
+    write_gz(tmp_path / "v" / "v.json.gz", {"episodes": [], **MAPS})
+    write_gz(tmp_path / "v" / "content" / "TEEsavR23oF.json.gz", content)
+    with pytest.raises(DatasetError, match="unknown category 'couch'"):
+        read_dataset(tmp_path / "v")
+    ds = read_dataset(tmp_path / "v", check_categories=False)
+    write_dataset(ds, tmp_path / "out", "v")
+    assert read_gz(tmp_path / "out" / "content" / "TEEsavR23oF.json.gz") == content
