@@ -133,3 +133,12 @@ def test_cli_stats_of_a_corrupt_file_is_one_line(hm3d_file, capsys):
         main(["demos", "stats", str(path)])
     err = capsys.readouterr().err.strip()
     assert exc.value.code == 2 and len(err.splitlines()) == 1 and path.name in err
+
+
+def test_a_malformed_episode_is_one_error_naming_the_file_once(hm3d_file):
+    path, data = hm3d_file
+    del data["episodes"][1]["episode_id"]
+    path.write_bytes(gzip.compress(json.dumps(data).encode()))
+    with pytest.raises(DemoFileError) as err:
+        read_shard(path)
+    assert str(err.value).count(path.name) == 1 and "episode_id" in str(err.value)

@@ -33,6 +33,7 @@ from pirlnav.atomic import atomic_path, write_bytes_atomic
 from pirlnav.sim.agent import ACTION_NAMES, STOP
 from pirlnav.sim.categories import GOAL_CATEGORIES
 from pirlnav.task.dataset import (
+    DatasetError,
     EpisodeDataset,
     add_file,
     category_maps,
@@ -269,6 +270,8 @@ def read_shard(path: Path) -> Shard:
     except (KeyError, TypeError, IndexError, ValueError) as err:
         if isinstance(err, DemoFileError):
             raise
+        if isinstance(err, DatasetError):  # already names the file
+            raise DemoFileError(str(err)) from None
         raise DemoFileError(f"{path}: malformed demo episode ({type(err).__name__}: {err})") from None
 
 
