@@ -83,10 +83,13 @@ def episodes_dir(data_dir: str, preset: str, split: str) -> Path:
 def cmd_episodes(args) -> None:
     """Sample a split's episodes and write them in Habitat's json.gz layout."""
     from pirlnav.sim.generate import load_or_generate
-    from pirlnav.task.dataset import dataset_from_houses, write_dataset
-    from pirlnav.task.episodes import split_seeds
+    from pirlnav.task.dataset import dataset_from_houses, with_scene_format, write_dataset
+    from pirlnav.task.episodes import SCENE_FORMATS, split_seeds
 
     _check_preset(args.preset)
+    if args.scene_format not in SCENE_FORMATS:
+        raise UsageError(f"--scene-format must be one of {', '.join(SCENE_FORMATS)}, got "
+                         f"{args.scene_format!r}")  # fmt: skip
     categories = parse_categories(args.categories)
     seeds = split_seeds(args.split, _positive("--houses", args.houses), args.start)
     cache = Path(args.data_dir) / "houses"
@@ -95,9 +98,24 @@ def cmd_episodes(args) -> None:
     dataset, _ = dataset_from_houses(houses, _positive("--per-house", args.per_house), categories)
     if not dataset.episodes:
         raise UsageError("no episode could be sampled: no house has a reachable goal category")
+    if args.scene_format != "embedded":
+        dataset = with_scene_format(dataset, args.scene_format)
     out = Path(args.out) if args.out else episodes_dir(args.data_dir, args.preset, args.split)
     path = write_dataset(dataset, out, args.split)
     print(f"{len(dataset.episodes)} episodes in {len(dataset.scenes)} houses -> {path}")
+
+
+def cmd_export_scene(args) -> None:
+    """Write an embedded house as a habitat-sim scene (glb, semantics, configs)."""
+    from pirlnav.sim.export import export_scene
+    from pirlnav.sim.generate import load_or_generate
+    from pirlnav.task.episodes import parse_house_name
+
+    preset, seed = parse_house_name(args.house)
+    house = load_or_generate(Path(args.data_dir) / "houses", _check_preset(preset), seed)
+    paths = export_scene(house, args.out)
+    n = int((house.instance_category[1:] >= 0).sum())
+    print(f"{house.name}: {n} instances -> " + ", ".join(str(p) for p in paths.values()))
 
 
 def cmd_show(args) -> None:
@@ -139,19 +157,11 @@ def cmd_demos(args) -> None:
     from pirlnav.experts.collect import collect_demos
     from pirlnav.experts.demos import load_demos
 
-    if args.action == "stats":
+    if args.action in ("stats", "check"):
         if not args.path:
-            raise UsageError("demos stats needs the dataset folder, e.g. data/demos/sp/S/train")
-        meta = load_demos(args.path).meta
-        hist = meta["action_histogram"]
-        print(f"{args.path}: {meta['demos']} {meta['source']} demos of {meta['split']} "
-              f"({meta.get('preset', '?')} houses, {len(meta['houses'])} houses)")
-        print(f"  steps {meta['steps']}, mean length {meta['mean_length']:.1f}, expert success "
-              f"{100 * meta['expert_success_rate']:.1f}% of {meta['attempted_episodes']} episodes")
-        print("  actions " + ", ".join(f"{k} {v / max(meta['steps'], 1):.1%}"
-                                       for k, v in hist.items()))  # fmt: skip
-        print(f"  inflection coefficient {meta['inflection_coefficient']:.4f} "
-              f"({meta['inflection_steps']} inflection steps)")
+            raise UsageError(f"demos {args.action} needs the dataset folder, e.g. "
+                             "data/demos/sp/S/train, or a Habitat-Web demo file")  # fmt: skip
+        _demo_stats(Path(args.path), check=args.action == "check")
         return
     if args.path:
         raise UsageError(f"unexpected argument {args.path!r} (did you mean `demos stats`?)")
@@ -164,6 +174,56 @@ def cmd_demos(args) -> None:
     meta = load_demos(folder).meta
     print(f"{meta['demos']} {args.source} demos ({meta['steps']} steps, expert success "
           f"{100 * meta['expert_success_rate']:.1f}%) -> {folder}")
+
+
+def _demo_stats(path: Path, check: bool) -> None:
+    """`demos stats` / `demos check`: a project folder through its index (and, for check, its
+    Habitat-Web copy against it); a Habitat-Web file or folder without an index from its JSON."""
+    import numpy as np
+
+    from pirlnav.experts.demos import FORK_MAX_REPLAY, check_demos, load_demos, read_habitat_demos
+    from pirlnav.task.episodes import parse_scene_id
+
+    if (path / "index.npz").is_file():
+        demos = load_demos(path)
+        meta = demos.meta
+        print(f"{path}: {meta['demos']} {meta['source']} demos of {meta['split']} "
+              f"({meta.get('preset', '?')} houses, {len(meta['houses'])} houses)")
+        print(f"  steps {meta['steps']}, mean length {meta['mean_length']:.1f}, expert success "
+              f"{100 * meta['expert_success_rate']:.1f}% of {meta['attempted_episodes']} episodes")
+    else:
+        if check:
+            raise UsageError(f"{path}: no index.npz to check the Habitat-Web files against")
+        demos = read_habitat_demos(path)
+        meta = demos.meta
+        print(f"{path}: {meta['demos']} Habitat-Web demos in {meta['files']} file(s), "
+              f"{len(demos.episodes.scenes)} scenes")
+        print(f"  steps {meta['steps']}, mean length {meta['mean_length']:.1f}")
+    lengths = np.diff(demos.offsets)
+    if len(lengths):
+        print(f"  length min {lengths.min()}, median {int(np.median(lengths))}, max "
+              f"{lengths.max()}; {int((lengths + 1 > FORK_MAX_REPLAY).sum())} demos over "
+              f"PIRLNav's limit (reference_replay > {FORK_MAX_REPLAY} entries: its loader drops "
+              "them)")  # fmt: skip
+    steps = max(meta["steps"], 1)
+    print("  actions " + ", ".join(f"{k} {v / steps:.1%}" for k, v in meta["action_histogram"].items()))
+    print(f"  inflection coefficient {meta['inflection_coefficient']:.4f} "
+          f"({meta['inflection_steps']} inflection steps)")
+    if not (path / "index.npz").is_file():
+        foreign = []
+        for scene in demos.episodes.scenes:
+            try:
+                parse_scene_id(scene)
+            except ValueError:
+                foreign.append(scene)
+        if foreign:
+            print(f"  not checked: {len(foreign)} scenes are not embedded houses (e.g. "
+                  f"{foreign[0]}), so the demos cannot be replayed here: success, SPL and "
+                  "poses are not verified; statistics come from the actions alone")  # fmt: skip
+    if check:
+        n = check_demos(path)
+        print(f"  check: content/*.json.gz and index.npz agree on all {n} demos "
+              "(keys, actions, poses, success)")
 
 
 BASELINE_AGENTS = ("random", "forward", "oracle")
@@ -462,6 +522,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="output folder (default: "
                    "DATA/episodes/PRESET/SPLIT)")  # fmt: skip
 
+    p.add_argument("--scene-format", default="embedded", help="scene_id form: embedded "
+                   "(embedded/v1/S-000000) or glb (embedded/v1/S-000000.glb, the file "
+                   "`export-scene` writes; put it in a scenes folder's embedded/v1/)")  # fmt: skip
+
+    p = add("export-scene", cmd_export_scene, "write a house as a habitat-sim scene: .glb, "
+            ".semantic.glb, .semantic.txt (HM3D layout), stage and scene dataset configs")  # fmt: skip
+    p.add_argument("house", help="house name, e.g. S-1000000 (generated into DATA/houses when "
+                   "missing)")  # fmt: skip
+    p.add_argument("--out", required=True, help="output folder")
+
     p = add("show", cmd_show, "draw an episode: egocentric views and a top-down map (PNG)")
     p.add_argument("episodes", help="a split's <split>.json.gz or its folder, or a demo "
                    "dataset folder (its path is drawn)")  # fmt: skip
@@ -471,10 +541,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="PNG path (default: episode-HOUSE-ID.png)")
 
     p = add("demos", cmd_demos, "generate expert demonstrations (resumable), or `demos stats "
-            "PATH`")  # fmt: skip
-    p.add_argument("action", nargs="?", choices=["make", "stats"], default="make",
-                   help="make (default) or stats")  # fmt: skip
-    p.add_argument("path", nargs="?", help="dataset folder for `stats`")
+            "PATH` / `demos check PATH`")  # fmt: skip
+    p.add_argument("action", nargs="?", choices=["make", "stats", "check"], default="make",
+                   help="make (default); stats (also of a Habitat-Web demo file or folder); "
+                   "check (content/*.json.gz against index.npz)")  # fmt: skip
+    p.add_argument("path", nargs="?", help="dataset folder (or Habitat-Web file) for "
+                   "`stats` and `check`")  # fmt: skip
     p.add_argument("--source", default="sp", help="sp (shortest path) or fe (frontier "
                    "exploration)")  # fmt: skip
     p.add_argument("--split", default="train", help="train, val or test")
