@@ -166,6 +166,42 @@ def cmd_demos(args) -> None:
           f"{100 * meta['expert_success_rate']:.1f}%) -> {folder}")
 
 
+def cmd_teleop(args) -> None:
+    """Serve the browser page that records human (HD) demonstrations."""
+    from pirlnav.experts.collect import demos_dir
+    from pirlnav.task.dataset import read_dataset
+    from pirlnav.task.episodes import parse_scene_id
+    from pirlnav.teleop.server import serve
+    from pirlnav.teleop.sessions import Teleop
+
+    if not 16 <= args.resolution <= 1024:
+        raise UsageError(f"--resolution must be in 16..1024, got {args.resolution}")
+    if not 0 <= args.port <= 65535:
+        raise UsageError(f"--port must be in 0..65535, got {args.port}")
+    if args.session_timeout <= 0:
+        raise UsageError(f"--session-timeout must be positive, got {args.session_timeout}")
+    folder = Path(args.episodes) if args.episodes else episodes_dir(args.data_dir, "S", "train")
+    if not folder.exists() and not args.episodes:
+        main(["episodes", "--data-dir", args.data_dir, "--preset", "S", "--split", "train"])
+    dataset = read_dataset(folder)
+    if not dataset.episodes:
+        raise UsageError(f"{folder}: has no episodes")
+    presets = {parse_scene_id(s)[0] for s in dataset.scenes}
+    if len(presets) != 1:
+        raise UsageError(f"{folder}: mixes house presets {sorted(presets)}; give one preset")
+    preset = presets.pop()
+    top = folder if folder.name.endswith(".json.gz") else next(folder.glob("*.json.gz"))
+    split = top.name.removesuffix(".json.gz")
+    out = demos_dir(args.data_dir, "hd", preset, split)
+    teleop = Teleop(dataset, Path(args.data_dir) / "houses", out, split, args.resolution,
+                    args.practice, args.session_timeout,
+                    extra={"preset": preset, "episodes": str(folder)})  # fmt: skip
+    print(f"pirlnav teleop: {len(dataset.episodes)} episodes of {folder}; "
+          + ("practice, nothing recorded" if args.practice else f"demos -> {out}"), flush=True)
+    teleop.warm_up()
+    serve(teleop, args.host, args.port)
+
+
 BASELINE_AGENTS = ("random", "forward", "oracle")
 
 
@@ -475,7 +511,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="make (default) or stats")  # fmt: skip
     p.add_argument("path", nargs="?", help="dataset folder for `stats`")
     p.add_argument("--source", default="sp", help="sp (shortest path) or fe (frontier "
-                   "exploration)")  # fmt: skip
+                   "exploration); hd demos come from `pirlnav teleop`")  # fmt: skip
     p.add_argument("--split", default="train", help="train, val or test")
     p.add_argument("--preset", default="S", help="house size preset (S, M)")
     p.add_argument("--num", type=int, default=100, help="number of demos in the dataset")
@@ -483,6 +519,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--envs", type=int, default=32, help="environments run together")
     p.add_argument("--resolution", type=int, default=64, help="camera size (FE maps from depth)")
     p.add_argument("--keep-failed", action="store_true", help="also keep demos that fail")
+
+    p = add("teleop", cmd_teleop, "serve a browser page to record human (HD) demonstrations "
+            "by keyboard, and its JSON API")  # fmt: skip
+    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default "
+                   "127.0.0.1; any other prints an access token that every request needs)")
+    p.add_argument("--port", type=int, default=8765, help="port (default 8765; 0: any free)")
+    p.add_argument("--resolution", type=int, default=256, help="egocentric view size (256)")
+    p.add_argument("--episodes", default=None, help="Habitat json.gz episodes of embedded "
+                   "houses (default DATA/episodes/S/train, made if missing); demos go to "
+                   "DATA/demos/hd/PRESET/SPLIT")  # fmt: skip
+    p.add_argument("--practice", action="store_true", help="show the top-down map and the "
+                   "path; nothing is recorded")  # fmt: skip
+    p.add_argument("--session-timeout", type=float, default=1800.0, help="seconds a session "
+                   "may sit idle before its episode is given back (default 1800)")
 
     p = add("bc", cmd_bc, "behaviour cloning on demonstrations (inflection weighted, resumable)")
     p.add_argument("--demos", required=True, help="demo dataset folder (pirlnav demos)")

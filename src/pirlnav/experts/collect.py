@@ -54,7 +54,8 @@ def make_expert(source: str, env: ObjectNavEnv, seed: int):
             return fe.act(obs, env.semantic_category(obs["semantic"]), elevation)
 
         return act, fe.reset, True
-    raise ValueError(f"unknown demo source {source!r}; known: sp, fe (hd comes later)")
+    raise ValueError(f"unknown demo source {source!r}; known: sp, fe (hd demos come from "
+                     "`pirlnav teleop`)")
 
 
 def run_expert(
@@ -120,7 +121,8 @@ def collect_demos(
     from pirlnav.sim.generate import load_or_generate
 
     if source not in SOURCES or source == "hd":
-        raise ValueError(f"unknown demo source {source!r}; known: sp, fe (hd comes later)")
+        raise ValueError(f"unknown demo source {source!r}; known: sp, fe (hd demos come from "
+                     "`pirlnav teleop`)")
     if num < 1 or per_house < 1 or num_envs < 1 or resolution < 8:
         raise ValueError("--num, --per-house and --envs must be at least 1, --resolution 8")
     folder = demos_dir(data_dir, source, preset, split)

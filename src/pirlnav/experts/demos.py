@@ -37,7 +37,7 @@ from pirlnav.task.dataset import (
 from pirlnav.task.episodes import Episode, quaternion_to_yaw, yaw_to_quaternion
 
 SOURCES = ("sp", "fe", "hd")
-"""Demonstration sources: shortest paths, frontier exploration, human (a later issue)."""
+"""Demonstration sources: shortest paths, frontier exploration, human (`pirlnav teleop`)."""
 MAX_DEMO_STEPS = 500  # REFERENCE.md: PIRLNav drops demos longer than 500 steps
 
 

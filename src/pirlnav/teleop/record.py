@@ -1,0 +1,57 @@
+"""The HD demo dataset, rebuilt from the journal's ended attempts with the SP / FE writers.
+
+`data/demos/hd/<preset>/<split>` gets the same files as `pirlnav demos` makes (one
+`content/<house>.json.gz` shard per house, index.npz, goals, meta.json; experts/demos.py), so
+`pirlnav demos stats`, `show` and `bc` read it unchanged. Every ended attempt is kept, found
+or not, with its success and step count (`keep_failed` is true in meta.json); `attempted`
+counts them, so meta's success rate is the people's.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import numpy as np
+
+from pirlnav.experts.demos import Demo, Shard, write_index, write_shard
+from pirlnav.task.dataset import EpisodeDataset, goal_key
+from pirlnav.task.episodes import parse_scene_id
+from pirlnav.teleop.journal import Attempt
+
+
+class Recorder:
+    """Writes the demos of ended attempts into one HD dataset folder (atomically, per house)."""
+
+    def __init__(self, folder: str | os.PathLike, split: str, episodes: EpisodeDataset,
+                 extra: dict):  # fmt: skip
+        self.folder, self.split, self.extra = Path(folder), split, extra
+        self.episodes = episodes
+        self.by_key = {(e.scene_id, e.episode_id): e for e in episodes.episodes}
+        self.shards: dict[str, Shard] = {}
+
+    def demo(self, att: Attempt) -> Demo:
+        """The demo of an ended attempt."""
+        ep = self.by_key[att.key]
+        pos, yaw = att.poses(ep.start_position, ep.start_yaw)
+        return Demo(ep, np.asarray(att.actions, np.uint8), pos, yaw, att.success)
+
+    def write(self, attempts: list[Attempt], scenes: set[str] | None = None) -> None:
+        """Rewrite the shards of `scenes` (default: every house with an ended attempt) from
+        the ended attempts, then the index; nothing is written while no attempt has ended."""
+        ended = [a for a in attempts if a.status == "ended"]
+        for scene in scenes if scenes is not None else {a.scene_id for a in ended}:
+            mine = [a for a in ended if a.scene_id == scene]
+            if not mine:
+                continue
+            demos = [self.demo(a) for a in mine]
+            goals = {goal_key(scene, d.episode.object_category):
+                     self.episodes.goals_of(d.episode) for d in demos}  # fmt: skip
+            _, seed = parse_scene_id(scene)
+            shard = Shard(os.path.basename(scene), seed, demos, goals, len(mine))
+            write_shard(self.folder, shard)
+            self.shards[scene] = shard
+        if self.shards:
+            shards = sorted(self.shards.values(), key=lambda s: s.seed)
+            write_index(self.folder, self.split, "hd", shards, self.extra)
+

@@ -1,0 +1,186 @@
+"""The teleoperation web server: the page and its JSON API (Starlette, served by uvicorn).
+
+    GET    /                              the page (static/index.html)
+    GET    /api/info                      actions, resolution, episodes recorded / left
+    POST   /api/sessions                  a new session on the next episode
+    POST   /api/sessions/{id}/action      {"action": "MOVE_FORWARD" or 1}: one step
+    POST   /api/sessions/{id}/next        the next episode, once the current one ended
+    DELETE /api/sessions/{id}             end the session
+
+Errors are a 4xx with `{"error": "<one line>"}`; the server keeps serving. On a host other
+than loopback every request needs the access token (`X-Teleop-Token` header or `?token=`).
+No request path or field is ever used as a file path: the page's files are read once, from
+a fixed list, when the app is made.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import json
+import secrets
+import socket
+from importlib import resources
+
+from starlette.applications import Starlette
+from starlette.concurrency import run_in_threadpool
+from starlette.exceptions import HTTPException
+from starlette.requests import Request
+from starlette.responses import JSONResponse, Response
+from starlette.routing import Route
+
+from pirlnav.teleop.sessions import Teleop, TeleopError
+
+MAX_BODY = 4096
+"""Bytes a request body may have (an action is a few dozen)."""
+STATIC = {"/": ("index.html", "text/html; charset=utf-8"),
+          "/teleop.js": ("teleop.js", "text/javascript; charset=utf-8"),
+          "/teleop.css": ("teleop.css", "text/css; charset=utf-8")}  # fmt: skip
+TOKEN_HEADER = "x-teleop-token"
+
+
+def is_loopback(host: str) -> bool:
+    """Whether a --host only listens on this machine (127.0.0.0/8, ::1, localhost)."""
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False  # a host name: it may resolve to any interface
+
+
+def error(status: int, message: str) -> JSONResponse:
+    """The API's error answer: one line of JSON."""
+    return JSONResponse({"error": message}, status_code=status)
+
+
+async def read_json(request: Request, required: bool) -> dict:
+    """The request's JSON object body, at most MAX_BODY bytes; TeleopError 400 / 413."""
+    length = request.headers.get("content-length")
+    if length is not None and (not length.isdigit() or int(length) > MAX_BODY):
+        raise TeleopError(413, f"request body over {MAX_BODY} bytes")
+    body = b""
+    async for chunk in request.stream():
+        body += chunk
+        if len(body) > MAX_BODY:
+            raise TeleopError(413, f"request body over {MAX_BODY} bytes")
+    if not body.strip():
+        if required:
+            raise TeleopError(400, 'expected a JSON object body, e.g. {"action": "STOP"}')
+        return {}
+    try:
+        data = json.loads(body)
+    except (ValueError, UnicodeDecodeError):
+        raise TeleopError(400, "request body is not valid JSON") from None
+    if not isinstance(data, dict):
+        raise TeleopError(400, "request body must be a JSON object")
+    return data
+
+
+def make_app(teleop: Teleop, token: str | None = None) -> Starlette:
+    """The ASGI app over a Teleop; with `token`, every request must carry it."""
+    files = {path: ((resources.files("pirlnav.teleop") / "static" / name).read_bytes(), kind)
+             for path, (name, kind) in STATIC.items()}  # fmt: skip
+
+    async def page(request: Request) -> Response:
+        body, kind = files[request.url.path]
+        return Response(body, media_type=kind, headers={"Cache-Control": "no-cache"})
+
+    async def info(request: Request) -> Response:
+        return JSONResponse(await run_in_threadpool(teleop.info))
+
+    async def create(request: Request) -> Response:
+        await read_json(request, required=False)
+        return JSONResponse(await run_in_threadpool(teleop.create))
+
+    async def action(request: Request) -> Response:
+        data = await read_json(request, required=True)
+        if "action" not in data:
+            raise TeleopError(400, 'missing "action" (a name such as "MOVE_FORWARD", or an id)')
+        sid = request.path_params["sid"]
+        return JSONResponse(await run_in_threadpool(teleop.act, sid, data["action"]))
+
+    async def next_episode(request: Request) -> Response:
+        await read_json(request, required=False)
+        sid = request.path_params["sid"]
+        return JSONResponse(await run_in_threadpool(teleop.next, sid))
+
+    async def end(request: Request) -> Response:
+        return JSONResponse(await run_in_threadpool(teleop.end, request.path_params["sid"]))
+
+    async def teleop_error(request: Request, exc: TeleopError) -> Response:
+        return error(exc.status, exc.message)
+
+    async def http_error(request: Request, exc: HTTPException) -> Response:
+        return error(exc.status_code, str(exc.detail).splitlines()[0] if exc.detail else "error")
+
+    async def server_error(request: Request, exc: Exception) -> Response:
+        first = (str(exc).splitlines() or [""])[0]
+        return error(500, f"internal error: {type(exc).__name__}: {first}")
+
+    routes = [Route(p, page, methods=["GET"]) for p in STATIC] + [
+        Route("/api/info", info, methods=["GET"]),
+        Route("/api/sessions", create, methods=["POST"]),
+        Route("/api/sessions/{sid}/action", action, methods=["POST"]),
+        Route("/api/sessions/{sid}/next", next_episode, methods=["POST"]),
+        Route("/api/sessions/{sid}", end, methods=["DELETE"]),
+    ]
+    app = Starlette(routes=routes, exception_handlers={
+        TeleopError: teleop_error, HTTPException: http_error, Exception: server_error})
+    if token is not None:
+        app.add_middleware(TokenMiddleware, token=token)
+    return app
+
+
+class TokenMiddleware:
+    """Refuses (401) any request without the access token (header or `token` query)."""
+
+    def __init__(self, app, token: str):
+        self.app, self.token = app, token.encode()
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] == "http":
+            request = Request(scope)
+            given = request.headers.get(TOKEN_HEADER) or request.query_params.get("token") or ""
+            if not secrets.compare_digest(given.encode(), self.token):
+                await error(401, "missing or wrong access token (see the server's output)")(
+                    scope, receive, send)
+                return
+        await self.app(scope, receive, send)
+
+
+def listen(host: str, port: int) -> socket.socket:
+    """A listening socket on host:port (port 0: any free port); ValueError naming the cause."""
+    try:
+        family, kind, proto, _, addr = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)[0]
+        sock = socket.socket(family, kind, proto)
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        sock.bind(addr)
+        sock.listen(64)
+    except OSError as err:
+        raise ValueError(f"cannot listen on {host}:{port} ({err.strerror or err})") from None
+    return sock
+
+
+def serve(teleop: Teleop, host: str = "127.0.0.1", port: int = 8765, out=print) -> None:
+    """Serve until interrupted; prints the page's address (with the token off loopback)."""
+    import uvicorn
+
+    token = None if is_loopback(host) else secrets.token_urlsafe(18)
+    sock = listen(host, port)
+    bound = sock.getsockname()[1]
+    shown = f"[{host}]" if ":" in host else host
+    url = f"http://{shown}:{bound}/" + (f"?token={token}" if token else "")
+    app = make_app(teleop, token)
+    info = teleop.info()
+    out(f"pirlnav teleop: {url}  ({info['episodes'] - info['recorded']} of {info['episodes']} "
+        f"episodes to record{', practice: nothing recorded' if teleop.practice else ''})",
+        flush=True)  # fmt: skip
+    if token:
+        out(f"pirlnav teleop: access token {token} (not loopback: every request needs it)",
+            flush=True)  # fmt: skip
+    config = uvicorn.Config(app, log_level="warning", access_log=False, lifespan="off")
+    try:
+        uvicorn.Server(config).run(sockets=[sock])
+    finally:
+        sock.close()
+        teleop.close()
