@@ -60,13 +60,15 @@ def open_page(driver, url: str) -> None:
     wait_for(driver, "window.teleop && window.teleop.state.session && !window.teleop.state.done")
 
 
-def press_actions(driver, actions: list[str], timeout: float = 30.0) -> list[dict]:
-    """Press the key of each action, one at a time, waiting for its frame; the page's
-    latency records of these presses."""
+def press_actions(driver, actions: list[str], keys: dict | None = None,
+                  timeout: float = 30.0) -> list[dict]:  # fmt: skip
+    """Press the key of each action (`keys` overrides KEY_OF_ACTION), one at a time, waiting
+    for its frame; the page's latency records of these presses."""
     from selenium.webdriver.common.action_chains import ActionChains
 
+    keys = {**KEY_OF_ACTION, **(keys or {})}
     start = driver.execute_script("return window.teleop.latencies.length")
     for k, action in enumerate(actions, 1):
-        ActionChains(driver).send_keys(KEY_OF_ACTION[action]).perform()
+        ActionChains(driver).send_keys(keys[action]).perform()
         wait_for(driver, f"window.teleop.latencies.length >= {start + k}", timeout)
     return driver.execute_script(f"return window.teleop.latencies.slice({start})")

@@ -1,0 +1,74 @@
+"""The page in a real browser (headless Debian chromium through selenium): an SP expert's
+actions played as key presses record a demo that replays to success; the practice map."""
+
+import shutil
+
+import pytest
+
+from pirlnav.config import EnvConfig
+from pirlnav.experts.demos import load_demos
+from pirlnav.experts.replay import verify_replay
+from pirlnav.sim.agent import ACTION_NAMES
+from pirlnav.task.env import load_houses
+from pirlnav.teleop.driver import chrome, find_browser, open_page, press_actions, wait_for
+from teleop_helpers import make_teleop, running
+
+FOUND = find_browser()
+pytestmark = pytest.mark.skipif(isinstance(FOUND, str), reason=f"browser tests skipped: {FOUND}")
+
+
+@pytest.fixture(scope="module")
+def driver():
+    d = chrome()
+    yield d
+    d.quit()
+
+
+@pytest.fixture
+def data(teleop_data, tmp_path):
+    src, folder, actions = teleop_data
+    shutil.copytree(src / "houses", tmp_path / "houses")
+    return tmp_path, folder, actions
+
+
+def test_sp_actions_by_keyboard_record_a_demo_that_replays(data, driver):
+    root, folder, actions = data
+    assert actions[-1] == "STOP" and len(actions) > 3
+    with running(make_teleop(root, folder, resolution=64)) as url:
+        open_page(driver, url + "/")
+        title = driver.find_element("id", "instruction").text
+        assert title.startswith("Find a ")
+        # Arrow keys for the first half, letters after: both maps are exercised.
+        from selenium.webdriver.common.keys import Keys
+
+        arrows = {"MOVE_FORWARD": Keys.ARROW_UP, "TURN_LEFT": Keys.ARROW_LEFT,
+                  "TURN_RIGHT": Keys.ARROW_RIGHT}  # fmt: skip
+        half = len(actions) // 2
+        lat = press_actions(driver, actions[:half], keys=arrows)
+        lat += press_actions(driver, actions[half:])
+        wait_for(driver, "!document.getElementById('result').hidden")
+        result = driver.find_element("id", "result-text").text
+        assert result.startswith("Found it in"), result
+        assert driver.find_element("id", "step").text == str(len(actions))
+    assert [x["action"] for x in lat] == actions and all(x["ms"] > 0 for x in lat)
+    demos = load_demos(root / "demos" / "hd" / "S" / "train")
+    assert [ACTION_NAMES[a] for a in demos.actions] == actions and bool(demos.success[0])
+    houses = load_houses(demos.episodes, root / "houses")
+    assert verify_replay(demos, houses, EnvConfig(num_envs=1)) == 1
+
+
+def test_practice_shows_the_map_and_records_nothing(data, driver):
+    root, folder, actions = data
+    with running(make_teleop(root, folder, practice=True)) as url:
+        open_page(driver, url + "/")
+        assert driver.find_element("id", "practice").is_displayed()
+        press_actions(driver, actions[:3])
+        assert wait_for(driver, "window.teleop.state.path.length") == 4  # start + 3 poses
+        # The path is drawn: the map canvas has the path's blue somewhere.
+        blue = driver.execute_script(
+            "const c = document.getElementById('map'), d = c.getContext('2d')"
+            ".getImageData(0, 0, c.width, c.height).data; let n = 0;"
+            "for (let i = 0; i < d.length; i += 4) if (d[i] === 78 && d[i + 1] === 161) n++;"
+            "return n;")  # fmt: skip
+        assert blue > 0
+    assert not (root / "demos").exists()
