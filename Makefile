@@ -4,6 +4,8 @@ VENV   ?= .venv
 TORCH  ?= torch==2.13.0
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
+# apt-get as root, else through sudo (non-interactive) where there is one.
+APT    := $(if $(filter 0,$(shell id -u)),apt-get,sudo -n apt-get)
 
 .PHONY: install run test bench clean
 
@@ -11,6 +13,10 @@ $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -c "import torch" 2>/dev/null || $(BIN)/pip install -q "$(TORCH)"
 	$(BIN)/pip install -q -e ".[test]"
+	@# The teleop page's browser tests drive Debian's chromium; without apt they skip.
+	command -v chromium >/dev/null && command -v chromedriver >/dev/null || \
+	  ( $(APT) update -qq && DEBIAN_FRONTEND=noninteractive $(APT) install -y -qq chromium chromium-driver ) >/dev/null 2>&1 || \
+	  echo "note: chromium / chromium-driver not installed: the browser tests will skip"
 	touch $(STAMP)
 
 install: $(STAMP)

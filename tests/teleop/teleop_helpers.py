@@ -1,16 +1,13 @@
 """Helpers of the teleop tests: a Teleop over the test episodes, a real uvicorn server on a
-free loopback port in a thread, and one HTTP request."""
+free loopback port in a thread (server.serve_in_thread), and one HTTP request."""
 
 import json
-import threading
-import time
 import urllib.error
 import urllib.request
-from contextlib import contextmanager
 from pathlib import Path
 
 from pirlnav.task.dataset import read_dataset
-from pirlnav.teleop.server import listen, make_app
+from pirlnav.teleop.server import serve_in_thread
 from pirlnav.teleop.sessions import Teleop
 
 
@@ -20,25 +17,8 @@ def make_teleop(data: Path, folder: Path, **kw) -> Teleop:
                   "train", **{"resolution": 32, **kw})
 
 
-@contextmanager
-def running(teleop: Teleop, token: str | None = None):
-    """Serve `teleop` on 127.0.0.1 (a free port) in a thread; yields the base URL."""
-    import uvicorn
-
-    sock = listen("127.0.0.1", 0)
-    server = uvicorn.Server(uvicorn.Config(make_app(teleop, token), log_level="error",
-                                           lifespan="off"))
-    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
-    thread.start()
-    deadline = time.monotonic() + 20
-    while not server.started and time.monotonic() < deadline:
-        time.sleep(0.02)
-    try:
-        yield f"http://127.0.0.1:{sock.getsockname()[1]}"
-    finally:
-        server.should_exit = True
-        thread.join(10)
-        sock.close()
+running = serve_in_thread
+"""Serve a Teleop on a free loopback port while a block runs; yields the base URL."""
 
 
 def http(method: str, url: str, body=None, headers=None, raw: bytes | None = None):

@@ -19,6 +19,10 @@ import ipaddress
 import json
 import secrets
 import socket
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
 from importlib import resources
 
 from starlette.applications import Starlette
@@ -159,6 +163,29 @@ def listen(host: str, port: int) -> socket.socket:
     except OSError as err:
         raise ValueError(f"cannot listen on {host}:{port} ({err.strerror or err})") from None
     return sock
+
+
+@contextmanager
+def serve_in_thread(teleop: Teleop, host: str = "127.0.0.1", port: int = 0,
+                    token: str | None = None) -> Iterator[str]:  # fmt: skip
+    """Serve `teleop` from a thread while the block runs (tests, benchmarks); yields the
+    base URL."""
+    import uvicorn
+
+    sock = listen(host, port)
+    server = uvicorn.Server(uvicorn.Config(make_app(teleop, token), log_level="error",
+                                           lifespan="off"))  # fmt: skip
+    thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
+    thread.start()
+    deadline = time.monotonic() + 30
+    while not server.started and thread.is_alive() and time.monotonic() < deadline:
+        time.sleep(0.02)
+    try:
+        yield f"http://{host}:{sock.getsockname()[1]}"
+    finally:
+        server.should_exit = True
+        thread.join(10)
+        sock.close()
 
 
 def serve(teleop: Teleop, host: str = "127.0.0.1", port: int = 8765, out=print) -> None:
