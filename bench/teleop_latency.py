@@ -42,7 +42,7 @@ CYCLE = ["TURN_LEFT", "MOVE_FORWARD", "TURN_RIGHT", "LOOK_DOWN", "LOOK_UP", "TUR
 
 def stats(ms: list[float]) -> dict:
     a = np.asarray(ms)
-    return {"n": int(len(a)), "median_ms": round(float(np.median(a)), 1),
+    return {"n": len(a), "median_ms": round(float(np.median(a)), 1),
             "p95_ms": round(float(np.percentile(a, 95)), 1), "max_ms": round(float(a.max()), 1)}
 
 

@@ -92,6 +92,8 @@ def test_sources(data, sources, table2):
     report = (root / "report.md").read_text()
     assert "## Equal BC steps" in report and "## Equal BC train success" in report
     assert "| SP |" in report and "| FE |" in report and "| 6.4 | 43.6 |" in report
+    assert sources["hd"].startswith("HD left out: no HD dataset") and "| HD |" not in report
+    assert sources["hd"] in report and "SP against FE" in report
     for src in ("sp", "fe"):
         ckpts = sorted(p.name for p in (data / "runs/reproduce/sources/tiny" / f"bc-{src}" /
                                         "checkpoints").glob("ckpt-*.pt"))  # fmt: skip
@@ -100,6 +102,22 @@ def test_sources(data, sources, table2):
     pieces = (data / "runs/reproduce/sources/tiny/bc-fe/metrics.jsonl").read_text().splitlines()
     whole = (data / "runs/reproduce/table2/tiny/bc/metrics.jsonl").read_text().splitlines()
     assert _without_speed(pieces) == _without_speed(whole)
+
+
+def test_sources_take_hd_once_enough_is_recorded(tmp_path):
+    from types import SimpleNamespace
+
+    from pirlnav.experiments.reproduce import with_hd
+
+    p = SimpleNamespace(data=tmp_path, sc=SCALES["tiny"])
+    hd = tmp_path / "demos" / "hd" / "S" / "train"
+    hd.mkdir(parents=True)
+    for n, want in ((SCALES["tiny"].demos - 1, ("sp", "fe")), (SCALES["tiny"].demos, ("sp", "fe",
+                                                                                      "hd"))):
+        (hd / "meta.json").write_text(json.dumps({"demos": n}))
+        sources, note = with_hd(p)
+        assert sources == want, note
+        assert note.startswith("HD included" if "hd" in want else f"HD left out: {hd} has {n}")
 
 
 def _without_speed(lines: list[str]) -> list[dict]:

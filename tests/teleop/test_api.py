@@ -5,6 +5,7 @@ import json
 import shutil
 
 import pytest
+from teleop_helpers import http, make_teleop, running
 
 from pirlnav.cli import main
 from pirlnav.config import EnvConfig
@@ -14,8 +15,6 @@ from pirlnav.task.env import load_houses
 from pirlnav.teleop.journal import Journal, JournalError, read_journal
 from pirlnav.teleop.server import MAX_BODY, is_loopback
 from pirlnav.teleop.sessions import TeleopError, parse_action
-
-from teleop_helpers import http, make_teleop, running
 
 
 @pytest.fixture
@@ -63,7 +62,7 @@ def test_recorded_demo_replays_exactly(data):
 
 
 def test_demos_stats_and_show_read_hd(data, capsys, tmp_path):
-    root, folder, actions = data
+    root, folder, _ = data
     teleop = make_teleop(root, folder)
     with running(teleop) as url:
         sid = http("POST", f"{url}/api/sessions")[1]["session"]

@@ -4,6 +4,7 @@ actions played as key presses record a demo that replays to success; the practic
 import shutil
 
 import pytest
+from teleop_helpers import make_teleop, running
 
 from pirlnav.config import EnvConfig
 from pirlnav.experts.demos import load_demos
@@ -11,7 +12,6 @@ from pirlnav.experts.replay import verify_replay
 from pirlnav.sim.agent import ACTION_NAMES
 from pirlnav.task.env import load_houses
 from pirlnav.teleop.driver import chrome, find_browser, open_page, press_actions, wait_for
-from teleop_helpers import make_teleop, running
 
 FOUND = find_browser()
 pytestmark = pytest.mark.skipif(isinstance(FOUND, str), reason=f"browser tests skipped: {FOUND}")

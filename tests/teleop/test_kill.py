@@ -8,9 +8,10 @@ import sys
 import time
 from pathlib import Path
 
+from teleop_helpers import http
+
 from pirlnav.experts.demos import load_demos
 from pirlnav.teleop.journal import read_journal
-from teleop_helpers import http
 
 SRC = str(Path(__file__).resolve().parents[2] / "src")
 

@@ -393,13 +393,31 @@ def _table2(p: Pipeline):
     return finish
 
 
+def with_hd(p: Pipeline) -> tuple[tuple[str, ...], str]:
+    """The sources compared, and a sentence on HD: human demos join SP and FE when
+    DATA/demos/hd/S/train holds at least the scale's `demos` (every source gets that many)."""
+    from pirlnav.experts.collect import demos_dir
+
+    folder = demos_dir(p.data, "hd", "S", "train")
+    n, want = demo_count(folder), p.sc.demos
+    if n >= want:
+        return (*SOURCES, "hd"), (f"HD included: the first {want} of the {n} human demos in "
+                                  f"{folder} (as recorded, failed ones too)")  # fmt: skip
+    if n == 0:
+        return SOURCES, f"HD left out: no HD dataset in {folder} (record one: `pirlnav teleop`)"
+    return SOURCES, (f"HD left out: {folder} has {n} human demos, fewer than the {want} each "
+                     "source gets at this scale")  # fmt: skip
+
+
 def _sources(p: Pipeline):
     """BC on SP and on FE demos (checkpoints kept along the way), BC -> RL at equal BC steps
     and from the checkpoints of closest-to-equal BC train success."""
     from pirlnav.experiments import reproduce_report as report
 
     sc, ev = p.sc, p.evals
-    bcs = {src: p.runs / f"bc-{src}" for src in SOURCES}
+    sources, hd_note = with_hd(p)
+    print(f"reproduce sources: {hd_note}")
+    bcs = {src: p.runs / f"bc-{src}" for src in sources}
     steps = _chunk_steps(sc)
     final = steps[-1]
 
@@ -412,30 +430,30 @@ def _sources(p: Pipeline):
     def train_eval(src: str, step: int) -> Path:
         return ev / "train" / f"{src}-{step:010d}"
 
-    for src in SOURCES:
+    for src in SOURCES:  # HD cannot be generated: people record it (`pirlnav teleop`)
         p.demos(src, sc.demos)
-    for src in SOURCES:
+    for src in sources:
         p.bc(bcs[src], p.first_demos(src, sc.demos), keeps=sc.bc_keeps)
         p.evaluate(ev / f"bc-{src}", bcs[src])
     # BC train success of every kept checkpoint: the paper compares sources after BC to equal
     # train success (~48%), REFERENCE.md "Demonstration sources".
-    for src in SOURCES:
+    for src in sources:
         for st in steps:
             p.evaluate(train_eval(src, st), ckpt_at(src, st), "train", sc.train_eval_episodes)
-    for src in SOURCES:  # equal BC steps: the final checkpoints
+    for src in sources:  # equal BC steps: the final checkpoints
         for s in range(p.seeds):
             p.finetune(rl_run(src, final, s), ckpt_at(src, final), "pirlnav", s)
             p.evaluate(ev / rl_run(src, final, s).name, rl_run(src, final, s))
 
     def train_success() -> dict[str, list[tuple[int, float]]]:
         return {src: [(st, overall(train_eval(src, st) / "results.json")["success"])
-                      for st in steps] for src in SOURCES}  # fmt: skip
+                      for st in steps] for src in sources}  # fmt: skip
 
     def selection() -> dict | None:
         """The common target (the highest train success every source reaches) and, per
         source, the kept checkpoint closest to it (the later one on ties); None until the
         train evaluations exist."""
-        if not all((train_eval(src, st) / "results.json").exists() for src in SOURCES
+        if not all((train_eval(src, st) / "results.json").exists() for src in sources
                    for st in steps):  # fmt: skip
             return None
         return pick_equal_train_success(train_success())
@@ -444,7 +462,7 @@ def _sources(p: Pipeline):
         sel = selection()
         return None if sel is None else rl_run(src, sel["picked"][src]["step"], seed)
 
-    for src in SOURCES:  # equal train success: runs named by their BC step, so a pick of the
+    for src in sources:  # equal train success: runs named by their BC step, so a pick of the
         for s in range(p.seeds):  # final checkpoint reuses the equal-steps run
             def rl_done(src=src, s=s) -> bool:
                 sel = selection()
@@ -472,7 +490,7 @@ def _sources(p: Pipeline):
     def finish() -> dict:
         sel, ts = selection(), train_success()
         rows = []
-        for src in SOURCES:
+        for src in sources:
             st = sel["picked"][src]["step"]
             rows.append({
                 "source": src,
@@ -490,7 +508,8 @@ def _sources(p: Pipeline):
                 "train_success_along_bc": [{"step": a, "success": b} for a, b in ts[src]],
                 **report.PAPER_SOURCES[src],
             })  # fmt: skip
-        return {"rows": rows, "train_success_target": sel["target"], "figures": []}
+        return {"rows": rows, "train_success_target": sel["target"], "figures": [],
+                "hd": hd_note}
 
     return finish
 

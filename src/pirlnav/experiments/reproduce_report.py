@@ -34,6 +34,7 @@ TABLE2_NAMES = {
 PAPER_SOURCES = {
     "sp": {"paper_demos": 240_000, "paper_bc_success": 6.4, "paper_rl_success": 43.6},
     "fe": {"paper_demos": 70_000, "paper_bc_success": 44.9, "paper_rl_success": 51.3},
+    "hd": {"paper_demos": 77_000, "paper_bc_success": 64.1, "paper_rl_success": 66.1},
 }
 # The paper's teaser (human demos): the RL-FT gain over BC shrinks as the BC data grows.
 PAPER_SCALING = [{"demos": 20_000, "gain": 10.1}, {"demos": 77_000, "gain": 6.3}]
@@ -201,9 +202,11 @@ def _sources(res: dict) -> list[str]:
     rows = res["rows"]
     tgt = res["train_success_target"]
     lines = [
-        "# Demonstration sources: SP against FE (embedded S houses)", "",
+        "# Demonstration sources: " + " against ".join(r["source"].upper() for r in rows)
+        + " (embedded S houses)", "",
         f"BC on {res['sizes']['demos']} demos of each source, then RL finetuning (PIRLNav "
-        "recipe); success on val.", "", *_setup(res),
+        "recipe); success on val.", "", *([f"{res['hd']}.", ""] if res.get("hd") else []),
+        *_setup(res),
         "## Equal BC steps", "",
         "Both sources' final BC checkpoints, after the same number of BC steps.", "",
         "| source | BC val success (%) | BC val SPL (%) | BC train success (%) | BC → RL val "

@@ -199,9 +199,9 @@ def serve(teleop: Teleop, host: str = "127.0.0.1", port: int = 8765, out=print) 
     url = f"http://{shown}:{bound}/" + (f"?token={token}" if token else "")
     app = make_app(teleop, token)
     info = teleop.info()
-    out(f"pirlnav teleop: {url}  ({info['episodes'] - info['recorded']} of {info['episodes']} "
-        f"episodes to record{', practice: nothing recorded' if teleop.practice else ''})",
-        flush=True)  # fmt: skip
+    left = (f"{info['episodes'] - info['recorded']} of {info['episodes']} episodes to record"
+            if not teleop.practice else "practice: nothing recorded")  # fmt: skip
+    out(f"pirlnav teleop: {url}  ({left})", flush=True)
     if token:
         out(f"pirlnav teleop: access token {token} (not loopback: every request needs it)",
             flush=True)  # fmt: skip
