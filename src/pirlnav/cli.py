@@ -198,7 +198,6 @@ def cmd_teleop(args) -> None:
                     extra={"preset": preset, "episodes": str(folder)})  # fmt: skip
     print(f"pirlnav teleop: {len(dataset.episodes)} episodes of {folder}; "
           + ("practice, nothing recorded" if args.practice else f"demos -> {out}"), flush=True)
-    teleop.warm_up()
     serve(teleop, args.host, args.port)
 
 

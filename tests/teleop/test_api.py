@@ -13,7 +13,7 @@ from pirlnav.experts.demos import load_demos
 from pirlnav.experts.replay import verify_replay
 from pirlnav.task.env import load_houses
 from pirlnav.teleop.journal import Journal, JournalError, read_journal
-from pirlnav.teleop.server import MAX_BODY, is_loopback
+from pirlnav.teleop.server import MAX_BODY, is_loopback, listen
 from pirlnav.teleop.sessions import TeleopError, parse_action
 
 
@@ -74,6 +74,10 @@ def test_demos_stats_and_show_read_hd(data, capsys, tmp_path):
     main(["show", str(hd), "--data-dir", str(root), "--resolution", "16",
           "--out", str(tmp_path / "hd.png")])  # fmt: skip
     assert (tmp_path / "hd.png").stat().st_size > 0
+    main(["bc", "--demos", str(hd), "--data-dir", str(root), "--steps", "128", "--envs", "2",
+          "--max-updates", "1"])  # fmt: skip
+    assert "bc: 128 steps" in capsys.readouterr().out
+    assert (root / "runs" / "bc-hd-tiny" / "checkpoints" / "last.pt").is_file()
 
 
 def test_sessions_never_share_an_episode_and_restarts_skip_recorded(data):
@@ -187,9 +191,12 @@ def test_journal_drops_the_step_in_flight_and_rejects_corruption(tmp_path):
 
 def test_cli_bad_input_is_exit_2(data, capsys):
     root, folder, _ = data
+    busy = listen("127.0.0.1", 0)  # a port already taken
     for argv, text in ((["--resolution", "4"], "--resolution"), (["--port", "70000"], "--port"),
                        (["--episodes", str(root / "none")], "no such"),
-                       (["--session-timeout", "0"], "--session-timeout")):  # fmt: skip
+                       (["--session-timeout", "0"], "--session-timeout"),
+                       (["--episodes", str(folder), "--port", str(busy.getsockname()[1])],
+                        "cannot listen on 127.0.0.1")):  # fmt: skip
         with pytest.raises(SystemExit) as exc:
             main(["teleop", "--data-dir", str(root), *argv])
         assert exc.value.code == 2
@@ -197,7 +204,7 @@ def test_cli_bad_input_is_exit_2(data, capsys):
         assert len(err.splitlines()) == 1 and text in err, err
     with pytest.raises(SystemExit) as exc:  # a journal of other episodes
         hd = root / "demos" / "hd" / "S" / "train"
-        hd.mkdir(parents=True)
+        hd.mkdir(parents=True, exist_ok=True)  # the busy port's run made it
         (hd / "journal.jsonl").write_text(json.dumps({"kind": "start", "attempt": "x",
                                           "scene_id": "embedded/v1/S-000099",
                                           "episode_id": "7"}) + "\n")  # fmt: skip

@@ -189,11 +189,13 @@ def serve_in_thread(teleop: Teleop, host: str = "127.0.0.1", port: int = 0,
 
 
 def serve(teleop: Teleop, host: str = "127.0.0.1", port: int = 8765, out=print) -> None:
-    """Serve until interrupted; prints the page's address (with the token off loopback)."""
+    """Serve until interrupted; prints the page's address (with the token off loopback) once
+    the simulator's kernels are compiled."""
     import uvicorn
 
     token = None if is_loopback(host) else secrets.token_urlsafe(18)
-    sock = listen(host, port)
+    sock = listen(host, port)  # a port in use fails here, before the warm-up's wait
+    teleop.warm_up()
     bound = sock.getsockname()[1]
     shown = f"[{host}]" if ":" in host else host
     url = f"http://{shown}:{bound}/" + (f"?token={token}" if token else "")
