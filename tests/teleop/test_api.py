@@ -110,6 +110,16 @@ def test_sessions_never_share_an_episode_and_restarts_skip_recorded(data):
     assert status[:4] == ["ended", "abandoned", "abandoned", "abandoned"]
 
 
+def test_simultaneous_sessions_get_distinct_episodes(data):
+    from concurrent.futures import ThreadPoolExecutor
+
+    root, folder, _ = data
+    with running(make_teleop(root, folder)) as url, ThreadPoolExecutor(6) as pool:
+        got = list(pool.map(lambda _: http("POST", f"{url}/api/sessions"), range(6)))
+    assert all(status == 200 for status, _ in got)
+    assert len({r["episode_id"] for _, r in got}) == 6
+
+
 def test_bad_requests_are_one_line_4xx_and_the_server_goes_on(data):
     root, folder, _ = data
     clock = [0.0]
@@ -162,6 +172,9 @@ def test_token_off_loopback(data):
             assert status == 401 and "token" in r["error"]
         assert http("POST", f"{url}/api/sessions", headers={"X-Teleop-Token": "bad"})[0] == 401
         assert http("GET", f"{url}/?token=s3cret")[0] == 200
+        # The page's own files load with the cookie that answer set; a wrong cookie is refused.
+        assert http("GET", f"{url}/teleop.js", headers={"Cookie": "teleop_token=s3cret"})[0] == 200
+        assert http("GET", f"{url}/teleop.js", headers={"Cookie": "teleop_token=x"})[0] == 401
         status, r = http("POST", f"{url}/api/sessions", headers={"X-Teleop-Token": "s3cret"})
         assert status == 200 and r["session"]
 

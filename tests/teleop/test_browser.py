@@ -72,3 +72,29 @@ def test_practice_shows_the_map_and_records_nothing(data, driver):
             "return n;")  # fmt: skip
         assert blue > 0
     assert not (root / "demos").exists()
+
+
+def test_presses_queue_in_order_and_a_held_key_does_not_pile_up(data, driver):
+    root, folder, _ = data
+    with running(make_teleop(root, folder)) as url:
+        open_page(driver, url + "/")
+        keys = ["a", "a", "d", "w", "e"]  # pressed faster than frames come back
+        driver.execute_script("for (const key of arguments[0]) document.dispatchEvent("
+                              "new KeyboardEvent('keydown', {key}));", keys)  # fmt: skip
+        wait_for(driver, "window.teleop.latencies.length >= 5")
+        got = driver.execute_script("return window.teleop.latencies.map((x) => x.action)")
+        assert got == ["TURN_LEFT", "TURN_LEFT", "TURN_RIGHT", "MOVE_FORWARD", "LOOK_DOWN"]
+        # 20 auto-repeats of a held key at once: one goes out, one waits, the rest are dropped.
+        driver.execute_script("for (let i = 0; i < 20; i++) document.dispatchEvent("
+                              "new KeyboardEvent('keydown', {key: 'a', repeat: true}));")
+        wait_for(driver, "window.teleop.latencies.length >= 7")
+        wait_for(driver, "!window.teleop.state.busy")
+        assert driver.execute_script("return window.teleop.latencies.length") == 7
+        assert driver.find_element("id", "step").text == "7"
+
+
+def test_the_page_passes_the_token_on(data, driver):
+    root, folder, actions = data
+    with running(make_teleop(root, folder), token="tok3n") as url:
+        open_page(driver, url + "/?token=tok3n")
+        assert press_actions(driver, actions[:1])[0]["action"] == actions[0]

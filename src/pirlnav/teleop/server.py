@@ -40,6 +40,7 @@ STATIC = {"/": ("index.html", "text/html; charset=utf-8"),
           "/teleop.js": ("teleop.js", "text/javascript; charset=utf-8"),
           "/teleop.css": ("teleop.css", "text/css; charset=utf-8")}  # fmt: skip
 TOKEN_HEADER = "x-teleop-token"
+TOKEN_COOKIE = "teleop_token"
 
 
 def is_loopback(host: str) -> bool:
@@ -136,20 +137,33 @@ def make_app(teleop: Teleop, token: str | None = None) -> Starlette:
 
 
 class TokenMiddleware:
-    """Refuses (401) any request without the access token (header or `token` query)."""
+    """Refuses (401) any request without the access token: an `X-Teleop-Token` header, a
+    `token` query, or the cookie set when the page was opened with the token (so the page's
+    script and style sheet load too)."""
 
     def __init__(self, app, token: str):
         self.app, self.token = app, token.encode()
 
     async def __call__(self, scope, receive, send):
-        if scope["type"] == "http":
-            request = Request(scope)
-            given = request.headers.get(TOKEN_HEADER) or request.query_params.get("token") or ""
-            if not secrets.compare_digest(given.encode(), self.token):
-                await error(401, "missing or wrong access token (see the server's output)")(
-                    scope, receive, send)
-                return
-        await self.app(scope, receive, send)
+        if scope["type"] != "http":
+            await self.app(scope, receive, send)
+            return
+        request = Request(scope)
+        given = (request.headers.get(TOKEN_HEADER) or request.query_params.get("token")
+                 or request.cookies.get(TOKEN_COOKIE) or "")  # fmt: skip
+        if not secrets.compare_digest(given.encode(), self.token):
+            await error(401, "missing or wrong access token (see the server's output)")(
+                scope, receive, send)
+            return
+
+        async def send_with_cookie(message):
+            if message["type"] == "http.response.start":
+                cookie = f"{TOKEN_COOKIE}={given}; Path=/; HttpOnly; SameSite=Strict"
+                message["headers"] = [*message.get("headers", []),
+                                      (b"set-cookie", cookie.encode())]  # fmt: skip
+            await send(message)
+
+        await self.app(scope, receive, send_with_cookie)
 
 
 def listen(host: str, port: int) -> socket.socket:

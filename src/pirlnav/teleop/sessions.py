@@ -172,8 +172,8 @@ class Teleop:
                "step": 0, "max_steps": s.episode.max_steps, "done": False,
                "practice": self.practice, "frame": s.episode.frame()}  # fmt: skip
         if self.practice:
-            out["map"] = s.episode.practice_map()
-            out["position"] = s.episode.position
+            out.update(map=s.episode.practice_map(), position=s.episode.position,
+                       yaw=float(ep.start_yaw))
         return out
 
     # -- the API ------------------------------------------------------------------------------
@@ -211,7 +211,7 @@ class Teleop:
             if r["done"]:
                 out["spl"] = r["spl"]
             if self.practice:
-                out["position"], out["storey"] = r["position"], run.storey()
+                out.update(position=r["position"], yaw=r["yaw"], storey=run.storey())
             out["server_ms"] = round(1000 * (time.perf_counter() - start), 2)
             return out
 

@@ -53,7 +53,7 @@ function showEpisode(ep) {
   $("episode").textContent = `episode ${ep.episode_id}`;
   $("result").hidden = true;
   message("");
-  if (ep.practice) setupMap(ep.map, ep.position);
+  if (ep.practice) setupMap(ep.map, ep.position, ep.yaw);
   return draw(ep.frame);
 }
 
@@ -73,7 +73,7 @@ function showEnd(r) {
 async function send(action, t0) {
   const r = await api("POST", `/api/sessions/${state.session}/action`, { action });
   $("step").textContent = r.step;
-  if (r.position) addToPath(r.position, r.storey);
+  if (r.position) addToPath(r.position, r.yaw, r.storey);
   if (r.frame) await draw(r.frame);
   window.teleop.latencies.push({ action, ms: performance.now() - t0, server_ms: r.server_ms });
   if (r.done) showEnd(r);
@@ -125,10 +125,10 @@ async function nextEpisode() {
 }
 
 // -- practice map ---------------------------------------------------------------------------
-function setupMap(map, position) {
+function setupMap(map, position, yaw) {
   $("practice").hidden = false;
   state.map = { ...map, images: [] };
-  state.path = [{ p: position, storey: map.storey }];
+  state.path = [{ p: position, yaw, storey: map.storey }];
   let pending = map.storeys.length;
   map.storeys.forEach((s, i) => {
     const img = new Image();
@@ -138,8 +138,8 @@ function setupMap(map, position) {
   });
 }
 
-function addToPath(position, storey) {
-  state.path.push({ p: position, storey });
+function addToPath(position, yaw, storey) {
+  state.path.push({ p: position, yaw, storey });
   if (state.map) { state.map.storey = storey; drawMap(); }
 }
 
@@ -161,11 +161,15 @@ function drawMap() {
   state.path.filter((q) => q.storey === m.storey).forEach((q, i) =>
     i ? g.lineTo(px(q.p[0]), pz(q.p[2])) : g.moveTo(px(q.p[0]), pz(q.p[2])));
   g.stroke();
-  const last = state.path[state.path.length - 1].p;
-  g.fillStyle = "#ffb347";
+  const last = state.path[state.path.length - 1], [ax, az] = [px(last.p[0]), pz(last.p[2])];
+  g.fillStyle = g.strokeStyle = "#ffb347";
   g.beginPath();
-  g.arc(px(last[0]), pz(last[2]), 4, 0, 2 * Math.PI);
+  g.arc(ax, az, 4, 0, 2 * Math.PI);
   g.fill();
+  g.beginPath(); // the heading: forward is (-sin yaw, -cos yaw) in (x, z)
+  g.moveTo(ax, az);
+  g.lineTo(ax - 12 * Math.sin(last.yaw), az - 12 * Math.cos(last.yaw));
+  g.stroke();
 }
 
 state.done = true;
