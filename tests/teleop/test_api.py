@@ -223,3 +223,21 @@ def test_cli_bad_input_is_exit_2(data, capsys):
                                           "episode_id": "7"}) + "\n")  # fmt: skip
         main(["teleop", "--data-dir", str(root), "--episodes", str(folder)])
     assert exc.value.code == 2 and "S-000099" in capsys.readouterr().err
+
+
+def test_a_journal_that_cannot_be_written_loses_only_that_episode(data, monkeypatch):
+    root, folder, _ = data
+    teleop = make_teleop(root, folder)
+    with running(teleop) as url:
+        a = http("POST", f"{url}/api/sessions")[1]
+
+        def full(record):
+            raise OSError(28, "No space left on device")
+
+        with monkeypatch.context() as m:
+            m.setattr(teleop.journal, "append", full)
+            status, r = http("POST", f"{url}/api/sessions/{a['session']}/action", {"action": 1})
+        assert status == 503 and "No space left" in r["error"]
+        status, r = http("POST", f"{url}/api/sessions/{a['session']}/action", {"action": 1})
+        assert status == 404  # the session is gone; its episode is free again
+        assert http("POST", f"{url}/api/sessions")[1]["episode_id"] == a["episode_id"]

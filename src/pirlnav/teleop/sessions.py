@@ -197,13 +197,13 @@ class Teleop:
                 raise TeleopError(409, "the episode has ended: ask for the next one")
             r = run.step(a)
             if self.journal is not None:
-                self.journal.append({"kind": "step", "attempt": s.attempt, "t": run.steps,
-                                     "action": a, "position": r["position"], "yaw": r["yaw"]})
-                if r["done"]:
-                    self.journal.append({"kind": "end", "attempt": s.attempt,
-                                         "success": r["success"], "steps": run.steps})
-                    self.recorder.write(list(self.journal.attempts.values()),
-                                        {run.episode.scene_id})  # fmt: skip
+                try:
+                    self._journal_step(s, a, r)
+                except OSError as err:  # disk full, say: this episode cannot be kept
+                    self.held.pop(s.index, None)
+                    del self.sessions[s.id]
+                    raise TeleopError(503, f"the journal could not be written ({err}); this "
+                                      "episode is lost: start a new session") from None
             if r["done"]:
                 self.held.pop(s.index, None)
             out = {"action": ACTION_NAMES[a], "step": run.steps, "done": r["done"],
@@ -214,6 +214,16 @@ class Teleop:
                 out.update(position=r["position"], yaw=r["yaw"], storey=run.storey())
             out["server_ms"] = round(1000 * (time.perf_counter() - start), 2)
             return out
+
+    def _journal_step(self, s: Session, action: int, r: dict) -> None:
+        """Journal a step (and the end, then the dataset, when it ended the episode)."""
+        run = s.episode
+        self.journal.append({"kind": "step", "attempt": s.attempt, "t": run.steps,
+                             "action": action, "position": r["position"], "yaw": r["yaw"]})
+        if r["done"]:
+            self.journal.append({"kind": "end", "attempt": s.attempt, "success": r["success"],
+                                 "steps": run.steps})  # fmt: skip
+            self.recorder.write(list(self.journal.attempts.values()), {run.episode.scene_id})
 
     def next(self, session_id: str) -> dict:
         """The session's next episode, once its current one has ended."""
