@@ -46,7 +46,7 @@ from pirlnav.task.dataset import (
 from pirlnav.task.episodes import Episode, parse_scene_id, quaternion_to_yaw
 
 SOURCES = ("sp", "fe", "hd")
-"""Demonstration sources: shortest paths, frontier exploration, human (a later issue)."""
+"""Demonstration sources: shortest paths, frontier exploration, human (`pirlnav teleop`)."""
 MAX_DEMO_STEPS = 500  # REFERENCE.md: PIRLNav drops demos longer than 500 steps
 FORK_MAX_REPLAY = 500
 """PIRLNav's ObjectNav-v2 loader drops an episode whose `reference_replay` is longer."""
