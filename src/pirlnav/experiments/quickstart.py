@@ -43,10 +43,10 @@ class QuickstartScale:
     bc_steps: int = 3_000_000
     """BC env steps (1M underfits: training accuracy 0.63-0.68; 3M reached 0.75 and 20.5% val
     success, docs/agent.md)."""
-    rl_steps: int = 4_000_000
+    rl_steps: int = 5_000_000
     """RL env steps: the strongest lever measured (from the 3M-step BC: 31.0% val at 3M, 47.0%
-    at 6M, docs/agent.md); 4M is what the 30 minutes hold beside 3M BC steps, since a 2M-step
-    BC fell to 12.5% (from 20.5%)."""
+    at 6M, docs/agent.md); 5M is what the 30 minutes hold beside 3M BC steps now that the demos
+    take 2.6 min, and BC cannot give way (a 2M-step BC fell to 12.5% from 20.5%)."""
     val_houses: int = 10
     val_per_house: int = 20
     eval_episodes: int = 200
@@ -68,7 +68,7 @@ class QuickstartScale:
     entropy_coef: float = 0.001
     """Entropy bonus (public code: 0.01 raised the entropy 0.70 -> 1.06 and halved the
     training success in 270k steps; 0 let it fall to 0.2-0.4; docs/results.md)."""
-    estimates: tuple[float, ...] = (50, 240, 600, 750, 15, 15, 5)
+    estimates: tuple[float, ...] = (50, 160, 580, 880, 15, 15, 5)
     """Seconds per stage on the 2-core machine, for the time-left display."""
 
 
