@@ -184,7 +184,8 @@ def _demo_stats(path: Path, check: bool) -> None:
     from pirlnav.experts.demos import FORK_MAX_REPLAY, check_demos, load_demos, read_habitat_demos
     from pirlnav.task.episodes import parse_scene_id
 
-    if (path / "index.npz").is_file():
+    indexed = (path / "index.npz").is_file()
+    if indexed:
         demos = load_demos(path)
         meta = demos.meta
         print(f"{path}: {meta['demos']} {meta['source']} demos of {meta['split']} "
@@ -206,10 +207,11 @@ def _demo_stats(path: Path, check: bool) -> None:
               f"PIRLNav's limit (reference_replay > {FORK_MAX_REPLAY} entries: its loader drops "
               "them)")  # fmt: skip
     steps = max(meta["steps"], 1)
-    print("  actions " + ", ".join(f"{k} {v / steps:.1%}" for k, v in meta["action_histogram"].items()))
+    shares = (f"{k} {v / steps:.1%}" for k, v in meta["action_histogram"].items())
+    print("  actions " + ", ".join(shares))
     print(f"  inflection coefficient {meta['inflection_coefficient']:.4f} "
           f"({meta['inflection_steps']} inflection steps)")
-    if not (path / "index.npz").is_file():
+    if not indexed:
         foreign = []
         for scene in demos.episodes.scenes:
             try:

@@ -14,7 +14,7 @@ import numpy as np
 from pirlnav.atomic import atomic_path
 from pirlnav.sim.house import House
 from pirlnav.sim.navmesh import NavGrid
-from pirlnav.sim.topdown import storey_map
+from pirlnav.sim.topdown import draw_box, storey_map
 
 PANEL = 256
 
@@ -77,10 +77,7 @@ class EpisodeFilm:
                 r1, c1 = self._to_px(box[3:], scale)
                 r0, c0 = max(int(r0) - 2, 0), max(int(c0) - 2, 0)
                 r1, c1 = min(int(r1) + 2, base.shape[0] - 1), min(int(c1) + 2, base.shape[1] - 1)
-                for rr in (slice(r0, r0 + 2), slice(r1 - 1, r1 + 1)):
-                    base[rr, c0 : c1 + 1] = (20, 200, 60)
-                for cc in (slice(c0, c0 + 2), slice(c1 - 1, c1 + 1)):
-                    base[r0 : r1 + 1, cc] = (20, 200, 60)
+                draw_box(base, r0, c0, r1, c1, (20, 200, 60), width=2)
             self.maps[storey] = base, scale
         return self.maps[storey]
 

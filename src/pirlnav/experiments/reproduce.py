@@ -106,13 +106,12 @@ OVERHEAD_S = 1.0
 def write_first_demos(src: Path, dst: Path, n: int) -> Path:
     """A demo dataset of the first `n` demos of `src` (in its index order), written with the
     ordinary shard / index writers, so BC on it sees exactly those demos."""
-    from pirlnav.experts.demos import Shard, read_shard, write_index, write_shard
+    from pirlnav.experts.demos import Shard, read_shard, shard_paths, write_index, write_shard
 
     meta = json.loads((src / "meta.json").read_text())
     if meta["demos"] < n:
         raise ValueError(f"{src}: {meta['demos']} demos, fewer than the {n} asked for")
-    paths = sorted((src / "content").glob("*.json.gz"))
-    shards = {s.seed: s for s in map(read_shard, paths)}
+    shards = {s.seed: s for s in map(read_shard, shard_paths(src))}
     if dst.exists():
         shutil.rmtree(dst)  # an earlier, interrupted subset: start again
     kept, total = [], 0

@@ -20,6 +20,7 @@ from pirlnav.experts.demos import (
     Shard,
     demo_meta,
     read_shard,
+    shard_paths,
     write_index,
     write_shard,
 )
@@ -34,6 +35,12 @@ from pirlnav.task.episodes import house_episodes, split_seeds
 def demos_dir(data_dir: str | os.PathLike, source: str, preset: str, split: str) -> Path:
     """Where `pirlnav demos` writes a dataset."""
     return Path(data_dir) / "demos" / source / preset / split
+
+
+def unknown_source(source: str) -> ValueError:
+    """The error for a source that no expert here makes demos of."""
+    return ValueError(f"unknown demo source {source!r}; known: sp, fe (hd demos come from "
+                      "`pirlnav teleop`)")
 
 
 def make_expert(source: str, env: ObjectNavEnv, seed: int):
@@ -54,8 +61,7 @@ def make_expert(source: str, env: ObjectNavEnv, seed: int):
             return fe.act(obs, env.semantic_category(obs["semantic"]), elevation)
 
         return act, fe.reset, True
-    raise ValueError(f"unknown demo source {source!r}; known: sp, fe (hd demos come from "
-                     "`pirlnav teleop`)")
+    raise unknown_source(source)
 
 
 def run_expert(
@@ -121,8 +127,7 @@ def collect_demos(
     from pirlnav.sim.generate import load_or_generate
 
     if source not in SOURCES or source == "hd":
-        raise ValueError(f"unknown demo source {source!r}; known: sp, fe (hd demos come from "
-                     "`pirlnav teleop`)")
+        raise unknown_source(source)
     if num < 1 or per_house < 1 or num_envs < 1 or resolution < 8:
         raise ValueError("--num, --per-house and --envs must be at least 1, --resolution 8")
     folder = demos_dir(data_dir, source, preset, split)
@@ -134,7 +139,7 @@ def collect_demos(
     if had != per_house:  # completing a dataset: it must be the same kind of dataset
         raise ValueError(f"{folder}: its demos were made with --per-house {had}, not "
                          f"{per_house}; use --per-house {had}, or another --data-dir")
-    shards = [read_shard(p) for p in sorted((folder / "content").glob("*.json.gz"))]
+    shards = [read_shard(p) for p in shard_paths(folder)]
     done_seeds = {s.seed for s in shards}
     total = sum(len(s.demos) for s in shards)
     extra = {"preset": preset, "resolution": resolution, "keep_failed": keep_failed,

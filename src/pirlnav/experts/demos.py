@@ -39,6 +39,7 @@ from pirlnav.task.dataset import (
     category_maps,
     content_file,
     episode_to_json,
+    file_header,
     goal_from_json,
     goal_to_json,
     quaternion_json,
@@ -260,7 +261,7 @@ def read_shard(path: Path) -> Shard:
             if episode.object_category not in GOAL_CATEGORIES:
                 raise DemoFileError(f"{path}: unknown category {episode.object_category!r}")
             demos.append(Demo(episode, actions, pos, yaw, success))
-        header = {k: v for k, v in data.items() if k != "episodes"}
+        header = file_header(data)
         scene = path.name.removesuffix(".json.gz")
         if info is not None:
             return Shard(scene, int(info["seed"]), demos, scratch.goals_by_category,
@@ -310,7 +311,8 @@ def write_index(folder: Path, split: str, source: str, shards: list[Shard], extr
     actions, offsets = arrays["actions"], arrays["offsets"]
     with atomic_path(folder / "index.npz") as tmp, open(tmp, "wb") as fh:
         np.savez(fh, **arrays)
-    write_json_gz(folder / "goals.json.gz", {k: v for s in shards for k, v in s.goals_json().items()})
+    goals = {k: v for s in shards for k, v in s.goals_json().items()}
+    write_json_gz(folder / "goals.json.gz", goals)
     write_json_gz(folder / f"{split}.json.gz", {"episodes": [], **category_maps()})
     attempted = sum(s.attempted for s in shards)
     meta = {

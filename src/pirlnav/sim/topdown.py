@@ -91,3 +91,12 @@ def storey_map(house: House, nav: NavGrid, storey: int) -> tuple[np.ndarray, tup
     vs = house.voxel_size
     extent = (house.origin[0], house.origin[0] + X * vs, house.origin[2] + Z * vs, house.origin[2])
     return np.transpose(img, (1, 0, 2)), extent
+
+
+def draw_box(img: np.ndarray, r0: int, c0: int, r1: int, c1: int, colour, width: int = 1) -> None:
+    """Outline rows r0..r1, columns c0..c1 (inclusive, inside the image) of an RGB image in
+    place, `width` pixels inward: how maps mark a goal instance."""
+    img[r0 : r0 + width, c0 : c1 + 1] = colour
+    img[r1 - width + 1 : r1 + 1, c0 : c1 + 1] = colour
+    img[r0 : r1 + 1, c0 : c0 + width] = colour
+    img[r0 : r1 + 1, c1 - width + 1 : c1 + 1] = colour

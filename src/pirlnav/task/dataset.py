@@ -236,6 +236,11 @@ def _read_json_gz(path: Path) -> dict:
     return data
 
 
+def file_header(data: dict) -> dict:
+    """A file's top-level keys other than `episodes`, to write it back around new episodes."""
+    return {k: v for k, v in data.items() if k != "episodes"}
+
+
 def content_file(episodes: list[dict], goals_json: dict, header: dict | None) -> dict:
     """A content file: episode dicts and goals_by_category JSON over the header it was read
     with (None: the project's). A file read with goals inside its episodes and no
@@ -320,13 +325,13 @@ def read_dataset(path: str | os.PathLike, check_categories: bool = True) -> Epis
         path = split_file(path)
     dataset = EpisodeDataset()
     top = _read_json_gz(path)
-    dataset.header = {k: v for k, v in top.items() if k != "episodes"}
+    dataset.header = file_header(top)
     add_file(dataset, top, path)
     for content in sorted((path.parent / "content").glob("*.json.gz")):
         data = _read_json_gz(content)
         add_file(dataset, data, content)
         name = content.name.removesuffix(".json.gz")
-        dataset.content_headers[name] = {k: v for k, v in data.items() if k != "episodes"}
+        dataset.content_headers[name] = file_header(data)
     for ep in dataset.episodes:
         if check_categories and ep.object_category not in GOAL_CATEGORIES:
             raise DatasetError(f"{path}: episode {ep.episode_id} has unknown category "

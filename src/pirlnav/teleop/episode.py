@@ -67,7 +67,7 @@ class TeleopEpisode:
     def practice_map(self) -> dict:
         """Top-down maps of every storey (goal instances outlined in red) and their extents,
         for `--practice`: the page draws the path on them."""
-        from pirlnav.sim.topdown import storey_map
+        from pirlnav.sim.topdown import draw_box, storey_map
 
         house, vs = self.house, self.house.voxel_size
         maps = []
@@ -82,8 +82,7 @@ class TeleopEpisode:
                 r0, r1 = int((b[2] - z0) / vs), int(np.ceil((b[5] - z0) / vs))
                 c0, r0 = max(c0 - 1, 0), max(r0 - 1, 0)
                 c1, r1 = min(c1 + 1, rgb.shape[1] - 1), min(r1 + 1, rgb.shape[0] - 1)
-                rgb[[r0, r1], c0 : c1 + 1] = (230, 30, 30)
-                rgb[r0 : r1 + 1, [c0, c1]] = (230, 30, 30)
+                draw_box(rgb, r0, c0, r1, c1, (230, 30, 30))
             maps.append({"image": png_data_url(rgb), "extent": [x0, x1, z0, z1],
                          "floor_y": float(house.floor_height(storey))})  # fmt: skip
         return {"storeys": maps, "storey": int(house.storey_at(self.episode.start_position[1]))}
