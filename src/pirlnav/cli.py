@@ -295,14 +295,19 @@ def cmd_bc(args) -> None:
     from pirlnav.learn.runs import RunDir
     from pirlnav.task.env import load_houses
 
-    cfg = BCConfig(preset=args.preset, num_envs=args.envs, total_steps=args.steps,
+    from pirlnav.policy.config import parse_overrides
+    from pirlnav.policy.config import preset as policy_preset
+
+    try:
+        overrides = parse_overrides(args.policy)
+        policy_preset(args.preset, overrides)  # unknown presets and fields fail before any work
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    cfg = BCConfig(preset=args.preset, policy=overrides, num_envs=args.envs, total_steps=args.steps,
                    seed=args.seed, checkpoint_every=args.checkpoint_every,
                    inflection_coef=args.inflection_coef,
                    encoder=str(Path(args.encoder).resolve()) if args.encoder else None)  # fmt: skip
     cfg.validate()
-    from pirlnav.policy.config import preset as policy_preset
-
-    policy_preset(cfg.preset)  # unknown presets fail here, before any work
     if cfg.encoder and not args.resume:  # a bad encoder file fails before the run folder exists
         from pirlnav.policy.pretrain import check_encoder_file
 
@@ -624,6 +629,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--encoder", default=None, help="start from a pretrained visual encoder "
                    "(a `pirlnav pretrain-encoder` .pt, or an OVRL-style checkpoint); default: "
                    "random init")  # fmt: skip
+    p.add_argument("--policy", nargs="+", default=[], metavar="FIELD=VALUE",
+                   help="override fields of the policy preset (PolicyConfig), e.g. "
+                   "--policy image_size=96 cnn_stem=6 or cnn_channels=(32,64,128)")  # fmt: skip
 
     p = add("pretrain-encoder", cmd_pretrain_encoder, "self-supervised pretraining (BYOL, no "
             "labels) of a policy preset's visual encoder on frames rendered from random poses "

@@ -124,6 +124,19 @@ def test_cli_bc_killed_then_resumed(demos, kill_after_checkpoint):
     assert steps == sorted(set(steps))  # no duplicate lines from before the kill
 
 
+def test_cli_bc_policy_overrides_reach_the_network_and_survive_resume(demos):
+    root, folder, _, _ = demos
+    argv = ["bc", "--data-dir", str(root), "--demos", str(folder), "--envs", "4", "--name",
+            "wide", "--policy", "image_size=96", "cnn_stem=6", "cnn_channels=(8,16,32)"]
+    main([*argv, "--steps", str(4 * 64)])
+    state = load_checkpoint(root / "runs" / "wide" / "checkpoints" / "last.pt")
+    assert state["policy_config"]["image_size"] == 96
+    assert tuple(state["policy_config"]["cnn_channels"]) == (8, 16, 32)
+    main([*argv[:-4], "--resume", "--steps", str(2 * 4 * 64)])  # overrides come from config.json
+    state = load_checkpoint(root / "runs" / "wide" / "checkpoints" / "last.pt")
+    assert state["update"] == 2 and state["policy_config"]["cnn_stem"] == 6
+
+
 def test_bad_inputs(demos, tmp_path, capsys):
     root, folder, _, _ = demos
 
@@ -137,6 +150,9 @@ def test_bad_inputs(demos, tmp_path, capsys):
     bad(["bc", *d, "--demos", str(tmp_path / "none")], "missing")
     bad(["bc", *d, "--demos", str(folder), "--preset", "huge"], "unknown policy preset")
     bad(["bc", *d, "--demos", str(folder), "--envs", "3"], "multiple of num_minibatches")
+    bad(["bc", *d, "--demos", str(folder), "--policy", "width=3"], "unknown policy field 'width'")
+    bad(["bc", *d, "--demos", str(folder), "--policy", "image_size"], "expected FIELD=VALUE")
+    bad(["bc", *d, "--demos", str(folder), "--policy", "image_size=97"], "multiple of cnn_stem")
     corrupt = tmp_path / "corrupt.pt"
     corrupt.write_bytes(b"not a checkpoint")
     bad(["eval", str(corrupt), *d], "corrupt.pt: not a readable checkpoint")

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, field
 
 import numpy as np
 import torch
@@ -32,6 +32,8 @@ class BCConfig:
 
     preset: str = "tiny"
     """Policy preset (pirlnav.policy.config.PRESETS)."""
+    policy: dict = field(default_factory=dict)
+    """PolicyConfig fields that override the preset's (e.g. {"image_size": 96})."""
     num_envs: int = 16
     """Environments replaying demos together (paper: 8 per GPU on 64 GPUs)."""
     rollout_length: int = 64
@@ -138,7 +140,7 @@ class BCTrainer:
         cfg.validate()
         self.cfg, self.run = cfg, run
         torch.manual_seed(cfg.seed)
-        self.policy_cfg = preset(cfg.preset)
+        self.policy_cfg = preset(cfg.preset, cfg.policy)
         self.policy = ObjectNavPolicy(self.policy_cfg, torch.Generator().manual_seed(cfg.seed))
         self.encoder_report = None
         if cfg.encoder:  # the paper's OVRL initialisation, here from our own pretraining

@@ -6,8 +6,9 @@ inputs and heads with a few-layer CNN and a narrower GRU, sized to train on a la
 
 from __future__ import annotations
 
+import ast
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from types import MappingProxyType
 
 ENCODERS = ("resnet50_gn", "resnet18_gn", "cnn")
@@ -136,9 +137,33 @@ PRESETS: Mapping[str, Callable[[], PolicyConfig]] = MappingProxyType(
 """Preset name -> function returning a fresh config (read-only)."""
 
 
-def preset(name: str) -> PolicyConfig:
-    """The named policy preset, or a ValueError listing the known names."""
+def preset(name: str, overrides: Mapping[str, object] | None = None) -> PolicyConfig:
+    """The named policy preset with `overrides` (field -> value) applied, or a ValueError
+    naming the unknown preset or field, or the bad value."""
     try:
-        return PRESETS[name]()
+        cfg = PRESETS[name]()
     except KeyError:
         raise ValueError(f"unknown policy preset {name!r}; known: {', '.join(PRESETS)}") from None
+    if not overrides:
+        return cfg
+    fields = PolicyConfig.__dataclass_fields__
+    unknown = sorted(set(overrides) - set(fields))
+    if unknown:
+        raise ValueError(f"unknown policy field {unknown[0]!r}; known: {', '.join(fields)}")
+    return replace(cfg, **overrides)
+
+
+def parse_overrides(items: list[str]) -> dict[str, object]:
+    """`FIELD=VALUE` strings (Python literals: 96, 512, (32, 64, 128), True) -> a dict;
+    a ValueError naming the item that is not one."""
+    out: dict[str, object] = {}
+    for item in items:
+        key, sep, text = item.partition("=")
+        try:
+            if not sep or not key:
+                raise ValueError
+            out[key.strip()] = ast.literal_eval(text.strip())
+        except (ValueError, SyntaxError):
+            raise ValueError(f"policy override {item!r}: expected FIELD=VALUE with a Python "
+                             "literal value, e.g. image_size=96") from None  # fmt: skip
+    return out
