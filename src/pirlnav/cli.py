@@ -24,85 +24,36 @@ class UsageError(ValueError):
 
 
 def _positive(name: str, value: int) -> int:
-    if value < 1:
-        raise UsageError(f"{name} must be at least 1, got {value}")
-    return value
+    from pirlnav.api import positive
 
-
-def _progress(iterable, desc: str, total: int | None = None):
-    from tqdm import tqdm
-
-    # disable=None: a bar on a terminal, nothing in logs and pipes.
-    return tqdm(iterable, desc=desc, total=total, unit="house", dynamic_ncols=True, leave=False,
-                disable=None)  # fmt: skip
+    return positive(name, value)
 
 
 def _check_preset(preset: str) -> str:
-    from pirlnav.sim.generate import HOUSE_PRESETS
+    from pirlnav.api import check_house_preset
 
-    if preset not in HOUSE_PRESETS:
-        raise UsageError(f"unknown house preset {preset!r}; known: {', '.join(HOUSE_PRESETS)}")
-    return preset
+    return check_house_preset(preset)
 
 
 def cmd_houses(args) -> None:
     """Generate (or load from the cache) a range of houses of a split."""
-    from pirlnav.sim.generate import load_or_generate
-    from pirlnav.task.episodes import split_seeds
+    from pirlnav.api import make_houses
 
-    _check_preset(args.preset)
-    seeds = split_seeds(args.split, _positive("--num", args.num), args.start)
-    cache = Path(args.data_dir) / "houses"
-    rooms = storeys = 0
-    for seed in _progress(seeds, f"houses {args.preset}/{args.split}"):
-        house = load_or_generate(cache, args.preset, seed)
-        rooms += len(house.room_type)
-        storeys += house.num_storeys
-    n = len(seeds)
-    print(f"{n} {args.preset} houses of {args.split} in {cache}: "
-          f"{rooms / n:.1f} rooms and {storeys / n:.2f} storeys on average")  # fmt: skip
-
-
-def parse_categories(text: str | None) -> tuple[str, ...] | None:
-    """Comma-separated goal categories, validated; None means all."""
-    from pirlnav.sim.categories import GOAL_CATEGORIES, goal_category_id
-
-    if not text:
-        return None
-    names = tuple(c.strip() for c in text.split(",") if c.strip())
-    for name in names:
-        goal_category_id(name)
-    return names or GOAL_CATEGORIES
-
-
-def episodes_dir(data_dir: str, preset: str, split: str) -> Path:
-    """Where `pirlnav episodes` writes a split."""
-    return Path(data_dir) / "episodes" / preset / split
+    r = make_houses(args.preset, args.split, _positive("--num", args.num), args.start,
+                    data_dir=args.data_dir)  # fmt: skip
+    print(f"{len(r.names)} {args.preset} houses of {args.split} in {r.cache}: "
+          f"{r.mean_rooms:.1f} rooms and {r.mean_storeys:.2f} storeys on average")  # fmt: skip
 
 
 def cmd_episodes(args) -> None:
     """Sample a split's episodes and write them in Habitat's json.gz layout."""
-    from pirlnav.sim.generate import load_or_generate
-    from pirlnav.task.dataset import dataset_from_houses, with_scene_format, write_dataset
-    from pirlnav.task.episodes import SCENE_FORMATS, split_seeds
+    from pirlnav.api import make_episodes
 
-    _check_preset(args.preset)
-    if args.scene_format not in SCENE_FORMATS:
-        raise UsageError(f"--scene-format must be one of {', '.join(SCENE_FORMATS)}, got "
-                         f"{args.scene_format!r}")  # fmt: skip
-    categories = parse_categories(args.categories)
-    seeds = split_seeds(args.split, _positive("--houses", args.houses), args.start)
-    cache = Path(args.data_dir) / "houses"
-    houses = (load_or_generate(cache, args.preset, s)
-              for s in _progress(seeds, f"episodes {args.preset}/{args.split}"))  # fmt: skip
-    dataset, _ = dataset_from_houses(houses, _positive("--per-house", args.per_house), categories)
-    if not dataset.episodes:
-        raise UsageError("no episode could be sampled: no house has a reachable goal category")
-    if args.scene_format != "embedded":
-        dataset = with_scene_format(dataset, args.scene_format)
-    out = Path(args.out) if args.out else episodes_dir(args.data_dir, args.preset, args.split)
-    path = write_dataset(dataset, out, args.split)
-    print(f"{len(dataset.episodes)} episodes in {len(dataset.scenes)} houses -> {path}")
+    r = make_episodes(args.split, preset=args.preset, houses=_positive("--houses", args.houses),
+                      per_house=_positive("--per-house", args.per_house), start=args.start,
+                      categories=args.categories, scene_format=args.scene_format,
+                      out=args.out, data_dir=args.data_dir)  # fmt: skip
+    print(f"{r.episodes} episodes in {r.houses} houses -> {r.path}")
 
 
 def cmd_export_scene(args) -> None:
@@ -154,8 +105,7 @@ def cmd_show(args) -> None:
 
 def cmd_demos(args) -> None:
     """Generate a demo dataset (resumable), or print the statistics of one."""
-    from pirlnav.experts.collect import collect_demos
-    from pirlnav.experts.demos import load_demos
+    from pirlnav.api import collect_demos
 
     if args.action in ("stats", "check"):
         if not args.path:
@@ -165,15 +115,14 @@ def cmd_demos(args) -> None:
         return
     if args.path:
         raise UsageError(f"unexpected argument {args.path!r} (did you mean `demos stats`?)")
-    _check_preset(args.preset)
-    _positive("--num", args.num)
-    folder = collect_demos(args.source, args.split, args.preset, args.num, args.data_dir,
-                           per_house=_positive("--per-house", args.per_house),
-                           num_envs=_positive("--envs", args.envs), resolution=args.resolution,
-                           keep_failed=args.keep_failed)  # fmt: skip
-    meta = load_demos(folder).meta
+    r = collect_demos(args.source, args.split, preset=args.preset,
+                      num=_positive("--num", args.num),
+                      per_house=_positive("--per-house", args.per_house),
+                      envs=_positive("--envs", args.envs), resolution=args.resolution,
+                      keep_failed=args.keep_failed, data_dir=args.data_dir)  # fmt: skip
+    meta = r.meta
     print(f"{meta['demos']} {args.source} demos ({meta['steps']} steps, expert success "
-          f"{100 * meta['expert_success_rate']:.1f}%) -> {folder}")
+          f"{100 * meta['expert_success_rate']:.1f}%) -> {r.path}")
 
 
 def _demo_stats(path: Path, check: bool) -> None:
@@ -230,6 +179,7 @@ def _demo_stats(path: Path, check: bool) -> None:
 
 def cmd_teleop(args) -> None:
     """Serve the browser page that records human (HD) demonstrations."""
+    from pirlnav.api import episodes_or_default
     from pirlnav.experts.collect import demos_dir
     from pirlnav.task.dataset import read_dataset
     from pirlnav.task.episodes import parse_scene_id
@@ -242,9 +192,8 @@ def cmd_teleop(args) -> None:
         raise UsageError(f"--port must be in 0..65535, got {args.port}")
     if args.session_timeout <= 0:
         raise UsageError(f"--session-timeout must be positive, got {args.session_timeout}")
-    folder = Path(args.episodes) if args.episodes else episodes_dir(args.data_dir, "S", "train")
-    if not folder.exists() and not args.episodes:
-        main(["episodes", "--data-dir", args.data_dir, "--preset", "S", "--split", "train"])
+    folder = episodes_or_default(args.episodes, data_dir=args.data_dir, preset="S",
+                                 split="train")  # fmt: skip
     dataset = read_dataset(folder)
     if not dataset.episodes:
         raise UsageError(f"{folder}: has no episodes")
@@ -263,88 +212,36 @@ def cmd_teleop(args) -> None:
     serve(teleop, args.host, args.port)
 
 
-BASELINE_AGENTS = ("random", "forward", "oracle")
-
-
-def make_agent(target: str, args):
-    """A baseline agent by name, or the policy of a checkpoint file."""
-    from pirlnav.evaluate.evaluator import ForwardAgent, OracleAgent, RandomAgent
-    from pirlnav.evaluate.policy_agent import PolicyAgent
-
-    if target == "random":
-        return RandomAgent(args.seed)
-    if target == "forward":
-        return ForwardAgent(args.forward_steps)
-    if target == "oracle":
-        return OracleAgent()
-    if Path(target).suffix == ".pt" or Path(target).is_dir():
-        from pirlnav.learn.runs import checkpoint_file
-
-        return PolicyAgent.from_checkpoint(checkpoint_file(target), sample=args.sample,
-                                           seed=args.seed)  # fmt: skip
-    raise UsageError(f"{target}: not an agent; known: {', '.join(BASELINE_AGENTS)}, "
-                     "a checkpoint .pt or a run folder")  # fmt: skip
-
-
 def cmd_bc(args) -> None:
     """Behaviour cloning on a demo dataset into data/runs/NAME (resumable)."""
-    from dataclasses import asdict
-
-    from pirlnav.experts.demos import load_demos
-    from pirlnav.learn.bc import BCConfig, BCTrainer
-    from pirlnav.learn.runs import RunDir
-    from pirlnav.task.env import load_houses
-
+    from pirlnav.api import train_bc
+    from pirlnav.learn.bc import BCConfig
     from pirlnav.policy.config import parse_overrides
-    from pirlnav.policy.config import preset as policy_preset
 
-    try:
-        overrides = parse_overrides(args.policy)
-        policy_preset(args.preset, overrides)  # unknown presets and fields fail before any work
-    except ValueError as e:
-        raise UsageError(str(e)) from None
-    cfg = BCConfig(preset=args.preset, policy=overrides, num_envs=args.envs, total_steps=args.steps,
-                   seed=args.seed, checkpoint_every=args.checkpoint_every,
+    cfg = BCConfig(preset=args.policy_preset, policy=parse_overrides(args.policy_set),
+                   num_envs=args.envs, total_steps=args.steps, seed=args.seed,
+                   checkpoint_every=args.checkpoint_every,
                    inflection_coef=args.inflection_coef,
-                   encoder=str(Path(args.encoder).resolve()) if args.encoder else None)  # fmt: skip
-    cfg.validate()
-    if cfg.encoder and not args.resume:  # a bad encoder file fails before the run folder exists
-        from pirlnav.policy.pretrain import check_encoder_file
-
-        check_encoder_file(cfg.encoder, cfg.preset)
-    demos = load_demos(args.demos)
-    name = args.name or f"bc-{Path(args.demos).parts[-3]}-{args.preset}"
-    run = RunDir(Path(args.data_dir) / "runs" / name,
-                 {"command": "bc", "demos": str(args.demos), **asdict(cfg)},
-                 resume=args.resume)  # fmt: skip
-    if args.resume:
-        saved = {k: v for k, v in run.config.items() if k in BCConfig.__dataclass_fields__}
-        cfg = BCConfig(**{**saved, "total_steps": args.steps})
-    trainer = BCTrainer(cfg, demos, load_houses(demos.episodes, Path(args.data_dir) / "houses"), run)
-    state = run.load_last() if args.resume else None
-    if trainer.encoder_report is not None and state is None:
-        print(trainer.encoder_report.summary())
-    if state is not None:
-        trainer.load_state_dict(state)
-        run.truncate_metrics(trainer.steps)
-        print(f"resuming {run.path} at step {trainer.steps} (update {trainer.update})")
-    metrics = trainer.train(max_updates=args.max_updates)
-    print(f"bc: {trainer.steps} steps, loss {metrics.get('loss', float('nan')):.4f} -> "
-          f"{run.path / 'checkpoints' / 'last.pt'}")
+                   encoder=str(Path(args.encoder).resolve()) if args.encoder else None,
+                   device=args.device, amp=args.amp)  # fmt: skip
+    r = train_bc(args.demos, cfg, name=args.name, resume=args.resume, data_dir=args.data_dir,
+                 max_updates=args.max_updates)  # fmt: skip
+    print(f"bc: {r.steps} steps, loss {r.metrics.get('loss', float('nan')):.4f} -> "
+          f"{r.checkpoint}")
 
 
 def cmd_pretrain_encoder(args) -> None:
     """Self-supervised visual-encoder pretraining on frames of train-split houses."""
     from pirlnav.policy.pretrain import PretrainConfig, pretrain_encoder, train_houses
 
-    cfg = PretrainConfig(preset=args.preset, house_preset=args.house_preset, houses=args.houses,
+    cfg = PretrainConfig(preset=args.policy_preset, house_preset=args.house_preset, houses=args.houses,
                          frames=args.frames, steps=args.steps, batch=args.batch,
                          momentum=args.momentum, flip=args.flip, seed=args.seed)  # fmt: skip
     cfg.validate()
     from pirlnav.policy.config import preset as policy_preset
 
     policy_preset(cfg.preset)
-    name = f"{args.preset}-{args.house_preset}.pt"
+    name = f"{args.policy_preset}-{args.house_preset}.pt"
     out = Path(args.out or Path(args.data_dir) / "encoders" / name)
     meta = pretrain_encoder(cfg, train_houses(args.data_dir, cfg.house_preset, cfg.houses), out)
     print(f"pretrain-encoder: {meta['steps']} steps on {meta['frames']} frames of "
@@ -355,116 +252,60 @@ def cmd_pretrain_encoder(args) -> None:
 
 def cmd_eval(args) -> None:
     """Evaluate an agent on a split: success, SPL, soft SPL, distance, per category, videos."""
-    from pirlnav.config import EnvConfig, SimConfig
-    from pirlnav.evaluate.run import run_evaluation
-    from pirlnav.task.dataset import read_dataset
-    from pirlnav.task.env import load_houses
+    from pirlnav.api import evaluate
 
-    agent = make_agent(args.target, args)
-    if getattr(agent, "image_size", None):
-        args.resolution = agent.image_size  # a policy sees what it was trained on
-    if args.video < 0 or args.resolution < 8:
-        raise UsageError("--video must be >= 0 and --resolution >= 8")
-    folder = Path(args.episodes) if args.episodes else episodes_dir(args.data_dir, args.preset,
-                                                                    args.split)  # fmt: skip
-    if not folder.exists() and not args.episodes:
-        main(["episodes", "--data-dir", args.data_dir, "--preset", args.preset, "--split",
-              args.split])  # fmt: skip
-    dataset = read_dataset(folder)
-    houses = load_houses(dataset, Path(args.data_dir) / "houses")
-    n = _positive("--episodes", args.num_episodes) if args.num_episodes else None
-    cfg = EnvConfig(sim=SimConfig(height=args.resolution, width=args.resolution),
-                    num_envs=_positive("--envs", args.envs), seed=args.seed)  # fmt: skip
-    label = Path(args.target).stem if args.target not in BASELINE_AGENTS else args.target
-    out = Path(args.out or Path(args.data_dir) / "evals" / f"{label}-{args.preset}-{args.split}")
-    summary, _ = run_evaluation(agent, args.target, dataset, houses, out, cfg, n, args.video,
-                                {"split": args.split, "preset": args.preset})  # fmt: skip
-    print(summary.to_markdown(f"{args.target} on {args.preset}/{args.split}"))
-    print(f"results in {out}")
+    _check_episodes_folder(args)
+    r = evaluate(args.target, episodes=args.episodes, split=args.split,
+                 house_preset=args.preset, num_episodes=args.num_episodes, envs=args.envs,
+                 sample=args.sample, seed=args.seed, resolution=args.resolution,
+                 video=args.video, forward_steps=args.forward_steps, device=args.device,
+                 out=args.out, data_dir=args.data_dir)  # fmt: skip
+    print(r.summary.to_markdown(f"{args.target} on {args.preset}/{args.split}"))
+    print(f"results in {r.path}")
 
 
-def _train_episodes(args):
-    """The RL training episodes: --episodes-file, else DATA/episodes/PRESET/train (made if
-    missing)."""
-    from pirlnav.task.dataset import read_dataset
-    from pirlnav.task.env import load_houses
+def _check_episodes_folder(args) -> None:
+    """`--episodes` names a folder (it once was eval's count: say so rather than 'missing')."""
+    value = args.episodes
+    if value is not None and value.isdigit() and not Path(value).exists():
+        raise UsageError(f"--episodes is the episode folder (or json.gz); give a count with "
+                         f"--num-episodes {value}")  # fmt: skip
 
-    folder = Path(args.episodes) if args.episodes else episodes_dir(args.data_dir, args.preset,
-                                                                    "train")  # fmt: skip
-    if not folder.exists() and not args.episodes:
-        main(["episodes", "--data-dir", args.data_dir, "--preset", args.preset, "--split",
-              "train", "--houses", str(args.houses), "--per-house", "20"])  # fmt: skip
-    dataset = read_dataset(folder)
-    return dataset, load_houses(dataset, Path(args.data_dir) / "houses")
+
+FINETUNE_OVERRIDES = ("critic_until", "warmup_until", "critic_lr", "final_lr", "scratch_lr",
+                      "entropy_coef", "demos", "bc_loss_coef", "bc_loss_decay", "slack_reward",
+                      "distance_reward", "ppo_epochs", "num_minibatches", "rollout_length",
+                      "normalize_advantage")
+"""PPOConfig fields `finetune` / `ppo` set only when their flag is given."""
 
 
 def cmd_finetune(args) -> None:
     """RL finetuning of a BC checkpoint with a recipe (or PPO from scratch), resumable, DD-PPO
     under torchrun."""
-    from dataclasses import asdict
+    from pirlnav.api import finetune
+    from pirlnav.learn.finetune import recipe
+    from pirlnav.learn.ppo import PPOConfig
 
-    from pirlnav.learn.distributed import init_from_env
-    from pirlnav.learn.finetune import recipe as get_recipe
-    from pirlnav.learn.ppo import PPOConfig, PPOTrainer
-    from pirlnav.learn.runs import RunDir, checkpoint_file, load_checkpoint
-    from pirlnav.policy.config import preset as policy_preset
-
-    r = get_recipe(args.recipe)
-    fields = PPOConfig.__dataclass_fields__
-    overrides = {k: getattr(args, k) for k in ("critic_until", "warmup_until", "critic_lr",
-                                               "final_lr", "scratch_lr", "entropy_coef",
-                                               "demos", "bc_loss_coef", "bc_loss_decay",
-                                               "slack_reward", "distance_reward",
-                                               "ppo_epochs", "num_minibatches", "rollout_length",
-                                               "normalize_advantage")
+    _check_episodes_folder(args)
+    if recipe(args.recipe).from_bc and not args.init:
+        raise UsageError(f"recipe {args.recipe} needs --from BC_CHECKPOINT (a .pt or a run "
+                         "folder)")  # fmt: skip
+    overrides = {k: getattr(args, k) for k in FINETUNE_OVERRIDES
                  if getattr(args, k, None) is not None}  # fmt: skip
-    cfg = PPOConfig(recipe=args.recipe, preset=args.preset_policy, num_envs=args.envs,
+    cfg = PPOConfig(recipe=args.recipe, preset=args.policy_preset, num_envs=args.envs,
                     total_steps=args.steps, seed=args.seed,
-                    checkpoint_every=args.checkpoint_every, **overrides)  # fmt: skip
-    cfg.validate()
-    cfg = cfg.resolved()  # window boundaries in absolute steps, saved so a resume keeps them
-    init = None
-    if r.from_bc:
-        if not args.init:
-            raise UsageError(f"recipe {args.recipe} needs --from BC_CHECKPOINT (a .pt or a run "
-                             "folder)")  # fmt: skip
-        init = load_checkpoint(checkpoint_file(args.init))
-    else:
-        policy_preset(cfg.preset)
-    workers = init_from_env(cfg.sync_frac)
-    main_rank = workers is None or workers.is_main
-    dataset, houses = _train_episodes(args)
-    name = args.name or f"{args.recipe}-{Path(args.init).stem if args.init else cfg.preset}"
-    run_path = Path(args.data_dir) / "runs" / name
-    ckpt = run_path / "checkpoints" / "last.pt"
-    if args.resume and (run_path / "config.json").exists():  # every rank reads the saved config
-        saved = json.loads((run_path / "config.json").read_text())
-        cfg = PPOConfig(**{**{k: v for k, v in saved.items() if k in fields},
-                           "total_steps": args.steps})  # fmt: skip
-        cfg.validate()
-    run_cfg = {"command": args.command, "from": args.init, "episodes": args.episodes,
-               **asdict(cfg)}  # fmt: skip
-    run = RunDir(run_path, run_cfg, args.resume) if main_rank else None
-    demos = None
-    if r.bc_loss:
-        from pirlnav.experts.demos import load_demos
-        from pirlnav.task.env import load_houses
+                    checkpoint_every=args.checkpoint_every, device=args.device, amp=args.amp,
+                    **overrides)  # fmt: skip
+    r = finetune(cfg, init=args.init, episodes=args.episodes, house_preset=args.preset,
+                 houses=args.houses, name=args.name, resume=args.resume,
+                 data_dir=args.data_dir, max_updates=args.max_updates)  # fmt: skip
+    if _is_main_rank():
+        print(f"{args.recipe}: {r.steps} steps, training success "
+              f"{r.metrics.get('success', float('nan')):.3f} -> {r.checkpoint}")
 
-        if not cfg.demos:
-            raise UsageError(f"recipe {args.recipe} replays demos: give --demos DEMO_FOLDER")
-        demos = load_demos(cfg.demos)
-    trainer = PPOTrainer(cfg, dataset, houses, init, run, workers, demos,
-                         load_houses(demos.episodes, Path(args.data_dir) / "houses")
-                         if demos else None)  # fmt: skip
-    if args.resume and ckpt.exists():
-        trainer.load_state_dict(load_checkpoint(ckpt), envs=workers is None)
-        if run is not None:
-            run.truncate_metrics(trainer.steps)
-            print(f"resuming {run.path} at step {trainer.steps} (update {trainer.update})")
-    metrics = trainer.train(max_updates=args.max_updates)
-    if main_rank:
-        print(f"{args.recipe}: {trainer.steps} steps, training success "
-              f"{metrics.get('success', float('nan')):.3f} -> {run.path / 'checkpoints' / 'last.pt'}")
+
+def _is_main_rank() -> bool:
+    return int(os.environ.get("RANK", "0")) == 0
 
 
 def cmd_agreement(args) -> None:
@@ -531,6 +372,39 @@ def cmd_failures(args) -> None:
     print(f"report in {Path(out) / 'failures.md'}")
 
 
+class _Renamed(argparse.Action):
+    """An old spelling of a flag whose meaning changed: one line naming the new one, exit 2."""
+
+    def __init__(self, option_strings, dest, new: str = "", **kwargs):
+        super().__init__(option_strings, argparse.SUPPRESS, nargs="?", help=argparse.SUPPRESS)
+        self.new = new
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(f"{parser.prog}: error: {option_string} is now {self.new}", file=sys.stderr)
+        raise SystemExit(EXIT_BAD_INPUT)
+
+
+def _house_preset(p, text: str = "house size preset: S (1 floor, 3-6 rooms) or M (1-2 "
+                  "floors, 5-10 rooms)") -> None:  # fmt: skip
+    p.add_argument("--house-preset", "--preset", dest="preset", default="S", help=text)
+
+
+def _device(p, amp: bool = True) -> None:
+    from pirlnav.devices import DEVICE_CHOICES
+
+    p.add_argument("--device", default="auto", help=f"{DEVICE_CHOICES} (default auto: CUDA "
+                   "when available); the simulator renders on the CPU either way")  # fmt: skip
+    if amp:
+        p.add_argument("--amp", action="store_true", help="bf16 autocast on CUDA (no effect "
+                       "on the CPU)")  # fmt: skip
+
+
+def _policy_preset(p, old: str) -> None:
+    p.add_argument("--policy-preset", default="tiny", help="policy preset: tiny (64 px CNN, "
+                   "GRU 256), small (128 px, GRU 512) or paper (ResNet-50 GN, GRU 2x2048)")
+    p.add_argument(old, action=_Renamed, new="--policy-preset")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of every sub-command."""
     parser = argparse.ArgumentParser(
@@ -547,14 +421,13 @@ def build_parser() -> argparse.ArgumentParser:
         return p
 
     p = add("houses", cmd_houses, "generate a split's houses into the cache (data/houses)")
-    p.add_argument("--preset", default="S", help="house size preset: S (1 floor, 3-6 rooms) or "
-                   "M (1-2 floors, 5-10 rooms)")  # fmt: skip
+    _house_preset(p)
     p.add_argument("--split", default="train", help="train, val or test (disjoint seed ranges)")
     p.add_argument("--num", type=int, default=10, help="number of houses")
     p.add_argument("--start", type=int, default=0, help="index of the first house in the split")
 
     p = add("episodes", cmd_episodes, "sample ObjectNav episodes and write Habitat json.gz")
-    p.add_argument("--preset", default="S", help="house size preset (S, M)")
+    _house_preset(p)
     p.add_argument("--split", default="val", help="train, val or test")
     p.add_argument("--houses", type=int, default=10, help="number of houses")
     p.add_argument("--start", type=int, default=0, help="index of the first house in the split")
@@ -592,7 +465,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--source", default="sp", help="sp (shortest path) or fe (frontier "
                    "exploration); hd demos come from `pirlnav teleop`")  # fmt: skip
     p.add_argument("--split", default="train", help="train, val or test")
-    p.add_argument("--preset", default="S", help="house size preset (S, M)")
+    _house_preset(p)
     p.add_argument("--num", type=int, default=100, help="number of demos in the dataset")
     p.add_argument("--per-house", type=int, default=20, help="episodes tried per house")
     p.add_argument("--envs", type=int, default=32, help="environments run together")
@@ -605,7 +478,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "127.0.0.1; any other prints an access token that every request needs)")
     p.add_argument("--port", type=int, default=8765, help="port (default 8765; 0: any free)")
     p.add_argument("--resolution", type=int, default=256, help="egocentric view size (256)")
-    p.add_argument("--episodes", default=None, help="Habitat json.gz episodes of embedded "
+    p.add_argument("--episodes", "--episodes-file", default=None, help="Habitat json.gz "
+                   "episodes of embedded "
                    "houses (default DATA/episodes/S/train, made if missing); demos go to "
                    "DATA/demos/hd/PRESET/SPLIT")  # fmt: skip
     p.add_argument("--practice", action="store_true", help="show the top-down map and the "
@@ -615,10 +489,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = add("bc", cmd_bc, "behaviour cloning on demonstrations (inflection weighted, resumable)")
     p.add_argument("--demos", required=True, help="demo dataset folder (pirlnav demos)")
-    p.add_argument("--preset", default="tiny", help="policy preset: tiny, small or paper")
+    _policy_preset(p, "--preset")
+    p.add_argument("--policy-set", nargs="+", default=[], metavar="FIELD=VALUE",
+                   help="override fields of the policy preset (PolicyConfig), e.g. "
+                   "--policy-set image_size=96 cnn_stem=6, or cnn_channels=(32,64,128)")
+    _device(p)
     p.add_argument("--steps", type=int, default=200_000, help="environment steps to train")
     p.add_argument("--envs", type=int, default=16, help="environments replaying demos")
-    p.add_argument("--name", default=None, help="run name (default bc-SOURCE-PRESET)")
+    p.add_argument("--name", default=None, help="run name (default bc-SOURCE-POLICYPRESET, "
+                   "from the dataset's meta.json)")  # fmt: skip
     p.add_argument("--resume", action="store_true", help="continue the run from its last "
                    "checkpoint, same schedule and optimiser state")  # fmt: skip
     p.add_argument("--seed", type=int, default=0)
@@ -629,15 +508,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--encoder", default=None, help="start from a pretrained visual encoder "
                    "(a `pirlnav pretrain-encoder` .pt, or an OVRL-style checkpoint); default: "
                    "random init")  # fmt: skip
-    p.add_argument("--policy", nargs="+", default=[], metavar="FIELD=VALUE",
-                   help="override fields of the policy preset (PolicyConfig), e.g. "
-                   "--policy image_size=96 cnn_stem=6 or cnn_channels=(32,64,128)")  # fmt: skip
 
     p = add("pretrain-encoder", cmd_pretrain_encoder, "self-supervised pretraining (BYOL, no "
             "labels) of a policy preset's visual encoder on frames rendered from random poses "
             "in train-split houses; for `pirlnav bc --encoder`")  # fmt: skip
-    p.add_argument("--preset", default="tiny", help="policy preset whose encoder and "
-                   "resolution are pretrained: tiny, small or paper")  # fmt: skip
+    _policy_preset(p, "--preset")
     p.add_argument("--house-preset", default="S", help="house size preset (S, M)")
     p.add_argument("--houses", type=int, default=100, help="first N train-split houses to "
                    "render in (generated into DATA/houses if missing)")  # fmt: skip
@@ -661,11 +536,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--sample", action="store_true", help="sample policy actions (default argmax)")
     p.add_argument("--split", default="val", help="split to evaluate on (default val, not the "
                    "demonstration split)")  # fmt: skip
-    p.add_argument("--preset", default="S", help="house preset of the split")
-    p.add_argument("--episodes-file", dest="episodes", default=None,
-                   help="episode folder (default DATA/episodes/PRESET/SPLIT, made if missing)")
-    p.add_argument("--episodes", dest="num_episodes", type=int, default=None,
+    _house_preset(p, "house preset of the split (S, M)")
+    p.add_argument("--episodes", "--episodes-file", dest="episodes", default=None,
+                   help="episode folder or json.gz (default DATA/episodes/PRESET/SPLIT, made "
+                   "if missing)")  # fmt: skip
+    p.add_argument("--num-episodes", dest="num_episodes", type=int, default=None,
                    help="evaluate the first N episodes (default all)")
+    _device(p, amp=False)
     p.add_argument("--envs", type=int, default=16, help="environments run together")
     p.add_argument("--resolution", type=int, default=64, help="camera size")
     p.add_argument("--video", type=int, default=0, help="write K episode GIFs")
@@ -687,12 +564,12 @@ def build_parser() -> argparse.ArgumentParser:
                            "BC loss on --demos; not in the paper)")  # fmt: skip
         else:
             p.set_defaults(recipe="scratch", init=None)
-        p.add_argument("--policy", dest="preset_policy", default="tiny",
-                       help="policy preset for PPO from scratch (tiny, small, paper)")
+        _policy_preset(p, "--policy")  # a BC checkpoint brings its own policy
         p.add_argument("--steps", type=int, default=1_000_000, help="env steps over all workers")
         p.add_argument("--envs", type=int, default=16, help="environments per worker")
-        p.add_argument("--preset", default="S", help="house preset of the training episodes")
-        p.add_argument("--episodes-file", dest="episodes", default=None,
+        _house_preset(p, "house preset of the training episodes (S, M)")
+        _device(p)
+        p.add_argument("--episodes", "--episodes-file", dest="episodes", default=None,
                        help="training episodes folder (default DATA/episodes/PRESET/train, made "
                        "if missing)")  # fmt: skip
         p.add_argument("--houses", type=int, default=50, help="houses of the default training "

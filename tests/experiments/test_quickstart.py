@@ -1,10 +1,12 @@
 """The quickstart end to end at the tiny scale, and its resume after an interruption."""
 
+import functools
 import json
 
 import pytest
 
 import pirlnav.cli as cli
+from pirlnav import api
 from pirlnav.experiments.quickstart import SCALES, QuickstartScale
 from pirlnav.experiments.stages import Stage, run_stages
 
@@ -27,12 +29,11 @@ def test_stages_skip_what_is_done(capsys):
 def test_quickstart_tiny_interrupted_then_resumed(tmp_path, monkeypatch):
     real_main = cli.main
 
-    def failing_main(argv):
-        if argv[0] == "finetune":
-            raise KeyboardInterrupt  # the user presses ^C during RL
-        return real_main(argv)
+    @functools.wraps(api.finetune)  # the same name: the stage's key stays the same
+    def failing_finetune(*args, **kwargs):
+        raise KeyboardInterrupt  # the user presses ^C during RL
 
-    monkeypatch.setattr(cli, "main", failing_main)
+    monkeypatch.setattr(api, "finetune", failing_finetune)
     with pytest.raises(KeyboardInterrupt):
         cli.cmd_quickstart(type("A", (), {"data_dir": str(tmp_path), "scale": "tiny",
                                           "out": None})())  # fmt: skip
@@ -40,7 +41,7 @@ def test_quickstart_tiny_interrupted_then_resumed(tmp_path, monkeypatch):
     bc_ckpt = root / "bc" / "checkpoints" / "last.pt"
     assert bc_ckpt.exists() and not (root / "report.md").exists()
     stamp = bc_ckpt.stat().st_mtime_ns
-    monkeypatch.setattr(cli, "main", real_main)
+    monkeypatch.undo()
     real_main(["quickstart", "--data-dir", str(tmp_path), "--scale", "tiny"])
     assert bc_ckpt.stat().st_mtime_ns == stamp  # BC was not redone
     results = json.loads((root / "results.json").read_text())

@@ -1,6 +1,7 @@
 """`pirlnav reproduce` end to end at the tiny scale (one data folder shared by the three
 experiments), its cache, and its bad input."""
 
+import functools
 import json
 import math
 
@@ -216,26 +217,33 @@ def test_bad_input_exits_2(tmp_path, capsys, argv, match):
 def test_bc_pieces_resume_after_a_kill(data, table2, monkeypatch):
     """Killed right after its second piece (before keeping it), BC in pieces resumes, keeps
     every piece's checkpoint and is still the one-go run."""
+    from pirlnav import api
     from pirlnav.experiments.reproduce import Pipeline
 
-    real_main, calls = cli.main, []
+    real, calls = api.train_bc, []
 
-    def killed_main(argv):
-        real_main(argv)
-        calls.append(argv[0])
-        if calls.count("bc") == 2:
+    @functools.wraps(real)  # the same name: the stage's key stays the same
+    def killed(*args, **kwargs):
+        out = real(*args, **kwargs)
+        calls.append(1)
+        if len(calls) == 2:
             raise KeyboardInterrupt
+        return out
 
-    p = Pipeline("killed", "tiny", data, 1, data / "out" / "killed")
-    run = p.runs / "bc"
-    p.bc(run, data / "demos/fe/S/train", keeps=3)
-    monkeypatch.setattr(cli, "main", killed_main)
+    def bc_stage():
+        p = Pipeline("killed", "tiny", data, 1, data / "out" / "killed")
+        p.bc(p.runs / "bc", data / "demos/fe/S/train", keeps=3)
+        return p.runs / "bc", p.stages[0]
+
+    monkeypatch.setattr(api, "train_bc", killed)
+    run, stage = bc_stage()
     with pytest.raises(KeyboardInterrupt):
-        p.stages[0].run()
+        stage.run()
     assert sorted(x.name for x in (run / "checkpoints").glob("ckpt-*.pt")) == [
         "ckpt-0000000256.pt"]  # fmt: skip
-    monkeypatch.setattr(cli, "main", real_main)
-    p.stages[0].run()
+    monkeypatch.undo()
+    run, stage = bc_stage()  # a new invocation builds its stages again
+    stage.run()
     assert sorted(x.name for x in (run / "checkpoints").glob("ckpt-*.pt")) == [
         f"ckpt-{s:010d}.pt" for s in (256, 512, 768)]  # fmt: skip
     whole = data / "runs/reproduce/table2/tiny/bc/metrics.jsonl"

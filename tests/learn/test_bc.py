@@ -127,7 +127,7 @@ def test_cli_bc_killed_then_resumed(demos, kill_after_checkpoint):
 def test_cli_bc_policy_overrides_reach_the_network_and_survive_resume(demos):
     root, folder, _, _ = demos
     argv = ["bc", "--data-dir", str(root), "--demos", str(folder), "--envs", "4", "--name",
-            "wide", "--policy", "image_size=96", "cnn_stem=6", "cnn_channels=(8,16,32)"]
+            "wide", "--policy-set", "image_size=96", "cnn_stem=6", "cnn_channels=(8,16,32)"]
     main([*argv, "--steps", str(4 * 64)])
     state = load_checkpoint(root / "runs" / "wide" / "checkpoints" / "last.pt")
     assert state["policy_config"]["image_size"] == 96
@@ -148,11 +148,12 @@ def test_bad_inputs(demos, tmp_path, capsys):
 
     d = ["--data-dir", str(root)]
     bad(["bc", *d, "--demos", str(tmp_path / "none")], "missing")
-    bad(["bc", *d, "--demos", str(folder), "--preset", "huge"], "unknown policy preset")
+    bad(["bc", *d, "--demos", str(folder), "--policy-preset", "huge"], "unknown policy preset")
+    bad(["bc", *d, "--demos", str(folder), "--preset", "tiny"], "--preset is now --policy-preset")
     bad(["bc", *d, "--demos", str(folder), "--envs", "3"], "multiple of num_minibatches")
-    bad(["bc", *d, "--demos", str(folder), "--policy", "width=3"], "unknown policy field 'width'")
-    bad(["bc", *d, "--demos", str(folder), "--policy", "image_size"], "expected FIELD=VALUE")
-    bad(["bc", *d, "--demos", str(folder), "--policy", "image_size=97"], "multiple of cnn_stem")
+    bad(["bc", *d, "--demos", str(folder), "--policy-set", "width=3"], "unknown policy field 'width'")
+    bad(["bc", *d, "--demos", str(folder), "--policy-set", "image_size"], "expected FIELD=VALUE")
+    bad(["bc", *d, "--demos", str(folder), "--policy-set", "image_size=97"], "multiple of cnn_stem")
     corrupt = tmp_path / "corrupt.pt"
     corrupt.write_bytes(b"not a checkpoint")
     bad(["eval", str(corrupt), *d], "corrupt.pt: not a readable checkpoint")

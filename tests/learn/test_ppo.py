@@ -260,7 +260,8 @@ def test_bad_inputs(world, tmp_path, capsys):
     bad(["finetune", *d, "--from", str(root / "bc.pt"), "--recipe", "dapg"], "give --demos")
     bad(["finetune", *d, "--from", str(root / "bc.pt"), "--recipe", "dapg", "--demos",
          str(tmp_path / "none")], "none")  # fmt: skip
-    bad(["ppo", *d, "--policy", "huge"], "unknown policy preset")
+    bad(["ppo", *d, "--policy-preset", "huge"], "unknown policy preset")
+    bad(["ppo", *d, "--policy", "tiny"], "--policy is now --policy-preset")
     bad(["finetune", *d, "--from", str(root / "bc.pt"), "--steps", "1000000", "--critic-until",
          "2e6"], "critic_until (--critic-until) is at step 2,000,000, at or past the end")
     bad(["finetune", *d, "--from", str(root / "bc.pt"), "--steps", "1000000", "--warmup-until",

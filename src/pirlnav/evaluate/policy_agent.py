@@ -20,7 +20,8 @@ class PolicyAgent:
         self.masks = None
 
     @classmethod
-    def from_checkpoint(cls, path, sample: bool = False, seed: int = 0) -> PolicyAgent:
+    def from_checkpoint(cls, path, sample: bool = False, seed: int = 0,
+                        device: str = "cpu") -> PolicyAgent:
         """Load the policy of a BC or RL checkpoint (RunError names a bad file)."""
         from pirlnav.policy.net import policy_from_state
 

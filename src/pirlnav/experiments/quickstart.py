@@ -3,8 +3,8 @@
 Stages (each cached; see stages.py): S houses and train / val episodes, FE demonstrations,
 BC pretraining, RL finetuning with the `pirlnav` recipe, evaluation of BC and of BC -> RL on
 val, and the report: data/runs/quickstart/{report.md, results.json, curves.png, videos}.
-Every stage is one of the ordinary commands, so what the quickstart does a user can redo
-step by step.
+Every stage is one call of `pirlnav.api` (the functions under the ordinary commands), so
+what the quickstart does a user can redo step by step, in Python or on the command line.
 """
 
 from __future__ import annotations
@@ -17,6 +17,7 @@ from pathlib import Path
 from pirlnav.atomic import write_text_atomic
 from pirlnav.experts.demos import demo_meta
 from pirlnav.experiments.stages import (
+    Call,
     Stage,
     demo_count,
     fmt_seconds,
@@ -83,8 +84,10 @@ SCALES = {
 
 def quickstart(data_dir: str = "data", scale: str = "default", out: str | None = None) -> dict:
     """Run (or finish) the quickstart; returns what results.json holds."""
-    from pirlnav.cli import main
+    from pirlnav import api
     from pirlnav.experts.collect import demos_dir
+    from pirlnav.learn.bc import BCConfig
+    from pirlnav.learn.ppo import PPOConfig
     from pirlnav.learn.runs import checkpoint_file
 
     if scale not in SCALES:
@@ -92,48 +95,47 @@ def quickstart(data_dir: str = "data", scale: str = "default", out: str | None =
     sc = SCALES[scale]
     data = Path(data_dir)
     root = Path(out) if out else data / "runs" / "quickstart"
-    d = ["--data-dir", str(data)]
+    d = {"data_dir": str(data)}
     demos = demos_dir(data, "fe", "S", "train")
     bc_run, rl_run = root / "bc", root / "pirlnav"
     runs_rel = lambda p: str(p.relative_to(data / "runs"))  # noqa: E731 -- run names
     ep = {split: data / "episodes" / "S" / f"quickstart-{scale}" / split
           for split in ("train", "val")}  # fmt: skip
-    ep_argv = {
-        "val": ["episodes", *d, "--split", "val", "--houses", str(sc.val_houses),
-                "--per-house", str(sc.val_per_house), "--out", str(ep["val"])],
-        "train": ["episodes", *d, "--split", "train", "--houses", str(sc.rl_houses),
-                  "--per-house", "20", "--out", str(ep["train"])],
+    ep_call = {
+        "val": Call(api.make_episodes, {"split": "val", "houses": sc.val_houses,
+                                        "per_house": sc.val_per_house, "out": str(ep["val"]), **d}),
+        "train": Call(api.make_episodes, {"split": "train", "houses": sc.rl_houses,
+                                          "per_house": 20, "out": str(ep["train"]), **d}),
     }  # fmt: skip
-    demo_argv = ["demos", *d, "--source", "fe", "--num", str(sc.demos), "--per-house",
-                 str(sc.demos_per_house), "--envs", str(2 * sc.envs)]  # fmt: skip
-    bc_argv = ["bc", *d, "--demos", str(demos), "--steps", str(sc.bc_steps), "--name",
-               runs_rel(bc_run), "--envs", str(sc.envs)]  # fmt: skip
-    rl_argv = ["finetune", *d, "--from", str(bc_run), "--recipe", "pirlnav", "--steps",
-               str(sc.rl_steps), "--episodes-file", str(ep["train"]),
-               "--critic-until", str(sc.critic_until), "--warmup-until", str(sc.warmup_until),
-               "--critic-lr", str(sc.critic_lr), "--final-lr", str(sc.final_lr),
-               "--entropy-coef", str(sc.entropy_coef), "--name", runs_rel(rl_run),
-               "--envs", str(sc.rl_envs)]  # fmt: skip
+    demo_call = Call(api.collect_demos, {"source": "fe", "num": sc.demos,
+                                         "per_house": sc.demos_per_house, "envs": 2 * sc.envs,
+                                         **d})  # fmt: skip
+    bc_call = Call(api.train_bc, {"demos": str(demos), "name": runs_rel(bc_run), **d,
+                                  "cfg": BCConfig(total_steps=sc.bc_steps, num_envs=sc.envs)})
+    rl_cfg = PPOConfig(recipe="pirlnav", total_steps=sc.rl_steps, critic_until=sc.critic_until,
+                       warmup_until=sc.warmup_until, critic_lr=sc.critic_lr,
+                       final_lr=sc.final_lr, entropy_coef=sc.entropy_coef,
+                       num_envs=sc.rl_envs)  # fmt: skip
+    rl_call = Call(api.finetune, {"cfg": rl_cfg, "init": str(bc_run), "episodes": str(ep["train"]),
+                                  "name": runs_rel(rl_run), **d})  # fmt: skip
 
     def episodes_done() -> bool:
-        return all(output_done(ep[s], ep_argv[s], made=f"{s}.json.gz") for s in ep)
+        return all(output_done(ep[s], ep_call[s], made=f"{s}.json.gz") for s in ep)
 
     def episodes():
         for s in ep:
-            if not output_done(ep[s], ep_argv[s], made=f"{s}.json.gz"):
-                run_output_stage(main, ep[s], ep_argv[s])
-
-    def eval_argv(name: str, run: Path) -> list[str]:
-        return ["eval", str(run), *d, "--episodes-file", str(ep["val"]), "--episodes",
-                str(sc.eval_episodes), "--envs", str(sc.envs), "--sample", "--video",
-                str(sc.videos), "--out", str(root / "evals" / name)]  # fmt: skip
+            if not output_done(ep[s], ep_call[s], made=f"{s}.json.gz"):
+                run_output_stage(ep[s], ep_call[s])
 
     def eval_stage(name: str, run: Path) -> Stage:
-        argv, out = eval_argv(name, run), root / "evals" / name
+        out = root / "evals" / name
+        call = Call(api.evaluate, {"target": str(run), "episodes": str(ep["val"]),
+                                   "num_episodes": sc.eval_episodes, "envs": sc.envs,
+                                   "sample": True, "video": sc.videos, "out": str(out), **d})
         return Stage(f"evaluate {'BC' if name == 'bc' else 'BC -> RL'} on val",
                      sc.estimates[4 if name == "bc" else 5],
-                     lambda: output_done(out, argv, (checkpoint_file(run),)),
-                     lambda: run_output_stage(main, out, argv, (checkpoint_file(run),)))
+                     lambda: output_done(out, call, (checkpoint_file(run),)),
+                     lambda: run_output_stage(out, call, (checkpoint_file(run),)))
 
     def demos_done() -> bool:  # collect_demos refuses a folder of another --per-house
         return demo_count(demos) >= sc.demos and demo_meta(demos).get(
@@ -141,14 +143,13 @@ def quickstart(data_dir: str = "data", scale: str = "default", out: str | None =
 
     stages = [
         Stage("houses and episodes", sc.estimates[0], episodes_done, episodes),
-        Stage(f"{sc.demos} FE demonstrations", sc.estimates[1], demos_done,
-              lambda: main(demo_argv)),
+        Stage(f"{sc.demos} FE demonstrations", sc.estimates[1], demos_done, demo_call),
         Stage(f"BC, {sc.bc_steps:,} steps", sc.estimates[2],
-              lambda: train_done(bc_run, bc_argv, sc.bc_steps),
-              lambda: run_training(main, bc_run, bc_argv)),
+              lambda: train_done(bc_run, bc_call, sc.bc_steps),
+              lambda: run_training(bc_run, bc_call)),
         Stage(f"RL finetuning (pirlnav), {sc.rl_steps:,} steps", sc.estimates[3],
-              lambda: train_done(rl_run, rl_argv, sc.rl_steps),
-              lambda: run_training(main, rl_run, rl_argv)),
+              lambda: train_done(rl_run, rl_call, sc.rl_steps),
+              lambda: run_training(rl_run, rl_call)),
         eval_stage("bc", bc_run),
         eval_stage("pirlnav", rl_run),
     ]  # fmt: skip

@@ -5,9 +5,9 @@
              BC train success (paper section 6)
     scaling  BC and BC -> RL against the number of FE demonstrations (the paper's teaser)
 
-Every step is a cached `Stage` that calls an ordinary command (`pirlnav episodes`, `demos`,
-`bc`, `finetune`, `eval`, `plot`) through `pirlnav.cli.main`, so a second run skips what is
-done and an interrupted one resumes. The report (report.md beside the paper's numbers,
+Every step is a cached `Stage` that makes one call of `pirlnav.api` (`make_episodes`,
+`collect_demos`, `train_bc`, `finetune`, `evaluate`: the functions under the ordinary
+commands), so a second run skips what is done and an interrupted one resumes. The report (report.md beside the paper's numbers,
 results.json, PNGs) goes to DATA/reproduce/EXPERIMENT or --out; runs and evaluations to
 DATA/runs/reproduce/EXPERIMENT/SCALE, episodes to DATA/episodes/S/reproduce-SCALE, so scales
 never mix and a new --out reuses everything already computed.
@@ -22,7 +22,9 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from pirlnav.atomic import atomic_path, write_text_atomic
+from pirlnav import api
 from pirlnav.experiments.stages import (
+    Call,
     Stage,
     demo_count,
     last_step,
@@ -131,7 +133,7 @@ def write_first_demos(src: Path, dst: Path, n: int) -> Path:
 
 
 class Pipeline:
-    """The stages of one experiment and the ordinary commands they run."""
+    """The stages of one experiment and the API calls they make."""
 
     def __init__(self, experiment: str, scale: str, data: Path, seeds: int, root: Path):
         self.experiment, self.data, self.sc, self.seeds = experiment, data, SCALES[scale], seeds
@@ -142,7 +144,7 @@ class Pipeline:
         self.episode_dirs = {split: data / "episodes" / "S" / f"reproduce-{scale}" / split
                              for split in ("train", "val")}  # fmt: skip
         sc = self.sc
-        self.d = ["--data-dir", str(data)]
+        self.d = {"data_dir": str(data)}
         self.stages: list[Stage] = []
         self.train_houses = sc.rl_houses
         """Houses of the RL training episodes (20 each)."""
@@ -150,29 +152,26 @@ class Pipeline:
     def add(self, name: str, estimate: float, done, run) -> None:
         self.stages.append(Stage(name, OVERHEAD_S + estimate, done, run))
 
-    def main(self, argv: list[str]) -> None:
-        from pirlnav.cli import main
-
-        main([*argv, *self.d])
-
     def rel(self, run: Path) -> str:
         return str(run.relative_to(self.data / "runs"))
 
     # -- data ------------------------------------------------------------------------------
     def episodes(self) -> None:
         ep, sc = self.episode_dirs, self.sc
-        argv = {"val": ["episodes", "--split", "val", "--houses", str(sc.val_houses),
-                        "--per-house", str(sc.val_per_house), "--out", str(ep["val"])],
-                "train": ["episodes", "--split", "train", "--houses", str(self.train_houses),
-                          "--per-house", "20", "--out", str(ep["train"])]}  # fmt: skip
+        calls = {"val": Call(api.make_episodes, {"split": "val", "houses": sc.val_houses,
+                                                 "per_house": sc.val_per_house,
+                                                 "out": str(ep["val"]), **self.d}),
+                 "train": Call(api.make_episodes, {"split": "train", "houses": self.train_houses,
+                                                   "per_house": 20, "out": str(ep["train"]),
+                                                   **self.d})}  # fmt: skip
 
         def done(split: str) -> bool:
-            return output_done(ep[split], argv[split], made=f"{split}.json.gz")
+            return output_done(ep[split], calls[split], made=f"{split}.json.gz")
 
         def run():
             for split in ep:
                 if not done(split):
-                    run_output_stage(self.main, ep[split], argv[split])
+                    run_output_stage(ep[split], calls[split])
 
         self.add("houses and episodes", 20, lambda: all(map(done, ep)), run)
 
@@ -183,9 +182,9 @@ class Pipeline:
         folder = demos_dir(self.data, source, "S", "train")
         self.add(f"{n} {source.upper()} demonstrations", RATES["demo"] * n,
                  lambda: demo_count(folder) >= n,
-                 lambda: self.main(["demos", "--source", source, "--num", str(n),
-                                    "--per-house", str(self.sc.demos_per_house),
-                                    "--envs", str(2 * self.sc.envs)]))  # fmt: skip
+                 Call(api.collect_demos, {"source": source, "num": n,
+                                          "per_house": self.sc.demos_per_house,
+                                          "envs": 2 * self.sc.envs, **self.d}))  # fmt: skip
 
     def first_demos(self, source: str, n: int) -> _FirstDemos:
         """The folder holding exactly the first `n` demos of the source (a stage writes a
@@ -214,42 +213,47 @@ class Pipeline:
                 with atomic_path(kept) as tmp:
                     shutil.copyfile(ckpts / "last.pt", tmp)
 
-        def argv() -> list[str]:  # the demo folder is resolved when the stage runs
-            return ["bc", "--demos", str(Path(demos)), "--steps", str(sc.bc_steps), "--envs",
-                    str(sc.envs), "--name", self.rel(run), "--checkpoint-every", str(every)]
+        from pirlnav.learn.bc import BCConfig
+
+        # the demo folder (a _FirstDemos) is resolved when the call's key is taken or it runs
+        call = Call(api.train_bc, {"demos": demos, "name": self.rel(run), **self.d,
+                                   "cfg": BCConfig(total_steps=sc.bc_steps, num_envs=sc.envs,
+                                                   checkpoint_every=every)})  # fmt: skip
 
         def go():
             # a run made otherwise is set aside by the first run_training: nothing of it kept
-            step = last_step(run) if stamp_matches(run, stage_key(argv())) else 0
+            step = last_step(run) if stamp_matches(run, stage_key(call)) else 0
             keep(step)  # an interrupted earlier call may have stopped before keeping it
-            while not train_done(run, argv(), sc.bc_steps):
+            while not train_done(run, call, sc.bc_steps):
                 to_next = chunk - (step // spu) % chunk  # back onto the grid after a kill
-                run_training(self.main, run, [*argv(), "--max-updates", str(to_next)])
+                run_training(run, call, max_updates=to_next)
                 before, step = step, last_step(run)
                 if step <= before:
                     raise RuntimeError(f"{run}: BC made no progress past step {step}")
                 keep(step)
 
         self.add(f"BC {self.rel(run)}, {sc.bc_steps:,} steps", RATES["bc"] * sc.bc_steps,
-                 lambda: train_done(run, argv(), sc.bc_steps), go)  # fmt: skip
+                 lambda: train_done(run, call, sc.bc_steps), go)  # fmt: skip
 
-    def finetune_argv(self, run: Path, init, recipe: str, seed: int) -> list[str]:
-        """`pirlnav finetune` of a BC run folder or checkpoint into `run`."""
+    def finetune_call(self, run: Path, init, recipe: str, seed: int) -> Call:
+        """`api.finetune` of a BC run folder or checkpoint into `run`."""
+        from pirlnav.learn.ppo import PPOConfig
+
         sc = self.sc
-        return ["finetune", "--from", str(init), "--recipe", recipe, "--steps",
-                str(sc.rl_steps), "--critic-until", str(sc.critic_until), "--warmup-until",
-                str(sc.warmup_until), "--critic-lr", str(sc.critic_lr), "--final-lr",
-                str(sc.final_lr), "--entropy-coef", str(sc.entropy_coef), "--seed", str(seed),
-                "--envs", str(sc.rl_envs), "--episodes-file", str(self.episode_dirs["train"]),
-                "--name", self.rel(run)]  # fmt: skip
+        cfg = PPOConfig(recipe=recipe, total_steps=sc.rl_steps, critic_until=sc.critic_until,
+                        warmup_until=sc.warmup_until, critic_lr=sc.critic_lr,
+                        final_lr=sc.final_lr, entropy_coef=sc.entropy_coef, seed=seed,
+                        num_envs=sc.rl_envs)  # fmt: skip
+        return Call(api.finetune, {"cfg": cfg, "init": str(init), "name": self.rel(run),
+                                   "episodes": str(self.episode_dirs["train"]), **self.d})
 
     def finetune_done(self, run: Path, init, recipe: str, seed: int) -> bool:
-        """The run exists, made by this command line, and reached rl_steps."""
-        return train_done(run, self.finetune_argv(run, init, recipe, seed), self.sc.rl_steps)
+        """The run exists, made by this call, and reached rl_steps."""
+        return train_done(run, self.finetune_call(run, init, recipe, seed), self.sc.rl_steps)
 
     def run_finetune(self, run: Path, init, recipe: str, seed: int) -> None:
-        """Finetune into `run` (resumed if begun with the same command line)."""
-        run_training(self.main, run, self.finetune_argv(run, init, recipe, seed))
+        """Finetune into `run` (resumed if begun with the same call)."""
+        run_training(run, self.finetune_call(run, init, recipe, seed))
 
     def finetune(self, run: Path, init, recipe: str, seed: int) -> None:
         """A stage: RL finetuning of `init` with a recipe."""
@@ -258,21 +262,22 @@ class Pipeline:
                  RATES["rl"] * sc.rl_steps, lambda: self.finetune_done(run, init, recipe, seed),
                  lambda: self.run_finetune(run, init, recipe, seed))  # fmt: skip
 
-    def eval_argv(self, out: Path, target, split: str, episodes: int | None) -> list[str]:
-        """`pirlnav eval` of a run folder or checkpoint into `out`."""
+    def eval_call(self, out: Path, target, split: str, episodes: int | None) -> Call:
+        """`api.evaluate` of a run folder or checkpoint into `out`."""
         n = episodes or self.sc.eval_episodes
-        return ["eval", str(target), "--split", split, "--episodes-file",
-                str(self.episode_dirs[split]), "--episodes", str(n), "--envs",
-                str(self.sc.envs), "--sample", "--out", str(out)]  # fmt: skip
+        return Call(api.evaluate, {"target": str(target), "split": split,
+                                   "episodes": str(self.episode_dirs[split]), "num_episodes": n,
+                                   "envs": self.sc.envs, "sample": True, "out": str(out),
+                                   **self.d})  # fmt: skip
 
     def eval_done(self, out: Path, target, split: str = "val", episodes: int | None = None):
-        """results.json exists, made by this command line from the checkpoint as it is now."""
-        return output_done(out, self.eval_argv(out, target, split, episodes),
+        """results.json exists, made by this call from the checkpoint as it is now."""
+        return output_done(out, self.eval_call(out, target, split, episodes),
                            (checkpoint_file(target),))  # fmt: skip
 
     def run_eval(self, out: Path, target, split: str = "val", episodes: int | None = None) -> None:
-        """Evaluate into `out`, stamped with the command line and the checkpoint."""
-        run_output_stage(self.main, out, self.eval_argv(out, target, split, episodes),
+        """Evaluate into `out`, stamped with the call and the checkpoint."""
+        run_output_stage(out, self.eval_call(out, target, split, episodes),
                          (checkpoint_file(target),))  # fmt: skip
 
     def evaluate(self, out: Path, target, split: str = "val", episodes: int | None = None) -> None:
@@ -374,9 +379,12 @@ def _table2(p: Pipeline):
         return curves.exists() and all(
             m.exists() and m.stat().st_mtime <= curves.stat().st_mtime for m in metrics)
 
-    p.add("curves of seed 0 of every recipe", 3, curves_done,
-          lambda: p.main(["plot", *[str(v[0]) for v in runs.values()], "--out", str(curves),
-                          "--labels", ",".join(runs)]))  # fmt: skip
+    def plot() -> None:
+        from pirlnav.learn.plot import plot_runs
+
+        plot_runs([v[0] for v in runs.values()], curves, labels=list(runs))
+
+    p.add("curves of seed 0 of every recipe", 3, curves_done, plot)
 
     def finish() -> dict:
         rows = [report.row("BC", "bc", [overall(ev / "bc" / "results.json")])]

@@ -10,10 +10,11 @@ theirs (smoothed by a prior of PRIOR_S seconds run as estimated).
 from __future__ import annotations
 
 import json
+import os
 import sys
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass, field, is_dataclass
 from pathlib import Path
 
 from pirlnav.experts.demos import demo_meta
@@ -49,9 +50,45 @@ def run_reached(run: Path, steps: int) -> bool:
 
 
 STAMP = "stage.json"
-"""A stage's stamp in its output folder: the command line and the inputs that made it."""
-UNKEYED = {"--resume": 0, "--max-updates": 1}
-"""Flags (and how many values follow) that say how a command runs, not what it makes."""
+"""A stage's stamp in its output folder: the API call and the inputs that made it."""
+UNKEYED = ("resume", "max_updates", "progress")
+"""Arguments that say how a call runs, not what it makes."""
+UNKEYED_FIELDS = ("device",)
+"""Config fields that say where a call runs (a run begun on a GPU may finish on the CPU)."""
+
+
+def jsonable(value):
+    """A JSON form of an API argument: configs as dicts, paths as strings, tuples as lists."""
+    if is_dataclass(value) and not isinstance(value, type):
+        return jsonable({k: v for k, v in asdict(value).items() if k not in UNKEYED_FIELDS})
+    if isinstance(value, dict):
+        return {str(k): jsonable(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [jsonable(v) for v in value]
+    if isinstance(value, os.PathLike):
+        return os.fspath(value)
+    return value
+
+
+@dataclass(frozen=True)
+class Call:
+    """One call of a `pirlnav.api` function that a stage makes: the function and its keyword
+    arguments. Path-like arguments are resolved when the call runs (a demo folder may be
+    chosen only then); `key()` is what the call's output is stamped with."""
+
+    fn: Callable
+    kwargs: dict = field(default_factory=dict)
+
+    def __call__(self, **extra):
+        args = {k: Path(os.fspath(v)) if isinstance(v, os.PathLike) else v
+                for k, v in self.kwargs.items()}  # fmt: skip
+        return self.fn(**{**args, **extra})
+
+    def key(self) -> dict:
+        """The function's name and its arguments less UNKEYED, in JSON form."""
+        return {"call": self.fn.__name__,
+                "args": {k: jsonable(v) for k, v in sorted(self.kwargs.items())
+                         if k not in UNKEYED}}  # fmt: skip
 
 
 def signature(path: Path) -> dict | None:
@@ -63,16 +100,10 @@ def signature(path: Path) -> dict | None:
     return {"size": st.st_size, "mtime_ns": st.st_mtime_ns}
 
 
-def stage_key(argv: list[str], inputs: tuple[Path, ...] = ()) -> dict:
-    """What an output is made from: its command line (less UNKEYED flags) and the signatures
-    of its input files (a checkpoint written again is a new input)."""
-    argv, kept, i = [str(a) for a in argv], [], 0
-    while i < len(argv):
-        skip = UNKEYED.get(argv[i])
-        if skip is None:
-            kept.append(argv[i])
-        i += 1 + (skip or 0)
-    return {"argv": kept, "inputs": {str(p): signature(p) for p in inputs}}
+def stage_key(call: Call, inputs: tuple[Path, ...] = ()) -> dict:
+    """What an output is made from: its API call and the signatures of its input files (a
+    checkpoint written again is a new input)."""
+    return {**call.key(), "inputs": {str(p): signature(p) for p in inputs}}
 
 
 def stamp_matches(folder: Path, key: dict) -> bool:
@@ -93,8 +124,8 @@ def write_stamp(folder: Path, key: dict) -> None:
 
 
 def set_aside_if_stale(folder: Path, key: dict, out=None) -> None:
-    """Move a folder made by another command line or inputs to FOLDER.stale-N, so the stage
-    starts afresh instead of resuming or reporting it."""
+    """Move a folder made by another call or inputs to FOLDER.stale-N, so the stage starts
+    afresh instead of resuming or reporting it."""
     folder = Path(folder)
     if folder.exists() and any(folder.iterdir()) and not stamp_matches(folder, key):
         n = 1
@@ -106,35 +137,35 @@ def set_aside_if_stale(folder: Path, key: dict, out=None) -> None:
               file=out or sys.stdout)  # fmt: skip
 
 
-def train_done(run: Path, argv: list[str], steps: int) -> bool:
-    """A training stage is done: its run folder was made by `argv` and reached `steps`."""
-    return stamp_matches(run, stage_key(argv)) and run_reached(run, steps)
+def train_done(run: Path, call: Call, steps: int) -> bool:
+    """A training stage is done: its run folder was made by `call` and reached `steps`."""
+    return stamp_matches(run, stage_key(call)) and run_reached(run, steps)
 
 
-def run_training(main: Callable[[list[str]], None], run: Path, argv: list[str]) -> None:
-    """Run a training command (bc, finetune) into `run`: resumed when the folder was begun by
-    the same command line, started afresh (the old one set aside) when not."""
-    key = stage_key(argv)
+def run_training(run: Path, call: Call, **extra) -> None:
+    """Run a training call (train_bc, finetune) into `run`: resumed when the folder was begun
+    by the same call, started afresh (the old one set aside) when not. `extra`: UNKEYED
+    arguments such as max_updates."""
+    key = stage_key(call)
     set_aside_if_stale(run, key)
     write_stamp(run, key)
-    main([*argv, *(["--resume"] if (run / "checkpoints" / "last.pt").exists() else [])])
+    call(resume=(run / "checkpoints" / "last.pt").exists(), **extra)
 
 
-def output_done(out: Path, argv: list[str], inputs: tuple[Path, ...] = (),
+def output_done(out: Path, call: Call, inputs: tuple[Path, ...] = (),
                 made: str = "results.json") -> bool:  # fmt: skip
     """A stage writing into `out` is done: its file `made` exists and the folder was made by
-    `argv` from the inputs as they are now (a retrained or extended run makes it stale)."""
-    return (Path(out) / made).exists() and stamp_matches(out, stage_key(argv, inputs))
+    `call` from the inputs as they are now (a retrained or extended run makes it stale)."""
+    return (Path(out) / made).exists() and stamp_matches(out, stage_key(call, inputs))
 
 
-def run_output_stage(main: Callable[[list[str]], None], out: Path, argv: list[str],
-                     inputs: tuple[Path, ...] = ()) -> None:  # fmt: skip
-    """Run a command (eval, episodes) into `out`, then stamp it with its command line and
-    inputs (afterwards: such commands may replace the whole folder); a folder made otherwise
-    is set aside first."""
-    key = stage_key(argv, inputs)
+def run_output_stage(out: Path, call: Call, inputs: tuple[Path, ...] = ()) -> None:
+    """Run a call (evaluate, make_episodes) into `out`, then stamp it with the call and its
+    inputs (afterwards: such calls may replace the whole folder); a folder made otherwise is
+    set aside first."""
+    key = stage_key(call, inputs)
     set_aside_if_stale(out, key)
-    main(argv)
+    call()
     write_stamp(out, key)
 
 

@@ -111,6 +111,10 @@ class PPOConfig:
     """Updates between kept checkpoints ckpt-STEP.pt (0: never)."""
     seed: int = 0
     """Seed of the weights (scratch), action sampling and episode order."""
+    device: str = "auto"
+    """Where the policy, rollouts and updates live: auto (CUDA when available), cpu, cuda[:N]."""
+    amp: bool = False
+    """bf16 autocast of the forward passes on CUDA (no effect on the CPU)."""
 
     def validate(self) -> None:
         """ValueError naming the first bad field."""

@@ -1,0 +1,389 @@
+"""The Python API: the whole recipe as functions, which the CLI and the experiments both call.
+
+    from pirlnav import api
+    from pirlnav.learn.bc import BCConfig
+    from pirlnav.learn.ppo import PPOConfig
+
+    api.make_episodes("val", houses=10, per_house=20)
+    demos = api.collect_demos("fe", num=1500, per_house=5)
+    bc = api.train_bc(demos.path, BCConfig(total_steps=3_000_000), name="bc")
+    rl = api.finetune(PPOConfig(total_steps=5_000_000, critic_until=0.1, warmup_until=0.2),
+                      init=bc.path, name="rl")
+    print(api.evaluate(rl.path, split="val", num_episodes=200, sample=True).success)
+
+Each function takes typed values (configs from `learn/`), does its work under `data_dir`
+(houses/, episodes/, demos/, runs/, evals/) and returns a small result object. Problems with
+the input raise ValueError subclasses with one-line messages (DatasetError, DemoFileError,
+RunError, DeviceError, ...); only `pirlnav.cli` turns them into an error line and exit code 2.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # the heavy modules load when a function runs, so `import pirlnav.api` is fast
+    from pirlnav.evaluate.evaluator import Summary
+    from pirlnav.learn.bc import BCConfig
+    from pirlnav.learn.ppo import PPOConfig
+
+PathLike = str | os.PathLike
+BASELINE_AGENTS = ("random", "forward", "oracle")
+"""Agents `evaluate` knows by name, beside checkpoints and run folders."""
+
+
+@dataclass(frozen=True)
+class HousesResult:
+    """What `make_houses` generated (or found in the cache)."""
+
+    cache: Path
+    names: list[str]
+    mean_rooms: float
+    mean_storeys: float
+
+
+@dataclass(frozen=True)
+class EpisodesResult:
+    """An episode split written in Habitat's layout."""
+
+    path: Path
+    """The split's `<split>.json.gz`."""
+    episodes: int
+    houses: int
+
+    @property
+    def folder(self) -> Path:
+        """The folder to hand to `finetune(episodes=...)` and `evaluate(episodes=...)`."""
+        return self.path.parent
+
+
+@dataclass(frozen=True)
+class DemosResult:
+    """A demo dataset folder and its meta.json."""
+
+    path: Path
+    meta: dict = field(repr=False)
+
+
+@dataclass(frozen=True)
+class RunResult:
+    """A training run folder: config.json, metrics.jsonl, checkpoints/last.pt."""
+
+    path: Path
+    steps: int
+    metrics: dict[str, float] = field(repr=False)
+    """The last update's logged metrics (loss, accuracy, success, ...)."""
+
+    @property
+    def checkpoint(self) -> Path:
+        """Its last checkpoint."""
+        return self.path / "checkpoints" / "last.pt"
+
+
+@dataclass(frozen=True)
+class EvalResult:
+    """An evaluation folder (results.json, results.md, trajectories.npz, videos/)."""
+
+    path: Path
+    summary: Summary = field(repr=False)
+
+    @property
+    def success(self) -> float:
+        """Success rate over the evaluated episodes."""
+        return self.summary.overall["success"][0]
+
+    @property
+    def spl(self) -> float:
+        """SPL over the evaluated episodes."""
+        return self.summary.overall["spl"][0]
+
+
+def check_house_preset(preset: str) -> str:
+    """`preset` when it names a house preset, else a ValueError listing the known ones."""
+    from pirlnav.sim.generate import HOUSE_PRESETS
+
+    if preset not in HOUSE_PRESETS:
+        raise ValueError(f"unknown house preset {preset!r}; known: {', '.join(HOUSE_PRESETS)}")
+    return preset
+
+
+def positive(name: str, value: int) -> int:
+    """`value` when >= 1, else a ValueError naming it."""
+    if value < 1:
+        raise ValueError(f"{name} must be at least 1, got {value}")
+    return value
+
+
+def _progress(iterable: Iterable, desc: str, enabled: bool):
+    from tqdm import tqdm
+
+    # disable=None: a bar on a terminal, nothing in logs and pipes.
+    return tqdm(iterable, desc=desc, unit="house", dynamic_ncols=True, leave=False,
+                disable=None if enabled else True)  # fmt: skip
+
+
+def episodes_dir(data_dir: PathLike, preset: str, split: str) -> Path:
+    """Where `make_episodes` writes a split by default: DATA/episodes/PRESET/SPLIT."""
+    return Path(data_dir) / "episodes" / preset / split
+
+
+def make_houses(preset: str = "S", split: str = "train", num: int = 10, start: int = 0, *,
+                data_dir: PathLike = "data", progress: bool = True) -> HousesResult:  # fmt: skip
+    """Generate (or load from DATA/houses) `num` houses of a split, from its `start`-th."""
+    from pirlnav.sim.generate import load_or_generate
+    from pirlnav.task.episodes import split_seeds
+
+    check_house_preset(preset)
+    seeds = split_seeds(split, positive("num", num), start)
+    cache = Path(data_dir) / "houses"
+    names, rooms, storeys = [], 0, 0
+    for seed in _progress(seeds, f"houses {preset}/{split}", progress):
+        house = load_or_generate(cache, preset, seed)
+        names.append(house.name)
+        rooms += len(house.room_type)
+        storeys += house.num_storeys
+    return HousesResult(cache, names, rooms / len(seeds), storeys / len(seeds))
+
+
+def parse_categories(text: str | Sequence[str] | None) -> tuple[str, ...] | None:
+    """Goal categories (comma-separated text or a sequence), validated; None means all."""
+    from pirlnav.sim.categories import GOAL_CATEGORIES, goal_category_id
+
+    if not text:
+        return None
+    names = tuple(c.strip() for c in (text.split(",") if isinstance(text, str) else text))
+    names = tuple(n for n in names if n)
+    for name in names:
+        goal_category_id(name)
+    return names or GOAL_CATEGORIES
+
+
+def make_episodes(split: str = "val", *, preset: str = "S", houses: int = 10,
+                  per_house: int = 20, start: int = 0,
+                  categories: str | Sequence[str] | None = None,
+                  scene_format: str = "embedded", out: PathLike | None = None,
+                  data_dir: PathLike = "data", progress: bool = True) -> EpisodesResult:  # fmt: skip
+    """Sample `per_house` ObjectNav episodes in each of `houses` houses of a split and write
+    them in Habitat's json.gz layout to `out` (default DATA/episodes/PRESET/SPLIT)."""
+    from pirlnav.sim.generate import load_or_generate
+    from pirlnav.task.dataset import dataset_from_houses, with_scene_format, write_dataset
+    from pirlnav.task.episodes import SCENE_FORMATS, split_seeds
+
+    check_house_preset(preset)
+    if scene_format not in SCENE_FORMATS:
+        raise ValueError(f"scene format must be one of {', '.join(SCENE_FORMATS)}, got "
+                         f"{scene_format!r}")  # fmt: skip
+    cats = parse_categories(categories)
+    seeds = split_seeds(split, positive("houses", houses), start)
+    cache = Path(data_dir) / "houses"
+    gen = (load_or_generate(cache, preset, s)
+           for s in _progress(seeds, f"episodes {preset}/{split}", progress))  # fmt: skip
+    dataset, _ = dataset_from_houses(gen, positive("per_house", per_house), cats)
+    if not dataset.episodes:
+        raise ValueError("no episode could be sampled: no house has a reachable goal category")
+    if scene_format != "embedded":
+        dataset = with_scene_format(dataset, scene_format)
+    folder = Path(out) if out else episodes_dir(data_dir, preset, split)
+    path = write_dataset(dataset, folder, split)
+    return EpisodesResult(Path(path), len(dataset.episodes), len(dataset.scenes))
+
+
+def episodes_or_default(episodes: PathLike | None, *, data_dir: PathLike, preset: str,
+                        split: str, houses: int = 10, per_house: int = 20) -> Path:  # fmt: skip
+    """`episodes` as given, else DATA/episodes/PRESET/SPLIT, sampled first when missing."""
+    if episodes:
+        return Path(episodes)
+    folder = episodes_dir(data_dir, check_house_preset(preset), split)
+    if not folder.exists():
+        make_episodes(split, preset=preset, houses=houses, per_house=per_house,
+                      data_dir=data_dir)  # fmt: skip
+    return folder
+
+
+def collect_demos(source: str = "sp", split: str = "train", *, preset: str = "S",
+                  num: int = 100, per_house: int = 20, envs: int = 32, resolution: int = 64,
+                  keep_failed: bool = False, data_dir: PathLike = "data",
+                  progress: bool = True) -> DemosResult:  # fmt: skip
+    """Make (or complete) a dataset of `num` expert demos (`sp` shortest path, `fe` frontier
+    exploration) in DATA/demos/SOURCE/PRESET/SPLIT; resumable house by house."""
+    from pirlnav.experts.collect import collect_demos as collect
+    from pirlnav.experts.demos import load_demos
+
+    check_house_preset(preset)
+    folder = collect(source, split, preset, positive("num", num), data_dir,
+                     per_house=positive("per_house", per_house),
+                     num_envs=positive("envs", envs), resolution=resolution,
+                     keep_failed=keep_failed, progress=progress)  # fmt: skip
+    return DemosResult(Path(folder), load_demos(folder).meta)
+
+
+def _last_metrics(run_path: Path) -> dict[str, float]:
+    lines = (run_path / "metrics.jsonl").read_text().splitlines()
+    return json.loads(lines[-1]) if lines else {}
+
+
+def train_bc(demos: PathLike, cfg: BCConfig | None = None, *, name: str | None = None,
+             resume: bool = False, data_dir: PathLike = "data",
+             max_updates: int | None = None) -> RunResult:  # fmt: skip
+    """Behaviour cloning on a demo dataset into DATA/runs/NAME (default bc-SOURCE-PRESET).
+
+    `resume` continues the run from its last checkpoint with the schedule and settings of its
+    config.json (only `cfg.total_steps` may change); `max_updates` stops early (the run stays
+    resumable)."""
+    from pirlnav.experts.demos import load_demos
+    from pirlnav.learn.bc import BCConfig, BCTrainer
+    from pirlnav.learn.runs import RunDir
+    from pirlnav.policy.config import preset as policy_preset
+    from pirlnav.task.env import load_houses
+
+    cfg = cfg or BCConfig()
+    cfg.validate()
+    policy_preset(cfg.preset, cfg.policy)  # unknown presets and fields fail before any work
+    if cfg.encoder and not resume:  # a bad encoder file fails before the run folder exists
+        from pirlnav.policy.pretrain import check_encoder_file
+
+        check_encoder_file(cfg.encoder, cfg.preset)
+    dataset = load_demos(demos)
+    name = name or f"bc-{dataset.meta.get('source', 'demos')}-{cfg.preset}"
+    run = RunDir(Path(data_dir) / "runs" / name,
+                 {"command": "bc", "demos": str(demos), **asdict(cfg)}, resume=resume)  # fmt: skip
+    if resume:
+        saved = {k: v for k, v in run.config.items() if k in BCConfig.__dataclass_fields__}
+        cfg = BCConfig(**{**saved, "total_steps": cfg.total_steps})
+    trainer = BCTrainer(cfg, dataset, load_houses(dataset.episodes, Path(data_dir) / "houses"),
+                        run)  # fmt: skip
+    state = run.load_last() if resume else None
+    if trainer.encoder_report is not None and state is None:
+        print(trainer.encoder_report.summary())
+    if state is not None:
+        trainer.load_state_dict(state)
+        run.truncate_metrics(trainer.steps)
+        print(f"resuming {run.path} at step {trainer.steps} (update {trainer.update})")
+    metrics = trainer.train(max_updates=max_updates)
+    return RunResult(run.path, trainer.steps, metrics)
+
+
+def finetune(cfg: PPOConfig, *, init: PathLike | None = None,
+             episodes: PathLike | None = None, house_preset: str = "S", houses: int = 50,
+             name: str | None = None, resume: bool = False, data_dir: PathLike = "data",
+             max_updates: int | None = None) -> RunResult:  # fmt: skip
+    """RL finetuning of a BC checkpoint or run folder `init` with `cfg.recipe` (or PPO from
+    scratch with recipe `scratch`) into DATA/runs/NAME (default RECIPE-CHECKPOINT).
+
+    Training episodes: `episodes`, else DATA/episodes/HOUSE_PRESET/train (`houses` houses x
+    20, sampled when missing). Window boundaries given as fractions of cfg.total_steps are
+    resolved to absolute steps and saved, so a resume with another total keeps them. Under
+    torchrun (WORLD_SIZE > 1) this is one DD-PPO worker; only rank 0 writes the run."""
+    from pirlnav.learn.distributed import init_from_env
+    from pirlnav.learn.finetune import recipe as get_recipe
+    from pirlnav.learn.ppo import PPOConfig, PPOTrainer
+    from pirlnav.learn.runs import RunDir, checkpoint_file, load_checkpoint
+    from pirlnav.policy.config import preset as policy_preset
+    from pirlnav.task.dataset import read_dataset
+    from pirlnav.task.env import load_houses
+
+    r = get_recipe(cfg.recipe)
+    cfg.validate()
+    cfg = cfg.resolved()
+    state0 = None
+    if r.from_bc:
+        if not init:
+            raise ValueError(f"recipe {cfg.recipe} needs a BC checkpoint to start from (init: "
+                             "a .pt or a run folder)")  # fmt: skip
+        state0 = load_checkpoint(checkpoint_file(init))
+    else:
+        policy_preset(cfg.preset)
+    if r.bc_loss and not cfg.demos:
+        raise ValueError(f"recipe {cfg.recipe} replays demos: give --demos DEMO_FOLDER (cfg.demos)")
+    workers = init_from_env(cfg.sync_frac)
+    main_rank = workers is None or workers.is_main
+    folder = episodes_or_default(episodes, data_dir=data_dir, preset=house_preset,
+                                 split="train", houses=houses)  # fmt: skip
+    dataset = read_dataset(folder)
+    house_list = load_houses(dataset, Path(data_dir) / "houses")
+    name = name or f"{cfg.recipe}-{Path(init).stem if init else cfg.preset}"
+    run_path = Path(data_dir) / "runs" / name
+    ckpt = run_path / "checkpoints" / "last.pt"
+    if resume and (run_path / "config.json").exists():  # every rank reads the saved config
+        saved = json.loads((run_path / "config.json").read_text())
+        fields = PPOConfig.__dataclass_fields__
+        cfg = PPOConfig(**{**{k: v for k, v in saved.items() if k in fields},
+                           "total_steps": cfg.total_steps})  # fmt: skip
+        cfg.validate()
+    run_cfg = {"command": "finetune" if init else "ppo", "from": str(init) if init else None,
+               "episodes": str(episodes) if episodes else None, **asdict(cfg)}  # fmt: skip
+    run = RunDir(run_path, run_cfg, resume) if main_rank else None
+    demos = demo_houses = None
+    if r.bc_loss:
+        from pirlnav.experts.demos import load_demos
+
+        demos = load_demos(cfg.demos)
+        demo_houses = load_houses(demos.episodes, Path(data_dir) / "houses")
+    trainer = PPOTrainer(cfg, dataset, house_list, state0, run, workers, demos, demo_houses)
+    if resume and ckpt.exists():
+        trainer.load_state_dict(load_checkpoint(ckpt), envs=workers is None)
+        if run is not None:
+            run.truncate_metrics(trainer.steps)
+            print(f"resuming {run.path} at step {trainer.steps} (update {trainer.update})")
+    metrics = trainer.train(max_updates=max_updates)
+    return RunResult(run_path, trainer.steps, metrics)
+
+
+def make_agent(target: PathLike, *, sample: bool = False, seed: int = 0,
+               forward_steps: int = 10, device: str = "auto"):  # fmt: skip
+    """A baseline agent by name (random, forward, oracle), or the policy of a checkpoint .pt
+    or run folder."""
+    from pirlnav.evaluate.evaluator import ForwardAgent, OracleAgent, RandomAgent
+    from pirlnav.evaluate.policy_agent import PolicyAgent
+
+    target = str(target)
+    if target == "random":
+        return RandomAgent(seed)
+    if target == "forward":
+        return ForwardAgent(forward_steps)
+    if target == "oracle":
+        return OracleAgent()
+    if Path(target).suffix == ".pt" or Path(target).is_dir():
+        from pirlnav.learn.runs import checkpoint_file
+
+        return PolicyAgent.from_checkpoint(checkpoint_file(target), sample=sample, seed=seed,
+                                           device=device)  # fmt: skip
+    raise ValueError(f"{target}: not an agent; known: {', '.join(BASELINE_AGENTS)}, "
+                     "a checkpoint .pt or a run folder")  # fmt: skip
+
+
+def evaluate(target: PathLike, *, episodes: PathLike | None = None, split: str = "val",
+             house_preset: str = "S", num_episodes: int | None = None, envs: int = 16,
+             sample: bool = False, seed: int = 0, resolution: int = 64, video: int = 0,
+             forward_steps: int = 10, device: str = "auto", out: PathLike | None = None,
+             data_dir: PathLike = "data") -> EvalResult:  # fmt: skip
+    """Evaluate an agent (see `make_agent`) on the first `num_episodes` (default all) of a
+    split: success, SPL, soft SPL, distance, per category, 95% intervals, `video` GIFs, in
+    `out` (default DATA/evals/NAME-PRESET-SPLIT). Episodes: `episodes`, else
+    DATA/episodes/HOUSE_PRESET/SPLIT (sampled when missing). A policy sees frames at the
+    resolution it was trained on; `resolution` is for baselines."""
+    from pirlnav.config import EnvConfig, SimConfig
+    from pirlnav.evaluate.run import run_evaluation
+    from pirlnav.task.dataset import read_dataset
+    from pirlnav.task.env import load_houses
+
+    agent = make_agent(target, sample=sample, seed=seed, forward_steps=forward_steps,
+                       device=device)  # fmt: skip
+    resolution = getattr(agent, "image_size", None) or resolution
+    if video < 0 or resolution < 8:
+        raise ValueError(f"video must be >= 0 and resolution >= 8 (got {video}, {resolution})")
+    folder = episodes_or_default(episodes, data_dir=data_dir, preset=house_preset, split=split)
+    dataset = read_dataset(folder)
+    houses = load_houses(dataset, Path(data_dir) / "houses")
+    n = positive("num_episodes", num_episodes) if num_episodes else None
+    cfg = EnvConfig(sim=SimConfig(height=resolution, width=resolution),
+                    num_envs=positive("envs", envs), seed=seed)  # fmt: skip
+    label = Path(target).stem if str(target) not in BASELINE_AGENTS else str(target)
+    out_dir = Path(out or Path(data_dir) / "evals" / f"{label}-{house_preset}-{split}")
+    summary, _ = run_evaluation(agent, str(target), dataset, houses, out_dir, cfg, n, video,
+                                {"split": split, "preset": house_preset})  # fmt: skip
+    return EvalResult(out_dir, summary)
