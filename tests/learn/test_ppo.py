@@ -8,7 +8,7 @@ import pytest
 import torch
 
 from pirlnav.cli import main
-from pirlnav.learn.finetune import RECIPES, learning_rates, recipe
+from pirlnav.learn.finetune import RECIPES, LRSchedule, learning_rates
 from pirlnav.learn.ppo import PPOConfig, PPOTrainer, kl_divergence
 from pirlnav.learn.rollout import gae
 from pirlnav.learn.runs import load_checkpoint, save_atomic
@@ -50,7 +50,14 @@ PAPER = dict(total_steps=300_000_000, critic_until=8e6, warmup_until=12e6, criti
 
 
 def rates(name, step, **kw):
-    return learning_rates(recipe(name), step, **{**PAPER, **kw})
+    return learning_rates(LRSchedule.build(name, **{**PAPER, **kw}), step)
+
+
+def test_schedule_from_the_config_resolves_fractions_once():
+    s = LRSchedule.from_config(PPOConfig(total_steps=1000, critic_until=0.1, warmup_until=0.3))
+    assert (s.recipe.name, s.critic_until, s.warmup_until) == ("pirlnav", 100, 300)
+    assert (s.critic_lr, s.final_lr, s.scratch_lr) == (2.5e-4, 1.5e-5, 2.5e-4)
+    assert LRSchedule.from_config(PPOConfig()).critic_until == 8e6  # absolute stays absolute
 
 
 def test_pirlnav_schedule_at_chosen_steps():
@@ -144,7 +151,7 @@ def test_phase1_actions_are_sampled_from_the_bc_policy(world):
     tr.collect()
     st = tr.storage
     with torch.no_grad():
-        logits, _ = tr._evaluate_actions(torch.arange(st.n), st.t)
+        logits, _ = tr.updater.evaluate_actions(st, torch.arange(st.n), st.t)
     logp = torch.log_softmax(logits, -1)
     assert torch.allclose(st.logprobs, logp.gather(-1, st.actions[..., None])[..., 0], atol=1e-5)
     assert (st.actions != logits.argmax(-1)).any()  # not argmax
@@ -282,8 +289,7 @@ def test_window_boundaries_are_saved_absolute_and_kept_on_resume(world):
     assert (saved["critic_until"], saved["warmup_until"], saved["total_steps"]) == (512, 768,
                                                                                    2048)
     cfg = PPOConfig(**{k: v for k, v in saved.items() if k in PPOConfig.__dataclass_fields__})
-    r = learning_rates(recipe("pirlnav"), 600, cfg.total_steps, cfg.critic_until,
-                       cfg.warmup_until, cfg.critic_lr, cfg.final_lr, cfg.scratch_lr)
+    r = learning_rates(LRSchedule.from_config(cfg), 600)
     assert r["actor"] > 0  # in the window at 600 (a window moved to 1024 would still be off)
 
 

@@ -2,8 +2,9 @@
 
 A recipe is data, not a trainer: where the weights come from, how the critic starts, whether
 phase 1 (critic only) runs, how the critic and actor rates move over the transition window,
-and whether VPT's KL term replaces the entropy bonus. `learning_rates` turns a recipe and the
-env steps done so far into one rate per parameter group; a rate of 0 freezes the group.
+and whether VPT's KL term replaces the entropy bonus. `LRSchedule` is a recipe with its window
+and rates resolved once; `learning_rates` turns it and the env steps done so far into one rate
+per parameter group; a rate of 0 freezes the group.
 
 The window is [critic_until, warmup_until] in env steps (paper: 8M, 12M). Values <= 1 are
 fractions of the run's total steps, so short runs keep the paper's shape.
@@ -81,22 +82,49 @@ def resolve_steps(value: float, total_steps: int) -> float:
     return value * total_steps if value <= 1 else value
 
 
-def learning_rates(r: Recipe, step: float, total_steps: int, critic_until: float,
-                   warmup_until: float, critic_lr: float, final_lr: float,
-                   scratch_lr: float) -> dict[str, float]:  # fmt: skip
+@dataclass(frozen=True)
+class LRSchedule:
+    """A run's learning-rate schedule, resolved once: the recipe, the window in absolute env
+    steps, and the three rates (paper: critic 2.5e-4, final 1.5e-5; scratch 2.5e-4)."""
+
+    recipe: Recipe
+    critic_until: float
+    """End of phase 1 / start of the window, env steps."""
+    warmup_until: float
+    """End of the window, env steps (at least critic_until)."""
+    critic_lr: float
+    final_lr: float
+    scratch_lr: float
+
+    @classmethod
+    def build(cls, recipe_name: str, total_steps: int, critic_until: float, warmup_until: float,
+              critic_lr: float, final_lr: float, scratch_lr: float) -> LRSchedule:  # fmt: skip
+        """A schedule whose fractional boundaries (<= 1) are resolved against total_steps."""
+        c0 = resolve_steps(critic_until, total_steps)
+        c1 = max(resolve_steps(warmup_until, total_steps), c0)
+        return cls(recipe(recipe_name), c0, c1, critic_lr, final_lr, scratch_lr)
+
+    @classmethod
+    def from_config(cls, cfg) -> LRSchedule:
+        """The schedule of a PPOConfig (or any object with its field names)."""
+        return cls.build(cfg.recipe, cfg.total_steps, cfg.critic_until, cfg.warmup_until,
+                         cfg.critic_lr, cfg.final_lr, cfg.scratch_lr)  # fmt: skip
+
+
+def learning_rates(schedule: LRSchedule, step: float) -> dict[str, float]:
     """The learning rate of every parameter group after `step` env steps (0 = frozen)."""
+    r, s = schedule.recipe, schedule
     if not r.from_bc:
-        return {g: (0.0 if g in r.frozen else scratch_lr) for g in GROUPS}
-    c0 = resolve_steps(critic_until, total_steps)
-    c1 = max(resolve_steps(warmup_until, total_steps), c0)
+        return {g: (0.0 if g in r.frozen else s.scratch_lr) for g in GROUPS}
+    c0, c1 = s.critic_until, s.warmup_until
     if not r.critic_phase:
-        actor = critic = final_lr
+        actor = critic = s.final_lr
     elif step < c0:
-        actor, critic = 0.0, critic_lr
+        actor, critic = 0.0, s.critic_lr
     else:
         frac = 1.0 if c1 <= c0 else min(1.0, (step - c0) / (c1 - c0))
-        critic = critic_lr * (1 - frac) + final_lr * frac if r.critic_decay else final_lr
-        actor = final_lr * frac if r.actor_warmup else final_lr
+        critic = s.critic_lr * (1 - frac) + s.final_lr * frac if r.critic_decay else s.final_lr
+        actor = s.final_lr * frac if r.actor_warmup else s.final_lr
     rates = {"actor": actor, "critic": critic, "rnn": min(actor, critic),
              "visual_encoder": actor, "embeddings": actor}  # fmt: skip
     return {g: (0.0 if g in r.frozen else rates[g]) for g in GROUPS}

@@ -7,6 +7,10 @@ groups of envs minimise  -clipped surrogate + value_loss_coef * 0.5 (R - V)^2
 numbers are the defaults (REFERENCE.md "RL finetuning"). Rates come from the recipe
 (`learn/finetune.py`) at the env steps done so far; a group at rate 0 gets no gradient at all.
 
+The pieces: `RolloutCollector` (`learn/collector.py`: envs, acting, the rollout storage,
+episode statistics) and `PPOUpdater` (`learn/updater.py`: the losses, optimiser, clipping and
+rates); `PPOTrainer` here is the schedule, the metric reduction, checkpoints and logging.
+
 When the visual encoder and the embeddings are frozen (every BC recipe), the GRU inputs
 computed while acting are stored and reused by the update instead of encoding the frames again:
 the same numbers, a fraction of the work.
@@ -20,23 +24,22 @@ from __future__ import annotations
 import copy
 import math
 import time
-from collections import deque
 from dataclasses import asdict, dataclass, replace
 
-import numpy as np
 import torch
-import torch.nn.functional as F
 
 from pirlnav.config import EnvConfig, SimConfig, TaskConfig
-from pirlnav.learn.bc import bc_loss, inflection_coefficient, replay_rollout
-from pirlnav.learn.finetune import GROUPS, learning_rates, recipe, resolve_steps
-from pirlnav.learn.rollout import RolloutStorage, gae
+from pirlnav.devices import resolve_device
+from pirlnav.learn.bc import inflection_coefficient, replay_rollout
+from pirlnav.learn.collector import RolloutCollector
+from pirlnav.learn.finetune import LRSchedule, learning_rates, recipe, resolve_steps
 from pirlnav.learn.runs import RunDir
+from pirlnav.learn.updater import PPOUpdater, kl_divergence
 from pirlnav.sim.house import House
 from pirlnav.task.dataset import EpisodeDataset
 from pirlnav.task.env import ObjectNavEnv
 
-POLICY_OBS = ("rgb", "depth", "gps", "compass", "objectgoal")
+__all__ = ["PPOConfig", "PPOTrainer", "SingleProcess", "kl_divergence"]
 
 
 @dataclass
@@ -111,6 +114,11 @@ class PPOConfig:
     """Updates between kept checkpoints ckpt-STEP.pt (0: never)."""
     seed: int = 0
     """Seed of the weights (scratch), action sampling and episode order."""
+    device: str = "auto"
+    """Where the policy, rollouts and updates live: auto (CUDA when present), cpu, cuda or
+    cuda:N; under DD-PPO auto and cuda mean cuda:LOCAL_RANK. The simulator renders on the CPU."""
+    amp: bool = False
+    """bf16 autocast of the forward passes on CUDA (losses in fp32); no effect on the CPU."""
 
     def validate(self) -> None:
         """ValueError naming the first bad field."""
@@ -122,6 +130,13 @@ class PPOConfig:
         if self.num_envs < self.num_minibatches:
             raise ValueError(f"num_envs ({self.num_envs}) must be at least num_minibatches "
                              f"({self.num_minibatches})")  # fmt: skip
+        from pirlnav.devices import DEVICE_CHOICES, DeviceError
+
+        text = str(self.device).strip().lower()
+        if text not in ("auto", "cpu", "cuda") and not (
+            text.startswith("cuda:") and text[5:].isdigit()
+        ):
+            raise DeviceError(f"device {self.device!r}: expected {DEVICE_CHOICES}")
         if not 0 < self.sync_frac <= 1:
             raise ValueError(f"sync_frac must be in (0, 1], got {self.sync_frac}")
         if min(self.critic_until, self.warmup_until) < 0:
@@ -144,27 +159,29 @@ class PPOConfig:
                        warmup_until=resolve_steps(self.warmup_until, self.total_steps))  # fmt: skip
 
 
-def kl_divergence(bc_logits: torch.Tensor, logits: torch.Tensor) -> torch.Tensor:
-    """KL(pi_BC || pi) per step over the last axis; differentiable in `logits` (VPT's term; the
-    public code computes it under no_grad, so it never shapes the policy)."""
-    bc_logp = F.log_softmax(bc_logits, -1)
-    return (bc_logp.exp() * (bc_logp - F.log_softmax(logits, -1))).sum(-1)
-
 
 class SingleProcess:
     """The data-parallel layer for one process: nothing to share, never preempted."""
 
     rank, world_size, is_main = 0, 1, True
 
+    def device_for(self, spec: str) -> torch.device:
+        """The torch device of `spec` (auto, cpu, cuda, cuda:N) for this process."""
+        return resolve_device(spec)
+
     def broadcast_module(self, module: torch.nn.Module) -> None:
         """Make every worker's weights rank 0's."""
 
-    def all_reduce_grads(self, params: list[torch.nn.Parameter]) -> None:
-        """Average gradients over workers."""
+    def all_reduce_grads(self, params: list[torch.nn.Parameter], weight: float) -> None:
+        """Average gradients over workers, each weighted by `weight` (its steps)."""
 
-    def sum(self, values: list[float]) -> list[float]:
-        """Element-wise sums over workers."""
-        return list(values)
+    def sum(self, values: dict[str, float]) -> dict[str, float]:
+        """Sums over workers, key by key."""
+        return dict(values)
+
+    def gather(self, obj) -> list | None:
+        """Every worker's `obj`, by rank, on rank 0 (None elsewhere)."""
+        return [obj]
 
     def start_rollout(self, update: int) -> None:
         """A new rollout begins (DD-PPO: its preemption counter)."""
@@ -178,10 +195,15 @@ class SingleProcess:
 
 
 class PPOTrainer:
-    """PPO on ObjectNav envs with a finetune recipe; see the module docstring."""
+    """PPO on ObjectNav envs with a finetune recipe; see the module docstring.
+
+    `init` is a BC checkpoint (policy weights and config) for every recipe but `scratch`;
+    `run` the run folder that rank 0 logs and checkpoints into; `workers` the data-parallel
+    layer (default: one process); `demos`, `demo_houses` the DAPG recipe's demonstrations.
+    """
 
     def __init__(self, cfg: PPOConfig, dataset: EpisodeDataset, houses: list[House],
-                 init_state: dict | None = None, run: RunDir | None = None,
+                 init: dict | None = None, run: RunDir | None = None,
                  workers=None, demos=None, demo_houses: list[House] | None = None):  # fmt: skip
         from pirlnav.policy.config import preset
         from pirlnav.policy.net import ObjectNavPolicy, policy_from_state
@@ -190,12 +212,17 @@ class PPOTrainer:
         self.cfg, self.run = cfg, run
         self.workers = workers or SingleProcess()
         self.recipe = recipe(cfg.recipe)
-        if self.recipe.from_bc and init_state is None:
+        if self.recipe.from_bc and init is None:
             raise ValueError(f"recipe {cfg.recipe} finetunes a BC policy: give its checkpoint")
+        self.device = self.workers.device_for(cfg.device)  # DeviceError where CUDA is absent
+        if self.recipe.bc_loss and self.device.type != "cpu":
+            raise ValueError(f"recipe {cfg.recipe}: its BC loss on replayed demos runs on the "
+                             "CPU only for now; use --device cpu")  # fmt: skip
+        self.schedule = LRSchedule.from_config(cfg)
         torch.manual_seed(cfg.seed)
         gen = torch.Generator().manual_seed(cfg.seed)
         if self.recipe.from_bc:
-            self.policy = policy_from_state(init_state)
+            self.policy = policy_from_state(init)
             if self.recipe.critic_init != "random":
                 std = 1e-3 if self.recipe.critic_init == "near_zero" else 0.0
                 self.policy.init_critic_near_zero(std, gen)
@@ -204,194 +231,97 @@ class PPOTrainer:
                 torch.nn.init.zeros_(self.policy.critic.bias)
         else:
             self.policy = ObjectNavPolicy(preset(cfg.preset), gen)
+        self.policy.to(self.device)
         self.workers.broadcast_module(self.policy)
         self.policy_cfg = self.policy.cfg
         self.bc_policy = None
         if self.recipe.kl_to_bc:
             self.bc_policy = copy.deepcopy(self.policy).requires_grad_(False)
-        groups = self.policy.parameter_groups()
-        self.optimizer = torch.optim.Adam(
-            [{"params": groups[g], "name": g, "lr": 0.0} for g in GROUPS], lr=0.0, eps=cfg.eps
-        )
         # Frozen throughout: the update reuses the GRU inputs computed while acting.
-        self.cache_features = {"visual_encoder", "embeddings"} <= set(self.recipe.frozen)
+        cache_features = {"visual_encoder", "embeddings"} <= set(self.recipe.frozen)
+        rank = self.workers.rank
+        # one CPU generator per worker: action sampling and minibatch shuffles
+        self.sample_rng = torch.Generator().manual_seed(cfg.seed + 7919 * rank)
+        self.updater = PPOUpdater(cfg, self.policy, self.bc_policy, cache_features,
+                                  self.sample_rng, self.workers, self.device, cfg.amp)  # fmt: skip
         size = self.policy_cfg.image_size
         task = TaskConfig(slack_reward=cfg.slack_reward, distance_reward_scale=cfg.distance_reward)
         env_cfg = EnvConfig(sim=SimConfig(height=size, width=size), task=task,
-                            num_envs=cfg.num_envs, seed=cfg.seed + 1000 * self.workers.rank)
-        self.env = ObjectNavEnv(dataset, houses, env_cfg, shuffle=True)
-        self.obs = self.env.reset()
-        n = cfg.num_envs
-        self.hidden = self.policy.initial_hidden(n)
-        self.bc_hidden = self.policy.initial_hidden(n)
-        self.prev_actions = torch.zeros(n, dtype=torch.long)
-        self.masks = torch.zeros(n)
-        self.storage = RolloutStorage(
-            cfg.rollout_length, n, self.hidden, size,
-            self.policy.rnn_input_size if self.cache_features else None,
-            tuple(k for k in POLICY_OBS if k != "depth" or self.policy_cfg.use_depth),
-            self.policy_cfg.num_actions, self.bc_policy is not None,
+                            num_envs=cfg.num_envs, seed=cfg.seed + 1000 * rank)  # fmt: skip
+        self.collector = RolloutCollector(
+            ObjectNavEnv(dataset, houses, env_cfg, shuffle=True), self.policy, cfg.rollout_length,
+            cache_features, self.bc_policy is not None, self.sample_rng, cfg.success_window,
+            self.device, cfg.amp,
         )  # fmt: skip
-        self.sample_rng = torch.Generator().manual_seed(cfg.seed + 7919 * self.workers.rank)
-        self.episodes: deque = deque(maxlen=cfg.success_window)
         self.update = 0
         self.steps = 0
-        self.rho = cfg.kl_coef
         self.demo_replay = None
-        self.bc_coef = cfg.bc_loss_coef
         if self.recipe.bc_loss:
             from pirlnav.experts.replay import DemoReplayer
 
             if demos is None:
                 raise ValueError(f"recipe {cfg.recipe} replays demos: give --demos")
             demo_cfg = EnvConfig(sim=env_cfg.sim, num_envs=cfg.bc_envs,
-                                 seed=cfg.seed + 1000 * self.workers.rank + 17)  # fmt: skip
+                                 seed=cfg.seed + 1000 * rank + 17)  # fmt: skip
             self.demo_replay = DemoReplayer(demos, demo_houses or houses, demo_cfg, shuffle=True)
             self.demo_coef = inflection_coefficient(demos)
             self.demo_hidden = self.policy.initial_hidden(cfg.bc_envs)
+
+    # -- the pieces' state, by their old names ------------------------------------------
+
+    @property
+    def env(self) -> ObjectNavEnv:
+        """This worker's envs."""
+        return self.collector.env
+
+    @property
+    def storage(self):
+        """This worker's rollout storage."""
+        return self.collector.storage
+
+    @property
+    def optimizer(self) -> torch.optim.Optimizer:
+        """The optimiser of every parameter group."""
+        return self.updater.optimizer
+
+    @property
+    def rho(self) -> float:
+        """VPT's current KL weight."""
+        return self.updater.rho
+
+    @property
+    def bc_coef(self) -> float:
+        """DAPG's current BC-loss weight."""
+        return self.updater.bc_coef
 
     # -- schedule -----------------------------------------------------------------------
 
     def learning_rates(self, step: float | None = None) -> dict[str, float]:
         """Each group's rate at `step` env steps (default: now)."""
-        c = self.cfg
-        return learning_rates(self.recipe, self.steps if step is None else step, c.total_steps,
-                              c.critic_until, c.warmup_until, c.critic_lr, c.final_lr,
-                              c.scratch_lr)  # fmt: skip
+        return learning_rates(self.schedule, self.steps if step is None else step)
 
     def _apply_rates(self) -> dict[str, float]:
         rates = self.learning_rates()
-        for group in self.optimizer.param_groups:
-            lr = rates[group["name"]]
-            group["lr"] = lr
-            for p in group["params"]:
-                p.requires_grad_(lr > 0)
+        self.updater.apply_rates(rates)
         return rates
 
-    # -- acting -------------------------------------------------------------------------
+    @property
+    def num_updates(self) -> int:
+        """Updates to total_steps at full-length rollouts."""
+        per = self.cfg.num_envs * self.cfg.rollout_length * self.workers.world_size
+        return math.ceil(self.cfg.total_steps / per)
 
-    def _policy_obs(self, obs: dict) -> dict[str, torch.Tensor]:
-        from pirlnav.policy.net import obs_to_tensors
+    # -- one update ---------------------------------------------------------------------
 
-        return obs_to_tensors({k: obs[k] for k in POLICY_OBS if k in obs})
-
-    @torch.no_grad()
     def collect(self) -> dict[str, float]:
         """One rollout (maybe preempted); returns finished-episode counts."""
-        p, st = self.policy, self.storage
-        st.start(self.hidden)
-        self.workers.start_rollout(self.update)
-        done_eps = succ = 0
-        env_s = 0.0
-        while not st.full() and not self.workers.preempt(st.t, st.t_len):
-            obs = self._policy_obs(self.obs)
-            x = p.embed(obs, self.prev_actions, self.masks)
-            logits, value, self.hidden = p.heads(x[None], self.masks[None], self.hidden)
-            logits, value = logits[0], value[0, :, 0]
-            probs = torch.softmax(logits, -1)
-            action = torch.multinomial(probs, 1, generator=self.sample_rng)[:, 0]
-            step = {"prev_actions": self.prev_actions, "masks": self.masks, "actions": action,
-                    "logprobs": torch.log(probs.gather(1, action[:, None])[:, 0]),
-                    "values": value}  # fmt: skip
-            if self.bc_policy is not None:
-                bc_logits, _, self.bc_hidden = self.bc_policy.heads(x[None], self.masks[None],
-                                                                    self.bc_hidden)  # fmt: skip
-                step["bc_logits"] = bc_logits[0]
-            step.update({"features": x} if self.cache_features else {k: obs[k] for k in st.obs})
-            t_env = time.perf_counter()
-            self.obs, reward, done, info = self.env.step(action.numpy())
-            env_s += time.perf_counter() - t_env
-            step["rewards"] = torch.from_numpy(reward)
-            step["dones"] = torch.from_numpy(done)
-            st.insert(step)
-            self.prev_actions = action
-            self.masks = torch.from_numpy((~done).astype(np.float32))
-            for e in np.flatnonzero(done):
-                self.episodes.append((float(info["success"][e]), float(info["spl"][e]),
-                                      float(info["soft_spl"][e])))  # fmt: skip
-            done_eps += int(done.sum())
-            succ += int(info["success"][done].sum())
-        self.workers.finish_rollout(self.update)
-        return {"episodes": done_eps, "successes": succ, "steps": st.t * st.n, "env_s": env_s}
-
-    # -- learning -----------------------------------------------------------------------
-
-    def _evaluate_actions(self, envs: torch.Tensor, t_len: int):
-        """Logits and values (T, n, .) of the stored steps of `envs`, with gradients."""
-        p, st = self.policy, self.storage
-        masks = st.masks[:t_len, envs]
-        if self.cache_features:
-            x = st.features[:t_len, envs]
-        else:
-            flat = {k: v[:t_len, envs].flatten(0, 1) for k, v in st.obs.items()}
-            x = p.embed(flat, st.prev_actions[:t_len, envs].flatten(), masks.flatten())
-            x = x.view(t_len, len(envs), -1)
-        logits, values, _ = p.heads(x, masks, st.hidden0[:, envs])
-        return logits, values[..., 0]
+        return self.collector.collect(self.policy, self.bc_policy, self.workers, self.update)
 
     def learn(self, demo_batch: dict | None = None) -> dict[str, float]:
         """PPO epochs over the stored rollout (plus the DAPG BC loss on `demo_batch`)."""
-        cfg, st, p = self.cfg, self.storage, self.policy
-        demo_chunks = (np.array_split(np.arange(cfg.bc_envs), cfg.num_minibatches)
-                       if demo_batch is not None else [])  # fmt: skip
-        t_len = st.t
-        with torch.no_grad():
-            obs = self._policy_obs(self.obs)
-            x = p.embed(obs, self.prev_actions, self.masks)
-            next_value = p.heads(x[None], self.masks[None], self.hidden)[1][0, :, 0]
-        adv, returns = gae(st.rewards[:t_len], st.values[:t_len], st.dones[:t_len], next_value,
-                           cfg.gamma, cfg.gae_lambda)  # fmt: skip
-        if cfg.normalize_advantage:
-            adv = (adv - adv.mean()) / (adv.std() + 1e-5)
-        trainable = [q for q in p.parameters() if q.requires_grad]
-        sums = {k: 0.0 for k in ("policy_loss", "value_loss", "entropy", "kl_bc", "clip_frac",
-                                 "approx_kl", "grad_norm", "bc_loss")}  # fmt: skip
-        count = 0
-        for _ in range(cfg.ppo_epochs):
-            order = torch.randperm(st.n, generator=self.sample_rng)
-            for envs in order.tensor_split(cfg.num_minibatches):
-                logits, values = self._evaluate_actions(envs, t_len)
-                logp_all = F.log_softmax(logits, -1)
-                a = st.actions[:t_len, envs]
-                logp = logp_all.gather(-1, a[..., None])[..., 0]
-                ratio = torch.exp(logp - st.logprobs[:t_len, envs])
-                mb_adv = adv[:, envs]
-                surrogate = torch.min(ratio * mb_adv,
-                                      ratio.clamp(1 - cfg.clip, 1 + cfg.clip) * mb_adv)  # fmt: skip
-                policy_loss = -surrogate.mean()
-                value_loss = 0.5 * (returns[:, envs] - values).pow(2).mean()
-                entropy = -(logp_all.exp() * logp_all).sum(-1).mean()
-                loss = policy_loss + cfg.value_loss_coef * value_loss
-                kl_bc = torch.zeros(())
-                if self.bc_policy is not None:
-                    kl_bc = kl_divergence(st.bc_logits[:t_len, envs], logits).mean()
-                    loss = loss + self.rho * kl_bc
-                else:
-                    loss = loss - cfg.entropy_coef * entropy
-                demo_loss = torch.zeros(())
-                if demo_chunks:
-                    chunk = demo_chunks[count % len(demo_chunks)]
-                    demo_loss, _, _, h = bc_loss(p, demo_batch, chunk, self.demo_hidden[:, chunk])
-                    loss = loss + self.bc_coef * demo_loss
-                    if count >= len(demo_chunks) * (cfg.ppo_epochs - 1):  # the last epoch's
-                        self.demo_hidden[:, chunk] = h.detach()
-                self.optimizer.zero_grad(set_to_none=True)
-                if trainable:
-                    loss.backward()
-                    self.workers.all_reduce_grads(trainable)
-                    norm = torch.nn.utils.clip_grad_norm_(trainable, cfg.max_grad_norm)
-                    self.optimizer.step()
-                    sums["grad_norm"] += float(norm)
-                with torch.no_grad():
-                    sums["policy_loss"] += float(policy_loss)
-                    sums["value_loss"] += float(value_loss)
-                    sums["entropy"] += float(entropy)
-                    sums["kl_bc"] += float(kl_bc)
-                    sums["bc_loss"] += float(demo_loss)
-                    sums["clip_frac"] += float(((ratio - 1).abs() > cfg.clip).float().mean())
-                    sums["approx_kl"] += float((st.logprobs[:t_len, envs] - logp).mean())
-                count += 1
-        return {k: v / count for k, v in sums.items()}
+        next_value = self.collector.next_value(self.policy)
+        demo_hidden = self.demo_hidden if demo_batch is not None else None
+        return self.updater.learn(self.storage, next_value, demo_batch, demo_hidden)
 
     def train_update(self) -> dict[str, float]:
         """Collect one rollout and learn from it; returns the update's metrics."""
@@ -405,20 +335,25 @@ class PPOTrainer:
         losses = self.learn(demo_batch)
         t2 = time.perf_counter()
         w = self.workers
-        keys = sorted(losses)
-        window = np.array(self.episodes) if self.episodes else np.zeros((0, 3))
-        totals = w.sum([counts["steps"], counts["episodes"], counts["successes"],
-                        float(window[:, 0].sum()), float(window[:, 1].sum()),
-                        float(window[:, 2].sum()), float(len(window)),
-                        *[losses[k] for k in keys]])  # fmt: skip
-        steps, eps, succ, w_succ, w_spl, w_soft, w_n = totals[:7]
+        window = self.collector.window()
+        totals = w.sum({
+            "steps": counts["steps"], "episodes": counts["episodes"],
+            "successes": counts["successes"], "window_success": float(window[:, 0].sum()),
+            "window_spl": float(window[:, 1].sum()), "window_soft_spl": float(window[:, 2].sum()),
+            "window_n": float(len(window)), **{f"loss/{k}": v for k, v in losses.items()},
+        })  # fmt: skip
+        steps, eps, succ, w_n = (totals[k] for k in ("steps", "episodes", "successes",
+                                                     "window_n"))  # fmt: skip
         self.steps += int(steps)
         self.update += 1
-        metrics = {k: v / w.world_size for k, v in zip(keys, totals[7:], strict=True)}
+        metrics = {k: totals[f"loss/{k}"] / w.world_size for k in sorted(losses)}
+
+        def window_mean(key: str) -> float:
+            return totals[key] / w_n if w_n else float("nan")
+
         metrics.update(
-            success=w_succ / w_n if w_n else float("nan"),
-            spl=w_spl / w_n if w_n else float("nan"),
-            soft_spl=w_soft / w_n if w_n else float("nan"),
+            success=window_mean("window_success"), spl=window_mean("window_spl"),
+            soft_spl=window_mean("window_soft_spl"),
             episodes=int(eps), update_steps=int(steps),
             rollout_success=succ / eps if eps else float("nan"),
             rho=self.rho if self.bc_policy is not None else 0.0,
@@ -427,66 +362,76 @@ class PPOTrainer:
             **{f"lr_{g}": rates[g] for g in ("actor", "critic", "rnn")},
         )  # fmt: skip
         metrics["bc_loss_coef"] = self.bc_coef if self.demo_replay is not None else 0.0
-        if self.bc_policy is not None:
-            self.rho *= self.cfg.kl_decay
-        if demo_batch is not None:
-            self.bc_coef *= self.cfg.bc_loss_decay
+        self.updater.decay(kl=self.bc_policy is not None, bc=demo_batch is not None)
         return metrics
-
-    @property
-    def num_updates(self) -> int:
-        """Updates to total_steps at full-length rollouts."""
-        per = self.cfg.num_envs * self.cfg.rollout_length * self.workers.world_size
-        return math.ceil(self.cfg.total_steps / per)
 
     # -- checkpoints --------------------------------------------------------------------
 
-    def state_dict(self) -> dict:
-        """Everything needed to continue exactly: weights, optimiser, envs, RNGs, windows."""
+    def worker_state(self) -> dict:
+        """This worker's own state (CPU tensors): its envs, recurrent state, episode window,
+        demo replay and random generators."""
         return {
-            "policy": self.policy.state_dict(),
-            "policy_config": asdict(self.policy_cfg),
-            "ppo_config": asdict(self.cfg),
-            "bc_policy": None if self.bc_policy is None else self.bc_policy.state_dict(),
-            "optimizer": self.optimizer.state_dict(),
-            "env": self.env.state_dict(),
-            "hidden": self.hidden.clone(),
-            "bc_hidden": self.bc_hidden.clone(),
-            "prev_actions": self.prev_actions.clone(),
-            "masks": self.masks.clone(),
-            "episodes": list(self.episodes),
-            "update": self.update,
-            "steps": self.steps,
-            "rho": self.rho,
-            "bc_coef": self.bc_coef,
+            **self.collector.state_dict(),
             "demo_replay": None if self.demo_replay is None else self.demo_replay.state_dict(),
-            "demo_hidden": None if self.demo_replay is None else self.demo_hidden.clone(),
+            "demo_hidden": None if self.demo_replay is None else self.demo_hidden.cpu().clone(),
             "torch_rng": torch.get_rng_state(),
             "sample_rng": self.sample_rng.get_state(),
         }
 
+    def state_dict(self) -> dict | None:
+        """Everything needed to continue exactly: weights, optimiser, schedule counters, and
+        under "workers" every worker's own `worker_state`, by rank.
+
+        Under DD-PPO every rank must call this together (it gathers the workers' states to
+        rank 0 through the process group); rank 0 gets the checkpoint, the others None. One
+        file holds the whole run, so a resume needs nothing but last.pt, and each rank gets
+        back its own envs and action noise (rank 0's copied to all would correlate them).
+        """
+        ranks = self.workers.gather(self.worker_state())
+        if ranks is None:
+            return None
+        return {
+            "policy": {k: v.cpu() for k, v in self.policy.state_dict().items()},
+            "policy_config": asdict(self.policy_cfg),
+            "ppo_config": asdict(self.cfg),
+            "bc_policy": None if self.bc_policy is None
+            else {k: v.cpu() for k, v in self.bc_policy.state_dict().items()},
+            "optimizer": _to_cpu(self.optimizer.state_dict()),
+            "update": self.update,
+            "steps": self.steps,
+            "rho": self.rho,
+            "bc_coef": self.bc_coef,
+            "world_size": self.workers.world_size,
+            "workers": ranks,
+        }  # fmt: skip
+
     def load_state_dict(self, state: dict, envs: bool = True) -> None:
-        """Continue from a state_dict (same episodes, houses and config). `envs=False` keeps
-        this worker's envs and recurrent state as they are (DD-PPO ranks other than 0 have no
-        saved env state; their episodes restart)."""
+        """Continue from a state_dict (same episodes, houses and config), written on any
+        device. Each rank takes its own saved worker state; `envs=False` keeps this worker's
+        envs and recurrent state as they are (its RNGs are still restored). A rank the
+        checkpoint has no state for (a resume on more workers) keeps its fresh envs and RNGs.
+        Checkpoints of older versions (one worker's state at the top level) load as rank 0's.
+        """
         self.policy.load_state_dict(state["policy"])
         if self.bc_policy is not None and state.get("bc_policy") is not None:
             self.bc_policy.load_state_dict(state["bc_policy"])
         self._apply_rates()  # the same parameters need gradients as when it was saved
-        self.optimizer.load_state_dict(state["optimizer"])
+        self.optimizer.load_state_dict(state["optimizer"])  # moves its state to the params'
+        self.update, self.steps = int(state["update"]), int(state["steps"])
+        self.updater.rho = state["rho"]
+        self.updater.bc_coef = state.get("bc_coef", self.cfg.bc_loss_coef)
+        ranks = state.get("workers", [state])
+        rank = self.workers.rank
+        if rank >= len(ranks):
+            return
+        mine = ranks[rank]
         if envs:
-            self.env.load_state_dict(state["env"])
-            self.obs = self.env.observe()
-            self.hidden, self.bc_hidden = state["hidden"].clone(), state["bc_hidden"].clone()
-            self.prev_actions, self.masks = state["prev_actions"].clone(), state["masks"].clone()
-            self.episodes = deque(state["episodes"], maxlen=self.cfg.success_window)
-        self.update, self.steps, self.rho = int(state["update"]), int(state["steps"]), state["rho"]
-        self.bc_coef = state.get("bc_coef", self.cfg.bc_loss_coef)
-        if self.demo_replay is not None and envs and state.get("demo_replay") is not None:
-            self.demo_replay.load_state_dict(state["demo_replay"])
-            self.demo_hidden = state["demo_hidden"].clone()
-        torch.set_rng_state(state["torch_rng"])
-        self.sample_rng.set_state(state["sample_rng"])
+            self.collector.load_state_dict(mine)
+            if self.demo_replay is not None and mine.get("demo_replay") is not None:
+                self.demo_replay.load_state_dict(mine["demo_replay"])
+                self.demo_hidden = mine["demo_hidden"].clone()
+        torch.set_rng_state(mine["torch_rng"])
+        self.sample_rng.set_state(mine["sample_rng"])
 
     def train(self, progress: bool = True, max_updates: int | None = None) -> dict[str, float]:
         """Train to total_steps (or `max_updates` more updates), logging and checkpointing."""
@@ -498,6 +443,7 @@ class PPOTrainer:
                    disable=None if (progress and main) else True)  # fmt: skip
         metrics: dict[str, float] = {}
         done_updates = 0
+        checkpoints = self.run is not None or self.workers.world_size > 1  # a collective
         while self.steps < self.cfg.total_steps and (max_updates is None
                                                      or done_updates < max_updates):  # fmt: skip
             before = self.steps
@@ -509,9 +455,22 @@ class PPOTrainer:
                             sps=f"{metrics['steps_per_s']:.0f}")  # fmt: skip
             if self.run is not None and main:
                 self.run.log(self.steps, metrics)
-                last = self.steps >= self.cfg.total_steps
-                if last or self.update % self.cfg.checkpoint_every == 0:
+            last = self.steps >= self.cfg.total_steps
+            if checkpoints and (last or self.update % self.cfg.checkpoint_every == 0):
+                state = self.state_dict()  # every rank: it gathers their states
+                if self.run is not None and main:
                     keep = bool(self.cfg.keep_every) and self.update % self.cfg.keep_every == 0
-                    self.run.save(self.state_dict(), self.steps, keep=keep or last)
+                    self.run.save(state, self.steps, keep=keep or last)
         bar.close()
         return metrics
+
+
+def _to_cpu(obj):
+    """`obj` (nested dicts and lists of tensors) with every tensor on the CPU."""
+    if isinstance(obj, torch.Tensor):
+        return obj.cpu()
+    if isinstance(obj, dict):
+        return {k: _to_cpu(v) for k, v in obj.items()}
+    if isinstance(obj, list):
+        return [_to_cpu(v) for v in obj]
+    return obj

@@ -5,10 +5,12 @@ when the encoder and embeddings are frozen, else the raw observations), the prev
 mask it was given, the action it sampled with its log-probability and value, and the reward and
 `done` flag the env returned. `done[t]` means the episode ended with action t, so step t + 1
 starts a new one (its mask is 0). DD-PPO workers may stop early (preemption), so a rollout's
-length `t` can be below T.
+length `t` can be below T. The storage lives on the trainer's device (the GPU when it has one).
 """
 
 from __future__ import annotations
+
+import copy
 
 import torch
 from torch import Tensor
@@ -45,13 +47,14 @@ class RolloutStorage:
 
     def __init__(self, t_len: int, n: int, hidden: Tensor, image_size: int,
                  feature_size: int | None, obs_keys: tuple[str, ...], num_actions: int,
-                 with_bc_logits: bool):  # fmt: skip
+                 with_bc_logits: bool, device: torch.device | str = "cpu"):  # fmt: skip
         self.t_len, self.n, self.t = t_len, n, 0
+        self.device = torch.device(device)
 
         def z(*shape, dtype=torch.float32):
-            return torch.zeros(t_len, n, *shape, dtype=dtype)
+            return torch.zeros(t_len, n, *shape, dtype=dtype, device=self.device)
 
-        self.hidden0 = hidden.clone()  # GRU state before step 0
+        self.hidden0 = hidden.to(self.device, copy=True)  # GRU state before step 0
         self.features = z(feature_size) if feature_size else None
         self.obs = {} if feature_size else {
             k: z(*OBS_SPECS[k][1](image_size), dtype=OBS_SPECS[k][0]) for k in obs_keys
@@ -78,6 +81,17 @@ class RolloutStorage:
             if target is not None:
                 target[t].copy_(value)
         self.t += 1
+
+    def subset(self, envs: Tensor) -> RolloutStorage:
+        """A copy holding only the envs `envs` (their first `t` steps), e.g. to split one
+        rollout between workers in a test of DD-PPO's gradient average."""
+        out = copy.copy(self)
+        out.n = len(envs)
+        for key, value in vars(self).items():
+            if isinstance(value, Tensor):
+                setattr(out, key, value[:, envs].clone())
+        out.obs = {k: v[:, envs].clone() for k, v in self.obs.items()}
+        return out
 
     def full(self) -> bool:
         """All T steps stored."""
