@@ -57,7 +57,7 @@ def test_ppo_learns_to_stop_on_the_goal(stop_task):
 
 def test_ppo_with_the_surrogate_sign_flipped_does_not_learn(stop_task, monkeypatch):
     """The learning test above can fail: with a reversed advantage it must."""
-    import pirlnav.learn.ppo as ppo
+    import pirlnav.learn.updater as ppo
 
     dataset, houses = stop_task
     real = ppo.gae

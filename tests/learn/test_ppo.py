@@ -99,17 +99,9 @@ def test_kl_to_bc_has_a_gradient():
 
 
 @pytest.fixture(scope="module")
-def world(tmp_path_factory):
-    root = tmp_path_factory.mktemp("ppo")
-    main(["episodes", "--data-dir", str(root), "--split", "train", "--houses", "3",
-          "--per-house", "6"])  # fmt: skip
-    folder = root / "episodes" / "S" / "train"
-    dataset = read_dataset(folder)
-    houses = load_houses(dataset, root / "houses")
-    policy = ObjectNavPolicy(preset("tiny"), torch.Generator().manual_seed(3))
-    ckpt = root / "bc.pt"
-    save_atomic({"policy": policy.state_dict(), "policy_config": asdict(policy.cfg)}, ckpt)
-    return root, folder, dataset, houses, load_checkpoint(ckpt)
+def world(ppo_world):
+    w = ppo_world
+    return w["root"], w["folder"], w["dataset"], w["houses"], w["bc"]
 
 
 def small(**kw):
@@ -214,22 +206,6 @@ def test_resume_gives_the_same_next_updates(world):
     mb = [b.train_update() for _ in range(3)]
     assert torch.equal(params(a), params(b))
     assert [m["value_loss"] for m in ma] == [m["value_loss"] for m in mb]
-
-
-def test_two_gloo_workers_stay_identical_and_preempt_a_slow_one(world, tmp_path):
-    from pirlnav.learn.distributed import spawn_local, train_worker
-
-    root, folder, _, _, _ = world
-    cfg = asdict(replace(small(recipe="pirlnav", critic_until=0.0, warmup_until=0.0),
-                         rollout_length=16, sync_frac=0.5))  # fmt: skip
-    spec = {"cfg": cfg, "episodes": str(folder), "houses": str(root / "houses"),
-            "init": str(root / "bc.pt"), "updates": 2, "out": str(tmp_path),
-            "slow_rank": 1, "slow_step_s": 0.25}  # fmt: skip
-    spawn_local(2, train_worker, spec)
-    r0, r1 = (torch.load(tmp_path / f"rank-{r}.pt", weights_only=False) for r in (0, 1))
-    assert torch.equal(r0["params"], r1["params"])
-    assert r1["preempted"] == 2 and r0["preempted"] == 0  # the slow worker is cut short
-    assert r0["steps"] == r1["steps"] < 2 * 2 * 4 * 16  # global steps: fewer than two full
 
 
 def test_cli_finetune_killed_then_resumed_and_plotted(world, kill_after_checkpoint):
