@@ -2,7 +2,7 @@
 
 import io
 import json
-from dataclasses import asdict, replace
+from dataclasses import replace
 
 import pytest
 import torch
@@ -11,11 +11,7 @@ from pirlnav.cli import main
 from pirlnav.learn.finetune import RECIPES, LRSchedule, learning_rates
 from pirlnav.learn.ppo import PPOConfig, PPOTrainer, kl_divergence
 from pirlnav.learn.rollout import gae
-from pirlnav.learn.runs import load_checkpoint, save_atomic
-from pirlnav.policy.config import preset
-from pirlnav.policy.net import ObjectNavPolicy
-from pirlnav.task.dataset import read_dataset
-from pirlnav.task.env import load_houses
+from pirlnav.learn.runs import load_checkpoint
 
 
 def test_ppo_defaults_are_the_papers():
@@ -290,3 +286,18 @@ def test_update_shape_flags_reach_the_run(world):
     assert saved["normalize_advantage"] is True
     first = json.loads((run / "metrics.jsonl").read_text().splitlines()[0])
     assert int(first["step"]) == 4 * 16  # one update of 4 envs x 16 steps
+
+
+def test_clipped_surrogate_zeroes_the_gradient_outside_the_clip_by_hand():
+    from pirlnav.learn.updater import clipped_surrogate
+
+    old = torch.zeros(4)
+    # ratios 1.5 and 0.5 with A = +1 and -1: clipped where the move already went too far
+    logp = torch.log(torch.tensor([1.5, 0.5, 1.5, 0.5])).requires_grad_(True)
+    adv = torch.tensor([1.0, 1.0, -1.0, -1.0])
+    loss, ratio = clipped_surrogate(logp, old, adv, 0.2)
+    (grad,) = torch.autograd.grad(loss, logp)
+    # loss = -mean(min(r A, clip(r) A)): unclipped terms give d/dlogp = -r A / 4
+    assert loss.item() == pytest.approx(-(1.2 + 0.5 - 1.5 - 0.8) / 4)
+    assert torch.allclose(grad, torch.tensor([0.0, -0.5 / 4, 1.5 / 4, 0.0]))
+    assert torch.allclose(ratio, torch.tensor([1.5, 0.5, 1.5, 0.5]))
