@@ -299,7 +299,7 @@ def finetune(cfg: PPOConfig, *, init: PathLike | None = None,
         policy_preset(cfg.preset)
     if r.bc_loss and not cfg.demos:
         raise ValueError(f"recipe {cfg.recipe} replays demos: give --demos DEMO_FOLDER (cfg.demos)")
-    workers = init_from_env(cfg.sync_frac)
+    workers = init_from_env(cfg.sync_frac, device=cfg.device)
     main_rank = workers is None or workers.is_main
     folder = episodes_or_default(episodes, data_dir=data_dir, preset=house_preset,
                                  split="train", houses=houses)  # fmt: skip
@@ -325,7 +325,7 @@ def finetune(cfg: PPOConfig, *, init: PathLike | None = None,
         demo_houses = load_houses(demos.episodes, Path(data_dir) / "houses")
     trainer = PPOTrainer(cfg, dataset, house_list, state0, run, workers, demos, demo_houses)
     if resume and ckpt.exists():
-        trainer.load_state_dict(load_checkpoint(ckpt), envs=workers is None)
+        trainer.load_state_dict(load_checkpoint(ckpt))  # every rank: its own envs and RNGs
         if run is not None:
             run.truncate_metrics(trainer.steps)
             print(f"resuming {run.path} at step {trainer.steps} (update {trainer.update})")

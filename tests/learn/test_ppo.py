@@ -2,20 +2,16 @@
 
 import io
 import json
-from dataclasses import asdict, replace
+from dataclasses import replace
 
 import pytest
 import torch
 
 from pirlnav.cli import main
-from pirlnav.learn.finetune import RECIPES, learning_rates, recipe
+from pirlnav.learn.finetune import RECIPES, LRSchedule, learning_rates
 from pirlnav.learn.ppo import PPOConfig, PPOTrainer, kl_divergence
 from pirlnav.learn.rollout import gae
-from pirlnav.learn.runs import load_checkpoint, save_atomic
-from pirlnav.policy.config import preset
-from pirlnav.policy.net import ObjectNavPolicy
-from pirlnav.task.dataset import read_dataset
-from pirlnav.task.env import load_houses
+from pirlnav.learn.runs import load_checkpoint
 
 
 def test_ppo_defaults_are_the_papers():
@@ -50,7 +46,14 @@ PAPER = dict(total_steps=300_000_000, critic_until=8e6, warmup_until=12e6, criti
 
 
 def rates(name, step, **kw):
-    return learning_rates(recipe(name), step, **{**PAPER, **kw})
+    return learning_rates(LRSchedule.build(name, **{**PAPER, **kw}), step)
+
+
+def test_schedule_from_the_config_resolves_fractions_once():
+    s = LRSchedule.from_config(PPOConfig(total_steps=1000, critic_until=0.1, warmup_until=0.3))
+    assert (s.recipe.name, s.critic_until, s.warmup_until) == ("pirlnav", 100, 300)
+    assert (s.critic_lr, s.final_lr, s.scratch_lr) == (2.5e-4, 1.5e-5, 2.5e-4)
+    assert LRSchedule.from_config(PPOConfig()).critic_until == 8e6  # absolute stays absolute
 
 
 def test_pirlnav_schedule_at_chosen_steps():
@@ -92,17 +95,9 @@ def test_kl_to_bc_has_a_gradient():
 
 
 @pytest.fixture(scope="module")
-def world(tmp_path_factory):
-    root = tmp_path_factory.mktemp("ppo")
-    main(["episodes", "--data-dir", str(root), "--split", "train", "--houses", "3",
-          "--per-house", "6"])  # fmt: skip
-    folder = root / "episodes" / "S" / "train"
-    dataset = read_dataset(folder)
-    houses = load_houses(dataset, root / "houses")
-    policy = ObjectNavPolicy(preset("tiny"), torch.Generator().manual_seed(3))
-    ckpt = root / "bc.pt"
-    save_atomic({"policy": policy.state_dict(), "policy_config": asdict(policy.cfg)}, ckpt)
-    return root, folder, dataset, houses, load_checkpoint(ckpt)
+def world(ppo_world):
+    w = ppo_world
+    return w["root"], w["folder"], w["dataset"], w["houses"], w["bc"]
 
 
 def small(**kw):
@@ -144,7 +139,7 @@ def test_phase1_actions_are_sampled_from_the_bc_policy(world):
     tr.collect()
     st = tr.storage
     with torch.no_grad():
-        logits, _ = tr._evaluate_actions(torch.arange(st.n), st.t)
+        logits, _ = tr.updater.evaluate_actions(st, torch.arange(st.n), st.t)
     logp = torch.log_softmax(logits, -1)
     assert torch.allclose(st.logprobs, logp.gather(-1, st.actions[..., None])[..., 0], atol=1e-5)
     assert (st.actions != logits.argmax(-1)).any()  # not argmax
@@ -209,22 +204,6 @@ def test_resume_gives_the_same_next_updates(world):
     assert [m["value_loss"] for m in ma] == [m["value_loss"] for m in mb]
 
 
-def test_two_gloo_workers_stay_identical_and_preempt_a_slow_one(world, tmp_path):
-    from pirlnav.learn.distributed import spawn_local, train_worker
-
-    root, folder, _, _, _ = world
-    cfg = asdict(replace(small(recipe="pirlnav", critic_until=0.0, warmup_until=0.0),
-                         rollout_length=16, sync_frac=0.5))  # fmt: skip
-    spec = {"cfg": cfg, "episodes": str(folder), "houses": str(root / "houses"),
-            "init": str(root / "bc.pt"), "updates": 2, "out": str(tmp_path),
-            "slow_rank": 1, "slow_step_s": 0.25}  # fmt: skip
-    spawn_local(2, train_worker, spec)
-    r0, r1 = (torch.load(tmp_path / f"rank-{r}.pt", weights_only=False) for r in (0, 1))
-    assert torch.equal(r0["params"], r1["params"])
-    assert r1["preempted"] == 2 and r0["preempted"] == 0  # the slow worker is cut short
-    assert r0["steps"] == r1["steps"] < 2 * 2 * 4 * 16  # global steps: fewer than two full
-
-
 def test_cli_finetune_killed_then_resumed_and_plotted(world, kill_after_checkpoint):
     root = world[0]
     run = root / "runs" / "killed"
@@ -283,8 +262,7 @@ def test_window_boundaries_are_saved_absolute_and_kept_on_resume(world):
     assert (saved["critic_until"], saved["warmup_until"], saved["total_steps"]) == (512, 768,
                                                                                    2048)
     cfg = PPOConfig(**{k: v for k, v in saved.items() if k in PPOConfig.__dataclass_fields__})
-    r = learning_rates(recipe("pirlnav"), 600, cfg.total_steps, cfg.critic_until,
-                       cfg.warmup_until, cfg.critic_lr, cfg.final_lr, cfg.scratch_lr)
+    r = learning_rates(LRSchedule.from_config(cfg), 600)
     assert r["actor"] > 0  # in the window at 600 (a window moved to 1024 would still be off)
 
 
@@ -309,3 +287,18 @@ def test_update_shape_flags_reach_the_run(world):
     assert saved["normalize_advantage"] is True
     first = json.loads((run / "metrics.jsonl").read_text().splitlines()[0])
     assert int(first["step"]) == 4 * 16  # one update of 4 envs x 16 steps
+
+
+def test_clipped_surrogate_zeroes_the_gradient_outside_the_clip_by_hand():
+    from pirlnav.learn.updater import clipped_surrogate
+
+    old = torch.zeros(4)
+    # ratios 1.5 and 0.5 with A = +1 and -1: clipped where the move already went too far
+    logp = torch.log(torch.tensor([1.5, 0.5, 1.5, 0.5])).requires_grad_(True)
+    adv = torch.tensor([1.0, 1.0, -1.0, -1.0])
+    loss, ratio = clipped_surrogate(logp, old, adv, 0.2)
+    (grad,) = torch.autograd.grad(loss, logp)
+    # loss = -mean(min(r A, clip(r) A)): unclipped terms give d/dlogp = -r A / 4
+    assert loss.item() == pytest.approx(-(1.2 + 0.5 - 1.5 - 0.8) / 4)
+    assert torch.allclose(grad, torch.tensor([0.0, -0.5 / 4, 1.5 / 4, 0.0]))
+    assert torch.allclose(ratio, torch.tensor([1.5, 0.5, 1.5, 0.5]))
