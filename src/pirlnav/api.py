@@ -221,9 +221,11 @@ def collect_demos(source: str = "sp", split: str = "train", *, preset: str = "S"
     return DemosResult(Path(folder), load_demos(folder).meta)
 
 
-def _last_metrics(run_path: Path) -> dict[str, float]:
-    lines = (run_path / "metrics.jsonl").read_text().splitlines()
-    return json.loads(lines[-1]) if lines else {}
+def _check_device(device: str) -> None:
+    """DeviceError (one line) before any work when the device is malformed or absent."""
+    from pirlnav.devices import resolve_device
+
+    resolve_device(device)
 
 
 def train_bc(demos: PathLike, cfg: BCConfig | None = None, *, name: str | None = None,
@@ -242,6 +244,7 @@ def train_bc(demos: PathLike, cfg: BCConfig | None = None, *, name: str | None =
 
     cfg = cfg or BCConfig()
     cfg.validate()
+    _check_device(cfg.device)
     policy_preset(cfg.preset, cfg.policy)  # unknown presets and fields fail before any work
     if cfg.encoder and not resume:  # a bad encoder file fails before the run folder exists
         from pirlnav.policy.pretrain import check_encoder_file
@@ -288,6 +291,7 @@ def finetune(cfg: PPOConfig, *, init: PathLike | None = None,
 
     r = get_recipe(cfg.recipe)
     cfg.validate()
+    _check_device(cfg.device)
     cfg = cfg.resolved()
     state0 = None
     if r.from_bc:
@@ -371,6 +375,7 @@ def evaluate(target: PathLike, *, episodes: PathLike | None = None, split: str =
     from pirlnav.task.dataset import read_dataset
     from pirlnav.task.env import load_houses
 
+    _check_device(device)
     agent = make_agent(target, sample=sample, seed=seed, forward_steps=forward_steps,
                        device=device)  # fmt: skip
     resolution = getattr(agent, "image_size", None) or resolution
