@@ -28,6 +28,9 @@ class PolicyConfig:
     """`cnn` only: output channels of the stem conv, then of each stride-2 3x3 conv."""
     cnn_stem: int = 4
     """`cnn` only: kernel size and stride of the first (patchify) conv."""
+    cnn_norm: bool = False
+    """`cnn` only: GroupNorm (8 groups) after every conv, as the paper's ResNet has; without
+    it wider encoders stalled at the majority action in BC (docs/agent.md)."""
     image_size: int = 256
     """Square input resolution; other frame sizes are resized and centre-cropped to it."""
     use_depth: bool = False
@@ -76,6 +79,9 @@ class PolicyConfig:
         if len(self.jitter) != 4 or min(self.jitter) < 0 or self.jitter[3] > 0.5:
             raise ValueError(f"policy jitter must be 4 values >= 0 with hue <= 0.5: {self.jitter}")
         if self.encoder == "cnn":
+            if self.cnn_norm and any(c % 8 for c in self.cnn_channels):
+                raise ValueError(f"policy cnn_norm needs cnn_channels divisible by 8 (its "
+                                 f"GroupNorm groups), got {self.cnn_channels}")  # fmt: skip
             n = len(self.cnn_channels)
             if n == 0 or self.cnn_stem <= 0 or self.image_size % (self.cnn_stem << (n - 1)):
                 raise ValueError(

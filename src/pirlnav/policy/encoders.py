@@ -235,6 +235,10 @@ class ResNetEncoder(VisualEncoder):
         return self.compression(self.backbone(x)).flatten(1)
 
 
+CNN_NORM_GROUPS = 8
+"""GroupNorm groups of the `cnn` encoder's optional norms (PolicyConfig.cnn_norm)."""
+
+
 class SimpleCNN(VisualEncoder):
     """A patchify stem (k x k conv, stride k) then stride-2 3x3 convs, ReLUs, flattened.
 
@@ -246,9 +250,14 @@ class SimpleCNN(VisualEncoder):
         super().__init__(cfg)
         k = cfg.cnn_stem
         cin, c0 = cfg.in_channels, cfg.cnn_channels[0]
-        layers: list[nn.Module] = [nn.Conv2d(cin, c0, k, stride=k), nn.ReLU(inplace=True)]
+
+        def block(conv: nn.Conv2d) -> list[nn.Module]:
+            norm = [nn.GroupNorm(CNN_NORM_GROUPS, conv.out_channels)] if cfg.cnn_norm else []
+            return [conv, *norm, nn.ReLU(inplace=True)]
+
+        layers = block(nn.Conv2d(cin, c0, k, stride=k))
         for cout in cfg.cnn_channels[1:]:
-            layers += [nn.Conv2d(c0, cout, 3, stride=2, padding=1), nn.ReLU(inplace=True)]
+            layers += block(nn.Conv2d(c0, cout, 3, stride=2, padding=1))
             c0 = cout
         self.backbone = nn.Sequential(*layers)
         spatial = cfg.image_size // k >> (len(cfg.cnn_channels) - 1)
