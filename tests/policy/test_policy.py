@@ -17,6 +17,7 @@ from pirlnav.policy.augment import (
     rgb_to_hsv,
 )
 from pirlnav.policy.config import PRESETS, PolicyConfig, preset
+from pirlnav.policy.gru import gru_loop
 from pirlnav.policy.net import (
     PARAMETER_GROUPS,
     ObjectNavPolicy,
@@ -147,7 +148,9 @@ def test_gru_loop_matches_nn_gru_with_resets():
         torch.testing.assert_close(a, b)
     with torch.no_grad():  # the no-grad path (rollouts) gives the same outputs
         out, h = policy.run_rnn(x, masks, h0, "loop")
+        direct, _ = gru_loop(policy.rnn, x, masks, h0)  # policy.gru, as run_rnn calls it
     torch.testing.assert_close(out, results[1][0])
+    assert torch.equal(direct, out)
     with pytest.raises(ValueError, match="unknown rnn impl"):
         policy.run_rnn(x, masks, h0, "cudnn")
 
