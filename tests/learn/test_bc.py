@@ -169,3 +169,66 @@ def test_cli_dapg_finetunes_with_the_demos_bc_loss(demos):
           "--name", "dapg", "--max-updates", "1"])  # fmt: skip
     line = json.loads((root / "runs" / "dapg" / "metrics.jsonl").read_text().splitlines()[-1])
     assert line["bc_loss"] > 0 and line["bc_loss_coef"] == 0.1
+
+
+def test_explicit_cpu_device_gives_the_default_weights(demos):
+    _, _, d, houses = demos
+    runs = []
+    for kw in ({}, {"device": "cpu"}):
+        tr = BCTrainer(small_cfg(**kw), d, houses)
+        tr.learn(tr.collect())
+        runs.append(params(tr))
+    assert torch.equal(*runs)  # "auto" is the CPU on a machine without CUDA
+
+
+def test_bad_device_is_one_clear_error():
+    from pirlnav.devices import DeviceError
+
+    with pytest.raises(DeviceError, match="'gpu0': expected auto, cpu, cuda or cuda:N"):
+        BCConfig(device="gpu0").validate()
+    if not torch.cuda.is_available():
+        with pytest.raises(DeviceError, match="CUDA is not available"):
+            BCConfig(device="cuda").validate()
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_checkpoint_moves_cpu_to_cuda_and_back(demos):
+    _, _, d, houses = demos
+
+    def handover(src, device):
+        blob = io.BytesIO()
+        torch.save(src.state_dict(), blob)
+        blob.seek(0)
+        dst = BCTrainer(small_cfg(device=device), d, houses)
+        dst.load_state_dict(torch.load(blob, map_location="cpu", weights_only=False))
+        return dst
+
+    ref = BCTrainer(small_cfg(device="cpu"), d, houses)
+    cpu = BCTrainer(small_cfg(device="cpu"), d, houses)
+    for _ in range(2):
+        ref.learn(ref.collect())
+    cpu.learn(cpu.collect())
+    gpu = handover(cpu, "cuda")
+    moments = [v for st in gpu.optimizer.state.values() for k, v in st.items() if k != "step"]
+    assert moments and all(v.device.type == "cuda" for v in moments)
+    assert gpu.hidden.device.type == "cuda" and gpu.policy.device.type == "cuda"
+    gpu.learn(gpu.collect())  # the same demo steps as ref's second update
+    back = handover(gpu, "cpu")
+    assert back.update == ref.update == 2 and back.policy.device.type == "cpu"
+    # cuDNN's (TF32) convolutions differ from the CPU's in the low bits, not more.
+    torch.testing.assert_close(params(back), params(ref), rtol=1e-2, atol=1e-3)
+    for _ in range(2):
+        ref.learn(ref.collect())
+        back.learn(back.collect())
+    torch.testing.assert_close(params(back), params(ref), rtol=1e-2, atol=1e-3)
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+def test_bf16_autocast_update_on_cuda(demos):
+    _, _, d, houses = demos
+    tr = BCTrainer(small_cfg(device="cuda", amp=True), d, houses)
+    before = params(tr).clone()
+    m = tr.learn(tr.collect())
+    after = params(tr)
+    assert np.isfinite(m["loss"]) and torch.isfinite(after).all() and not torch.equal(before, after)
+    assert after.dtype == torch.float32  # autocast runs in bf16; the weights stay fp32

@@ -6,23 +6,32 @@ policy then reads those observations as sequences, its recurrent state carried f
 rollout and reset where a demo starts, and minimises the inflection-weighted cross-entropy
 per env, sum(w * CE) / sum(w), averaged over the envs of each of `num_minibatches` groups.
 The inflection flag sits on the step whose label changed (the public code's is one late).
+
+Devices: the demo replayer renders on the CPU; the policy, its optimiser, the recurrent state
+and the updates live on `device`, and each rollout goes there once per update (through pinned
+buffers on CUDA, `pirlnav.policy.transfer`). `amp` runs the forward passes under bf16 autocast
+on CUDA (a no-op on the CPU). Checkpoints load onto whichever device the trainer has.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
 import torch
 import torch.nn.functional as F
+from torch import Tensor
 
 from pirlnav.config import EnvConfig, SimConfig
+from pirlnav.devices import autocast, resolve_device
 from pirlnav.experts.demos import DemoDataset
 from pirlnav.experts.replay import DemoReplayer
 from pirlnav.learn.runs import RunDir
-from pirlnav.policy.net import OBS_KEYS, obs_to_tensors
+from pirlnav.policy.net import OBS_DTYPES, OBS_KEYS
+from pirlnav.policy.transfer import HostToDevice
 from pirlnav.sim.house import House
 
 
@@ -66,6 +75,10 @@ class BCConfig:
     encoder: str | None = None
     """Pretrained visual-encoder file loaded before BC (`pirlnav pretrain-encoder`; OVRL-style
     layouts too); None starts from random weights."""
+    device: str = "auto"
+    """Where the policy and updates run: auto (CUDA when there is one), cpu, cuda or cuda:N."""
+    amp: bool = False
+    """bf16 autocast for the forward passes on CUDA (ignored on the CPU)."""
 
     def validate(self) -> None:
         """ValueError naming the first bad field."""
@@ -79,6 +92,7 @@ class BCConfig:
             raise ValueError(f"optimizer must be adam or adamw, got {self.optimizer!r}")
         if not self.lr > 0:
             raise ValueError(f"lr must be positive, got {self.lr}")
+        resolve_device(self.device)  # DeviceError (a ValueError): malformed, or no such device
 
 
 def weighted_cross_entropy(logits: torch.Tensor, labels: torch.Tensor, weights: torch.Tensor):
@@ -115,18 +129,51 @@ def replay_rollout(replayer: DemoReplayer, steps: int, coef: float) -> dict[str,
     return batch
 
 
-def bc_loss(policy, batch: dict[str, np.ndarray], envs: np.ndarray, hidden: torch.Tensor,
-            generator: torch.Generator | None = None):  # fmt: skip
+BATCH_DTYPES = {
+    **OBS_DTYPES,
+    "labels": torch.int64,
+    "prev_actions": torch.int64,
+    "masks": torch.float32,
+    "weights": torch.float32,
+}
+"""The tensor dtype of each key of a replayed batch (`replay_rollout`) that `bc_loss` reads."""
+
+
+def batch_keys(policy) -> tuple[str, ...]:
+    """The keys of a replayed batch that `bc_loss` reads for `policy` (its inputs and the
+    labels, previous actions, masks and weights)."""
+    return (*policy.obs_keys, "labels", "prev_actions", "masks", "weights")
+
+
+def _columns(value: np.ndarray | Tensor, envs: np.ndarray, key: str, device) -> Tensor:
+    """Columns `envs` (axis 1) of one batch entry as a tensor of its dtype on `device`."""
+    if isinstance(value, np.ndarray):
+        # No contiguous copy: numpy's column layout fixes the order of the loss's sums, and
+        # CPU runs stay bit-identical to those before devices.
+        value = torch.from_numpy(value[:, envs])
+    else:
+        value = value[:, torch.as_tensor(envs, device=value.device)]
+    return value.to(device=device, dtype=BATCH_DTYPES[key])
+
+
+def bc_loss(policy, batch: Mapping[str, np.ndarray | Tensor], envs: np.ndarray,
+            hidden: torch.Tensor, generator: torch.Generator | None = None,
+            amp: bool = False):  # fmt: skip
     """Inflection-weighted cross-entropy of `policy` on the envs `envs` of a replayed batch,
-    from recurrent state `hidden`: (loss, logits (T, n, A), labels (T, n), final hidden)."""
-    obs = obs_to_tensors({k: batch[k][:, envs] for k in OBS_KEYS})
-    labels = torch.from_numpy(batch["labels"][:, envs]).long()
-    logits, _, hidden = policy.forward_sequence(
-        obs, torch.from_numpy(batch["prev_actions"][:, envs]).long(),
-        torch.from_numpy(batch["masks"][:, envs]), hidden, generator,
-    )  # fmt: skip
-    loss = weighted_cross_entropy(logits, labels, torch.from_numpy(batch["weights"][:, envs]))
-    return loss, logits, labels, hidden
+    from recurrent state `hidden`: (loss, logits (T, n, A), labels (T, n), final hidden).
+
+    `batch` holds numpy arrays (copied to the policy's device here) or tensors (already on it,
+    as `BCTrainer.learn` sends them); `amp`: bf16 autocast on CUDA for the forward pass.
+    """
+    device = hidden.device
+    t = {k: _columns(batch[k], envs, k, device) for k in batch_keys(policy)}
+    with autocast(device, amp):
+        obs = {k: t[k] for k in policy.obs_keys}
+        logits, _, hidden = policy.forward_sequence(obs, t["prev_actions"], t["masks"], hidden,
+                                                    generator)  # fmt: skip
+    logits = logits.float()
+    loss = weighted_cross_entropy(logits, t["labels"], t["weights"])
+    return loss, logits, t["labels"], hidden
 
 
 class BCTrainer:
@@ -139,14 +186,18 @@ class BCTrainer:
 
         cfg.validate()
         self.cfg, self.run = cfg, run
+        self.device = resolve_device(cfg.device)
         torch.manual_seed(cfg.seed)
         self.policy_cfg = preset(cfg.preset, cfg.policy)
+        # Built on the CPU from a CPU generator: the same initial weights on every device.
         self.policy = ObjectNavPolicy(self.policy_cfg, torch.Generator().manual_seed(cfg.seed))
         self.encoder_report = None
         if cfg.encoder:  # the paper's OVRL initialisation, here from our own pretraining
             from pirlnav.policy.net import load_pretrained_encoder
 
             self.encoder_report = load_pretrained_encoder(self.policy, cfg.encoder)
+        self.policy.to(self.device)
+        self.to_device = HostToDevice(self.device)
         size = self.policy_cfg.image_size
         env_cfg = EnvConfig(sim=SimConfig(height=size, width=size), num_envs=cfg.num_envs,
                             seed=cfg.seed)  # fmt: skip
@@ -161,6 +212,7 @@ class BCTrainer:
             self.optimizer, lambda u: max(0.0, 1.0 - u / self.num_updates)
         )
         self.hidden = self.policy.initial_hidden(cfg.num_envs)
+        # On the CPU on every device: the augmentations draw the same parameters everywhere.
         self.augment_rng = torch.Generator().manual_seed(cfg.seed)
         self.update = 0
         self.steps = 0
@@ -174,25 +226,30 @@ class BCTrainer:
         """One rollout of demo replay: observations, labels, previous actions, masks, weights."""
         return replay_rollout(self.replayer, self.cfg.rollout_length, self.coef)
 
-    def learn(self, batch: dict[str, np.ndarray]) -> dict[str, float]:
+    def learn(self, batch: Mapping[str, np.ndarray | Tensor]) -> dict[str, float]:
         """Gradient steps on one rollout, one per minibatch of envs."""
         cfg = self.cfg
         envs = np.arange(cfg.num_envs)
+        if self.device.type == "cuda":  # the whole rollout in one go; minibatches slice it there
+            batch = self.to_device({k: batch[k] for k in batch_keys(self.policy)})
         losses, accs = [], []
         for mb in np.array_split(envs, cfg.num_minibatches):
             loss, logits, labels, hidden = bc_loss(self.policy, batch, mb, self.hidden[:, mb],
-                                                   self.augment_rng)  # fmt: skip
+                                                   self.augment_rng, cfg.amp)  # fmt: skip
             self.optimizer.zero_grad(set_to_none=True)
             loss.backward()
             torch.nn.utils.clip_grad_norm_(self.policy.parameters(), cfg.max_grad_norm)
             self.optimizer.step()
-            self.hidden[:, mb] = hidden.detach()
-            losses.append(loss.item())
-            accs.append(float((logits.argmax(-1) == labels).float().mean()))
+            self.hidden[:, mb] = hidden.detach().to(self.hidden.dtype)
+            losses.append(loss.detach())
+            accs.append((logits.argmax(-1) == labels).float().mean())
+        # One device-to-host sync per update, not two per minibatch.
+        losses_ = torch.stack(losses).cpu().numpy().astype(np.float64)
+        accs_ = torch.stack(accs).cpu().numpy().astype(np.float64)
         self.scheduler.step()
         self.update += 1
         self.steps += self.steps_per_update
-        return {"loss": float(np.mean(losses)), "accuracy": float(np.mean(accs)),
+        return {"loss": float(np.mean(losses_)), "accuracy": float(np.mean(accs_)),
                 "lr": float(self.optimizer.param_groups[0]["lr"])}  # fmt: skip
 
     def state_dict(self) -> dict:
@@ -203,7 +260,7 @@ class BCTrainer:
             "bc_config": asdict(self.cfg),
             "optimizer": self.optimizer.state_dict(),
             "scheduler": self.scheduler.state_dict(),
-            "hidden": self.hidden.clone(),
+            "hidden": self.hidden.cpu().clone(),
             "replayer": self.replayer.state_dict(),
             "update": self.update,
             "steps": self.steps,
@@ -212,11 +269,12 @@ class BCTrainer:
         }
 
     def load_state_dict(self, state: dict) -> None:
-        """Continue from a state_dict (same demos and config)."""
-        self.policy.load_state_dict(state["policy"])
-        self.optimizer.load_state_dict(state["optimizer"])
+        """Continue from a state_dict (same demos and config), written on any device: weights,
+        optimiser moments and recurrent state are moved to this trainer's device."""
+        self.policy.load_state_dict(state["policy"])  # copies into the weights where they are
+        self.optimizer.load_state_dict(state["optimizer"])  # casts moments to each param's device
         self.scheduler.load_state_dict(state["scheduler"])
-        self.hidden = state["hidden"].clone()
+        self.hidden = state["hidden"].to(self.device, torch.float32).clone()
         self.replayer.load_state_dict(state["replayer"])
         self.update, self.steps = int(state["update"]), int(state["steps"])
         torch.set_rng_state(state["torch_rng"])

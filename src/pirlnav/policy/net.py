@@ -32,6 +32,14 @@ from pirlnav.policy.fused_augment import augment_frames, can_fuse
 from pirlnav.policy.gru import gru_loop
 
 OBS_KEYS = ("rgb", "depth", "gps", "compass", "objectgoal")
+OBS_DTYPES = {
+    "rgb": torch.uint8,
+    "depth": torch.float32,
+    "gps": torch.float32,
+    "compass": torch.float32,
+    "objectgoal": torch.int64,
+}
+"""The tensor dtype of each observation key the policy reads (RGB stays uint8: 4x less to copy)."""
 PARAMETER_GROUPS = ("visual_encoder", "embeddings", "rnn", "actor", "critic")
 
 
@@ -39,15 +47,8 @@ def obs_to_tensors(
     obs: Mapping[str, np.ndarray], device: torch.device | str = "cpu"
 ) -> dict[str, Tensor]:
     """The env's numpy observations as tensors on `device` (RGB stays uint8: 4x less to copy)."""
-    dtypes = {
-        "rgb": torch.uint8,
-        "depth": torch.float32,
-        "gps": torch.float32,
-        "compass": torch.float32,
-        "objectgoal": torch.int64,
-    }
     out = {}
-    for key, dtype in dtypes.items():
+    for key, dtype in OBS_DTYPES.items():
         if key in obs:
             t = torch.as_tensor(np.ascontiguousarray(obs[key]))
             out[key] = t.to(device=device, dtype=dtype, non_blocking=True)
@@ -114,9 +115,19 @@ class ObjectNavPolicy(nn.Module):
             self.critic.weight.zero_()
         self.critic.bias.zero_()
 
+    @property
+    def obs_keys(self) -> tuple[str, ...]:
+        """The observation keys this policy reads (depth only when `cfg.use_depth`)."""
+        return tuple(k for k in OBS_KEYS if k != "depth" or self.cfg.use_depth)
+
+    @property
+    def device(self) -> torch.device:
+        """The device the weights are on."""
+        return self.critic.weight.device
+
     def initial_hidden(self, n: int, device: torch.device | str | None = None) -> Tensor:
         """Zero GRU state for `n` environments, (rnn_layers, n, hidden_size)."""
-        device = self.critic.weight.device if device is None else device
+        device = self.device if device is None else device
         return torch.zeros(self.cfg.rnn_layers, n, self.cfg.hidden_size, device=device)
 
     def parameter_groups(self) -> dict[str, list[nn.Parameter]]:
