@@ -71,3 +71,81 @@ def test_cli_eval_writes_results_and_videos(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["eval", "teleporter", *d])
     assert exc.value.code == 2 and "not an agent" in capsys.readouterr().err
+
+
+def tiny_checkpoint(path):
+    """A tiny policy's random init saved as a checkpoint (as BC writes one)."""
+    from dataclasses import asdict
+
+    import torch
+
+    from pirlnav.learn.runs import save_atomic
+    from pirlnav.policy.config import preset
+    from pirlnav.policy.net import ObjectNavPolicy
+
+    policy = ObjectNavPolicy(preset("tiny"), torch.Generator().manual_seed(1))
+    save_atomic({"policy": policy.state_dict(), "policy_config": asdict(policy.cfg)}, path)
+    return path
+
+
+def short_episodes(size: int) -> EnvConfig:
+    """Two envs, 64x64 frames, 40-step episodes: a policy evaluation in a second."""
+    from pirlnav.config import SimConfig, TaskConfig
+
+    return EnvConfig(sim=SimConfig(height=size, width=size),
+                     task=TaskConfig(max_episode_steps=40), num_envs=2)  # fmt: skip
+
+
+def test_policy_agent_on_an_explicit_cpu_device_acts_as_the_default(room, room_dataset, tmp_path):
+    from pirlnav.evaluate.policy_agent import PolicyAgent
+
+    ckpt = tiny_checkpoint(tmp_path / "tiny.pt")
+    runs = []
+    for kw in ({}, {"device": "cpu"}):
+        agent = PolicyAgent.from_checkpoint(ckpt, sample=True, seed=3, **kw)
+        runs.append(evaluate(agent, room_dataset, [room], short_episodes(64), num_episodes=3,
+                             record_paths=True))  # fmt: skip
+    for a, b in zip(*runs, strict=True):
+        assert a.num_steps == b.num_steps and np.array_equal(a.path, b.path)
+
+
+def test_policy_agent_bad_device_is_one_line(tmp_path):
+    import torch
+
+    from pirlnav.devices import DeviceError
+    from pirlnav.evaluate.policy_agent import PolicyAgent
+
+    ckpt = tiny_checkpoint(tmp_path / "tiny.pt")
+    with pytest.raises(DeviceError, match="expected auto, cpu, cuda or cuda:N"):
+        PolicyAgent.from_checkpoint(ckpt, device="tpu")
+    if not torch.cuda.is_available():
+        with pytest.raises(DeviceError, match="CUDA is not available"):
+            PolicyAgent.from_checkpoint(ckpt, device="cuda")
+
+
+@pytest.mark.skipif(not __import__("torch").cuda.is_available(), reason="needs a CUDA device")
+def test_policy_agent_runs_a_cpu_checkpoint_on_cuda(room, room_dataset, tmp_path):
+    import torch
+
+    from pirlnav.evaluate.policy_agent import PolicyAgent
+
+    ckpt = tiny_checkpoint(tmp_path / "tiny.pt")
+    cpu, gpu = (PolicyAgent.from_checkpoint(ckpt, device=d) for d in ("cpu", "cuda"))
+    assert next(gpu.policy.parameters()).device.type == "cuda"
+    from pirlnav.task.env import ObjectNavEnv
+
+    env = ObjectNavEnv(room_dataset, [room], short_episodes(64), shuffle=False)
+    obs = env.reset()
+    logits = []
+    for agent in (cpu, gpu):
+        agent.reset(np.arange(2))
+        assert agent.act(obs, env).dtype == np.int64
+        keys = agent.policy.obs_keys
+        t = agent.to_device({k: obs[k] for k in keys})
+        with torch.no_grad():
+            out, _, _ = agent.policy(t, agent.prev[:2], torch.zeros(2, device=agent.device),
+                                     agent.policy.initial_hidden(2))  # fmt: skip
+        logits.append(out.cpu())
+    torch.testing.assert_close(logits[0], logits[1], rtol=1e-3, atol=1e-4)
+    results = evaluate(gpu, room_dataset, [room], short_episodes(64), num_episodes=2)
+    assert len(results) == 2

@@ -4,6 +4,7 @@ Each demo is replayed once with teacher forcing (the env takes the demo's action
 while the policy reads the same observations with its recurrent state carried along the demo;
 at every step its argmax action is compared with the expert's. Run on held-out demos (houses
 BC never saw) it separates "cannot imitate" from "imitates, but imitation does not transfer".
+The policy runs wherever its weights are (CPU or CUDA); the scoring is numpy on the CPU.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ import torch
 from pirlnav.config import EnvConfig, SimConfig
 from pirlnav.experts.demos import DemoDataset
 from pirlnav.experts.replay import DemoReplayer
-from pirlnav.policy.net import OBS_KEYS, obs_to_tensors
+from pirlnav.policy.net import obs_to_tensors
 from pirlnav.sim.agent import ACTION_NAMES
 from pirlnav.sim.house import House
 
@@ -33,8 +34,9 @@ def demo_agreement(policy, demos: DemoDataset, houses: list[House], num_envs: in
     rep = DemoReplayer(demos, houses, EnvConfig(sim=SimConfig(height=size, width=size),
                                                 num_envs=n), shuffle=False)  # fmt: skip
     lengths = np.diff(demos.offsets)
+    device = policy.device
     hidden = policy.initial_hidden(n)
-    masks = torch.zeros(n)
+    masks = torch.zeros(n, device=device)
     confusion = np.zeros((NUM_POLICY_ACTIONS, NUM_POLICY_ACTIONS), np.int64)
     phase_hits = np.zeros(len(PHASE_BINS) - 1)
     phase_count = np.zeros(len(PHASE_BINS) - 1)
@@ -46,10 +48,10 @@ def demo_agreement(policy, demos: DemoDataset, houses: list[House], num_envs: in
     while len(scored) < len(demos):
         step_in = rep.step_in_demo.copy()
         want, prev = rep.actions(), rep.previous_actions()
-        obs = obs_to_tensors({k: rep.obs[k] for k in OBS_KEYS})
-        x = policy.embed(obs, torch.from_numpy(np.maximum(prev, 0)), masks)
+        obs = obs_to_tensors({k: rep.obs[k] for k in policy.obs_keys}, device)
+        x = policy.embed(obs, torch.from_numpy(np.maximum(prev, 0)).to(device), masks)
         logits, _, hidden = policy.heads(x[None], masks[None], hidden)
-        got = logits[0].argmax(-1).numpy()
+        got = logits[0].argmax(-1).cpu().numpy()
         c, hit = counting, want == got
         np.add.at(confusion, (want[c], got[c]), 1)
         phase = np.digitize(step_in / lengths[idx], PHASE_BINS) - 1
@@ -58,7 +60,7 @@ def demo_agreement(policy, demos: DemoDataset, houses: list[House], num_envs: in
         is_infl = (step_in == 0) | (want != prev)
         np.add.at(infl, (is_infl[c].astype(int), hit[c].astype(int)), 1)
         _, _, done, _ = rep.step()
-        masks = torch.from_numpy((~done).astype(np.float32))
+        masks = torch.from_numpy((~done).astype(np.float32)).to(device)
         for e in np.flatnonzero(done):
             if counting[e]:
                 scored.add(int(idx[e]))
