@@ -331,3 +331,18 @@ def test_tiny_supervised_fit_lowers_loss():
         opt.step()
         losses.append(loss.item())
     assert losses[-1] < 0.5 * losses[0], losses
+
+
+def test_policy_from_state_loads_every_weight_without_initialising():
+    from dataclasses import asdict
+
+    from pirlnav.policy.net import policy_from_state
+
+    src = ObjectNavPolicy(preset("tiny"), gen(7))
+    loaded = policy_from_state({"policy": src.state_dict(), "policy_config": asdict(src.cfg)})
+    for (name, a), (_, b) in zip(src.state_dict().items(), loaded.state_dict().items(), strict=True):
+        assert torch.equal(a, b), name
+    assert loaded.obs_keys == ("rgb", "gps", "compass", "objectgoal")  # no depth: not used
+    from pirlnav.policy.net import OBS_DTYPES, OBS_KEYS
+
+    assert tuple(OBS_DTYPES) == OBS_KEYS

@@ -65,7 +65,11 @@ def _linear_init(m: nn.Linear, generator: torch.Generator) -> None:
 class ObjectNavPolicy(nn.Module):
     """PIRLNav's policy network at any `PolicyConfig` size; see the module doc for the API."""
 
-    def __init__(self, cfg: PolicyConfig, generator: torch.Generator | None = None) -> None:
+    def __init__(self, cfg: PolicyConfig, generator: torch.Generator | None = None,
+                 initialise: bool = True) -> None:  # fmt: skip
+        """Build the network for `cfg`, its weights drawn from `generator` (seed 0 when None);
+        `initialise=False` skips that, for weights about to be loaded (the orthogonal init of
+        the paper's 2x2048 GRU takes seconds)."""
         super().__init__()
         self.cfg = cfg
         e = cfg.embed_size
@@ -81,7 +85,8 @@ class ObjectNavPolicy(nn.Module):
         self.rnn = nn.GRU(self.rnn_input_size, cfg.hidden_size, cfg.rnn_layers)
         self.actor = nn.Linear(cfg.hidden_size, cfg.num_actions)
         self.critic = nn.Linear(cfg.hidden_size, 1)
-        self.reset_parameters(torch.Generator().manual_seed(0) if generator is None else generator)
+        if initialise:
+            self.reset_parameters(generator or torch.Generator().manual_seed(0))
 
     @torch.no_grad()
     def reset_parameters(self, generator: torch.Generator) -> None:
@@ -264,8 +269,8 @@ class ObjectNavPolicy(nn.Module):
 
 def policy_from_state(state: Mapping) -> ObjectNavPolicy:
     """The policy a checkpoint state holds (its `policy_config` and `policy` weights)."""
-    policy = ObjectNavPolicy(PolicyConfig(**state["policy_config"]))
-    policy.load_state_dict(state["policy"])
+    policy = ObjectNavPolicy(PolicyConfig(**state["policy_config"]), initialise=False)
+    policy.load_state_dict(state["policy"])  # strict: every weight comes from the state
     return policy
 
 
