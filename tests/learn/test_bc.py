@@ -232,3 +232,13 @@ def test_bf16_autocast_update_on_cuda(demos):
     after = params(tr)
     assert np.isfinite(m["loss"]) and torch.isfinite(after).all() and not torch.equal(before, after)
     assert after.dtype == torch.float32  # autocast runs in bf16; the weights stay fp32
+
+
+def test_resumed_run_takes_device_and_length_from_the_new_invocation(tmp_path):
+    from pirlnav.learn.runs import RunDir
+
+    RunDir(tmp_path / "r", {"lr": 1e-3, "device": "cuda", "amp": True, "total_steps": 10}, False)
+    run = RunDir(tmp_path / "r", {"lr": 5.0, "device": "cpu", "amp": False, "total_steps": 20},
+                 resume=True)  # fmt: skip
+    assert run.config == {"lr": 1e-3, "device": "cpu", "amp": False, "total_steps": 20}
+    assert json.loads((tmp_path / "r" / "config.json").read_text()) == run.config

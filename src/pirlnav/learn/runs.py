@@ -19,6 +19,11 @@ class RunError(ValueError):
     """A run folder or checkpoint is unusable; the message names the file."""
 
 
+RESUME_OVERRIDES = ("total_steps", "device", "amp")
+"""Config keys a resumed run takes from the new invocation rather than its config.json: how
+long to train, and the machine's device and precision (a run may move from CPU to GPU)."""
+
+
 class RunDir:
     """data/runs/{name}: config.json, metrics.jsonl, tb/, checkpoints/last.pt (+ ckpt-N.pt)."""
 
@@ -31,7 +36,7 @@ class RunDir:
                            "or choose another --name")  # fmt: skip
         if resume and (self.path / "config.json").exists():
             saved = json.loads((self.path / "config.json").read_text())
-            config = {**saved, **{k: v for k, v in config.items() if k in ("total_steps",)}}
+            config = {**saved, **{k: v for k, v in config.items() if k in RESUME_OVERRIDES}}
         self.config = config
         self.path.mkdir(parents=True, exist_ok=True)
         write_bytes_atomic(self.path / "config.json", json.dumps(config, indent=1, default=str).encode())
