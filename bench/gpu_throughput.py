@@ -168,7 +168,8 @@ def main() -> None:
 
 def summary_line(row: dict, device: torch.device, amp: bool) -> str:
     """One human-readable line for a preset's measurements."""
-    parts = [f"{row['preset']} on {device}{' (bf16 amp)' if amp and device.type == 'cuda' else ''}:"]
+    amp_note = " (bf16 amp)" if amp and device.type == "cuda" else ""
+    parts = [f"{row['preset']} on {device}{amp_note}:"]
     if "bc" in row:
         bc = row["bc"]
         parts.append(f"BC {bc['samples_per_s']:.0f} samples/s end to end, "

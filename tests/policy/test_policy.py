@@ -340,8 +340,10 @@ def test_policy_from_state_loads_every_weight_without_initialising():
 
     src = ObjectNavPolicy(preset("tiny"), gen(7))
     loaded = policy_from_state({"policy": src.state_dict(), "policy_config": asdict(src.cfg)})
-    for (name, a), (_, b) in zip(src.state_dict().items(), loaded.state_dict().items(), strict=True):
-        assert torch.equal(a, b), name
+    want, got = src.state_dict(), loaded.state_dict()
+    assert list(want) == list(got)
+    for name in want:
+        assert torch.equal(want[name], got[name]), name
     assert loaded.obs_keys == ("rgb", "gps", "compass", "objectgoal")  # no depth: not used
     from pirlnav.policy.net import OBS_DTYPES, OBS_KEYS
 
