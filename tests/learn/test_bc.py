@@ -174,11 +174,12 @@ def test_cli_dapg_finetunes_with_the_demos_bc_loss(demos):
 def test_explicit_cpu_device_gives_the_default_weights(demos):
     _, _, d, houses = demos
     runs = []
-    for kw in ({}, {"device": "cpu"}):
+    kws = ({"device": "cpu"}, {"device": "cpu", "amp": True})  # amp: bf16 on CUDA only
+    for kw in ({}, *kws) if not torch.cuda.is_available() else kws:
         tr = BCTrainer(small_cfg(**kw), d, houses)
         tr.learn(tr.collect())
         runs.append(params(tr))
-    assert torch.equal(*runs)  # "auto" is the CPU on a machine without CUDA
+    assert all(torch.equal(runs[0], r) for r in runs[1:])  # "auto" is the CPU without CUDA
 
 
 def test_bad_device_is_one_clear_error():
