@@ -72,13 +72,13 @@ class BCConfig:
     shuffle_demos: bool = True
     """Replay the demos in a new seeded order every epoch (False: dataset order, grouped by
     house, as before; measured in docs/agent.md)."""
+    device: str = "auto"
+    """Where the policy and its updates run: auto (CUDA when available), cpu, cuda, cuda:N."""
+    amp: bool = False
+    """bf16 autocast of the forward passes on CUDA (no effect on the CPU)."""
     encoder: str | None = None
     """Pretrained visual-encoder file loaded before BC (`pirlnav pretrain-encoder`; OVRL-style
     layouts too); None starts from random weights."""
-    device: str = "auto"
-    """Where the policy and updates run: auto (CUDA when there is one), cpu, cuda or cuda:N."""
-    amp: bool = False
-    """bf16 autocast for the forward passes on CUDA (ignored on the CPU)."""
 
     def validate(self) -> None:
         """ValueError naming the first bad field."""
