@@ -238,7 +238,7 @@ def train_bc(demos: PathLike, cfg: BCConfig | None = None, *, name: str | None =
     resumable)."""
     from pirlnav.experts.demos import load_demos
     from pirlnav.learn.bc import BCConfig, BCTrainer
-    from pirlnav.learn.runs import RunDir
+    from pirlnav.learn.runs import RESUME_OVERRIDES, RunDir
     from pirlnav.policy.config import preset as policy_preset
     from pirlnav.task.env import load_houses
 
@@ -256,7 +256,7 @@ def train_bc(demos: PathLike, cfg: BCConfig | None = None, *, name: str | None =
                  {"command": "bc", "demos": str(demos), **asdict(cfg)}, resume=resume)  # fmt: skip
     if resume:
         saved = {k: v for k, v in run.config.items() if k in BCConfig.__dataclass_fields__}
-        cfg = BCConfig(**{**saved, "total_steps": cfg.total_steps})
+        cfg = BCConfig(**{**saved, **{k: getattr(cfg, k) for k in RESUME_OVERRIDES}})
     trainer = BCTrainer(cfg, dataset, load_houses(dataset.episodes, Path(data_dir) / "houses"),
                         run)  # fmt: skip
     state = run.load_last() if resume else None
@@ -284,7 +284,7 @@ def finetune(cfg: PPOConfig, *, init: PathLike | None = None,
     from pirlnav.learn.distributed import init_from_env
     from pirlnav.learn.finetune import recipe as get_recipe
     from pirlnav.learn.ppo import PPOConfig, PPOTrainer
-    from pirlnav.learn.runs import RunDir, checkpoint_file, load_checkpoint
+    from pirlnav.learn.runs import RESUME_OVERRIDES, RunDir, checkpoint_file, load_checkpoint
     from pirlnav.policy.config import preset as policy_preset
     from pirlnav.task.dataset import read_dataset
     from pirlnav.task.env import load_houses
@@ -316,7 +316,7 @@ def finetune(cfg: PPOConfig, *, init: PathLike | None = None,
         saved = json.loads((run_path / "config.json").read_text())
         fields = PPOConfig.__dataclass_fields__
         cfg = PPOConfig(**{**{k: v for k, v in saved.items() if k in fields},
-                           "total_steps": cfg.total_steps})  # fmt: skip
+                           **{k: getattr(cfg, k) for k in RESUME_OVERRIDES}})  # fmt: skip
         cfg.validate()
     run_cfg = {"command": "finetune" if init else "ppo", "from": str(init) if init else None,
                "episodes": str(episodes) if episodes else None, **asdict(cfg)}  # fmt: skip

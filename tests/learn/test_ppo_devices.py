@@ -7,7 +7,6 @@ import pytest
 import torch
 
 from pirlnav.devices import DeviceError
-from pirlnav.learn.collector import HostToDevice
 from pirlnav.learn.ppo import PPOConfig, PPOTrainer
 
 
@@ -40,16 +39,6 @@ def test_bad_devices_are_one_line_value_errors(ppo_world):
         with pytest.raises(DeviceError, match="CUDA is not available") as exc:
             PPOTrainer(small(device="cuda"), w["dataset"], w["houses"], w["bc"])
         assert isinstance(exc.value, ValueError) and "\n" not in str(exc.value)
-
-
-def test_host_to_device_on_the_cpu_is_a_plain_conversion():
-    import numpy as np
-
-    obs = {"rgb": np.zeros((2, 4, 4, 3), np.uint8), "gps": np.ones((2, 2), np.float32),
-           "extra": np.zeros(2)}  # fmt: skip
-    out = HostToDevice(("rgb", "gps"), torch.device("cpu"))(obs)
-    assert set(out) == {"rgb", "gps"} and out["rgb"].dtype == torch.uint8
-    assert torch.equal(out["gps"], torch.ones(2, 2))
 
 
 cuda = pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA GPU")

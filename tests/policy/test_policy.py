@@ -17,6 +17,7 @@ from pirlnav.policy.augment import (
     rgb_to_hsv,
 )
 from pirlnav.policy.config import PRESETS, PolicyConfig, preset
+from pirlnav.policy.gru import gru_loop
 from pirlnav.policy.net import (
     PARAMETER_GROUPS,
     ObjectNavPolicy,
@@ -147,7 +148,9 @@ def test_gru_loop_matches_nn_gru_with_resets():
         torch.testing.assert_close(a, b)
     with torch.no_grad():  # the no-grad path (rollouts) gives the same outputs
         out, h = policy.run_rnn(x, masks, h0, "loop")
+        direct, _ = gru_loop(policy.rnn, x, masks, h0)  # policy.gru, as run_rnn calls it
     torch.testing.assert_close(out, results[1][0])
+    assert torch.equal(direct, out)
     with pytest.raises(ValueError, match="unknown rnn impl"):
         policy.run_rnn(x, masks, h0, "cudnn")
 
@@ -328,3 +331,30 @@ def test_tiny_supervised_fit_lowers_loss():
         opt.step()
         losses.append(loss.item())
     assert losses[-1] < 0.5 * losses[0], losses
+
+
+def test_policy_from_state_loads_every_weight_without_initialising():
+    from dataclasses import asdict
+
+    from pirlnav.policy.net import policy_from_state
+
+    src = ObjectNavPolicy(preset("tiny"), gen(7))
+    loaded = policy_from_state({"policy": src.state_dict(), "policy_config": asdict(src.cfg)})
+    want, got = src.state_dict(), loaded.state_dict()
+    assert list(want) == list(got)
+    for name in want:
+        assert torch.equal(want[name], got[name]), name
+    assert loaded.obs_keys == ("rgb", "gps", "compass", "objectgoal")  # no depth: not used
+    from pirlnav.policy.net import OBS_DTYPES, OBS_KEYS
+
+    assert tuple(OBS_DTYPES) == OBS_KEYS
+
+
+def test_host_to_device_on_the_cpu_casts_and_pins_nothing():
+    from pirlnav.policy.transfer import HostToDevice
+
+    obs = {"rgb": np.zeros((2, 4, 4, 3), np.uint8), "gps": np.ones((2, 2), np.float64)}
+    to = HostToDevice("cpu")
+    out = to(obs, {"gps": torch.float32})
+    assert out["rgb"].dtype == torch.uint8 and out["gps"].dtype == torch.float32
+    assert torch.equal(out["gps"], torch.ones(2, 2)) and not to._pinned

@@ -20,31 +20,9 @@ import torch
 
 from pirlnav.devices import autocast
 from pirlnav.learn.rollout import RolloutStorage
-from pirlnav.policy.net import OBS_KEYS, ObjectNavPolicy, obs_to_tensors
+from pirlnav.policy.net import OBS_DTYPES, OBS_KEYS, ObjectNavPolicy
+from pirlnav.policy.transfer import HostToDevice
 from pirlnav.task.env import ObjectNavEnv
-
-
-class HostToDevice:
-    """Observations (numpy, from the CPU renderer) to tensors on `device`: through pinned host
-    buffers with asynchronous copies on CUDA, a plain conversion on the CPU."""
-
-    def __init__(self, keys: tuple[str, ...], device: torch.device):
-        self.keys, self.device = keys, device
-        self.pinned: dict[str, torch.Tensor] = {}
-
-    def __call__(self, obs: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:
-        """The policy's inputs of `obs` on the device (RGB stays uint8)."""
-        host = obs_to_tensors({k: obs[k] for k in self.keys if k in obs})
-        if self.device.type != "cuda":  # pin_memory raises on CPU-only torch builds
-            return host
-        out = {}
-        for key, t in host.items():
-            buf = self.pinned.get(key)
-            if buf is None or buf.shape != t.shape:
-                buf = self.pinned[key] = torch.empty(t.shape, dtype=t.dtype).pin_memory()
-            buf.copy_(t)
-            out[key] = buf.to(self.device, non_blocking=True)
-        return out
 
 
 class RolloutCollector:
@@ -59,7 +37,7 @@ class RolloutCollector:
         n = env.num_envs
         cfg = policy.cfg
         self.obs_keys = tuple(k for k in OBS_KEYS if k != "depth" or cfg.use_depth)
-        self.to_device = HostToDevice(OBS_KEYS, device)
+        self.to_device = HostToDevice(device)
         self.obs = env.reset()
         self.hidden = policy.initial_hidden(n).to(device)
         self.bc_hidden = policy.initial_hidden(n).to(device)
@@ -74,7 +52,8 @@ class RolloutCollector:
 
     def policy_obs(self) -> dict[str, torch.Tensor]:
         """The current observations as the policy's tensors on the device."""
-        return self.to_device(self.obs)
+        keys = [k for k in OBS_KEYS if k in self.obs]
+        return self.to_device({k: self.obs[k] for k in keys}, {k: OBS_DTYPES[k] for k in keys})
 
     @torch.no_grad()
     def collect(self, policy: ObjectNavPolicy, bc_policy: ObjectNavPolicy | None, workers,
