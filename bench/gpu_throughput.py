@@ -87,10 +87,7 @@ def ppo_throughput(preset: str, device: torch.device, amp: bool, envs: int, seco
 
     kw = dict(recipe="pirlnav", preset=preset, num_envs=envs, total_steps=10**9,
               critic_until=0.0, warmup_until=0.0)  # fmt: skip
-    if "device" in PPOConfig.__dataclass_fields__:
-        kw.update(device=str(device), amp=amp)
-    elif device.type != "cpu":
-        return {"skipped": "PPOConfig has no device field in this version: PPO runs on the CPU"}
+    kw.update(device=str(device), amp=amp)
     policy = ObjectNavPolicy(policy_preset(preset))
     with tempfile.TemporaryDirectory() as tmp:
         init = Path(tmp) / "init.pt"
