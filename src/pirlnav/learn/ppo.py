@@ -215,9 +215,6 @@ class PPOTrainer:
         if self.recipe.from_bc and init is None:
             raise ValueError(f"recipe {cfg.recipe} finetunes a BC policy: give its checkpoint")
         self.device = self.workers.device_for(cfg.device)  # DeviceError where CUDA is absent
-        if self.recipe.bc_loss and self.device.type != "cpu":
-            raise ValueError(f"recipe {cfg.recipe}: its BC loss on replayed demos runs on the "
-                             "CPU only for now; use --device cpu")  # fmt: skip
         self.schedule = LRSchedule.from_config(cfg)
         torch.manual_seed(cfg.seed)
         gen = torch.Generator().manual_seed(cfg.seed)
@@ -265,7 +262,7 @@ class PPOTrainer:
                                  seed=cfg.seed + 1000 * rank + 17)  # fmt: skip
             self.demo_replay = DemoReplayer(demos, demo_houses or houses, demo_cfg, shuffle=True)
             self.demo_coef = inflection_coefficient(demos)
-            self.demo_hidden = self.policy.initial_hidden(cfg.bc_envs)
+            self.demo_hidden = self.policy.initial_hidden(cfg.bc_envs).to(self.device)
 
     # -- the pieces' state, by their old names ------------------------------------------
 
@@ -429,7 +426,7 @@ class PPOTrainer:
             self.collector.load_state_dict(mine)
             if self.demo_replay is not None and mine.get("demo_replay") is not None:
                 self.demo_replay.load_state_dict(mine["demo_replay"])
-                self.demo_hidden = mine["demo_hidden"].clone()
+                self.demo_hidden = mine["demo_hidden"].to(self.device, copy=True)
         torch.set_rng_state(mine["torch_rng"])
         self.sample_rng.set_state(mine["sample_rng"])
 
