@@ -19,7 +19,6 @@ RunError, DeviceError, ...); only `pirlnav.cli` turns them into an error line an
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, field
@@ -221,6 +220,11 @@ def collect_demos(source: str = "sp", split: str = "train", *, preset: str = "S"
     return DemosResult(Path(folder), load_demos(folder).meta)
 
 
+def _fields_of(config_class, values: dict) -> dict:
+    """The entries of `values` that are fields of the dataclass `config_class`."""
+    return {k: v for k, v in values.items() if k in config_class.__dataclass_fields__}
+
+
 def _check_device(device: str) -> None:
     """DeviceError (one line) before any work when the device is malformed or absent."""
     from pirlnav.devices import resolve_device
@@ -238,7 +242,7 @@ def train_bc(demos: PathLike, cfg: BCConfig | None = None, *, name: str | None =
     resumable)."""
     from pirlnav.experts.demos import load_demos
     from pirlnav.learn.bc import BCConfig, BCTrainer
-    from pirlnav.learn.runs import RESUME_OVERRIDES, RunDir
+    from pirlnav.learn.runs import RunDir
     from pirlnav.policy.config import preset as policy_preset
     from pirlnav.task.env import load_houses
 
@@ -254,9 +258,8 @@ def train_bc(demos: PathLike, cfg: BCConfig | None = None, *, name: str | None =
     name = name or f"bc-{dataset.meta.get('source', 'demos')}-{cfg.preset}"
     run = RunDir(Path(data_dir) / "runs" / name,
                  {"command": "bc", "demos": str(demos), **asdict(cfg)}, resume=resume)  # fmt: skip
-    if resume:
-        saved = {k: v for k, v in run.config.items() if k in BCConfig.__dataclass_fields__}
-        cfg = BCConfig(**{**saved, **{k: getattr(cfg, k) for k in RESUME_OVERRIDES}})
+    if resume:  # the run's own settings (RunDir merged the new invocation's overrides)
+        cfg = BCConfig(**_fields_of(BCConfig, run.config))
     trainer = BCTrainer(cfg, dataset, load_houses(dataset.episodes, Path(data_dir) / "houses"),
                         run)  # fmt: skip
     state = run.load_last() if resume else None
@@ -284,7 +287,7 @@ def finetune(cfg: PPOConfig, *, init: PathLike | None = None,
     from pirlnav.learn.distributed import init_from_env
     from pirlnav.learn.finetune import recipe as get_recipe
     from pirlnav.learn.ppo import PPOConfig, PPOTrainer
-    from pirlnav.learn.runs import RESUME_OVERRIDES, RunDir, checkpoint_file, load_checkpoint
+    from pirlnav.learn.runs import RunDir, checkpoint_file, load_checkpoint, resumed_config
     from pirlnav.policy.config import preset as policy_preset
     from pirlnav.task.dataset import read_dataset
     from pirlnav.task.env import load_houses
@@ -312,11 +315,8 @@ def finetune(cfg: PPOConfig, *, init: PathLike | None = None,
     name = name or f"{cfg.recipe}-{Path(init).stem if init else cfg.preset}"
     run_path = Path(data_dir) / "runs" / name
     ckpt = run_path / "checkpoints" / "last.pt"
-    if resume and (run_path / "config.json").exists():  # every rank reads the saved config
-        saved = json.loads((run_path / "config.json").read_text())
-        fields = PPOConfig.__dataclass_fields__
-        cfg = PPOConfig(**{**{k: v for k, v in saved.items() if k in fields},
-                           **{k: getattr(cfg, k) for k in RESUME_OVERRIDES}})  # fmt: skip
+    if resume:  # every rank reads the saved config (only rank 0 makes a RunDir)
+        cfg = PPOConfig(**_fields_of(PPOConfig, resumed_config(run_path, asdict(cfg))))
         cfg.validate()
     run_cfg = {"command": "finetune" if init else "ppo", "from": str(init) if init else None,
                "episodes": str(episodes) if episodes else None, **asdict(cfg)}  # fmt: skip

@@ -24,6 +24,17 @@ RESUME_OVERRIDES = ("total_steps", "device", "amp")
 long to train, and the machine's device and precision (a run may move from CPU to GPU)."""
 
 
+def resumed_config(path: str | os.PathLike, config: dict) -> dict:
+    """The config a resumed run continues with: its saved config.json, with the
+    RESUME_OVERRIDES keys taken from `config` (the new invocation's); `config` as it is when
+    the folder has no config.json yet."""
+    saved_path = Path(path) / "config.json"
+    if not saved_path.exists():
+        return config
+    saved = json.loads(saved_path.read_text())
+    return {**saved, **{k: v for k, v in config.items() if k in RESUME_OVERRIDES}}
+
+
 class RunDir:
     """data/runs/{name}: config.json, metrics.jsonl, tb/, checkpoints/last.pt (+ ckpt-N.pt)."""
 
@@ -34,9 +45,8 @@ class RunDir:
         if exists and not resume:
             raise RunError(f"{self.path}: a run is already there; pass --resume to continue it "
                            "or choose another --name")  # fmt: skip
-        if resume and (self.path / "config.json").exists():
-            saved = json.loads((self.path / "config.json").read_text())
-            config = {**saved, **{k: v for k, v in config.items() if k in RESUME_OVERRIDES}}
+        if resume:
+            config = resumed_config(self.path, config)
         self.config = config
         self.path.mkdir(parents=True, exist_ok=True)
         write_bytes_atomic(self.path / "config.json", json.dumps(config, indent=1, default=str).encode())
