@@ -34,6 +34,8 @@ class BlockedWorkers(Workers):
     preempted at exactly that step every update, however fast either process runs."""
 
     def preempt(self, t: int, t_len: int) -> bool:
+        if self.rank == 1 and t < t_len // 2:
+            return False  # not before the block: rank 0 may already be done at step 4
         if self.rank == 1 and t == t_len // 2:
             self.store.wait([f"released_{self._update}"])
         return super().preempt(t, t_len)
