@@ -206,9 +206,10 @@ def episodes_or_default(episodes: PathLike | None, *, data_dir: PathLike, preset
 def collect_demos(source: str = "sp", split: str = "train", *, preset: str = "S",
                   num: int = 100, per_house: int = 20, envs: int = 32, resolution: int = 64,
                   keep_failed: bool = False, data_dir: PathLike = "data",
-                  progress: bool = True) -> DemosResult:  # fmt: skip
+                  progress: bool = True, fe_style: str = "grid") -> DemosResult:  # fmt: skip
     """Make (or complete) a dataset of `num` expert demos (`sp` shortest path, `fe` frontier
-    exploration) in DATA/demos/SOURCE/PRESET/SPLIT; resumable house by house."""
+    exploration, in the style `fe_style`: experts/frontier.FE_STYLES) in
+    DATA/demos/SOURCE/PRESET/SPLIT; resumable house by house."""
     from pirlnav.experts.collect import collect_demos as collect
     from pirlnav.experts.demos import load_demos
 
@@ -216,7 +217,7 @@ def collect_demos(source: str = "sp", split: str = "train", *, preset: str = "S"
     folder = collect(source, split, preset, positive("num", num), data_dir,
                      per_house=positive("per_house", per_house),
                      num_envs=positive("envs", envs), resolution=resolution,
-                     keep_failed=keep_failed, progress=progress)  # fmt: skip
+                     keep_failed=keep_failed, progress=progress, fe_style=fe_style)  # fmt: skip
     return DemosResult(Path(folder), load_demos(folder).meta)
 
 

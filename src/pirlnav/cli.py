@@ -119,7 +119,8 @@ def cmd_demos(args) -> None:
                       num=_positive("--num", args.num),
                       per_house=_positive("--per-house", args.per_house),
                       envs=_positive("--envs", args.envs), resolution=args.resolution,
-                      keep_failed=args.keep_failed, data_dir=args.data_dir)  # fmt: skip
+                      keep_failed=args.keep_failed, data_dir=args.data_dir,
+                      fe_style=args.fe_style)  # fmt: skip
     meta = r.meta
     print(f"{meta['demos']} {args.source} demos ({meta['steps']} steps, expert success "
           f"{100 * meta['expert_success_rate']:.1f}%) -> {r.path}")
@@ -471,6 +472,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--envs", type=int, default=32, help="environments run together")
     p.add_argument("--resolution", type=int, default=64, help="camera size (FE maps from depth)")
     p.add_argument("--keep-failed", action="store_true", help="also keep demos that fail")
+    p.add_argument("--fe-style", default="grid", choices=["grid", "smooth"],
+                   help="FE expert's path following: grid (aim 0.4 m along the grid path) or "
+                   "smooth (straight lines up to 2 m, fewer zig-zags); docs/agent.md")  # fmt: skip
 
     p = add("teleop", cmd_teleop, "serve a browser page to record human (HD) demonstrations "
             "by keyboard, and its JSON API")  # fmt: skip

@@ -180,3 +180,26 @@ def test_check_finds_a_content_file_that_disagrees_with_the_index(sp_data, tmp_p
         main(["demos", "check", str(copy)])
     err = capsys.readouterr().err.strip()
     assert exc.value.code == 2 and len(err.splitlines()) == 1 and shard.name in err
+
+
+def test_fe_style_is_recorded_and_a_dataset_is_completed_only_in_its_style(tmp_path, capsys):
+    d = ["demos", "--data-dir", str(tmp_path), "--source", "fe", "--per-house", "2", "--envs", "2"]
+    main([*d, "--num", "2", "--fe-style", "smooth"])
+    folder = tmp_path / "demos" / "fe" / "S" / "train"
+    meta = json.loads((folder / "meta.json").read_text())
+    assert meta["fe_style"] == "smooth" and meta["demos"] == 2
+    index = (folder / "index.npz").read_bytes()
+    with pytest.raises(SystemExit) as exc:
+        main([*d, "--num", "4"])  # the default style is grid
+    err = capsys.readouterr().err.strip()
+    assert exc.value.code == 2 and len(err.splitlines()) == 1 and "--fe-style smooth" in err
+    assert (folder / "index.npz").read_bytes() == index
+    with pytest.raises(SystemExit) as exc:
+        main([*d, "--num", "4", "--fe-style", "diagonal"])
+    assert exc.value.code == 2 and "--fe-style" in capsys.readouterr().err
+    from pirlnav.cli import build_parser
+    from pirlnav.experts.frontier import FE_STYLES
+
+    demos_parser = build_parser()._subparsers._group_actions[0].choices["demos"]
+    style = next(a for a in demos_parser._actions if a.dest == "fe_style")
+    assert set(style.choices) == set(FE_STYLES)  # the flag offers every style, no other

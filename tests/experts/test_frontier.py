@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from pirlnav.config import EnvConfig, SimConfig
-from pirlnav.experts.frontier import FrontierExpert
+from pirlnav.experts.frontier import FE_STYLES, FrontierExpert
 from pirlnav.sim.agent import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 from pirlnav.sim.categories import CATEGORIES, DISTRACTOR_CATEGORIES
 from pirlnav.sim.generate import generate_house
@@ -24,14 +24,14 @@ def make_dataset(preset, seeds, per_house):
     return dataset_from_houses((generate_house(preset, s) for s in seeds), per_house)
 
 
-def run_episodes(ds, houses, seed=0, max_steps=500):
+def run_episodes(ds, houses, seed=0, max_steps=500, style="grid"):
     """Each env runs one episode (env e the dataset's episode e) with the expert.
 
     Returns per env the actions, the episode-end info and the observations the expert saw.
     """
     n = len(ds.episodes)
     env = ObjectNavEnv(ds, houses, EnvConfig(num_envs=n, sim=SIM), shuffle=False)
-    expert = FrontierExpert(n, SIM, seed=seed)
+    expert = FrontierExpert(n, SIM, seed=seed, **FE_STYLES[style])
     obs = env.reset()
     actions = [[] for _ in range(n)]
     seen = [[] for _ in range(n)]
@@ -67,6 +67,30 @@ def test_succeeds_on_most_episodes(s_val_runs):
     assert all(f is not None for f in final)
     success = np.mean([f["success"] for f in final])
     assert success >= 0.6, f"success {success:.2f} on {len(final)} S val episodes"
+
+
+def _zigzags_and_inflections(actions):
+    """F-turn-F-opposite-turn patterns and action changes, each per step."""
+    steps = zig = changes = 0
+    for a in actions:
+        a = np.asarray(a)
+        steps += len(a)
+        changes += int((a[1:] != a[:-1]).sum())
+        for i in range(len(a) - 3):
+            zig += bool(a[i] == a[i + 2] == MOVE_FORWARD
+                        and {a[i + 1], a[i + 3]} == {TURN_LEFT, TURN_RIGHT})
+    return zig / steps, changes / steps
+
+
+def test_smooth_style_succeeds_with_fewer_zigzags_and_inflections(s_val_runs):
+    ds, houses, (grid_actions, grid_final, _) = s_val_runs
+    actions, final, _ = run_episodes(ds, houses, style="smooth")
+    success = np.mean([f["success"] for f in final])
+    assert success >= np.mean([f["success"] for f in grid_final]) - 0.1, success
+    zig, change = _zigzags_and_inflections(actions)
+    grid_zig, grid_change = _zigzags_and_inflections(grid_actions)
+    assert zig < 0.5 * grid_zig, (zig, grid_zig)
+    assert change < grid_change - 0.03, (change, grid_change)
 
 
 def test_paths_explore_rather_than_go_straight(s_val_runs):

@@ -43,18 +43,28 @@ def unknown_source(source: str) -> ValueError:
                       "`pirlnav teleop`)")
 
 
-def make_expert(source: str, env: ObjectNavEnv, seed: int):
+def check_fe_style(fe_style: str) -> None:
+    """ValueError (one line) for an FE style that FE_STYLES does not name."""
+    from pirlnav.experts.frontier import FE_STYLES
+
+    if fe_style not in FE_STYLES:
+        raise ValueError(f"unknown FE style {fe_style!r}; known: {', '.join(FE_STYLES)}")
+
+
+def make_expert(source: str, env: ObjectNavEnv, seed: int, fe_style: str = "grid"):
     """(act, reset, needs_observations) of a source's expert over `env`: act(obs) gives the
-    actions, reset(envs) (or None) forgets finished episodes."""
+    actions, reset(envs) (or None) forgets finished episodes; `fe_style` names the FE
+    expert's settings (experts/frontier.FE_STYLES)."""
     if source == "sp":
         from pirlnav.experts.shortest_path import ShortestPathExpert
 
         sp = ShortestPathExpert(env)
         return (lambda obs: sp.act()), None, False
     if source == "fe":
-        from pirlnav.experts.frontier import FrontierExpert
+        from pirlnav.experts.frontier import FE_STYLES, FrontierExpert
 
-        fe = FrontierExpert(env.num_envs, env.config.sim, seed=seed)
+        check_fe_style(fe_style)
+        fe = FrontierExpert(env.num_envs, env.config.sim, seed=seed, **FE_STYLES[fe_style])
 
         def act(obs):
             elevation = env.position[:, 1] - env.start_position[:, 1]
@@ -66,12 +76,12 @@ def make_expert(source: str, env: ObjectNavEnv, seed: int):
 
 def run_expert(
     source: str, dataset: EpisodeDataset, houses: list[House], sim: SimConfig, num_envs: int,
-    seed: int = 0,
+    seed: int = 0, fe_style: str = "grid",
 ) -> list[Demo]:  # fmt: skip
     """Every episode of `dataset` once, driven by the expert; demos in episode order."""
     n = min(num_envs, len(dataset.episodes))
     env = ObjectNavEnv(dataset, houses, EnvConfig(sim=sim, num_envs=n, seed=seed), shuffle=False)
-    act, reset, observe = make_expert(source, env, seed)
+    act, reset, observe = make_expert(source, env, seed, fe_style)
     obs = env.reset()
     if reset is not None:
         reset(np.arange(n))
@@ -117,6 +127,7 @@ def collect_demos(
     keep_failed: bool = False,
     houses_per_batch: int | None = None,
     progress: bool = True,
+    fe_style: str = "grid",
 ) -> Path:
     """Make (or complete) a dataset of `num` demos; returns its folder.
 
@@ -130,20 +141,29 @@ def collect_demos(
         raise unknown_source(source)
     if num < 1 or per_house < 1 or num_envs < 1 or resolution < 8:
         raise ValueError("--num, --per-house and --envs must be at least 1, --resolution 8")
+    if source == "fe":
+        check_fe_style(fe_style)
     folder = demos_dir(data_dir, source, preset, split)
     if houses_per_batch is None:
         houses_per_batch = max(4, -(-2 * num_envs // per_house))
     sim = SimConfig(height=resolution, width=resolution)
     cfg = EpisodeConfig(episodes_per_house=per_house)
-    had = demo_meta(folder).get("episodes_per_house", per_house)
+    had_meta = demo_meta(folder)
+    had = had_meta.get("episodes_per_house", per_house)
     if had != per_house:  # completing a dataset: it must be the same kind of dataset
         raise ValueError(f"{folder}: its demos were made with --per-house {had}, not "
                          f"{per_house}; use --per-house {had}, or another --data-dir")
+    had_style = had_meta.get("fe_style", "grid") if had_meta else fe_style
+    if source == "fe" and had_style != fe_style:
+        raise ValueError(f"{folder}: its demos were made with --fe-style {had_style}, not "
+                         f"{fe_style}; use --fe-style {had_style}, or another --data-dir")
     shards = [read_shard(p) for p in shard_paths(folder)]
     done_seeds = {s.seed for s in shards}
     total = sum(len(s.demos) for s in shards)
     extra = {"preset": preset, "resolution": resolution, "keep_failed": keep_failed,
              "episodes_per_house": per_house}  # fmt: skip
+    if source == "fe":
+        extra["fe_style"] = fe_style
     bar = tqdm(total=num, initial=min(total, num), desc=f"demos {source}/{preset}/{split}",
                unit="demo", disable=None if progress else True, dynamic_ncols=True)  # fmt: skip
     seeds = iter(s for s in split_seeds(split, 1_000_000) if s not in done_seeds)
@@ -164,7 +184,8 @@ def collect_demos(
         for house, eps, goals in batch:
             for cat, g in goals.items():
                 dataset.goals_by_category[goal_key(eps[0].scene_id, cat)] = g
-        demos = run_expert(source, dataset, [h for h, _, _ in batch], sim, num_envs, seed=total)
+        demos = run_expert(source, dataset, [h for h, _, _ in batch], sim, num_envs, seed=total,
+                           fe_style=fe_style)
         start = 0
         for house, eps, goals in batch:
             mine = demos[start : start + len(eps)]

@@ -47,6 +47,12 @@ from pirlnav.sim.categories import CATEGORY_ID
 _MOVES = ((1, 0), (-1, 0), (0, 1), (0, -1), (1, 1), (1, -1), (-1, 1), (-1, -1))
 KIND_NONE, KIND_FRONTIER, KIND_GOAL = 0, 1, 2
 
+FE_STYLES = {"grid": {}, "smooth": {"sight": 2.0, "keep_forward": 25.0}}
+"""Named FrontierExpert settings: `grid` aims 0.4 m along its 8-connected grid path and
+turns whenever the aim is half a turn off (the demos measured first); `smooth` aims at the
+farthest path node in a straight line within 2 m and keeps walking while the aim is within
+25 degrees (fewer zig-zags and inflections; measured in docs/agent.md)."""
+
 
 @nb.njit(cache=True, inline="always")
 def _wrap(a):
@@ -239,12 +245,30 @@ def _unsafe(flags, e, s, ax, ay, th, step, cell, half, size):
 
 
 @nb.njit(cache=True)
+def _clear_line(height, flags, clear2, e, s, ax, ay, bx, by, cell, half, size, inflate2):
+    """Whether the straight segment from (ax, ay) to (bx, by) stays on known cells of slot s
+    outside the obstacles' inflated margin (sampled every half cell)."""
+    n = int(math.ceil(math.hypot(bx - ax, by - ay) / (0.5 * cell))) + 1
+    for k in range(1, n + 1):
+        t = k / n
+        i = int(math.floor((ax + t * (bx - ax)) / cell)) + half
+        j = int(math.floor((ay + t * (by - ay)) / cell)) + half
+        if i < 0 or j < 0 or i >= size or j >= size:
+            return False
+        if height[e, s, i, j] == UNKNOWN or (flags[e, s, i, j] & BLOCKED):
+            return False
+        if clear2[e, s, i, j] <= inflate2:
+            return False
+    return True
+
+
+@nb.njit(cache=True)
 def plan_kernel(
     gps, compass, foot, goal, goal_pixels, new_goal, stuck, rand_turn, steps, last_action,
     goal_retry, spin, nudge, last_target, last_kind,
     height, flags, clear2, sem, goal_cells, offsets, dist, parent, closed, ref, stamp_box,
     keys, vals, path, cell, climb, cam_h, spacing, inflate2, cap2, min_frontier, lookahead,
-    step_len, turn, max_pops, out,
+    step_len, turn, max_pops, sight, keep_forward, out,
 ):  # fmt: skip
     """One action per environment (see the module docstring); updates the planner state."""
     L, size = height.shape[1], height.shape[2]
@@ -341,14 +365,33 @@ def plan_kernel(
                 n_path += 1
                 node = parent[node]
             wx, wy = 0.0, 0.0
+            aim = 0
             for k in range(n_path - 1, -1, -1):
+                aim = k
                 p = path[k] % plane
                 wx = (p // size - half + 0.5) * cell
                 wy = (p % size - half + 0.5) * cell
                 if (wx - ax) ** 2 + (wy - ay) ** 2 >= lookahead * lookahead:
                     break
+            # String-pulling: aim at the farthest node within `sight` m that a straight line
+            # from the agent reaches on known free floor (fewer, steadier turns).
+            if sight > lookahead:
+                for k in range(aim - 1, -1, -1):
+                    if path[k] // plane != s0:
+                        break
+                    p = path[k] % plane
+                    px = (p // size - half + 0.5) * cell
+                    py = (p % size - half + 0.5) * cell
+                    if (px - ax) ** 2 + (py - ay) ** 2 > sight * sight:
+                        break
+                    if not _clear_line(height, flags, clear2, e, s0, ax, ay, px, py, cell,
+                                       half, size, inflate2):  # fmt: skip
+                        break
+                    wx, wy = px, py
             delta = _wrap(math.atan2(-(wy - ay), wx - ax) - th)
             wide = tol + (turn if nudge[e] != 0 else 0.0)
+            if last_action[e] == MOVE_FORWARD:
+                wide = max(wide, keep_forward)
             if abs(delta) <= wide:
                 # Heights may block a step the body can take (a squeeze): after two turns
                 # that did not help, try it; never into a bump.
@@ -404,7 +447,10 @@ class FrontierExpert:
 
     `sim` gives the camera and body; `cell` and `map_size` (m) the map grid around the start;
     `floor_spacing` the expected height between floors; `stop_radius` how near a seen goal
-    cell it stops; `lookahead` how far along its path it aims; a frontier nearer than
+    cell it stops; `lookahead` how far along its path it aims, or with `sight` > lookahead
+    the farthest path node within `sight` m in a straight line over known free floor;
+    `keep_forward` (degrees) how far off the aim may be before a walking agent turns (0:
+    half a turn, as when standing); a frontier nearer than
     `probe_radius` is probed; `stuck_steps` steps within 0.3 m count as stuck; `max_pops`
     bounds one path search.
     """
@@ -419,6 +465,8 @@ class FrontierExpert:
         floor_spacing: float = 2.6,
         stop_radius: float = 0.8,
         lookahead: float = 0.4,
+        sight: float = 0.0,
+        keep_forward: float = 0.0,
         probe_radius: float = 0.35,
         stuck_steps: int = 24,
         max_pops: int = 60_000,
@@ -437,6 +485,8 @@ class FrontierExpert:
         self.maps = LayeredMaps(self.num_envs, self.spec)
         self.focal = 0.5 * sim.width / math.tan(math.radians(sim.hfov) / 2.0)
         self.lookahead = float(lookahead)
+        self.sight = float(sight)
+        self.keep_forward = float(keep_forward)
         self.probe_radius = float(probe_radius)
         self.stuck_steps = int(stuck_steps)
         self.max_pops = int(max_pops)
@@ -527,7 +577,8 @@ class FrontierExpert:
             self._dist, self._parent, self._closed, self._ref, self._stamp, self._keys, self._vals,
             self._path, spec.cell, spec.climb, spec.camera_height, spec.floor_spacing,
             spec.inflate2, spec.clear_cap**2, self.probe_radius, self.lookahead,
-            sim.forward_step, math.radians(sim.turn_angle), self.max_pops, actions,
+            sim.forward_step, math.radians(sim.turn_angle), self.max_pops, self.sight,
+            math.radians(self.keep_forward), actions,
         )  # fmt: skip
         self._steps += 1
         self._last_action = actions.copy()
