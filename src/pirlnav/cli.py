@@ -131,7 +131,8 @@ def _demo_stats(path: Path, check: bool) -> None:
     Habitat-Web copy against it); a Habitat-Web file or folder without an index from its JSON."""
     import numpy as np
 
-    from pirlnav.experts.demos import FORK_MAX_REPLAY, check_demos, load_demos, read_habitat_demos
+    from pirlnav.experts.demos import (FORK_MAX_REPLAY, check_demos, load_demos,
+                                       read_habitat_demos, turn_patterns)
     from pirlnav.task.episodes import parse_scene_id
 
     indexed = (path / "index.npz").is_file()
@@ -161,6 +162,9 @@ def _demo_stats(path: Path, check: bool) -> None:
     print("  actions " + ", ".join(shares))
     print(f"  inflection coefficient {meta['inflection_coefficient']:.4f} "
           f"({meta['inflection_steps']} inflection steps)")
+    turns = turn_patterns(demos.actions, demos.offsets)
+    print(f"  zig-zags (F, turn, F, opposite turn) {turns['zigzag_share']:.1%} of steps, "
+          f"reversals (a turn undone at once) {turns['reversal_share']:.1%}")
     if not indexed:
         foreign = []
         for scene in demos.episodes.scenes:

@@ -15,9 +15,10 @@ from pirlnav.experts.demos import (
     inflection_weights,
     load_demos,
     read_shard,
+    turn_patterns,
 )
 from pirlnav.experts.replay import DemoReplayer, verify_replay
-from pirlnav.sim.agent import ACTION_NAMES, MOVE_FORWARD, STOP, TURN_LEFT
+from pirlnav.sim.agent import ACTION_NAMES, MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 from pirlnav.sim.generate import generate_house
 from pirlnav.task.dataset import dataset_from_houses
 from pirlnav.task.env import load_houses
@@ -50,6 +51,19 @@ def test_inflection_weights_and_statistics():
     assert stats["inflection_steps"] == 5 and stats["steps"] == 9
     assert stats["inflection_coefficient"] == pytest.approx(9 / 5)
     assert stats["action_histogram"]["STOP"] == 3 and stats["demos"] == 2
+
+
+def test_turn_patterns_count_zigzags_and_reversals_within_demos():
+    F, L, R, S = MOVE_FORWARD, TURN_LEFT, TURN_RIGHT, STOP
+    # demo 1: F L F R (a zig-zag at t=0), then R L and L R (reversals at t=3 and t=4), S
+    actions = np.array([F, L, F, R, L, R, S, L, F, L, F, F], np.uint8)
+    got = turn_patterns(actions, np.array([0, 7, 12]))
+    assert got["zigzag_share"] == pytest.approx(1 / 12)  # t=0 only
+    assert got["reversal_share"] == pytest.approx(2 / 12)  # R L at t=3, L R at t=4
+    # nothing counts across a demo boundary: F R | F L is no zig-zag, L | R no reversal
+    assert turn_patterns(np.array([F, R, F, L], np.uint8), np.array([0, 2, 4])) == {
+        "zigzag_share": 0.0, "reversal_share": 0.0}
+    assert turn_patterns(np.array([L, R], np.uint8), np.array([0, 1, 2]))["reversal_share"] == 0
 
 
 @pytest.fixture(scope="module")

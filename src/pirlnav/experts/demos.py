@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from pirlnav.atomic import atomic_path, write_bytes_atomic
-from pirlnav.sim.agent import ACTION_NAMES, STOP
+from pirlnav.sim.agent import ACTION_NAMES, MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 from pirlnav.sim.categories import GOAL_CATEGORIES
 from pirlnav.task.dataset import (
     DatasetError,
@@ -115,6 +115,31 @@ def inflection_weights(actions: np.ndarray, coef: float) -> np.ndarray:
     change = np.ones(len(actions), bool)
     change[1:] = actions[1:] != actions[:-1]
     return np.where(change, coef, 1.0)
+
+
+def turn_patterns(actions: np.ndarray, offsets: np.ndarray) -> dict:
+    """Shares of steps that start a zig-zag (F, turn, F, the opposite turn) or a reversal (a
+    turn straight after the opposite turn), within demos: what a smoother expert removes."""
+    a = np.asarray(actions, np.int64)
+    starts = np.zeros(len(a), np.int64)
+    np.add.at(starts, offsets[1:-1][offsets[1:-1] < len(a)], 1)
+    demo = np.cumsum(starts)  # the demo of every step
+
+    def window(k: int) -> list[np.ndarray]:
+        """The actions at t, ..., t+k-1 for every t whose k steps lie in one demo."""
+        t = np.arange(max(len(a) - k + 1, 0))
+        t = t[demo[t] == demo[t + k - 1]]
+        return [a[t + i] for i in range(k)]
+
+    def turn(x: np.ndarray) -> np.ndarray:
+        return (x == TURN_LEFT) | (x == TURN_RIGHT)
+
+    x0, x1, x2, x3 = window(4)
+    zig = (x0 == MOVE_FORWARD) & (x2 == MOVE_FORWARD) & turn(x1) & turn(x3) & (x1 != x3)
+    y0, y1 = window(2)
+    rev = turn(y0) & turn(y1) & (y0 != y1)
+    n = max(len(a), 1)
+    return {"zigzag_share": float(zig.sum() / n), "reversal_share": float(rev.sum() / n)}
 
 
 def demo_statistics(actions: np.ndarray, offsets: np.ndarray) -> dict:
