@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import os
 from collections.abc import Iterable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -259,11 +259,13 @@ def train_bc(demos: PathLike, cfg: BCConfig | None = None, *, name: str | None =
     name = name or f"bc-{dataset.meta.get('source', 'demos')}-{cfg.preset}"
     run = RunDir(Path(data_dir) / "runs" / name,
                  {"command": "bc", "demos": str(demos), **asdict(cfg)}, resume=resume)  # fmt: skip
+    state = run.load_last() if resume else None
     if resume:  # the run's own settings (RunDir merged the new invocation's overrides)
         cfg = BCConfig(**_fields_of(BCConfig, run.config))
+    if state is not None:  # and its own network, should the preset have changed since
+        cfg = replace(cfg, policy=state["policy_config"])
     trainer = BCTrainer(cfg, dataset, load_houses(dataset.episodes, Path(data_dir) / "houses"),
                         run)  # fmt: skip
-    state = run.load_last() if resume else None
     if trainer.encoder_report is not None and state is None:
         print(trainer.encoder_report.summary())
     if state is not None:

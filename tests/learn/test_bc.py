@@ -137,6 +137,27 @@ def test_cli_bc_policy_overrides_reach_the_network_and_survive_resume(demos):
     assert state["update"] == 2 and state["policy_config"]["cnn_stem"] == 6
 
 
+def test_a_resumed_run_keeps_its_network_when_the_preset_changes(demos, monkeypatch):
+    from dataclasses import replace
+    from types import MappingProxyType
+
+    import pirlnav.policy.config as policy_config
+
+    root, folder, _, _ = demos
+    argv = ["bc", "--data-dir", str(root), "--demos", str(folder), "--envs", "4", "--name",
+            "old-tiny"]
+    main([*argv, "--steps", str(4 * 64)])
+    before = load_checkpoint(root / "runs" / "old-tiny" / "checkpoints" / "last.pt")
+    tiny = policy_config.PRESETS["tiny"]
+    changed = lambda: replace(tiny(), cnn_norm=not tiny().cnn_norm)  # noqa: E731
+    monkeypatch.setattr(policy_config, "PRESETS",
+                        MappingProxyType({**policy_config.PRESETS, "tiny": changed}))
+    main([*argv, "--resume", "--steps", str(2 * 4 * 64)])
+    after = load_checkpoint(root / "runs" / "old-tiny" / "checkpoints" / "last.pt")
+    assert after["update"] == 2 and after["policy_config"] == before["policy_config"]
+    assert after["policy"].keys() == before["policy"].keys()
+
+
 def test_bad_inputs(demos, tmp_path, capsys):
     root, folder, _, _ = demos
 
