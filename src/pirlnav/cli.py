@@ -226,7 +226,7 @@ def cmd_bc(args) -> None:
     cfg = BCConfig(preset=args.policy_preset, policy=parse_overrides(args.policy_set),
                    num_envs=args.envs, total_steps=args.steps, seed=args.seed,
                    checkpoint_every=args.checkpoint_every,
-                   inflection_coef=args.inflection_coef,
+                   inflection_coef=args.inflection_coef, stop_weight=args.stop_weight,
                    encoder=str(Path(args.encoder).resolve()) if args.encoder else None,
                    device=args.device, amp=args.amp)  # fmt: skip
     r = train_bc(args.demos, cfg, name=args.name, resume=args.resume, data_dir=args.data_dir,
@@ -332,6 +332,9 @@ def cmd_agreement(args) -> None:
         print(f"  {name:<13} {a['steps']:>7} steps  {100 * a['accuracy']:5.1f}%")
     print("  along the demo: " + ", ".join(f"{b['from']:.0%}-{b['to']:.0%} "
                                            f"{100 * b['accuracy']:.1f}%" for b in r["along_demo"]))
+    print(f"  STOP probability {r['stop_probability_walking']:.4f} where the expert walks on, "
+          f"{r['stop_probability_at_goal']:.3f} at its STOP; sampling, no early STOP along "
+          f"the expert's path in {100 * r['no_early_stop']:.1f}% of demos")
     if args.out:
         from pirlnav.atomic import write_text_atomic
 
@@ -512,6 +515,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint-every", type=int, default=10, help="updates between checkpoints")
     p.add_argument("--inflection-coef", type=float, default=None,
                    help="default: the dataset's all steps / inflection steps")
+    p.add_argument("--stop-weight", type=float, default=None,
+                   help="loss weight of the expert's STOP steps (default: the inflection "
+                   "coefficient, as the paper; lower: fewer early STOPs)")  # fmt: skip
     p.add_argument("--max-updates", type=int, default=None, help=argparse.SUPPRESS)
     p.add_argument("--encoder", default=None, help="start from a pretrained visual encoder "
                    "(a `pirlnav pretrain-encoder` .pt, or an OVRL-style checkpoint); default: "

@@ -12,6 +12,7 @@ from pirlnav.experts.collect import collect_demos
 from pirlnav.experts.demos import load_demos
 from pirlnav.learn.bc import BCConfig, BCTrainer, weighted_cross_entropy
 from pirlnav.learn.runs import load_checkpoint
+from pirlnav.sim.agent import STOP
 from pirlnav.task.env import load_houses
 
 
@@ -56,6 +57,22 @@ def test_weights_follow_demo_inflections(demos):
         assert w[t] == (5.0 if start or a[t] != a[t - 1] else 1.0)
     want = d.actions_of(first)
     assert np.array_equal(a[: len(want)], want[: len(a)])  # env 0 replays its demo's actions
+
+
+def test_stop_weight_replaces_the_inflection_weight_of_stops_only(demos):
+    _, _, d, houses = demos
+    tr = BCTrainer(small_cfg(inflection_coef=5.0, stop_weight=0.25), d, houses)
+    rollouts = [tr.collect() for _ in range(6)]  # consecutive: np.roll gives the previous action
+    batch = {k: np.concatenate([r[k] for r in rollouts]) for k in ("labels", "weights", "masks")}
+    a, w, m = batch["labels"], batch["weights"], batch["masks"]
+    prev = np.roll(a, 1, axis=0)
+    inflection = (m == 0) | (a != prev)
+    stop = a == STOP
+    assert stop.any() and (inflection & ~stop).any() and (~inflection).any()
+    assert np.all(w[stop] == 0.25) and np.all(w[inflection & ~stop] == 5.0)
+    assert np.all(w[~inflection & ~stop] == 1.0)
+    with pytest.raises(ValueError, match="stop_weight"):
+        BCConfig(stop_weight=0.0).validate()
 
 
 def test_demo_order_is_a_new_permutation_every_epoch(demos):

@@ -99,6 +99,9 @@ def test_bc_overfits_a_handful_of_demos(room, room_dataset):
     # the agreement tool sees the same: the fitted policy agrees with its demos at every step
     agree = demo_agreement(tr.policy.eval(), demos, [room], num_envs=2)
     assert agree["accuracy"] > 0.95 and agree["per_action"]["STOP"]["accuracy"] == 1.0
+    # and it STOPs where the expert does, nowhere else along the way
+    assert agree["stop_probability_at_goal"] > 0.5 and agree["stop_probability_walking"] < 0.05
+    assert agree["no_early_stop"] > 0.8
 
 
 def test_agreement_scores_every_demo_step_once(room, room_dataset):
@@ -109,6 +112,9 @@ def test_agreement_scores_every_demo_step_once(room, room_dataset):
     rows = np.array(r["confusion"]).sum(1)
     assert rows[STOP] == 5 and rows[MOVE_FORWARD] == 5 * 4 and rows[TURN_LEFT] == 5 * 2
     assert r["inflection_accuracy"] <= 1 and len(r["along_demo"]) == 4
+    # an untrained policy STOPs anywhere: 8 walking steps per demo, each a chance to stop early
+    p = r["stop_probability_walking"]
+    assert 0.05 < p < 0.5 and r["no_early_stop"] == pytest.approx((1 - p) ** 8, rel=0.2)
 
 
 def test_dapg_bc_term_fits_the_demos_during_rl(room, room_dataset):

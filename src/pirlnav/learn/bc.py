@@ -32,6 +32,7 @@ from pirlnav.experts.replay import DemoReplayer
 from pirlnav.learn.runs import RunDir
 from pirlnav.policy.net import OBS_DTYPES, OBS_KEYS
 from pirlnav.policy.transfer import HostToDevice
+from pirlnav.sim.agent import STOP
 from pirlnav.sim.house import House
 
 
@@ -63,6 +64,9 @@ class BCConfig:
     """Environment steps of experience to train on (paper: 500M)."""
     inflection_coef: float | None = None
     """Weight of inflection steps; None takes the dataset's all-steps / inflection-steps."""
+    stop_weight: float | None = None
+    """Weight of the expert's STOP steps; None weighs them as the inflection steps they are
+    (the paper). Lower makes STOP less likely where the expert walks on (docs/agent.md)."""
     checkpoint_every: int = 10
     """Updates between checkpoints (last.pt)."""
     keep_every: int = 0
@@ -92,6 +96,8 @@ class BCConfig:
             raise ValueError(f"optimizer must be adam or adamw, got {self.optimizer!r}")
         if not self.lr > 0:
             raise ValueError(f"lr must be positive, got {self.lr}")
+        if self.stop_weight is not None and not self.stop_weight > 0:
+            raise ValueError(f"stop_weight must be positive, got {self.stop_weight}")
         resolve_device(self.device)  # DeviceError (a ValueError): malformed, or no such device
 
 
@@ -108,10 +114,11 @@ def inflection_coefficient(demos: DemoDataset, override: float | None = None) ->
     return override or float(demos.meta.get("inflection_coefficient", 1.0))
 
 
-def replay_rollout(replayer: DemoReplayer, steps: int, coef: float) -> dict[str, np.ndarray]:
+def replay_rollout(replayer: DemoReplayer, steps: int, coef: float,
+                   stop_weight: float | None = None) -> dict[str, np.ndarray]:  # fmt: skip
     """`steps` steps of teacher-forced demo replay: observations (T, N, ...), labels, previous
     actions, masks (0 where a demo starts) and inflection weights (coef on the first step of a
-    demo and where the action changes)."""
+    demo and where the action changes; `stop_weight`, when given, on the expert's STOPs)."""
     obs_t, labels, prev, masks, weights = [], [], [], [], []
     for _ in range(steps):
         a, p = replayer.actions(), replayer.previous_actions()
@@ -121,7 +128,8 @@ def replay_rollout(replayer: DemoReplayer, steps: int, coef: float) -> dict[str,
         labels.append(a)
         prev.append(np.maximum(p, 0))  # the policy embeds "start" itself where masks == 0
         masks.append(~first)
-        weights.append(np.where(first | (a != p), coef, 1.0))
+        w = np.where(first | (a != p), coef, 1.0)
+        weights.append(w if stop_weight is None else np.where(a == STOP, stop_weight, w))
     batch = {k: np.stack([o[k] for o in obs_t]) for k in obs_t[0]}
     batch.update(labels=np.stack(labels), prev_actions=np.stack(prev),
                  masks=np.stack(masks).astype(np.float32),
@@ -224,7 +232,8 @@ class BCTrainer:
 
     def collect(self) -> dict[str, np.ndarray]:
         """One rollout of demo replay: observations, labels, previous actions, masks, weights."""
-        return replay_rollout(self.replayer, self.cfg.rollout_length, self.coef)
+        return replay_rollout(self.replayer, self.cfg.rollout_length, self.coef,
+                              self.cfg.stop_weight)  # fmt: skip
 
     def learn(self, batch: Mapping[str, np.ndarray | Tensor]) -> dict[str, float]:
         """Gradient steps on one rollout, one per minibatch of envs."""

@@ -16,7 +16,7 @@ from pirlnav.config import EnvConfig, SimConfig
 from pirlnav.experts.demos import DemoDataset
 from pirlnav.experts.replay import DemoReplayer
 from pirlnav.policy.net import obs_to_tensors
-from pirlnav.sim.agent import ACTION_NAMES
+from pirlnav.sim.agent import ACTION_NAMES, STOP
 from pirlnav.sim.house import House
 
 NUM_POLICY_ACTIONS = 6
@@ -28,7 +28,9 @@ PHASE_BINS = (0.0, 0.25, 0.5, 0.75, 1.0001)
 def demo_agreement(policy, demos: DemoDataset, houses: list[House], num_envs: int = 16) -> dict:
     """Replay every demo once; returns accuracy overall, per expert action (with the confusion
     matrix, rows the expert's action, columns the policy's), on inflection and other steps, and
-    along the demo (quarters of its length)."""
+    along the demo (quarters of its length); and STOP's calibration: its mean probability at
+    the expert's other steps and at the expert's STOP, and `no_early_stop`, the mean over demos
+    of the chance that a policy sampling its actions never STOPs along the expert's path."""
     size = policy.cfg.image_size
     n = min(num_envs, len(demos))
     rep = DemoReplayer(demos, houses, EnvConfig(sim=SimConfig(height=size, width=size),
@@ -41,6 +43,12 @@ def demo_agreement(policy, demos: DemoDataset, houses: list[House], num_envs: in
     phase_hits = np.zeros(len(PHASE_BINS) - 1)
     phase_count = np.zeros(len(PHASE_BINS) - 1)
     infl = np.zeros((2, 2), np.int64)  # [inflection step?][policy agrees?]
+    # STOP calibration: the policy's STOP probability where the expert walks on, and the chance
+    # that a policy sampling its actions does not STOP anywhere along the expert's path.
+    no_stop_log = np.zeros(n)
+    walk_stop_p: list[float] = []
+    goal_stop_p: list[float] = []
+    survive: list[float] = []
     idx = rep.env.episode_index.copy()
     started = set(idx.tolist())
     counting = np.ones(n, bool)  # an env replaying a demo a second time is not scored
@@ -52,7 +60,12 @@ def demo_agreement(policy, demos: DemoDataset, houses: list[House], num_envs: in
         x = policy.embed(obs, torch.from_numpy(np.maximum(prev, 0)).to(device), masks)
         logits, _, hidden = policy.heads(x[None], masks[None], hidden)
         got = logits[0].argmax(-1).cpu().numpy()
+        p_stop = torch.softmax(logits[0].float(), -1)[:, STOP].cpu().numpy().astype(np.float64)
         c, hit = counting, want == got
+        walking = c & (want != STOP)
+        no_stop_log[walking] += np.log1p(-np.minimum(p_stop[walking], 1 - 1e-12))
+        walk_stop_p.extend(p_stop[walking].tolist())
+        goal_stop_p.extend(p_stop[c & (want == STOP)].tolist())
         np.add.at(confusion, (want[c], got[c]), 1)
         phase = np.digitize(step_in / lengths[idx], PHASE_BINS) - 1
         np.add.at(phase_hits, phase[c], hit[c])
@@ -64,6 +77,8 @@ def demo_agreement(policy, demos: DemoDataset, houses: list[House], num_envs: in
         for e in np.flatnonzero(done):
             if counting[e]:
                 scored.add(int(idx[e]))
+                survive.append(float(np.exp(no_stop_log[e])))
+            no_stop_log[e] = 0.0
             new = int(rep.env.episode_index[e])
             counting[e] = new not in started
             started.add(new)
@@ -83,4 +98,7 @@ def demo_agreement(policy, demos: DemoDataset, houses: list[House], num_envs: in
         "along_demo": [{"from": PHASE_BINS[i], "to": min(PHASE_BINS[i + 1], 1.0),
                         "accuracy": float(phase_hits[i] / max(phase_count[i], 1))}
                        for i in range(len(PHASE_BINS) - 1)],  # fmt: skip
+        "stop_probability_walking": float(np.mean(walk_stop_p)) if walk_stop_p else 0.0,
+        "stop_probability_at_goal": float(np.mean(goal_stop_p)) if goal_stop_p else 0.0,
+        "no_early_stop": float(np.mean(survive)) if survive else 0.0,
     }
