@@ -64,7 +64,6 @@ def test_presets_and_errors():
     assert (p.rnn_layers, p.hidden_size, p.embed_size, p.visual_size) == (2, 2048, 32, 512)
     assert p.jitter == (0.4, 0.4, 0.4, 0.4) and p.shift_pad_px == 16 and not p.use_depth
     assert preset("tiny").image_size == 64 and preset("tiny").shift_pad_px == 4
-    assert preset("tiny").cnn_norm and preset("small").cnn_norm  # BC stalled without (agent.md)
     assert preset("small").image_size == 128 and preset("small").shift_pad_px == 8
     with pytest.raises(ValueError, match="unknown policy preset 'huge'"):
         preset("huge")

@@ -122,7 +122,7 @@ def test_cli_pretrain_then_bc_starts_from_the_encoder(demos, monkeypatch, capsys
     for name, extra in (("enc-pre", ["--encoder", str(enc)]), ("enc-rand", [])):
         main([*bc, "--name", name, *extra])
     out = capsys.readouterr().out
-    assert f"{enc}: loaded 12 encoder tensors, 0 missing, 0 unexpected, 0 misshapen" in out
+    assert f"{enc}: loaded 6 encoder tensors, 0 missing, 0 unexpected, 0 misshapen" in out
     saved = torch.load(enc, weights_only=True)["state_dict"]
     assert all(torch.equal(seen["enc-pre"][k], saved[k]) for k in saved)
     assert not any(torch.equal(seen["enc-rand"][k], saved[k]) for k in saved if "weight" in k)

@@ -29,9 +29,10 @@ class PolicyConfig:
     cnn_stem: int = 4
     """`cnn` only: kernel size and stride of the first (patchify) conv."""
     cnn_norm: bool = False
-    """`cnn` only: GroupNorm (8 groups) after every conv, as the paper's ResNet has; without
-    it BC stalled at the majority action on 2 of 4 seeds of `tiny` and with a wider encoder
-    (docs/agent.md). The CPU presets turn it on."""
+    """`cnn` only: GroupNorm (8 groups) after every conv, as the paper's ResNet has. Without
+    it BC stalled at the majority action on 2 of 4 seeds of `tiny` (seed 0, the default, does
+    not) and with a wider encoder; off by default because the one quickstart with it ran 31.4
+    min and gave 31.5% (docs/agent.md)."""
     image_size: int = 256
     """Square input resolution; other frame sizes are resized and centre-cropped to it."""
     use_depth: bool = False
@@ -120,25 +121,21 @@ def paper() -> PolicyConfig:
 
 
 def tiny() -> PolicyConfig:
-    """A CPU policy: 64x64 RGB, a 4x4/4 stem and two stride-2 3x3 convs (64 x 4 x 4), each with
-    a GroupNorm, GRU 1x256.
+    """A CPU policy: 64x64 RGB, a 4x4/4 stem and two stride-2 3x3 convs (64 x 4 x 4), GRU 1x256.
 
     Sized to train at >= 5k BC samples/s on 2 CPU cores (bench/policy_throughput.py); a
-    512-wide GRU is about 40% slower there. Without the norms BC stalled at the majority
-    action on 2 of 4 seeds (docs/agent.md); `cnn_norm=False` is the earlier network.
+    512-wide GRU is about 40% slower there.
     """
     return PolicyConfig(
-        encoder="cnn", cnn_channels=(16, 32, 64), cnn_norm=True, image_size=64, rnn_layers=1,
-        hidden_size=256,
+        encoder="cnn", cnn_channels=(16, 32, 64), image_size=64, rnn_layers=1, hidden_size=256
     )
 
 
 def small() -> PolicyConfig:
     """A larger CPU policy: 128x128 RGB, a 4x4/4 stem and three stride-2 3x3 convs
-    (128 x 4 x 4 = 2048, as the paper's), each with a GroupNorm as in `tiny`, GRU 1x512."""
+    (128 x 4 x 4 = 2048, as the paper's), GRU 1x512."""
     return PolicyConfig(
-        encoder="cnn", cnn_channels=(16, 32, 64, 128), cnn_norm=True, image_size=128,
-        rnn_layers=1, hidden_size=512,
+        encoder="cnn", cnn_channels=(16, 32, 64, 128), image_size=128, rnn_layers=1, hidden_size=512
     )
 
 
