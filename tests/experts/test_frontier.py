@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from pirlnav.config import EnvConfig, SimConfig
+from pirlnav.experts.demos import turn_patterns
 from pirlnav.experts.frontier import FE_STYLES, FrontierExpert
 from pirlnav.sim.agent import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 from pirlnav.sim.categories import CATEGORIES, DISTRACTOR_CATEGORIES
@@ -70,16 +71,11 @@ def test_succeeds_on_most_episodes(s_val_runs):
 
 
 def _zigzags_and_inflections(actions):
-    """F-turn-F-opposite-turn patterns and action changes, each per step."""
-    steps = zig = changes = 0
-    for a in actions:
-        a = np.asarray(a)
-        steps += len(a)
-        changes += int((a[1:] != a[:-1]).sum())
-        for i in range(len(a) - 3):
-            zig += bool(a[i] == a[i + 2] == MOVE_FORWARD
-                        and {a[i + 1], a[i + 3]} == {TURN_LEFT, TURN_RIGHT})
-    return zig / steps, changes / steps
+    """Zig-zags (experts.demos.turn_patterns) and action changes within episodes, per step."""
+    flat = np.concatenate([np.asarray(a, np.int64) for a in actions])
+    offsets = np.cumsum([0, *(len(a) for a in actions)])
+    changes = sum(int((np.diff(a) != 0).sum()) for a in actions)
+    return turn_patterns(flat, offsets)["zigzag_share"], changes / len(flat)
 
 
 def test_smooth_style_succeeds_with_fewer_zigzags_and_inflections(s_val_runs):
