@@ -233,6 +233,28 @@ def _check_device(device: str) -> None:
     resolve_device(device)
 
 
+def _resumed(run, cfg, resume: bool):
+    """(last checkpoint or None, settings) of a BC-style run: on `resume` the run's own
+    config.json (RunDir merged the new invocation's overrides) and its own network, should
+    the preset have changed since."""
+    state = run.load_last() if resume else None
+    if resume:
+        cfg = type(cfg)(**_fields_of(type(cfg), run.config))
+    if state is not None:
+        cfg = replace(cfg, policy=state["policy_config"])
+    return state, cfg
+
+
+def _train(trainer, run, state: dict | None, max_updates: int | None) -> RunResult:
+    """Continue `trainer` from `state` (when resuming), then train it to its end."""
+    if state is not None:
+        trainer.load_state_dict(state)
+        run.truncate_metrics(trainer.steps)
+        print(f"resuming {run.path} at step {trainer.steps} (update {trainer.update})")
+    metrics = trainer.train(max_updates=max_updates)
+    return RunResult(run.path, trainer.steps, metrics)
+
+
 def train_bc(demos: PathLike, cfg: BCConfig | None = None, *, name: str | None = None,
              resume: bool = False, data_dir: PathLike = "data",
              max_updates: int | None = None) -> RunResult:  # fmt: skip
@@ -259,21 +281,49 @@ def train_bc(demos: PathLike, cfg: BCConfig | None = None, *, name: str | None =
     name = name or f"bc-{dataset.meta.get('source', 'demos')}-{cfg.preset}"
     run = RunDir(Path(data_dir) / "runs" / name,
                  {"command": "bc", "demos": str(demos), **asdict(cfg)}, resume=resume)  # fmt: skip
-    state = run.load_last() if resume else None
-    if resume:  # the run's own settings (RunDir merged the new invocation's overrides)
-        cfg = BCConfig(**_fields_of(BCConfig, run.config))
-    if state is not None:  # and its own network, should the preset have changed since
-        cfg = replace(cfg, policy=state["policy_config"])
+    state, cfg = _resumed(run, cfg, resume)
     trainer = BCTrainer(cfg, dataset, load_houses(dataset.episodes, Path(data_dir) / "houses"),
                         run)  # fmt: skip
     if trainer.encoder_report is not None and state is None:
         print(trainer.encoder_report.summary())
-    if state is not None:
-        trainer.load_state_dict(state)
-        run.truncate_metrics(trainer.steps)
-        print(f"resuming {run.path} at step {trainer.steps} (update {trainer.update})")
-    metrics = trainer.train(max_updates=max_updates)
-    return RunResult(run.path, trainer.steps, metrics)
+    return _train(trainer, run, state, max_updates)
+
+
+def train_dagger(cfg, *, episodes: PathLike | None = None, house_preset: str = "S",
+                 houses: int = 400, name: str | None = None, resume: bool = False,
+                 data_dir: PathLike = "data", max_updates: int | None = None) -> RunResult:  # fmt: skip
+    """DAgger (learn/dagger.py) from the BC checkpoint or run folder `cfg.init` into
+    DATA/runs/NAME (default dagger-CHECKPOINT): the learner drives train episodes, the FE
+    expert labels every step.
+
+    Episodes: `episodes`, else DATA/episodes/HOUSE_PRESET/train (`houses` houses x 20, sampled
+    when missing). The network is the checkpoint's. `resume` continues the run with its own
+    config.json (only the total steps may change)."""
+    from pirlnav.learn.dagger import DaggerConfig, DaggerTrainer
+    from pirlnav.learn.runs import RunDir, checkpoint_file, load_checkpoint
+    from pirlnav.task.dataset import read_dataset
+    from pirlnav.task.env import load_houses
+
+    cfg = cfg or DaggerConfig()
+    cfg.validate()
+    _check_device(cfg.device)
+    init_state = None
+    if cfg.init and not resume:
+        init_state = load_checkpoint(checkpoint_file(cfg.init))
+        if "policy_config" not in init_state:
+            raise ValueError(f"{cfg.init}: not a policy checkpoint (no policy_config)")
+        cfg = replace(cfg, policy=init_state["policy_config"])
+    name = name or f"dagger-{Path(cfg.init).stem if cfg.init else cfg.preset}"
+    folder = episodes_or_default(episodes, data_dir=data_dir, preset=house_preset,
+                                 split="train", houses=houses)  # fmt: skip
+    run = RunDir(Path(data_dir) / "runs" / name,
+                 {"command": "dagger", "episodes": str(folder), **asdict(cfg)},
+                 resume=resume)  # fmt: skip
+    state, cfg = _resumed(run, cfg, resume)
+    dataset = read_dataset(folder)
+    trainer = DaggerTrainer(cfg, dataset, load_houses(dataset, Path(data_dir) / "houses"),
+                            init_state, run)  # fmt: skip
+    return _train(trainer, run, state, max_updates)
 
 
 def finetune(cfg: PPOConfig, *, init: PathLike | None = None,

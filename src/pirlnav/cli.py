@@ -235,6 +235,28 @@ def cmd_bc(args) -> None:
           f"{r.checkpoint}")
 
 
+def cmd_dagger(args) -> None:
+    """DAgger from a BC run: the learner drives train episodes, the FE expert labels them."""
+    from pirlnav.api import train_dagger
+    from pirlnav.learn.dagger import DaggerConfig
+
+    if not args.resume and not args.init:
+        raise UsageError("dagger: give --init BC_RUN (a run folder or checkpoint), or --resume")
+    cfg = DaggerConfig(init=str(Path(args.init).resolve()) if args.init else "",
+                       num_envs=args.envs, total_steps=args.steps, seed=args.seed,
+                       lr=args.lr, beta=args.beta, fe_style=args.fe_style,
+                       checkpoint_every=args.checkpoint_every,
+                       inflection_coef=args.inflection_coef, stop_weight=args.stop_weight,
+                       device=args.device, amp=args.amp)  # fmt: skip
+    r = train_dagger(cfg, episodes=args.episodes, house_preset=_check_preset(args.preset),
+                     houses=_positive("--houses", args.houses), name=args.name,
+                     resume=args.resume, data_dir=args.data_dir,
+                     max_updates=args.max_updates)  # fmt: skip
+    print(f"dagger: {r.steps} steps, loss {r.metrics.get('loss', float('nan')):.4f}, "
+          f"learner success on train {r.metrics.get('train_success', float('nan')):.2f} -> "
+          f"{r.checkpoint}")
+
+
 def cmd_pretrain_encoder(args) -> None:
     """Self-supervised visual-encoder pretraining on frames of train-split houses."""
     from pirlnav.policy.pretrain import PretrainConfig, pretrain_encoder, train_houses
@@ -522,6 +544,35 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--encoder", default=None, help="start from a pretrained visual encoder "
                    "(a `pirlnav pretrain-encoder` .pt, or an OVRL-style checkpoint); default: "
                    "random init")  # fmt: skip
+
+    p = add("dagger", cmd_dagger, "DAgger from a BC run: the policy drives train episodes "
+            "and the FE expert labels every step it reaches; trains on those labels "
+            "(resumable; docs/agent.md)")  # fmt: skip
+    p.add_argument("--init", default=None, help="BC run folder or checkpoint .pt to start from "
+                   "(its network)")  # fmt: skip
+    p.add_argument("--episodes", default=None, help="episode folder the learner drives "
+                   "(default DATA/episodes/PRESET/train, made if missing)")  # fmt: skip
+    _house_preset(p)
+    p.add_argument("--houses", type=int, default=400, help="train houses when the episodes "
+                   "are made (x 20 episodes)")  # fmt: skip
+    _device(p)
+    p.add_argument("--steps", type=int, default=1_000_000, help="environment steps to train")
+    p.add_argument("--envs", type=int, default=16, help="environments run together")
+    p.add_argument("--beta", type=float, default=0.0, help="probability that a step takes the "
+                   "expert's action instead of the policy's (default 0: the learner drives)")
+    p.add_argument("--lr", type=float, default=2.5e-4, help="peak learning rate, decayed "
+                   "linearly to 0")  # fmt: skip
+    p.add_argument("--fe-style", default="grid", choices=["grid", "smooth"],
+                   help="the labelling FE expert's path following (as `demos --fe-style`)")
+    p.add_argument("--name", default=None, help="run name (default dagger-INIT)")
+    p.add_argument("--resume", action="store_true", help="continue the run from its last "
+                   "checkpoint (weights, optimiser, schedule; new episodes)")  # fmt: skip
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--checkpoint-every", type=int, default=10, help="updates between checkpoints")
+    p.add_argument("--inflection-coef", type=float, default=None, help="weight of the steps "
+                   "where the expert's label changes (default 1: none)")  # fmt: skip
+    p.add_argument("--stop-weight", type=float, default=None, help="loss weight of STOP labels")
+    p.add_argument("--max-updates", type=int, default=None, help=argparse.SUPPRESS)
 
     p = add("pretrain-encoder", cmd_pretrain_encoder, "self-supervised pretraining (BYOL, no "
             "labels) of a policy preset's visual encoder on frames rendered from random poses "

@@ -584,3 +584,9 @@ class FrontierExpert:
         self._last_action = actions.copy()
         self._last_gps = gps.copy()
         return actions
+
+    def executed(self, actions: np.ndarray) -> None:
+        """Tell the expert which actions the envs took after its last `act`, when someone
+        else drove (DAgger: the learner's). Its bump detector and its rules about undoing a
+        turn and walking on read the action taken, not the one it proposed."""
+        self._last_action = np.asarray(actions, np.int64).reshape(self.num_envs).copy()

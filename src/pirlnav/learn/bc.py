@@ -114,6 +114,14 @@ def inflection_coefficient(demos: DemoDataset, override: float | None = None) ->
     return override or float(demos.meta.get("inflection_coefficient", 1.0))
 
 
+def step_weights(first: np.ndarray, labels: np.ndarray, prev_labels: np.ndarray, coef: float,
+                 stop_weight: float | None = None) -> np.ndarray:  # fmt: skip
+    """Loss weights (N,) of one step: `coef` on an episode's first step and where the label
+    changes (an inflection), 1 elsewhere; `stop_weight`, when given, on STOP labels."""
+    w = np.where(first | (labels != prev_labels), coef, 1.0)
+    return w if stop_weight is None else np.where(labels == STOP, stop_weight, w)
+
+
 def replay_rollout(replayer: DemoReplayer, steps: int, coef: float,
                    stop_weight: float | None = None) -> dict[str, np.ndarray]:  # fmt: skip
     """`steps` steps of teacher-forced demo replay: observations (T, N, ...), labels, previous
@@ -128,8 +136,7 @@ def replay_rollout(replayer: DemoReplayer, steps: int, coef: float,
         labels.append(a)
         prev.append(np.maximum(p, 0))  # the policy embeds "start" itself where masks == 0
         masks.append(~first)
-        w = np.where(first | (a != p), coef, 1.0)
-        weights.append(w if stop_weight is None else np.where(a == STOP, stop_weight, w))
+        weights.append(step_weights(first, a, p, coef, stop_weight))
     batch = {k: np.stack([o[k] for o in obs_t]) for k in obs_t[0]}
     batch.update(labels=np.stack(labels), prev_actions=np.stack(prev),
                  masks=np.stack(masks).astype(np.float32),
@@ -187,8 +194,17 @@ def bc_loss(policy, batch: Mapping[str, np.ndarray | Tensor], envs: np.ndarray,
 class BCTrainer:
     """Replays demos and trains a policy by inflection-weighted behaviour cloning."""
 
+    progress_name = "bc"
+
     def __init__(self, cfg: BCConfig, demos: DemoDataset, houses: list[House],
                  run: RunDir | None = None):  # fmt: skip
+        self._setup(cfg, run)
+        self.replayer = DemoReplayer(demos, houses, self.env_config(), shuffle=cfg.shuffle_demos)
+        self.coef = inflection_coefficient(demos, cfg.inflection_coef)
+
+    def _setup(self, cfg: BCConfig, run: RunDir | None) -> None:
+        """The policy, its optimiser and schedule, the recurrent state and the RNGs: all but
+        where the batches come from (demo replay here, the expert's relabelling in DAgger)."""
         from pirlnav.policy.config import preset
         from pirlnav.policy.net import ObjectNavPolicy
 
@@ -206,11 +222,6 @@ class BCTrainer:
             self.encoder_report = load_pretrained_encoder(self.policy, cfg.encoder)
         self.policy.to(self.device)
         self.to_device = HostToDevice(self.device)
-        size = self.policy_cfg.image_size
-        env_cfg = EnvConfig(sim=SimConfig(height=size, width=size), num_envs=cfg.num_envs,
-                            seed=cfg.seed)  # fmt: skip
-        self.replayer = DemoReplayer(demos, houses, env_cfg, shuffle=cfg.shuffle_demos)
-        self.coef = inflection_coefficient(demos, cfg.inflection_coef)
         opt = torch.optim.AdamW if cfg.optimizer == "adamw" else torch.optim.Adam
         # fused: one kernel for all parameters, ~6 ms less per step on CPU for small models
         self.optimizer = opt(self.policy.parameters(), lr=cfg.lr, eps=cfg.eps,
@@ -224,6 +235,12 @@ class BCTrainer:
         self.augment_rng = torch.Generator().manual_seed(cfg.seed)
         self.update = 0
         self.steps = 0
+
+    def env_config(self) -> EnvConfig:
+        """The envs' settings: the policy's image size, cfg.num_envs envs, cfg.seed."""
+        size = self.policy_cfg.image_size
+        return EnvConfig(sim=SimConfig(height=size, width=size), num_envs=self.cfg.num_envs,
+                         seed=self.cfg.seed)  # fmt: skip
 
     @property
     def steps_per_update(self) -> int:
@@ -261,6 +278,14 @@ class BCTrainer:
         return {"loss": float(np.mean(losses_)), "accuracy": float(np.mean(accs_)),
                 "lr": float(self.optimizer.param_groups[0]["lr"])}  # fmt: skip
 
+    def source_state_dict(self) -> dict:
+        """The state of where the batches come from: the demo replayer."""
+        return {"replayer": self.replayer.state_dict()}
+
+    def load_source_state_dict(self, state: dict) -> None:
+        """Continue the demo replay from what source_state_dict saved."""
+        self.replayer.load_state_dict(state["replayer"])
+
     def state_dict(self) -> dict:
         """Everything needed to continue exactly: weights, optimiser, schedule, env, RNGs."""
         return {
@@ -270,7 +295,7 @@ class BCTrainer:
             "optimizer": self.optimizer.state_dict(),
             "scheduler": self.scheduler.state_dict(),
             "hidden": self.hidden.cpu().clone(),
-            "replayer": self.replayer.state_dict(),
+            **self.source_state_dict(),
             "update": self.update,
             "steps": self.steps,
             "torch_rng": torch.get_rng_state(),
@@ -284,7 +309,7 @@ class BCTrainer:
         self.optimizer.load_state_dict(state["optimizer"])  # casts moments to each param's device
         self.scheduler.load_state_dict(state["scheduler"])
         self.hidden = state["hidden"].to(self.device, torch.float32).clone()
-        self.replayer.load_state_dict(state["replayer"])
+        self.load_source_state_dict(state)
         self.update, self.steps = int(state["update"]), int(state["steps"])
         torch.set_rng_state(state["torch_rng"])
         self.augment_rng.set_state(state["augment_rng"])
@@ -294,7 +319,7 @@ class BCTrainer:
         from tqdm import tqdm
 
         bar = tqdm(total=self.num_updates * self.steps_per_update, initial=self.steps,
-                   unit="step", unit_scale=True, desc="bc", dynamic_ncols=True,
+                   unit="step", unit_scale=True, desc=self.progress_name, dynamic_ncols=True,
                    disable=None if progress else True)  # fmt: skip
         metrics: dict[str, float] = {}
         stop = self.num_updates if max_updates is None else min(self.num_updates,
