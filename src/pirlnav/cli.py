@@ -402,6 +402,26 @@ def cmd_failures(args) -> None:
     print(f"report in {Path(out) / 'failures.md'}")
 
 
+def cmd_compare(args) -> None:
+    """Arms of evaluations over seeds: mean ± 95% over seeds, paired vs the first arm."""
+    from pirlnav.atomic import write_text_atomic
+    from pirlnav.evaluate.compare import compare, to_markdown
+
+    arms = {}
+    for spec in args.arm:
+        name, sep, paths = spec.partition("=")
+        if not sep or not name or not paths:
+            raise UsageError(f"--arm {spec!r}: expected NAME=EVAL[,EVAL...]")
+        if name in arms:
+            raise UsageError(f"--arm {name}: given twice")
+        arms[name] = [p for p in paths.split(",") if p]
+    result = compare(arms)
+    print(to_markdown(result), end="")
+    if args.json:
+        write_text_atomic(Path(args.json), json.dumps(result, indent=1))
+        print(f"-> {args.json}")
+
+
 class _Renamed(argparse.Action):
     """An old spelling of a flag whose meaning changed: one line naming the new one, exit 2."""
 
@@ -556,10 +576,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--houses", type=int, default=400, help="train houses when the episodes "
                    "are made (x 20 episodes)")  # fmt: skip
     _device(p)
-    p.add_argument("--steps", type=int, default=1_000_000, help="environment steps to train")
+    p.add_argument("--steps", type=int, default=1_000_000, help="environment steps to train "
+                   "(default 1M: ~17 min on one core)")  # fmt: skip
     p.add_argument("--envs", type=int, default=16, help="environments run together")
-    p.add_argument("--beta", type=float, default=0.0, help="probability that a step takes the "
-                   "expert's action instead of the policy's (default 0: the learner drives)")
+    p.add_argument("--beta", type=float, default=0.5, help="probability that a step takes the "
+                   "expert's action instead of the policy's (default 0.5; at 0 the labels "
+                   "follow a plan the policy cannot see, docs/agent.md)")
     p.add_argument("--lr", type=float, default=2.5e-4, help="peak learning rate, decayed "
                    "linearly to 0")  # fmt: skip
     p.add_argument("--fe-style", default="grid", choices=["grid", "smooth"],
@@ -573,6 +595,14 @@ def build_parser() -> argparse.ArgumentParser:
                    "where the expert's label changes (default 1: none)")  # fmt: skip
     p.add_argument("--stop-weight", type=float, default=None, help="loss weight of STOP labels")
     p.add_argument("--max-updates", type=int, default=None, help=argparse.SUPPRESS)
+
+    p = add("compare", cmd_compare, "compare evaluations of the same episodes, each arm one or "
+            "more seeds: success per seed, mean with a 95%% interval over seeds, the paired "
+            "difference against the first arm, per-category success")  # fmt: skip
+    p.add_argument("--arm", action="append", required=True, metavar="NAME=EVAL[,EVAL...]",
+                   help="an arm and its evaluations (eval folders, their results.json, or run "
+                   "folders with eval-val/), one per seed; repeat for each arm")
+    p.add_argument("--json", default=None, help="also write the numbers to this JSON file")
 
     p = add("pretrain-encoder", cmd_pretrain_encoder, "self-supervised pretraining (BYOL, no "
             "labels) of a policy preset's visual encoder on frames rendered from random poses "

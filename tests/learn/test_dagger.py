@@ -38,6 +38,15 @@ def drive(rel, policy_actions, max_steps=600):
     return labels, taken
 
 
+def test_defaults_are_bcs_but_the_rate_and_who_drives():
+    from pirlnav.learn.bc import BCConfig
+
+    d, b = DaggerConfig(), BCConfig()
+    assert (d.beta, d.lr, d.fe_style) == (0.5, 2.5e-4, "grid")  # measured in docs/agent.md
+    assert (d.rollout_length, d.num_minibatches, d.max_grad_norm) == (
+        b.rollout_length, b.num_minibatches, b.max_grad_norm)
+
+
 def test_with_beta_one_the_expert_drives_exactly_as_when_it_made_demos(ppo_world):
     ds = first_episodes(ppo_world["dataset"], 2)
     env = ObjectNavEnv(ds, ppo_world["houses"], EnvConfig(sim=SIM, num_envs=2), shuffle=False)
@@ -82,7 +91,8 @@ def test_beta_mixes_per_step(ppo_world):
 def test_dagger_batches_hold_the_experts_labels_and_training_fits_them(room, room_dataset):
     """The learner (random weights) drives the room; the batch's labels are the expert's
     proposals, its previous actions the actions taken; training fits the labels."""
-    cfg = DaggerConfig(num_envs=4, rollout_length=16, num_minibatches=1, lr=3e-3, seed=0)
+    cfg = DaggerConfig(num_envs=4, rollout_length=16, num_minibatches=1, lr=3e-3, beta=0.0,
+                       seed=0)  # fmt: skip
     tr = DaggerTrainer(cfg, room_dataset, [room])
     rel, seen = tr.relabeller, {"labels": [], "taken": [], "first": []}
     labels_of, step_of = rel.labels, rel.step
@@ -121,7 +131,7 @@ def test_cli_dagger_runs_resumes_and_starts_from_its_bc_checkpoint(ppo_world, ca
     assert ck["steps"] == 2 * 64 * 2 and ck["policy_config"] == ppo_world["bc"]["policy_config"]
     main([*args, "--steps", str(2 * 64 * 3), "--resume"])
     ck2 = load_checkpoint(root / "runs" / "dg" / "checkpoints" / "last.pt")
-    assert ck2["steps"] == 2 * 64 * 3 and ck2["bc_config"]["beta"] == 0.0
+    assert ck2["steps"] == 2 * 64 * 3 and ck2["bc_config"]["beta"] == 0.5  # the default
     # a DAgger run is a policy run: evaluation and finetuning read it as they read BC's
     from pirlnav.api import make_agent
 

@@ -36,9 +36,11 @@ class DaggerConfig(BCConfig):
 
     init: str = ""
     """BC checkpoint .pt or run folder to start from ("" starts from random weights)."""
-    beta: float = 0.0
-    """Probability that a step takes the expert's action instead of the policy's (0: the
-    learner drives every step, as DAgger's later iterations)."""
+    beta: float = 0.5
+    """Probability that a step takes the expert's action instead of the policy's. 0 (the
+    learner drives every step, as in DAgger's later iterations) made 83% of the labels turns
+    towards a plan the policy cannot see, and the policy worse; 0.5 keeps the expert's plan
+    coherent (docs/agent.md)."""
     fe_style: str = "grid"
     """The labelling expert's settings (experts/frontier.FE_STYLES); `grid` made the demos."""
     lr: float = 2.5e-4

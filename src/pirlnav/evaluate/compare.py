@@ -1,0 +1,106 @@
+"""Compare arms of evaluations: each arm one or more seeds evaluated on the same episodes.
+
+For each arm: val success per seed, their mean with a 95% interval over seeds (Student's t,
+seeds − 1 degrees of freedom), and per-category success (mean over seeds). Against the first
+arm: the paired difference over the same episodes, each episode's success first averaged over
+the arm's seeds (mean ± 1.96 standard errors over episodes), which removes the episodes' own
+difficulty and the splits' category mix (docs/agent.md).
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+from scipy import stats
+
+
+def results_file(path: str | Path) -> Path:
+    """An evaluation's results.json: the file, or the folder holding it (an eval folder, or a
+    run folder with eval-val/results.json)."""
+    p = Path(path)
+    for candidate in (p, p / "results.json", p / "eval-val" / "results.json"):
+        if candidate.is_file():
+            return candidate
+    raise FileNotFoundError(f"{path}: no results.json (an evaluation folder or its file)")
+
+
+def episode_successes(path: str | Path) -> tuple[dict, dict]:
+    """({(scene_id, episode_id): success}, {(scene_id, episode_id): category}) of one eval."""
+    f = results_file(path)
+    try:
+        detail = json.loads(f.read_text())["episodes_detail"]
+    except (json.JSONDecodeError, KeyError, TypeError) as e:
+        raise ValueError(f"{f}: not a `pirlnav eval` results.json ({e})") from None
+    keys = [(e["scene_id"], e["episode_id"]) for e in detail]
+    return ({k: float(e["success"]) for k, e in zip(keys, detail)},
+            {k: e.get("category", "") for k, e in zip(keys, detail)})  # fmt: skip
+
+
+def mean_ci(values: np.ndarray) -> tuple[float, float]:
+    """Mean and 95% half-width over seeds (t with n − 1 degrees of freedom; NaN for one)."""
+    v = np.asarray(values, np.float64)
+    if len(v) < 2:
+        return float(v.mean()), float("nan")
+    return float(v.mean()), float(stats.t.ppf(0.975, len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v)))
+
+
+def compare(arms: dict[str, list[str | Path]]) -> dict:
+    """Statistics of every arm and its paired difference against the first (module docstring).
+
+    ValueError when the evaluations of the arms are not of the same episodes."""
+    if not arms or any(not evals for evals in arms.values()):
+        raise ValueError("give at least one arm with at least one evaluation")
+    out, keys, category, first = {}, None, {}, None
+    for name, evals in arms.items():
+        rows = []
+        for path in evals:
+            succ, cat = episode_successes(path)
+            if keys is None:
+                keys, category = sorted(succ), cat
+            if sorted(succ) != keys:
+                raise ValueError(f"{results_file(path)}: not the same episodes as "
+                                 f"{results_file(next(iter(arms.values()))[0])}")  # fmt: skip
+            rows.append([succ[k] for k in keys])
+        m = np.array(rows)  # seeds x episodes
+        per_seed = m.mean(1)
+        mean, half = mean_ci(per_seed)
+        episode_mean = m.mean(0)
+        cats = np.array([category[k] for k in keys])
+        arm = {"evals": [str(results_file(p)) for p in evals], "seeds": len(evals),
+               "success_per_seed": per_seed.tolist(), "success": mean, "success_ci95": half,
+               "per_category": {c: float(episode_mean[cats == c].mean())
+                                for c in sorted(set(cats))}}  # fmt: skip
+        if first is None:
+            first = episode_mean
+        else:
+            d = episode_mean - first
+            arm["paired_vs_first"] = {"mean": float(d.mean()),
+                                      "ci95": float(1.96 * d.std(ddof=1) / np.sqrt(len(d)))}
+        out[name] = arm
+    return {"episodes": len(keys), "arms": out}
+
+
+def to_markdown(result: dict) -> str:
+    """A table of the arms: seeds, success per seed, mean ± 95%, paired vs the first, and
+    per-category success."""
+    arms = result["arms"]
+    names = list(arms)
+    cats = sorted({c for a in arms.values() for c in a["per_category"]})
+    pct = lambda x: "" if x != x else f"{100 * x:.1f}"  # noqa: E731 -- NaN: blank
+    lines = [f"{result['episodes']} episodes; ± is the 95% interval over seeds (t); paired: "
+             f"per-episode success (mean over seeds) minus `{names[0]}`'s.", "",
+             "| arm | seeds | success per seed (%) | mean (%) | paired vs first (points) | "
+             + " | ".join(cats) + " |",
+             "| --- | ---: | --- | ---: | ---: | " + " | ".join("---:" for _ in cats) + " |"]
+    for name, a in arms.items():
+        mean = pct(a["success"]) + (f" ± {pct(a['success_ci95'])}" if a["seeds"] > 1 else "")
+        p = a.get("paired_vs_first")
+        paired = f"{100 * p['mean']:+.1f} ± {100 * p['ci95']:.1f}" if p else ""
+        lines.append(f"| {name} | {a['seeds']} | "
+                     + " / ".join(pct(s) for s in a["success_per_seed"])
+                     + f" | {mean} | {paired} | "
+                     + " | ".join(pct(a["per_category"].get(c, float("nan"))) for c in cats)
+                     + " |")  # fmt: skip
+    return "\n".join(lines) + "\n"

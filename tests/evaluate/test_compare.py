@@ -1,0 +1,60 @@
+"""`pirlnav compare`: statistics over seeds and the paired difference, by hand; bad input."""
+
+import json
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from pirlnav.cli import main
+from pirlnav.evaluate.compare import compare, to_markdown
+
+
+def write(folder, successes, categories=("bed", "bed", "sofa", "sofa"), order=None):
+    detail = [{"scene_id": f"embedded/v1/S-00000{i // 2}", "episode_id": str(i % 2),
+               "category": c, "success": float(s)}
+              for i, (s, c) in enumerate(zip(successes, categories))]  # fmt: skip
+    if order:
+        detail = [detail[i] for i in order]
+    folder.mkdir(parents=True)
+    (folder / "results.json").write_text(json.dumps({"episodes_detail": detail}))
+    return folder
+
+
+def test_seed_means_intervals_and_the_paired_difference_by_hand(tmp_path):
+    a = [write(tmp_path / "a0", [1, 0, 0, 0]), write(tmp_path / "a1", [1, 1, 0, 0])]
+    b = [write(tmp_path / "b0", [1, 1, 1, 0], order=(3, 2, 1, 0)),  # joined by key
+         write(tmp_path / "b1", [0, 1, 1, 1])]
+    r = compare({"a": a, "b": b})
+    ra, rb = r["arms"]["a"], r["arms"]["b"]
+    assert r["episodes"] == 4 and ra["success_per_seed"] == [0.25, 0.5]
+    half = stats.t.ppf(0.975, 1) * np.std([0.25, 0.5], ddof=1) / np.sqrt(2)
+    assert ra["success"] == pytest.approx(0.375) and ra["success_ci95"] == pytest.approx(half)
+    assert ra["per_category"] == {"bed": 0.75, "sofa": 0.0}
+    # episode means over seeds: a (1, .5, 0, 0), b (.5, 1, 1, .5); differences (-.5, .5, 1, .5)
+    d = np.array([-0.5, 0.5, 1.0, 0.5])
+    assert rb["paired_vs_first"]["mean"] == pytest.approx(d.mean())
+    assert rb["paired_vs_first"]["ci95"] == pytest.approx(1.96 * d.std(ddof=1) / 2)
+    assert "paired_vs_first" not in ra
+    md = to_markdown(r)
+    assert "| b | 2 | 75.0 / 75.0 | 75.0 ± 0.0 | +37.5 ± " in md
+
+
+def test_bad_inputs_are_one_line(tmp_path, capsys):
+    write(tmp_path / "a", [1, 0, 0, 0])
+    write(tmp_path / "c", [1, 0, 0], categories=("bed", "bed", "sofa"))
+
+    def bad(argv, match):
+        with pytest.raises(SystemExit) as exc:
+            main(["compare", *argv])
+        err = capsys.readouterr().err
+        assert exc.value.code == 2 and match in err and len(err.strip().splitlines()) == 1, err
+
+    bad(["--arm", f"a={tmp_path / 'a'}", "--arm", f"c={tmp_path / 'c'}"], "not the same episodes")
+    bad(["--arm", f"a={tmp_path / 'none'}"], "no results.json")
+    bad(["--arm", "a"], "expected NAME=EVAL")
+    (tmp_path / "x").mkdir()
+    (tmp_path / "x" / "results.json").write_text("{}")
+    bad(["--arm", f"x={tmp_path / 'x'}"], "not a `pirlnav eval` results.json")
+    main(["compare", "--arm", f"a={tmp_path / 'a'}", "--json", str(tmp_path / "out.json")])
+    assert json.loads((tmp_path / "out.json").read_text())["arms"]["a"]["success"] == 0.25
