@@ -252,8 +252,8 @@ def cmd_dagger(args) -> None:
                      houses=_positive("--houses", args.houses), name=args.name,
                      resume=args.resume, data_dir=args.data_dir,
                      max_updates=args.max_updates)  # fmt: skip
-    print(f"dagger: {r.steps} steps, loss {r.metrics.get('loss', float('nan')):.4f}, "
-          f"learner success on train {r.metrics.get('train_success', float('nan')):.2f} -> "
+    print(f"dagger: {r.steps} steps, loss {r.metrics.get('loss', float('nan')):.4f}, success of "
+          f"the driven train episodes {r.metrics.get('train_success', float('nan')):.2f} -> "
           f"{r.checkpoint}")
 
 

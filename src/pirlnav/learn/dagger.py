@@ -70,7 +70,7 @@ class ExpertRelabeller:
         self.env, self.beta, self.seed = env, float(beta), int(seed)
         self.expert = FrontierExpert(env.num_envs, env.config.sim, seed=seed,
                                      **FE_STYLES[fe_style])  # fmt: skip
-        self.episodes: deque = deque(maxlen=100)  # (success, steps) of finished episodes
+        self.episodes: deque = deque(maxlen=100)  # success of the last finished episodes
         self.restart(seed)
 
     def restart(self, seed: int) -> None:
@@ -106,7 +106,7 @@ class ExpertRelabeller:
         self.expert.executed(taken)
         self.expert.reset(np.flatnonzero(done))
         for e in np.flatnonzero(done):
-            self.episodes.append((float(info["success"][e]), int(info["num_steps"][e])))
+            self.episodes.append(float(info["success"][e]))
         self.first = done.copy()
         self.prev_actions = taken
         self.prev_labels = np.where(done, -1, labels)
@@ -115,7 +115,7 @@ class ExpertRelabeller:
 
     def success_rate(self) -> float:
         """Success of the last 100 finished episodes (NaN before any)."""
-        return float(np.mean([s for s, _ in self.episodes])) if self.episodes else float("nan")
+        return float(np.mean(self.episodes)) if self.episodes else float("nan")
 
 
 class DaggerTrainer(BCTrainer):
@@ -132,6 +132,7 @@ class DaggerTrainer(BCTrainer):
         self.relabeller = ExpertRelabeller(env, cfg.beta, cfg.fe_style, cfg.seed)
         self.coef = cfg.inflection_coef or 1.0
         self.act_rng = torch.Generator().manual_seed(cfg.seed)  # CPU: the same on every device
+        self._collect_stats: dict[str, float] = {}  # of the last rollout, logged with its update
 
     @torch.no_grad()
     def collect(self) -> dict[str, np.ndarray]:
@@ -171,9 +172,11 @@ class DaggerTrainer(BCTrainer):
         return batch
 
     def learn(self, batch) -> dict[str, float]:
-        """BC's gradient steps, plus the rollout's agreement and the learner's success."""
+        """BC's gradient steps, plus the last rollout's statistics: the policy's sampled
+        agreement with the labels, the share of steps the expert overrode, and the success of
+        the last 100 train episodes as driven (by the mix, at beta > 0)."""
         metrics = super().learn(batch)
-        metrics.update(getattr(self, "_collect_stats", {}))
+        metrics.update(self._collect_stats)
         return metrics
 
     def source_state_dict(self) -> dict:
