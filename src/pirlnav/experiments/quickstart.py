@@ -178,8 +178,9 @@ def paired_difference(bc_path: Path, rl_path: Path) -> tuple[float, float, int, 
     solved, episodes only BC solved (pairing removes the episodes' own difficulty)."""
     import numpy as np
 
-    a, b = ({(e["scene_id"], e["episode_id"]): e["success"] for e in
-             json.loads(p.read_text())["episodes_detail"]} for p in (bc_path, rl_path))  # fmt: skip
+    from pirlnav.evaluate.compare import episode_successes
+
+    a, b = (episode_successes(p)[0] for p in (bc_path, rl_path))
     if a.keys() != b.keys():  # joined on (scene_id, episode_id): habitat renumbers per scene
         raise ValueError(f"{bc_path} and {rl_path} evaluated different episodes")
     d = np.array([b[k] - a[k] for k in a])

@@ -146,12 +146,12 @@ class DaggerTrainer(BCTrainer):
             obs = rel.obs
             mask = (~rel.first).astype(np.float32)
             label = rel.labels()
-            t_obs = {k: torch.from_numpy(np.asarray(obs[k])).to(device, OBS_DTYPES[k])
-                     for k in policy.obs_keys}  # fmt: skip
+            keys = policy.obs_keys
+            t_obs = self.to_device({k: obs[k] for k in keys}, {k: OBS_DTYPES[k] for k in keys})
             m = torch.from_numpy(mask).to(device)
-            x = policy.embed(t_obs, torch.from_numpy(rel.prev_actions).to(device), m)
-            logits, _, hidden = policy.heads(x[None], m[None], hidden)
-            probs = torch.softmax(logits[0].float(), -1).cpu()
+            logits, _, hidden = policy(t_obs, torch.from_numpy(rel.prev_actions).to(device), m,
+                                       hidden)  # fmt: skip
+            probs = torch.softmax(logits.float(), -1).cpu()
             action = torch.multinomial(probs, 1, generator=self.act_rng)[:, 0].numpy()
             obs_t.append({k: obs[k] for k in OBS_KEYS})
             labels.append(label)
