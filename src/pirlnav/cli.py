@@ -227,6 +227,7 @@ def cmd_bc(args) -> None:
                    num_envs=args.envs, total_steps=args.steps, seed=args.seed,
                    checkpoint_every=args.checkpoint_every,
                    inflection_coef=args.inflection_coef, stop_weight=args.stop_weight,
+                   semantic_aux=args.semantic_aux,
                    encoder=str(Path(args.encoder).resolve()) if args.encoder else None,
                    device=args.device, amp=args.amp)  # fmt: skip
     r = train_bc(args.demos, cfg, name=args.name, resume=args.resume, data_dir=args.data_dir,
@@ -564,6 +565,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--encoder", default=None, help="start from a pretrained visual encoder "
                    "(a `pirlnav pretrain-encoder` .pt, or an OVRL-style checkpoint); default: "
                    "random init")  # fmt: skip
+    p.add_argument("--semantic-aux", type=float, default=0.0, metavar="W", help="weight of an "
+                   "auxiliary loss: predict from the visual features which objects each frame "
+                   "shows, from the replayed frames' semantics (not in the paper; default 0: "
+                   "off; docs/agent.md)")  # fmt: skip
 
     p = add("dagger", cmd_dagger, "DAgger from a BC run: the policy drives train episodes "
             "and the FE expert labels every step it reaches; trains on those labels "

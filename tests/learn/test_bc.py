@@ -175,6 +175,82 @@ def test_a_resumed_run_keeps_its_network_when_the_preset_changes(demos, monkeypa
     assert after["policy"].keys() == before["policy"].keys()
 
 
+def test_semantic_targets_by_hand():
+    from pirlnav.learn.semantic_aux import NUM_OBJECT_CATEGORIES as K
+    from pirlnav.learn.semantic_aux import semantic_targets
+
+    cats = np.full((2, 64, 64), -1, np.int32)
+    cats[0, :30, :30] = 17  # 900 px: in sight and close
+    cats[0, 40, :19] = 5  # 19 px: under 0.5% of 4096
+    cats[1, 0, :21] = 3  # 21 px: in sight, not close
+    cats[1, 1:, :] = 20  # structure (a wall): never a target
+    t = semantic_targets(cats)
+    want = np.zeros((2, 2 * K), np.float32)
+    want[0, [17, K + 17]] = 1
+    want[1, 3] = 1
+    assert np.array_equal(t, want)
+
+
+def test_replayed_semantic_targets_are_of_each_frame_and_its_house(demos):
+    from pirlnav.experts.replay import DemoReplayer
+    from pirlnav.learn.bc import replay_rollout
+    from pirlnav.learn.semantic_aux import semantic_targets
+
+    _, _, d, houses = demos
+    tr = BCTrainer(small_cfg(semantic_aux=1.0), d, houses)
+    batch = np.concatenate([tr.collect()["semantic_targets"] for _ in range(4)])
+    ref = DemoReplayer(d, houses, tr.env_config(), shuffle=True)
+    env, want, starts = ref.env, [], 0
+    for _ in range(len(batch)):
+        obs, _, done, info = ref.step()
+        cats = [env.instance_category[env.episodes.house[i]][obs["semantic"][e]]
+                for e, i in enumerate(info["episode_index"])]  # the house the frame is of
+        want.append(semantic_targets(np.stack(cats)))
+        starts += int(done.sum())
+    assert starts > 0 and batch.any()  # demos end (and the envs change house) within the batch
+    assert np.array_equal(batch, np.stack(want))
+    assert "semantic_targets" not in BCTrainer(small_cfg(), d, houses).collect()
+    assert "semantic_targets" not in replay_rollout(ref, 2, 1.0)
+
+
+def test_semantic_aux_trains_its_head_resumes_and_stays_out_of_the_policy(demos):
+    from pirlnav.policy.net import OBS_KEYS, obs_to_tensors, policy_from_state
+
+    _, _, d, houses = demos
+    cfg = dict(num_envs=4, rollout_length=16, total_steps=4 * 16 * 100, semantic_aux=1.0)
+    a = BCTrainer(BCConfig(**cfg), d, houses)
+    fixed = a.collect()
+    first = a.learn(fixed)["semantic_loss"]
+    for _ in range(40):
+        last = a.learn(fixed)["semantic_loss"]
+    assert last < 0.5 * first
+    with torch.no_grad():  # it reads the frames: in-sight categories score above absent ones
+        frames = obs_to_tensors({k: fixed[k].reshape(-1, *fixed[k].shape[2:]) for k in OBS_KEYS})
+        logits = a.semantic_head(a.policy.visual_features(frames)).numpy()
+    targets = fixed["semantic_targets"].reshape(len(logits), -1)
+    aucs = []
+    for k in np.flatnonzero((targets.mean(0) > 0.05) & (targets.mean(0) < 0.95)):
+        pos, neg = logits[targets[:, k] == 1, k], logits[targets[:, k] == 0, k]
+        aucs.append((pos[:, None] > neg[None, :]).mean())
+    assert len(aucs) >= 5 and np.mean(aucs) > 0.8, aucs
+    blob = io.BytesIO()
+    torch.save(a.state_dict(), blob)
+    for _ in range(2):
+        a.learn(a.collect())
+    blob.seek(0)
+    state = torch.load(blob, weights_only=False)
+    policy_from_state(state)  # strict: the head is not a policy weight
+    b = BCTrainer(BCConfig(**cfg), d, houses)
+    b.load_state_dict(state)
+    for _ in range(2):
+        b.learn(b.collect())
+    assert torch.equal(params(a), params(b))
+    assert torch.equal(a.semantic_head.fc.weight, b.semantic_head.fc.weight)
+    assert "semantic_loss" not in BCTrainer(small_cfg(), d, houses).learn(fixed)
+    with pytest.raises(ValueError, match="semantic_aux"):
+        BCConfig(semantic_aux=-1.0).validate()
+
+
 def test_bad_inputs(demos, tmp_path, capsys):
     root, folder, _, _ = demos
 
@@ -189,6 +265,7 @@ def test_bad_inputs(demos, tmp_path, capsys):
     bad(["bc", *d, "--demos", str(folder), "--policy-preset", "huge"], "unknown policy preset")
     bad(["bc", *d, "--demos", str(folder), "--preset", "tiny"], "--preset is now --policy-preset")
     bad(["bc", *d, "--demos", str(folder), "--envs", "3"], "multiple of num_minibatches")
+    bad(["bc", *d, "--demos", str(folder), "--semantic-aux", "-1"], "semantic_aux must be")
     bad(["bc", *d, "--demos", str(folder), "--policy-set", "width=3"], "unknown policy field 'width'")
     bad(["bc", *d, "--demos", str(folder), "--policy-set", "image_size"], "expected FIELD=VALUE")
     bad(["bc", *d, "--demos", str(folder), "--policy-set", "image_size=97"], "multiple of cnn_stem")

@@ -30,6 +30,7 @@ from pirlnav.devices import autocast, resolve_device
 from pirlnav.experts.demos import DemoDataset
 from pirlnav.experts.replay import DemoReplayer
 from pirlnav.learn.runs import RunDir
+from pirlnav.learn.semantic_aux import SemanticHead, semantic_loss, semantic_targets
 from pirlnav.policy.net import OBS_DTYPES, OBS_KEYS
 from pirlnav.policy.transfer import HostToDevice
 from pirlnav.sim.agent import STOP
@@ -83,6 +84,9 @@ class BCConfig:
     encoder: str | None = None
     """Pretrained visual-encoder file loaded before BC (`pirlnav pretrain-encoder`; OVRL-style
     layouts too); None starts from random weights."""
+    semantic_aux: float = 0.0
+    """Weight of the auxiliary loss that predicts, from the visual features, which objects each
+    frame shows (`learn/semantic_aux.py`; not in the paper); 0 = off (the paper)."""
 
     def validate(self) -> None:
         """ValueError naming the first bad field."""
@@ -98,6 +102,8 @@ class BCConfig:
             raise ValueError(f"lr must be positive, got {self.lr}")
         if self.stop_weight is not None and not self.stop_weight > 0:
             raise ValueError(f"stop_weight must be positive, got {self.stop_weight}")
+        if not self.semantic_aux >= 0:
+            raise ValueError(f"semantic_aux must be at least 0, got {self.semantic_aux}")
         resolve_device(self.device)  # DeviceError (a ValueError): malformed, or no such device
 
 
@@ -123,16 +129,19 @@ def step_weights(first: np.ndarray, labels: np.ndarray, prev_labels: np.ndarray,
 
 
 def replay_rollout(replayer: DemoReplayer, steps: int, coef: float,
-                   stop_weight: float | None = None) -> dict[str, np.ndarray]:  # fmt: skip
+                   stop_weight: float | None = None,
+                   semantic: bool = False) -> dict[str, np.ndarray]:  # fmt: skip
     """`steps` steps of teacher-forced demo replay: observations (T, N, ...), labels, previous
     actions, masks (0 where a demo starts) and inflection weights (coef on the first step of a
-    demo and where the action changes; `stop_weight`, when given, on the expert's STOPs)."""
+    demo and where the action changes; `stop_weight`, when given, on the expert's STOPs); with
+    `semantic`, the frames' `semantic_targets` too."""
     obs_t, labels, prev, masks, weights = [], [], [], [], []
     for _ in range(steps):
         a, p = replayer.actions(), replayer.previous_actions()
         first = replayer.step_in_demo == 0
-        obs, _, _, _ = replayer.step()
-        obs_t.append({k: obs[k] for k in OBS_KEYS})
+        # Before the step: a demo that ends restarts its env in another house.
+        obs_t.append(observed(replayer.env, replayer.obs, semantic))
+        replayer.step()
         labels.append(a)
         prev.append(np.maximum(p, 0))  # the policy embeds "start" itself where masks == 0
         masks.append(~first)
@@ -144,20 +153,31 @@ def replay_rollout(replayer: DemoReplayer, steps: int, coef: float,
     return batch
 
 
+def observed(env, obs: Mapping[str, np.ndarray], semantic: bool) -> dict[str, np.ndarray]:
+    """What a batch keeps of one step's observations: the policy's keys, and with `semantic`
+    the frames' `semantic_targets` (from the env's instance-to-category tables)."""
+    out = {k: obs[k] for k in OBS_KEYS}
+    if semantic:
+        out["semantic_targets"] = semantic_targets(env.semantic_category(obs["semantic"]))
+    return out
+
+
 BATCH_DTYPES = {
     **OBS_DTYPES,
     "labels": torch.int64,
     "prev_actions": torch.int64,
     "masks": torch.float32,
     "weights": torch.float32,
+    "semantic_targets": torch.float32,
 }
 """The tensor dtype of each key of a replayed batch (`replay_rollout`) that `bc_loss` reads."""
 
 
-def batch_keys(policy) -> tuple[str, ...]:
+def batch_keys(policy, semantic: bool = False) -> tuple[str, ...]:
     """The keys of a replayed batch that `bc_loss` reads for `policy` (its inputs and the
-    labels, previous actions, masks and weights)."""
-    return (*policy.obs_keys, "labels", "prev_actions", "masks", "weights")
+    labels, previous actions, masks and weights; with `semantic`, the semantic targets)."""
+    extra = ("semantic_targets",) if semantic else ()
+    return (*policy.obs_keys, "labels", "prev_actions", "masks", "weights", *extra)
 
 
 def _columns(value: np.ndarray | Tensor, envs: np.ndarray, key: str, device) -> Tensor:
@@ -173,22 +193,29 @@ def _columns(value: np.ndarray | Tensor, envs: np.ndarray, key: str, device) -> 
 
 def bc_loss(policy, batch: Mapping[str, np.ndarray | Tensor], envs: np.ndarray,
             hidden: torch.Tensor, generator: torch.Generator | None = None,
-            amp: bool = False):  # fmt: skip
+            amp: bool = False, semantic_head: SemanticHead | None = None):  # fmt: skip
     """Inflection-weighted cross-entropy of `policy` on the envs `envs` of a replayed batch,
-    from recurrent state `hidden`: (loss, logits (T, n, A), labels (T, n), final hidden).
+    from recurrent state `hidden`: (loss, logits (T, n, A), labels (T, n), final hidden,
+    semantic loss). With `semantic_head`, the batch's `semantic_targets` are predicted from the
+    visual features and that loss is returned (0 without; the caller weighs and adds it).
 
     `batch` holds numpy arrays (copied to the policy's device here) or tensors (already on it,
     as `BCTrainer.learn` sends them); `amp`: bf16 autocast on CUDA for the forward pass.
     """
     device = hidden.device
-    t = {k: _columns(batch[k], envs, k, device) for k in batch_keys(policy)}
+    semantic = semantic_head is not None
+    t = {k: _columns(batch[k], envs, k, device) for k in batch_keys(policy, semantic)}
+    aux = torch.zeros((), device=device)
     with autocast(device, amp):
         obs = {k: t[k] for k in policy.obs_keys}
-        logits, _, hidden = policy.forward_sequence(obs, t["prev_actions"], t["masks"], hidden,
-                                                    generator)  # fmt: skip
+        x = policy.embed_sequence(obs, t["prev_actions"], t["masks"], generator)
+        logits, _, hidden = policy.heads(x, t["masks"], hidden)
+        if semantic:
+            features = x[..., : policy.cfg.visual_size].flatten(0, 1)
+            aux = semantic_loss(semantic_head, features, t["semantic_targets"].flatten(0, 1))
     logits = logits.float()
     loss = weighted_cross_entropy(logits, t["labels"], t["weights"])
-    return loss, logits, t["labels"], hidden
+    return loss, logits, t["labels"], hidden, aux
 
 
 class BCTrainer:
@@ -221,11 +248,17 @@ class BCTrainer:
 
             self.encoder_report = load_pretrained_encoder(self.policy, cfg.encoder)
         self.policy.to(self.device)
+        self.semantic_head = None
+        params = list(self.policy.parameters())
+        if cfg.semantic_aux > 0:  # drawn after the policy: its weights stay as without it
+            g = torch.Generator().manual_seed(cfg.seed + 1)
+            self.semantic_head = SemanticHead(self.policy_cfg.visual_size, g).to(self.device)
+            params += list(self.semantic_head.parameters())
         self.to_device = HostToDevice(self.device)
         opt = torch.optim.AdamW if cfg.optimizer == "adamw" else torch.optim.Adam
         # fused: one kernel for all parameters, ~6 ms less per step on CPU for small models
-        self.optimizer = opt(self.policy.parameters(), lr=cfg.lr, eps=cfg.eps,
-                             weight_decay=cfg.weight_decay, fused=True)  # fmt: skip
+        self.optimizer = opt(params, lr=cfg.lr, eps=cfg.eps, weight_decay=cfg.weight_decay,
+                             fused=True)  # fmt: skip
         self.num_updates = math.ceil(cfg.total_steps / (cfg.num_envs * cfg.rollout_length))
         self.scheduler = torch.optim.lr_scheduler.LambdaLR(
             self.optimizer, lambda u: max(0.0, 1.0 - u / self.num_updates)
@@ -250,24 +283,28 @@ class BCTrainer:
     def collect(self) -> dict[str, np.ndarray]:
         """One rollout of demo replay: observations, labels, previous actions, masks, weights."""
         return replay_rollout(self.replayer, self.cfg.rollout_length, self.coef,
-                              self.cfg.stop_weight)  # fmt: skip
+                              self.cfg.stop_weight, self.semantic_head is not None)  # fmt: skip
 
     def learn(self, batch: Mapping[str, np.ndarray | Tensor]) -> dict[str, float]:
         """Gradient steps on one rollout, one per minibatch of envs."""
         cfg = self.cfg
         envs = np.arange(cfg.num_envs)
+        head = self.semantic_head
         if self.device.type == "cuda":  # the whole rollout in one go; minibatches slice it there
-            batch = self.to_device({k: batch[k] for k in batch_keys(self.policy)})
-        losses, accs = [], []
+            batch = self.to_device({k: batch[k] for k in batch_keys(self.policy, head is not None)})
+        params = [p for group in self.optimizer.param_groups for p in group["params"]]
+        losses, accs, auxes = [], [], []
         for mb in np.array_split(envs, cfg.num_minibatches):
-            loss, logits, labels, hidden = bc_loss(self.policy, batch, mb, self.hidden[:, mb],
-                                                   self.augment_rng, cfg.amp)  # fmt: skip
+            loss, logits, labels, hidden, aux = bc_loss(
+                self.policy, batch, mb, self.hidden[:, mb], self.augment_rng, cfg.amp, head
+            )
             self.optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            torch.nn.utils.clip_grad_norm_(self.policy.parameters(), cfg.max_grad_norm)
+            (loss + cfg.semantic_aux * aux if head is not None else loss).backward()
+            torch.nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
             self.optimizer.step()
             self.hidden[:, mb] = hidden.detach().to(self.hidden.dtype)
             losses.append(loss.detach())
+            auxes.append(aux.detach())
             accs.append((logits.argmax(-1) == labels).float().mean())
         # One device-to-host sync per update, not two per minibatch.
         losses_ = torch.stack(losses).cpu().numpy().astype(np.float64)
@@ -275,8 +312,11 @@ class BCTrainer:
         self.scheduler.step()
         self.update += 1
         self.steps += self.steps_per_update
-        return {"loss": float(np.mean(losses_)), "accuracy": float(np.mean(accs_)),
-                "lr": float(self.optimizer.param_groups[0]["lr"])}  # fmt: skip
+        out = {"loss": float(np.mean(losses_)), "accuracy": float(np.mean(accs_)),
+               "lr": float(self.optimizer.param_groups[0]["lr"])}  # fmt: skip
+        if head is not None:
+            out["semantic_loss"] = float(torch.stack(auxes).mean())
+        return out
 
     def source_state_dict(self) -> dict:
         """The state of where the batches come from: the demo replayer."""
@@ -291,6 +331,8 @@ class BCTrainer:
         return {
             "policy": self.policy.state_dict(),
             "policy_config": asdict(self.policy_cfg),
+            **({"semantic_head": self.semantic_head.state_dict()}
+               if self.semantic_head is not None else {}),
             "bc_config": asdict(self.cfg),
             "optimizer": self.optimizer.state_dict(),
             "scheduler": self.scheduler.state_dict(),
@@ -306,6 +348,8 @@ class BCTrainer:
         """Continue from a state_dict (same demos and config), written on any device: weights,
         optimiser moments and recurrent state are moved to this trainer's device."""
         self.policy.load_state_dict(state["policy"])  # copies into the weights where they are
+        if self.semantic_head is not None:
+            self.semantic_head.load_state_dict(state["semantic_head"])
         self.optimizer.load_state_dict(state["optimizer"])  # casts moments to each param's device
         self.scheduler.load_state_dict(state["scheduler"])
         self.hidden = state["hidden"].to(self.device, torch.float32).clone()

@@ -22,9 +22,9 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from pirlnav.learn.bc import BCConfig, BCTrainer, step_weights
+from pirlnav.learn.bc import BCConfig, BCTrainer, observed, step_weights
 from pirlnav.learn.runs import RunDir
-from pirlnav.policy.net import OBS_DTYPES, OBS_KEYS
+from pirlnav.policy.net import OBS_DTYPES
 from pirlnav.sim.house import House
 from pirlnav.task.dataset import EpisodeDataset
 from pirlnav.task.env import ObjectNavEnv
@@ -153,7 +153,7 @@ class DaggerTrainer(BCTrainer):
                                        hidden)  # fmt: skip
             probs = torch.softmax(logits.float(), -1).cpu()
             action = torch.multinomial(probs, 1, generator=self.act_rng)[:, 0].numpy()
-            obs_t.append({k: obs[k] for k in OBS_KEYS})
+            obs_t.append(observed(rel.env, obs, self.semantic_head is not None))
             labels.append(label)
             prev.append(rel.prev_actions.copy())
             masks.append(mask)

@@ -122,7 +122,7 @@ class PPOUpdater:
                 demo_loss = torch.zeros((), device=self.device)
                 if demo_chunks:
                     chunk = demo_chunks[count % len(demo_chunks)]
-                    demo_loss, _, _, h = bc_loss(p, demo_batch, chunk, demo_hidden[:, chunk])
+                    demo_loss, _, _, h, _ = bc_loss(p, demo_batch, chunk, demo_hidden[:, chunk])
                     loss = loss + self.bc_coef * demo_loss
                     if count >= len(demo_chunks) * (cfg.ppo_epochs - 1):  # the last epoch's
                         demo_hidden[:, chunk] = h.detach()

@@ -239,10 +239,20 @@ class ObjectNavPolicy(nn.Module):
     ) -> tuple[Tensor, Tensor, Tensor]:
         """A rollout: obs with leading (T, N), prev_actions and masks (T, N), hidden (L, N, H)
         -> logits (T, N, A), values (T, N, 1), final hidden. Frames are encoded in one batch."""
+        return self.heads(self.embed_sequence(obs, prev_actions, masks, generator), masks, hidden)
+
+    def embed_sequence(
+        self,
+        obs: Mapping[str, Tensor],
+        prev_actions: Tensor,
+        masks: Tensor,
+        generator: torch.Generator | None = None,
+    ) -> Tensor:
+        """GRU inputs (T, N, rnn_input_size) of a rollout, the frames encoded in one batch; the
+        first `cfg.visual_size` features are the visual ones (`embed`'s order)."""
         t_len, n = masks.shape
         flat = {k: v.reshape(t_len * n, *v.shape[2:]) for k, v in obs.items() if k in OBS_KEYS}
-        x = self.embed(flat, prev_actions, masks, generator).view(t_len, n, -1)
-        return self.heads(x, masks, hidden)
+        return self.embed(flat, prev_actions, masks, generator).view(t_len, n, -1)
 
     def heads(self, x: Tensor, masks: Tensor, hidden: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """GRU inputs x (T, N, F) -> logits (T, N, A), values (T, N, 1), final hidden (what
