@@ -36,13 +36,16 @@ def main() -> None:
     ap.add_argument("--updates", type=int, default=5)
     ap.add_argument("--demos", type=int, default=200, help="SP demos to replay (made if missing)")
     ap.add_argument("--data-dir", default="data")
+    ap.add_argument("--semantic-aux", type=float, default=0.0,
+                    help="weight of BC's auxiliary semantic loss (0: off, the paper's BC)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(2)
     folder = collect_demos("sp", "train", "S", args.demos, args.data_dir, progress=False)
     demos = load_demos(folder)
     houses = load_houses(demos.episodes, Path(args.data_dir) / "houses")
-    cfg = BCConfig(preset=args.preset, num_envs=args.envs, total_steps=10**9)
+    cfg = BCConfig(preset=args.preset, num_envs=args.envs, total_steps=10**9,
+                   semantic_aux=args.semantic_aux)  # fmt: skip
     tr = BCTrainer(cfg, demos, houses)
     for _ in range(2):
         tr.learn(tr.collect())
@@ -64,6 +67,7 @@ def main() -> None:
         "preset": args.preset,
         "resolution": tr.policy_cfg.image_size,
         "envs": args.envs,
+        "semantic_aux": args.semantic_aux,
         "samples_per_update": n,
         "samples_per_s": n / float(np.median(full)),
         "network_only_samples_per_s": n / float(np.median(net)),

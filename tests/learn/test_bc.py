@@ -32,6 +32,7 @@ def test_bc_defaults_are_the_papers():
     assert (c.rollout_length, c.num_minibatches, c.lr, c.eps, c.weight_decay) == (
         64, 2, 1e-3, 1e-5, 0.0)
     assert c.max_grad_norm == 0.2 and c.optimizer == "adam"
+    assert c.semantic_aux == 0.0  # the auxiliary loss is ours, off unless asked for
 
 
 @pytest.fixture(scope="module")
@@ -179,22 +180,27 @@ def test_semantic_targets_by_hand():
     from pirlnav.learn.semantic_aux import NUM_OBJECT_CATEGORIES as K
     from pirlnav.learn.semantic_aux import semantic_targets
 
-    cats = np.full((2, 64, 64), -1, np.int32)
-    cats[0, :30, :30] = 17  # 900 px: in sight and close
-    cats[0, 40, :19] = 5  # 19 px: under 0.5% of 4096
-    cats[1, 0, :21] = 3  # 21 px: in sight, not close
-    cats[1, 1:, :] = 20  # structure (a wall): never a target
-    t = semantic_targets(cats)
+    counts = np.zeros((2, K), np.int64)
+    counts[0, 17] = 900  # of 4096 px: in sight and close
+    counts[0, 5] = 19  # under 0.5%
+    counts[1, 3] = 21  # in sight, not close
     want = np.zeros((2, 2 * K), np.float32)
     want[0, [17, K + 17]] = 1
     want[1, 3] = 1
-    assert np.array_equal(t, want)
+    assert np.array_equal(semantic_targets(counts, 64 * 64), want)
+
+
+def category_counts(categories: np.ndarray) -> np.ndarray:
+    """Pixels per object category of category images (N, H, W), by numpy (the oracle)."""
+    from pirlnav.learn.semantic_aux import NUM_OBJECT_CATEGORIES as K
+
+    return np.stack([np.bincount(c[(c >= 0) & (c < K)], minlength=K) for c in categories])
 
 
 def test_replayed_semantic_targets_are_of_each_frame_and_its_house(demos):
     from pirlnav.experts.replay import DemoReplayer
     from pirlnav.learn.bc import replay_rollout
-    from pirlnav.learn.semantic_aux import semantic_targets
+    from pirlnav.learn.semantic_aux import object_pixel_counts, semantic_targets
 
     _, _, d, houses = demos
     tr = BCTrainer(small_cfg(semantic_aux=1.0), d, houses)
@@ -205,10 +211,12 @@ def test_replayed_semantic_targets_are_of_each_frame_and_its_house(demos):
         obs, _, done, info = ref.step()
         cats = [env.instance_category[env.episodes.house[i]][obs["semantic"][e]]
                 for e, i in enumerate(info["episode_index"])]  # the house the frame is of
-        want.append(semantic_targets(np.stack(cats)))
+        want.append(semantic_targets(category_counts(np.stack(cats)), obs["semantic"][0].size))
         starts += int(done.sum())
     assert starts > 0 and batch.any()  # demos end (and the envs change house) within the batch
     assert np.array_equal(batch, np.stack(want))
+    with pytest.raises(IndexError, match="not one of its house"):  # ids beyond its table
+        object_pixel_counts(env, np.full_like(obs["semantic"], env.category_offset[-1]))
     assert "semantic_targets" not in BCTrainer(small_cfg(), d, houses).collect()
     assert "semantic_targets" not in replay_rollout(ref, 2, 1.0)
 

@@ -30,7 +30,12 @@ from pirlnav.devices import autocast, resolve_device
 from pirlnav.experts.demos import DemoDataset
 from pirlnav.experts.replay import DemoReplayer
 from pirlnav.learn.runs import RunDir
-from pirlnav.learn.semantic_aux import SemanticHead, semantic_loss, semantic_targets
+from pirlnav.learn.semantic_aux import (
+    SemanticHead,
+    object_pixel_counts,
+    semantic_loss,
+    semantic_targets,
+)
 from pirlnav.policy.net import OBS_DTYPES, OBS_KEYS
 from pirlnav.policy.transfer import HostToDevice
 from pirlnav.sim.agent import STOP
@@ -158,7 +163,8 @@ def observed(env, obs: Mapping[str, np.ndarray], semantic: bool) -> dict[str, np
     the frames' `semantic_targets` (from the env's instance-to-category tables)."""
     out = {k: obs[k] for k in OBS_KEYS}
     if semantic:
-        out["semantic_targets"] = semantic_targets(env.semantic_category(obs["semantic"]))
+        sem = obs["semantic"]
+        out["semantic_targets"] = semantic_targets(object_pixel_counts(env, sem), sem[0].size)
     return out
 
 

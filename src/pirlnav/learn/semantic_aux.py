@@ -12,6 +12,7 @@ encoder is frozen) keeps what the encoder learnt from it.
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 import torch
 import torch.nn.functional as F
@@ -28,19 +29,39 @@ NEAR_FRACTION = 0.1
 NUM_TARGETS = 2 * NUM_OBJECT_CATEGORIES
 
 
-def semantic_targets(categories: np.ndarray) -> np.ndarray:
-    """(N, NUM_TARGETS) float32 labels of per-pixel category ids (N, H, W) (-1: none): for each
-    object category, in sight (>= VISIBLE_FRACTION of the pixels), then close (>= NEAR_FRACTION)."""
-    n = len(categories)
-    flat = categories.reshape(n, -1)
-    k = NUM_OBJECT_CATEGORIES
-    objects = (flat >= 0) & (flat < k)
-    rows = np.broadcast_to(np.arange(n)[:, None], flat.shape)
-    counts = np.bincount((rows * k + flat)[objects], minlength=n * k).reshape(n, k)
-    share = counts / flat.shape[1]
+def semantic_targets(counts: np.ndarray, pixels: int) -> np.ndarray:
+    """(N, NUM_TARGETS) float32 labels from per-frame pixel counts of each object category
+    (N, NUM_OBJECT_CATEGORIES) out of `pixels`: in sight (>= VISIBLE_FRACTION), then close
+    (>= NEAR_FRACTION)."""
+    share = counts / pixels
     return np.concatenate([share >= VISIBLE_FRACTION, share >= NEAR_FRACTION], 1).astype(
         np.float32
     )
+
+
+@numba.njit(cache=True, nogil=True)
+def _object_pixel_counts(semantic, house, offset, table, k):
+    n = semantic.shape[0]
+    counts = np.zeros((n, k), np.int64)
+    flat = semantic.reshape(n, -1)
+    for e in range(n):
+        lo, hi = offset[house[e]], offset[house[e] + 1]
+        for p in range(flat.shape[1]):
+            i = lo + flat[e, p]
+            if i < lo or i >= hi:
+                raise IndexError("an instance id is not one of its house's instances")
+            c = table[i]
+            if 0 <= c < k:
+                counts[e, c] += 1
+    return counts
+
+
+def object_pixel_counts(env, semantic: np.ndarray) -> np.ndarray:
+    """(N, NUM_OBJECT_CATEGORIES) pixels of each object category in the instance images
+    (N, H, W) of `env`'s envs in their current houses; one pass, no per-pixel category image
+    (written with numba: numpy's lookup and bincount took ~9% of a BC update)."""
+    return _object_pixel_counts(np.ascontiguousarray(semantic), env.house, env.category_offset,
+                                env.category_table, NUM_OBJECT_CATEGORIES)  # fmt: skip
 
 
 class SemanticHead(nn.Module):

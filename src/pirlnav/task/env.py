@@ -88,6 +88,9 @@ class ObjectNavEnv:
         self.renderer = Renderer(self.world, sim.height, sim.width, sim.hfov)
         self.episodes = self._episode_table(scene_names)
         self.instance_category = [h.instance_category for h in self.houses]
+        # The same tables end to end (house h's at category_offset[h]), for batched kernels.
+        self.category_offset = np.cumsum([0] + [len(t) for t in self.instance_category])
+        self.category_table = np.concatenate(self.instance_category).astype(np.int32)
         self._rng = np.random.default_rng(self.config.seed)
         self._shuffle = shuffle
         self._queue: list[int] = []
