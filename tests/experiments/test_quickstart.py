@@ -51,6 +51,9 @@ def test_quickstart_tiny_interrupted_then_resumed(tmp_path, monkeypatch):
     assert results["seconds"] > 0
     report = (root / "report.md").read_text()
     assert "| BC |" in report and "| BC -> RL (pirlnav) |" in report
+    bc_config = json.loads((root / "bc" / "config.json").read_text())
+    assert bc_config["semantic_aux"] == SCALES["tiny"].semantic_aux == 5.0  # BC's aux loss
+    assert results["sizes"]["semantic_aux"] == 5.0 and "auxiliary loss" in report
     assert (root / "curves.png").exists() and list((root / "videos").glob("*.gif"))
 
 

@@ -44,10 +44,13 @@ class QuickstartScale:
     bc_steps: int = 3_000_000
     """BC env steps (1M underfits: training accuracy 0.63-0.68; 3M reached 0.75 and 20.5% val
     success, docs/agent.md)."""
-    rl_steps: int = 5_000_000
-    """RL env steps: the strongest lever measured (from the 3M-step BC: 31.0% val at 3M, 47.0%
-    at 6M, docs/agent.md); 5M is what the 30 minutes hold beside 3M BC steps now that the demos
-    take 2.6 min, and BC cannot give way (a 2M-step BC fell to 12.5% from 20.5%)."""
+    semantic_aux: float = 5.0
+    """Weight of BC's auxiliary semantic loss (`bc --semantic-aux`; not in the paper): from the
+    3M-step BC's 20.5% val success to 36.0% at 5 (28.5% at 1), docs/agent.md."""
+    rl_steps: int = 3_000_000
+    """RL env steps. From the paper's BC RL was the strongest lever (31.0% val at 3M, 47.0% at 6M,
+    docs/agent.md); from the BC with the semantic loss 3M steps reach 57.5% (stage by stage)
+    and keep the stages within the 30 minutes (5M gave 57.5% too, in 38.9 min on a slow day)."""
     val_houses: int = 10
     val_per_house: int = 20
     eval_episodes: int = 200
@@ -69,7 +72,7 @@ class QuickstartScale:
     entropy_coef: float = 0.001
     """Entropy bonus (public code: 0.01 raised the entropy 0.70 -> 1.06 and halved the
     training success in 270k steps; 0 let it fall to 0.2-0.4; docs/results.md)."""
-    estimates: tuple[float, ...] = (50, 160, 580, 880, 15, 15, 5)
+    estimates: tuple[float, ...] = (60, 190, 750, 620, 20, 20, 5)
     """Seconds per stage on the 2-core machine, for the time-left display."""
 
 
@@ -111,7 +114,8 @@ def quickstart(data_dir: str = "data", scale: str = "default", out: str | None =
                                          "per_house": sc.demos_per_house, "envs": 2 * sc.envs,
                                          **d})  # fmt: skip
     bc_call = Call(api.train_bc, {"demos": str(demos), "name": runs_rel(bc_run), **d,
-                                  "cfg": BCConfig(total_steps=sc.bc_steps, num_envs=sc.envs)})
+                                  "cfg": BCConfig(total_steps=sc.bc_steps, num_envs=sc.envs,
+                                                  semantic_aux=sc.semantic_aux)})
     rl_cfg = PPOConfig(recipe="pirlnav", total_steps=sc.rl_steps, critic_until=sc.critic_until,
                        warmup_until=sc.warmup_until, critic_lr=sc.critic_lr,
                        final_lr=sc.final_lr, entropy_coef=sc.entropy_coef,
@@ -197,6 +201,7 @@ def run_settings(bc_run: Path, rl_run: Path) -> dict:
     return {
         "demos": meta["demos"], "demo_houses": len(meta["houses"]), "bc_steps": bc["total_steps"],
         "bc_envs": bc["num_envs"], "shuffle_demos": bc.get("shuffle_demos", False),
+        "semantic_aux": bc.get("semantic_aux", 0.0),
         "rl_steps": rl["total_steps"], "rl_envs": rl["num_envs"],
         "rl_episodes": rl.get("episodes"), "critic_until": rl["critic_until"],
         "warmup_until": rl["warmup_until"], "critic_lr": rl["critic_lr"],
@@ -237,7 +242,10 @@ def write_report(root: Path, bc_run: Path, rl_run: Path, seconds: dict, scale: s
         "# Quickstart: BC -> RL on embedded S houses", "",
         f"{st['demos']} frontier-exploration demos from {st['demo_houses']} train houses, BC "
         f"for {st['bc_steps']:,} steps ({st['bc_envs']} envs, demos "
-        f"{'shuffled every epoch' if st['shuffle_demos'] else 'in dataset order'}), RL "
+        f"{'shuffled every epoch' if st['shuffle_demos'] else 'in dataset order'}"
+        + (f"; plus {st['semantic_aux']:g} x an auxiliary loss predicting from the visual "
+           "features which objects each frame shows, not in the paper"
+           if st["semantic_aux"] else "") + "), RL "
         f"finetuning with the PIRLNav recipe for {st['rl_steps']:,} steps on the episodes of "
         f"`{st['rl_episodes']}` (critic only for the first {frac(st['critic_until'])}, "
         f"transition window to {frac(st['warmup_until'])}; {st['rl_envs']} envs x 64 steps "
