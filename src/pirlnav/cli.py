@@ -248,7 +248,8 @@ def cmd_dagger(args) -> None:
                        lr=args.lr, beta=args.beta, fe_style=args.fe_style,
                        checkpoint_every=args.checkpoint_every,
                        inflection_coef=args.inflection_coef, stop_weight=args.stop_weight,
-                       device=args.device, amp=args.amp)  # fmt: skip
+                       semantic_aux=args.semantic_aux, device=args.device,
+                       amp=args.amp)  # fmt: skip
     r = train_dagger(cfg, episodes=args.episodes, house_preset=_check_preset(args.preset),
                      houses=_positive("--houses", args.houses), name=args.name,
                      resume=args.resume, data_dir=args.data_dir,
@@ -450,6 +451,13 @@ def _device(p, amp: bool = True) -> None:
                        "on the CPU)")  # fmt: skip
 
 
+def _semantic_aux(p, frames: str) -> None:
+    p.add_argument("--semantic-aux", type=float, default=0.0, metavar="W", help="weight of an "
+                   "auxiliary loss: predict from the visual features which objects each frame "
+                   f"shows, from the {frames} frames' semantics (not in the paper; default 0: "
+                   "off; docs/agent.md)")  # fmt: skip
+
+
 def _policy_preset(p, old: str) -> None:
     p.add_argument("--policy-preset", default="tiny", help="policy preset: tiny (64 px CNN, "
                    "GRU 256), small (128 px, GRU 512) or paper (ResNet-50 GN, GRU 2x2048)")
@@ -565,10 +573,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--encoder", default=None, help="start from a pretrained visual encoder "
                    "(a `pirlnav pretrain-encoder` .pt, or an OVRL-style checkpoint); default: "
                    "random init")  # fmt: skip
-    p.add_argument("--semantic-aux", type=float, default=0.0, metavar="W", help="weight of an "
-                   "auxiliary loss: predict from the visual features which objects each frame "
-                   "shows, from the replayed frames' semantics (not in the paper; default 0: "
-                   "off; docs/agent.md)")  # fmt: skip
+    _semantic_aux(p, "replayed")
 
     p = add("dagger", cmd_dagger, "DAgger from a BC run: the policy drives train episodes "
             "and the FE expert labels every step it reaches; trains on those labels "
@@ -599,6 +604,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--inflection-coef", type=float, default=None, help="weight of the steps "
                    "where the expert's label changes (default 1: none)")  # fmt: skip
     p.add_argument("--stop-weight", type=float, default=None, help="loss weight of STOP labels")
+    _semantic_aux(p, "driven")
     p.add_argument("--max-updates", type=int, default=None, help=argparse.SUPPRESS)
 
     p = add("compare", cmd_compare, "compare evaluations of the same episodes, each arm one or "
@@ -742,8 +748,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("experiment", help="table2 (RL-finetuning ablations and VPT), sources (SP "
                    "vs FE demos), scaling (success against the number of demos) or failures "
                    "(failure modes of the quickstart's policies)")
-    p.add_argument("--scale", default="default", help="tiny (tests), small (under an hour) or "
-                   "default (a few hours on 2 cores)")  # fmt: skip
+    p.add_argument("--scale", default="default", help="tiny (tests), small (under an hour), "
+                   "default (a few hours on 2 cores; BC ~10%% val success) or strong (the "
+                   "quickstart's BC with the semantic loss, ~35%%; table2 in ~1.7 h with 3 "
+                   "seeds)")  # fmt: skip
     p.add_argument("--seeds", type=int, default=None, help="RL seeds per method (default: "
                    "the scale's)")  # fmt: skip
     p.add_argument("--out", default=None, help="report folder (default "

@@ -15,6 +15,7 @@ from pirlnav.experiments.reproduce import (
     pick_equal_train_success,
     reproduce,
 )
+from pirlnav.experiments.quickstart import SCALES as QUICKSTART_SCALES
 from pirlnav.experiments.reproduce_report import PAPER_TABLE2, TABLE2_NAMES
 from pirlnav.experts.demos import load_demos
 
@@ -55,6 +56,11 @@ def test_scales_are_frozen_and_shaped_like_the_paper():
     assert d.critic_lr == 1e-3 and d.entropy_coef == 0.001 and d.rl_envs == 64
     with pytest.raises(AttributeError):
         d.seeds = 3  # frozen
+    assert d.semantic_aux == 0.0  # the paper's BC; `strong` is the quickstart's agent
+    s, q = SCALES["strong"], QUICKSTART_SCALES["default"]
+    assert (s.bc_steps, s.semantic_aux, s.demos, s.demos_per_house, s.rl_houses) == (
+        q.bc_steps, q.semantic_aux, q.demos, q.demos_per_house, q.rl_houses)
+    assert s.rl_steps == 1_000_000 and s.seeds == 3
 
 
 def test_table2(data, table2):
@@ -67,6 +73,21 @@ def test_table2(data, table2):
         assert r["runs"] == 1 and r["success_std"] == 0.0
         assert (r["paper_success"], r["paper_spl"]) == PAPER_TABLE2[r["key"]]
     assert set(rows[-1]["training_success"]) == {"start", "min_first_half", "end"}
+    for r in rows[1:]:  # every recipe's seeds: the first update and the first 10% of steps
+        e = r["early_training_success"]
+        assert len(e["early_per_seed"]) == len(e["start_per_seed"]) == r["runs"]
+        assert e["start"] == e["start_per_seed"][0] and 0.0 <= e["early"] <= 1.0
+    # paired against PIRLNav over the same val episodes, each recipe and BC an arm
+    arms = table2["paired"]["arms"]
+    assert list(arms) == [TABLE2_NAMES["pirlnav"], *(TABLE2_NAMES[k] for k in TABLE2_NAMES
+                                                     if k != "pirlnav"), "BC"]  # fmt: skip
+    assert "paired_vs_first" not in arms[TABLE2_NAMES["pirlnav"]]
+    by_key = {r["method"]: r for r in rows}
+    for name, arm in arms.items():
+        assert arm["success"] == pytest.approx(by_key[name]["success"])
+        if name != TABLE2_NAMES["pirlnav"]:
+            want = arm["success"] - arms[TABLE2_NAMES["pirlnav"]]["success"]
+            assert arm["paired_vs_first"]["mean"] == pytest.approx(want)
     saved = json.loads((root / "results.json").read_text())
     assert saved["rows"] == rows and saved["sizes"]["final_lr"] == SCALES["tiny"].final_lr
     report = (root / "report.md").read_text()
@@ -74,6 +95,7 @@ def test_table2(data, table2):
         assert f"| {name} |" in report
         assert f"| {PAPER_TABLE2[key][0]} | {PAPER_TABLE2[key][1]} |" in report
     assert "| BC | 1 |" in report and "1.5e-5" in report and "(curves.png)" in report
+    assert "paired against PIRLNav" in report and "first 10% of RL steps" in report
     assert (root / "curves.png").stat().st_size > 0
 
 
@@ -259,3 +281,19 @@ def test_curves_older_than_their_runs_are_redrawn(data, table2):
     os.utime(curves, (1_000_000, 1_000_000))  # as if left by another scale long ago
     reproduce("table2", str(data), "tiny", out=str(out))
     assert curves.stat().st_mtime > 1_000_000
+
+
+def test_a_scales_semantic_loss_reaches_its_bc_run(data, table2, monkeypatch):
+    from dataclasses import replace
+
+    from pirlnav.experiments import reproduce as rp
+
+    monkeypatch.setitem(rp.SCALES, "tiny-aux", replace(SCALES["tiny"], semantic_aux=2.0))
+    p = rp.Pipeline("table2", "tiny-aux", data, 1, data / "out" / "aux")
+    p.bc(p.runs / "bc", data / "demos/fe/S/train")
+    assert not p.stages[0].done()
+    p.stages[0].run()
+    cfg = json.loads((p.runs / "bc" / "config.json").read_text())
+    assert cfg["semantic_aux"] == 2.0 and p.stages[0].done()
+    assert json.loads((data / "runs/reproduce/table2/tiny/bc/config.json").read_text())[
+        "semantic_aux"] == 0.0  # fmt: skip

@@ -1,5 +1,7 @@
 """DAgger: who drives, what labels, that it learns from its own states, the run and bad input."""
 
+import json
+
 import numpy as np
 import pytest
 import torch
@@ -139,6 +141,14 @@ def test_cli_dagger_runs_resumes_and_starts_from_its_bc_checkpoint(ppo_world, ca
     moved = [not torch.equal(ck2["policy"][k], ppo_world["bc"]["policy"][k])
              for k in ck2["policy"]]  # fmt: skip
     assert any(moved)
+    # the auxiliary semantic loss of `bc --semantic-aux`, on the frames the learner drives to
+    main([*args[:-4], "--name", "dg-aux", "--semantic-aux", "2", "--steps", str(2 * 64)])
+    run = root / "runs" / "dg-aux"
+    ck3 = load_checkpoint(run / "checkpoints" / "last.pt")
+    assert ck3["bc_config"]["semantic_aux"] == 2.0 and "semantic_head" in ck3
+    rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    assert all(r["semantic_loss"] > 0 for r in rows if "loss" in r)
+    assert "semantic_head" not in ck2 and ck2["bc_config"]["semantic_aux"] == 0.0
 
 
 def test_bad_inputs(ppo_world, tmp_path, capsys):
@@ -155,4 +165,5 @@ def test_bad_inputs(ppo_world, tmp_path, capsys):
     bad([*d, "--init", str(tmp_path / "none.pt")], "none.pt")
     bad([*d, "--init", str(root / "bc.pt"), "--beta", "1.5"], "beta must be in [0, 1]")
     bad([*d, "--init", str(root / "bc.pt"), "--envs", "3"], "multiple of num_minibatches")
+    bad([*d, "--init", str(root / "bc.pt"), "--semantic-aux", "-1"], "semantic_aux must be")
     assert not (root / "runs" / "dagger-none").exists()

@@ -45,7 +45,9 @@ SOURCES = ("sp", "fe")
 
 @dataclass(frozen=True)
 class ReproduceScale:
-    """Sizes of one reproduction; `default` is a few hours per experiment on 2 CPU cores."""
+    """Sizes of one reproduction. `default` is the paper's recipe at a few hours per experiment
+    on 2 CPU cores, where BC stays near 10% val success; `strong` is the quickstart's agent (BC
+    3M steps with the semantic loss, ~35%), where Table 2's recipes can be told apart."""
 
     demos: int = 1500
     """Demonstrations per source for table2 and sources (the paper: 20k HD, 240k SP, 70k FE)."""
@@ -57,6 +59,8 @@ class ReproduceScale:
     """FE demo counts of the scaling experiment (each BC uses the first n of one dataset)."""
     bc_steps: int = 1_000_000
     """BC env steps of every BC run (paper: 500M for Table 2, ~12M per source in section 6)."""
+    semantic_aux: float = 0.0
+    """Weight of BC's auxiliary semantic loss (`bc --semantic-aux`; not in the paper, 0: off)."""
     rl_steps: int = 600_000
     """RL env steps of every finetuning run (paper: 300M)."""
     seeds: int = 2
@@ -89,6 +93,8 @@ class ReproduceScale:
 
 SCALES = {
     "default": ReproduceScale(),
+    "strong": ReproduceScale(bc_steps=3_000_000, semantic_aux=5.0, rl_steps=1_000_000, seeds=3,
+                             scaling_demos=(250, 500, 1000, 1500)),
     "small": ReproduceScale(demos=500, scaling_demos=(100, 250, 500), bc_steps=200_000,
                             rl_steps=150_000, rl_houses=150, seeds=1, val_houses=5,
                             val_per_house=20, eval_episodes=100, train_eval_episodes=50,
@@ -218,7 +224,8 @@ class Pipeline:
         # the demo folder (a _FirstDemos) is resolved when the call's key is taken or it runs
         call = Call(api.train_bc, {"demos": demos, "name": self.rel(run), **self.d,
                                    "cfg": BCConfig(total_steps=sc.bc_steps, num_envs=sc.envs,
-                                                   checkpoint_every=every)})  # fmt: skip
+                                                   checkpoint_every=every,
+                                                   semantic_aux=sc.semantic_aux)})  # fmt: skip
 
         def go():
             # a run made otherwise is set aside by the first run_training: nothing of it kept
@@ -359,6 +366,7 @@ def reproduce(experiment: str, data_dir: str = "data", scale: str = "default",
 
 def _table2(p: Pipeline):
     """One FE BC checkpoint, every Table 2 recipe for `seeds` seeds, all evaluated on val."""
+    from pirlnav.evaluate.compare import compare
     from pirlnav.experiments import reproduce_report as report
 
     sc, ev = p.sc, p.evals
@@ -392,10 +400,14 @@ def _table2(p: Pipeline):
             row = report.row(report.TABLE2_NAMES[r], r,
                              [overall(ev / run.name / "results.json") for run in seed_runs])
             row["training_success"] = report.early_late(seed_runs[0], sc.critic_until)
+            row["early_training_success"] = report.early_over_seeds(seed_runs, sc.rl_steps)
             rows.append(row)
         for row in rows:
             row["paper_success"], row["paper_spl"] = report.PAPER_TABLE2[row["key"]]
-        return {"rows": rows, "figures": ["curves.png"]}
+        order = ["pirlnav", *(r for r in runs if r != "pirlnav")]  # paired against PIRLNav
+        arms = {report.TABLE2_NAMES[r]: [ev / run.name for run in runs[r]] for r in order}
+        paired = compare(arms | {"BC": [ev / "bc"]})
+        return {"rows": rows, "paired": paired, "figures": ["curves.png"]}
 
     return finish
 

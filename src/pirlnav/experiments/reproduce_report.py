@@ -94,6 +94,26 @@ def early_late(run: Path, critic_until: float) -> dict:
     return {"start": ys[0], "min_first_half": min(ys[: max(1, len(ys) // 2)]), "end": ys[-1]}
 
 
+def early_over_seeds(runs: list[Path], rl_steps: int, frac: float = 0.1) -> dict:
+    """Training success of each seed's run at its first update and averaged over the updates
+    in the first `frac` of its steps (naive's early drop against BC's level, the first update
+    being BC's own rollouts), with means and 95% intervals over seeds (t)."""
+    from pirlnav.evaluate.compare import mean_ci
+    from pirlnav.learn.plot import read_metrics, series
+
+    start, early = [], []
+    for run in runs:
+        xs, ys = series(read_metrics(run), "success")
+        first = [y for x, y in zip(xs, ys) if x <= frac * rl_steps] or ys[:1]
+        start.append(ys[0] if ys else float("nan"))
+        early.append(float(np.mean(first)) if first else float("nan"))
+    out = {"fraction": frac, "start_per_seed": start, "early_per_seed": early}
+    for k, v in (("start", start), ("early", early)):
+        mean, half = mean_ci(np.array(v))
+        out[k], out[f"{k}_ci95"] = mean, (half if half == half else None)  # one seed: None
+    return out
+
+
 def count_episodes(folder: Path) -> int:
     """Episodes of a split folder (0 when missing)."""
     from pirlnav.task.dataset import read_dataset
@@ -195,7 +215,36 @@ def _table2(res: dict) -> list[str]:
           f"{100 * r['training_success']['end']:.1f} |" for r in rows if "training_success" in r],
         "", "![RL curves of seed 0 of every recipe](curves.png)", "",
     ]  # fmt: skip
+    if "paired" in res:
+        from pirlnav.evaluate.compare import to_markdown
+
+        early = [r for r in rows if "early_training_success" in r]
+        frac = early[0]["early_training_success"]["fraction"] if early else 0.1
+        lines += [
+            "## Over seeds, paired against PIRLNav, per category", "",
+            "Every evaluation is of the same val episodes, so each recipe's per-episode "
+            "success (mean over its seeds) is compared with PIRLNav's on the same episodes; "
+            "per-category columns are success (%) over those episodes.", "",
+            to_markdown(res["paired"]), "",
+            f"## Training success over the first {frac:.0%} of RL steps, per seed", "",
+            "Mean training success (last 100 episodes, each update) over the updates in the "
+            f"first {frac:.0%} of the run, beside the first update's (BC's own rollouts, before "
+            "any update): naive's early drop in the paper is the first below the second.", "",
+            f"| method | first update (%) | first {frac:.0%} (%) | first {frac:.0%}, per seed "
+            "(%) |",
+            "| --- | ---: | ---: | --- |",
+            *[f"| {r['method']} | {_ci(r['early_training_success'], 'start')} | "
+              f"{_ci(r['early_training_success'], 'early')} | "
+              + " / ".join(f"{100 * v:.1f}" for v in r["early_training_success"]["early_per_seed"])
+              + " |" for r in early], "",
+        ]  # fmt: skip
     return lines
+
+
+def _ci(d: dict, k: str) -> str:
+    """'mean ± 95% half-width' in percent (just the mean without an interval)."""
+    half = d[f"{k}_ci95"]
+    return f"{100 * d[k]:.1f}" + (f" ± {100 * half:.1f}" if half is not None else "")
 
 
 def _sources(res: dict) -> list[str]:
