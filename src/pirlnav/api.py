@@ -117,12 +117,12 @@ def positive(name: str, value: int) -> int:
     return value
 
 
-def _progress(iterable: Iterable, desc: str, enabled: bool):
+def _progress(iterable: Iterable, desc: str, enabled: bool, total: int | None = None):
     from tqdm import tqdm
 
     # disable=None: a bar on a terminal, nothing in logs and pipes.
     return tqdm(iterable, desc=desc, unit="house", dynamic_ncols=True, leave=False,
-                disable=None if enabled else True)  # fmt: skip
+                total=total, disable=None if enabled else True)  # fmt: skip
 
 
 def episodes_dir(data_dir: PathLike, preset: str, split: str) -> Path:
@@ -165,11 +165,13 @@ def make_episodes(split: str = "val", *, preset: str = "S", houses: int = 10,
                   per_house: int = 20, start: int = 0,
                   categories: str | Sequence[str] | None = None,
                   scene_format: str = "embedded", out: PathLike | None = None,
-                  data_dir: PathLike = "data", progress: bool = True) -> EpisodesResult:  # fmt: skip
+                  data_dir: PathLike = "data", progress: bool = True,
+                  workers: int | None = None) -> EpisodesResult:  # fmt: skip
     """Sample `per_house` ObjectNav episodes in each of `houses` houses of a split and write
-    them in Habitat's json.gz layout to `out` (default DATA/episodes/PRESET/SPLIT)."""
-    from pirlnav.sim.generate import load_or_generate
-    from pirlnav.task.dataset import dataset_from_houses, with_scene_format, write_dataset
+    them in Habitat's json.gz layout to `out` (default DATA/episodes/PRESET/SPLIT). `workers`
+    processes generate and sample the houses (default: one per core from 32 houses on); the
+    episodes do not depend on it."""
+    from pirlnav.task.dataset import dataset_from_house_seeds, with_scene_format, write_dataset
     from pirlnav.task.episodes import SCENE_FORMATS, split_seeds
 
     check_house_preset(preset)
@@ -178,10 +180,13 @@ def make_episodes(split: str = "val", *, preset: str = "S", houses: int = 10,
                          f"{scene_format!r}")  # fmt: skip
     cats = parse_categories(categories)
     seeds = split_seeds(split, positive("houses", houses), start)
-    cache = Path(data_dir) / "houses"
-    gen = (load_or_generate(cache, preset, s)
-           for s in _progress(seeds, f"episodes {preset}/{split}", progress))  # fmt: skip
-    dataset, _ = dataset_from_houses(gen, positive("per_house", per_house), cats)
+    # one process per core from 32 houses on (below, starting the processes costs more)
+    if workers is None:
+        workers = max(1, min(os.cpu_count() or 1, len(seeds) // 16))
+    dataset = dataset_from_house_seeds(
+        Path(data_dir) / "houses", preset, seeds, positive("per_house", per_house), cats,
+        workers=positive("workers", workers),
+        progress=lambda it: _progress(it, f"episodes {preset}/{split}", progress, len(seeds)))  # fmt: skip
     if not dataset.episodes:
         raise ValueError("no episode could be sampled: no house has a reachable goal category")
     if scene_format != "embedded":

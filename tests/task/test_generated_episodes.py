@@ -96,3 +96,28 @@ def test_stairs_are_climbable_by_walking():
         heights.append(pos[0, 1])
     assert max(heights) == pytest.approx(house.floor_height(1), abs=1e-6)
     assert np.all(np.diff(heights) >= -1e-9)  # never steps down while climbing
+
+
+def test_episodes_sampled_in_processes_are_those_of_one(tmp_path):
+    from pirlnav.task.dataset import dataset_from_house_seeds, dataset_from_houses
+
+    seeds = split_seeds("train", 6)
+    one = dataset_from_house_seeds(tmp_path / "h1", "S", seeds, 4, workers=1)
+    two = dataset_from_house_seeds(tmp_path / "h2", "S", seeds, 4, workers=2)  # generates
+    again = dataset_from_house_seeds(tmp_path / "h2", "S", seeds, 4, workers=2)  # loads
+    ref, _ = dataset_from_houses((generate_house("S", s) for s in seeds), 4)
+
+    def key(d):
+        return [(e.episode_id, e.scene_id, e.object_category, tuple(e.start_position),
+                 e.start_yaw, e.geodesic_distance) for e in d.episodes]  # fmt: skip
+
+    assert key(one) == key(two) == key(again) == key(ref)
+    assert [e.episode_id for e in ref.episodes] == [str(i) for i in range(len(ref.episodes))]
+    assert len({e.scene_id for e in ref.episodes}) == len(seeds)
+    assert one.goals_by_category.keys() == two.goals_by_category.keys()
+    assert two.goals_by_category.keys() == ref.goals_by_category.keys()
+    for k, goals in ref.goals_by_category.items():
+        assert [g.object_id for g in goals] == [g.object_id for g in two.goals_by_category[k]]
+    from pirlnav.sim.house import house_path
+
+    assert all(house_path(tmp_path / "h2", "S", s).exists() for s in seeds)  # the workers cached

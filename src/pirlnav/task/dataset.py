@@ -352,21 +352,70 @@ def dataset_from_houses(
     Uses Habitat's body and task defaults (SimConfig, TaskConfig); `categories` limits the
     goal categories.
     """
+    dataset, kept = EpisodeDataset(), []
+    for house in houses:
+        if _add_house(dataset, *house_part(house, episodes_per_house, categories)):
+            kept.append(house)
+    return dataset, kept
+
+
+def dataset_from_house_seeds(
+    cache_dir: str | os.PathLike,
+    preset: str,
+    seeds: Iterable[int],
+    episodes_per_house: int = 20,
+    categories: tuple[str, ...] | None = None,
+    workers: int = 1,
+    progress=None,
+) -> EpisodeDataset:
+    """`dataset_from_houses` of the cached (else generated and cached) houses of `seeds`, in
+    `workers` processes: the same episodes as in one, since each house's are drawn from its own
+    seed and the ids are numbered in seed order afterwards. `progress` wraps the per-house
+    iterator (e.g. a tqdm)."""
+    import multiprocessing
+
+    jobs = [(str(cache_dir), preset, int(s), episodes_per_house, categories) for s in seeds]
+    wrap = progress or (lambda it: it)
+    dataset = EpisodeDataset()
+    if workers <= 1:
+        for job in wrap(jobs):
+            _add_house(dataset, *_seed_part(job))
+        return dataset
+    # spawn, not fork: the caller may hold torch / numba thread pools a fork would copy broken
+    with multiprocessing.get_context("spawn").Pool(workers) as pool:
+        for part in wrap(pool.imap(_seed_part, jobs, chunksize=4)):
+            _add_house(dataset, *part)
+    return dataset
+
+
+def house_part(house: House, episodes_per_house: int,
+               categories: tuple[str, ...] | None) -> tuple[list[Episode], dict]:  # fmt: skip
+    """(episodes numbered from 0, goals by category) of one house."""
     from pirlnav.config import EpisodeConfig, SimConfig, TaskConfig
     from pirlnav.sim.navmesh import build_navgrid
     from pirlnav.task.episodes import house_episodes
 
     sim, task = SimConfig(), TaskConfig()
     cfg = EpisodeConfig(episodes_per_house=episodes_per_house)
-    dataset, kept = EpisodeDataset(), []
-    for house in houses:
-        nav = build_navgrid(house, sim.agent_radius, sim.agent_height, sim.max_climb)
-        eps, goals = house_episodes(house, nav, sim, task, cfg, len(dataset.episodes),
-                                    categories=categories)  # fmt: skip
-        if not eps:
-            continue
-        kept.append(house)
-        dataset.episodes += eps
-        for cat, cat_goals in goals.items():
-            dataset.goals_by_category[goal_key(eps[0].scene_id, cat)] = cat_goals
-    return dataset, kept
+    nav = build_navgrid(house, sim.agent_radius, sim.agent_height, sim.max_climb)
+    return house_episodes(house, nav, sim, task, cfg, 0, categories=categories)
+
+
+def _seed_part(job: tuple) -> tuple[list[Episode], dict]:
+    """house_part of the house of (cache, preset, seed, per_house, categories): a pool's job."""
+    from pirlnav.sim.generate import load_or_generate
+
+    cache, preset, seed, per_house, categories = job
+    return house_part(load_or_generate(cache, preset, seed), per_house, categories)
+
+
+def _add_house(dataset: EpisodeDataset, eps: list[Episode], goals: dict) -> bool:
+    """Append one house's episodes (renumbered after the dataset's) and goals; False when it
+    has none."""
+    if not eps:
+        return False
+    first = len(dataset.episodes)
+    dataset.episodes += [replace(e, episode_id=str(first + i)) for i, e in enumerate(eps)]
+    for cat, cat_goals in goals.items():
+        dataset.goals_by_category[goal_key(eps[0].scene_id, cat)] = cat_goals
+    return True
