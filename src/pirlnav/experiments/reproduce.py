@@ -106,8 +106,10 @@ SCALES = {
                            train_eval_episodes=2, bc_keeps=3, envs=4, rl_envs=4),
 }  # fmt: skip
 
-# Seconds per unit on the 2-core reference machine (quickstart timings), for the time left.
-RATES = {"demo": 0.1, "bc": 1 / 2200, "rl": 1 / 2300, "eval": 0.45}
+# Seconds per unit on the 2-core reference machine, for the time left (table2 --scale strong
+# on 2026-12-16: BC 3,720 samples/s with the semantic loss, RL 3,870 env steps/s, 200 val
+# episodes in 9-15 s without videos).
+RATES = {"demo": 0.1, "bc": 1 / 3700, "rl": 1 / 3900, "eval": 0.07}
 OVERHEAD_S = 1.0
 
 
