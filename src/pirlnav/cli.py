@@ -739,7 +739,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = add("quickstart", cmd_quickstart, "the main job: S houses, FE demos, BC, PIRLNav RL "
             "finetuning, val evaluation and a report (cached stages: rerun to resume)")
-    p.add_argument("--scale", default="default", help="default (about 24-32 min on 2 cores) or "
+    p.add_argument("--scale", default="default", help="default (about 22-30 min on 2 cores) or "
                    "tiny (a minute, for tests)")  # fmt: skip
     p.add_argument("--out", default=None, help="report folder (default DATA/runs/quickstart)")
 

@@ -47,10 +47,10 @@ class QuickstartScale:
     semantic_aux: float = 5.0
     """Weight of BC's auxiliary semantic loss (`bc --semantic-aux`; not in the paper): from the
     3M-step BC's 20.5% val success to 36.0% at 5 (28.5% at 1), docs/agent.md."""
-    rl_steps: int = 3_000_000
+    rl_steps: int = 2_500_000
     """RL env steps. From the paper's BC RL was the strongest lever (31.0% val at 3M, 47.0% at 6M,
-    docs/agent.md); from the BC with the semantic loss 3M steps reach 57.5% (stage by stage)
-    and keep the stages within the 30 minutes (5M gave 57.5% too, in 38.9 min on a slow day)."""
+    docs/agent.md); from the BC with the semantic loss, 2.5M steps gave 58.5% from an empty
+    folder in 28.3 min (3M: 57.0% in 31.6 min, 5M: 57.5% in 38.9 min on slow days)."""
     val_houses: int = 10
     val_per_house: int = 20
     eval_episodes: int = 200
@@ -72,7 +72,7 @@ class QuickstartScale:
     entropy_coef: float = 0.001
     """Entropy bonus (public code: 0.01 raised the entropy 0.70 -> 1.06 and halved the
     training success in 270k steps; 0 let it fall to 0.2-0.4; docs/results.md)."""
-    estimates: tuple[float, ...] = (60, 190, 750, 620, 20, 20, 5)
+    estimates: tuple[float, ...] = (55, 190, 750, 520, 25, 25, 5)
     """Seconds per stage on the 2-core machine, for the time-left display."""
 
 
