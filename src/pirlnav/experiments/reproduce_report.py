@@ -215,29 +215,28 @@ def _table2(res: dict) -> list[str]:
           f"{100 * r['training_success']['end']:.1f} |" for r in rows if "training_success" in r],
         "", "![RL curves of seed 0 of every recipe](curves.png)", "",
     ]  # fmt: skip
-    if "paired" in res:
-        from pirlnav.evaluate.compare import to_markdown
+    from pirlnav.evaluate.compare import to_markdown
 
-        early = [r for r in rows if "early_training_success" in r]
-        frac = early[0]["early_training_success"]["fraction"] if early else 0.1
-        lines += [
-            "## Over seeds, paired against PIRLNav, per category", "",
-            "Every evaluation is of the same val episodes, so each recipe's per-episode "
-            "success (mean over its seeds) is compared with PIRLNav's on the same episodes; "
-            "per-category columns are success (%) over those episodes.", "",
-            to_markdown(res["paired"]), "",
-            f"## Training success over the first {frac:.0%} of RL steps, per seed", "",
-            "Mean training success (last 100 episodes, each update) over the updates in the "
-            f"first {frac:.0%} of the run, beside the first update's (BC's own rollouts, before "
-            "any update): naive's early drop in the paper is the first below the second.", "",
-            f"| method | first update (%) | first {frac:.0%} (%) | first {frac:.0%}, per seed "
-            "(%) |",
-            "| --- | ---: | ---: | --- |",
-            *[f"| {r['method']} | {_ci(r['early_training_success'], 'start')} | "
-              f"{_ci(r['early_training_success'], 'early')} | "
-              + " / ".join(f"{100 * v:.1f}" for v in r["early_training_success"]["early_per_seed"])
-              + " |" for r in early], "",
-        ]  # fmt: skip
+    early = [r for r in rows if "early_training_success" in r]
+    frac = early[0]["early_training_success"]["fraction"]  # the recipes' rows
+    lines += [
+        "## Over seeds, paired against PIRLNav, per category", "",
+        "Every evaluation is of the same val episodes, so each recipe's per-episode "
+        "success (mean over its seeds) is compared with PIRLNav's on the same episodes; "
+        "per-category columns are success (%) over those episodes.", "",
+        to_markdown(res["paired"]), "",
+        f"## Training success over the first {frac:.0%} of RL steps, per seed", "",
+        "Mean training success (last 100 episodes, each update) over the updates in the "
+        f"first {frac:.0%} of the run, beside the first update's (BC's own rollouts, before "
+        "any update): naive's early drop in the paper is the first below the second.", "",
+        f"| method | first update (%) | first {frac:.0%} (%) | first {frac:.0%}, per seed "
+        "(%) |",
+        "| --- | ---: | ---: | --- |",
+        *[f"| {r['method']} | {_ci(r['early_training_success'], 'start')} | "
+          f"{_ci(r['early_training_success'], 'early')} | "
+          + " / ".join(f"{100 * v:.1f}" for v in r["early_training_success"]["early_per_seed"])
+          + " |" for r in early], "",
+    ]  # fmt: skip
     return lines
 
 
