@@ -68,3 +68,27 @@ def test_corrupt_house_file_is_reported_and_left_alone(data, capsys):
         assert path.read_bytes() == truncated  # nothing overwritten behind the user's back
     finally:
         path.write_bytes(original)
+
+
+def test_bc_and_finetune_take_several_folders(monkeypatch):
+    import pirlnav.api as api
+
+    seen = {}
+
+    def fake_bc(demos, cfg, **kw):
+        seen["bc"] = demos
+        raise SystemExit(0)
+
+    monkeypatch.setattr(api, "train_bc", fake_bc)
+    with pytest.raises(SystemExit):
+        main(["bc", "--demos", "a/S/train", "b/M/train", "--steps", "64"])
+    assert seen["bc"] == ["a/S/train", "b/M/train"]
+
+    def fake_finetune(cfg, **kw):
+        seen["rl"] = kw["episodes"]
+        raise SystemExit(0)
+
+    monkeypatch.setattr(api, "finetune", fake_finetune)
+    with pytest.raises(SystemExit):
+        main(["ppo", "--episodes", "e/S/train", "e/M/train", "--steps", "64"])
+    assert seen["rl"] == ["e/S/train", "e/M/train"]

@@ -226,6 +226,22 @@ def collect_demos(source: str = "sp", split: str = "train", *, preset: str = "S"
     return DemosResult(Path(folder), load_demos(folder).meta)
 
 
+def _paths(paths: PathLike | Sequence[PathLike]) -> PathLike | list[PathLike]:
+    """One path as it is; a sequence of one as that path; several as a list."""
+    if isinstance(paths, (str, os.PathLike)):
+        return paths
+    paths = list(paths)
+    if not paths:
+        raise ValueError("no folder given")
+    return paths[0] if len(paths) == 1 else paths
+
+
+def _path_json(paths: PathLike | Sequence[PathLike]) -> str | list[str]:
+    """How a run's config.json names its input folders: a string, or a list of several."""
+    p = _paths(paths)
+    return [os.fspath(x) for x in p] if isinstance(p, list) else os.fspath(p)
+
+
 def _fields_of(config_class, values: dict) -> dict:
     """The entries of `values` that are fields of the dataclass `config_class`."""
     return {k: v for k, v in values.items() if k in config_class.__dataclass_fields__}
@@ -260,15 +276,17 @@ def _train(trainer, run, state: dict | None, max_updates: int | None) -> RunResu
     return RunResult(run.path, trainer.steps, metrics)
 
 
-def train_bc(demos: PathLike, cfg: BCConfig | None = None, *, name: str | None = None,
+def train_bc(demos: PathLike | Sequence[PathLike], cfg: BCConfig | None = None, *,
+             name: str | None = None,
              resume: bool = False, data_dir: PathLike = "data",
              max_updates: int | None = None) -> RunResult:  # fmt: skip
-    """Behaviour cloning on a demo dataset into DATA/runs/NAME (default bc-SOURCE-PRESET).
+    """Behaviour cloning on a demo dataset (or several folders, joined) into DATA/runs/NAME
+    (default bc-SOURCE-PRESET).
 
     `resume` continues the run from its last checkpoint with the schedule and settings of its
     config.json (only `cfg.total_steps` may change); `max_updates` stops early (the run stays
     resumable)."""
-    from pirlnav.experts.demos import load_demos
+    from pirlnav.experts.demos import load_demo_folders
     from pirlnav.learn.bc import BCConfig, BCTrainer
     from pirlnav.learn.runs import RunDir
     from pirlnav.policy.config import preset as policy_preset
@@ -282,10 +300,10 @@ def train_bc(demos: PathLike, cfg: BCConfig | None = None, *, name: str | None =
         from pirlnav.policy.pretrain import check_encoder_file
 
         check_encoder_file(cfg.encoder, cfg.preset)
-    dataset = load_demos(demos)
+    dataset = load_demo_folders(_paths(demos))
     name = name or f"bc-{dataset.meta.get('source', 'demos')}-{cfg.preset}"
     run = RunDir(Path(data_dir) / "runs" / name,
-                 {"command": "bc", "demos": str(demos), **asdict(cfg)}, resume=resume)  # fmt: skip
+                 {"command": "bc", "demos": _path_json(demos), **asdict(cfg)}, resume=resume)  # fmt: skip
     state, cfg = _resumed(run, cfg, resume)
     trainer = BCTrainer(cfg, dataset, load_houses(dataset.episodes, Path(data_dir) / "houses"),
                         run)  # fmt: skip
@@ -332,14 +350,15 @@ def train_dagger(cfg, *, episodes: PathLike | None = None, house_preset: str = "
 
 
 def finetune(cfg: PPOConfig, *, init: PathLike | None = None,
-             episodes: PathLike | None = None, house_preset: str = "S", houses: int = 50,
+             episodes: PathLike | Sequence[PathLike] | None = None,
+             house_preset: str = "S", houses: int = 50,
              name: str | None = None, resume: bool = False, data_dir: PathLike = "data",
              max_updates: int | None = None) -> RunResult:  # fmt: skip
     """RL finetuning of a BC checkpoint or run folder `init` with `cfg.recipe` (or PPO from
     scratch with recipe `scratch`) into DATA/runs/NAME (default RECIPE-CHECKPOINT).
 
-    Training episodes: `episodes`, else DATA/episodes/HOUSE_PRESET/train (`houses` houses x
-    20, sampled when missing). Window boundaries given as fractions of cfg.total_steps are
+    Training episodes: `episodes` (a folder, or several joined), else
+    DATA/episodes/HOUSE_PRESET/train (`houses` houses x 20, sampled when missing). Window boundaries given as fractions of cfg.total_steps are
     resolved to absolute steps and saved, so a resume with another total keeps them. Under
     torchrun (WORLD_SIZE > 1) this is one DD-PPO worker; only rank 0 writes the run."""
     from pirlnav.learn.distributed import init_from_env
@@ -347,7 +366,7 @@ def finetune(cfg: PPOConfig, *, init: PathLike | None = None,
     from pirlnav.learn.ppo import PPOConfig, PPOTrainer
     from pirlnav.learn.runs import RunDir, checkpoint_file, load_checkpoint, resumed_config
     from pirlnav.policy.config import preset as policy_preset
-    from pirlnav.task.dataset import read_dataset
+    from pirlnav.task.dataset import read_datasets
     from pirlnav.task.env import load_houses
 
     r = get_recipe(cfg.recipe)
@@ -366,9 +385,9 @@ def finetune(cfg: PPOConfig, *, init: PathLike | None = None,
         raise ValueError(f"recipe {cfg.recipe} replays demos: give --demos DEMO_FOLDER (cfg.demos)")
     workers = init_from_env(cfg.sync_frac, device=cfg.device)
     main_rank = workers is None or workers.is_main
-    folder = episodes_or_default(episodes, data_dir=data_dir, preset=house_preset,
-                                 split="train", houses=houses)  # fmt: skip
-    dataset = read_dataset(folder)
+    folder = _paths(episodes) if episodes else episodes_or_default(
+        None, data_dir=data_dir, preset=house_preset, split="train", houses=houses)
+    dataset = read_datasets(folder)
     house_list = load_houses(dataset, Path(data_dir) / "houses")
     name = name or f"{cfg.recipe}-{Path(init).stem if init else cfg.preset}"
     run_path = Path(data_dir) / "runs" / name
@@ -377,7 +396,7 @@ def finetune(cfg: PPOConfig, *, init: PathLike | None = None,
         cfg = PPOConfig(**_fields_of(PPOConfig, resumed_config(run_path, asdict(cfg))))
         cfg.validate()
     run_cfg = {"command": "finetune" if init else "ppo", "from": str(init) if init else None,
-               "episodes": str(episodes) if episodes else None, **asdict(cfg)}  # fmt: skip
+               "episodes": _path_json(episodes) if episodes else None, **asdict(cfg)}  # fmt: skip
     run = RunDir(run_path, run_cfg, resume) if main_rank else None
     demos = demo_houses = None
     if r.bc_loss:

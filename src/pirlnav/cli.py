@@ -295,10 +295,11 @@ def cmd_eval(args) -> None:
 
 def _check_episodes_folder(args) -> None:
     """`--episodes` names a folder (it once was eval's count: say so rather than 'missing')."""
-    value = args.episodes
-    if value is not None and value.isdigit() and not Path(value).exists():
-        raise UsageError(f"--episodes is the episode folder (or json.gz); give a count with "
-                         f"--num-episodes {value}")  # fmt: skip
+    values = [args.episodes] if isinstance(args.episodes, str) else args.episodes or []
+    for value in values:
+        if value.isdigit() and not Path(value).exists():
+            raise UsageError(f"--episodes is the episode folder (or json.gz); give a count "
+                             f"with --num-episodes {value}")  # fmt: skip
 
 
 FINETUNE_OVERRIDES = ("critic_until", "warmup_until", "critic_lr", "final_lr", "scratch_lr",
@@ -550,7 +551,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "may sit idle before its episode is given back (default 1800)")
 
     p = add("bc", cmd_bc, "behaviour cloning on demonstrations (inflection weighted, resumable)")
-    p.add_argument("--demos", required=True, help="demo dataset folder (pirlnav demos)")
+    p.add_argument("--demos", required=True, nargs="+", help="demo dataset folder (pirlnav "
+                   "demos); several are joined, e.g. the S and the M demos")  # fmt: skip
     _policy_preset(p, "--preset")
     p.add_argument("--policy-set", nargs="+", default=[], metavar="FIELD=VALUE",
                    help="override fields of the policy preset (PolicyConfig), e.g. "
@@ -676,8 +678,8 @@ def build_parser() -> argparse.ArgumentParser:
         _house_preset(p, "house preset of the training episodes (S, M)")
         _device(p)
         p.add_argument("--episodes", "--episodes-file", dest="episodes", default=None,
-                       help="training episodes folder (default DATA/episodes/PRESET/train, made "
-                       "if missing)")  # fmt: skip
+                       nargs="+", help="training episodes folder; several are joined (default "
+                       "DATA/episodes/PRESET/train, made if missing)")  # fmt: skip
         p.add_argument("--houses", type=int, default=50, help="houses of the default training "
                        "episodes when they are made")  # fmt: skip
         p.add_argument("--critic-until", type=float, default=PAPER_CRITIC_FRACTION,
@@ -739,9 +741,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = add("quickstart", cmd_quickstart, "the main job: S houses, FE demos, BC, PIRLNav RL "
             "finetuning, val evaluation and a report (cached stages: rerun to resume)")
-    p.add_argument("--scale", default="default", help="default (about 22-30 min on 2 cores) or "
-                   "tiny (a minute, for tests)")  # fmt: skip
-    p.add_argument("--out", default=None, help="report folder (default DATA/runs/quickstart)")
+    p.add_argument("--scale", default="default", help="default (S houses, about 22-30 min on 2 "
+                   "cores), large (S and M houses: twice the demos per preset, BC and RL "
+                   "trained on both, evaluated on each; a first design, about 2-3 h) or tiny "
+                   "(a minute, for tests)")  # fmt: skip
+    p.add_argument("--out", default=None, help="report folder (default DATA/runs/quickstart, "
+                   "or DATA/runs/quickstart-SCALE)")  # fmt: skip
 
     p = add("reproduce", cmd_reproduce, "reproduce a paper experiment (table2, sources, "
             "scaling) at a chosen scale, with a report beside the paper's numbers")

@@ -37,7 +37,7 @@ def test_quickstart_tiny_interrupted_then_resumed(tmp_path, monkeypatch):
     with pytest.raises(KeyboardInterrupt):
         cli.cmd_quickstart(type("A", (), {"data_dir": str(tmp_path), "scale": "tiny",
                                           "out": None})())  # fmt: skip
-    root = tmp_path / "runs" / "quickstart"
+    root = tmp_path / "runs" / "quickstart-tiny"
     bc_ckpt = root / "bc" / "checkpoints" / "last.pt"
     assert bc_ckpt.exists() and not (root / "report.md").exists()
     stamp = bc_ckpt.stat().st_mtime_ns
@@ -91,7 +91,7 @@ def test_changed_settings_rerun_what_they_touch_and_the_report_follows_the_runs(
     import pirlnav.experiments.quickstart as qs
 
     cli.main(["quickstart", "--data-dir", str(tmp_path), "--scale", "tiny"])
-    root = tmp_path / "runs" / "quickstart"
+    root = tmp_path / "runs" / "quickstart-tiny"
     bc_ckpt = root / "bc" / "checkpoints" / "last.pt"
     bc_eval, rl_eval = (root / "evals" / n / "results.json" for n in ("bc", "pirlnav"))
     before = {p: p.stat().st_mtime_ns for p in (bc_ckpt, bc_eval, rl_eval)}
@@ -105,3 +105,38 @@ def test_changed_settings_rerun_what_they_touch_and_the_report_follows_the_runs(
     results = json.loads((root / "results.json").read_text())
     assert results["sizes"]["rl_steps"] == longer.rl_steps  # from the run's own config
     assert f"for {longer.rl_steps:,} steps" in (root / "report.md").read_text()
+
+
+def test_two_presets_train_together_and_report_each(tmp_path, monkeypatch, capsys):
+    from dataclasses import replace
+
+    import pirlnav.experiments.quickstart as qs
+
+    tiny = qs.SCALES["tiny"]
+    monkeypatch.setitem(qs.SCALES, "tiny-sm", replace(tiny, presets=("S", "M")))
+    # more S demos than the scale's (a larger scale collected them): BC sees the first ones
+    api.collect_demos("fe", preset="S", num=tiny.demos + 6, per_house=tiny.demos_per_house,
+                      envs=4, data_dir=tmp_path, progress=False)  # fmt: skip
+    cli.main(["quickstart", "--data-dir", str(tmp_path), "--scale", "tiny-sm"])
+    root = tmp_path / "runs" / "quickstart-tiny-sm"
+    results = json.loads((root / "results.json").read_text())
+    assert list(results["presets"]) == ["S", "M"]
+    assert results["bc"] == results["presets"]["S"]["bc"]  # the first preset's, as before
+    for h in ("S", "M"):
+        r = results["presets"][h]
+        assert r["pirlnav"]["episodes"] == tiny.eval_episodes
+        assert {"mean", "ci95"} <= set(r["paired_success_difference"])
+    bc_config = json.loads((root / "bc" / "config.json").read_text())
+    s_demos, m_demos = bc_config["demos"]
+    assert s_demos.endswith(f"S/train-first{tiny.demos}") and m_demos.endswith("M/train")
+    assert json.loads((tmp_path / "demos" / "fe" / "S" / f"train-first{tiny.demos}" /
+                       "meta.json").read_text())["demos"] == tiny.demos  # fmt: skip
+    rl_config = json.loads((root / "pirlnav" / "config.json").read_text())
+    assert [p.split("/")[-3] for p in rl_config["episodes"]] == ["S", "M"]  # EPISODES/PRESET/..
+    assert (root / "evals" / "pirlnav-M" / "results.json").exists()
+    assert not list((root / "evals" / "pirlnav-M").glob("videos/*.gif"))  # videos: S only
+    report = (root / "report.md").read_text()
+    assert "| BC | M |" in report and "| BC -> RL (pirlnav) | S |" in report
+    assert results["sizes"]["demos"] == 2 * tiny.demos
+    out = capsys.readouterr().out
+    assert "M val episodes" in out and "first 12 FE demos of S" in out

@@ -217,3 +217,27 @@ def test_fe_style_is_recorded_and_a_dataset_is_completed_only_in_its_style(tmp_p
     demos_parser = build_parser()._subparsers._group_actions[0].choices["demos"]
     style = next(a for a in demos_parser._actions if a.dest == "fe_style")
     assert set(style.choices) == set(FE_STYLES)  # the flag offers every style, no other
+
+
+def test_joined_demos_of_two_presets_replay_and_keep_their_parts(sp_data):
+    from pirlnav.experts.demos import load_demo_folders
+    from pirlnav.task.dataset import DatasetError, join_datasets
+
+    root, s_folder = sp_data
+    m_folder = collect_demos("sp", "train", "M", 3, root, per_house=3, progress=False)
+    s, m = load_demos(s_folder), load_demos(m_folder)
+    joined = load_demo_folders([s_folder, m_folder])
+    assert len(joined) == len(s) + len(m) == 15 and joined.meta["demos"] == 15
+    assert np.array_equal(joined.actions, np.concatenate([s.actions, m.actions]))
+    assert np.array_equal(joined.actions_of(12), m.actions_of(0))  # offsets shifted
+    for i, (d, j) in enumerate(((s, 11), (m, 2))):  # poses too: positions hold T + 1 per demo
+        got = joined.poses_of(12 + j if i else j)
+        assert all(np.array_equal(a, b) for a, b in zip(got, d.poses_of(j), strict=True))
+    assert [p["folder"] for p in joined.meta["parts"]] == [str(s_folder), str(m_folder)]
+    assert joined.meta["source"] == "sp" and load_demo_folders(s_folder).meta == s.meta
+    houses = load_houses(joined.episodes, root / "houses")
+    assert verify_replay(joined, houses, EnvConfig(num_envs=4)) == 15  # S and M in one replay
+    key = next(iter(s.episodes.goals_by_category))
+    other = type(s.episodes)([], {key: s.episodes.goals_by_category[key][:0]})
+    with pytest.raises(DatasetError, match="different goals"):
+        join_datasets([s.episodes, other])

@@ -17,6 +17,7 @@ from pathlib import Path
 from pirlnav.atomic import write_text_atomic
 from pirlnav.experts.demos import demo_meta
 from pirlnav.experiments.stages import (
+    FirstDemos,
     Call,
     Stage,
     demo_count,
@@ -72,12 +73,22 @@ class QuickstartScale:
     entropy_coef: float = 0.001
     """Entropy bonus (public code: 0.01 raised the entropy 0.70 -> 1.06 and halved the
     training success in 270k steps; 0 let it fall to 0.2-0.4; docs/results.md)."""
+    presets: tuple[str, ...] = ("S",)
+    """House presets: each gets `demos` FE demos, `rl_houses` RL houses and its own val
+    episodes; BC and RL train on all of them together; results.json's `bc` / `pirlnav` are the
+    first preset's, `presets` has every one's."""
     estimates: tuple[float, ...] = (55, 190, 750, 520, 25, 25, 5)
-    """Seconds per stage on the 2-core machine, for the time-left display."""
+    """Seconds per stage on the 2-core machine, for the time-left display: episodes (all
+    presets), demos (per preset), BC, RL, evaluation of BC and of BC -> RL (per preset),
+    report."""
 
 
 SCALES = {
     "default": QuickstartScale(),
+    # S and M houses, ~3 h on 2 cores; for >= 70% on S val and >= 45% on M val (issue 10).
+    # The sizes are a first design, not yet measured end to end (docs/agent.md).
+    "large": QuickstartScale(presets=("S", "M"), demos=3000, bc_steps=10_000_000,
+                             rl_steps=6_000_000, estimates=(400, 600, 2700, 1600, 60, 60, 5)),
     "tiny": QuickstartScale(demos=12, demos_per_house=6, rl_houses=3, bc_steps=4 * 64 * 3,
                             rl_steps=4 * 64 * 3, val_houses=2,
                             val_per_house=3, eval_episodes=6, videos=1, envs=4, rl_envs=4,
@@ -97,76 +108,109 @@ def quickstart(data_dir: str = "data", scale: str = "default", out: str | None =
         raise ValueError(f"unknown quickstart scale {scale!r}; expected one of {', '.join(SCALES)}")
     sc = SCALES[scale]
     data = Path(data_dir)
-    root = Path(out) if out else data / "runs" / "quickstart"
+    root = Path(out) if out else data / "runs" / run_folder(scale)
     d = {"data_dir": str(data)}
-    demos = demos_dir(data, "fe", "S", "train")
+    presets, several = sc.presets, len(sc.presets) > 1
+    demos = {h: demos_dir(data, "fe", h, "train") for h in presets}
+    # BC sees exactly the first sc.demos of each dataset, should a larger scale have added more
+    first = {h: FirstDemos(demos[h], sc.demos) for h in presets}
     bc_run, rl_run = root / "bc", root / "pirlnav"
     runs_rel = lambda p: str(p.relative_to(data / "runs"))  # noqa: E731 -- run names
-    ep = {split: data / "episodes" / "S" / f"quickstart-{scale}" / split
-          for split in ("train", "val")}  # fmt: skip
-    ep_call = {
-        "val": Call(api.make_episodes, {"split": "val", "houses": sc.val_houses,
-                                        "per_house": sc.val_per_house, "out": str(ep["val"]), **d}),
-        "train": Call(api.make_episodes, {"split": "train", "houses": sc.rl_houses,
-                                          "per_house": 20, "out": str(ep["train"]), **d}),
-    }  # fmt: skip
-    demo_call = Call(api.collect_demos, {"source": "fe", "num": sc.demos,
-                                         "per_house": sc.demos_per_house, "envs": 2 * sc.envs,
-                                         **d})  # fmt: skip
-    bc_call = Call(api.train_bc, {"demos": str(demos), "name": runs_rel(bc_run), **d,
+    ep = {(h, split): data / "episodes" / h / f"quickstart-{scale}" / split
+          for h in presets for split in ("train", "val")}  # fmt: skip
+    ep_call = {}
+    for h in presets:
+        ep_call[h, "val"] = Call(api.make_episodes, {
+            "split": "val", "preset": h, "houses": sc.val_houses, "per_house": sc.val_per_house,
+            "out": str(ep[h, "val"]), **d})  # fmt: skip
+        ep_call[h, "train"] = Call(api.make_episodes, {
+            "split": "train", "preset": h, "houses": sc.rl_houses, "per_house": 20,
+            "out": str(ep[h, "train"]), **d})  # fmt: skip
+    demo_call = {h: Call(api.collect_demos, {"source": "fe", "preset": h, "num": sc.demos,
+                                             "per_house": sc.demos_per_house,
+                                             "envs": 2 * sc.envs, **d})
+                 for h in presets}  # fmt: skip
+    # one preset: the folder itself, as before presets existed (the stage keys stay the same)
+    one_or_all = lambda paths: paths[0] if len(paths) == 1 else paths  # noqa: E731
+    bc_call = Call(api.train_bc, {"demos": one_or_all([first[h] for h in presets]),
+                                  "name": runs_rel(bc_run), **d,
                                   "cfg": BCConfig(total_steps=sc.bc_steps, num_envs=sc.envs,
                                                   semantic_aux=sc.semantic_aux)})
     rl_cfg = PPOConfig(recipe="pirlnav", total_steps=sc.rl_steps, critic_until=sc.critic_until,
                        warmup_until=sc.warmup_until, critic_lr=sc.critic_lr,
                        final_lr=sc.final_lr, entropy_coef=sc.entropy_coef,
                        num_envs=sc.rl_envs)  # fmt: skip
-    rl_call = Call(api.finetune, {"cfg": rl_cfg, "init": str(bc_run), "episodes": str(ep["train"]),
+    rl_call = Call(api.finetune, {"cfg": rl_cfg, "init": str(bc_run),
+                                  "episodes": one_or_all([str(ep[h, "train"]) for h in presets]),
                                   "name": runs_rel(rl_run), **d})  # fmt: skip
 
     def episodes_done() -> bool:
-        return all(output_done(ep[s], ep_call[s], made=f"{s}.json.gz") for s in ep)
+        return all(output_done(ep[k], ep_call[k], made=f"{k[1]}.json.gz") for k in ep)
 
     def episodes():
-        for s in ep:
-            if not output_done(ep[s], ep_call[s], made=f"{s}.json.gz"):
-                run_output_stage(ep[s], ep_call[s])
+        for k in ep:
+            if not output_done(ep[k], ep_call[k], made=f"{k[1]}.json.gz"):
+                run_output_stage(ep[k], ep_call[k])
 
-    def eval_stage(name: str, run: Path) -> Stage:
-        out = root / "evals" / name
-        call = Call(api.evaluate, {"target": str(run), "episodes": str(ep["val"]),
+    def eval_stage(name: str, run: Path, h: str) -> Stage:
+        out = root / "evals" / eval_name(name, h, presets)
+        call = Call(api.evaluate, {"target": str(run), "episodes": str(ep[h, "val"]),
                                    "num_episodes": sc.eval_episodes, "envs": sc.envs,
-                                   "sample": True, "video": sc.videos, "out": str(out), **d})
-        return Stage(f"evaluate {'BC' if name == 'bc' else 'BC -> RL'} on val",
+                                   "sample": True, "video": sc.videos if h == presets[0] else 0,
+                                   "out": str(out), **d})  # fmt: skip
+        where = f"{h} val" if several else "val"
+        return Stage(f"evaluate {'BC' if name == 'bc' else 'BC -> RL'} on {where}",
                      sc.estimates[4 if name == "bc" else 5],
                      lambda: output_done(out, call, (checkpoint_file(run),)),
                      lambda: run_output_stage(out, call, (checkpoint_file(run),)))
 
-    def demos_done() -> bool:  # collect_demos refuses a folder of another --per-house
-        return demo_count(demos) >= sc.demos and demo_meta(demos).get(
-            "episodes_per_house") == sc.demos_per_house
+    def demo_stage(h: str) -> Stage:
+        def done() -> bool:  # collect_demos refuses a folder of another --per-house
+            return demo_count(demos[h]) >= sc.demos and demo_meta(demos[h]).get(
+                "episodes_per_house") == sc.demos_per_house
+
+        where = f" in {h} houses" if several else ""
+        return Stage(f"{sc.demos} FE demonstrations{where}", sc.estimates[1], done,
+                     demo_call[h])
 
     stages = [
         Stage("houses and episodes", sc.estimates[0], episodes_done, episodes),
-        Stage(f"{sc.demos} FE demonstrations", sc.estimates[1], demos_done, demo_call),
+        *[demo_stage(h) for h in presets],
+        *[first[h].stage(f"first {sc.demos} FE demos" + (f" of {h}" if several else ""))
+          for h in presets],
         Stage(f"BC, {sc.bc_steps:,} steps", sc.estimates[2],
               lambda: train_done(bc_run, bc_call, sc.bc_steps),
               lambda: run_training(bc_run, bc_call)),
         Stage(f"RL finetuning (pirlnav), {sc.rl_steps:,} steps", sc.estimates[3],
               lambda: train_done(rl_run, rl_call, sc.rl_steps),
               lambda: run_training(rl_run, rl_call)),
-        eval_stage("bc", bc_run),
-        eval_stage("pirlnav", rl_run),
+        *[eval_stage(name, run, h) for h in presets
+          for name, run in (("bc", bc_run), ("pirlnav", rl_run))],
     ]  # fmt: skip
     times_path = root / "stage_seconds.json"
     previous = json.loads(times_path.read_text()) if times_path.exists() else {}
     seconds = run_stages(stages, "quickstart")
     seconds = {k: v or previous.get(k, 0.0) for k, v in seconds.items()}  # cached: earlier time
     write_text_atomic(times_path, json.dumps(seconds, indent=1))
-    results = write_report(root, bc_run, rl_run, seconds, scale)
-    print(f"quickstart: BC success {100 * results['bc']['success']:.1f}%, BC -> RL "
-          f"{100 * results['pirlnav']['success']:.1f}% on {results['pirlnav']['episodes']} val "
-          f"episodes; report in {root / 'report.md'}")  # fmt: skip
+    results = write_report(root, bc_run, rl_run, seconds, scale, presets)
+    for h, r in results["presets"].items():
+        print(f"quickstart: BC success {100 * r['bc']['success']:.1f}%, BC -> RL "
+              f"{100 * r['pirlnav']['success']:.1f}% on {r['pirlnav']['episodes']} {h} val "
+              "episodes")  # fmt: skip
+    print(f"quickstart: report in {root / 'report.md'}")
     return results
+
+
+def run_folder(scale: str) -> str:
+    """The quickstart's folder under DATA/runs: `quickstart`, or `quickstart-SCALE` for a
+    scale other than the default (so scales never set each other's runs aside)."""
+    return "quickstart" if scale == "default" else f"quickstart-{scale}"
+
+
+def eval_name(policy: str, preset: str, presets: tuple[str, ...]) -> str:
+    """The evaluation folder of a policy (bc, pirlnav) on a preset's val episodes: the first
+    preset's is the policy's name, as when the quickstart had one preset."""
+    return policy if preset == presets[0] else f"{policy}-{preset}"
 
 
 def _overall(path: Path) -> dict:
@@ -197,27 +241,42 @@ def run_settings(bc_run: Path, rl_run: Path) -> dict:
     dataset's meta.json (never from the code's current defaults)."""
     bc = json.loads((bc_run / "config.json").read_text())
     rl = json.loads((rl_run / "config.json").read_text())
-    meta = json.loads((Path(bc["demos"]) / "meta.json").read_text())
+    folders = [bc["demos"]] if isinstance(bc["demos"], str) else bc["demos"]
+    metas = [json.loads((Path(f) / "meta.json").read_text()) for f in folders]
     return {
-        "demos": meta["demos"], "demo_houses": len(meta["houses"]), "bc_steps": bc["total_steps"],
+        "demos": sum(m["demos"] for m in metas),
+        "demo_houses": sum(len(m["houses"]) for m in metas),
+        "demo_presets": [Path(f).parent.name for f in folders],  # DATA/demos/fe/PRESET/train
+        "bc_steps": bc["total_steps"],
         "bc_envs": bc["num_envs"], "shuffle_demos": bc.get("shuffle_demos", False),
         "semantic_aux": bc.get("semantic_aux", 0.0),
         "rl_steps": rl["total_steps"], "rl_envs": rl["num_envs"],
-        "rl_episodes": rl.get("episodes"), "critic_until": rl["critic_until"],
+        "rl_episodes": [rl["episodes"]] if isinstance(rl.get("episodes"), str)
+        else rl.get("episodes") or [], "critic_until": rl["critic_until"],
         "warmup_until": rl["warmup_until"], "critic_lr": rl["critic_lr"],
         "final_lr": rl["final_lr"], "entropy_coef": rl["entropy_coef"],
     }  # fmt: skip
 
 
-def write_report(root: Path, bc_run: Path, rl_run: Path, seconds: dict, scale: str) -> dict:
+def write_report(root: Path, bc_run: Path, rl_run: Path, seconds: dict, scale: str,
+                 presets: tuple[str, ...] = ("S",)) -> dict:  # fmt: skip
     """report.md, results.json and curves.png from the runs and evaluations under `root`."""
     from pirlnav.learn.plot import plot_runs
 
-    bc, rl = _overall(root / "evals" / "bc" / "results.json"), _overall(
-        root / "evals" / "pirlnav" / "results.json")
+    by_preset = {}
+    for h in presets:
+        paths = {n: root / "evals" / eval_name(n, h, presets) / "results.json"
+                 for n in ("bc", "pirlnav")}  # fmt: skip
+        diff, half, only_rl, only_bc = paired_difference(paths["bc"], paths["pirlnav"])
+        by_preset[h] = {n: _overall(path) for n, path in paths.items()} | {
+            "paired_success_difference": {"mean": diff, "ci95": half, "only_rl": only_rl,
+                                          "only_bc": only_bc}}  # fmt: skip
+    first = by_preset[presets[0]]
     total = float(sum(seconds.values()))
     st = run_settings(bc_run, rl_run)
-    results = {"bc": bc, "pirlnav": rl, "seconds": total, "scale": scale, "sizes": st}
+    results = {"bc": first["bc"], "pirlnav": first["pirlnav"], "seconds": total, "scale": scale,
+               "sizes": st, "paired_success_difference": first["paired_success_difference"],
+               "presets": by_preset}  # fmt: skip
     plot_runs([rl_run], root / "curves.png", labels=["BC -> RL (pirlnav)"])
     plot_runs([bc_run], root / "bc_curve.png", labels=["BC"])
     videos = []
@@ -228,37 +287,43 @@ def write_report(root: Path, bc_run: Path, rl_run: Path, seconds: dict, scale: s
             dst.parent.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(gif, dst)
             videos.append(dst.relative_to(root))
-    diff, half, only_rl, only_bc = paired_difference(root / "evals" / "bc" / "results.json",
-                                                     root / "evals" / "pirlnav" / "results.json")
-    results["paired_success_difference"] = {"mean": diff, "ci95": half, "only_rl": only_rl,
-                                            "only_bc": only_bc}  # fmt: skip
-    verdict = ("BC -> RL is above BC" if diff - half > 0 else
-               "BC -> RL is not clearly above BC at this scale (the paired interval includes 0)")
-    row = lambda n, r: (f"| {n} | {100 * r['success']:.1f} ± {100 * r['success_ci95']:.1f} | "  # noqa: E731
-                        f"{100 * r['spl']:.1f} ± {100 * r['spl_ci95']:.1f} | "
-                        f"{100 * r['soft_spl']:.1f} ± {100 * r['soft_spl_ci95']:.1f} |")
+    pct = lambda r, k: f"{100 * r[k]:.1f} ± {100 * r[k + '_ci95']:.1f}"  # noqa: E731
+    table, verdicts = [], []
+    for h, r in by_preset.items():
+        for label, key in (("BC", "bc"), ("BC -> RL (pirlnav)", "pirlnav")):
+            o = r[key]
+            table.append(f"| {label} | {h} | {o['episodes']} | {pct(o, 'success')} | "
+                         f"{pct(o, 'spl')} | {pct(o, 'soft_spl')} |")
+        p = r["paired_success_difference"]
+        verdict = ("BC -> RL is above BC" if p["mean"] - p["ci95"] > 0 else
+                   "BC -> RL is not clearly above BC at this scale (the paired interval "
+                   "includes 0)")  # fmt: skip
+        verdicts.append(f"{h} houses: success {100 * p['mean']:+.1f} ± {100 * p['ci95']:.1f} "
+                        f"points over the same episodes (RL solved {p['only_rl']} that BC did "
+                        f"not, BC {p['only_bc']} that RL did not): {verdict}.")
     frac = lambda x: f"{x / st['rl_steps']:.0%}"  # noqa: E731
+    houses = " and ".join(presets)
     lines = [
-        "# Quickstart: BC -> RL on embedded S houses", "",
-        f"{st['demos']} frontier-exploration demos from {st['demo_houses']} train houses, BC "
+        f"# Quickstart: BC -> RL on embedded {houses} houses", "",
+        f"{st['demos']} frontier-exploration demos from {st['demo_houses']} train houses "
+        f"({', '.join(st['demo_presets'])}), BC "
         f"for {st['bc_steps']:,} steps ({st['bc_envs']} envs, demos "
         f"{'shuffled every epoch' if st['shuffle_demos'] else 'in dataset order'}"
         + (f"; plus {st['semantic_aux']:g} x an auxiliary loss predicting from the visual "
            "features which objects each frame shows, not in the paper"
            if st["semantic_aux"] else "") + "), RL "
         f"finetuning with the PIRLNav recipe for {st['rl_steps']:,} steps on the episodes of "
-        f"`{st['rl_episodes']}` (critic only for the first {frac(st['critic_until'])}, "
-        f"transition window to {frac(st['warmup_until'])}; {st['rl_envs']} envs x 64 steps "
+        f"{', '.join(f'`{e}`' for e in st['rl_episodes'])} (critic only for the first "
+        f"{frac(st['critic_until'])}, transition window to {frac(st['warmup_until'])}; "
+        f"{st['rl_envs']} envs x 64 steps "
         f"per update; critic rate {st['critic_lr']:g} then {st['final_lr']:g} for both, "
         f"entropy bonus {st['entropy_coef']:g}; the paper's rates are 2.5e-4 and 1.5e-5 over "
-        f"300M steps), evaluated on {rl['episodes']} val episodes in unseen houses, actions "
+        f"300M steps), evaluated on val episodes in unseen houses, actions "
         "sampled from each policy as in RL training (95% intervals). Settings are read from "
         "the runs' own config.json.", "",
-        "| policy | success (%) | SPL (%) | soft SPL (%) |", "| --- | --- | --- | --- |",
-        row("BC", bc), row("BC -> RL (pirlnav)", rl), "",
-        f"Success {100 * diff:+.1f} ± {100 * half:.1f} points over the same episodes (RL "
-        f"solved {only_rl} that BC did not, BC {only_bc} that RL did not): {verdict}. Total "
-        f"time {fmt_seconds(total)} (scale `{scale}`).", "",
+        "| policy | houses | val episodes | success (%) | SPL (%) | soft SPL (%) |",
+        "| --- | --- | ---: | --- | --- | --- |", *table, "",
+        *verdicts, "", f"Total time {fmt_seconds(total)} (scale `{scale}`).", "",
         "## Stages", "", "| stage | seconds |", "| --- | ---: |",
         *[f"| {k} | {v:.0f} |" for k, v in seconds.items()], "",
         "## Learning curves", "", "RL finetuning: training success, critic loss and learning "

@@ -24,6 +24,7 @@ from pathlib import Path
 from pirlnav.atomic import atomic_path, write_text_atomic
 from pirlnav import api
 from pirlnav.experiments.stages import (
+    FirstDemos,
     Call,
     Stage,
     demo_count,
@@ -113,33 +114,6 @@ RATES = {"demo": 0.1, "bc": 1 / 3700, "rl": 1 / 3900, "eval": 0.07}
 OVERHEAD_S = 1.0
 
 
-def write_first_demos(src: Path, dst: Path, n: int) -> Path:
-    """A demo dataset of the first `n` demos of `src` (in its index order), written with the
-    ordinary shard / index writers, so BC on it sees exactly those demos."""
-    from pirlnav.experts.demos import Shard, read_shard, shard_paths, write_index, write_shard
-
-    meta = json.loads((src / "meta.json").read_text())
-    if meta["demos"] < n:
-        raise ValueError(f"{src}: {meta['demos']} demos, fewer than the {n} asked for")
-    shards = {s.seed: s for s in map(read_shard, shard_paths(src))}
-    if dst.exists():
-        shutil.rmtree(dst)  # an earlier, interrupted subset: start again
-    kept, total = [], 0
-    for seed in meta["houses"]:
-        s = shards[seed]
-        take = s.demos[: n - total]
-        if not take:
-            break
-        shard = Shard(s.scene, s.seed, take, s.goals, s.attempted)
-        write_shard(dst, shard)
-        kept.append(shard)
-        total += len(take)
-    extra = {k: meta[k] for k in ("preset", "resolution", "keep_failed", "episodes_per_house")
-             if k in meta} | {"first_of": str(src), "first": n}  # fmt: skip
-    write_index(dst, meta["split"], meta["source"], kept, extra)
-    return dst
-
-
 class Pipeline:
     """The stages of one experiment and the API calls they make."""
 
@@ -194,16 +168,14 @@ class Pipeline:
                                           "per_house": self.sc.demos_per_house,
                                           "envs": 2 * self.sc.envs, **self.d}))  # fmt: skip
 
-    def first_demos(self, source: str, n: int) -> _FirstDemos:
+    def first_demos(self, source: str, n: int) -> FirstDemos:
         """The folder holding exactly the first `n` demos of the source (a stage writes a
         subset folder when the dataset has more)."""
         from pirlnav.experts.collect import demos_dir
 
-        full = demos_dir(self.data, source, "S", "train")
-        sub = full.parent / f"train-first{n}"
-        self.add(f"first {n} {source.upper()} demos", 2, lambda: demo_count(full) == n
-                 or demo_count(sub) == n, lambda: write_first_demos(full, sub, n))  # fmt: skip
-        return _FirstDemos(full, sub, n)
+        first = FirstDemos(demos_dir(self.data, source, "S", "train"), n)
+        self.stages.append(first.stage(f"first {n} {source.upper()} demos"))
+        return first
 
     # -- training --------------------------------------------------------------------------
     def bc(self, run: Path, demos, keeps: int = 1) -> None:
@@ -223,7 +195,7 @@ class Pipeline:
 
         from pirlnav.learn.bc import BCConfig
 
-        # the demo folder (a _FirstDemos) is resolved when the call's key is taken or it runs
+        # the demo folder (a FirstDemos) is resolved when the call's key is taken or it runs
         call = Call(api.train_bc, {"demos": demos, "name": self.rel(run), **self.d,
                                    "cfg": BCConfig(total_steps=sc.bc_steps, num_envs=sc.envs,
                                                    checkpoint_every=every,
@@ -304,17 +276,6 @@ class Pipeline:
         seconds = {k: v or previous.get(k, 0.0) for k, v in seconds.items()}
         write_text_atomic(times_path, json.dumps(seconds, indent=1))
         return seconds
-
-
-class _FirstDemos:
-    """os.PathLike of the first-n demo folder, resolved when a stage runs (the full dataset
-    serves when it holds exactly n)."""
-
-    def __init__(self, full: Path, sub: Path, n: int):
-        self.full, self.sub, self.n = full, sub, n
-
-    def __fspath__(self) -> str:
-        return str(self.full if demo_count(self.full) == self.n else self.sub)
 
 
 def overall(path: Path) -> dict:

@@ -80,9 +80,12 @@ class Call:
     kwargs: dict = field(default_factory=dict)
 
     def __call__(self, **extra):
-        args = {k: Path(os.fspath(v)) if isinstance(v, os.PathLike) else v
-                for k, v in self.kwargs.items()}  # fmt: skip
-        return self.fn(**{**args, **extra})
+        def resolved(v):
+            if isinstance(v, list):
+                return [resolved(x) for x in v]
+            return Path(os.fspath(v)) if isinstance(v, os.PathLike) else v
+
+        return self.fn(**{**{k: resolved(v) for k, v in self.kwargs.items()}, **extra})
 
     def key(self) -> dict:
         """The function's name and its arguments less UNKEYED, in JSON form."""
@@ -173,6 +176,25 @@ def demo_count(folder: Path) -> int:
     """Demos in a demo dataset folder (0 when it has none yet)."""
     meta = demo_meta(folder)
     return meta["demos"] if meta else 0
+
+
+class FirstDemos:
+    """os.PathLike of the folder holding exactly the first n demos of a dataset, resolved when
+    a stage runs or its key is taken: the full dataset when it holds exactly n, else the
+    subset folder beside it (written by `first_demos_stage`)."""
+
+    def __init__(self, full: Path, n: int):
+        self.full, self.sub, self.n = Path(full), Path(full).parent / f"train-first{n}", n
+
+    def __fspath__(self) -> str:
+        return str(self.full if demo_count(self.full) == self.n else self.sub)
+
+    def stage(self, name: str) -> Stage:
+        """The stage that writes the subset folder when the dataset holds more than n."""
+        from pirlnav.experts.demos import write_first_demos
+
+        return Stage(name, 2, lambda: demo_count(self.full) == self.n or demo_count(self.sub)
+                     == self.n, lambda: write_first_demos(self.full, self.sub, self.n))  # fmt: skip
 
 
 def fmt_seconds(s: float) -> str:

@@ -42,6 +42,7 @@ from pirlnav.task.dataset import (
     file_header,
     goal_from_json,
     goal_to_json,
+    join_datasets,
     quaternion_json,
 )
 from pirlnav.task.episodes import Episode, parse_scene_id, quaternion_to_yaw
@@ -387,6 +388,61 @@ def load_demos(folder: str | os.PathLike) -> DemoDataset:
         raise DemoFileError(f"{index_path}: inconsistent index ({err})") from None
     return DemoDataset(EpisodeDataset(eps, goals), a["actions"], offsets, a["positions"],
                        a["yaws"], a["success"], meta)  # fmt: skip
+
+
+def join_demos(datasets: list[DemoDataset], names: list[str] | None = None) -> DemoDataset:
+    """One dataset of the demos of several, in order (e.g. S and M demos for one BC run). Its
+    meta has the joined statistics, the sources, and `parts` (each dataset's own meta)."""
+    if len(datasets) == 1:
+        return datasets[0]
+    if not datasets:
+        raise DemoFileError("no demo dataset to join")
+    steps = np.cumsum([0] + [len(d.actions) for d in datasets])
+    offsets = np.concatenate([datasets[0].offsets[:1]] + [d.offsets[1:] + s for d, s in
+                                                           zip(datasets, steps, strict=False)])
+    actions = np.concatenate([d.actions for d in datasets])
+    parts = [dict(d.meta, folder=n) for d, n in
+             zip(datasets, names or [None] * len(datasets), strict=True)]
+    meta = {"source": "+".join(dict.fromkeys(str(d.meta.get("source", "demos")) for d in datasets)),
+            "parts": parts, **demo_statistics(actions, offsets)}  # fmt: skip
+    return DemoDataset(join_datasets([d.episodes for d in datasets]), actions, offsets,
+                       np.concatenate([d.positions for d in datasets]),
+                       np.concatenate([d.yaws for d in datasets]),
+                       np.concatenate([d.success for d in datasets]), meta)  # fmt: skip
+
+
+def load_demo_folders(folders: str | os.PathLike | list) -> DemoDataset:
+    """`load_demos` of one folder, or of several joined (`join_demos`)."""
+    if isinstance(folders, (str, os.PathLike)):
+        return load_demos(folders)
+    return join_demos([load_demos(f) for f in folders], [os.fspath(f) for f in folders])
+
+
+def write_first_demos(src: Path, dst: Path, n: int) -> Path:
+    """A demo dataset of the first `n` demos of `src` (in its index order), written with the
+    ordinary shard / index writers, so BC on it sees exactly those demos."""
+    import shutil
+
+    meta = json.loads((src / "meta.json").read_text())
+    if meta["demos"] < n:
+        raise ValueError(f"{src}: {meta['demos']} demos, fewer than the {n} asked for")
+    shards = {s.seed: s for s in map(read_shard, shard_paths(src))}
+    if dst.exists():
+        shutil.rmtree(dst)  # an earlier, interrupted subset: start again
+    kept, total = [], 0
+    for seed in meta["houses"]:
+        s = shards[seed]
+        take = s.demos[: n - total]
+        if not take:
+            break
+        shard = Shard(s.scene, s.seed, take, s.goals, s.attempted)
+        write_shard(dst, shard)
+        kept.append(shard)
+        total += len(take)
+    extra = {k: meta[k] for k in ("preset", "resolution", "keep_failed", "episodes_per_house")
+             if k in meta} | {"first_of": str(src), "first": n}  # fmt: skip
+    write_index(dst, meta["split"], meta["source"], kept, extra)
+    return dst
 
 
 def shard_paths(folder: Path) -> list[Path]:

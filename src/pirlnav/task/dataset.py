@@ -342,6 +342,31 @@ def read_dataset(path: str | os.PathLike, check_categories: bool = True) -> Epis
     return dataset
 
 
+def join_datasets(datasets: Iterable[EpisodeDataset]) -> EpisodeDataset:
+    """One dataset of the episodes of several, in order (e.g. S and M train episodes for one
+    RL run). The first's headers are kept; a scene in two of them must have the same goals."""
+    datasets = list(datasets)
+    if len(datasets) == 1:
+        return datasets[0]
+    joined = EpisodeDataset(header=datasets[0].header if datasets else None)
+    for d in datasets:
+        for key, goals in d.goals_by_category.items():
+            have = joined.goals_by_category.setdefault(key, goals)
+            if [g.object_id for g in have] != [g.object_id for g in goals]:
+                raise DatasetError(f"{key}: the datasets joined have different goals for it")
+        joined.episodes.extend(d.episodes)
+        for name, header in d.content_headers.items():
+            joined.content_headers.setdefault(name, header)
+    return joined
+
+
+def read_datasets(paths: str | os.PathLike | Iterable[str | os.PathLike]) -> EpisodeDataset:
+    """`read_dataset` of one path, or of several joined (`join_datasets`)."""
+    if isinstance(paths, (str, os.PathLike)):
+        return read_dataset(paths)
+    return join_datasets(read_dataset(p) for p in paths)
+
+
 def dataset_from_houses(
     houses: Iterable[House],
     episodes_per_house: int = 20,
