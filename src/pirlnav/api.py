@@ -303,7 +303,8 @@ def train_bc(demos: PathLike | Sequence[PathLike], cfg: BCConfig | None = None, 
     dataset = load_demo_folders(_paths(demos))
     name = name or f"bc-{dataset.meta.get('source', 'demos')}-{cfg.preset}"
     run = RunDir(Path(data_dir) / "runs" / name,
-                 {"command": "bc", "demos": _path_json(demos), **asdict(cfg)}, resume=resume)  # fmt: skip
+                 {"command": "bc", "demos": _path_json(demos), **asdict(cfg)},
+                 resume=resume)  # fmt: skip
     state, cfg = _resumed(run, cfg, resume)
     trainer = BCTrainer(cfg, dataset, load_houses(dataset.episodes, Path(data_dir) / "houses"),
                         run)  # fmt: skip
@@ -358,8 +359,8 @@ def finetune(cfg: PPOConfig, *, init: PathLike | None = None,
     scratch with recipe `scratch`) into DATA/runs/NAME (default RECIPE-CHECKPOINT).
 
     Training episodes: `episodes` (a folder, or several joined), else
-    DATA/episodes/HOUSE_PRESET/train (`houses` houses x 20, sampled when missing). Window boundaries given as fractions of cfg.total_steps are
-    resolved to absolute steps and saved, so a resume with another total keeps them. Under
+    DATA/episodes/HOUSE_PRESET/train (`houses` houses x 20, sampled when missing). Window
+    boundaries given as fractions of cfg.total_steps are resolved to absolute steps and saved, so a resume with another total keeps them. Under
     torchrun (WORLD_SIZE > 1) this is one DD-PPO worker; only rank 0 writes the run."""
     from pirlnav.learn.distributed import init_from_env
     from pirlnav.learn.finetune import recipe as get_recipe
