@@ -149,3 +149,21 @@ def test_policy_agent_runs_a_cpu_checkpoint_on_cuda(room, room_dataset, tmp_path
     torch.testing.assert_close(logits[0], logits[1], rtol=1e-3, atol=1e-4)
     results = evaluate(gpu, room_dataset, [room], short_episodes(64), num_episodes=2)
     assert len(results) == 2
+
+
+def test_film_keeps_the_whole_path_and_its_dot_inside_the_map():
+    from pirlnav.evaluate.video import EpisodeFilm
+    from pirlnav.sim.generate import generate_house
+    from pirlnav.sim.navmesh import build_navgrid
+
+    house = generate_house("S", 3)
+    film = EpisodeFilm(house, build_navgrid(house), "t")
+    blue = (40, 90, 230)
+    start = house.origin + np.array([3.0, 0.0, 3.0])
+    path = [start + [0.05 * i, 0.0, 0.0] for i in range(40)] + [house.origin - 5.0]  # off the map
+    for i, p in enumerate(path):
+        film.add(np.zeros((16, 16, 3), np.uint8), p, 0.0, "stop" if i == len(path) - 1 else "")
+    first, last = (np.all(f == blue, axis=-1) for f in (film.frames[10], film.frames[-1]))
+    assert first.any() and not (first & ~last).any()  # every segment drawn stays drawn
+    assert last.sum() > 3 * first.sum()  # and the later ones are added
+    assert len(film.frames) == len(path)  # a pose off the map draws no dot (and no error)

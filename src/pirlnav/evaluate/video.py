@@ -59,6 +59,9 @@ class EpisodeFilm:
         self.frames: list[np.ndarray] = []
         self.path: list[np.ndarray] = []
         self.event: tuple[np.ndarray, str] | None = None
+        self._trails: dict[int, tuple[np.ndarray, int]] = {}
+        """Per storey: the path drawn so far as a mask of map pixels, and the path points it
+        covers (each step draws only the new segments: a whole episode stays linear)."""
 
     def _to_px(self, p: np.ndarray, scale: float) -> tuple[float, float]:
         """Map image (row, column) of a world point: rows along +z, columns along +x."""
@@ -94,20 +97,26 @@ class EpisodeFilm:
         def to_px(p):
             return self._to_px(p, scale)
 
-        pts = np.array([to_px(p) for p in self.path])
-        if len(pts) > 1:  # the path so far, as densely sampled segments
+        trail, drawn = self._trails.get(storey, (np.zeros(base.shape[:2], bool), 1))
+        if len(self.path) > drawn:  # the new segments of the path, densely sampled
+            pts = np.array([to_px(p) for p in self.path[drawn - 1:]])
             seg = np.concatenate([np.linspace(a, b, 12) for a, b in zip(pts[:-1], pts[1:])])
             r = np.clip(seg[:, 0].astype(int), 0, frame_map.shape[0] - 1)
             c = np.clip(seg[:, 1].astype(int), 0, frame_map.shape[1] - 1)
-            frame_map[r, c] = (40, 90, 230)
-        r0, c0 = pts[-1]
+            trail[r, c] = True
+        self._trails[storey] = trail, len(self.path)
+        frame_map[trail] = (40, 90, 230)
+        r0, c0 = to_px(self.path[-1])
         for t in np.linspace(0, 6, 13):  # heading tick: forward is (-sin, -cos) in (x, z)
             rr = int(r0 - t * np.cos(yaw))
             cc = int(c0 - t * np.sin(yaw))
             if 0 <= rr < frame_map.shape[0] and 0 <= cc < frame_map.shape[1]:
                 frame_map[rr, cc] = (230, 40, 40)
-        rr, cc = np.ogrid[: frame_map.shape[0], : frame_map.shape[1]]
-        frame_map[(rr - r0) ** 2 + (cc - c0) ** 2 <= 9] = (230, 40, 40)
+        h, w = frame_map.shape[:2]  # the agent's dot (radius 3), drawn in its own window
+        ra, rb = min(max(int(r0) - 4, 0), h), min(max(int(r0) + 5, 0), h)
+        ca, cb = min(max(int(c0) - 4, 0), w), min(max(int(c0) + 5, 0), w)
+        rr, cc = np.ogrid[ra:rb, ca:cb]
+        frame_map[ra:rb, ca:cb][(rr - r0) ** 2 + (cc - c0) ** 2 <= 9] = (230, 40, 40)
         if self.event is not None:  # a cross where the decisive event happened
             er, ec = to_px(self.event[0])
             for t in range(-5, 6):
