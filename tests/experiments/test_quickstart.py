@@ -23,7 +23,8 @@ def test_stages_skip_what_is_done(capsys):
               Stage("b", 1, lambda: False, lambda: ran.append("b"))]  # fmt: skip
     seconds = run_stages(stages, "t")
     assert ran == ["b"] and seconds["a"] == 0.0
-    assert "skipped" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "[t 1/2] a: done already, skipped" in out and "[t 2/2] b: took " in out
 
 
 def test_quickstart_tiny_interrupted_then_resumed(tmp_path, monkeypatch):

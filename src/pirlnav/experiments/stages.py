@@ -225,6 +225,8 @@ def run_stages(stages: list[Stage], title: str, out=None) -> dict[str, float]:
         t0 = time.perf_counter()
         stage.run()
         seconds[stage.name] = time.perf_counter() - t0
+        print(f"[{title} {i + 1}/{n}] {stage.name}: took {fmt_seconds(seconds[stage.name])}",
+              file=out, flush=True)  # fmt: skip
         spent += seconds[stage.name]
         estimated += stage.estimate_s
     print(f"[{title}] finished in {fmt_seconds(time.perf_counter() - t_start)}", file=out)
