@@ -57,4 +57,7 @@ def test_bad_inputs_are_one_line(tmp_path, capsys):
     (tmp_path / "x" / "results.json").write_text("{}")
     bad(["--arm", f"x={tmp_path / 'x'}"], "not a `pirlnav eval` results.json")
     main(["compare", "--arm", f"a={tmp_path / 'a'}", "--json", str(tmp_path / "out.json")])
-    assert json.loads((tmp_path / "out.json").read_text())["arms"]["a"]["success"] == 0.25
+    text = (tmp_path / "out.json").read_text()
+    arm = json.loads(text)["arms"]["a"]
+    assert arm["success"] == 0.25 and arm["success_ci95"] is None  # one seed: null, not NaN
+    assert "NaN" not in text  # strict JSON readers refuse NaN

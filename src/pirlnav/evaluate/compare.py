@@ -69,7 +69,8 @@ def compare(arms: dict[str, list[str | Path]]) -> dict:
         episode_mean = m.mean(0)
         cats = np.array([category[k] for k in keys])
         arm = {"evals": [str(results_file(p)) for p in evals], "seeds": len(evals),
-               "success_per_seed": per_seed.tolist(), "success": mean, "success_ci95": half,
+               "success_per_seed": per_seed.tolist(), "success": mean,
+               "success_ci95": None if half != half else half,  # one seed: no interval (JSON null)
                "per_category": {c: float(episode_mean[cats == c].mean())
                                 for c in sorted(set(cats))}}  # fmt: skip
         if first is None:
