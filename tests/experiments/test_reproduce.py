@@ -155,8 +155,12 @@ def test_scaling(data, scaling):
         numbers_ok(r["bc"])
         numbers_ok(r["rl"])
         assert r["gain"] == pytest.approx(r["rl"]["success"] - r["bc"]["success"])
+        arms = r["paired"]["arms"]  # paired against the BC of the same n, on the same episodes
+        assert list(arms) == ["BC", "BC → RL"] and arms["BC"]["success"] == r["bc"]["success"]
+        assert arms["BC → RL"]["paired_vs_first"]["mean"] == pytest.approx(r["gain"])
     report = (root / "report.md").read_text()
     assert "| 4 |" in report and "| 8 |" in report and "+10.1 points at 20k" in report
+    assert "### 4 demos" in report and "| BC → RL | 1 |" in report
     assert (root / "scaling.png").stat().st_size > 0
     full = load_demos(data / "demos/fe/S/train")
     first = load_demos(data / "demos/fe/S/train-first4")

@@ -523,6 +523,7 @@ def _chunk_steps(sc: ReproduceScale) -> list[int]:
 
 def _scaling(p: Pipeline):
     """BC on the first n FE demos for every n, BC -> RL (pirlnav) of each."""
+    from pirlnav.evaluate.compare import compare
     from pirlnav.experiments import reproduce_report as report
 
     sc, ev = p.sc, p.evals
@@ -543,7 +544,11 @@ def _scaling(p: Pipeline):
             bc = overall(ev / f"bc-n{n}" / "results.json")
             rl = report.seed_stats([overall(ev / f"pirlnav-n{n}-s{s}" / "results.json")
                                     for s in range(p.seeds)])  # fmt: skip
-            rows.append({"demos": n, "bc": bc, "rl": rl, "gain": rl["success"] - bc["success"]})
+            # over seeds and paired against BC on the same episodes, per category
+            paired = compare({"BC": [ev / f"bc-n{n}"],
+                              "BC → RL": [ev / f"pirlnav-n{n}-s{s}" for s in range(p.seeds)]})
+            rows.append({"demos": n, "bc": bc, "rl": rl, "gain": rl["success"] - bc["success"],
+                         "paired": paired})  # fmt: skip
         report.plot_scaling(rows, p.root / "scaling.png")
         return {"rows": rows, "paper": report.PAPER_SCALING, "figures": ["scaling.png"]}
 

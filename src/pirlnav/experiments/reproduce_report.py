@@ -308,7 +308,14 @@ def _scaling(res: dict) -> list[str]:
         "Paper (human demos, HM3D): the RL gain shrinks as the demos grow: "
         + ", ".join(f"+{p['gain']} points at {p['demos'] // 1000}k" for p in PAPER_SCALING)
         + ".", "", "![val success against demos](scaling.png)", "",
+        "## Over seeds, paired against BC, per category", "",
+        "Each BC → RL arm's per-episode success (mean over its seeds) against its BC's on "
+        "the same val episodes; per-category columns are success (%).", "",
     ]  # fmt: skip
+    from pirlnav.evaluate.compare import to_markdown
+
+    for r in rows:
+        lines += [f"### {r['demos']} demos", "", to_markdown(r["paired"]), ""]
     return lines
 
 
