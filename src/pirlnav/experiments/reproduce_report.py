@@ -166,7 +166,8 @@ def _setup(res: dict) -> list[str]:
         f"run for {sz['rl_steps']:,} (critic phase to {sz['critic_until']:.0%} of the run, "
         f"transition window to {sz['warmup_until']:.0%}), {res['seeds']} RL seed(s) per "
         f"method, tiny policy preset, S houses ({res['train_episodes']} RL training episodes "
-        f"in the houses the demos come from); each evaluation uses "
+        f"from the first {sz['rl_houses']} train houses, the demos' houses among them); each "
+        "evaluation uses "
         f"{min(sz['eval_episodes'], res['val_episodes'])} val episodes in unseen houses "
         f"(actions sampled from the policy, as in RL training). Runs and evaluations: `{res['runs']}`.", "",
         f"**Learning rates {sz.get('critic_lr', 2.5e-4):g} (critic, phase 1) and "
