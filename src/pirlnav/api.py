@@ -360,8 +360,9 @@ def finetune(cfg: PPOConfig, *, init: PathLike | None = None,
 
     Training episodes: `episodes` (a folder, or several joined), else
     DATA/episodes/HOUSE_PRESET/train (`houses` houses x 20, sampled when missing). Window
-    boundaries given as fractions of cfg.total_steps are resolved to absolute steps and saved, so a resume with another total keeps them. Under
-    torchrun (WORLD_SIZE > 1) this is one DD-PPO worker; only rank 0 writes the run."""
+    boundaries given as fractions of cfg.total_steps are resolved to absolute steps and saved,
+    so a resume with another total keeps them. Under torchrun (WORLD_SIZE > 1) this is one
+    DD-PPO worker; only rank 0 writes the run."""
     from pirlnav.learn.distributed import init_from_env
     from pirlnav.learn.finetune import recipe as get_recipe
     from pirlnav.learn.ppo import PPOConfig, PPOTrainer

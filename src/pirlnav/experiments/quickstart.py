@@ -242,7 +242,8 @@ def run_settings(bc_run: Path, rl_run: Path) -> dict:
     dataset's meta.json (never from the code's current defaults)."""
     bc = json.loads((bc_run / "config.json").read_text())
     rl = json.loads((rl_run / "config.json").read_text())
-    folders = [bc["demos"]] if isinstance(bc["demos"], str) else bc["demos"]
+    as_list = lambda v: [v] if isinstance(v, str) else v or []  # noqa: E731 -- one or several
+    folders = as_list(bc["demos"])
     metas = [json.loads((Path(f) / "meta.json").read_text()) for f in folders]
     return {
         "demos": sum(m["demos"] for m in metas),
@@ -252,8 +253,7 @@ def run_settings(bc_run: Path, rl_run: Path) -> dict:
         "bc_envs": bc["num_envs"], "shuffle_demos": bc.get("shuffle_demos", False),
         "semantic_aux": bc.get("semantic_aux", 0.0),
         "rl_steps": rl["total_steps"], "rl_envs": rl["num_envs"],
-        "rl_episodes": [rl["episodes"]] if isinstance(rl.get("episodes"), str)
-        else rl.get("episodes") or [], "critic_until": rl["critic_until"],
+        "rl_episodes": as_list(rl.get("episodes")), "critic_until": rl["critic_until"],
         "warmup_until": rl["warmup_until"], "critic_lr": rl["critic_lr"],
         "final_lr": rl["final_lr"], "entropy_coef": rl["entropy_coef"],
     }  # fmt: skip

@@ -181,10 +181,11 @@ def demo_count(folder: Path) -> int:
 class FirstDemos:
     """os.PathLike of the folder holding exactly the first n demos of a dataset, resolved when
     a stage runs or its key is taken: the full dataset when it holds exactly n, else the
-    subset folder beside it (written by `first_demos_stage`)."""
+    subset folder beside it (written by the stage `stage()` returns)."""
 
     def __init__(self, full: Path, n: int):
-        self.full, self.sub, self.n = Path(full), Path(full).parent / f"train-first{n}", n
+        self.full, self.n = Path(full), n
+        self.sub = self.full.parent / f"train-first{n}"
 
     def __fspath__(self) -> str:
         return str(self.full if demo_count(self.full) == self.n else self.sub)

@@ -397,9 +397,9 @@ def join_demos(datasets: list[DemoDataset], names: list[str] | None = None) -> D
         return datasets[0]
     if not datasets:
         raise DemoFileError("no demo dataset to join")
-    steps = np.cumsum([0] + [len(d.actions) for d in datasets])
+    starts = np.cumsum([0] + [len(d.actions) for d in datasets])[:-1]  # of each in the join
     offsets = np.concatenate([datasets[0].offsets[:1]] + [d.offsets[1:] + s for d, s in
-                                                           zip(datasets, steps, strict=False)])
+                                                           zip(datasets, starts, strict=True)])
     actions = np.concatenate([d.actions for d in datasets])
     parts = [dict(d.meta, folder=n) for d, n in
              zip(datasets, names or [None] * len(datasets), strict=True)]
