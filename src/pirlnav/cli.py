@@ -752,11 +752,13 @@ def build_parser() -> argparse.ArgumentParser:
             "scaling) at a chosen scale, with a report beside the paper's numbers")
     p.add_argument("experiment", help="table2 (RL-finetuning ablations and VPT), sources (SP "
                    "vs FE demos), scaling (success against the number of demos) or failures "
-                   "(failure modes of the quickstart's policies)")
+                   "(failure modes of the quickstart's policies; --scale picks which quickstart)")
     p.add_argument("--scale", default="default", help="tiny (tests), small (under an hour), "
-                   "default (a few hours on 2 cores; BC ~10%% val success) or strong (the "
+                   "default (a few hours on 2 cores; BC ~10%% val success), strong (the "
                    "quickstart's BC with the semantic loss, ~35%%; table2 in ~1.7 h with 3 "
-                   "seeds)")  # fmt: skip
+                   "seeds) or large (the quickstart's large agent on S and M houses, 1M-step "
+                   "RL runs: table2 ~2.6 h by the rates, sources and scaling longer; for "
+                   "failures, which quickstart's evaluations)")  # fmt: skip
     p.add_argument("--seeds", type=int, default=None, help="RL seeds per method (default: "
                    "the scale's)")  # fmt: skip
     p.add_argument("--out", default=None, help="report folder (default "

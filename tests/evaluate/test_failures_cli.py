@@ -93,3 +93,24 @@ def test_reproduce_failures_beside_the_paper(evals, tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["reproduce", "failures", "--data-dir", str(tmp_path)])
     assert exc.value.code == 2 and "before trajectories were recorded" in capsys.readouterr().err
+
+
+def test_reproduce_failures_of_a_two_preset_quickstart(evals, tmp_path, capsys):
+    """`--scale large` reads DATA/runs/quickstart-large: BC and BC -> RL on each preset's val."""
+    quick = tmp_path / "runs" / "quickstart-large" / "evals"
+    for name, src in (("bc", "random"), ("pirlnav", "forward"), ("bc-M", "forward"),
+                      ("pirlnav-M", "random")):  # fmt: skip
+        shutil.copytree(evals / "evals" / src, quick / name)
+    res = reproduce("failures", str(tmp_path), scale="large")
+    assert list(res["failures"]) == ["BC (S)", "BC -> RL (S)", "BC (M)", "BC -> RL (M)"]
+    assert res["evaluations"]["BC (M)"] == str(quick / "bc-M")
+    assert res["failures"]["BC (M)"] == res["failures"]["BC -> RL (S)"]  # both `forward`
+    assert (tmp_path / "reproduce" / "failures-large" / "report.md").exists()
+    shutil.rmtree(quick / "pirlnav-M")
+    with pytest.raises(SystemExit) as exc:
+        main(["reproduce", "failures", "--scale", "large", "--data-dir", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert exc.value.code == 2 and "pirlnav-M" in err and "--scale large" in err
+    with pytest.raises(SystemExit) as exc:
+        main(["reproduce", "failures", "--scale", "huge", "--data-dir", str(tmp_path)])
+    assert exc.value.code == 2 and "unknown quickstart scale 'huge'" in capsys.readouterr().err

@@ -4,6 +4,7 @@ experiments), its cache, and its bad input."""
 import functools
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -61,6 +62,10 @@ def test_scales_are_frozen_and_shaped_like_the_paper():
     assert (s.bc_steps, s.semantic_aux, s.demos, s.demos_per_house, s.rl_houses) == (
         q.bc_steps, q.semantic_aux, q.demos, q.demos_per_house, q.rl_houses)
     assert s.rl_steps == 1_000_000 and s.seeds == 3
+    big, qbig = SCALES["large"], QUICKSTART_SCALES["large"]  # the quickstart's large agent
+    assert (big.presets, big.demos, big.bc_steps, big.semantic_aux, big.rl_houses) == (
+        qbig.presets, qbig.demos, qbig.bc_steps, qbig.semantic_aux, qbig.rl_houses)
+    assert big.rl_steps == 1_000_000 and big.seeds == 3
 
 
 def test_table2(data, table2):
@@ -132,7 +137,7 @@ def test_sources_take_hd_once_enough_is_recorded(tmp_path):
 
     from pirlnav.experiments.reproduce import with_hd
 
-    p = SimpleNamespace(data=tmp_path, sc=SCALES["tiny"])
+    p = SimpleNamespace(data=tmp_path, sc=SCALES["tiny"], presets=("S",))
     hd = tmp_path / "demos" / "hd" / "S" / "train"
     hd.mkdir(parents=True)
     for n, want in ((SCALES["tiny"].demos - 1, ("sp", "fe")), (SCALES["tiny"].demos, ("sp", "fe",
@@ -301,3 +306,32 @@ def test_a_scales_semantic_loss_reaches_its_bc_run(data, table2, monkeypatch):
     assert cfg["semantic_aux"] == 2.0 and p.stages[0].done()
     assert json.loads((data / "runs/reproduce/table2/tiny/bc/config.json").read_text())[
         "semantic_aux"] == 0.0  # fmt: skip
+
+
+def test_two_presets_train_together_and_evaluate_on_each(tmp_path, monkeypatch):
+    """A scale of S and M houses: demos and episodes per preset, every BC and RL run on both,
+    every evaluation on each preset's val, and a paired table per preset after the first."""
+    from dataclasses import replace
+
+    from pirlnav.experiments import reproduce as rp
+
+    monkeypatch.setitem(rp.SCALES, "tiny-sm", replace(SCALES["tiny"], presets=("S", "M")))
+    res = reproduce("scaling", str(tmp_path), "tiny-sm", out=str(tmp_path / "out"))
+    runs = tmp_path / "runs/reproduce/scaling/tiny-sm"
+    bc = json.loads((runs / "bc-n8/config.json").read_text())
+    assert [Path(d).parent.name for d in bc["demos"]] == ["S", "M"]
+    rl = json.loads((runs / "pirlnav-n4-s0/config.json").read_text())
+    assert rl["episodes"] == [str(tmp_path / f"episodes/{h}/reproduce-tiny-sm/train")
+                              for h in ("S", "M")]  # fmt: skip
+    assert list(res["presets"]) == ["M"]
+    arms = res["presets"]["M"]["arms"]
+    assert list(arms) == ["BC, 4 demos", "BC → RL, 4 demos", "BC, 8 demos", "BC → RL, 8 demos"]
+    m_eval = runs / "evals/bc-n4-M/results.json"
+    assert arms["BC, 4 demos"]["evals"] == [str(m_eval)]
+    scenes = {e["scene_id"] for e in json.loads(m_eval.read_text())["episodes_detail"]}
+    assert scenes and all("M-" in s for s in scenes), scenes
+    s_eval = json.loads((runs / "evals/bc-n4/results.json").read_text())
+    assert all("S-" in e["scene_id"] for e in s_eval["episodes_detail"])
+    assert res["rows"][0]["bc"]["success"] == s_eval["overall"]["success"]["mean"]  # S's rows
+    report = (tmp_path / "out/report.md").read_text()
+    assert "embedded S and M houses" in report and "## On M val houses" in report

@@ -7,10 +7,12 @@
 
 Every step is a cached `Stage` that makes one call of `pirlnav.api` (`make_episodes`,
 `collect_demos`, `train_bc`, `finetune`, `evaluate`: the functions under the ordinary
-commands), so a second run skips what is done and an interrupted one resumes. The report (report.md beside the paper's numbers,
-results.json, PNGs) goes to DATA/reproduce/EXPERIMENT or --out; runs and evaluations to
-DATA/runs/reproduce/EXPERIMENT/SCALE, episodes to DATA/episodes/S/reproduce-SCALE, so scales
-never mix and a new --out reuses everything already computed.
+commands), so a second run skips what is done and an interrupted one resumes. The report
+(report.md beside the paper's numbers, results.json, PNGs) goes to DATA/reproduce/EXPERIMENT or
+--out; runs and evaluations to DATA/runs/reproduce/EXPERIMENT/SCALE, episodes to
+DATA/episodes/PRESET/reproduce-SCALE, so scales never mix and a new --out reuses everything
+already computed. A scale of several house presets (`large`: S and M) trains every run on all
+of them and evaluates every run on each preset's val.
 """
 
 from __future__ import annotations
@@ -90,6 +92,11 @@ class ReproduceScale:
     """BC checkpoints kept along each sources BC run (for the equal-train-success variant)."""
     envs: int = 16
     """Environments per BC / RL / eval run."""
+    presets: tuple[str, ...] = ("S",)
+    """House presets: each gets `demos` demos per source, `rl_houses` RL houses and its own val
+    episodes; every BC and RL run trains on all of them together and every evaluation runs on
+    each preset's val (the first preset's in EVAL, the others' in EVAL-PRESET). The report's
+    tables are the first preset's; each other preset gets its paired table."""
 
 
 SCALES = {
@@ -105,6 +112,12 @@ SCALES = {
                            critic_until=0.34, warmup_until=0.67,
                            val_houses=1, val_per_house=3, eval_episodes=2,
                            train_eval_episodes=2, bc_keeps=3, envs=4, rl_envs=4),
+    # The quickstart's `large` agent on S and M houses (issue 10): its demos, BC and RL
+    # sizes per preset, with 1M-step RL runs so that table2's 18 fit: about 2.8 h by the
+    # rates below (sources and scaling at this scale take longer; the time-left line says).
+    "large": ReproduceScale(presets=("S", "M"), demos=3000, bc_steps=10_000_000,
+                            semantic_aux=5.0, rl_steps=1_000_000, seeds=3,
+                            scaling_demos=(750, 1500, 3000)),
 }  # fmt: skip
 
 # Seconds per unit on the 2-core reference machine, for the time left (table2 --scale strong
@@ -112,6 +125,18 @@ SCALES = {
 # episodes in 9-15 s without videos).
 RATES = {"demo": 0.1, "bc": 1 / 3700, "rl": 1 / 3900, "eval": 0.07}
 OVERHEAD_S = 1.0
+PRESET_COST = {"S": 1.0, "M": 2.5}
+"""Cost of a demo or an episode in a preset's houses against S's (1,500 FE demos on M took 2.5x
+S's time, 2026-12-16); presets not measured count as M."""
+
+
+def preset_cost(preset: str) -> float:
+    return PRESET_COST.get(preset, PRESET_COST["M"])
+
+
+def one_or_all(paths: list):
+    """One folder alone, as before presets existed (its stage keys stay the same), or all."""
+    return paths[0] if len(paths) == 1 else paths
 
 
 class Pipeline:
@@ -123,8 +148,9 @@ class Pipeline:
         # Runs, evaluations and episodes are per scale, so scales never mix in one data folder.
         self.runs = data / "runs" / "reproduce" / experiment / scale
         self.evals = self.runs / "evals"
-        self.episode_dirs = {split: data / "episodes" / "S" / f"reproduce-{scale}" / split
-                             for split in ("train", "val")}  # fmt: skip
+        self.presets = self.sc.presets
+        self.episode_dirs = {(h, split): data / "episodes" / h / f"reproduce-{scale}" / split
+                             for h in self.presets for split in ("train", "val")}  # fmt: skip
         sc = self.sc
         self.d = {"data_dir": str(data)}
         self.stages: list[Stage] = []
@@ -138,44 +164,54 @@ class Pipeline:
         return str(run.relative_to(self.data / "runs"))
 
     # -- data ------------------------------------------------------------------------------
+    def where(self, h: str) -> str:
+        """' in M houses' in a stage's name when there are several presets."""
+        return f" in {h} houses" if len(self.presets) > 1 else ""
+
     def episodes(self) -> None:
         ep, sc = self.episode_dirs, self.sc
-        calls = {"val": Call(api.make_episodes, {"split": "val", "houses": sc.val_houses,
-                                                 "per_house": sc.val_per_house,
-                                                 "out": str(ep["val"]), **self.d}),
-                 "train": Call(api.make_episodes, {"split": "train", "houses": self.train_houses,
-                                                   "per_house": 20, "out": str(ep["train"]),
-                                                   **self.d})}  # fmt: skip
+        houses = {"val": sc.val_houses, "train": self.train_houses}
+        per_house = {"val": sc.val_per_house, "train": 20}
+        calls = {(h, split): Call(api.make_episodes, {
+            "split": split, "preset": h, "houses": houses[split],
+            "per_house": per_house[split], "out": str(ep[h, split]), **self.d})
+            for h, split in ep}  # fmt: skip
 
-        def done(split: str) -> bool:
-            return output_done(ep[split], calls[split], made=f"{split}.json.gz")
+        def done(k) -> bool:
+            return output_done(ep[k], calls[k], made=f"{k[1]}.json.gz")
 
         def run():
-            for split in ep:
-                if not done(split):
-                    run_output_stage(ep[split], calls[split])
+            for k in ep:
+                if not done(k):
+                    run_output_stage(ep[k], calls[k])
 
-        self.add("houses and episodes", 20, lambda: all(map(done, ep)), run)
+        self.add("houses and episodes", 20 * sum(map(preset_cost, self.presets)),
+                 lambda: all(map(done, ep)), run)  # fmt: skip
 
     def demos(self, source: str, n: int) -> None:
-        """Make the source's dataset hold at least `n` demos."""
+        """Make the source's dataset of every preset hold at least `n` demos."""
         from pirlnav.experts.collect import demos_dir
 
-        folder = demos_dir(self.data, source, "S", "train")
-        self.add(f"{n} {source.upper()} demonstrations", RATES["demo"] * n,
-                 lambda: demo_count(folder) >= n,
-                 Call(api.collect_demos, {"source": source, "num": n,
-                                          "per_house": self.sc.demos_per_house,
-                                          "envs": 2 * self.sc.envs, **self.d}))  # fmt: skip
+        for h in self.presets:
+            folder = demos_dir(self.data, source, h, "train")
+            self.add(f"{n} {source.upper()} demonstrations{self.where(h)}",
+                     RATES["demo"] * n * preset_cost(h),
+                     lambda folder=folder: demo_count(folder) >= n,
+                     Call(api.collect_demos, {"source": source, "preset": h, "num": n,
+                                              "per_house": self.sc.demos_per_house,
+                                              "envs": 2 * self.sc.envs, **self.d}))  # fmt: skip
 
-    def first_demos(self, source: str, n: int) -> FirstDemos:
+    def first_demos(self, source: str, n: int):
         """The folder holding exactly the first `n` demos of the source (a stage writes a
-        subset folder when the dataset has more)."""
+        subset folder when the dataset has more): one FirstDemos, or one per preset."""
         from pirlnav.experts.collect import demos_dir
 
-        first = FirstDemos(demos_dir(self.data, source, "S", "train"), n)
-        self.stages.append(first.stage(f"first {n} {source.upper()} demos"))
-        return first
+        firsts = []
+        for h in self.presets:
+            first = FirstDemos(demos_dir(self.data, source, h, "train"), n)
+            self.stages.append(first.stage(f"first {n} {source.upper()} demos{self.where(h)}"))
+            firsts.append(first)
+        return one_or_all(firsts)
 
     # -- training --------------------------------------------------------------------------
     def bc(self, run: Path, demos, keeps: int = 1) -> None:
@@ -225,8 +261,9 @@ class Pipeline:
                         warmup_until=sc.warmup_until, critic_lr=sc.critic_lr,
                         final_lr=sc.final_lr, entropy_coef=sc.entropy_coef, seed=seed,
                         num_envs=sc.rl_envs)  # fmt: skip
+        episodes = one_or_all([str(self.episode_dirs[h, "train"]) for h in self.presets])
         return Call(api.finetune, {"cfg": cfg, "init": str(init), "name": self.rel(run),
-                                   "episodes": str(self.episode_dirs["train"]), **self.d})
+                                   "episodes": episodes, **self.d})
 
     def finetune_done(self, run: Path, init, recipe: str, seed: int) -> bool:
         """The run exists, made by this call, and reached rl_steps."""
@@ -243,29 +280,39 @@ class Pipeline:
                  RATES["rl"] * sc.rl_steps, lambda: self.finetune_done(run, init, recipe, seed),
                  lambda: self.run_finetune(run, init, recipe, seed))  # fmt: skip
 
-    def eval_call(self, out: Path, target, split: str, episodes: int | None) -> Call:
-        """`api.evaluate` of a run folder or checkpoint into `out`."""
+    def at(self, out: Path, h: str) -> Path:
+        """An evaluation folder on preset h's episodes: `out` itself for the first preset,
+        OUT-H for the others."""
+        return Path(out) if h == self.presets[0] else Path(out).with_name(f"{Path(out).name}-{h}")
+
+    def eval_call(self, out: Path, target, split: str, episodes: int | None, h: str) -> Call:
+        """`api.evaluate` of a run folder or checkpoint into `out` on preset h's episodes."""
         n = episodes or self.sc.eval_episodes
         return Call(api.evaluate, {"target": str(target), "split": split,
-                                   "episodes": str(self.episode_dirs[split]), "num_episodes": n,
-                                   "envs": self.sc.envs, "sample": True, "out": str(out),
-                                   **self.d})  # fmt: skip
+                                   "episodes": str(self.episode_dirs[h, split]),
+                                   "num_episodes": n, "envs": self.sc.envs, "sample": True,
+                                   "out": str(self.at(out, h)), **self.d})  # fmt: skip
 
     def eval_done(self, out: Path, target, split: str = "val", episodes: int | None = None):
-        """results.json exists, made by this call from the checkpoint as it is now."""
-        return output_done(out, self.eval_call(out, target, split, episodes),
-                           (checkpoint_file(target),))  # fmt: skip
+        """results.json exists on every preset, made by this call from the checkpoint as it
+        is now."""
+        return all(output_done(self.at(out, h), self.eval_call(out, target, split, episodes, h),
+                               (checkpoint_file(target),)) for h in self.presets)  # fmt: skip
 
     def run_eval(self, out: Path, target, split: str = "val", episodes: int | None = None) -> None:
-        """Evaluate into `out`, stamped with the call and the checkpoint."""
-        run_output_stage(out, self.eval_call(out, target, split, episodes),
-                         (checkpoint_file(target),))  # fmt: skip
+        """Evaluate into `out` (and OUT-H), each stamped with the call and the checkpoint."""
+        for h in self.presets:
+            call = self.eval_call(out, target, split, episodes, h)
+            if not output_done(self.at(out, h), call, (checkpoint_file(target),)):
+                run_output_stage(self.at(out, h), call, (checkpoint_file(target),))
 
     def evaluate(self, out: Path, target, split: str = "val", episodes: int | None = None) -> None:
-        """A stage: evaluation of a run folder or checkpoint into `out`."""
+        """A stage: evaluation of a run folder or checkpoint into `out`, on every preset."""
         n = episodes or self.sc.eval_episodes
-        self.add(f"evaluate {out.relative_to(self.evals)} on {n} {split} episodes",
-                 RATES["eval"] * n, lambda: self.eval_done(out, target, split, n),
+        where = f" of {', '.join(self.presets)}" if len(self.presets) > 1 else ""
+        self.add(f"evaluate {out.relative_to(self.evals)} on {n} {split} episodes{where}",
+                 RATES["eval"] * n * sum(map(preset_cost, self.presets)),
+                 lambda: self.eval_done(out, target, split, n),
                  lambda: self.run_eval(out, target, split, n))  # fmt: skip
 
     def execute(self) -> dict[str, float]:
@@ -298,7 +345,7 @@ def reproduce(experiment: str, data_dir: str = "data", scale: str = "default",
         raise ValueError(f"unknown experiment {experiment!r}; expected one of "
                          f"{', '.join(EXPERIMENTS)}")  # fmt: skip
     if experiment == "failures":
-        return reproduce_failures(data_dir, out, evals)
+        return reproduce_failures(data_dir, out, evals, scale)
     if evals:
         raise ValueError("--evals is for `reproduce failures` only")
     if scale not in SCALES:
@@ -315,16 +362,28 @@ def reproduce(experiment: str, data_dir: str = "data", scale: str = "default",
     finish = build(p)
     seconds = p.execute()
     results = finish()
+    arms = results.pop("arms")
+    first = p.presets[0]
     meta = {"experiment": experiment, "scale": scale, "seeds": n_seeds,
             "sizes": asdict(sc), "seconds": float(sum(seconds.values())),
             "stage_seconds": seconds,
-            "train_episodes": report.count_episodes(p.episode_dirs["train"]),
-            "val_episodes": report.count_episodes(p.episode_dirs["val"]),
+            "train_episodes": sum(report.count_episodes(p.episode_dirs[h, "train"])
+                                  for h in p.presets),
+            "val_episodes": report.count_episodes(p.episode_dirs[first, "val"]),
             "runs": str(p.runs), "data_dir": str(data)}  # fmt: skip
-    results = {**meta, **results}
+    results = {**meta, **results, "presets": other_presets(p, arms)}
     report.write(root, results)
     print(f"reproduce {experiment}: report in {root / 'report.md'}")
     return results
+
+
+def other_presets(p: Pipeline, arms: dict[str, list[Path]]) -> dict[str, dict]:
+    """The experiment's arms (name: the first preset's evaluation folders) on each other
+    preset's val episodes: over seeds and paired against the first arm (`evaluate.compare`)."""
+    from pirlnav.evaluate.compare import compare
+
+    return {h: compare({name: [p.at(f, h) for f in folders] for name, folders in arms.items()})
+            for h in p.presets[1:]}  # fmt: skip
 
 
 def _table2(p: Pipeline):
@@ -370,17 +429,20 @@ def _table2(p: Pipeline):
         order = ["pirlnav", *(r for r in runs if r != "pirlnav")]  # paired against PIRLNav
         arms = {report.TABLE2_NAMES[r]: [ev / run.name for run in runs[r]] for r in order}
         paired = compare(arms | {"BC": [ev / "bc"]})
-        return {"rows": rows, "paired": paired, "figures": ["curves.png"]}
+        return {"rows": rows, "paired": paired, "figures": ["curves.png"],
+                "arms": arms | {"BC": [ev / "bc"]}}
 
     return finish
 
 
 def with_hd(p: Pipeline) -> tuple[tuple[str, ...], str]:
     """The sources compared, and a sentence on HD: human demos join SP and FE when
-    DATA/demos/hd/S/train holds at least the scale's `demos` (every source gets that many)."""
+    DATA/demos/hd/PRESET/train holds at least the scale's `demos` for every preset (every
+    source gets that many); the sentence names the first folder short of them."""
     from pirlnav.experts.collect import demos_dir
 
-    folder = demos_dir(p.data, "hd", "S", "train")
+    folders = [demos_dir(p.data, "hd", h, "train") for h in p.presets]
+    folder = min(folders, key=demo_count)
     n, want = demo_count(folder), p.sc.demos
     if n >= want:
         return (*SOURCES, "hd"), (f"HD included: the first {want} of the {n} human demos in "
@@ -428,15 +490,17 @@ def _sources(p: Pipeline):
             p.evaluate(ev / rl_run(src, final, s).name, rl_run(src, final, s))
 
     def train_success() -> dict[str, list[tuple[int, float]]]:
-        return {src: [(st, overall(train_eval(src, st) / "results.json")["success"])
+        """Per source, (BC step, train success): the mean over the presets' train episodes."""
+        return {src: [(st, sum(overall(p.at(train_eval(src, st), h) / "results.json")["success"]
+                               for h in p.presets) / len(p.presets))
                       for st in steps] for src in sources}  # fmt: skip
 
     def selection() -> dict | None:
         """The common target (the highest train success every source reaches) and, per
         source, the kept checkpoint closest to it (the later one on ties); None until the
         train evaluations exist."""
-        if not all((train_eval(src, st) / "results.json").exists() for src in sources
-                   for st in steps):  # fmt: skip
+        if not all((p.at(train_eval(src, st), h) / "results.json").exists() for src in sources
+                   for st in steps for h in p.presets):  # fmt: skip
             return None
         return pick_equal_train_success(train_success())
 
@@ -490,8 +554,11 @@ def _sources(p: Pipeline):
                 "train_success_along_bc": [{"step": a, "success": b} for a, b in ts[src]],
                 **report.PAPER_SOURCES[src],
             })  # fmt: skip
+        arms = {f"BC {src.upper()}": [ev / f"bc-{src}"] for src in sources} | {
+            f"BC → RL {src.upper()}": [ev / rl_run(src, final, s).name for s in range(p.seeds)]
+            for src in sources}  # fmt: skip
         return {"rows": rows, "train_success_target": sel["target"], "figures": [],
-                "hd": hd_note}
+                "hd": hd_note, "arms": arms}
 
     return finish
 
@@ -550,36 +617,54 @@ def _scaling(p: Pipeline):
             rows.append({"demos": n, "bc": bc, "rl": rl, "gain": rl["success"] - bc["success"],
                          "paired": paired})  # fmt: skip
         report.plot_scaling(rows, p.root / "scaling.png")
-        return {"rows": rows, "paper": report.PAPER_SCALING, "figures": ["scaling.png"]}
+        arms = {}
+        for n in ns:
+            arms[f"BC, {n} demos"] = [ev / f"bc-n{n}"]
+            arms[f"BC → RL, {n} demos"] = [ev / f"pirlnav-n{n}-s{s}" for s in range(p.seeds)]
+        return {"rows": rows, "paper": report.PAPER_SCALING, "figures": ["scaling.png"],
+                "arms": arms}
 
     return finish
 
 
 def reproduce_failures(data_dir: str = "data", out: str | None = None,
-                       evals: list[str] | None = None) -> dict:  # fmt: skip
-    """Failure modes (paper section 7) of the quickstart's BC and BC -> RL evaluations and of
-    any other evaluation folders, beside the paper's figure: DATA/reproduce/failures."""
+                       evals: list[str] | None = None, scale: str = "default") -> dict:
+    """Failure modes (paper section 7) of a quickstart's BC and BC -> RL evaluations (the
+    quickstart of `scale`: every preset's val evaluations) and of any other evaluation
+    folders, beside the paper's figure: DATA/reproduce/failures (failures-SCALE)."""
     from pirlnav.evaluate.failures_report import failures_report
+    from pirlnav.experiments import quickstart as qs
     from pirlnav.experiments import reproduce_report as report
 
+    if scale not in qs.SCALES:
+        raise ValueError(f"unknown quickstart scale {scale!r} for `reproduce failures`; "
+                         f"expected one of {', '.join(qs.SCALES)}")  # fmt: skip
     data = Path(data_dir)
-    quick = data / "runs" / "quickstart" / "evals"
-    folders = {"BC": quick / "bc", "BC -> RL": quick / "pirlnav"}
+    quick = data / "runs" / qs.run_folder(scale) / "evals"
+    presets = qs.SCALES[scale].presets
+    folders = {}
+    for h in presets:
+        suffix = f" ({h})" if len(presets) > 1 else ""
+        for label, policy in (("BC", "bc"), ("BC -> RL", "pirlnav")):
+            folders[label + suffix] = quick / qs.eval_name(policy, h, presets)
+    command = f"pirlnav quickstart --data-dir {data}" + (
+        f" --scale {scale}" if scale != "default" else "")
     for name, folder in folders.items():
         if not (folder / "results.json").is_file():
-            raise ValueError(f"{folder}: no quickstart evaluation of {name}; run `pirlnav "
-                             f"quickstart --data-dir {data}` first")  # fmt: skip
+            raise ValueError(f"{folder}: no quickstart evaluation of {name}; run `{command}` "
+                             "first")  # fmt: skip
         if not (folder / "trajectories.npz").is_file():
             raise ValueError(f"{folder}: evaluated before trajectories were recorded; delete "
-                             f"the folder and run `pirlnav quickstart --data-dir {data}` again "
-                             "(it re-evaluates)")  # fmt: skip
+                             f"the folder and run `{command}` again (it re-evaluates)")
     extra = [Path(e) for e in evals or []]
     names = list(folders) + [e.name for e in extra]
     if len(set(names)) != len(names):
         names = list(folders) + [str(e) for e in extra]
-    root = Path(out) if out else data / "reproduce" / "failures"
+    root = Path(out) if out else data / "reproduce" / (
+        "failures" if scale == "default" else f"failures-{scale}")
     bodies = failures_report([*folders.values(), *extra], root, data, names=names)
-    results = {"experiment": "failures", "data_dir": str(data),
+    results = {"experiment": "failures", "scale": scale, "houses": " and ".join(presets),
+               "data_dir": str(data),
                "evaluations": {n: str(f) for n, f in zip(names, [*folders.values(), *extra])},
                "failures": {n: {k: b[k] for k in ("episodes", "failed", "modes")}
                             for n, b in bodies.items()},

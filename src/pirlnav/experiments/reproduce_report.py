@@ -159,17 +159,26 @@ def _pm(r: dict, k: str) -> str:
     return f"{100 * r[k]:.1f}"
 
 
+def houses(res: dict) -> str:
+    """'S', or 'S and M': the presets of a reproduction (earlier results.json had only S)."""
+    return " and ".join(res["sizes"].get("presets", ("S",)))
+
+
 def _setup(res: dict) -> list[str]:
     sz = res["sizes"]
+    several = len(sz.get("presets", ("S",))) > 1
     return [
         f"Scale `{res['scale']}`: every BC run trains for {sz['bc_steps']:,} env steps, every RL "
         f"run for {sz['rl_steps']:,} (critic phase to {sz['critic_until']:.0%} of the run, "
         f"transition window to {sz['warmup_until']:.0%}), {res['seeds']} RL seed(s) per "
-        f"method, tiny policy preset, S houses ({res['train_episodes']} RL training episodes "
-        f"from the first {sz['rl_houses']} train houses, the demos' houses among them); each "
+        f"method, tiny policy preset, {houses(res)} houses ({res['train_episodes']} RL training "
+        f"episodes from the first {sz['rl_houses']} train houses"
+        f"{' of each preset' if several else ''}, the demos' houses among them); each "
         "evaluation uses "
         f"{min(sz['eval_episodes'], res['val_episodes'])} val episodes in unseen houses "
-        f"(actions sampled from the policy, as in RL training). Runs and evaluations: `{res['runs']}`.", "",
+        f"(actions sampled from the policy, as in RL training)"
+        + (f"; the tables are on {sz['presets'][0]} val, each other preset's at the end"
+           if several else "") + f". Runs and evaluations: `{res['runs']}`.", "",
         f"**Learning rates {sz.get('critic_lr', 2.5e-4):g} (critic, phase 1) and "
         f"{sz['final_lr']:g} (both, after the window); entropy bonus "
         f"{sz.get('entropy_coef', 0.01):g}.** The paper's rates are 2.5e-4 and 1.5e-5 "
@@ -197,7 +206,7 @@ def _footer(res: dict) -> list[str]:
 def _table2(res: dict) -> list[str]:
     rows = res["rows"]
     lines = [
-        "# Table 2: RL-finetuning ablations and VPT (embedded S houses)", "",
+        f"# Table 2: RL-finetuning ablations and VPT (embedded {houses(res)} houses)", "",
         f"One BC checkpoint on {res['sizes']['demos']} FE demonstrations, then every "
         "finetuning recipe from it; success and SPL on val, mean ± std over seeds.", "",
         *_setup(res),
@@ -252,7 +261,7 @@ def _sources(res: dict) -> list[str]:
     tgt = res["train_success_target"]
     lines = [
         "# Demonstration sources: " + " against ".join(r["source"].upper() for r in rows)
-        + " (embedded S houses)", "",
+        + f" (embedded {houses(res)} houses)", "",
         f"BC on {res['sizes']['demos']} demos of each source, then RL finetuning (PIRLNav "
         "recipe); success on val.", "", *([f"{res['hd']}.", ""] if res.get("hd") else []),
         *_setup(res),
@@ -298,7 +307,8 @@ def _sources(res: dict) -> list[str]:
 def _scaling(res: dict) -> list[str]:
     rows = res["rows"]
     lines = [
-        "# Scaling: success against the number of FE demonstrations (embedded S houses)", "",
+        "# Scaling: success against the number of FE demonstrations (embedded "
+        f"{houses(res)} houses)", "",
         "BC on the first n demos of one FE dataset (same BC steps for every n), then RL "
         "finetuning (PIRLNav recipe) of each; success on val.", "", *_setup(res),
         "| demos | BC val success (%) | BC → RL val success (%) | RL gain (points) | BC val SPL "
@@ -320,10 +330,24 @@ def _scaling(res: dict) -> list[str]:
     return lines
 
 
+def _presets(res: dict) -> list[str]:
+    """Each preset after the first: every arm on its val episodes, paired against the first."""
+    from pirlnav.evaluate.compare import to_markdown
+
+    lines = []
+    for h, paired in res.get("presets", {}).items():
+        lines += [f"## On {h} val houses", "",
+                  f"The same runs, each evaluated on {h} val episodes (evaluation folders "
+                  f"EVAL-{h}); over seeds and paired against the first arm on the same "
+                  "episodes; per-category columns are success (%).", "",
+                  to_markdown(paired), ""]  # fmt: skip
+    return lines
+
+
 def write(root: Path, res: dict) -> None:
     """report.md and results.json of one experiment."""
     body = {"table2": _table2, "sources": _sources, "scaling": _scaling}[res["experiment"]](res)
-    write_text_atomic(root / "report.md", "\n".join([*body, *_footer(res)]))
+    write_text_atomic(root / "report.md", "\n".join([*body, *_presets(res), *_footer(res)]))
     write_text_atomic(root / "results.json", json.dumps(res, indent=1))
 
 
@@ -336,7 +360,7 @@ def write_failures(root: Path, res: dict) -> None:
     names = list(evals)
     dataset = sum(v for k, v in PAPER_FAILURES.items() if not PAPER_FAILURE_MODES[k])
     lines = [
-        "# Failure modes: the paper's section 7 on embedded S houses", "",
+        f"# Failure modes: the paper's section 7 on embedded {res.get('houses', 'S')} houses", "",
         "Every failed val episode of each evaluation labelled automatically from the "
         "simulator's ground truth (`pirlnav failures`; definitions in docs/failures.md), beside "
         "the paper's hand annotation of 592 failed HM3D val episodes of its best agent.", "",
