@@ -22,6 +22,7 @@ from pirlnav.experiments.stages import (
     Stage,
     demo_count,
     fmt_seconds,
+    one_or_all,
     output_done,
     run_output_stage,
     run_stages,
@@ -131,8 +132,6 @@ def quickstart(data_dir: str = "data", scale: str = "default", out: str | None =
                                              "per_house": sc.demos_per_house,
                                              "envs": 2 * sc.envs, **d})
                  for h in presets}  # fmt: skip
-    # one preset: the folder itself, as before presets existed (the stage keys stay the same)
-    one_or_all = lambda paths: paths[0] if len(paths) == 1 else paths  # noqa: E731
     bc_call = Call(api.train_bc, {"demos": one_or_all([first[h] for h in presets]),
                                   "name": runs_rel(bc_run), **d,
                                   "cfg": BCConfig(total_steps=sc.bc_steps, num_envs=sc.envs,

@@ -31,6 +31,7 @@ from pirlnav.experiments.stages import (
     Stage,
     demo_count,
     last_step,
+    one_or_all,
     output_done,
     run_output_stage,
     run_stages,
@@ -133,10 +134,6 @@ S's time, 2026-12-16); presets not measured count as M."""
 def preset_cost(preset: str) -> float:
     return PRESET_COST.get(preset, PRESET_COST["M"])
 
-
-def one_or_all(paths: list):
-    """One folder alone, as before presets existed (its stage keys stay the same), or all."""
-    return paths[0] if len(paths) == 1 else paths
 
 
 class Pipeline:

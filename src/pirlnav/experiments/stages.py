@@ -198,6 +198,12 @@ class FirstDemos:
                      == self.n, lambda: write_first_demos(self.full, self.sub, self.n))  # fmt: skip
 
 
+def one_or_all(paths: list):
+    """A run's input folders: one alone, as before presets existed (so its stage keys stay
+    the same), or all of them."""
+    return paths[0] if len(paths) == 1 else paths
+
+
 def fmt_seconds(s: float) -> str:
     """'45 s', '3.2 min' or '1.5 h'."""
     if s < 90:
