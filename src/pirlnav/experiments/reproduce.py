@@ -127,13 +127,13 @@ SCALES = {
 RATES = {"demo": 0.1, "bc": 1 / 3700, "rl": 1 / 3900, "eval": 0.07}
 OVERHEAD_S = 1.0
 PRESET_COST = {"S": 1.0, "M": 2.5}
-"""Cost of a demo or an episode in a preset's houses against S's (1,500 FE demos on M took 2.5x
-S's time, 2026-12-16); presets not measured count as M."""
+"""Cost of a demo or an episode in a preset's houses against S's (FE demos on M took 2.5x S's
+time per demo, 2026-12-16: 1,500 of each, and 3,000 of each in the large quickstart with its
+pauses taken out); presets not measured count as M."""
 
 
 def preset_cost(preset: str) -> float:
     return PRESET_COST.get(preset, PRESET_COST["M"])
-
 
 
 class Pipeline:
