@@ -182,7 +182,8 @@ class Pipeline:
                 if not done(k):
                     run_output_stage(ep[k], calls[k])
 
-        self.add("houses and episodes", 20 * sum(map(preset_cost, self.presets)),
+        # the quickstart's same episodes: 55 s for S, 150 s for S and M (2026-12-16)
+        self.add("houses and episodes", 45 * sum(map(preset_cost, self.presets)),
                  lambda: all(map(done, ep)), run)  # fmt: skip
 
     def demos(self, source: str, n: int) -> None:
