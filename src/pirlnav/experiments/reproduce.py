@@ -25,6 +25,7 @@ from pathlib import Path
 
 from pirlnav.atomic import atomic_path, write_text_atomic
 from pirlnav import api
+from pirlnav.experiments.quickstart import eval_name
 from pirlnav.experiments.stages import (
     FirstDemos,
     Call,
@@ -280,8 +281,8 @@ class Pipeline:
 
     def at(self, out: Path, h: str) -> Path:
         """An evaluation folder on preset h's episodes: `out` itself for the first preset,
-        OUT-H for the others."""
-        return Path(out) if h == self.presets[0] else Path(out).with_name(f"{Path(out).name}-{h}")
+        OUT-H for the others (the quickstart's rule, `eval_name`)."""
+        return Path(out).with_name(eval_name(Path(out).name, h, self.presets))
 
     def eval_call(self, out: Path, target, split: str, episodes: int | None, h: str) -> Call:
         """`api.evaluate` of a run folder or checkpoint into `out` on preset h's episodes."""
@@ -291,18 +292,22 @@ class Pipeline:
                                    "num_episodes": n, "envs": self.sc.envs, "sample": True,
                                    "out": str(self.at(out, h)), **self.d})  # fmt: skip
 
+    def eval_outputs(self, out: Path, target, split: str, episodes: int | None) -> list:
+        """(folder, call, inputs) of the evaluation on each preset."""
+        inputs = (checkpoint_file(target),)
+        return [(self.at(out, h), self.eval_call(out, target, split, episodes, h), inputs)
+                for h in self.presets]  # fmt: skip
+
     def eval_done(self, out: Path, target, split: str = "val", episodes: int | None = None):
         """results.json exists on every preset, made by this call from the checkpoint as it
         is now."""
-        return all(output_done(self.at(out, h), self.eval_call(out, target, split, episodes, h),
-                               (checkpoint_file(target),)) for h in self.presets)  # fmt: skip
+        return all(output_done(*o) for o in self.eval_outputs(out, target, split, episodes))
 
     def run_eval(self, out: Path, target, split: str = "val", episodes: int | None = None) -> None:
         """Evaluate into `out` (and OUT-H), each stamped with the call and the checkpoint."""
-        for h in self.presets:
-            call = self.eval_call(out, target, split, episodes, h)
-            if not output_done(self.at(out, h), call, (checkpoint_file(target),)):
-                run_output_stage(self.at(out, h), call, (checkpoint_file(target),))
+        for o in self.eval_outputs(out, target, split, episodes):
+            if not output_done(*o):
+                run_output_stage(*o)
 
     def evaluate(self, out: Path, target, split: str = "val", episodes: int | None = None) -> None:
         """A stage: evaluation of a run folder or checkpoint into `out`, on every preset."""
@@ -426,9 +431,8 @@ def _table2(p: Pipeline):
             row["paper_success"], row["paper_spl"] = report.PAPER_TABLE2[row["key"]]
         order = ["pirlnav", *(r for r in runs if r != "pirlnav")]  # paired against PIRLNav
         arms = {report.TABLE2_NAMES[r]: [ev / run.name for run in runs[r]] for r in order}
-        paired = compare(arms | {"BC": [ev / "bc"]})
-        return {"rows": rows, "paired": paired, "figures": ["curves.png"],
-                "arms": arms | {"BC": [ev / "bc"]}}
+        arms |= {"BC": [ev / "bc"]}
+        return {"rows": rows, "paired": compare(arms), "figures": ["curves.png"], "arms": arms}
 
     return finish
 
@@ -436,7 +440,7 @@ def _table2(p: Pipeline):
 def with_hd(p: Pipeline) -> tuple[tuple[str, ...], str]:
     """The sources compared, and a sentence on HD: human demos join SP and FE when
     DATA/demos/hd/PRESET/train holds at least the scale's `demos` for every preset (every
-    source gets that many); the sentence names the first folder short of them."""
+    source gets that many); the sentence names the preset's folder with the fewest."""
     from pirlnav.experts.collect import demos_dir
 
     folders = [demos_dir(p.data, "hd", h, "train") for h in p.presets]

@@ -159,14 +159,19 @@ def _pm(r: dict, k: str) -> str:
     return f"{100 * r[k]:.1f}"
 
 
+def house_presets(res: dict) -> list[str]:
+    """The house presets of a reproduction (earlier results.json had only S)."""
+    return list(res["sizes"].get("presets", ("S",)))
+
+
 def houses(res: dict) -> str:
-    """'S', or 'S and M': the presets of a reproduction (earlier results.json had only S)."""
-    return " and ".join(res["sizes"].get("presets", ("S",)))
+    """'S', or 'S and M'."""
+    return " and ".join(house_presets(res))
 
 
 def _setup(res: dict) -> list[str]:
     sz = res["sizes"]
-    several = len(sz.get("presets", ("S",))) > 1
+    several = len(house_presets(res)) > 1
     return [
         f"Scale `{res['scale']}`: every BC run trains for {sz['bc_steps']:,} env steps, every RL "
         f"run for {sz['rl_steps']:,} (critic phase to {sz['critic_until']:.0%} of the run, "
@@ -177,7 +182,7 @@ def _setup(res: dict) -> list[str]:
         "evaluation uses "
         f"{min(sz['eval_episodes'], res['val_episodes'])} val episodes in unseen houses "
         f"(actions sampled from the policy, as in RL training)"
-        + (f"; the tables are on {sz['presets'][0]} val, each other preset's at the end"
+        + (f"; the tables are on {house_presets(res)[0]} val, each other preset's at the end"
            if several else "") + f". Runs and evaluations: `{res['runs']}`.", "",
         f"**Learning rates {sz.get('critic_lr', 2.5e-4):g} (critic, phase 1) and "
         f"{sz['final_lr']:g} (both, after the window); entropy bonus "
