@@ -8,7 +8,7 @@ import pytest
 import pirlnav.cli as cli
 from pirlnav import api
 from pirlnav.experiments.quickstart import SCALES, QuickstartScale
-from pirlnav.experiments.stages import Stage, run_stages
+from pirlnav.experiments.stages import PRIOR_S, Stage, pace, run_stages
 
 
 def test_default_scale_is_the_paper_recipe_shape():
@@ -25,6 +25,16 @@ def test_stages_skip_what_is_done(capsys):
     assert ran == ["b"] and seconds["a"] == 0.0
     out = capsys.readouterr().out
     assert "[t 1/2] a: done already, skipped" in out and "[t 2/2] b: took " in out
+
+
+def test_pace_follows_the_stages_not_one_paused_stage():
+    assert pace([]) == 1.0  # nothing finished: as estimated
+    slow = [(2.0 * e, e) for e in (300.0, 500.0, 400.0)]
+    assert pace(slow) == 2.0  # a machine twice as slow as the estimates
+    paused = slow + [(10.0 * 600.0, 600.0)]  # one stage stopped for 90 min
+    assert pace(paused) == 2.0
+    assert pace([(30.0, 10.0)]) == 1.0  # one short stage barely weighs against the prior
+    assert pace([(30.0, PRIOR_S * 2)]) == 30.0 / (PRIOR_S * 2)
 
 
 def test_quickstart_tiny_interrupted_then_resumed(tmp_path, monkeypatch):

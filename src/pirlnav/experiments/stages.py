@@ -4,7 +4,9 @@ Each stage says how to tell it is done (its output exists) and how to run it; a 
 done is skipped, so a second run, or a run after an interruption, picks up where it stopped
 (the long stages, BC and RL, also resume inside themselves from their last checkpoint).
 Time left is the remaining stages' estimates scaled by how fast the finished ones ran against
-theirs (smoothed by a prior of PRIOR_S seconds run as estimated).
+theirs: the median of their time / estimate ratios, weighted by their estimates, with a prior of
+PRIOR_S seconds run as estimated. A median, so that one stage slowed by a pause (SIGSTOP, a
+suspended laptop) or by a job beside it does not inflate every later estimate.
 """
 
 from __future__ import annotations
@@ -213,11 +215,23 @@ def fmt_seconds(s: float) -> str:
     return f"{s / 3600:.1f} h"
 
 
+def pace(finished: list[tuple[float, float]]) -> float:
+    """Time / estimate of the finished stages, `(seconds, estimate)` each: the weighted median
+    of their ratios (weights: the estimates), with PRIOR_S seconds at ratio 1 among them."""
+    ratios = sorted([(1.0, PRIOR_S)] + [(t / e, e) for t, e in finished if e > 0])
+    half, seen = sum(w for _, w in ratios) / 2, 0.0
+    for ratio, w in ratios:
+        seen += w
+        if seen >= half:
+            return ratio
+    return ratios[-1][0]
+
+
 def run_stages(stages: list[Stage], title: str, out=None) -> dict[str, float]:
     """Run the stages not yet done, in order; returns seconds per stage run (0 when cached)."""
     out = out or sys.stdout
     seconds: dict[str, float] = {}
-    spent = estimated = 0.0
+    finished: list[tuple[float, float]] = []
     n = len(stages)
     t_start = time.perf_counter()
     for i, stage in enumerate(stages):
@@ -225,16 +239,15 @@ def run_stages(stages: list[Stage], title: str, out=None) -> dict[str, float]:
             seconds[stage.name] = 0.0
             print(f"[{title} {i + 1}/{n}] {stage.name}: done already, skipped", file=out)
             continue
-        pace = (spent + PRIOR_S) / (estimated + PRIOR_S)  # short stages barely move it
-        left = pace * sum(s.estimate_s for s in stages[i:] if not s.done())
-        print(f"[{title} {i + 1}/{n}] {stage.name} (about {fmt_seconds(pace * stage.estimate_s)};"
+        rate = pace(finished)
+        left = rate * sum(s.estimate_s for s in stages[i:] if not s.done())
+        print(f"[{title} {i + 1}/{n}] {stage.name} (about {fmt_seconds(rate * stage.estimate_s)};"
               f" about {fmt_seconds(left)} left in all)", file=out, flush=True)  # fmt: skip
         t0 = time.perf_counter()
         stage.run()
         seconds[stage.name] = time.perf_counter() - t0
         print(f"[{title} {i + 1}/{n}] {stage.name}: took {fmt_seconds(seconds[stage.name])}",
               file=out, flush=True)  # fmt: skip
-        spent += seconds[stage.name]
-        estimated += stage.estimate_s
+        finished.append((seconds[stage.name], stage.estimate_s))
     print(f"[{title}] finished in {fmt_seconds(time.perf_counter() - t_start)}", file=out)
     return seconds
