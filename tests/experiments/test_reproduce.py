@@ -122,6 +122,17 @@ def test_sources(data, sources, table2):
     assert "| SP |" in report and "| FE |" in report and "| 6.4 | 43.6 |" in report
     assert sources["hd"].startswith("HD left out: no HD dataset") and "| HD |" not in report
     assert sources["hd"] in report and "SP against FE" in report
+    # SP paired against FE on the same val episodes, at each stage, from the right folders
+    paired = sources["paired"]
+    assert list(paired) == ["BC", "BC → RL, equal BC steps", "BC → RL, equal BC train success"]
+    bc_sp, bc_fe = paired["BC"]["arms"]["BC SP"], paired["BC"]["arms"]["BC FE"]
+    assert bc_fe["evals"][0].endswith("evals/bc-fe/results.json")
+    assert bc_sp["paired_vs_first"]["mean"] == pytest.approx(bc_sp["success"] - bc_fe["success"])
+    assert bc_sp["success"] == pytest.approx(rows[0]["bc"]["success"])
+    picked = rows[0]["equal_train_success"]["bc_step"]
+    assert paired["BC → RL, equal BC train success"]["arms"]["BC → RL SP"]["evals"][0].endswith(
+        f"rl-sp-{picked:010d}-s0/results.json")
+    assert "## Paired against FE, per category" in report and "### BC → RL, equal BC" in report
     for src in ("sp", "fe"):
         ckpts = sorted(p.name for p in (data / "runs/reproduce/sources/tiny" / f"bc-{src}" /
                                         "checkpoints").glob("ckpt-*.pt"))  # fmt: skip

@@ -458,6 +458,7 @@ def with_hd(p: Pipeline) -> tuple[tuple[str, ...], str]:
 def _sources(p: Pipeline):
     """BC on SP and on FE demos (checkpoints kept along the way), BC -> RL at equal BC steps
     and from the checkpoints of closest-to-equal BC train success."""
+    from pirlnav.evaluate.compare import compare
     from pirlnav.experiments import reproduce_report as report
 
     sc, ev = p.sc, p.evals
@@ -559,8 +560,19 @@ def _sources(p: Pipeline):
         arms = {f"BC {src.upper()}": [ev / f"bc-{src}"] for src in sources} | {
             f"BC → RL {src.upper()}": [ev / rl_run(src, final, s).name for s in range(p.seeds)]
             for src in sources}  # fmt: skip
+        # per stage, every source paired against FE (the paper's main source) on the same
+        # val episodes, with per-category success
+        order = ["fe", *(src for src in sources if src != "fe")]
+        steps_at = {"equal BC steps": {src: final for src in sources},
+                    "equal BC train success": {src: sel["picked"][src]["step"]
+                                               for src in sources}}  # fmt: skip
+        paired = {"BC": compare({f"BC {src.upper()}": [ev / f"bc-{src}"] for src in order})}
+        for what, at in steps_at.items():
+            paired[f"BC → RL, {what}"] = compare({
+                f"BC → RL {src.upper()}": [ev / rl_run(src, at[src], s).name
+                                           for s in range(p.seeds)] for src in order})
         return {"rows": rows, "train_success_target": sel["target"], "figures": [],
-                "hd": hd_note, "arms": arms}
+                "hd": hd_note, "paired": paired, "arms": arms}
 
     return finish
 

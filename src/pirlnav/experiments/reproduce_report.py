@@ -306,6 +306,14 @@ def _sources(res: dict) -> list[str]:
         f"{PAPER_SOURCES['sp']['paper_rl_success']}% / {PAPER_SOURCES['fe']['paper_rl_success']}%"
         " after RL-FT from equal train success.", "",
     ]  # fmt: skip
+    from pirlnav.evaluate.compare import to_markdown
+
+    if res.get("paired"):  # reports written before the paired tables existed have none
+        lines += ["## Paired against FE, per category", "",
+                  "Each source's per-episode success (mean over its seeds) against FE's on the "
+                  "same val episodes; per-category columns are success (%).", ""]
+        for what, paired in res["paired"].items():
+            lines += [f"### {what}", "", to_markdown(paired), ""]
     return lines
 
 
