@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 import torch
 
-from pirlnav.experts.demos import Demo, DemoDataset
+from pirlnav.experts.demos import DemoDataset
 from pirlnav.learn.bc import BCConfig, BCTrainer
 from pirlnav.learn.diagnose import demo_agreement
 from pirlnav.learn.ppo import PPOConfig, PPOTrainer

@@ -180,7 +180,7 @@ def report_markdown(bodies: dict[str, dict], gifs: dict[str, dict[str, str]],
     lines += ["", f"![failure modes]({chart})", "",
               "Missing annotations and navmesh failures, 36% of the paper's failures, cannot "
               "happen here: goals and view points are computed from the same voxels the agent "
-              f"sees and walks in. Unreachable view points in these episodes: "
+              "sees and walks in. Unreachable view points in these episodes: "
               + ", ".join(f"{n} {b['dataset_checks']['unreachable_view_points']} of "
                           f"{b['dataset_checks']['view_points']}" for n, b in bodies.items())
               + ".", ""]  # fmt: skip
