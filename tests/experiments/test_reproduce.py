@@ -178,6 +178,14 @@ def test_scaling(data, scaling):
     assert "| 4 |" in report and "| 8 |" in report and "+10.1 points at 20k" in report
     assert "### 4 demos" in report and "| BC → RL | 1 |" in report
     assert (root / "scaling.png").stat().st_size > 0
+    # the BC on all 8 demos is table2's and sources' FE BC: copied from one, not trained again
+    runs = data / "runs" / "reproduce"
+    mine = (runs / "scaling/tiny/bc-n8/metrics.jsonl").read_text()
+    assert mine in ((runs / "sources/tiny/bc-fe/metrics.jsonl").read_text(),
+                    (runs / "table2/tiny/bc/metrics.jsonl").read_text())
+    assert (runs / "scaling/tiny/bc-n4/metrics.jsonl").read_text() != mine
+    assert json.loads((runs / "scaling/tiny/bc-n8/stage.json").read_text())["args"]["name"] == (
+        "reproduce/scaling/tiny/bc-n8")
     full = load_demos(data / "demos/fe/S/train")
     first = load_demos(data / "demos/fe/S/train-first4")
     assert len(full) == 8 and len(first) == 4

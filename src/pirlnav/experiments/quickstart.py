@@ -26,6 +26,7 @@ from pirlnav.experiments.stages import (
     output_done,
     run_output_stage,
     run_stages,
+    adopt_twin,
     run_training,
     train_done,
 )
@@ -180,7 +181,8 @@ def quickstart(data_dir: str = "data", scale: str = "default", out: str | None =
           for h in presets],
         Stage(f"BC, {sc.bc_steps:,} steps", sc.estimates[2],
               lambda: train_done(bc_run, bc_call, sc.bc_steps),
-              lambda: run_training(bc_run, bc_call)),
+              lambda: adopt_twin(bc_run, bc_call, sc.bc_steps, data / "runs")
+              or run_training(bc_run, bc_call)),
         Stage(f"RL finetuning (pirlnav), {sc.rl_steps:,} steps", sc.estimates[3],
               lambda: train_done(rl_run, rl_call, sc.rl_steps),
               lambda: run_training(rl_run, rl_call)),

@@ -36,6 +36,7 @@ from pirlnav.experiments.stages import (
     output_done,
     run_output_stage,
     run_stages,
+    adopt_twin,
     run_training,
     stage_key,
     stamp_matches,
@@ -237,6 +238,8 @@ class Pipeline:
                                                    semantic_aux=sc.semantic_aux)})  # fmt: skip
 
         def go():
+            if keeps == 1 and adopt_twin(run, call, sc.bc_steps, self.data / "runs"):
+                return  # the same BC finished elsewhere (the quickstart's, another experiment's)
             # a run made otherwise is set aside by the first run_training: nothing of it kept
             step = last_step(run) if stamp_matches(run, stage_key(call)) else 0
             keep(step)  # an interrupted earlier call may have stopped before keeping it

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import sys
 import time
 from collections.abc import Callable
@@ -155,6 +156,68 @@ def run_training(run: Path, call: Call, **extra) -> None:
     set_aside_if_stale(run, key)
     write_stamp(run, key)
     call(resume=(run / "checkpoints" / "last.pt").exists(), **extra)
+
+
+SAVING_FIELDS = ("checkpoint_every",)
+"""Config fields that say when a run saves, not what it learns (the same run either way: the
+resumed-pieces test in tests/experiments/test_reproduce.py)."""
+
+
+def same_training(a: dict, b: dict) -> bool:
+    """Two training stamps make the same run: equal but for the run's name and SAVING_FIELDS."""
+    def core(key: dict) -> dict:
+        args = {k: v for k, v in key.get("args", {}).items() if k != "name"}
+        if isinstance(args.get("cfg"), dict):
+            args["cfg"] = {k: v for k, v in args["cfg"].items() if k not in SAVING_FIELDS}
+        return {**key, "args": args}
+
+    return core(a) == core(b)
+
+
+def finished_twin(run: Path, call: Call, steps: int, runs: Path) -> Path | None:
+    """Another run folder under `runs` made by the same training as `call` (`same_training`)
+    that reached `steps`: the quickstart's BC and reproduce's, or table2's and scaling's
+    largest, are one run (None when there is none; set-aside .stale- folders never count)."""
+    key, run = stage_key(call), Path(run).resolve()
+    for stamp in sorted(Path(runs).rglob(STAMP)):
+        other = stamp.parent.resolve()
+        if other == run or any(".stale-" in part for part in other.parts):
+            continue
+        try:
+            theirs = json.loads(stamp.read_text())
+        except ValueError:
+            continue
+        if isinstance(theirs, dict) and same_training(theirs, key) and run_reached(other, steps):
+            return other
+    return None
+
+
+def adopt_twin(run: Path, call: Call, steps: int, runs: Path, out=None) -> bool:
+    """When `run` holds no progress of `call` and a `finished_twin` exists, copy the twin into
+    `run` (its config.json given the call's SAVING_FIELDS), stamp it as made by `call` and
+    return True: the same run without training it again. False when there is nothing to copy."""
+    run = Path(run)
+    key = stage_key(call)
+    if stamp_matches(run, key) and last_step(run) > 0:
+        return False  # its own progress: resumed as usual
+    twin = finished_twin(run, call, steps, runs)
+    if twin is None:
+        return False
+    set_aside_if_stale(run, key, out)
+    tmp = run.with_name(f"{run.name}.copying")
+    shutil.rmtree(tmp, ignore_errors=True)
+    shutil.copytree(twin, tmp)
+    config, cfg = tmp / "config.json", call.kwargs.get("cfg")
+    if config.exists() and cfg is not None:  # a resume of the copy saves as `call` says
+        saved = json.loads(config.read_text())
+        saved.update({f: getattr(cfg, f) for f in SAVING_FIELDS if hasattr(cfg, f)})
+        config.write_text(json.dumps(saved, indent=1, default=str))
+    write_stamp(tmp, key)
+    shutil.rmtree(run, ignore_errors=True)  # empty, or made by this call with no progress
+    tmp.rename(run)
+    print(f"{run}: the same training as {twin}, which finished; copied, not trained again",
+          file=out or sys.stdout)  # fmt: skip
+    return True
 
 
 def output_done(out: Path, call: Call, inputs: tuple[Path, ...] = (),

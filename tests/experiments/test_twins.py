@@ -1,0 +1,68 @@
+"""A training stage copies a finished run of the same training instead of training it again
+(`stages.adopt_twin`), and only then."""
+
+import json
+from dataclasses import dataclass
+
+from pirlnav.experiments.stages import Call, adopt_twin, run_training, stage_key, train_done
+
+
+@dataclass
+class Cfg:
+    total_steps: int = 100
+    lr: float = 1e-3
+    checkpoint_every: int = 10
+
+
+def make_fake_train(calls: list):
+    def fake_train(cfg: Cfg, name: str, data_dir: str, resume: bool = False):
+        """Writes what a run folder holds: config.json, metrics.jsonl, checkpoints/last.pt."""
+        from pathlib import Path
+
+        calls.append(name)
+        run = Path(data_dir) / "runs" / name
+        (run / "checkpoints").mkdir(parents=True, exist_ok=True)
+        (run / "config.json").write_text(json.dumps({"command": "bc", **cfg.__dict__}))
+        (run / "metrics.jsonl").write_text(json.dumps({"step": cfg.total_steps}) + "\n")
+        (run / "checkpoints" / "last.pt").write_bytes(f"weights of {name}".encode())
+
+    return fake_train
+
+
+def train(tmp_path, fn, name: str, cfg: Cfg) -> tuple:
+    call = Call(fn, {"cfg": cfg, "name": name, "data_dir": str(tmp_path)})
+    return tmp_path / "runs" / name, call
+
+
+def test_the_same_training_is_copied_not_trained_again(tmp_path, capsys):
+    calls = []
+    fn = make_fake_train(calls)
+    first, first_call = train(tmp_path, fn, "quickstart/bc", Cfg())
+    run_training(first, first_call)
+    second, call = train(tmp_path, fn, "reproduce/table2/bc", Cfg(checkpoint_every=97))
+    assert not train_done(second, call, 100)
+    assert adopt_twin(second, call, 100, tmp_path / "runs")
+    assert calls == ["quickstart/bc"]  # trained once
+    assert train_done(second, call, 100)  # stamped as its own call's
+    assert json.loads((second / "stage.json").read_text()) == stage_key(call)
+    assert (second / "checkpoints/last.pt").read_bytes() == b"weights of quickstart/bc"
+    assert json.loads((second / "config.json").read_text())["checkpoint_every"] == 97
+    assert json.loads((first / "config.json").read_text())["checkpoint_every"] == 10
+    assert "copied, not trained again" in capsys.readouterr().out
+    assert not adopt_twin(second, call, 100, tmp_path / "runs")  # its own progress now
+
+
+def test_other_training_or_an_unfinished_twin_is_not_copied(tmp_path):
+    calls = []
+    fn = make_fake_train(calls)
+    first, first_call = train(tmp_path, fn, "a", Cfg())
+    run_training(first, first_call)
+    other, call = train(tmp_path, fn, "b", Cfg(lr=3e-4))  # another learning rate
+    assert not adopt_twin(other, call, 100, tmp_path / "runs")
+    longer, call = train(tmp_path, fn, "c", Cfg(total_steps=200))
+    assert not adopt_twin(longer, call, 200, tmp_path / "runs")
+    same, call = train(tmp_path, fn, "d", Cfg())
+    assert not adopt_twin(same, call, 150, tmp_path / "runs")  # the twin stopped at 100
+    first.rename(first.with_name("a.stale-1"))  # a set-aside folder never counts
+    assert not adopt_twin(same, call, 100, tmp_path / "runs")
+    assert not (tmp_path / "runs" / "d").exists() and calls == ["a"]
