@@ -27,6 +27,15 @@ def test_stages_skip_what_is_done(capsys):
     assert "[t 1/2] a: done already, skipped" in out and "[t 2/2] b: took " in out
 
 
+def test_a_copied_stage_does_not_count_in_the_pace(capsys):
+    stages = [Stage("copied", 1000, lambda: False, lambda: True),
+              Stage("next", 100, lambda: False, lambda: None)]  # fmt: skip
+    run_stages(stages, "t")
+    out = capsys.readouterr().out
+    assert "copied: took 0 s (copied)" in out
+    assert "next (about 1.7 min;" in out  # 101 s as estimated, not scaled by the copy's 0 s
+
+
 def test_pace_follows_the_stages_not_one_paused_stage():
     assert pace([]) == 1.0  # nothing finished: as estimated
     slow = [(2.0 * e, e) for e in (300.0, 500.0, 400.0)]

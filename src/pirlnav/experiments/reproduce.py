@@ -239,7 +239,7 @@ class Pipeline:
 
         def go():
             if keeps == 1 and adopt_twin(run, call, sc.bc_steps, self.data / "runs"):
-                return  # the same BC finished elsewhere (the quickstart's, another experiment's)
+                return True  # the same BC finished elsewhere (the quickstart's, another one's)
             # a run made otherwise is set aside by the first run_training: nothing of it kept
             step = last_step(run) if stamp_matches(run, stage_key(call)) else 0
             keep(step)  # an interrupted earlier call may have stopped before keeping it

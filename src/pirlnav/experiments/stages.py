@@ -35,7 +35,9 @@ class Stage:
     estimate_s: float
     """Rough seconds on the 2-core reference machine (for the time-left display)."""
     done: Callable[[], bool]
-    run: Callable[[], None]
+    run: Callable[[], bool | None]
+    """Makes the output; returns True when it copied it instead of doing the work (`adopt_twin`),
+    so that its time does not count in the pace."""
 
 
 def last_step(run: Path) -> int:
@@ -307,10 +309,11 @@ def run_stages(stages: list[Stage], title: str, out=None) -> dict[str, float]:
         print(f"[{title} {i + 1}/{n}] {stage.name} (about {fmt_seconds(rate * stage.estimate_s)};"
               f" about {fmt_seconds(left)} left in all)", file=out, flush=True)  # fmt: skip
         t0 = time.perf_counter()
-        stage.run()
+        copied = stage.run() is True
         seconds[stage.name] = time.perf_counter() - t0
-        print(f"[{title} {i + 1}/{n}] {stage.name}: took {fmt_seconds(seconds[stage.name])}",
-              file=out, flush=True)  # fmt: skip
-        finished.append((seconds[stage.name], stage.estimate_s))
+        print(f"[{title} {i + 1}/{n}] {stage.name}: took {fmt_seconds(seconds[stage.name])}"
+              + (" (copied)" if copied else ""), file=out, flush=True)  # fmt: skip
+        if not copied:
+            finished.append((seconds[stage.name], stage.estimate_s))
     print(f"[{title}] finished in {fmt_seconds(time.perf_counter() - t_start)}", file=out)
     return seconds
