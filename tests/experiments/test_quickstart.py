@@ -36,6 +36,12 @@ def test_a_copied_stage_does_not_count_in_the_pace(capsys):
     assert "next (about 1.7 min;" in out  # 101 s as estimated, not scaled by the copy's 0 s
 
 
+def test_stage_names_are_unique():
+    stages = [Stage("evaluate it", 1, lambda: True, lambda: None)] * 2
+    with pytest.raises(ValueError, match="evaluate it"):
+        run_stages(stages, "t")
+
+
 def test_pace_follows_the_stages_not_one_paused_stage():
     assert pace([]) == 1.0  # nothing finished: as estimated
     slow = [(2.0 * e, e) for e in (300.0, 500.0, 400.0)]

@@ -133,6 +133,13 @@ def test_sources(data, sources, table2):
     assert paired["BC → RL, equal BC train success"]["arms"]["BC → RL SP"]["evals"][0].endswith(
         f"rl-sp-{picked:010d}-s0/results.json")
     assert "## Paired against FE, per category" in report and "### BC → RL, equal BC" in report
+    # every stage's time is kept, and ± over the RL seeds is their t interval (one seed: none)
+    times = sources["stage_seconds"]
+    evals = {f"evaluate that {src} run (seed 0) on 2 val episodes" for src in ("SP", "FE")}
+    assert evals <= set(times)
+    # val: both BCs, both sources' RL at equal steps and at equal train success; train: 3 kept
+    assert sum(k.startswith("evaluate") for k in times) == 2 + 2 + 2 + 2 * 3  # checkpoints each
+    assert rows[0]["rl_equal_steps"]["success_seeds_ci95"] is None
     for src in ("sp", "fe"):
         ckpts = sorted(p.name for p in (data / "runs/reproduce/sources/tiny" / f"bc-{src}" /
                                         "checkpoints").glob("ckpt-*.pt"))  # fmt: skip
@@ -354,3 +361,18 @@ def test_two_presets_train_together_and_evaluate_on_each(tmp_path, monkeypatch):
     assert res["rows"][0]["bc"]["success"] == s_eval["overall"]["success"]["mean"]  # S's rows
     report = (tmp_path / "out/report.md").read_text()
     assert "embedded S and M houses" in report and "## On M val houses" in report
+
+
+def test_seed_stats_interval_is_the_t_interval_over_seeds():
+    from scipy import stats
+
+    from pirlnav.experiments.reproduce_report import _pm, seed_stats
+
+    metrics = ("success", "spl", "soft_spl")
+    evals = [{"episodes": 200, **{k: v for k in metrics}, **{f"{k}_ci95": 0.07 for k in metrics}}
+             for v in (0.27, 0.315, 0.315)]
+    st = seed_stats(evals)
+    half = stats.t.ppf(0.975, 2) * np.std([0.27, 0.315, 0.315], ddof=1) / np.sqrt(3)
+    assert st["success_seeds_ci95"] == pytest.approx(half) and st["success_ci95"] == 0.07
+    assert _pm({**st, "runs": 3}, "success") == f"30.0 ± {100 * half:.1f}" == "30.0 ± 6.5"
+    assert _pm(seed_stats(evals[:1]), "success") == "27.0"

@@ -536,7 +536,8 @@ def _sources(p: Pipeline):
 
             p.add(f"RL (pirlnav, seed {s}) from the {src.upper()} BC checkpoint nearest the "
                   "common train success", RATES["rl"] * sc.rl_steps, rl_done, rl_go)
-            p.add(f"evaluate it on {sc.eval_episodes} val episodes",
+            p.add(f"evaluate that {src.upper()} run (seed {s}) on {sc.eval_episodes} val "
+                  "episodes",
                   RATES["eval"] * sc.eval_episodes, ev_done, ev_go)  # fmt: skip
 
     def finish() -> dict:

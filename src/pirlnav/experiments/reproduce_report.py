@@ -65,13 +65,18 @@ PAPER_FAILURE_MODES = {
 
 
 def seed_stats(evals: list[dict]) -> dict:
-    """Mean and standard deviation over seeds (ddof 1; 0 for one seed) of each metric, the
-    mean 95% interval of one evaluation, and the per-seed values."""
+    """Per metric: the mean over seeds, their standard deviation (ddof 1; 0 for one seed), the
+    95% interval over seeds (`_seeds_ci95`: t with n - 1 degrees of freedom, as
+    `evaluate.compare`; None for one seed), the mean 95% interval of one evaluation (over its
+    episodes) and the per-seed values."""
+    from pirlnav.evaluate.compare import mean_ci
+
     out: dict = {"runs": len(evals)}
     for k in METRICS:
         v = np.array([e[k] for e in evals], float)
         out[k] = float(v.mean())
         out[f"{k}_std"] = float(v.std(ddof=1)) if len(v) > 1 else 0.0
+        out[f"{k}_seeds_ci95"] = mean_ci(v)[1] if len(v) > 1 else None
         out[f"{k}_ci95"] = float(np.mean([e[f"{k}_ci95"] for e in evals]))
         out[f"{k}_per_seed"] = v.tolist()
     out["episodes"] = int(evals[0]["episodes"])
@@ -122,7 +127,8 @@ def count_episodes(folder: Path) -> int:
 
 
 def plot_scaling(rows: list[dict], out: Path) -> None:
-    """Val success against the number of demos, BC and BC -> RL (std over RL seeds)."""
+    """Val success against the number of demos, BC and BC -> RL (95% interval over RL seeds;
+    none for one seed)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -136,13 +142,14 @@ def plot_scaling(rows: list[dict], out: Path) -> None:
                 yerr=[100 * r["bc"]["success_ci95"] for r in rows], marker="o", capsize=3,
                 label="BC (95% CI of the evaluation)")  # fmt: skip
     ax.errorbar(n, [100 * r["rl"]["success"] for r in rows],
-                yerr=[100 * r["rl"]["success_std"] for r in rows], marker="s", capsize=3,
-                label="BC → RL, PIRLNav (std over seeds)")  # fmt: skip
+                yerr=[100 * (r["rl"]["success_seeds_ci95"] or 0.0) for r in rows], marker="s",
+                capsize=3, label="BC → RL, PIRLNav (95% interval over seeds)")  # fmt: skip
     ax.set_xscale("log")
     ax.minorticks_off()
     ax.set_xticks(n, [str(v) for v in n])
     top = max([r["bc"]["success"] + r["bc"]["success_ci95"] for r in rows]
-              + [r["rl"]["success"] + r["rl"]["success_std"] for r in rows])  # fmt: skip
+              + [r["rl"]["success"] + (r["rl"]["success_seeds_ci95"] or 0.0)
+                 for r in rows])  # fmt: skip
     ax.set_ylim(0, max(10.0, 100 * top + 5))
     ax.set_xlabel("FE demonstrations")
     ax.set_ylabel("val success (%)")
@@ -153,10 +160,9 @@ def plot_scaling(rows: list[dict], out: Path) -> None:
 
 
 def _pm(r: dict, k: str) -> str:
-    """'mean ± std' in percent (just the mean for one seed)."""
-    if r.get("runs", 1) > 1:
-        return f"{100 * r[k]:.1f} ± {100 * r[f'{k}_std']:.1f}"
-    return f"{100 * r[k]:.1f}"
+    """'mean ± 95% interval over seeds' in percent (just the mean for one seed)."""
+    half = r.get(f"{k}_seeds_ci95")
+    return f"{100 * r[k]:.1f}" + (f" ± {100 * half:.1f}" if half is not None else "")
 
 
 def house_presets(res: dict) -> list[str]:
@@ -213,7 +219,8 @@ def _table2(res: dict) -> list[str]:
     lines = [
         f"# Table 2: RL-finetuning ablations and VPT (embedded {houses(res)} houses)", "",
         f"One BC checkpoint on {res['sizes']['demos']} FE demonstrations, then every "
-        "finetuning recipe from it; success and SPL on val, mean ± std over seeds.", "",
+        "finetuning recipe from it; success and SPL on val, mean ± 95% interval over seeds (t).",
+        "",
         *_setup(res),
         "| method | runs | success (%) | SPL (%) | eval 95% CI of success (±) | paper success "
         "| paper SPL |", "| --- | ---: | ---: | ---: | ---: | ---: | ---: |",
@@ -268,7 +275,8 @@ def _sources(res: dict) -> list[str]:
         "# Demonstration sources: " + " against ".join(r["source"].upper() for r in rows)
         + f" (embedded {houses(res)} houses)", "",
         f"BC on {res['sizes']['demos']} demos of each source, then RL finetuning (PIRLNav "
-        "recipe); success on val.", "", *([f"{res['hd']}.", ""] if res.get("hd") else []),
+        "recipe); success on val, BC → RL's mean ± 95% interval over seeds (t).", "",
+        *([f"{res['hd']}.", ""] if res.get("hd") else []),
         *_setup(res),
         "## Equal BC steps", "",
         "Both sources' final BC checkpoints, after the same number of BC steps.", "",
@@ -323,7 +331,8 @@ def _scaling(res: dict) -> list[str]:
         "# Scaling: success against the number of FE demonstrations (embedded "
         f"{houses(res)} houses)", "",
         "BC on the first n demos of one FE dataset (same BC steps for every n), then RL "
-        "finetuning (PIRLNav recipe) of each; success on val.", "", *_setup(res),
+        "finetuning (PIRLNav recipe) of each; success on val, BC → RL's mean ± 95% interval "
+        "over seeds (t).", "", *_setup(res),
         "| demos | BC val success (%) | BC → RL val success (%) | RL gain (points) | BC val SPL "
         "(%) | BC → RL val SPL (%) |", "| ---: | ---: | ---: | ---: | ---: | ---: |",
         *[f"| {r['demos']} | {100 * r['bc']['success']:.1f} | {_pm(r['rl'], 'success')} | "

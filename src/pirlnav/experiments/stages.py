@@ -295,6 +295,9 @@ def pace(finished: list[tuple[float, float]]) -> float:
 def run_stages(stages: list[Stage], title: str, out=None) -> dict[str, float]:
     """Run the stages not yet done, in order; returns seconds per stage run (0 when cached)."""
     out = out or sys.stdout
+    names = [s.name for s in stages]
+    if len(set(names)) < len(names):  # seconds are keyed by name
+        raise ValueError(f"stage names repeat: {sorted({x for x in names if names.count(x) > 1})}")
     seconds: dict[str, float] = {}
     finished: list[tuple[float, float]] = []
     n = len(stages)
