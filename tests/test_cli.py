@@ -92,3 +92,11 @@ def test_bc_and_finetune_take_several_folders(monkeypatch):
     with pytest.raises(SystemExit):
         main(["ppo", "--episodes", "e/S/train", "e/M/train", "--steps", "64"])
     assert seen["rl"] == ["e/S/train", "e/M/train"]
+
+
+@pytest.mark.parametrize("command", ["compare", "reproduce", "quickstart"])
+def test_help_shows_percent_signs_once(command, capsys):
+    with pytest.raises(SystemExit) as e:
+        main([command, "--help"])
+    out = capsys.readouterr().out
+    assert e.value.code == 0 and "%" in out and "%%" not in out

@@ -474,7 +474,8 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
 
     def add(name, func, help_text):
-        p = sub.add_parser(name, help=help_text, description=help_text)
+        # help is %-formatted by argparse, a description is not: one text for both
+        p = sub.add_parser(name, help=help_text, description=help_text.replace("%%", "%"))
         p.add_argument("--data-dir", default="data", help="root of houses/, episodes/, runs/ "
                        "(default: ./data)")  # fmt: skip
         p.set_defaults(func=func)
