@@ -542,39 +542,41 @@ def _sources(p: Pipeline):
 
     def finish() -> dict:
         sel, ts = selection(), train_success()
+        at = {"equal BC steps": {src: final for src in sources},
+              "equal BC train success": {src: sel["picked"][src]["step"] for src in sources}}
+
+        def rl_evals(src: str, step: int) -> list[Path]:
+            """The val evaluations of the source's RL seeds from its BC checkpoint at `step`."""
+            return [ev / rl_run(src, step, s).name for s in range(p.seeds)]
+
+        def stats(src: str, step: int) -> dict:
+            return report.seed_stats([overall(f / "results.json") for f in rl_evals(src, step)])
+
         rows = []
         for src in sources:
-            st = sel["picked"][src]["step"]
+            st = at["equal BC train success"][src]
             rows.append({
                 "source": src,
                 "bc_steps": final,
                 "bc": overall(ev / f"bc-{src}" / "results.json"),
                 "bc_train_success": dict(ts[src])[final],
-                "rl_equal_steps": report.seed_stats(
-                    [overall(ev / rl_run(src, final, s).name / "results.json")
-                     for s in range(p.seeds)]),
+                "rl_equal_steps": stats(src, final),
                 "equal_train_success": {
                     "bc_step": st, "bc_train_success": sel["picked"][src]["train_success"],
-                    "rl": report.seed_stats([overall(ev / rl_run(src, st, s).name /
-                                                     "results.json") for s in range(p.seeds)]),
+                    "rl": stats(src, st),
                 },
                 "train_success_along_bc": [{"step": a, "success": b} for a, b in ts[src]],
                 **report.PAPER_SOURCES[src],
             })  # fmt: skip
         arms = {f"BC {src.upper()}": [ev / f"bc-{src}"] for src in sources} | {
-            f"BC → RL {src.upper()}": [ev / rl_run(src, final, s).name for s in range(p.seeds)]
-            for src in sources}  # fmt: skip
+            f"BC → RL {src.upper()}": rl_evals(src, final) for src in sources}
         # per stage, every source paired against FE (the paper's main source) on the same
         # val episodes, with per-category success
         order = ["fe", *(src for src in sources if src != "fe")]
-        steps_at = {"equal BC steps": {src: final for src in sources},
-                    "equal BC train success": {src: sel["picked"][src]["step"]
-                                               for src in sources}}  # fmt: skip
         paired = {"BC": compare({f"BC {src.upper()}": [ev / f"bc-{src}"] for src in order})}
-        for what, at in steps_at.items():
+        for what, steps_of in at.items():
             paired[f"BC → RL, {what}"] = compare({
-                f"BC → RL {src.upper()}": [ev / rl_run(src, at[src], s).name
-                                           for s in range(p.seeds)] for src in order})
+                f"BC → RL {src.upper()}": rl_evals(src, steps_of[src]) for src in order})
         return {"rows": rows, "train_success_target": sel["target"], "figures": [],
                 "hd": hd_note, "paired": paired, "arms": arms}
 

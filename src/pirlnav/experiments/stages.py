@@ -16,6 +16,7 @@ import os
 import shutil
 import sys
 import time
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, is_dataclass
 from pathlib import Path
@@ -176,11 +177,11 @@ def same_training(a: dict, b: dict) -> bool:
     return core(a) == core(b)
 
 
-def finished_twin(run: Path, call: Call, steps: int, runs: Path) -> Path | None:
-    """Another run folder under `runs` made by the same training as `call` (`same_training`)
-    that reached `steps`: the quickstart's BC and reproduce's, or table2's and scaling's
+def finished_twin(run: Path, key: dict, steps: int, runs: Path) -> Path | None:
+    """Another run folder under `runs` made by the same training as the stage key `key`
+    (`same_training`) that reached `steps`: the quickstart's BC and reproduce's, or table2's and scaling's
     largest, are one run (None when there is none; set-aside .stale- folders never count)."""
-    key, run = stage_key(call), Path(run).resolve()
+    run = Path(run).resolve()
     for stamp in sorted(Path(runs).rglob(STAMP)):
         other = stamp.parent.resolve()
         if other == run or any(".stale-" in part for part in other.parts):
@@ -202,7 +203,7 @@ def adopt_twin(run: Path, call: Call, steps: int, runs: Path, out=None) -> bool:
     key = stage_key(call)
     if stamp_matches(run, key) and last_step(run) > 0:
         return False  # its own progress: resumed as usual
-    twin = finished_twin(run, call, steps, runs)
+    twin = finished_twin(run, key, steps, runs)
     if twin is None:
         return False
     set_aside_if_stale(run, key, out)
@@ -295,9 +296,9 @@ def pace(finished: list[tuple[float, float]]) -> float:
 def run_stages(stages: list[Stage], title: str, out=None) -> dict[str, float]:
     """Run the stages not yet done, in order; returns seconds per stage run (0 when cached)."""
     out = out or sys.stdout
-    names = [s.name for s in stages]
-    if len(set(names)) < len(names):  # seconds are keyed by name
-        raise ValueError(f"stage names repeat: {sorted({x for x in names if names.count(x) > 1})}")
+    repeated = sorted(name for name, k in Counter(s.name for s in stages).items() if k > 1)
+    if repeated:  # seconds are keyed by name
+        raise ValueError(f"stage names repeat: {repeated}")
     seconds: dict[str, float] = {}
     finished: list[tuple[float, float]] = []
     n = len(stages)
