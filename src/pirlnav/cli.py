@@ -381,7 +381,7 @@ def cmd_quickstart(args) -> None:
     """The main job: houses, FE demos, BC, PIRLNav finetuning, evaluation and a report."""
     from pirlnav.experiments.quickstart import quickstart
 
-    quickstart(args.data_dir, args.scale, args.out)
+    quickstart(args.data_dir, args.scale, args.out, args.seed)
 
 
 def cmd_reproduce(args) -> None:
@@ -746,8 +746,11 @@ def build_parser() -> argparse.ArgumentParser:
                    "cores), large (S and M houses: twice the demos per preset, BC and RL "
                    "trained on both, evaluated on each; about 1.75 h: 74.5%% on S val, "
                    "47.5%% on M) or tiny (a minute, for tests)")  # fmt: skip
+    p.add_argument("--seed", type=int, default=0, help="seed of BC and RL; the houses, "
+                   "episodes, demos and evaluations stay the same, so seeds pair over the "
+                   "same val episodes (default 0)")  # fmt: skip
     p.add_argument("--out", default=None, help="report folder (default DATA/runs/quickstart, "
-                   "or DATA/runs/quickstart-SCALE)")  # fmt: skip
+                   "or DATA/runs/quickstart-SCALE; -seedN added for a seed other than 0)")
 
     p = add("reproduce", cmd_reproduce, "reproduce a paper experiment (table2, sources, "
             "scaling) at a chosen scale, with a report beside the paper's numbers")

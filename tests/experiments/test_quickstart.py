@@ -62,7 +62,7 @@ def test_quickstart_tiny_interrupted_then_resumed(tmp_path, monkeypatch):
     monkeypatch.setattr(api, "finetune", failing_finetune)
     with pytest.raises(KeyboardInterrupt):
         cli.cmd_quickstart(type("A", (), {"data_dir": str(tmp_path), "scale": "tiny",
-                                          "out": None})())  # fmt: skip
+                                          "out": None, "seed": 0})())  # fmt: skip
     root = tmp_path / "runs" / "quickstart-tiny"
     bc_ckpt = root / "bc" / "checkpoints" / "last.pt"
     assert bc_ckpt.exists() and not (root / "report.md").exists()
@@ -166,3 +166,30 @@ def test_two_presets_train_together_and_report_each(tmp_path, monkeypatch, capsy
     assert results["sizes"]["demos"] == 2 * tiny.demos
     out = capsys.readouterr().out
     assert "M val episodes" in out and "first 12 FE demos of S" in out
+
+
+def test_a_second_seed_trains_beside_the_first_on_the_same_data(tmp_path, capsys):
+    import torch
+
+    cli.main(["quickstart", "--data-dir", str(tmp_path), "--scale", "tiny"])
+    first = tmp_path / "runs" / "quickstart-tiny"
+    demos = sorted(p for p in (tmp_path / "demos").rglob("*") if p.is_file())
+    episodes = sorted((tmp_path / "episodes").rglob("*.json.gz"))
+    made = {p: p.stat().st_mtime_ns for p in [*demos, *episodes, first / "results.json"]}
+    cli.main(["quickstart", "--data-dir", str(tmp_path), "--scale", "tiny", "--seed", "1"])
+    second = tmp_path / "runs" / "quickstart-tiny-seed1"
+    assert demos and episodes and {p: p.stat().st_mtime_ns for p in made} == made  # shared
+    for run in ("bc", "pirlnav"):
+        assert json.loads((second / run / "config.json").read_text())["seed"] == 1
+    results = json.loads((second / "results.json").read_text())
+    assert (results["sizes"]["bc_seed"], results["sizes"]["rl_seed"]) == (1, 1)
+    assert "BC seed 1, RL seed 1" in (second / "report.md").read_text()
+    weights = [torch.load(r / "bc" / "checkpoints" / "last.pt", weights_only=False)
+               for r in (first, second)]  # fmt: skip
+    assert weights[0].keys() == weights[1].keys()
+    a, b = (w["policy"] for w in weights)
+    assert any(not torch.equal(a[k], b[k]) for k in a)  # another initialisation and order
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["quickstart", "--data-dir", str(tmp_path), "--scale", "tiny", "--seed", "-1"])
+    assert exc.value.code == 2 and "seed must be >= 0" in capsys.readouterr().err

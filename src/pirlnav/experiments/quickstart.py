@@ -99,8 +99,12 @@ SCALES = {
 }
 
 
-def quickstart(data_dir: str = "data", scale: str = "default", out: str | None = None) -> dict:
-    """Run (or finish) the quickstart; returns what results.json holds."""
+def quickstart(data_dir: str = "data", scale: str = "default", out: str | None = None,
+               seed: int = 0) -> dict:  # fmt: skip
+    """Run (or finish) the quickstart; returns what results.json holds. `seed` seeds BC and RL
+    (their initialisation, demo order, augmentation and RL's sampling); the houses, episodes,
+    demos and the evaluations' sampling stay the same, so two seeds pair over the same val
+    episodes with `pirlnav compare`."""
     from pirlnav import api
     from pirlnav.experts.collect import demos_dir
     from pirlnav.learn.bc import BCConfig
@@ -109,9 +113,11 @@ def quickstart(data_dir: str = "data", scale: str = "default", out: str | None =
 
     if scale not in SCALES:
         raise ValueError(f"unknown quickstart scale {scale!r}; expected one of {', '.join(SCALES)}")
+    if seed < 0:
+        raise ValueError(f"quickstart seed must be >= 0, got {seed}")
     sc = SCALES[scale]
     data = Path(data_dir)
-    root = Path(out) if out else data / "runs" / run_folder(scale)
+    root = Path(out) if out else data / "runs" / run_folder(scale, seed)
     d = {"data_dir": str(data)}
     presets, several = sc.presets, len(sc.presets) > 1
     demos = {h: demos_dir(data, "fe", h, "train") for h in presets}
@@ -136,11 +142,11 @@ def quickstart(data_dir: str = "data", scale: str = "default", out: str | None =
     bc_call = Call(api.train_bc, {"demos": one_or_all([first[h] for h in presets]),
                                   "name": runs_rel(bc_run), **d,
                                   "cfg": BCConfig(total_steps=sc.bc_steps, num_envs=sc.envs,
-                                                  semantic_aux=sc.semantic_aux)})
+                                                  semantic_aux=sc.semantic_aux, seed=seed)})
     rl_cfg = PPOConfig(recipe="pirlnav", total_steps=sc.rl_steps, critic_until=sc.critic_until,
                        warmup_until=sc.warmup_until, critic_lr=sc.critic_lr,
                        final_lr=sc.final_lr, entropy_coef=sc.entropy_coef,
-                       num_envs=sc.rl_envs)  # fmt: skip
+                       num_envs=sc.rl_envs, seed=seed)  # fmt: skip
     rl_call = Call(api.finetune, {"cfg": rl_cfg, "init": str(bc_run),
                                   "episodes": one_or_all([str(ep[h, "train"]) for h in presets]),
                                   "name": runs_rel(rl_run), **d})  # fmt: skip
@@ -203,10 +209,12 @@ def quickstart(data_dir: str = "data", scale: str = "default", out: str | None =
     return results
 
 
-def run_folder(scale: str) -> str:
+def run_folder(scale: str, seed: int = 0) -> str:
     """The quickstart's folder under DATA/runs: `quickstart`, or `quickstart-SCALE` for a
-    scale other than the default (so scales never set each other's runs aside)."""
-    return "quickstart" if scale == "default" else f"quickstart-{scale}"
+    scale other than the default, with `-seedN` for a seed other than 0 (so scales and seeds
+    never set each other's runs aside)."""
+    name = "quickstart" if scale == "default" else f"quickstart-{scale}"
+    return name if seed == 0 else f"{name}-seed{seed}"
 
 
 def eval_name(policy: str, preset: str, presets: tuple[str, ...]) -> str:
@@ -257,6 +265,7 @@ def run_settings(bc_run: Path, rl_run: Path) -> dict:
         "rl_episodes": as_list(rl.get("episodes")), "critic_until": rl["critic_until"],
         "warmup_until": rl["warmup_until"], "critic_lr": rl["critic_lr"],
         "final_lr": rl["final_lr"], "entropy_coef": rl["entropy_coef"],
+        "bc_seed": bc.get("seed", 0), "rl_seed": rl.get("seed", 0),
     }  # fmt: skip
 
 
@@ -325,7 +334,8 @@ def write_report(root: Path, bc_run: Path, rl_run: Path, seconds: dict, scale: s
         "the runs' own config.json.", "",
         "| policy | houses | val episodes | success (%) | SPL (%) | soft SPL (%) |",
         "| --- | --- | ---: | --- | --- | --- |", *table, "",
-        *verdicts, "", f"Total time {fmt_seconds(total)} (scale `{scale}`).", "",
+        *verdicts, "", f"Total time {fmt_seconds(total)} (scale `{scale}`, "
+        f"BC seed {st['bc_seed']}, RL seed {st['rl_seed']}).", "",
         "## Stages", "", "| stage | seconds |", "| --- | ---: |",
         *[f"| {k} | {v:.0f} |" for k, v in seconds.items()], "",
         "## Learning curves", "", "RL finetuning: training success, critic loss and learning "
