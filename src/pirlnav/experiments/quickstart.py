@@ -88,8 +88,9 @@ class QuickstartScale:
 SCALES = {
     "default": QuickstartScale(),
     # S and M houses for >= 70% on S val and >= 45% on M val in <= 3 h (issue 10): from an
-    # empty folder on 2 cores, 1.75 h, BC 60.0 -> BC -> RL 74.5% on S, 35.5 -> 47.5% on M (one
-    # seed, 2026-12-16, docs/results.md). Estimates: those stage times (demos: S's and M's mean).
+    # empty folder on 2 cores, 1.75 h, BC 60.0 -> BC -> RL 74.5% on S, 35.5 -> 47.5% on M; seed
+    # 1: 49.5 -> 77.5% and 30.0 -> 54.5% (2026-12-16, docs/results.md). Estimates: seed 0's
+    # stage times (demos: S's and M's mean).
     "large": QuickstartScale(presets=("S", "M"), demos=3000, bc_steps=10_000_000,
                              rl_steps=6_000_000, estimates=(150, 660, 2960, 1790, 20, 20, 5)),
     "tiny": QuickstartScale(demos=12, demos_per_house=6, rl_houses=3, bc_steps=4 * 64 * 3,
