@@ -274,6 +274,7 @@ def test_bad_inputs(demos, tmp_path, capsys):
     bad(["bc", *d, "--demos", str(folder), "--preset", "tiny"], "--preset is now --policy-preset")
     bad(["bc", *d, "--demos", str(folder), "--envs", "3"], "multiple of num_minibatches")
     bad(["bc", *d, "--demos", str(folder), "--semantic-aux", "-1"], "semantic_aux must be")
+    bad(["bc", *d, "--demos", str(folder), "--seed", "-1"], "seed must be >= 0, got -1")
     bad(["bc", *d, "--demos", str(folder), "--policy-set", "width=3"], "unknown policy field 'width'")
     bad(["bc", *d, "--demos", str(folder), "--policy-set", "image_size"], "expected FIELD=VALUE")
     bad(["bc", *d, "--demos", str(folder), "--policy-set", "image_size=97"], "multiple of cnn_stem")

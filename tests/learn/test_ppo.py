@@ -236,6 +236,7 @@ def test_bad_inputs(world, tmp_path, capsys):
     bad(["finetune", *d], "needs --from")
     bad(["finetune", *d, "--from", str(tmp_path / "none.pt")], "no such checkpoint")
     bad(["finetune", *d, "--from", str(root / "bc.pt"), "--recipe", "magic"], "unknown recipe")
+    bad(["finetune", *d, "--from", str(root / "bc.pt"), "--seed", "-1"], "seed must be >= 0")
     bad(["finetune", *d, "--from", str(root / "bc.pt"), "--recipe", "dapg"], "give --demos")
     bad(["finetune", *d, "--from", str(root / "bc.pt"), "--recipe", "dapg", "--demos",
          str(tmp_path / "none")], "none")  # fmt: skip

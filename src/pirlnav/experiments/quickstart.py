@@ -114,8 +114,6 @@ def quickstart(data_dir: str = "data", scale: str = "default", out: str | None =
 
     if scale not in SCALES:
         raise ValueError(f"unknown quickstart scale {scale!r}; expected one of {', '.join(SCALES)}")
-    if seed < 0:
-        raise ValueError(f"quickstart seed must be >= 0, got {seed}")
     sc = SCALES[scale]
     data = Path(data_dir)
     root = Path(out) if out else data / "runs" / run_folder(scale, seed)
@@ -140,14 +138,16 @@ def quickstart(data_dir: str = "data", scale: str = "default", out: str | None =
                                              "per_house": sc.demos_per_house,
                                              "envs": 2 * sc.envs, **d})
                  for h in presets}  # fmt: skip
+    bc_cfg = BCConfig(total_steps=sc.bc_steps, num_envs=sc.envs, semantic_aux=sc.semantic_aux,
+                      seed=seed)  # fmt: skip
     bc_call = Call(api.train_bc, {"demos": one_or_all([first[h] for h in presets]),
-                                  "name": runs_rel(bc_run), **d,
-                                  "cfg": BCConfig(total_steps=sc.bc_steps, num_envs=sc.envs,
-                                                  semantic_aux=sc.semantic_aux, seed=seed)})
+                                  "name": runs_rel(bc_run), **d, "cfg": bc_cfg})
     rl_cfg = PPOConfig(recipe="pirlnav", total_steps=sc.rl_steps, critic_until=sc.critic_until,
                        warmup_until=sc.warmup_until, critic_lr=sc.critic_lr,
                        final_lr=sc.final_lr, entropy_coef=sc.entropy_coef,
                        num_envs=sc.rl_envs, seed=seed)  # fmt: skip
+    for cfg in (bc_cfg, rl_cfg):
+        cfg.validate()  # a bad setting fails now, not after the demos' stages
     rl_call = Call(api.finetune, {"cfg": rl_cfg, "init": str(bc_run),
                                   "episodes": one_or_all([str(ep[h, "train"]) for h in presets]),
                                   "name": runs_rel(rl_run), **d})  # fmt: skip

@@ -109,6 +109,8 @@ class BCConfig:
             raise ValueError(f"stop_weight must be positive, got {self.stop_weight}")
         if not self.semantic_aux >= 0:
             raise ValueError(f"semantic_aux must be at least 0, got {self.semantic_aux}")
+        if self.seed < 0:  # numpy's generators refuse it later, without naming the field
+            raise ValueError(f"seed must be >= 0, got {self.seed}")
         resolve_device(self.device)  # DeviceError (a ValueError): malformed, or no such device
 
 

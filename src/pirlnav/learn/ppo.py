@@ -127,6 +127,8 @@ class PPOConfig:
                      "total_steps", "success_window"):  # fmt: skip
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
+        if self.seed < 0:  # numpy's generators refuse it later, without naming the field
+            raise ValueError(f"seed must be >= 0, got {self.seed}")
         if self.num_envs < self.num_minibatches:
             raise ValueError(f"num_envs ({self.num_envs}) must be at least num_minibatches "
                              f"({self.num_minibatches})")  # fmt: skip
