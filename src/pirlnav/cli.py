@@ -745,7 +745,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--scale", default="default", help="default (S houses, about 22-30 min on 2 "
                    "cores), large (S and M houses: twice the demos per preset, BC and RL "
                    "trained on both, evaluated on each; about 1.75 h: 74.5 / 77.5%% on S "
-                   "val, 47.5 / 54.5%% on M, seeds 0 / 1) or tiny (a minute, for tests)")  # fmt: skip
+                   "val, 47.5 / 54.5%% on M, seeds 0 / 1) or tiny (a minute, for "
+                   "tests)")  # fmt: skip
     p.add_argument("--seed", type=int, default=0, help="seed of BC and RL; the houses, "
                    "episodes, demos and evaluations stay the same, so seeds pair over the "
                    "same val episodes (default 0)")  # fmt: skip

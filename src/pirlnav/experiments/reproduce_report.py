@@ -137,19 +137,18 @@ def plot_scaling(rows: list[dict], out: Path) -> None:
     from pirlnav.task.show import save_figure_atomic
 
     n = [r["demos"] for r in rows]
+    bc, bc_err = ([r["bc"][k] for r in rows] for k in ("success", "success_ci95"))
+    rl = [r["rl"]["success"] for r in rows]
+    rl_err = [r["rl"]["success_seeds_ci95"] or 0.0 for r in rows]  # None for one seed
     fig, ax = plt.subplots(figsize=(5, 3.5))
-    ax.errorbar(n, [100 * r["bc"]["success"] for r in rows],
-                yerr=[100 * r["bc"]["success_ci95"] for r in rows], marker="o", capsize=3,
-                label="BC (95% CI of the evaluation)")  # fmt: skip
-    ax.errorbar(n, [100 * r["rl"]["success"] for r in rows],
-                yerr=[100 * (r["rl"]["success_seeds_ci95"] or 0.0) for r in rows], marker="s",
+    ax.errorbar(n, [100 * v for v in bc], yerr=[100 * v for v in bc_err], marker="o",
+                capsize=3, label="BC (95% CI of the evaluation)")  # fmt: skip
+    ax.errorbar(n, [100 * v for v in rl], yerr=[100 * v for v in rl_err], marker="s",
                 capsize=3, label="BC → RL, PIRLNav (95% interval over seeds)")  # fmt: skip
     ax.set_xscale("log")
     ax.minorticks_off()
     ax.set_xticks(n, [str(v) for v in n])
-    top = max([r["bc"]["success"] + r["bc"]["success_ci95"] for r in rows]
-              + [r["rl"]["success"] + (r["rl"]["success_seeds_ci95"] or 0.0)
-                 for r in rows])  # fmt: skip
+    top = max(np.add(bc, bc_err).max(), np.add(rl, rl_err).max())
     ax.set_ylim(0, max(10.0, 100 * top + 5))
     ax.set_xlabel("FE demonstrations")
     ax.set_ylabel("val success (%)")

@@ -179,8 +179,9 @@ def same_training(a: dict, b: dict) -> bool:
 
 def finished_twin(run: Path, key: dict, steps: int, runs: Path) -> Path | None:
     """Another run folder under `runs` made by the same training as the stage key `key`
-    (`same_training`) that reached `steps`: the quickstart's BC and reproduce's, or table2's and scaling's
-    largest, are one run (None when there is none; set-aside .stale- folders never count)."""
+    (`same_training`) that reached `steps`: the quickstart's BC and reproduce's, or table2's
+    and scaling's largest, are one run (None when there is none; set-aside .stale- folders
+    never count)."""
     run = Path(run).resolve()
     for stamp in sorted(Path(runs).rglob(STAMP)):
         other = stamp.parent.resolve()
