@@ -82,6 +82,11 @@ def test_table2(data, table2):
         e = r["early_training_success"]
         assert len(e["early_per_seed"]) == len(e["start_per_seed"]) == r["runs"]
         assert e["start"] == e["start_per_seed"][0] and 0.0 <= e["early"] <= 1.0
+        assert e["start_episodes_per_seed"][0] >= 0
+        ref = rows[-1]["early_training_success"]["early_per_seed"]  # PIRLNav: actor frozen
+        assert e["vs_frozen_per_seed"] == [a - b for a, b in zip(e["early_per_seed"], ref)]
+        if r["key"] in ("critic-only", "critic-decay", "actor-warmup", "pirlnav"):
+            assert e["vs_frozen"] == 0.0  # the same frozen actor and seed: the same rollouts
     # paired against PIRLNav over the same val episodes, each recipe and BC an arm
     arms = table2["paired"]["arms"]
     assert list(arms) == [TABLE2_NAMES["pirlnav"], *(TABLE2_NAMES[k] for k in TABLE2_NAMES
@@ -101,6 +106,7 @@ def test_table2(data, table2):
         assert f"| {PAPER_TABLE2[key][0]} | {PAPER_TABLE2[key][1]} |" in report
     assert "| BC | 1 |" in report and "1.5e-5" in report and "(curves.png)" in report
     assert "paired against PIRLNav" in report and "first 10% of RL steps" in report
+    assert "against PIRLNav's frozen actor (points) |" in report
     assert (root / "curves.png").stat().st_size > 0
 
 
@@ -376,3 +382,32 @@ def test_seed_stats_interval_is_the_t_interval_over_seeds():
     assert st["success_seeds_ci95"] == pytest.approx(half) and st["success_ci95"] == 0.07
     assert _pm({**st, "runs": 3}, "success") == f"30.0 ± {100 * half:.1f}" == "30.0 ± 6.5"
     assert _pm(seed_stats(evals[:1]), "success") == "27.0"
+
+
+def test_the_early_drop_is_measured_against_the_frozen_actor_seed_by_seed():
+    from scipy import stats
+
+    from pirlnav.experiments.reproduce_report import _ci, against_frozen_actor
+
+    def recipe(key, early):
+        return {"key": key, "method": TABLE2_NAMES[key], "early_training_success": {
+            "fraction": 0.1, "early_per_seed": early, "start_per_seed": [0.3, 0.5],
+            "start": 0.4, "start_ci95": 1.0, "early": float(np.mean(early)),
+            "early_ci95": 0.1, "start_episodes_per_seed": [14, 9]}}  # fmt: skip
+
+    rows = [{"key": "bc", "method": "BC"}, recipe("naive", [0.40, 0.50]),
+            recipe("pirlnav", [0.50, 0.55])]
+    against_frozen_actor(rows, "pirlnav", critic_until=0.1)
+    naive = rows[1]["early_training_success"]
+    assert naive["vs_frozen_per_seed"] == pytest.approx([-0.10, -0.05])
+    assert naive["vs_frozen"] == pytest.approx(-0.075)
+    half = stats.t.ppf(0.975, 1) * np.std([-0.10, -0.05], ddof=1) / np.sqrt(2)
+    assert naive["vs_frozen_ci95"] == pytest.approx(half)
+    assert rows[2]["early_training_success"]["vs_frozen"] == 0.0
+    assert _ci(naive, "vs_frozen", sign=True) == "-7.5 ± 31.8"
+    assert _ci(rows[2]["early_training_success"], "vs_frozen", sign=True) == "+0.0 ± 0.0"
+    # a span longer than the critic phase is not the frozen actor's: no difference is made
+    later = [{"key": "bc", "method": "BC"}, recipe("naive", [0.4, 0.5]),
+             recipe("pirlnav", [0.5, 0.5])]
+    against_frozen_actor(later, "pirlnav", critic_until=0.05)
+    assert "vs_frozen" not in later[1]["early_training_success"]

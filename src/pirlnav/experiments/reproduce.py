@@ -430,6 +430,7 @@ def _table2(p: Pipeline):
             row["training_success"] = report.early_late(seed_runs[0], sc.critic_until)
             row["early_training_success"] = report.early_over_seeds(seed_runs, sc.rl_steps)
             rows.append(row)
+        report.against_frozen_actor(rows, "pirlnav", sc.critic_until)
         for row in rows:
             row["paper_success"], row["paper_spl"] = report.PAPER_TABLE2[row["key"]]
         order = ["pirlnav", *(r for r in runs if r != "pirlnav")]  # paired against PIRLNav

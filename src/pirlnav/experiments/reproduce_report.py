@@ -103,20 +103,47 @@ def early_over_seeds(runs: list[Path], rl_steps: int, frac: float = 0.1) -> dict
     """Training success of each seed's run at its first update and averaged over the updates
     in the first `frac` of its steps (naive's early drop against BC's level, the first update
     being BC's own rollouts), with means and 95% intervals over seeds (t)."""
-    from pirlnav.evaluate.compare import mean_ci
     from pirlnav.learn.plot import read_metrics, series
 
-    start, early = [], []
+    start, early, start_episodes = [], [], []
     for run in runs:
-        xs, ys = series(read_metrics(run), "success")
+        metrics = read_metrics(run)
+        xs, ys = series(metrics, "success")
         first = [y for x, y in zip(xs, ys) if x <= frac * rl_steps] or ys[:1]
         start.append(ys[0] if ys else float("nan"))
         early.append(float(np.mean(first)) if first else float("nan"))
-    out = {"fraction": frac, "start_per_seed": start, "early_per_seed": early}
+        start_episodes.append(int(metrics[0].get("episodes", 0)) if metrics else 0)
+    out = {"fraction": frac, "start_per_seed": start, "early_per_seed": early,
+           "start_episodes_per_seed": start_episodes}  # fmt: skip
     for k, v in (("start", start), ("early", early)):
-        mean, half = mean_ci(np.array(v))
-        out[k], out[f"{k}_ci95"] = mean, (half if half == half else None)  # one seed: None
+        out[k], out[f"{k}_ci95"] = _mean_ci(v)
     return out
+
+
+def _mean_ci(values: list[float]) -> tuple[float, float | None]:
+    """Mean and 95% half-width over seeds (t); None for one seed."""
+    from pirlnav.evaluate.compare import mean_ci
+
+    mean, half = mean_ci(np.array(values))
+    return mean, (half if half == half else None)
+
+
+def against_frozen_actor(rows: list[dict], frozen: str, critic_until: float) -> None:
+    """Add to each recipe row's early training success its difference, seed by seed, from
+    the `frozen` recipe's over the same span, when that recipe's actor is frozen over all of
+    it (its critic phase reaches the span's end): over that span the frozen recipe's rollouts
+    are BC's own, on the episodes of the same seed, so this is the drop against BC's level
+    from hundreds of episodes, where the first update alone holds a handful."""
+    recipes = [r for r in rows if "early_training_success" in r]
+    base = next((r for r in recipes if r["key"] == frozen), None)
+    if base is None or base["early_training_success"]["fraction"] > critic_until:
+        return
+    ref = base["early_training_success"]["early_per_seed"]
+    for r in recipes:
+        e = r["early_training_success"]
+        diff = [a - b for a, b in zip(e["early_per_seed"], ref)]  # seeds in common
+        e["vs_frozen_per_seed"] = diff
+        e["vs_frozen"], e["vs_frozen_ci95"] = _mean_ci(diff)
 
 
 def count_episodes(folder: Path) -> int:
@@ -240,6 +267,7 @@ def _table2(res: dict) -> list[str]:
 
     early = [r for r in rows if "early_training_success" in r]
     frac = early[0]["early_training_success"]["fraction"]  # the recipes' rows
+    frozen = "vs_frozen" in early[0]["early_training_success"]
     lines += [
         "## Over seeds, paired against PIRLNav, per category", "",
         "Every evaluation is of the same val episodes, so each recipe's per-episode "
@@ -249,22 +277,31 @@ def _table2(res: dict) -> list[str]:
         f"## Training success over the first {frac:.0%} of RL steps, per seed", "",
         "Mean training success (last 100 episodes, each update) over the updates in the "
         f"first {frac:.0%} of the run, beside the first update's (BC's own rollouts, before "
-        "any update): naive's early drop in the paper is the first below the second.", "",
+        "any update, over the episodes that update finished: "
+        + " / ".join(map(str, early[0]["early_training_success"]["start_episodes_per_seed"]))
+        + " per seed here): naive's early drop in the paper is the first below the second."
+        + (f" PIRLNav's actor is frozen over the first {frac:.0%} (its critic phase), so its "
+           "column there is BC's own level on the same seed's training episodes, from many "
+           "more episodes; the last column is each recipe's difference from it, seed by seed."
+           if frozen else ""), "",
         f"| method | first update (%) | first {frac:.0%} (%) | first {frac:.0%}, per seed "
-        "(%) |",
-        "| --- | ---: | ---: | --- |",
+        "(%) |" + (" against PIRLNav's frozen actor (points) |" if frozen else ""),
+        "| --- | ---: | ---: | --- |" + (" ---: |" if frozen else ""),
         *[f"| {r['method']} | {_ci(r['early_training_success'], 'start')} | "
           f"{_ci(r['early_training_success'], 'early')} | "
           + " / ".join(f"{100 * v:.1f}" for v in r["early_training_success"]["early_per_seed"])
-          + " |" for r in early], "",
+          + " |" + (f" {_ci(r['early_training_success'], 'vs_frozen', sign=True)} |"
+                    if frozen else "") for r in early], "",
     ]  # fmt: skip
     return lines
 
 
-def _ci(d: dict, k: str) -> str:
-    """'mean ± 95% half-width' in percent (just the mean without an interval)."""
+def _ci(d: dict, k: str, sign: bool = False) -> str:
+    """'mean ± 95% half-width' in percent (just the mean without an interval; '+' before a
+    positive difference with `sign`)."""
     half = d[f"{k}_ci95"]
-    return f"{100 * d[k]:.1f}" + (f" ± {100 * half:.1f}" if half is not None else "")
+    mean = f"{100 * d[k]:+.1f}" if sign else f"{100 * d[k]:.1f}"
+    return mean + (f" ± {100 * half:.1f}" if half is not None else "")
 
 
 def _sources(res: dict) -> list[str]:
