@@ -411,3 +411,15 @@ def test_the_early_drop_is_measured_against_the_frozen_actor_seed_by_seed():
              recipe("pirlnav", [0.5, 0.5])]
     against_frozen_actor(later, "pirlnav", critic_until=0.05)
     assert "vs_frozen" not in later[1]["early_training_success"]
+
+
+def test_the_lowest_training_success_waits_for_a_full_window(tmp_path):
+    from pirlnav.experiments.reproduce_report import early_late
+
+    # 14 episodes in the first update (2 of them successes), 100 by the fourth update
+    lines = [(4096, 2 / 14, 14), (8192, 0.40, 30), (12288, 0.45, 30), (16384, 0.35, 30),
+             (20480, 0.38, 30), (24576, 0.50, 30), (28672, 0.60, 30), (32768, 0.62, 30)]
+    (tmp_path / "metrics.jsonl").write_text("".join(
+        json.dumps({"step": s, "success": y, "episodes": n}) + "\n" for s, y, n in lines))
+    got = early_late(tmp_path, critic_until=0.1)
+    assert got == {"start": 2 / 14, "min_first_half": 0.35, "end": 0.62}

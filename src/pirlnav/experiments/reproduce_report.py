@@ -88,15 +88,21 @@ def row(method: str, key: str, evals: list[dict]) -> dict:
     return {"method": method, "key": key, **seed_stats(evals)}
 
 
-def early_late(run: Path, critic_until: float) -> dict:
-    """Training success (last 100 episodes) of a run: at its first update, lowest in the
-    first half (naive's drop, paper section 5), and at its end."""
-    from pirlnav.learn.plot import read_metrics, series
+def early_late(run: Path, critic_until: float, window: int = 100) -> dict:
+    """Training success (last `window` episodes) of a run: at its first update, lowest in
+    the first half (naive's drop, paper section 5) once the window is full (before, a value
+    is over the handful of episodes finished so far), and at its end."""
+    from pirlnav.learn.plot import read_metrics
 
-    _, ys = series(read_metrics(run), "success")
-    if not ys:
+    rows = [r for r in read_metrics(run) if isinstance(r.get("success"), (int, float))
+            and r["success"] == r["success"]]  # fmt: skip
+    if not rows:
         return {"start": float("nan"), "min_first_half": float("nan"), "end": float("nan")}
-    return {"start": ys[0], "min_first_half": min(ys[: max(1, len(ys) // 2)]), "end": ys[-1]}
+    ys = [r["success"] for r in rows]
+    seen = np.cumsum([r.get("episodes", window) for r in rows])
+    half = ys[: max(1, len(ys) // 2)]
+    full = [y for y, n in zip(half, seen) if n >= window] or half
+    return {"start": ys[0], "min_first_half": min(full), "end": ys[-1]}
 
 
 def early_over_seeds(runs: list[Path], rl_steps: int, frac: float = 0.1) -> dict:
@@ -256,7 +262,7 @@ def _table2(res: dict) -> list[str]:
         "## Training success along RL (seed 0)", "",
         "The paper's naive finetuning drops sharply early (its critic is untrained) and then "
         "recovers; PIRLNav's critic phase avoids the drop.", "",
-        "| method | first update | lowest in the first half | last update |",
+        "| method | first update | lowest in the first half (window full) | last update |",
         "| --- | ---: | ---: | ---: |",
         *[f"| {r['method']} | {100 * r['training_success']['start']:.1f} | "
           f"{100 * r['training_success']['min_first_half']:.1f} | "
