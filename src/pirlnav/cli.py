@@ -762,9 +762,10 @@ def build_parser() -> argparse.ArgumentParser:
                    "default (a few hours on 2 cores; BC ~10%% val success), strong (the "
                    "quickstart's BC with the semantic loss, ~35%%; table2 in ~1.7 h with 3 "
                    "seeds) or large (the quickstart's large agent on S and M houses, 1M-step "
-                   "RL runs: table2 ~2.6 h by the rates, ~1.4 h after `quickstart --scale "
-                   "large` in the same data folder, whose demos and BC it reuses; sources and "
-                   "scaling longer; for failures, which quickstart's evaluations)")  # fmt: skip
+                   "RL runs: table2 took 2.3 h with the demos already made, so ~2.7 h from "
+                   "an empty folder and ~1.6 h after `quickstart --scale large` (seed 0) in "
+                   "the same data folder, whose demos and BC it reuses; sources and scaling "
+                   "longer; for failures, which quickstart's evaluations)")  # fmt: skip
     p.add_argument("--seeds", type=int, default=None, help="RL seeds per method (default: "
                    "the scale's)")  # fmt: skip
     p.add_argument("--out", default=None, help="report folder (default "

@@ -116,8 +116,8 @@ SCALES = {
                            val_houses=1, val_per_house=3, eval_episodes=2,
                            train_eval_episodes=2, bc_keeps=3, envs=4, rl_envs=4),
     # The quickstart's `large` agent on S and M houses (issue 10): its demos, BC and RL
-    # sizes per preset, with 1M-step RL runs so that table2's 18 fit: about 2.6 h by the
-    # rates below (sources and scaling at this scale take longer; the time-left line says).
+    # sizes per preset, with 1M-step RL runs so that table2's 18 fit: 2.3 h measured with
+    # the demos made (2026-12-16; sources and scaling take longer; the time-left line says).
     "large": ReproduceScale(presets=("S", "M"), demos=3000, bc_steps=10_000_000,
                             semantic_aux=5.0, rl_steps=1_000_000, seeds=3,
                             scaling_demos=(750, 1500, 3000)),
