@@ -421,5 +421,5 @@ def test_the_lowest_training_success_waits_for_a_full_window(tmp_path):
              (20480, 0.38, 30), (24576, 0.50, 30), (28672, 0.60, 30), (32768, 0.62, 30)]
     (tmp_path / "metrics.jsonl").write_text("".join(
         json.dumps({"step": s, "success": y, "episodes": n}) + "\n" for s, y, n in lines))
-    got = early_late(tmp_path, critic_until=0.1)
+    got = early_late(tmp_path)
     assert got == {"start": 2 / 14, "min_first_half": 0.35, "end": 0.62}

@@ -427,7 +427,7 @@ def _table2(p: Pipeline):
         for r, seed_runs in runs.items():
             row = report.row(report.TABLE2_NAMES[r], r,
                              [overall(ev / run.name / "results.json") for run in seed_runs])
-            row["training_success"] = report.early_late(seed_runs[0], sc.critic_until)
+            row["training_success"] = report.early_late(seed_runs[0])
             row["early_training_success"] = report.early_over_seeds(seed_runs, sc.rl_steps)
             rows.append(row)
         report.against_frozen_actor(rows, "pirlnav", sc.critic_until)

@@ -88,20 +88,20 @@ def row(method: str, key: str, evals: list[dict]) -> dict:
     return {"method": method, "key": key, **seed_stats(evals)}
 
 
-def early_late(run: Path, critic_until: float, window: int = 100) -> dict:
+def early_late(run: Path, window: int = 100) -> dict:
     """Training success (last `window` episodes) of a run: at its first update, lowest in
     the first half (naive's drop, paper section 5) once the window is full (before, a value
     is over the handful of episodes finished so far), and at its end."""
-    from pirlnav.learn.plot import read_metrics
+    from pirlnav.learn.plot import read_metrics, series
 
-    rows = [r for r in read_metrics(run) if isinstance(r.get("success"), (int, float))
-            and r["success"] == r["success"]]  # fmt: skip
-    if not rows:
+    metrics = read_metrics(run)
+    xs, ys = series(metrics, "success")
+    if not ys:
         return {"start": float("nan"), "min_first_half": float("nan"), "end": float("nan")}
-    ys = [r["success"] for r in rows]
-    seen = np.cumsum([r.get("episodes", window) for r in rows])
-    half = ys[: max(1, len(ys) // 2)]
-    full = [y for y, n in zip(half, seen) if n >= window] or half
+    seen = dict(zip([r["step"] for r in metrics],
+                    np.cumsum([r.get("episodes", window) for r in metrics])))  # fmt: skip
+    half = max(1, len(ys) // 2)
+    full = [y for x, y in zip(xs[:half], ys[:half]) if seen[x] >= window] or ys[:half]
     return {"start": ys[0], "min_first_half": min(full), "end": ys[-1]}
 
 
