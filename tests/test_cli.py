@@ -94,9 +94,21 @@ def test_bc_and_finetune_take_several_folders(monkeypatch):
     assert seen["rl"] == ["e/S/train", "e/M/train"]
 
 
-@pytest.mark.parametrize("command", ["compare", "reproduce", "quickstart"])
+@pytest.mark.parametrize("command", ["compare", "reproduce", "quickstart", "eval"])
 def test_help_shows_percent_signs_once(command, capsys):
     with pytest.raises(SystemExit) as e:
         main([command, "--help"])
     out = capsys.readouterr().out
     assert e.value.code == 0 and "%" in out and "%%" not in out
+
+
+def test_every_help_page_prints(capsys):
+    """`pirlnav --help` formats every command's one-line help: one bare % breaks them all."""
+    from pirlnav.cli import build_parser
+
+    commands = build_parser()._subparsers._group_actions[0].choices
+    for argv in [[], *([name] for name in commands)]:
+        with pytest.raises(SystemExit) as e:
+            main([*argv, "--help"])
+        assert e.value.code == 0, argv
+        assert "%%" not in capsys.readouterr().out, argv

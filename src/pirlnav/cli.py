@@ -639,7 +639,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "written beside it; default DATA/encoders/PRESET-HOUSEPRESET.pt)")
 
     p = add("eval", cmd_eval, "evaluate an agent on a split (success, SPL, soft SPL, per "
-            "category, 95% CIs; JSON, Markdown, GIFs)")  # fmt: skip
+            "category, 95%% CIs; JSON, Markdown, GIFs)")  # fmt: skip
     p.add_argument("target", help="agent: random, forward, oracle, a checkpoint .pt or a run "
                    "folder")  # fmt: skip
     p.add_argument("--sample", action="store_true", help="sample policy actions (default argmax)")
