@@ -611,8 +611,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--max-updates", type=int, default=None, help=argparse.SUPPRESS)
 
     p = add("compare", cmd_compare, "compare evaluations of the same episodes, each arm one or "
-            "more seeds: success per seed, mean with a 95%% interval over seeds, the paired "
-            "difference against the first arm, per-category success")  # fmt: skip
+            "more seeds: success per seed, mean with a 95%% interval over seeds, the "
+            "difference against the first arm paired over episodes and over seeds (Welch's t: "
+            "the one that counts how runs vary with their seed), per-category success")  # fmt: skip
     p.add_argument("--arm", action="append", required=True, metavar="NAME=EVAL[,EVAL...]",
                    help="an arm and its evaluations (eval folders, their results.json, or run "
                    "folders with eval-val/), one per seed; repeat for each arm")

@@ -40,6 +40,26 @@ def test_seed_means_intervals_and_the_paired_difference_by_hand(tmp_path):
     assert "| b | 2 | 75.0 / 75.0 | 75.0 ± 0.0 | +37.5 ± " in md
 
 
+def test_the_difference_over_seeds_counts_how_runs_vary_with_their_seed(tmp_path):
+    """Two runs of arm a, one good everywhere and one bad everywhere: per episode, b beats a's
+    seed mean clearly (paired interval above 0), but a's own seeds spread as far, so over
+    seeds the difference is noise. Welch's interval is scipy's."""
+    a = [write(tmp_path / "a0", [1, 1, 1, 0]), write(tmp_path / "a1", [0, 0, 0, 0]),
+         write(tmp_path / "a2", [1, 1, 0, 0])]
+    b = [write(tmp_path / "b0", [1, 1, 1, 0]), write(tmp_path / "b1", [1, 1, 1, 1])]
+    r = compare({"a": a, "b": b})
+    rb = r["arms"]["b"]
+    seeds = stats.ttest_ind([0.75, 1.0], [0.75, 0.0, 0.5], equal_var=False)
+    low, high = seeds.confidence_interval(0.95)
+    assert rb["seeds_vs_first"]["mean"] == pytest.approx((low + high) / 2)
+    assert rb["seeds_vs_first"]["ci95"] == pytest.approx((high - low) / 2)
+    assert rb["seeds_vs_first"]["ci95"] > rb["seeds_vs_first"]["mean"]  # over seeds: noise
+    assert rb["paired_vs_first"]["mean"] > rb["paired_vs_first"]["ci95"]  # per episode: clear
+    assert "| b | 2 | 75.0 / 100.0 | 87.5 ± 158.8 | +45.8 ± " in to_markdown(r)
+    one = compare({"a": a[:1], "b": b})["arms"]["b"]
+    assert "seeds_vs_first" not in one  # one seed of a: no interval over seeds
+
+
 def test_bad_inputs_are_one_line(tmp_path, capsys):
     write(tmp_path / "a", [1, 0, 0, 0])
     write(tmp_path / "c", [1, 0, 0], categories=("bed", "bed", "sofa"))

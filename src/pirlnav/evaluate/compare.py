@@ -4,7 +4,11 @@ For each arm: val success per seed, their mean with a 95% interval over seeds (S
 seeds − 1 degrees of freedom), and per-category success (mean over seeds). Against the first
 arm: the paired difference over the same episodes, each episode's success first averaged over
 the arm's seeds (mean ± 1.96 standard errors over episodes), which removes the episodes' own
-difficulty and the splits' category mix (docs/agent.md).
+difficulty and the splits' category mix (docs/agent.md). It does not see how much a whole run
+varies with its RL seed (a seed that is better everywhere shifts every episode alike), so when
+both arms have two or more seeds there is also the difference of the seed means with Welch's
+95% interval (t, Welch–Satterthwaite degrees of freedom): the test for "is this recipe
+better", where the paired one tests "are these policies different on these episodes".
 """
 
 from __future__ import annotations
@@ -46,6 +50,20 @@ def mean_ci(values: np.ndarray) -> tuple[float, float]:
     return float(v.mean()), float(stats.t.ppf(0.975, len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v)))
 
 
+def welch_ci(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
+    """mean(b) − mean(a) and its 95% half-width (Welch's t); NaN with fewer than 2 in either."""
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    diff = float(b.mean() - a.mean())
+    if len(a) < 2 or len(b) < 2:
+        return diff, float("nan")
+    va, vb = a.var(ddof=1) / len(a), b.var(ddof=1) / len(b)
+    se2 = va + vb
+    if se2 == 0:
+        return diff, 0.0
+    df = se2**2 / (va**2 / (len(a) - 1) + vb**2 / (len(b) - 1))
+    return diff, float(stats.t.ppf(0.975, df) * np.sqrt(se2))
+
+
 def compare(arms: dict[str, list[str | Path]]) -> dict:
     """Statistics of every arm and its paired difference against the first (module docstring).
 
@@ -74,11 +92,14 @@ def compare(arms: dict[str, list[str | Path]]) -> dict:
                "per_category": {c: float(episode_mean[cats == c].mean())
                                 for c in sorted(set(cats))}}  # fmt: skip
         if first is None:
-            first = episode_mean
+            first, first_seeds = episode_mean, per_seed
         else:
             d = episode_mean - first
             arm["paired_vs_first"] = {"mean": float(d.mean()),
                                       "ci95": float(1.96 * d.std(ddof=1) / np.sqrt(len(d)))}
+            diff, half = welch_ci(first_seeds, per_seed)
+            if half == half:
+                arm["seeds_vs_first"] = {"mean": diff, "ci95": half}
         out[name] = arm
     return {"episodes": len(keys), "arms": out}
 
@@ -91,17 +112,19 @@ def to_markdown(result: dict) -> str:
     cats = sorted({c for a in arms.values() for c in a["per_category"]})
     pct = lambda x: "" if x != x else f"{100 * x:.1f}"  # noqa: E731 -- NaN: blank
     lines = [f"{result['episodes']} episodes; ± is the 95% interval over seeds (t); paired: "
-             f"per-episode success (mean over seeds) minus `{names[0]}`'s.", "",
+             f"per-episode success (mean over seeds) minus `{names[0]}`'s; over seeds: the "
+             "difference of the seed means (Welch's t), which also counts how runs vary with "
+             "their seed.", "",
              "| arm | seeds | success per seed (%) | mean (%) | paired vs first (points) | "
-             + " | ".join(cats) + " |",
-             "| --- | ---: | --- | ---: | ---: | " + " | ".join("---:" for _ in cats) + " |"]
+             "over seeds vs first (points) | " + " | ".join(cats) + " |",
+             "| --- | ---: | --- | ---: | ---: | ---: | " + " | ".join("---:" for _ in cats) + " |"]
+    points = lambda d: f"{100 * d['mean']:+.1f} ± {100 * d['ci95']:.1f}" if d else ""  # noqa: E731
     for name, a in arms.items():
         mean = pct(a["success"]) + (f" ± {pct(a['success_ci95'])}" if a["seeds"] > 1 else "")
-        p = a.get("paired_vs_first")
-        paired = f"{100 * p['mean']:+.1f} ± {100 * p['ci95']:.1f}" if p else ""
         lines.append(f"| {name} | {a['seeds']} | "
                      + " / ".join(pct(s) for s in a["success_per_seed"])
-                     + f" | {mean} | {paired} | "
+                     + f" | {mean} | {points(a.get('paired_vs_first'))} | "
+                     + f"{points(a.get('seeds_vs_first'))} | "
                      + " | ".join(pct(a["per_category"].get(c, float("nan"))) for c in cats)
                      + " |")  # fmt: skip
     return "\n".join(lines) + "\n"
