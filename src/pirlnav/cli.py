@@ -389,7 +389,7 @@ def cmd_reproduce(args) -> None:
     from pirlnav.experiments.reproduce import reproduce
 
     reproduce(args.experiment, args.data_dir, args.scale, args.seeds, args.out,
-              evals=args.evals)
+              evals=args.evals, seed=args.seed)
 
 
 def cmd_failures(args) -> None:
@@ -773,6 +773,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "DATA/reproduce/EXPERIMENT)")  # fmt: skip
     p.add_argument("--evals", nargs="*", default=None, help="failures: more evaluation "
                    "folders beside the quickstart's BC and BC -> RL")
+    p.add_argument("--seed", type=int, default=None, help="failures: which quickstart seed's "
+                   "evaluations (the quickstart's --seed; default 0)")
     return parser
 
 

@@ -114,3 +114,25 @@ def test_reproduce_failures_of_a_two_preset_quickstart(evals, tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         main(["reproduce", "failures", "--scale", "huge", "--data-dir", str(tmp_path)])
     assert exc.value.code == 2 and "unknown quickstart scale 'huge'" in capsys.readouterr().err
+
+
+def test_reproduce_failures_reads_the_quickstart_seed_it_is_given(evals, tmp_path, capsys):
+    """`--seed 1` reads DATA/runs/quickstart-large-seed1 (quickstart --seed 1) and reports in
+    failures-large-seed1; seed 0's folder is neither needed nor read."""
+    quick = tmp_path / "runs" / "quickstart-large-seed1" / "evals"
+    for name, src in (("bc", "random"), ("pirlnav", "forward"), ("bc-M", "random"),
+                      ("pirlnav-M", "forward")):  # fmt: skip
+        shutil.copytree(evals / "evals" / src, quick / name)
+    with pytest.raises(ValueError, match="quickstart-large/evals"):
+        reproduce("failures", str(tmp_path), scale="large")
+    res = reproduce("failures", str(tmp_path), scale="large", seed=1)
+    assert res["seed"] == 1 and res["evaluations"]["BC -> RL (M)"] == str(quick / "pirlnav-M")
+    assert (tmp_path / "reproduce" / "failures-large-seed1" / "report.md").exists()
+    shutil.rmtree(quick / "bc")
+    with pytest.raises(SystemExit) as exc:
+        main(["reproduce", "failures", "--scale", "large", "--seed", "1", "--data-dir",
+              str(tmp_path)])  # fmt: skip
+    assert exc.value.code == 2 and "--seed 1" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:
+        main(["reproduce", "table2", "--seed", "1", "--data-dir", str(tmp_path)])
+    assert exc.value.code == 2 and "--seed is for `reproduce failures` only" in capsys.readouterr().err

@@ -342,18 +342,20 @@ def overall(path: Path) -> dict:
 
 def reproduce(experiment: str, data_dir: str = "data", scale: str = "default",
               seeds: int | None = None, out: str | None = None,
-              evals: list[str] | None = None) -> dict:  # fmt: skip
+              evals: list[str] | None = None, seed: int | None = None) -> dict:  # fmt: skip
     """Run (or finish) one experiment; returns what its results.json holds. `evals`: more
-    evaluation folders for `failures`."""
+    evaluation folders for `failures`; `seed`: which quickstart seed `failures` reads."""
     from pirlnav.experiments import reproduce_report as report
 
     if experiment not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {experiment!r}; expected one of "
                          f"{', '.join(EXPERIMENTS)}")  # fmt: skip
     if experiment == "failures":
-        return reproduce_failures(data_dir, out, evals, scale)
+        return reproduce_failures(data_dir, out, evals, scale, seed or 0)
     if evals:
         raise ValueError("--evals is for `reproduce failures` only")
+    if seed is not None:
+        raise ValueError("--seed is for `reproduce failures` only (the experiments take --seeds)")
     if scale not in SCALES:
         raise ValueError(f"unknown reproduce scale {scale!r}; expected one of {', '.join(SCALES)}")
     sc = SCALES[scale]
@@ -649,10 +651,12 @@ def _scaling(p: Pipeline):
 
 
 def reproduce_failures(data_dir: str = "data", out: str | None = None,
-                       evals: list[str] | None = None, scale: str = "default") -> dict:
+                       evals: list[str] | None = None, scale: str = "default",
+                       seed: int = 0) -> dict:  # fmt: skip
     """Failure modes (paper section 7) of a quickstart's BC and BC -> RL evaluations (the
-    quickstart of `scale`: every preset's val evaluations) and of any other evaluation
-    folders, beside the paper's figure: DATA/reproduce/failures (failures-SCALE)."""
+    quickstart of `scale` and `seed`: every preset's val evaluations) and of any other
+    evaluation folders, beside the paper's figure: DATA/reproduce/failures (failures-SCALE,
+    with -seedN for a seed other than 0)."""
     from pirlnav.evaluate.failures_report import failures_report
     from pirlnav.experiments import quickstart as qs
     from pirlnav.experiments import reproduce_report as report
@@ -661,7 +665,7 @@ def reproduce_failures(data_dir: str = "data", out: str | None = None,
         raise ValueError(f"unknown quickstart scale {scale!r} for `reproduce failures`; "
                          f"expected one of {', '.join(qs.SCALES)}")  # fmt: skip
     data = Path(data_dir)
-    quick = data / "runs" / qs.run_folder(scale) / "evals"
+    quick = data / "runs" / qs.run_folder(scale, seed) / "evals"
     presets = qs.SCALES[scale].presets
     folders = {}
     for h in presets:
@@ -669,7 +673,7 @@ def reproduce_failures(data_dir: str = "data", out: str | None = None,
         for label, policy in (("BC", "bc"), ("BC -> RL", "pirlnav")):
             folders[label + suffix] = quick / qs.eval_name(policy, h, presets)
     command = f"pirlnav quickstart --data-dir {data}" + (
-        f" --scale {scale}" if scale != "default" else "")
+        f" --scale {scale}" if scale != "default" else "") + (f" --seed {seed}" if seed else "")
     for name, folder in folders.items():
         if not (folder / "results.json").is_file():
             raise ValueError(f"{folder}: no quickstart evaluation of {name}; run `{command}` "
@@ -682,9 +686,11 @@ def reproduce_failures(data_dir: str = "data", out: str | None = None,
     if len(set(names)) != len(names):
         names = list(folders) + [str(e) for e in extra]
     root = Path(out) if out else data / "reproduce" / (
-        "failures" if scale == "default" else f"failures-{scale}")
+        ("failures" if scale == "default" else f"failures-{scale}")
+        + (f"-seed{seed}" if seed else ""))
     bodies = failures_report([*folders.values(), *extra], root, data, names=names)
-    results = {"experiment": "failures", "scale": scale, "houses": " and ".join(presets),
+    results = {"experiment": "failures", "scale": scale, "seed": seed,
+               "houses": " and ".join(presets),
                "data_dir": str(data),
                "evaluations": {n: str(f) for n, f in zip(names, [*folders.values(), *extra])},
                "failures": {n: {k: b[k] for k in ("episodes", "failed", "modes")}
