@@ -50,6 +50,12 @@ def mean_ci(values: np.ndarray) -> tuple[float, float]:
     return float(v.mean()), float(stats.t.ppf(0.975, len(v) - 1) * v.std(ddof=1) / np.sqrt(len(v)))
 
 
+def mean_ci_or_none(values) -> tuple[float, float | None]:
+    """`mean_ci` with None for the half-width of one seed (JSON null, not NaN)."""
+    mean, half = mean_ci(values)
+    return mean, (None if half != half else half)
+
+
 def welch_ci(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
     """mean(b) − mean(a) and its 95% half-width (Welch's t); NaN with fewer than 2 in either."""
     a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
@@ -83,12 +89,12 @@ def compare(arms: dict[str, list[str | Path]]) -> dict:
             rows.append([succ[k] for k in keys])
         m = np.array(rows)  # seeds x episodes
         per_seed = m.mean(1)
-        mean, half = mean_ci(per_seed)
+        mean, half = mean_ci_or_none(per_seed)
         episode_mean = m.mean(0)
         cats = np.array([category[k] for k in keys])
         arm = {"evals": [str(results_file(p)) for p in evals], "seeds": len(evals),
                "success_per_seed": per_seed.tolist(), "success": mean,
-               "success_ci95": None if half != half else half,  # one seed: no interval (JSON null)
+               "success_ci95": half,  # one seed: None, no interval
                "per_category": {c: float(episode_mean[cats == c].mean())
                                 for c in sorted(set(cats))}}  # fmt: skip
         if first is None:

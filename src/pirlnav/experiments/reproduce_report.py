@@ -109,6 +109,7 @@ def early_over_seeds(runs: list[Path], rl_steps: int, frac: float = 0.1) -> dict
     """Training success of each seed's run at its first update and averaged over the updates
     in the first `frac` of its steps (naive's early drop against BC's level, the first update
     being BC's own rollouts), with means and 95% intervals over seeds (t)."""
+    from pirlnav.evaluate.compare import mean_ci_or_none
     from pirlnav.learn.plot import read_metrics, series
 
     start, early, start_episodes = [], [], []
@@ -122,16 +123,8 @@ def early_over_seeds(runs: list[Path], rl_steps: int, frac: float = 0.1) -> dict
     out = {"fraction": frac, "start_per_seed": start, "early_per_seed": early,
            "start_episodes_per_seed": start_episodes}  # fmt: skip
     for k, v in (("start", start), ("early", early)):
-        out[k], out[f"{k}_ci95"] = _mean_ci(v)
+        out[k], out[f"{k}_ci95"] = mean_ci_or_none(v)
     return out
-
-
-def _mean_ci(values: list[float]) -> tuple[float, float | None]:
-    """Mean and 95% half-width over seeds (t); None for one seed."""
-    from pirlnav.evaluate.compare import mean_ci
-
-    mean, half = mean_ci(np.array(values))
-    return mean, (half if half == half else None)
 
 
 def against_frozen_actor(rows: list[dict], frozen: str, critic_until: float) -> None:
@@ -140,6 +133,8 @@ def against_frozen_actor(rows: list[dict], frozen: str, critic_until: float) -> 
     it (its critic phase reaches the span's end): over that span the frozen recipe's rollouts
     are BC's own, on the episodes of the same seed, so this is the drop against BC's level
     from hundreds of episodes, where the first update alone holds a handful."""
+    from pirlnav.evaluate.compare import mean_ci_or_none
+
     recipes = [r for r in rows if "early_training_success" in r]
     base = next((r for r in recipes if r["key"] == frozen), None)
     if base is None or base["early_training_success"]["fraction"] > critic_until:
@@ -149,7 +144,7 @@ def against_frozen_actor(rows: list[dict], frozen: str, critic_until: float) -> 
         e = r["early_training_success"]
         diff = [a - b for a, b in zip(e["early_per_seed"], ref)]  # seeds in common
         e["vs_frozen_per_seed"] = diff
-        e["vs_frozen"], e["vs_frozen_ci95"] = _mean_ci(diff)
+        e["vs_frozen"], e["vs_frozen_ci95"] = mean_ci_or_none(diff)
 
 
 def count_episodes(folder: Path) -> int:
