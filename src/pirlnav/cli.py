@@ -17,6 +17,8 @@ PAPER_CRITIC_FRACTION = 8e6 / 300e6
 """The paper's critic phase ends at 8M of 300M steps: `finetune`'s default, as a fraction."""
 PAPER_WARMUP_FRACTION = 12e6 / 300e6
 """The paper's transition window ends at 12M of 300M steps."""
+PLAN_HELP = ("print the stages left (done, copied from the same finished run, or to run "
+             "with an estimate) and the time they would take, then stop without running any")
 
 
 class UsageError(ValueError):
@@ -381,7 +383,7 @@ def cmd_quickstart(args) -> None:
     """The main job: houses, FE demos, BC, PIRLNav finetuning, evaluation and a report."""
     from pirlnav.experiments.quickstart import quickstart
 
-    quickstart(args.data_dir, args.scale, args.out, args.seed)
+    quickstart(args.data_dir, args.scale, args.out, args.seed, plan=args.plan)
 
 
 def cmd_reproduce(args) -> None:
@@ -389,7 +391,7 @@ def cmd_reproduce(args) -> None:
     from pirlnav.experiments.reproduce import reproduce
 
     reproduce(args.experiment, args.data_dir, args.scale, args.seeds, args.out,
-              evals=args.evals, seed=args.seed)
+              evals=args.evals, seed=args.seed, plan=args.plan)
 
 
 def cmd_failures(args) -> None:
@@ -753,6 +755,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "same val episodes (default 0)")  # fmt: skip
     p.add_argument("--out", default=None, help="report folder (default DATA/runs/quickstart, "
                    "or DATA/runs/quickstart-SCALE; -seedN added for a seed other than 0)")
+    p.add_argument("--plan", action="store_true", help=PLAN_HELP)
 
     p = add("reproduce", cmd_reproduce, "reproduce a paper experiment (table2, sources, "
             "scaling) at a chosen scale, with a report beside the paper's numbers")
@@ -775,6 +778,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "folders beside the quickstart's BC and BC -> RL")
     p.add_argument("--seed", type=int, default=None, help="failures: which quickstart seed's "
                    "evaluations (the quickstart's --seed; default 0)")
+    p.add_argument("--plan", action="store_true", help=PLAN_HELP)
     return parser
 
 

@@ -8,7 +8,7 @@ import pytest
 import pirlnav.cli as cli
 from pirlnav import api
 from pirlnav.experiments.quickstart import SCALES, QuickstartScale
-from pirlnav.experiments.stages import PRIOR_S, Stage, pace, run_stages
+from pirlnav.experiments.stages import PRIOR_S, Stage, pace, plan_stages, run_stages
 
 
 def test_default_scale_is_the_paper_recipe_shape():
@@ -193,3 +193,33 @@ def test_a_second_seed_trains_beside_the_first_on_the_same_data(tmp_path, capsys
     with pytest.raises(SystemExit) as exc:
         cli.main(["quickstart", "--data-dir", str(tmp_path), "--scale", "tiny", "--seed", "-1"])
     assert exc.value.code == 2 and "seed must be >= 0" in capsys.readouterr().err
+
+
+def test_a_plan_names_each_stages_work_and_runs_nothing(capsys, tmp_path):
+    ran = []
+    stages = [Stage("made", 50, lambda: True, lambda: ran.append("made")),
+              Stage("twin", 3000, lambda: False, lambda: ran.append("twin"),
+                    twin=lambda: tmp_path / "other-run"),
+              Stage("left", 600, lambda: False, lambda: ran.append("left"),
+                    twin=lambda: None)]  # fmt: skip
+    assert plan_stages(stages, "t") == 600  # only the stage with work to do counts
+    out = capsys.readouterr().out
+    assert ran == []
+    assert "[t 1/3] made: done\n" in out
+    assert f"[t 2/3] twin: copied from {tmp_path / 'other-run'}" in out
+    assert "[t 3/3] left: to run, about 10.0 min" in out
+    assert "about 10.0 min left in all" in out and "nothing was run" in out
+    # running them, the time left leaves out the copy too
+    stages[1] = Stage("twin", 3000, lambda: False, lambda: True, twin=lambda: tmp_path)
+    run_stages(stages, "t")
+    assert "twin (a copy of the same finished run; about 10.0 min left in all)" in (
+        capsys.readouterr().out)
+    assert plan_stages(stages[:1], "t") == 0 and "nothing left to run" in capsys.readouterr().out
+
+
+def test_quickstart_plan_writes_nothing(tmp_path, capsys):
+    assert cli.main(["quickstart", "--scale", "tiny", "--data-dir", str(tmp_path / "d"),
+                     "--plan"]) is None  # fmt: skip
+    out = capsys.readouterr().out
+    assert "[quickstart 1/" in out and "to run" in out and "nothing was run" in out
+    assert not any(tmp_path.iterdir())

@@ -423,3 +423,36 @@ def test_the_lowest_training_success_waits_for_a_full_window(tmp_path):
         json.dumps({"step": s, "success": y, "episodes": n}) + "\n" for s, y, n in lines))
     got = early_late(tmp_path)
     assert got == {"start": 2 / 14, "min_first_half": 0.35, "end": 0.62}
+
+
+def test_a_plan_runs_nothing_and_names_the_bc_it_would_copy(data, table2, scaling, tmp_path,
+                                                             capsys):  # fmt: skip
+    """Scaling's BC on all the demos is table2's BC: with scaling's copy of it set aside, a
+    plan of scaling says it would copy it again, trains nothing and writes nothing."""
+    mine = data / "runs/reproduce/scaling/tiny/bc-n8"
+    mine.rename(tmp_path / "bc-n8")
+    try:
+        before = sorted(data.rglob("*"))
+        capsys.readouterr()
+        assert cli.main(["reproduce", "scaling", "--scale", "tiny", "--data-dir", str(data),
+                         "--plan"]) is None  # fmt: skip
+        out = capsys.readouterr().out
+        assert sorted(data.rglob("*")) == before
+    finally:
+        (tmp_path / "bc-n8").rename(mine)
+    lines = {x.split("] ", 1)[1].split(":")[0]: x for x in out.splitlines() if "] " in x}
+    assert "copied from" in lines["BC reproduce/scaling/tiny/bc-n8, 768 steps"]
+    assert lines["BC reproduce/scaling/tiny/bc-n4, 768 steps"].endswith(": done")
+    assert "to run, about" in lines["evaluate bc-n8 on 2 val episodes"]  # its stamp's gone
+    assert "left in all" in out and "nothing was run" in out
+    # with it back, nothing is left
+    assert cli.main(["reproduce", "scaling", "--scale", "tiny", "--data-dir", str(data),
+                     "--plan"]) is None  # fmt: skip
+    assert "nothing left to run" in capsys.readouterr().out
+
+
+def test_a_plan_of_failures_is_a_clear_error(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["reproduce", "failures", "--plan", "--data-dir", str(tmp_path)])
+    assert exc.value.code == 2 and "--plan is for the experiments that train" in (
+        capsys.readouterr().err)  # fmt: skip

@@ -24,9 +24,11 @@ from pirlnav.experiments.stages import (
     fmt_seconds,
     one_or_all,
     output_done,
+    plan_stages,
     run_output_stage,
     run_stages,
     adopt_twin,
+    copyable_twin,
     run_training,
     train_done,
 )
@@ -101,11 +103,12 @@ SCALES = {
 
 
 def quickstart(data_dir: str = "data", scale: str = "default", out: str | None = None,
-               seed: int = 0) -> dict:  # fmt: skip
+               seed: int = 0, plan: bool = False) -> dict:  # fmt: skip
     """Run (or finish) the quickstart; returns what results.json holds. `seed` seeds BC and RL
     (their initialisation, demo order, augmentation and RL's sampling); the houses, episodes,
     demos and the evaluations' sampling stay the same, so two seeds pair over the same val
-    episodes with `pirlnav compare`."""
+    episodes with `pirlnav compare`. `plan`: print what is left to do and its estimate, run
+    nothing, and return {"plan_seconds": ...}."""
     from pirlnav import api
     from pirlnav.experts.collect import demos_dir
     from pirlnav.learn.bc import BCConfig
@@ -189,13 +192,16 @@ def quickstart(data_dir: str = "data", scale: str = "default", out: str | None =
         Stage(f"BC, {sc.bc_steps:,} steps", sc.estimates[2],
               lambda: train_done(bc_run, bc_call, sc.bc_steps),
               lambda: adopt_twin(bc_run, bc_call, sc.bc_steps, data / "runs")
-              or run_training(bc_run, bc_call)),
+              or run_training(bc_run, bc_call),
+              twin=lambda: copyable_twin(bc_run, bc_call, sc.bc_steps, data / "runs")),
         Stage(f"RL finetuning (pirlnav), {sc.rl_steps:,} steps", sc.estimates[3],
               lambda: train_done(rl_run, rl_call, sc.rl_steps),
               lambda: run_training(rl_run, rl_call)),
         *[eval_stage(name, run, h) for h in presets
           for name, run in (("bc", bc_run), ("pirlnav", rl_run))],
     ]  # fmt: skip
+    if plan:
+        return {"plan_seconds": plan_stages(stages, "quickstart")}
     times_path = root / "stage_seconds.json"
     previous = json.loads(times_path.read_text()) if times_path.exists() else {}
     seconds = run_stages(stages, "quickstart")

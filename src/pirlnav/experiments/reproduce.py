@@ -34,9 +34,11 @@ from pirlnav.experiments.stages import (
     last_step,
     one_or_all,
     output_done,
+    plan_stages,
     run_output_stage,
     run_stages,
     adopt_twin,
+    copyable_twin,
     run_training,
     stage_key,
     stamp_matches,
@@ -156,8 +158,8 @@ class Pipeline:
         self.train_houses = sc.rl_houses
         """Houses of the RL training episodes (20 each)."""
 
-    def add(self, name: str, estimate: float, done, run) -> None:
-        self.stages.append(Stage(name, OVERHEAD_S + estimate, done, run))
+    def add(self, name: str, estimate: float, done, run, twin=None) -> None:
+        self.stages.append(Stage(name, OVERHEAD_S + estimate, done, run, twin))
 
     def rel(self, run: Path) -> str:
         return str(run.relative_to(self.data / "runs"))
@@ -251,8 +253,11 @@ class Pipeline:
                     raise RuntimeError(f"{run}: BC made no progress past step {step}")
                 keep(step)
 
+        def twin():  # a BC kept in pieces has checkpoints a twin may lack: it trains
+            return None if keeps > 1 else copyable_twin(run, call, sc.bc_steps, self.data / "runs")
+
         self.add(f"BC {self.rel(run)}, {sc.bc_steps:,} steps", RATES["bc"] * sc.bc_steps,
-                 lambda: train_done(run, call, sc.bc_steps), go)  # fmt: skip
+                 lambda: train_done(run, call, sc.bc_steps), go, twin)  # fmt: skip
 
     def finetune_call(self, run: Path, init, recipe: str, seed: int) -> Call:
         """`api.finetune` of a BC run folder or checkpoint into `run`."""
@@ -342,15 +347,20 @@ def overall(path: Path) -> dict:
 
 def reproduce(experiment: str, data_dir: str = "data", scale: str = "default",
               seeds: int | None = None, out: str | None = None,
-              evals: list[str] | None = None, seed: int | None = None) -> dict:  # fmt: skip
+              evals: list[str] | None = None, seed: int | None = None,
+              plan: bool = False) -> dict:  # fmt: skip
     """Run (or finish) one experiment; returns what its results.json holds. `evals`: more
-    evaluation folders for `failures`; `seed`: which quickstart seed `failures` reads."""
+    evaluation folders for `failures`; `seed`: which quickstart seed `failures` reads; `plan`:
+    print the stages left and their estimate, run nothing, return {"plan_seconds": ...}."""
     from pirlnav.experiments import reproduce_report as report
 
     if experiment not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {experiment!r}; expected one of "
                          f"{', '.join(EXPERIMENTS)}")  # fmt: skip
     if experiment == "failures":
+        if plan:
+            raise ValueError("--plan is for the experiments that train (table2, sources, "
+                             "scaling); `reproduce failures` only reads evaluations")
         return reproduce_failures(data_dir, out, evals, scale, seed or 0)
     if evals:
         raise ValueError("--evals is for `reproduce failures` only")
@@ -368,6 +378,8 @@ def reproduce(experiment: str, data_dir: str = "data", scale: str = "default",
     p.episodes()
     build = {"table2": _table2, "sources": _sources, "scaling": _scaling}[experiment]
     finish = build(p)
+    if plan:
+        return {"plan_seconds": plan_stages(p.stages, f"reproduce {experiment}")}
     seconds = p.execute()
     results = finish()
     arms = results.pop("arms")

@@ -39,6 +39,15 @@ class Stage:
     run: Callable[[], bool | None]
     """Makes the output; returns True when it copied it instead of doing the work (`adopt_twin`),
     so that its time does not count in the pace."""
+    twin: Callable[[], Path | None] | None = None
+    """The finished run `run` would copy instead of training (`copyable_twin`), if any: such a
+    stage costs seconds, not its estimate (the time left and `plan_stages` say so)."""
+
+    def seconds_left(self) -> float:
+        """Its estimate while it has work to do; 0 when done or when it would copy a twin."""
+        if self.done() or (self.twin is not None and self.twin() is not None):
+            return 0.0
+        return self.estimate_s
 
 
 def last_step(run: Path) -> int:
@@ -196,15 +205,22 @@ def finished_twin(run: Path, key: dict, steps: int, runs: Path) -> Path | None:
     return None
 
 
+def copyable_twin(run: Path, call: Call, steps: int, runs: Path) -> Path | None:
+    """The `finished_twin` that `adopt_twin` would copy into `run`: None when `run` holds
+    progress of `call` of its own (it resumes instead) or when there is no twin."""
+    key = stage_key(call)
+    if stamp_matches(run, key) and last_step(run) > 0:
+        return None  # its own progress: resumed as usual
+    return finished_twin(run, key, steps, runs)
+
+
 def adopt_twin(run: Path, call: Call, steps: int, runs: Path, out=None) -> bool:
     """When `run` holds no progress of `call` and a `finished_twin` exists, copy the twin into
     `run` (its config.json given the call's SAVING_FIELDS), stamp it as made by `call` and
     return True: the same run without training it again. False when there is nothing to copy."""
     run = Path(run)
     key = stage_key(call)
-    if stamp_matches(run, key) and last_step(run) > 0:
-        return False  # its own progress: resumed as usual
-    twin = finished_twin(run, key, steps, runs)
+    twin = copyable_twin(run, call, steps, runs)
     if twin is None:
         return False
     set_aside_if_stale(run, key, out)
@@ -239,6 +255,29 @@ def run_output_stage(out: Path, call: Call, inputs: tuple[Path, ...] = ()) -> No
     set_aside_if_stale(out, key)
     call()
     write_stamp(out, key)
+
+
+def plan_stages(stages: list[Stage], title: str, out=None) -> float:
+    """Print what running the stages would do, one line each (done, copied from a finished
+    twin, or to run with its estimate on the 2-core reference machine), and the total; returns
+    the estimated seconds of what is left. Runs nothing."""
+    out = out or sys.stdout
+    total, n = 0.0, len(stages)
+    for i, stage in enumerate(stages):
+        done = stage.done()
+        twin = None if done or stage.twin is None else stage.twin()
+        if done:
+            what = "done"
+        elif twin is not None:
+            what = f"copied from {twin} (the same training, finished)"
+        else:
+            what = f"to run, about {fmt_seconds(stage.estimate_s)}"
+            total += stage.estimate_s
+        print(f"[{title} {i + 1}/{n}] {stage.name}: {what}", file=out)
+    left = (f"about {fmt_seconds(total)} left in all on the 2-core reference machine" if total
+            else "nothing left to run")
+    print(f"[{title}] {left} (a plan: nothing was run)", file=out)
+    return total
 
 
 def demo_count(folder: Path) -> int:
@@ -310,9 +349,11 @@ def run_stages(stages: list[Stage], title: str, out=None) -> dict[str, float]:
             print(f"[{title} {i + 1}/{n}] {stage.name}: done already, skipped", file=out)
             continue
         rate = pace(finished)
-        left = rate * sum(s.estimate_s for s in stages[i:] if not s.done())
-        print(f"[{title} {i + 1}/{n}] {stage.name} (about {fmt_seconds(rate * stage.estimate_s)};"
-              f" about {fmt_seconds(left)} left in all)", file=out, flush=True)  # fmt: skip
+        left = rate * sum(s.seconds_left() for s in stages[i:])
+        own = stage.seconds_left()
+        this = f"about {fmt_seconds(rate * own)}" if own else "a copy of the same finished run"
+        print(f"[{title} {i + 1}/{n}] {stage.name} ({this}; about {fmt_seconds(left)} left in "
+              "all)", file=out, flush=True)  # fmt: skip
         t0 = time.perf_counter()
         copied = stage.run() is True
         seconds[stage.name] = time.perf_counter() - t0
