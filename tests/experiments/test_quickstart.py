@@ -62,7 +62,7 @@ def test_quickstart_tiny_interrupted_then_resumed(tmp_path, monkeypatch):
     monkeypatch.setattr(api, "finetune", failing_finetune)
     with pytest.raises(KeyboardInterrupt):
         cli.cmd_quickstart(type("A", (), {"data_dir": str(tmp_path), "scale": "tiny",
-                                          "out": None, "seed": 0})())  # fmt: skip
+                                          "out": None, "seed": 0, "plan": False})())  # fmt: skip
     root = tmp_path / "runs" / "quickstart-tiny"
     bc_ckpt = root / "bc" / "checkpoints" / "last.pt"
     assert bc_ckpt.exists() and not (root / "report.md").exists()

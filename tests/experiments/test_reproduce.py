@@ -197,6 +197,13 @@ def test_scaling(data, scaling):
     assert mine in ((runs / "sources/tiny/bc-fe/metrics.jsonl").read_text(),
                     (runs / "table2/tiny/bc/metrics.jsonl").read_text())
     assert (runs / "scaling/tiny/bc-n4/metrics.jsonl").read_text() != mine
+    # and so is the RL from it: the same finetuning from the same weights, copied too
+    rl = json.loads((runs / "scaling/tiny/pirlnav-n8-s0/config.json").read_text())
+    assert rl["from"].endswith("scaling/tiny/bc-n8")
+    assert Path(rl["copied_from"]).name in ("pirlnav-s0", "rl-fe-0000000768-s0")  # table2's or
+    # sources' equal-steps FE run: its BC, trained in pieces, holds the very same weights
+    assert "copied_from" not in json.loads((runs / "scaling/tiny/pirlnav-n4-s0/config.json")
+                                          .read_text())  # fmt: skip
     assert json.loads((runs / "scaling/tiny/bc-n8/stage.json").read_text())["args"]["name"] == (
         "reproduce/scaling/tiny/bc-n8")
     full = load_demos(data / "demos/fe/S/train")

@@ -66,3 +66,50 @@ def test_other_training_or_an_unfinished_twin_is_not_copied(tmp_path):
     first.rename(first.with_name("a.stale-1"))  # a set-aside folder never counts
     assert not adopt_twin(same, call, 100, tmp_path / "runs")
     assert not (tmp_path / "runs" / "d").exists() and calls == ["a"]
+
+
+def test_rl_from_a_copy_of_the_same_policy_is_the_same_training(tmp_path):
+    """RL twins: the same finetuning from a bit-identical copy of the BC checkpoint is copied;
+    from other weights, or from a checkpoint rewritten after the twin began, it is trained."""
+    import os
+
+    import torch
+
+    calls = []
+
+    def fake_finetune(cfg: Cfg, init: str, name: str, data_dir: str, resume: bool = False):
+        calls.append(name)
+        run = tmp_path / "runs" / name
+        (run / "checkpoints").mkdir(parents=True, exist_ok=True)
+        (run / "config.json").write_text(json.dumps({"command": "finetune", "from": init,
+                                                     **cfg.__dict__}))  # fmt: skip
+        (run / "metrics.jsonl").write_text(json.dumps({"step": cfg.total_steps}) + "\n")
+        (run / "checkpoints" / "last.pt").write_bytes(f"rl of {name}".encode())
+
+    def bc(name: str, weights: torch.Tensor):
+        path = tmp_path / "runs" / name / "checkpoints" / "last.pt"
+        path.parent.mkdir(parents=True)
+        torch.save({"policy": {"w": weights}, "policy_config": {"preset": "tiny"}}, path)
+        return str(path.parent.parent)
+
+    table2_bc, scaling_bc = bc("table2/bc", torch.arange(4.0)), bc("scaling/bc", torch.arange(4.0))
+    other_bc = bc("other/bc", torch.arange(4.0) + 1)
+
+    def rl(name: str, init: str):
+        return tmp_path / "runs" / name, Call(fake_finetune, {
+            "cfg": Cfg(), "init": init, "name": name, "data_dir": str(tmp_path)})
+
+    first, call = rl("table2/pirlnav-s0", table2_bc)
+    run_training(first, call)
+    copy, call = rl("scaling/pirlnav-s0", scaling_bc)
+    assert adopt_twin(copy, call, 100, tmp_path / "runs") and calls == ["table2/pirlnav-s0"]
+    saved = json.loads((copy / "config.json").read_text())
+    assert saved["from"] == scaling_bc and saved["copied_from"] == str(first.resolve())
+    assert (copy / "checkpoints/last.pt").read_bytes() == b"rl of table2/pirlnav-s0"
+    other, call = rl("other/pirlnav-s0", other_bc)
+    assert not adopt_twin(other, call, 100, tmp_path / "runs")  # other weights: trained
+    again = rl("scaling2/pirlnav-s0", scaling_bc)
+    later = (first / "stage.json").stat().st_mtime_ns + 10**9
+    for ckpt in (tmp_path / "runs").glob("*/bc/checkpoints/last.pt"):
+        os.utime(ckpt, ns=(later, later))  # every BC rewritten after its RL began
+    assert not adopt_twin(*again, 100, tmp_path / "runs")

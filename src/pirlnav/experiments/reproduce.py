@@ -276,16 +276,27 @@ class Pipeline:
         """The run exists, made by this call, and reached rl_steps."""
         return train_done(run, self.finetune_call(run, init, recipe, seed), self.sc.rl_steps)
 
-    def run_finetune(self, run: Path, init, recipe: str, seed: int) -> None:
-        """Finetune into `run` (resumed if begun with the same call)."""
-        run_training(run, self.finetune_call(run, init, recipe, seed))
+    def run_finetune(self, run: Path, init, recipe: str, seed: int) -> bool:
+        """Finetune into `run` (resumed if begun with the same call), or copy the same
+        finetuning from the same policy when it finished elsewhere (True: copied)."""
+        call = self.finetune_call(run, init, recipe, seed)
+        if adopt_twin(run, call, self.sc.rl_steps, self.data / "runs"):
+            return True
+        run_training(run, call)
+        return False
+
+    def finetune_twin(self, run: Path, init, recipe: str, seed: int) -> Path | None:
+        """The finished run that `run_finetune` would copy (None: it trains)."""
+        return copyable_twin(run, self.finetune_call(run, init, recipe, seed), self.sc.rl_steps,
+                             self.data / "runs")  # fmt: skip
 
     def finetune(self, run: Path, init, recipe: str, seed: int) -> None:
         """A stage: RL finetuning of `init` with a recipe."""
         sc = self.sc
         self.add(f"RL {self.rel(run)} ({recipe}, seed {seed}), {sc.rl_steps:,} steps",
                  RATES["rl"] * sc.rl_steps, lambda: self.finetune_done(run, init, recipe, seed),
-                 lambda: self.run_finetune(run, init, recipe, seed))  # fmt: skip
+                 lambda: self.run_finetune(run, init, recipe, seed),
+                 lambda: self.finetune_twin(run, init, recipe, seed))  # fmt: skip
 
     def at(self, out: Path, h: str) -> Path:
         """An evaluation folder on preset h's episodes: `out` itself for the first preset,
@@ -538,9 +549,9 @@ def _sources(p: Pipeline):
                 step = sel["picked"][src]["step"]
                 return p.finetune_done(rl_run(src, step, s), ckpt_at(src, step), "pirlnav", s)
 
-            def rl_go(src=src, s=s) -> None:
+            def rl_go(src=src, s=s) -> bool:
                 step = selection()["picked"][src]["step"]
-                p.run_finetune(rl_run(src, step, s), ckpt_at(src, step), "pirlnav", s)
+                return p.run_finetune(rl_run(src, step, s), ckpt_at(src, step), "pirlnav", s)
 
             def ev_done(src=src, s=s) -> bool:
                 run = picked(src, s)

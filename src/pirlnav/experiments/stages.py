@@ -176,21 +176,43 @@ resumed-pieces test in tests/experiments/test_reproduce.py)."""
 
 
 def same_training(a: dict, b: dict) -> bool:
-    """Two training stamps make the same run: equal but for the run's name and SAVING_FIELDS."""
+    """Two training stamps make the same run: equal but for the run's name, SAVING_FIELDS and
+    where the policy they start from (`init`) lies, so long as it is the same policy
+    (`policy_digest`): RL from table2's BC and from a bit-identical copy of it is one run."""
     def core(key: dict) -> dict:
-        args = {k: v for k, v in key.get("args", {}).items() if k != "name"}
+        args = {k: v for k, v in key.get("args", {}).items() if k not in ("name", "init")}
         if isinstance(args.get("cfg"), dict):
             args["cfg"] = {k: v for k, v in args["cfg"].items() if k not in SAVING_FIELDS}
         return {**key, "args": args}
 
-    return core(a) == core(b)
+    if core(a) != core(b):
+        return False
+    init_a, init_b = (k.get("args", {}).get("init") for k in (a, b))
+    if init_a == init_b:
+        return True
+    from pirlnav.learn.runs import policy_digest
+
+    digest_a = None if init_a is None else policy_digest(init_a)
+    return digest_a is not None and init_b is not None and digest_a == policy_digest(init_b)
+
+
+def init_unchanged(run: Path, key: dict) -> bool:
+    """The policy a finished run started from (its stamp's `init`) is not newer than the run's
+    stamp, so it is still the policy the run was trained from (no `init`: True)."""
+    from pirlnav.learn.runs import checkpoint_file
+
+    init = key.get("args", {}).get("init")
+    if init is None:
+        return True
+    ckpt = checkpoint_file(init)
+    return ckpt.is_file() and ckpt.stat().st_mtime_ns <= (run / STAMP).stat().st_mtime_ns
 
 
 def finished_twin(run: Path, key: dict, steps: int, runs: Path) -> Path | None:
     """Another run folder under `runs` made by the same training as the stage key `key`
-    (`same_training`) that reached `steps`: the quickstart's BC and reproduce's, or table2's
-    and scaling's largest, are one run (None when there is none; set-aside .stale- folders
-    never count)."""
+    (`same_training`) that reached `steps`: the quickstart's BC and reproduce's, table2's and
+    scaling's largest, or the RL runs from them, are one run (None when there is none; set-aside
+    .stale- folders never count, nor a run whose starting policy was written after it began)."""
     run = Path(run).resolve()
     for stamp in sorted(Path(runs).rglob(STAMP)):
         other = stamp.parent.resolve()
@@ -200,7 +222,9 @@ def finished_twin(run: Path, key: dict, steps: int, runs: Path) -> Path | None:
             theirs = json.loads(stamp.read_text())
         except ValueError:
             continue
-        if isinstance(theirs, dict) and same_training(theirs, key) and run_reached(other, steps):
+        if (isinstance(theirs, dict) and theirs.get("call") == key.get("call")
+                and run_reached(other, steps) and same_training(theirs, key)
+                and init_unchanged(other, theirs)):  # fmt: skip
             return other
     return None
 
@@ -228,9 +252,13 @@ def adopt_twin(run: Path, call: Call, steps: int, runs: Path, out=None) -> bool:
     shutil.rmtree(tmp, ignore_errors=True)
     shutil.copytree(twin, tmp)
     config, cfg = tmp / "config.json", call.kwargs.get("cfg")
-    if config.exists() and cfg is not None:  # a resume of the copy saves as `call` says
+    if config.exists():  # a resume of the copy saves as `call` says; it says what it copied
         saved = json.loads(config.read_text())
-        saved.update({f: getattr(cfg, f) for f in SAVING_FIELDS if hasattr(cfg, f)})
+        if cfg is not None:
+            saved.update({f: getattr(cfg, f) for f in SAVING_FIELDS if hasattr(cfg, f)})
+        if "init" in call.kwargs and "from" in saved:
+            saved["from"] = str(call.kwargs["init"])
+        saved["copied_from"] = str(twin)
         config.write_text(json.dumps(saved, indent=1, default=str))
     write_stamp(tmp, key)
     shutil.rmtree(run, ignore_errors=True)  # empty, or made by this call with no progress

@@ -123,3 +123,21 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
     if not isinstance(state, dict) or "policy" not in state:
         raise RunError(f"{path}: not a pirlnav checkpoint (no 'policy' weights)")
     return state
+
+
+def policy_digest(path: str | os.PathLike) -> str | None:
+    """SHA-256 of the policy a checkpoint (or a run folder's last.pt) holds: its config and
+    weights, what RL finetuning starts from. Two copies of one BC checkpoint, or two BC runs
+    that trained bit for bit alike, have the same digest; None when it is unreadable."""
+    import hashlib
+
+    try:
+        state = load_checkpoint(checkpoint_file(path))
+    except RunError:
+        return None
+    h = hashlib.sha256(json.dumps(state.get("policy_config"), sort_keys=True,
+                                  default=str).encode())  # fmt: skip
+    for name, tensor in sorted(state["policy"].items()):
+        h.update(name.encode())
+        h.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return h.hexdigest()
