@@ -50,6 +50,10 @@ def test_bad_inputs(data, tmp_path, capsys):
     run_bad(["houses", *d, "--num", "0"], capsys, "--num must be at least 1")
     run_bad(["houses", *d, "--split", "dev"], capsys, "unknown split")
     run_bad(["episodes", *d, "--categories", "bed,unicorn"], capsys, "unknown goal category")
+    run_bad(["episodes", *d, "--goal-floor", "up"], capsys, "goal floor must be one of any")
+    run_bad(["episodes", *d, "--goal-floor", "other", "--out", str(tmp_path / "stairs")], capsys,
+            "on another storey (one-storey houses have none)")  # S houses: one storey
+    assert not (tmp_path / "stairs").exists()
     run_bad(["show", str(tmp_path / "missing.json.gz"), *d], capsys, "no such episode file")
     run_bad(["show", str(data / "episodes" / "S" / "val"), *d, "--index", "99"], capsys, "--index")
     run_bad(["show", str(data / "episodes" / "S" / "val"), *d, "--resolution", "0"], capsys,

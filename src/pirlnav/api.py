@@ -166,15 +166,19 @@ def make_episodes(split: str = "val", *, preset: str = "S", houses: int = 10,
                   categories: str | Sequence[str] | None = None,
                   scene_format: str = "embedded", out: PathLike | None = None,
                   data_dir: PathLike = "data", progress: bool = True,
-                  workers: int | None = None) -> EpisodesResult:  # fmt: skip
+                  workers: int | None = None, goal_floor: str = "any") -> EpisodesResult:  # fmt: skip
     """Sample `per_house` ObjectNav episodes in each of `houses` houses of a split and write
     them in Habitat's json.gz layout to `out` (default DATA/episodes/PRESET/SPLIT). `workers`
     processes generate and sample the houses (default: one per core from 32 houses on); the
-    episodes do not depend on it."""
+    episodes do not depend on it. `goal_floor` `other` keeps only starts whose nearest goal is
+    on another storey (`same`: on the start's; `any`: Habitat's sampling, the default)."""
     from pirlnav.task.dataset import dataset_from_house_seeds, with_scene_format, write_dataset
-    from pirlnav.task.episodes import SCENE_FORMATS, split_seeds
+    from pirlnav.task.episodes import GOAL_FLOORS, SCENE_FORMATS, split_seeds
 
     check_house_preset(preset)
+    if goal_floor not in GOAL_FLOORS:
+        raise ValueError(f"goal floor must be one of {', '.join(GOAL_FLOORS)}, got "
+                         f"{goal_floor!r}")  # fmt: skip
     if scene_format not in SCENE_FORMATS:
         raise ValueError(f"scene format must be one of {', '.join(SCENE_FORMATS)}, got "
                          f"{scene_format!r}")  # fmt: skip
@@ -185,10 +189,12 @@ def make_episodes(split: str = "val", *, preset: str = "S", houses: int = 10,
         workers = max(1, min(os.cpu_count() or 1, len(seeds) // 16))
     dataset = dataset_from_house_seeds(
         Path(data_dir) / "houses", preset, seeds, positive("per_house", per_house), cats,
-        workers=positive("workers", workers),
+        workers=positive("workers", workers), goal_floor=goal_floor,
         progress=lambda it: _progress(it, f"episodes {preset}/{split}", progress, len(seeds)))  # fmt: skip
     if not dataset.episodes:
-        raise ValueError("no episode could be sampled: no house has a reachable goal category")
+        raise ValueError("no episode could be sampled: no house has a reachable goal category"
+                         + (" on another storey (one-storey houses have none)"
+                            if goal_floor == "other" else ""))  # fmt: skip
     if scene_format != "embedded":
         dataset = with_scene_format(dataset, scene_format)
     folder = Path(out) if out else episodes_dir(data_dir, preset, split)

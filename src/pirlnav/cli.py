@@ -54,7 +54,7 @@ def cmd_episodes(args) -> None:
     r = make_episodes(args.split, preset=args.preset, houses=_positive("--houses", args.houses),
                       per_house=_positive("--per-house", args.per_house), start=args.start,
                       categories=args.categories, scene_format=args.scene_format,
-                      out=args.out, data_dir=args.data_dir)  # fmt: skip
+                      out=args.out, data_dir=args.data_dir, goal_floor=args.goal_floor)  # fmt: skip
     print(f"{r.episodes} episodes in {r.houses} houses -> {r.path}")
 
 
@@ -497,6 +497,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--per-house", type=int, default=20, help="episodes per house")
     p.add_argument("--categories", default=None, help="comma-separated goal categories "
                    "(default: all six)")  # fmt: skip
+    p.add_argument("--goal-floor", default="any", help="any (Habitat's sampling), other (only "
+                   "starts whose nearest goal is on another storey: the episodes that need the "
+                   "stairs) or same (nearest goal on the start's storey)")  # fmt: skip
     p.add_argument("--out", default=None, help="output folder (default: "
                    "DATA/episodes/PRESET/SPLIT)")  # fmt: skip
 

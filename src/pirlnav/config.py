@@ -68,6 +68,10 @@ class EpisodeConfig:
     """Smallest start geodesic distance to the nearest view point, metres."""
     max_distance: float = 30.0
     """Largest start geodesic distance, metres."""
+    goal_floor: str = "any"
+    """Where the nearest goal lies against the start: `any` (Habitat's sampling), `other` (on
+    another storey: the episodes that need the stairs; houses of one storey give none) or
+    `same` (on the start's storey). The nearest goal is the geodesically nearest view point."""
 
 
 @dataclass

@@ -121,3 +121,37 @@ def test_episodes_sampled_in_processes_are_those_of_one(tmp_path):
     from pirlnav.sim.house import house_path
 
     assert all(house_path(tmp_path / "h2", "S", s).exists() for s in seeds)  # the workers cached
+
+
+def nearest_goal_storey(house, nav, ep, goals) -> tuple[int, int]:
+    """(start storey, storey of the geodesically nearest view point) the way the evaluator's
+    trajectories judge it (`evaluate.trajectory.episode_context`)."""
+    floors = np.array([house.floor_height(s) for s in range(house.num_storeys)])
+    points = np.concatenate([g.view_points for g in goals[ep.object_category]])
+    nodes = nav.nodes_at(points)
+    dist = nav.distances_from(nav.nodes_at(ep.start_position[None]))
+    best = points[nodes >= 0][np.argmin(dist[nodes[nodes >= 0]])]
+    storey = lambda y: int(np.argmin(np.abs(floors - y)))  # noqa: E731
+    return storey(ep.start_position[1]), storey(best[1])
+
+
+def test_goal_floor_picks_the_episodes_that_need_the_stairs():
+    from dataclasses import replace
+
+    counts = {"any": [0, 0], "other": [0, 0], "same": [0, 0]}  # [needing stairs, not]
+    for seed in range(3):  # M houses; a one-storey one gives no `other` episodes
+        house = generate_house("M", seed)
+        nav = build_navgrid(house)
+        for rule, n in counts.items():
+            eps, goals = house_episodes(house, nav, SimConfig(), TaskConfig(),
+                                        replace(CFG, goal_floor=rule))  # fmt: skip
+            for ep in eps:
+                start, goal = nearest_goal_storey(house, nav, ep, goals)
+                n[start == goal] += 1
+    assert counts["other"][0] > 0 and counts["other"][1] == 0
+    assert counts["same"][0] == 0 and counts["same"][1] > 0
+    assert counts["any"][0] > 0 and counts["any"][1] > 0  # Habitat's sampling mixes both
+    house = generate_house("M", 0)
+    with pytest.raises(ValueError, match="goal_floor must be one of"):
+        house_episodes(house, build_navgrid(house), SimConfig(), TaskConfig(),
+                       replace(CFG, goal_floor="up"))  # fmt: skip

@@ -392,14 +392,16 @@ def dataset_from_house_seeds(
     categories: tuple[str, ...] | None = None,
     workers: int = 1,
     progress=None,
+    goal_floor: str = "any",
 ) -> EpisodeDataset:
     """`dataset_from_houses` of the cached (else generated and cached) houses of `seeds`, in
     `workers` processes: the same episodes as in one, since each house's are drawn from its own
     seed and the ids are numbered in seed order afterwards. `progress` wraps the per-house
-    iterator (e.g. a tqdm)."""
+    iterator (e.g. a tqdm); `goal_floor`: EpisodeConfig.goal_floor."""
     import multiprocessing
 
-    jobs = [(str(cache_dir), preset, int(s), episodes_per_house, categories) for s in seeds]
+    jobs = [(str(cache_dir), preset, int(s), episodes_per_house, categories, goal_floor)
+            for s in seeds]  # fmt: skip
     wrap = progress or (lambda it: it)
     dataset = EpisodeDataset()
     if workers <= 1:
@@ -413,25 +415,26 @@ def dataset_from_house_seeds(
     return dataset
 
 
-def house_part(house: House, episodes_per_house: int,
-               categories: tuple[str, ...] | None) -> tuple[list[Episode], dict]:  # fmt: skip
+def house_part(house: House, episodes_per_house: int, categories: tuple[str, ...] | None,
+               goal_floor: str = "any") -> tuple[list[Episode], dict]:  # fmt: skip
     """(episodes numbered from 0, goals by category) of one house."""
     from pirlnav.config import EpisodeConfig, SimConfig, TaskConfig
     from pirlnav.sim.navmesh import build_navgrid
     from pirlnav.task.episodes import house_episodes
 
     sim, task = SimConfig(), TaskConfig()
-    cfg = EpisodeConfig(episodes_per_house=episodes_per_house)
+    cfg = EpisodeConfig(episodes_per_house=episodes_per_house, goal_floor=goal_floor)
     nav = build_navgrid(house, sim.agent_radius, sim.agent_height, sim.max_climb)
     return house_episodes(house, nav, sim, task, cfg, 0, categories=categories)
 
 
 def _seed_part(job: tuple) -> tuple[list[Episode], dict]:
-    """house_part of the house of (cache, preset, seed, per_house, categories): a pool's job."""
+    """house_part of the house of (cache, preset, seed, per_house, categories, goal_floor): a
+    pool's job."""
     from pirlnav.sim.generate import load_or_generate
 
-    cache, preset, seed, per_house, categories = job
-    return house_part(load_or_generate(cache, preset, seed), per_house, categories)
+    cache, preset, seed, per_house, categories, goal_floor = job
+    return house_part(load_or_generate(cache, preset, seed), per_house, categories, goal_floor)
 
 
 def _add_house(dataset: EpisodeDataset, eps: list[Episode], goals: dict) -> bool:

@@ -180,8 +180,31 @@ def find_goals(
 def goal_field(nav: NavGrid, goals: list[Goal]) -> np.ndarray:
     """Per-node geodesic distance (m) to the nearest view point of any of `goals`."""
     points = np.concatenate([g.view_points for g in goals]) if goals else np.zeros((0, 3))
+    return points_field(nav, points)
+
+
+def points_field(nav: NavGrid, points: np.ndarray) -> np.ndarray:
+    """Per-node geodesic distance (m) to the nearest of `points` (float[P, 3])."""
     sources = nav.nodes_at(points)
     return nav.distances_from(sources[sources >= 0])
+
+
+GOAL_FLOORS = ("any", "other", "same")
+"""`EpisodeConfig.goal_floor`'s choices."""
+
+
+def nearest_goal_floor(nav_bank: NavBank, nav: NavGrid, floors: np.ndarray,
+                       node_pos: np.ndarray, goals: list[Goal]) -> np.ndarray:  # fmt: skip
+    """For each position in `node_pos`, the storey (index into `floors`, the storeys' floor
+    heights) of the geodesically nearest view point of `goals`; -1 where none is reachable."""
+    points = np.concatenate([g.view_points for g in goals])
+    point_floor = np.argmin(np.abs(points[:, 1:2] - floors[None]), axis=1)
+    zeros = np.zeros(len(node_pos), np.int64)
+    d = np.full((len(floors), len(node_pos)), np.inf)
+    for f in np.unique(point_floor):
+        fld = points_field(nav, points[point_floor == f])
+        d[f] = geodesic_distance(nav_bank, zeros, node_pos, fld, zeros)
+    return np.where(np.isfinite(d).any(axis=0), np.argmin(d, axis=0), -1)
 
 
 def room_at(house: House, position: np.ndarray) -> int:
@@ -202,12 +225,17 @@ def sample_episodes(
     cfg: EpisodeConfig,
     first_id: int = 0,
 ) -> list[Episode]:
-    """Episodes with a start on a storey floor whose goal category is present and reachable."""
+    """Episodes with a start on a storey floor whose goal category is present and reachable
+    (and, with cfg.goal_floor, whose nearest goal is on another storey or on the same one)."""
+    if cfg.goal_floor not in GOAL_FLOORS:
+        raise ValueError(f"goal_floor must be one of {', '.join(GOAL_FLOORS)}, got "
+                         f"{cfg.goal_floor!r}")  # fmt: skip
     nav_bank: NavBank = build_nav_bank([nav])
     nodes = np.flatnonzero(nav.navigable.ravel())
     node_pos = nav.node_positions(nodes)
     floors = np.array([house.floor_height(s) for s in range(house.num_storeys)])
     on_floor = np.min(np.abs(node_pos[:, 1:2] - floors[None]), axis=1) < 1e-6
+    node_floor = np.argmin(np.abs(node_pos[:, 1:2] - floors[None]), axis=1)
     per_category = {}
     for name, cat_goals in goals.items():
         fld = goal_field(nav, cat_goals)
@@ -215,6 +243,10 @@ def sample_episodes(
             nav_bank, np.zeros(len(nodes), np.int64), node_pos, fld, np.zeros(len(nodes))
         )
         ok = on_floor & np.isfinite(d) & (d >= cfg.min_distance) & (d <= cfg.max_distance)
+        if cfg.goal_floor != "any":
+            goal_floor = nearest_goal_floor(nav_bank, nav, floors, node_pos, cat_goals)
+            ok &= (goal_floor != node_floor) if cfg.goal_floor == "other" else (
+                goal_floor == node_floor)  # fmt: skip
         if ok.any():
             per_category[name] = (np.flatnonzero(ok), d, cat_goals)
     if not per_category:
