@@ -246,6 +246,8 @@ def test_bad_inputs(world, tmp_path, capsys):
          "2e6"], "critic_until (--critic-until) is at step 2,000,000, at or past the end")
     bad(["finetune", *d, "--from", str(root / "bc.pt"), "--steps", "1000000", "--warmup-until",
          "1.0"], "warmup_until (--warmup-until) is at step 1,000,000")  # fmt: skip
+    bad(["finetune", *d, "--from", str(root / "bc.pt"), "--gamma", "1.5"],
+        "gamma must be in [0, 1], got 1.5")  # fmt: skip
     bad(["plot", str(tmp_path)], "no metrics.jsonl")
 
 
@@ -281,11 +283,11 @@ def test_update_shape_flags_reach_the_run(world):
     run = root / "runs" / "shape"
     main(["finetune", "--data-dir", str(root), "--from", str(root / "bc.pt"), "--envs", "4",
           "--name", "shape", "--steps", str(4 * 16 * 8), "--ppo-epochs", "3", "--minibatches",
-          "4", "--rollout-length", "16", "--normalize-advantage",
+          "4", "--rollout-length", "16", "--normalize-advantage", "--gamma", "0.999",
           "--max-updates", "1"])  # fmt: skip
     saved = json.loads((run / "config.json").read_text())
     assert (saved["ppo_epochs"], saved["num_minibatches"], saved["rollout_length"]) == (3, 4, 16)
-    assert saved["normalize_advantage"] is True
+    assert saved["normalize_advantage"] is True and saved["gamma"] == 0.999
     first = json.loads((run / "metrics.jsonl").read_text().splitlines()[0])
     assert int(first["step"]) == 4 * 16  # one update of 4 envs x 16 steps
 

@@ -141,6 +141,9 @@ class PPOConfig:
             raise DeviceError(f"device {self.device!r}: expected {DEVICE_CHOICES}")
         if not 0 < self.sync_frac <= 1:
             raise ValueError(f"sync_frac must be in (0, 1], got {self.sync_frac}")
+        for name in ("gamma", "gae_lambda"):
+            if not 0 <= getattr(self, name) <= 1:
+                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
         if min(self.critic_until, self.warmup_until) < 0:
             raise ValueError("critic_until and warmup_until must be >= 0")
         if recipe(self.recipe).critic_phase:
