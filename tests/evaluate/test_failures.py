@@ -178,3 +178,24 @@ def test_pick_videos_mixes_successes_and_modes(recorded):
     assert pick_videos(np.zeros(3), [], 5) == []
     with pytest.raises(dataclasses.FrozenInstanceError):
         FailureConfig().min_view_share = 0.0
+
+
+def test_the_goal_storey_breakdown_splits_the_episodes_that_need_the_stairs():
+    from pirlnav.evaluate.failures import EpisodeLabel
+    from pirlnav.evaluate.failures_report import breakdowns
+
+    # four episodes in two-storey houses: two start on the goal's storey (one solved), two
+    # below it (none solved: one never climbed, one climbed and stopped at a look-alike)
+    arrays = {"success": np.array([1, 0, 0, 0], np.float32),
+              "goal_category": np.zeros(4, np.int16), "d0": np.full(4, 3.0, np.float32),
+              "num_floors": np.full(4, 2, np.int16),
+              "start_floor": np.array([0, 1, 0, 0], np.int16),
+              "goal_floor": np.array([0, 1, 1, 1], np.int16)}  # fmt: skip
+    labels = [EpisodeLabel(1, "1", "early_stop"), EpisodeLabel(2, "2", "inter_floor"),
+              EpisodeLabel(3, "3", "semantic_confusion")]  # fmt: skip
+    rows = breakdowns(Trajectories(arrays), labels)["goal_storey"]
+    same, other = rows["on the start's storey"], rows["on another storey"]
+    assert (same["episodes"], same["success"], same["failed"]) == (2, 0.5, 1)
+    assert (other["episodes"], other["success"], other["failed"]) == (2, 0.0, 2)
+    assert other["modes"]["inter_floor"] == 1 and other["modes"]["semantic_confusion"] == 1
+    assert same["modes"]["early_stop"] == 1 and same["modes"]["inter_floor"] == 0

@@ -64,13 +64,22 @@ def _group(success: np.ndarray, labels: list[EpisodeLabel], members: np.ndarray)
             "failed": sum(modes.values()), "modes": modes}  # fmt: skip
 
 
+GOAL_STOREYS = ("on the start's storey", "on another storey")
+"""Rows of the goal-storey breakdown: where the nearest goal (`goal_floor`) lies."""
+
+
 def breakdowns(traj: Trajectories, labels: list[EpisodeLabel]) -> dict:
-    """Success and failure modes per goal category, start distance bin and floor count."""
+    """Success and failure modes per goal category, start distance bin, floor count and the
+    storey of the nearest goal against the start's (the episodes that need the stairs)."""
     success = traj["success"] > 0
     cat = traj["goal_category"]
     d0 = traj["d0"]
     floors = traj["num_floors"]
-    out = {"category": {}, "start_distance": {}, "floors": {}}
+    other = traj["goal_floor"] != traj["start_floor"]
+    out = {"category": {}, "start_distance": {}, "floors": {}, "goal_storey": {}}
+    for key, members in zip(GOAL_STOREYS, (~other, other)):
+        if members.any():
+            out["goal_storey"][key] = _group(success, labels, members)
     for c, name in enumerate(GOAL_CATEGORIES):
         if np.any(cat == c):
             out["category"][name] = _group(success, labels, cat == c)
@@ -189,7 +198,7 @@ def report_markdown(bodies: dict[str, dict], gifs: dict[str, dict[str, str]],
         if b["agent"]:
             lines += [f"Agent `{b['agent']}`.", ""]
         for key, label in (("category", "goal"), ("start_distance", "start distance"),
-                           ("floors", "house")):  # fmt: skip
+                           ("floors", "house"), ("goal_storey", "nearest goal")):  # fmt: skip
             lines += [*_table(b["breakdowns"][key], label), ""]
         flags: dict[str, int] = {}
         for e in b["per_episode"]:
