@@ -240,8 +240,9 @@ def copyable_twin(run: Path, call: Call, steps: int, runs: Path) -> Path | None:
 
 def adopt_twin(run: Path, call: Call, steps: int, runs: Path, out=None) -> bool:
     """When `run` holds no progress of `call` and a `finished_twin` exists, copy the twin into
-    `run` (its config.json given the call's SAVING_FIELDS), stamp it as made by `call` and
-    return True: the same run without training it again. False when there is nothing to copy."""
+    `run` (its config.json given the call's SAVING_FIELDS and starting checkpoint, `from`, and
+    the twin's folder as `copied_from`), stamp it as made by `call` and return True: the same
+    run without training it again. False when there is nothing to copy."""
     run = Path(run)
     key = stage_key(call)
     twin = copyable_twin(run, call, steps, runs)
