@@ -773,8 +773,10 @@ def build_parser() -> argparse.ArgumentParser:
                    "seeds) or large (the quickstart's large agent on S and M houses, 1M-step "
                    "RL runs: table2 took 2.3 h with the demos already made, so ~2.7 h from "
                    "an empty folder and ~1.6 h after `quickstart --scale large` (seed 0) in "
-                   "the same data folder, whose demos and BC it reuses; sources and scaling "
-                   "longer; for failures, which quickstart's evaluations)")  # fmt: skip
+                   "the same data folder, whose demos and BC it reuses; after table2, "
+                   "--plan gives sources 2.9 h and scaling 2.3 h, which reuse its BC and RL "
+                   "runs where they are the same training; for failures, which quickstart's "
+                   "evaluations)")  # fmt: skip
     p.add_argument("--seeds", type=int, default=None, help="RL seeds per method (default: "
                    "the scale's)")  # fmt: skip
     p.add_argument("--out", default=None, help="report folder (default "
