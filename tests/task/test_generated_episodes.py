@@ -126,13 +126,11 @@ def test_episodes_sampled_in_processes_are_those_of_one(tmp_path):
 def nearest_goal_storey(house, nav, ep, goals) -> tuple[int, int]:
     """(start storey, storey of the geodesically nearest view point) the way the evaluator's
     trajectories judge it (`evaluate.trajectory.episode_context`)."""
-    floors = np.array([house.floor_height(s) for s in range(house.num_storeys)])
     points = np.concatenate([g.view_points for g in goals[ep.object_category]])
     nodes = nav.nodes_at(points)
     dist = nav.distances_from(nav.nodes_at(ep.start_position[None]))
     best = points[nodes >= 0][np.argmin(dist[nodes[nodes >= 0]])]
-    storey = lambda y: int(np.argmin(np.abs(floors - y)))  # noqa: E731
-    return storey(ep.start_position[1]), storey(best[1])
+    return house.storey_at(float(ep.start_position[1])), house.storey_at(float(best[1]))
 
 
 def test_goal_floor_picks_the_episodes_that_need_the_stairs():
@@ -155,3 +153,12 @@ def test_goal_floor_picks_the_episodes_that_need_the_stairs():
     with pytest.raises(ValueError, match="goal_floor must be one of"):
         house_episodes(house, build_navgrid(house), SimConfig(), TaskConfig(),
                        replace(CFG, goal_floor="up"))  # fmt: skip
+
+
+def test_storeys_at_is_storey_at_for_every_height():
+    house = generate_house("M", 0)
+    floors = [house.floor_height(s) for s in range(house.num_storeys)]
+    ys = np.linspace(floors[0] - 1.0, floors[-1] + 3.0, 97)
+    rule = [max([s for s, f in enumerate(floors) if f <= y + 0.05], default=0) for y in ys]
+    assert house.storeys_at(ys).tolist() == rule == [house.storey_at(y) for y in ys]
+    assert house.num_storeys > 1 and len(set(rule)) == house.num_storeys

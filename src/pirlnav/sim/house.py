@@ -85,8 +85,14 @@ class House:
 
     def storey_at(self, y: float) -> int:
         """Storey whose walking plane is the highest at or below height y (within 5 cm)."""
-        floors = [self.floor_height(s) for s in range(self.num_storeys)]
-        return max([s for s, f in enumerate(floors) if f <= y + 0.05], default=0)
+        return int(self.storeys_at(np.array([y]))[0])
+
+    def storeys_at(self, y: np.ndarray) -> np.ndarray:
+        """`storey_at` of every height in y (N,): the highest storey whose walking plane is at
+        or below it (within 5 cm), 0 below them all."""
+        floors = np.array([self.floor_height(s) for s in range(self.num_storeys)])
+        below = floors[None] <= np.asarray(y, np.float64)[:, None] + 0.05
+        return np.maximum(np.where(below, np.arange(len(floors)), -1).max(axis=1), 0)
 
     def world_to_voxel(self, points: np.ndarray) -> np.ndarray:
         """Integer voxel indices (..., 3) of world points (..., 3)."""

@@ -193,14 +193,14 @@ GOAL_FLOORS = ("any", "other", "same")
 """`EpisodeConfig.goal_floor`'s choices."""
 
 
-def nearest_goal_floor(nav_bank: NavBank, nav: NavGrid, floors: np.ndarray,
+def nearest_goal_floor(nav_bank: NavBank, nav: NavGrid, house: House,
                        node_pos: np.ndarray, goals: list[Goal]) -> np.ndarray:  # fmt: skip
-    """For each position in `node_pos`, the storey (index into `floors`, the storeys' floor
-    heights) of the geodesically nearest view point of `goals`; -1 where none is reachable."""
+    """For each position in `node_pos`, the storey (`House.storeys_at`, the evaluator's rule)
+    of the geodesically nearest view point of `goals`; -1 where none is reachable."""
     points = np.concatenate([g.view_points for g in goals])
-    point_floor = np.argmin(np.abs(points[:, 1:2] - floors[None]), axis=1)
+    point_floor = house.storeys_at(points[:, 1])
     zeros = np.zeros(len(node_pos), np.int64)
-    d = np.full((len(floors), len(node_pos)), np.inf)
+    d = np.full((house.num_storeys, len(node_pos)), np.inf)
     for f in np.unique(point_floor):
         fld = points_field(nav, points[point_floor == f])
         d[f] = geodesic_distance(nav_bank, zeros, node_pos, fld, zeros)
@@ -235,7 +235,6 @@ def sample_episodes(
     node_pos = nav.node_positions(nodes)
     floors = np.array([house.floor_height(s) for s in range(house.num_storeys)])
     on_floor = np.min(np.abs(node_pos[:, 1:2] - floors[None]), axis=1) < 1e-6
-    node_floor = np.argmin(np.abs(node_pos[:, 1:2] - floors[None]), axis=1)
     per_category = {}
     for name, cat_goals in goals.items():
         fld = goal_field(nav, cat_goals)
@@ -244,7 +243,8 @@ def sample_episodes(
         )
         ok = on_floor & np.isfinite(d) & (d >= cfg.min_distance) & (d <= cfg.max_distance)
         if cfg.goal_floor != "any":
-            goal_floor = nearest_goal_floor(nav_bank, nav, floors, node_pos, cat_goals)
+            goal_floor = nearest_goal_floor(nav_bank, nav, house, node_pos, cat_goals)
+            node_floor = house.storeys_at(node_pos[:, 1])
             ok &= (goal_floor != node_floor) if cfg.goal_floor == "other" else (
                 goal_floor == node_floor)  # fmt: skip
         if ok.any():
