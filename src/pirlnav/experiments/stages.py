@@ -175,10 +175,11 @@ SAVING_FIELDS = ("checkpoint_every",)
 resumed-pieces test in tests/experiments/test_reproduce.py)."""
 
 
-def same_training(a: dict, b: dict) -> bool:
+def same_training(a: dict, b: dict, digests: dict | None = None) -> bool:
     """Two training stamps make the same run: equal but for the run's name, SAVING_FIELDS and
     where the policy they start from (`init`) lies, so long as it is the same policy
-    (`policy_digest`): RL from table2's BC and from a bit-identical copy of it is one run."""
+    (`policy_digest`): RL from table2's BC and from a bit-identical copy of it is one run.
+    `digests`: a memo of checkpoint digests by path, for a search over many stamps."""
     def core(key: dict) -> dict:
         args = {k: v for k, v in key.get("args", {}).items() if k not in ("name", "init")}
         if isinstance(args.get("cfg"), dict):
@@ -190,10 +191,15 @@ def same_training(a: dict, b: dict) -> bool:
     init_a, init_b = (k.get("args", {}).get("init") for k in (a, b))
     if init_a == init_b:
         return True
+    if init_a is None or init_b is None:
+        return False
     from pirlnav.learn.runs import policy_digest
 
-    digest_a = None if init_a is None else policy_digest(init_a)
-    return digest_a is not None and init_b is not None and digest_a == policy_digest(init_b)
+    memo = {} if digests is None else digests
+    for init in (init_a, init_b):
+        if init not in memo:
+            memo[init] = policy_digest(init)
+    return memo[init_a] is not None and memo[init_a] == memo[init_b]
 
 
 def init_unchanged(run: Path, key: dict) -> bool:
@@ -214,6 +220,7 @@ def finished_twin(run: Path, key: dict, steps: int, runs: Path) -> Path | None:
     scaling's largest, or the RL runs from them, are one run (None when there is none; set-aside
     .stale- folders never count, nor a run whose starting policy was written after it began)."""
     run = Path(run).resolve()
+    digests: dict = {}  # the stage's own starting checkpoint is read once, not per stamp
     for stamp in sorted(Path(runs).rglob(STAMP)):
         other = stamp.parent.resolve()
         if other == run or any(".stale-" in part for part in other.parts):
@@ -223,7 +230,7 @@ def finished_twin(run: Path, key: dict, steps: int, runs: Path) -> Path | None:
         except ValueError:
             continue
         if (isinstance(theirs, dict) and theirs.get("call") == key.get("call")
-                and run_reached(other, steps) and same_training(theirs, key)
+                and run_reached(other, steps) and same_training(theirs, key, digests)
                 and init_unchanged(other, theirs)):  # fmt: skip
             return other
     return None
@@ -378,8 +385,8 @@ def run_stages(stages: list[Stage], title: str, out=None) -> dict[str, float]:
             print(f"[{title} {i + 1}/{n}] {stage.name}: done already, skipped", file=out)
             continue
         rate = pace(finished)
-        left = rate * sum(s.seconds_left() for s in stages[i:])
-        own = stage.seconds_left()
+        own = stage.seconds_left()  # a twin search each: the current stage's made once
+        left = rate * (own + sum(s.seconds_left() for s in stages[i + 1:]))
         this = f"about {fmt_seconds(rate * own)}" if own else "a copy of the same finished run"
         print(f"[{title} {i + 1}/{n}] {stage.name} ({this}; about {fmt_seconds(left)} left in "
               "all)", file=out, flush=True)  # fmt: skip
