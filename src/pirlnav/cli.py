@@ -307,7 +307,7 @@ def _check_episodes_folder(args) -> None:
 FINETUNE_OVERRIDES = ("critic_until", "warmup_until", "critic_lr", "final_lr", "scratch_lr",
                       "entropy_coef", "demos", "bc_loss_coef", "bc_loss_decay", "slack_reward",
                       "distance_reward", "ppo_epochs", "num_minibatches", "rollout_length",
-                      "normalize_advantage", "gamma")
+                      "normalize_advantage", "gamma", "elevation")
 """PPOConfig fields `finetune` / `ppo` set only when their flag is given."""
 
 
@@ -711,6 +711,9 @@ def build_parser() -> argparse.ArgumentParser:
                        default=None, help="standardise advantages per update (paper: off)")
         p.add_argument("--gamma", type=float, default=None, help="discount of the returns "
                        "(paper: 0.99)")  # fmt: skip
+        p.add_argument("--elevation", action="store_true", default=None, help="the policy also "
+                       "reads the height above the start (a BC without that input gains a "
+                       "zero-initialised one, so it starts acting as it did; paper: 2-D GPS)")
         p.add_argument("--demos", default=None, help="dapg recipe: demo dataset folder whose "
                        "replay gives the BC loss")  # fmt: skip
         p.add_argument("--bc-loss-coef", type=float, default=None, help="dapg: weight of the "

@@ -113,3 +113,29 @@ def test_rl_from_a_copy_of_the_same_policy_is_the_same_training(tmp_path):
     for ckpt in (tmp_path / "runs").glob("*/bc/checkpoints/last.pt"):
         os.utime(ckpt, ns=(later, later))  # every BC rewritten after its RL began
     assert not adopt_twin(*again, 100, tmp_path / "runs")
+
+
+def test_a_field_added_at_its_default_leaves_old_stamps_and_digests_matching(tmp_path):
+    """A config field added after runs were stamped (`elevation`) is left out of keys at its
+    default, so finished runs made before it existed are still done; a checkpoint saved
+    without it has the digest of one saved with its default."""
+    from dataclasses import asdict
+
+    import torch
+
+    from pirlnav.learn.ppo import PPOConfig
+    from pirlnav.learn.runs import policy_digest
+    from pirlnav.policy.config import preset
+
+    key = Call(make_fake_train([]), {"cfg": PPOConfig()}).key()
+    assert "elevation" not in key["args"]["cfg"] and "gamma" in key["args"]["cfg"]
+    wide = Call(make_fake_train([]), {"cfg": PPOConfig(elevation=True)}).key()
+    assert wide["args"]["cfg"]["elevation"] is True
+    config = asdict(preset("tiny"))
+    old = {k: v for k, v in config.items() if k != "elevation"}
+    paths = []
+    for name, cfg in (("old", old), ("new", config), ("wide", {**config, "elevation": True})):
+        paths.append(tmp_path / f"{name}.pt")
+        torch.save({"policy": {"w": torch.arange(3.0)}, "policy_config": cfg}, paths[-1])
+    old_d, new_d, wide_d = (policy_digest(p) for p in paths)
+    assert old_d == new_d != wide_d

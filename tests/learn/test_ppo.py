@@ -23,6 +23,10 @@ def test_ppo_defaults_are_the_papers():
     assert (c.critic_lr, c.final_lr, c.critic_until, c.warmup_until) == (2.5e-4, 1.5e-5, 8e6,
                                                                           12e6)  # fmt: skip
     assert (c.kl_coef, c.kl_decay) == (0.2, 0.995)
+    from pirlnav.policy.config import PRESETS, preset
+
+    # Habitat's ObjectNav GPS is 2-D: the height above the start is an opt-in deviation
+    assert c.elevation is False and not any(preset(name).elevation for name in PRESETS)
 
 
 def test_gae_by_hand_with_an_episode_end_inside():
@@ -290,6 +294,23 @@ def test_update_shape_flags_reach_the_run(world):
     assert saved["normalize_advantage"] is True and saved["gamma"] == 0.999
     first = json.loads((run / "metrics.jsonl").read_text().splitlines()[0])
     assert int(first["step"]) == 4 * 16  # one update of 4 envs x 16 steps
+
+
+def test_finetune_elevation_widens_the_bc_policy(world):
+    """`finetune --elevation` from a BC that does not read the height: the run's policy reads
+    it, through a new GPS-embedding column that starts at zero, beside the BC's weights."""
+    root = world[0]
+    run = root / "runs" / "elevation"
+    main(["finetune", "--data-dir", str(root), "--from", str(root / "bc.pt"), "--envs", "4",
+          "--name", "elevation", "--steps", str(4 * 16), "--rollout-length", "16",
+          "--critic-until", "0.5", "--warmup-until", "0.75", "--elevation"])  # fmt: skip
+    assert json.loads((run / "config.json").read_text())["elevation"] is True
+    bc, rl = load_checkpoint(root / "bc.pt"), load_checkpoint(run / "checkpoints" / "last.pt")
+    assert not bc["policy_config"].get("elevation") and rl["policy_config"]["elevation"]
+    w_bc, w_rl = bc["policy"]["gps_embedding.weight"], rl["policy"]["gps_embedding.weight"]
+    assert w_bc.shape[1] == 2 and w_rl.shape == (w_bc.shape[0], 3)
+    # phase 1 trains only the critic: the embedding is the BC's, the new column still zero
+    assert torch.equal(w_rl[:, :2], w_bc) and not w_rl[:, 2].any()
 
 
 def test_clipped_surrogate_zeroes_the_gradient_outside_the_clip_by_hand():

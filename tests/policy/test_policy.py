@@ -23,6 +23,7 @@ from pirlnav.policy.net import (
     ObjectNavPolicy,
     load_pretrained_encoder,
     obs_to_tensors,
+    with_elevation,
 )
 
 
@@ -39,6 +40,7 @@ def fake_obs(cfg: PolicyConfig, lead: tuple[int, ...], seed: int = 0) -> dict[st
         "depth": torch.rand(*lead, s, s, 1, generator=g),
         "gps": torch.randn(*lead, 2, generator=g),
         "compass": torch.rand(*lead, 1, generator=g) * 6 - 3,
+        "elevation": torch.randn(*lead, 1, generator=g) * 3,
         "objectgoal": torch.randint(0, 6, (*lead, 1), generator=g),
     }
 
@@ -195,7 +197,7 @@ def test_obs_to_tensors_dtypes():
         "other": np.zeros(2),
     }
     t = obs_to_tensors(obs, "cpu")
-    assert set(t) == {"rgb", "depth", "gps", "compass", "objectgoal"}
+    assert set(t) == {"rgb", "depth", "gps", "compass", "objectgoal"}  # no elevation: not given
     assert t["rgb"].dtype == torch.uint8 and t["objectgoal"].dtype == torch.int64
     assert t["gps"].dtype == torch.float32 and t["rgb"].shape == (2, 8, 8, 3)
 
@@ -348,6 +350,33 @@ def test_policy_from_state_loads_every_weight_without_initialising():
     from pirlnav.policy.net import OBS_DTYPES, OBS_KEYS
 
     assert tuple(OBS_DTYPES) == OBS_KEYS
+
+
+def test_with_elevation_acts_as_before_and_then_learns_from_the_height():
+    """A policy widened to read elevation gives the same logits and values as the one it came
+    from, whatever the height; the new input column gets a gradient, so RL can learn it."""
+    src = ObjectNavPolicy(preset("tiny"), gen(3)).eval()
+    wide = with_elevation(src).eval()
+    assert wide.cfg.elevation and not src.cfg.elevation and with_elevation(wide) is wide
+    assert wide.obs_keys == ("rgb", "gps", "compass", "elevation", "objectgoal")
+    obs = fake_obs(src.cfg, (5,))
+    prev, masks, h = torch.tensor([0, 1, 2, 3, 4]), torch.ones(5), src.initial_hidden(5)
+    with torch.no_grad():
+        want = src(obs, prev, masks, h)
+        got = wide(obs, prev, masks, h)
+        higher = wide({**obs, "elevation": obs["elevation"] + 3.0}, prev, masks, h)
+    for a, b, c in zip(want[:2], got[:2], higher[:2], strict=True):
+        assert torch.equal(a, b) and torch.equal(a, c)
+    logits, _, _ = wide(obs, prev, masks, h)
+    logits[:, 1].sum().backward()
+    column = wide.gps_embedding.weight.grad[:, 2]
+    assert column.abs().sum() > 0
+    nudged = with_elevation(src)  # once trained, the height changes what the policy does
+    with torch.no_grad():
+        nudged.gps_embedding.weight[:, 2] = 1.0
+        a, _, _ = nudged(obs, prev, masks, h)
+        b, _, _ = nudged({**obs, "elevation": obs["elevation"] + 3.0}, prev, masks, h)
+    assert not torch.allclose(a, b)
 
 
 def test_host_to_device_on_the_cpu_casts_and_pins_nothing():

@@ -43,6 +43,19 @@ def test_gps_and_compass_signs(room, room_dataset):
     assert obs["objectgoal"][0, 0] == GOAL_CATEGORIES.index(ds.episodes[0].object_category)
 
 
+def test_elevation_is_the_height_above_the_start(room, room_dataset):
+    env = make_env(room, room_dataset, n=2)
+    obs = env.reset()
+    assert obs["elevation"].shape == (2, 1) and obs["elevation"].dtype == np.float32
+    assert np.all(obs["elevation"] == 0.0)
+    obs, *_ = env.step([MOVE_FORWARD, TURN_LEFT])
+    assert np.all(obs["elevation"] == 0.0)  # one floor: walking keeps the height
+    env.position[1, 1] += 2.9  # as on the next storey up
+    obs = env.observe()
+    assert obs["elevation"][:, 0] == pytest.approx([0.0, 2.9], abs=1e-6)
+    assert ObjectNavVectorEnv(env).single_observation_space["elevation"].shape == (1,)
+
+
 def test_observation_shapes(room, room_dataset):
     env = make_env(room, room_dataset, n=3)
     obs = env.reset()

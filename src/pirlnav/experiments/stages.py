@@ -72,10 +72,16 @@ UNKEYED_FIELDS = ("device",)
 """Config fields that say where a call runs (a run begun on a GPU may finish on the CPU)."""
 
 
+UNSTAMPED_DEFAULTS = {"elevation": False}
+"""Config fields added after runs were stamped, left out of a key at these values: the stamps
+of runs made before the field existed (so with this value) still match."""
+
+
 def jsonable(value):
     """A JSON form of an API argument: configs as dicts, paths as strings, tuples as lists."""
     if is_dataclass(value) and not isinstance(value, type):
-        return jsonable({k: v for k, v in asdict(value).items() if k not in UNKEYED_FIELDS})
+        return jsonable({k: v for k, v in asdict(value).items() if k not in UNKEYED_FIELDS
+                         and not (k in UNSTAMPED_DEFAULTS and v == UNSTAMPED_DEFAULTS[k])})
     if isinstance(value, dict):
         return {str(k): jsonable(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):

@@ -36,7 +36,7 @@ class RolloutCollector:
         self.cache_features = cache_features
         n = env.num_envs
         cfg = policy.cfg
-        self.obs_keys = tuple(k for k in OBS_KEYS if k != "depth" or cfg.use_depth)
+        self.obs_keys = policy.obs_keys
         self.to_device = HostToDevice(device)
         self.obs = env.reset()
         self.hidden = policy.initial_hidden(n).to(device)

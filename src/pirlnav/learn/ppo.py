@@ -104,6 +104,10 @@ class PPOConfig:
     distance_reward: float = 0.0
     """Weight of the decrease in geodesic distance to the goal per step (paper: 0, sparse
     success only; PPO from scratch here uses it as a reference, docs/agent.md)."""
+    elevation: bool = False
+    """The policy also reads the `elevation` sensor (height above the start): a BC policy
+    without it gains a zero-initialised input (`policy.net.with_elevation`, acting as before);
+    PPO from scratch gets its preset with it. Paper: off (Habitat's ObjectNav GPS is 2-D)."""
     total_steps: int = 1_000_000
     """Env steps of experience over all workers (paper: 300M)."""
     success_window: int = 100
@@ -211,7 +215,7 @@ class PPOTrainer:
                  init: dict | None = None, run: RunDir | None = None,
                  workers=None, demos=None, demo_houses: list[House] | None = None):  # fmt: skip
         from pirlnav.policy.config import preset
-        from pirlnav.policy.net import ObjectNavPolicy, policy_from_state
+        from pirlnav.policy.net import ObjectNavPolicy, policy_from_state, with_elevation
 
         cfg.validate()
         self.cfg, self.run = cfg, run
@@ -225,6 +229,8 @@ class PPOTrainer:
         gen = torch.Generator().manual_seed(cfg.seed)
         if self.recipe.from_bc:
             self.policy = policy_from_state(init)
+            if cfg.elevation:
+                self.policy = with_elevation(self.policy)
             if self.recipe.critic_init != "random":
                 std = 1e-3 if self.recipe.critic_init == "near_zero" else 0.0
                 self.policy.init_critic_near_zero(std, gen)
@@ -232,7 +238,8 @@ class PPOTrainer:
                 torch.nn.init.orthogonal_(self.policy.critic.weight, generator=gen)
                 torch.nn.init.zeros_(self.policy.critic.bias)
         else:
-            self.policy = ObjectNavPolicy(preset(cfg.preset), gen)
+            extra = {"elevation": True} if cfg.elevation else None
+            self.policy = ObjectNavPolicy(preset(cfg.preset, extra), gen)
         self.policy.to(self.device)
         self.workers.broadcast_module(self.policy)
         self.policy_cfg = self.policy.cfg

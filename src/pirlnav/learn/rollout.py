@@ -20,6 +20,7 @@ OBS_SPECS = {  # key -> (dtype, trailing shape given the image size)
     "depth": (torch.float32, lambda s: (s, s, 1)),
     "gps": (torch.float32, lambda s: (2,)),
     "compass": (torch.float32, lambda s: (1,)),
+    "elevation": (torch.float32, lambda s: (1,)),
     "objectgoal": (torch.int64, lambda s: (1,)),
 }
 

@@ -135,8 +135,18 @@ def policy_digest(path: str | os.PathLike) -> str | None:
         state = load_checkpoint(checkpoint_file(path))
     except RunError:
         return None
-    h = hashlib.sha256(json.dumps(state.get("policy_config"), sort_keys=True,
-                                  default=str).encode())  # fmt: skip
+    from dataclasses import asdict
+
+    from pirlnav.policy.config import PolicyConfig
+
+    # the config with every field filled in: a checkpoint saved before a field existed has
+    # the same policy as one saved after with the field at its default
+    config = state.get("policy_config")
+    try:
+        config = asdict(PolicyConfig(**config))
+    except (TypeError, ValueError):  # not a config this version can build: hashed as it is
+        pass
+    h = hashlib.sha256(json.dumps(config, sort_keys=True, default=str).encode())
     for name, tensor in sorted(state["policy"].items()):
         h.update(name.encode())
         h.update(tensor.detach().cpu().contiguous().numpy().tobytes())

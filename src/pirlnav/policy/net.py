@@ -1,14 +1,14 @@
 """The recurrent ObjectNav actor-critic (REFERENCE.md "Policy"; public `ObjectNavILMAEPolicy`).
 
     encoder(rgb[, depth]) -> Linear(., 512) + ReLU ─┐
-    gps -> Linear(2, 32)                            │
+    gps[, elevation] -> Linear(2[+1], 32)           │
     compass -> [cos, sin] -> Linear(2, 32)          ├─ concat -> GRU -> actor Linear(hidden, 6)
     objectgoal -> Embedding(6, 32)                  │                 critic Linear(hidden, 1)
     previous action -> Embedding(7, 32) ────────────┘
 
 Conventions. Observations are a dict of tensors: `rgb` uint8 (..., H, W, 3), `depth` float
-(..., H, W, 1), `gps` float (..., 2), `compass` float (..., 1) radians, `objectgoal` int
-(..., 1). `prev_actions` holds the action taken at the previous step (0..5; any value at an
+(..., H, W, 1), `gps` float (..., 2), `compass` float (..., 1) radians, `elevation` float
+(..., 1) metres above the start (read only with `cfg.elevation`), `objectgoal` int (..., 1). `prev_actions` holds the action taken at the previous step (0..5; any value at an
 episode start); `masks` is 0 where a step starts an episode and 1 elsewhere. A zero mask resets
 the GRU state and selects the "episode start" previous-action embedding (index 0, else
 action + 1). Hidden states are (rnn_layers, N, hidden_size).
@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -31,12 +31,13 @@ from pirlnav.policy.encoders import fit_image, init_encoder, make_encoder
 from pirlnav.policy.fused_augment import augment_frames, can_fuse
 from pirlnav.policy.gru import gru_loop
 
-OBS_KEYS = ("rgb", "depth", "gps", "compass", "objectgoal")
+OBS_KEYS = ("rgb", "depth", "gps", "compass", "elevation", "objectgoal")
 OBS_DTYPES = {
     "rgb": torch.uint8,
     "depth": torch.float32,
     "gps": torch.float32,
     "compass": torch.float32,
+    "elevation": torch.float32,
     "objectgoal": torch.int64,
 }
 """The tensor dtype of each observation key the policy reads (RGB stays uint8: 4x less to copy)."""
@@ -77,7 +78,7 @@ class ObjectNavPolicy(nn.Module):
         self.visual_fc = nn.Sequential(
             nn.Linear(self.visual_encoder.output_size, cfg.visual_size), nn.ReLU(inplace=True)
         )
-        self.gps_embedding = nn.Linear(2, e)
+        self.gps_embedding = nn.Linear(2 + int(cfg.elevation), e)
         self.compass_embedding = nn.Linear(2, e)
         self.goal_embedding = nn.Embedding(cfg.num_goals, e)
         self.prev_action_embedding = nn.Embedding(cfg.num_actions + 1, e)
@@ -122,8 +123,11 @@ class ObjectNavPolicy(nn.Module):
 
     @property
     def obs_keys(self) -> tuple[str, ...]:
-        """The observation keys this policy reads (depth only when `cfg.use_depth`)."""
-        return tuple(k for k in OBS_KEYS if k != "depth" or self.cfg.use_depth)
+        """The observation keys this policy reads (depth only when `cfg.use_depth`, elevation
+        only when `cfg.elevation`)."""
+        skip = {"depth"} - ({"depth"} if self.cfg.use_depth else set())
+        skip |= set() if self.cfg.elevation else {"elevation"}
+        return tuple(k for k in OBS_KEYS if k not in skip)
 
     @property
     def device(self) -> torch.device:
@@ -192,12 +196,15 @@ class ObjectNavPolicy(nn.Module):
     ) -> Tensor:
         """GRU inputs (B, rnn_input_size) from flat observations, previous actions and masks."""
         compass = obs["compass"].reshape(-1, 1).float()
+        gps = obs["gps"].reshape(-1, 2).float()
+        if self.cfg.elevation:
+            gps = torch.cat([gps, obs["elevation"].reshape(-1, 1).float()], 1)
         start = masks.reshape(-1) == 0
         prev = torch.where(start, 0, prev_actions.reshape(-1).long() + 1)
         return torch.cat(
             [
                 self.visual_features(obs, generator),
-                self.gps_embedding(obs["gps"].reshape(-1, 2).float()),
+                self.gps_embedding(gps),
                 self.compass_embedding(torch.cat([compass.cos(), compass.sin()], 1)),
                 self.goal_embedding(obs["objectgoal"].reshape(-1).long()),
                 self.prev_action_embedding(prev),
@@ -282,6 +289,21 @@ def policy_from_state(state: Mapping) -> ObjectNavPolicy:
     policy = ObjectNavPolicy(PolicyConfig(**state["policy_config"]), initialise=False)
     policy.load_state_dict(state["policy"])  # strict: every weight comes from the state
     return policy
+
+
+@torch.no_grad()
+def with_elevation(policy: ObjectNavPolicy) -> ObjectNavPolicy:
+    """A copy of `policy` that also reads `elevation`, acting exactly as `policy` does: the GPS
+    embedding gains a zero-initialised input column, which RL then trains. `policy` itself
+    when it reads elevation already."""
+    if policy.cfg.elevation:
+        return policy
+    out = ObjectNavPolicy(replace(policy.cfg, elevation=True), initialise=False)
+    state = dict(policy.state_dict())
+    w = state["gps_embedding.weight"]
+    state["gps_embedding.weight"] = torch.cat([w, w.new_zeros(len(w), 1)], 1)
+    out.load_state_dict(state)
+    return out.to(policy.device)
 
 
 @dataclass

@@ -238,3 +238,10 @@ def pose_sensors(
     compass = np.empty((n, 1), np.float32)
     _pose_kernel(pos, yaw, start_pos, start_yaw, gps, compass)
     return gps, compass
+
+
+def elevation_sensor(pos: np.ndarray, start_pos: np.ndarray) -> np.ndarray:
+    """Height above the start (m), (N, 1) float32: the vertical axis of Habitat's 3-D GPS
+    (`dimensionality: 3`), which the ObjectNav task leaves out; a policy reads it only when
+    its config asks (`PolicyConfig.elevation`)."""
+    return (pos[:, 1:2] - start_pos[:, 1:2]).astype(np.float32)

@@ -19,6 +19,7 @@ from pirlnav.config import EnvConfig
 from pirlnav.sim.agent import (
     STOP,
     build_nav_bank,
+    elevation_sensor,
     geodesic_distance,
     pose_sensors,
     step_agents,
@@ -213,6 +214,7 @@ class ObjectNavEnv:
             "semantic": out["instance"],
             "gps": gps,
             "compass": compass,
+            "elevation": elevation_sensor(self.position, self.start_position),
             "objectgoal": self.goal[:, None].copy(),
         }
 

@@ -33,6 +33,7 @@ class ObjectNavVectorEnv(gym.vector.VectorEnv):
                 "semantic": gym.spaces.Box(0, np.iinfo(np.int32).max, (h, w), np.int32),
                 "gps": gym.spaces.Box(-np.inf, np.inf, (2,), np.float32),
                 "compass": gym.spaces.Box(-np.pi, np.pi, (1,), np.float32),
+                "elevation": gym.spaces.Box(-np.inf, np.inf, (1,), np.float32),
                 "objectgoal": gym.spaces.Box(0, len(GOAL_CATEGORIES) - 1, (1,), np.int64),
             }
         )
