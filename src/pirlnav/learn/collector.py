@@ -20,7 +20,7 @@ import torch
 
 from pirlnav.devices import autocast
 from pirlnav.learn.rollout import RolloutStorage
-from pirlnav.policy.net import OBS_DTYPES, OBS_KEYS, ObjectNavPolicy
+from pirlnav.policy.net import OBS_DTYPES, ObjectNavPolicy
 from pirlnav.policy.transfer import HostToDevice
 from pirlnav.task.env import ObjectNavEnv
 
@@ -51,8 +51,8 @@ class RolloutCollector:
         self.episodes: deque = deque(maxlen=success_window)
 
     def policy_obs(self) -> dict[str, torch.Tensor]:
-        """The current observations as the policy's tensors on the device."""
-        keys = [k for k in OBS_KEYS if k in self.obs]
+        """The observations the policy reads, as its tensors on the device."""
+        keys = self.obs_keys
         return self.to_device({k: self.obs[k] for k in keys}, {k: OBS_DTYPES[k] for k in keys})
 
     @torch.no_grad()
