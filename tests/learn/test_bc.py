@@ -217,12 +217,15 @@ def test_replayed_semantic_targets_are_of_each_frame_and_its_house(demos):
     assert np.array_equal(batch, np.stack(want))
     with pytest.raises(IndexError, match="not one of its house"):  # ids beyond its table
         object_pixel_counts(env, np.full_like(obs["semantic"], env.category_offset[-1]))
-    assert "semantic_targets" not in BCTrainer(small_cfg(), d, houses).collect()
+    plain = BCTrainer(small_cfg(), d, houses)
+    kept = set(plain.collect())  # only what the RGB-only policy reads, and the labels
+    assert kept == {*plain.policy.obs_keys, "labels", "prev_actions", "masks", "weights"}
+    assert "depth" not in kept and "elevation" not in kept
     assert "semantic_targets" not in replay_rollout(ref, 2, 1.0)
 
 
 def test_semantic_aux_trains_its_head_resumes_and_stays_out_of_the_policy(demos):
-    from pirlnav.policy.net import OBS_KEYS, obs_to_tensors, policy_from_state
+    from pirlnav.policy.net import obs_to_tensors, policy_from_state
 
     _, _, d, houses = demos
     cfg = dict(num_envs=4, rollout_length=16, total_steps=4 * 16 * 100, semantic_aux=1.0)
@@ -233,7 +236,8 @@ def test_semantic_aux_trains_its_head_resumes_and_stays_out_of_the_policy(demos)
         last = a.learn(fixed)["semantic_loss"]
     assert last < 0.5 * first
     with torch.no_grad():  # it reads the frames: in-sight categories score above absent ones
-        frames = obs_to_tensors({k: fixed[k].reshape(-1, *fixed[k].shape[2:]) for k in OBS_KEYS})
+        frames = obs_to_tensors({k: fixed[k].reshape(-1, *fixed[k].shape[2:])
+                                 for k in a.policy.obs_keys})  # fmt: skip
         logits = a.semantic_head(a.policy.visual_features(frames)).numpy()
     targets = fixed["semantic_targets"].reshape(len(logits), -1)
     aucs = []

@@ -136,18 +136,19 @@ def step_weights(first: np.ndarray, labels: np.ndarray, prev_labels: np.ndarray,
 
 
 def replay_rollout(replayer: DemoReplayer, steps: int, coef: float,
-                   stop_weight: float | None = None,
-                   semantic: bool = False) -> dict[str, np.ndarray]:  # fmt: skip
-    """`steps` steps of teacher-forced demo replay: observations (T, N, ...), labels, previous
-    actions, masks (0 where a demo starts) and inflection weights (coef on the first step of a
-    demo and where the action changes; `stop_weight`, when given, on the expert's STOPs); with
-    `semantic`, the frames' `semantic_targets` too."""
+                   stop_weight: float | None = None, semantic: bool = False,
+                   keys: tuple[str, ...] = OBS_KEYS) -> dict[str, np.ndarray]:  # fmt: skip
+    """`steps` steps of teacher-forced demo replay: observations `keys` (T, N, ...; give the
+    policy's `obs_keys` to keep only what it reads), labels, previous actions, masks (0 where a
+    demo starts) and inflection weights (coef on the first step of a demo and where the action
+    changes; `stop_weight`, when given, on the expert's STOPs); with `semantic`, the frames'
+    `semantic_targets` too."""
     obs_t, labels, prev, masks, weights = [], [], [], [], []
     for _ in range(steps):
         a, p = replayer.actions(), replayer.previous_actions()
         first = replayer.step_in_demo == 0
         # Before the step: a demo that ends restarts its env in another house.
-        obs_t.append(observed(replayer.env, replayer.obs, semantic))
+        obs_t.append(observed(replayer.env, replayer.obs, semantic, keys))
         replayer.step()
         labels.append(a)
         prev.append(np.maximum(p, 0))  # the policy embeds "start" itself where masks == 0
@@ -160,10 +161,11 @@ def replay_rollout(replayer: DemoReplayer, steps: int, coef: float,
     return batch
 
 
-def observed(env, obs: Mapping[str, np.ndarray], semantic: bool) -> dict[str, np.ndarray]:
-    """What a batch keeps of one step's observations: the policy's keys, and with `semantic`
-    the frames' `semantic_targets` (from the env's instance-to-category tables)."""
-    out = {k: obs[k] for k in OBS_KEYS}
+def observed(env, obs: Mapping[str, np.ndarray], semantic: bool,
+             keys: tuple[str, ...] = OBS_KEYS) -> dict[str, np.ndarray]:  # fmt: skip
+    """What a batch keeps of one step's observations: `keys` (the policy's), and with
+    `semantic` the frames' `semantic_targets` (from the env's instance-to-category tables)."""
+    out = {k: obs[k] for k in keys}
     if semantic:
         sem = obs["semantic"]
         out["semantic_targets"] = semantic_targets(object_pixel_counts(env, sem), sem[0].size)
@@ -291,7 +293,8 @@ class BCTrainer:
     def collect(self) -> dict[str, np.ndarray]:
         """One rollout of demo replay: observations, labels, previous actions, masks, weights."""
         return replay_rollout(self.replayer, self.cfg.rollout_length, self.coef,
-                              self.cfg.stop_weight, self.semantic_head is not None)  # fmt: skip
+                              self.cfg.stop_weight, self.semantic_head is not None,
+                              self.policy.obs_keys)  # fmt: skip
 
     def learn(self, batch: Mapping[str, np.ndarray | Tensor]) -> dict[str, float]:
         """Gradient steps on one rollout, one per minibatch of envs."""

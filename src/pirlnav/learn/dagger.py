@@ -153,7 +153,7 @@ class DaggerTrainer(BCTrainer):
                                        hidden)  # fmt: skip
             probs = torch.softmax(logits.float(), -1).cpu()
             action = torch.multinomial(probs, 1, generator=self.act_rng)[:, 0].numpy()
-            obs_t.append(observed(rel.env, obs, self.semantic_head is not None))
+            obs_t.append(observed(rel.env, obs, self.semantic_head is not None, keys))
             labels.append(label)
             prev.append(rel.prev_actions.copy())
             masks.append(mask)

@@ -339,7 +339,8 @@ class PPOTrainer:
         counts = self.collect()
         demo_batch = None
         if self.demo_replay is not None and rates["actor"] > 0:  # nothing to shape before
-            demo_batch = replay_rollout(self.demo_replay, self.cfg.rollout_length, self.demo_coef)
+            demo_batch = replay_rollout(self.demo_replay, self.cfg.rollout_length, self.demo_coef,
+                                        keys=self.policy.obs_keys)  # fmt: skip
         t1 = time.perf_counter()
         losses = self.learn(demo_batch)
         t2 = time.perf_counter()
