@@ -31,6 +31,7 @@ from pirlnav.experiments.stages import (
     copyable_twin,
     run_training,
     train_done,
+    trained_fraction,
 )
 
 
@@ -193,10 +194,12 @@ def quickstart(data_dir: str = "data", scale: str = "default", out: str | None =
               lambda: train_done(bc_run, bc_call, sc.bc_steps),
               lambda: adopt_twin(bc_run, bc_call, sc.bc_steps, data / "runs")
               or run_training(bc_run, bc_call),
-              twin=lambda: copyable_twin(bc_run, bc_call, sc.bc_steps, data / "runs")),
+              twin=lambda: copyable_twin(bc_run, bc_call, sc.bc_steps, data / "runs"),
+              progress=lambda: trained_fraction(bc_run, bc_call, sc.bc_steps)),
         Stage(f"RL finetuning (pirlnav), {sc.rl_steps:,} steps", sc.estimates[3],
               lambda: train_done(rl_run, rl_call, sc.rl_steps),
-              lambda: run_training(rl_run, rl_call)),
+              lambda: run_training(rl_run, rl_call),
+              progress=lambda: trained_fraction(rl_run, rl_call, sc.rl_steps)),
         *[eval_stage(name, run, h) for h in presets
           for name, run in (("bc", bc_run), ("pirlnav", rl_run))],
     ]  # fmt: skip

@@ -43,6 +43,7 @@ from pirlnav.experiments.stages import (
     stage_key,
     stamp_matches,
     train_done,
+    trained_fraction,
 )
 from pirlnav.learn.runs import checkpoint_file
 
@@ -158,8 +159,8 @@ class Pipeline:
         self.train_houses = sc.rl_houses
         """Houses of the RL training episodes (20 each)."""
 
-    def add(self, name: str, estimate: float, done, run, twin=None) -> None:
-        self.stages.append(Stage(name, OVERHEAD_S + estimate, done, run, twin))
+    def add(self, name: str, estimate: float, done, run, twin=None, progress=None) -> None:
+        self.stages.append(Stage(name, OVERHEAD_S + estimate, done, run, twin, progress))
 
     def rel(self, run: Path) -> str:
         return str(run.relative_to(self.data / "runs"))
@@ -257,7 +258,8 @@ class Pipeline:
             return None if keeps > 1 else copyable_twin(run, call, sc.bc_steps, self.data / "runs")
 
         self.add(f"BC {self.rel(run)}, {sc.bc_steps:,} steps", RATES["bc"] * sc.bc_steps,
-                 lambda: train_done(run, call, sc.bc_steps), go, twin)  # fmt: skip
+                 lambda: train_done(run, call, sc.bc_steps), go, twin,
+                 lambda: trained_fraction(run, call, sc.bc_steps))  # fmt: skip
 
     def finetune_call(self, run: Path, init, recipe: str, seed: int) -> Call:
         """`api.finetune` of a BC run folder or checkpoint into `run`."""
@@ -296,7 +298,9 @@ class Pipeline:
         self.add(f"RL {self.rel(run)} ({recipe}, seed {seed}), {sc.rl_steps:,} steps",
                  RATES["rl"] * sc.rl_steps, lambda: self.finetune_done(run, init, recipe, seed),
                  lambda: self.run_finetune(run, init, recipe, seed),
-                 lambda: self.finetune_twin(run, init, recipe, seed))  # fmt: skip
+                 lambda: self.finetune_twin(run, init, recipe, seed),
+                 lambda: trained_fraction(run, self.finetune_call(run, init, recipe, seed),
+                                          sc.rl_steps))  # fmt: skip
 
     def at(self, out: Path, h: str) -> Path:
         """An evaluation folder on preset h's episodes: `out` itself for the first preset,

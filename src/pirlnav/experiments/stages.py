@@ -42,12 +42,19 @@ class Stage:
     twin: Callable[[], Path | None] | None = None
     """The finished run `run` would copy instead of training (`copyable_twin`), if any: such a
     stage costs seconds, not its estimate (the time left and `plan_stages` say so)."""
+    progress: Callable[[], float] | None = None
+    """The fraction of its work already done (a training run interrupted and resumed), which
+    the time left does not count."""
+
+    def done_fraction(self) -> float:
+        """`progress()` in [0, 1] (0 without one)."""
+        return 0.0 if self.progress is None else min(max(self.progress(), 0.0), 1.0)
 
     def seconds_left(self) -> float:
-        """Its estimate while it has work to do; 0 when done or when it would copy a twin."""
+        """Its estimate for the work left; 0 when done or when it would copy a twin."""
         if self.done() or (self.twin is not None and self.twin() is not None):
             return 0.0
-        return self.estimate_s
+        return self.estimate_s * (1.0 - self.done_fraction())
 
 
 def last_step(run: Path) -> int:
@@ -159,6 +166,12 @@ def set_aside_if_stale(folder: Path, key: dict, out=None) -> None:
         folder.rename(dest)
         print(f"{folder}: made by other settings; moved to {dest.name}, starting afresh",
               file=out or sys.stdout)  # fmt: skip
+
+
+def trained_fraction(run: Path, call: Call, steps: int) -> float:
+    """How far a training stage's run folder got, made by `call`, towards `steps` (0 when it
+    was made otherwise: it starts afresh)."""
+    return min(last_step(run) / steps, 1.0) if stamp_matches(run, stage_key(call)) else 0.0
 
 
 def train_done(run: Path, call: Call, steps: int) -> bool:
@@ -313,8 +326,10 @@ def plan_stages(stages: list[Stage], title: str, out=None) -> float:
         elif twin is not None:
             what = f"copied from {twin} (the same training, finished)"
         else:
-            what = f"to run, about {fmt_seconds(stage.estimate_s)}"
-            total += stage.estimate_s
+            left, part = stage.seconds_left(), stage.done_fraction()
+            what = f"to run, about {fmt_seconds(left)}" + (
+                f" (resumes {part:.0%} of the way)" if part > 0 else "")
+            total += left
         print(f"[{title} {i + 1}/{n}] {stage.name}: {what}", file=out)
     left = (f"about {fmt_seconds(total)} left in all on the 2-core reference machine" if total
             else "nothing left to run")
@@ -397,11 +412,12 @@ def run_stages(stages: list[Stage], title: str, out=None) -> dict[str, float]:
         print(f"[{title} {i + 1}/{n}] {stage.name} ({this}; about {fmt_seconds(left)} left in "
               "all)", file=out, flush=True)  # fmt: skip
         t0 = time.perf_counter()
+        estimate = stage.estimate_s * (1.0 - stage.done_fraction())  # what this run does
         copied = stage.run() is True
         seconds[stage.name] = time.perf_counter() - t0
         print(f"[{title} {i + 1}/{n}] {stage.name}: took {fmt_seconds(seconds[stage.name])}"
               + (" (copied)" if copied else ""), file=out, flush=True)  # fmt: skip
         if not copied:
-            finished.append((seconds[stage.name], stage.estimate_s))
+            finished.append((seconds[stage.name], estimate))
     print(f"[{title}] finished in {fmt_seconds(time.perf_counter() - t_start)}", file=out)
     return seconds

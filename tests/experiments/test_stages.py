@@ -1,0 +1,50 @@
+"""The time-left display and `plan_stages` count only the work a stage has left."""
+
+import io
+import json
+from dataclasses import dataclass
+
+from pirlnav.experiments.stages import (
+    Call,
+    Stage,
+    plan_stages,
+    stage_key,
+    trained_fraction,
+    write_stamp,
+)
+
+
+@dataclass
+class Cfg:
+    total_steps: int = 1000
+
+
+def fake_train(cfg: Cfg, name: str, data_dir: str, resume: bool = False):
+    raise AssertionError("a plan runs nothing")
+
+
+def half_trained(tmp_path, call: Call, step: int):
+    run = tmp_path / "runs" / "bc"
+    (run / "checkpoints").mkdir(parents=True)
+    (run / "checkpoints" / "last.pt").write_bytes(b"weights")
+    (run / "metrics.jsonl").write_text(json.dumps({"step": step}) + "\n")
+    write_stamp(run, stage_key(call))
+    return run
+
+
+def test_a_resumed_run_counts_only_its_steps_left(tmp_path):
+    call = Call(fake_train, {"cfg": Cfg(), "name": "bc", "data_dir": str(tmp_path)})
+    run = half_trained(tmp_path, call, 400)
+    assert trained_fraction(run, call, 1000) == 0.4
+    other = Call(fake_train, {"cfg": Cfg(total_steps=2000), "name": "bc",
+                              "data_dir": str(tmp_path)})  # fmt: skip
+    assert trained_fraction(run, other, 2000) == 0.0  # made otherwise: it starts afresh
+    stage = Stage("BC", 600.0, lambda: False, lambda: None,
+                  progress=lambda: trained_fraction(run, call, 1000))
+    fresh = Stage("RL", 300.0, lambda: False, lambda: None)
+    assert stage.seconds_left() == 360.0 and fresh.seconds_left() == 300.0
+    out = io.StringIO()
+    assert plan_stages([stage, fresh], "test", out) == 660.0
+    text = out.getvalue()
+    assert "BC: to run, about 6.0 min (resumes 40% of the way)" in text
+    assert "RL: to run, about 5.0 min\n" in text and "about 11.0 min left in all" in text
