@@ -311,6 +311,11 @@ def test_finetune_elevation_widens_the_bc_policy(world):
     assert w_bc.shape[1] == 2 and w_rl.shape == (w_bc.shape[0], 3)
     # phase 1 trains only the critic: the embedding is the BC's, the new column still zero
     assert torch.equal(w_rl[:, :2], w_bc) and not w_rl[:, 2].any()
+    out = root / "evals" / "elevation"  # the evaluator feeds it the height too
+    main(["eval", str(run), "--data-dir", str(root), "--episodes", str(root / "episodes" / "S"
+          / "train"), "--num-episodes", "2", "--envs", "2", "--resolution", "64", "--out",
+          str(out)])  # fmt: skip
+    assert json.loads((out / "results.json").read_text())["episodes"] == 2
 
 
 def test_clipped_surrogate_zeroes_the_gradient_outside_the_clip_by_hand():
