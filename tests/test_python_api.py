@@ -43,7 +43,26 @@ def test_the_recipe_returns_result_objects(recipe):
     saved = json.loads((rl.path / "config.json").read_text())
     assert saved["critic_until"] == 0.25 * rl.steps  # resolved to absolute steps and kept
     assert (ev.path / "results.json").is_file() and 0.0 <= ev.success <= 1.0
-    assert ev.summary.episodes == 2
+    assert ev.summary.episodes == 2 and (ev.preset, ev.split) == ("S", "val")
+
+
+def test_evaluation_labels_come_from_the_episodes_not_the_flag_defaults(recipe):
+    """`--episodes` of another split or preset: the results name what was evaluated, not the
+    defaults of --split (val) and --preset (S)."""
+    from types import SimpleNamespace
+
+    data, _, train, _, _, rl, _ = recipe
+    ev = api.evaluate(rl.path, episodes=train.folder, num_episodes=1, envs=1, data_dir=data)
+    saved = json.loads((ev.path / "results.json").read_text())
+    assert (ev.split, saved["split"], saved["preset"]) == ("train", "train", "S")
+    assert ev.path.name == "rl-S-train"
+
+    def scenes(*ids):
+        return SimpleNamespace(episodes=[SimpleNamespace(scene_id=i) for i in ids])
+
+    assert api.episodes_preset(scenes("embedded/v1/M-1000000"), "S") == "M"
+    assert api.episodes_preset(scenes("embedded/v1/S-7", "embedded/v1/M-1"), "S") == "M+S"
+    assert api.episodes_preset(scenes("hm3d/val/00800-TEEsavR23oF.basis.glb"), "S") == "S"
 
 
 def test_api_raises_instead_of_exiting(recipe, tmp_path):

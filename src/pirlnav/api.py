@@ -89,6 +89,10 @@ class EvalResult:
 
     path: Path
     summary: Summary = field(repr=False)
+    preset: str = "S"
+    """The house preset(s) of the episodes, as `episodes_preset` names them."""
+    split: str = "val"
+    """The split evaluated: the episode file's name when episodes were given."""
 
     @property
     def success(self) -> float:
@@ -457,7 +461,7 @@ def evaluate(target: PathLike, *, episodes: PathLike | None = None, split: str =
     resolution it was trained on; `resolution` is for baselines."""
     from pirlnav.config import EnvConfig, SimConfig
     from pirlnav.evaluate.run import run_evaluation
-    from pirlnav.task.dataset import read_dataset
+    from pirlnav.task.dataset import read_dataset, split_file
     from pirlnav.task.env import load_houses
 
     _check_device(device)
@@ -469,11 +473,28 @@ def evaluate(target: PathLike, *, episodes: PathLike | None = None, split: str =
     folder = episodes_or_default(episodes, data_dir=data_dir, preset=house_preset, split=split)
     dataset = read_dataset(folder)
     houses = load_houses(dataset, Path(data_dir) / "houses")
+    preset = episodes_preset(dataset, house_preset)
+    if episodes:  # the split the file names (Habitat's {split}.json.gz), not --split's default
+        split = (split_file(folder) if folder.is_dir() else folder).name.removesuffix(".json.gz")
     n = positive("num_episodes", num_episodes) if num_episodes else None
     cfg = EnvConfig(sim=SimConfig(height=resolution, width=resolution),
                     num_envs=positive("envs", envs), seed=seed)  # fmt: skip
     label = Path(target).stem if str(target) not in BASELINE_AGENTS else str(target)
-    out_dir = Path(out or Path(data_dir) / "evals" / f"{label}-{house_preset}-{split}")
+    out_dir = Path(out or Path(data_dir) / "evals" / f"{label}-{preset}-{split}")
     summary, _ = run_evaluation(agent, str(target), dataset, houses, out_dir, cfg, n, video,
-                                {"split": split, "preset": house_preset})  # fmt: skip
-    return EvalResult(out_dir, summary)
+                                {"split": split, "preset": preset})  # fmt: skip
+    return EvalResult(out_dir, summary, preset, split)
+
+
+def episodes_preset(dataset, default: str) -> str:
+    """The house preset of a dataset's embedded houses (`S+M` for several), read from their
+    scene ids; `default` when none is an embedded house (HM3D's scenes)."""
+    from pirlnav.task.episodes import parse_scene_id
+
+    presets = set()
+    for scene in {e.scene_id for e in dataset.episodes}:
+        try:
+            presets.add(parse_scene_id(scene)[0])
+        except ValueError:
+            continue
+    return "+".join(sorted(presets)) or default

@@ -291,7 +291,7 @@ def cmd_eval(args) -> None:
                  sample=args.sample, seed=args.seed, resolution=args.resolution,
                  video=args.video, forward_steps=args.forward_steps, device=args.device,
                  out=args.out, data_dir=args.data_dir)  # fmt: skip
-    print(r.summary.to_markdown(f"{args.target} on {args.preset}/{args.split}"))
+    print(r.summary.to_markdown(f"{args.target} on {r.preset}/{r.split}"))
     print(f"results in {r.path}")
 
 
