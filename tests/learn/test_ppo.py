@@ -298,7 +298,7 @@ def test_update_shape_flags_reach_the_run(world):
 
 def test_finetune_elevation_widens_the_bc_policy(world):
     """`finetune --elevation` from a BC that does not read the height: the run's policy reads
-    it, through a new GPS-embedding column that starts at zero, beside the BC's weights."""
+    it, through a new GRU input column that starts at zero, beside the BC's weights."""
     root = world[0]
     run = root / "runs" / "elevation"
     main(["finetune", "--data-dir", str(root), "--from", str(root / "bc.pt"), "--envs", "4",
@@ -307,10 +307,10 @@ def test_finetune_elevation_widens_the_bc_policy(world):
     assert json.loads((run / "config.json").read_text())["elevation"] is True
     bc, rl = load_checkpoint(root / "bc.pt"), load_checkpoint(run / "checkpoints" / "last.pt")
     assert not bc["policy_config"].get("elevation") and rl["policy_config"]["elevation"]
-    w_bc, w_rl = bc["policy"]["gps_embedding.weight"], rl["policy"]["gps_embedding.weight"]
-    assert w_bc.shape[1] == 2 and w_rl.shape == (w_bc.shape[0], 3)
-    # phase 1 trains only the critic: the embedding is the BC's, the new column still zero
-    assert torch.equal(w_rl[:, :2], w_bc) and not w_rl[:, 2].any()
+    w_bc, w_rl = bc["policy"]["rnn.weight_ih_l0"], rl["policy"]["rnn.weight_ih_l0"]
+    assert w_rl.shape == (w_bc.shape[0], w_bc.shape[1] + 1)
+    # phase 1 trains only the critic: the GRU is the BC's, the new column still zero
+    assert torch.equal(w_rl[:, :-1], w_bc) and not w_rl[:, -1].any()
     out = root / "evals" / "elevation"  # the evaluator feeds it the height too
     main(["eval", str(run), "--data-dir", str(root), "--episodes", str(root / "episodes" / "S"
           / "train"), "--num-episodes", "2", "--envs", "2", "--resolution", "64", "--out",

@@ -354,28 +354,33 @@ def test_policy_from_state_loads_every_weight_without_initialising():
 
 def test_with_elevation_acts_as_before_and_then_learns_from_the_height():
     """A policy widened to read elevation gives the same logits and values as the one it came
-    from, whatever the height; the new input column gets a gradient, so RL can learn it."""
+    from, whatever the height; the new GRU input column gets a gradient and sits in a group
+    that every BC recipe trains (the embeddings stay frozen), so RL can learn to use it."""
+    from pirlnav.learn.finetune import RECIPES
+
     src = ObjectNavPolicy(preset("tiny"), gen(3)).eval()
     wide = with_elevation(src).eval()
     assert wide.cfg.elevation and not src.cfg.elevation and with_elevation(wide) is wide
     assert wide.obs_keys == ("rgb", "gps", "compass", "elevation", "objectgoal")
+    assert wide.rnn_input_size == src.rnn_input_size + 1
     obs = fake_obs(src.cfg, (5,))
     prev, masks, h = torch.tensor([0, 1, 2, 3, 4]), torch.ones(5), src.initial_hidden(5)
+    higher = {**obs, "elevation": obs["elevation"] + 3.0}
     with torch.no_grad():
-        want = src(obs, prev, masks, h)
-        got = wide(obs, prev, masks, h)
-        higher = wide({**obs, "elevation": obs["elevation"] + 3.0}, prev, masks, h)
-    for a, b, c in zip(want[:2], got[:2], higher[:2], strict=True):
+        want, got, up = src(obs, prev, masks, h), wide(obs, prev, masks, h), wide(higher, prev,
+                                                                                   masks, h)
+    for a, b, c in zip(want[:2], got[:2], up[:2], strict=True):
         assert torch.equal(a, b) and torch.equal(a, c)
     logits, _, _ = wide(obs, prev, masks, h)
     logits[:, 1].sum().backward()
-    column = wide.gps_embedding.weight.grad[:, 2]
-    assert column.abs().sum() > 0
-    nudged = with_elevation(src)  # once trained, the height changes what the policy does
-    with torch.no_grad():
-        nudged.gps_embedding.weight[:, 2] = 1.0
-        a, _, _ = nudged(obs, prev, masks, h)
-        b, _, _ = nudged({**obs, "elevation": obs["elevation"] + 3.0}, prev, masks, h)
+    weight = wide.rnn.weight_ih_l0
+    assert weight.grad[:, -1].abs().sum() > 0
+    assert any(p is weight for p in wide.parameter_groups()["rnn"])
+    assert all("rnn" not in r.frozen for r in RECIPES.values())
+    with torch.no_grad():  # once trained, the height changes what the policy does
+        weight[:, -1] = 0.5
+        a, _, _ = wide(obs, prev, masks, h)
+        b, _, _ = wide(higher, prev, masks, h)
     assert not torch.allclose(a, b)
 
 

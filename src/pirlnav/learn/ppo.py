@@ -106,7 +106,8 @@ class PPOConfig:
     success only; PPO from scratch here uses it as a reference, docs/agent.md)."""
     elevation: bool = False
     """The policy also reads the `elevation` sensor (height above the start): a BC policy
-    without it gains a zero-initialised input (`policy.net.with_elevation`, acting as before);
+    without it gains a zero-initialised GRU input (`policy.net.with_elevation`: it acts as
+    before, and the GRU trains in every recipe);
     PPO from scratch gets its preset with it. Paper: off (Habitat's ObjectNav GPS is 2-D)."""
     total_steps: int = 1_000_000
     """Env steps of experience over all workers (paper: 300M)."""

@@ -39,8 +39,8 @@ class PolicyConfig:
     """Feed depth as a fourth encoder channel (PIRLNav uses RGB only, REFERENCE.md)."""
     elevation: bool = False
     """Feed the height above the episode's start (the `elevation` sensor, Habitat's 3-D GPS
-    axis) with the GPS. Habitat's ObjectNav GPS is 2-D, so off: a deviation, to measure
-    whether RL keeps the stairs when the policy can tell storeys apart (docs/agent.md)."""
+    axis) to the GRU as one more input. Habitat's ObjectNav GPS is 2-D, so off: a deviation, to
+    measure whether RL keeps the stairs when the policy can tell storeys apart (docs/agent.md)."""
     compressed_size: int = 2048
     """ResNets: flat size after the 3x3 compression conv (REFERENCE.md: 32 ch x 8 x 8 = 2048)."""
     visual_size: int = 512

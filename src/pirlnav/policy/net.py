@@ -1,10 +1,11 @@
 """The recurrent ObjectNav actor-critic (REFERENCE.md "Policy"; public `ObjectNavILMAEPolicy`).
 
     encoder(rgb[, depth]) -> Linear(., 512) + ReLU ─┐
-    gps[, elevation] -> Linear(2[+1], 32)           │
+    gps -> Linear(2, 32)                            │
     compass -> [cos, sin] -> Linear(2, 32)          ├─ concat -> GRU -> actor Linear(hidden, 6)
     objectgoal -> Embedding(6, 32)                  │                 critic Linear(hidden, 1)
-    previous action -> Embedding(7, 32) ────────────┘
+    previous action -> Embedding(7, 32) ────────────┤
+    [elevation, raw metres, with cfg.elevation] ────┘
 
 Conventions. Observations are a dict of tensors: `rgb` uint8 (..., H, W, 3), `depth` float
 (..., H, W, 1), `gps` float (..., 2), `compass` float (..., 1) radians, `elevation` float
@@ -78,11 +79,13 @@ class ObjectNavPolicy(nn.Module):
         self.visual_fc = nn.Sequential(
             nn.Linear(self.visual_encoder.output_size, cfg.visual_size), nn.ReLU(inplace=True)
         )
-        self.gps_embedding = nn.Linear(2 + int(cfg.elevation), e)
+        self.gps_embedding = nn.Linear(2, e)
         self.compass_embedding = nn.Linear(2, e)
         self.goal_embedding = nn.Embedding(cfg.num_goals, e)
         self.prev_action_embedding = nn.Embedding(cfg.num_actions + 1, e)
-        self.rnn_input_size = cfg.visual_size + 4 * e
+        # elevation, when read, is one raw GRU input: the GRU trains in every RL recipe, while
+        # the embeddings stay frozen (the paper's), so RL can learn to use it
+        self.rnn_input_size = cfg.visual_size + 4 * e + int(cfg.elevation)
         self.rnn = nn.GRU(self.rnn_input_size, cfg.hidden_size, cfg.rnn_layers)
         self.actor = nn.Linear(cfg.hidden_size, cfg.num_actions)
         self.critic = nn.Linear(cfg.hidden_size, 1)
@@ -196,18 +199,16 @@ class ObjectNavPolicy(nn.Module):
     ) -> Tensor:
         """GRU inputs (B, rnn_input_size) from flat observations, previous actions and masks."""
         compass = obs["compass"].reshape(-1, 1).float()
-        gps = obs["gps"].reshape(-1, 2).float()
-        if self.cfg.elevation:
-            gps = torch.cat([gps, obs["elevation"].reshape(-1, 1).float()], 1)
         start = masks.reshape(-1) == 0
         prev = torch.where(start, 0, prev_actions.reshape(-1).long() + 1)
         return torch.cat(
             [
                 self.visual_features(obs, generator),
-                self.gps_embedding(gps),
+                self.gps_embedding(obs["gps"].reshape(-1, 2).float()),
                 self.compass_embedding(torch.cat([compass.cos(), compass.sin()], 1)),
                 self.goal_embedding(obs["objectgoal"].reshape(-1).long()),
                 self.prev_action_embedding(prev),
+                *([obs["elevation"].reshape(-1, 1).float()] if self.cfg.elevation else []),
             ],
             1,
         )
@@ -293,15 +294,15 @@ def policy_from_state(state: Mapping) -> ObjectNavPolicy:
 
 @torch.no_grad()
 def with_elevation(policy: ObjectNavPolicy) -> ObjectNavPolicy:
-    """A copy of `policy` that also reads `elevation`, acting exactly as `policy` does: the GPS
-    embedding gains a zero-initialised input column, which RL then trains. `policy` itself
-    when it reads elevation already."""
+    """A copy of `policy` that also reads `elevation`, acting exactly as `policy` does: the
+    GRU's first layer gains a zero-initialised input column for it, which RL then trains.
+    `policy` itself when it reads elevation already."""
     if policy.cfg.elevation:
         return policy
     out = ObjectNavPolicy(replace(policy.cfg, elevation=True), initialise=False)
     state = dict(policy.state_dict())
-    w = state["gps_embedding.weight"]
-    state["gps_embedding.weight"] = torch.cat([w, w.new_zeros(len(w), 1)], 1)
+    w = state["rnn.weight_ih_l0"]
+    state["rnn.weight_ih_l0"] = torch.cat([w, w.new_zeros(len(w), 1)], 1)
     out.load_state_dict(state)
     return out.to(policy.device)
 
