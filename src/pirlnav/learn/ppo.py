@@ -107,8 +107,8 @@ class PPOConfig:
     elevation: bool = False
     """The policy also reads the `elevation` sensor (height above the start): a BC policy
     without it gains a zero-initialised GRU input (`policy.net.with_elevation`: it acts as
-    before, and the GRU trains in every recipe);
-    PPO from scratch gets its preset with it. Paper: off (Habitat's ObjectNav GPS is 2-D)."""
+    before, and the GRU trains in every recipe); PPO from scratch gets its preset with it.
+    Paper: off (Habitat's ObjectNav GPS is 2-D)."""
     total_steps: int = 1_000_000
     """Env steps of experience over all workers (paper: 300M)."""
     success_window: int = 100
