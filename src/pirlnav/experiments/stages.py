@@ -50,11 +50,16 @@ class Stage:
         """`progress()` in [0, 1] (0 without one)."""
         return 0.0 if self.progress is None else min(max(self.progress(), 0.0), 1.0)
 
+    def work_left_s(self) -> float:
+        """Its estimate less the part already done, were it to run (not asking `done` or
+        `twin`)."""
+        return self.estimate_s * (1.0 - self.done_fraction())
+
     def seconds_left(self) -> float:
         """Its estimate for the work left; 0 when done or when it would copy a twin."""
         if self.done() or (self.twin is not None and self.twin() is not None):
             return 0.0
-        return self.estimate_s * (1.0 - self.done_fraction())
+        return self.work_left_s()
 
 
 def last_step(run: Path) -> int:
@@ -326,7 +331,7 @@ def plan_stages(stages: list[Stage], title: str, out=None) -> float:
         elif twin is not None:
             what = f"copied from {twin} (the same training, finished)"
         else:
-            left, part = stage.seconds_left(), stage.done_fraction()
+            left, part = stage.work_left_s(), stage.done_fraction()
             what = f"to run, about {fmt_seconds(left)}" + (
                 f" (resumes {part:.0%} of the way)" if part > 0 else "")
             total += left
@@ -412,7 +417,7 @@ def run_stages(stages: list[Stage], title: str, out=None) -> dict[str, float]:
         print(f"[{title} {i + 1}/{n}] {stage.name} ({this}; about {fmt_seconds(left)} left in "
               "all)", file=out, flush=True)  # fmt: skip
         t0 = time.perf_counter()
-        estimate = stage.estimate_s * (1.0 - stage.done_fraction())  # what this run does
+        estimate = stage.work_left_s()  # what this run does
         copied = stage.run() is True
         seconds[stage.name] = time.perf_counter() - t0
         print(f"[{title} {i + 1}/{n}] {stage.name}: took {fmt_seconds(seconds[stage.name])}"
