@@ -235,6 +235,7 @@ def sample_episodes(
     node_pos = nav.node_positions(nodes)
     floors = np.array([house.floor_height(s) for s in range(house.num_storeys)])
     on_floor = np.min(np.abs(node_pos[:, 1:2] - floors[None]), axis=1) < 1e-6
+    node_floor = house.storeys_at(node_pos[:, 1]) if cfg.goal_floor != "any" else None
     per_category = {}
     for name, cat_goals in goals.items():
         fld = goal_field(nav, cat_goals)
@@ -244,7 +245,6 @@ def sample_episodes(
         ok = on_floor & np.isfinite(d) & (d >= cfg.min_distance) & (d <= cfg.max_distance)
         if cfg.goal_floor != "any":
             goal_floor = nearest_goal_floor(nav_bank, nav, house, node_pos, cat_goals)
-            node_floor = house.storeys_at(node_pos[:, 1])
             ok &= (goal_floor != node_floor) if cfg.goal_floor == "other" else (
                 goal_floor == node_floor)  # fmt: skip
         if ok.any():
