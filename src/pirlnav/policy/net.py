@@ -9,8 +9,9 @@
 
 Conventions. Observations are a dict of tensors: `rgb` uint8 (..., H, W, 3), `depth` float
 (..., H, W, 1), `gps` float (..., 2), `compass` float (..., 1) radians, `elevation` float
-(..., 1) metres above the start (read only with `cfg.elevation`), `objectgoal` int (..., 1). `prev_actions` holds the action taken at the previous step (0..5; any value at an
-episode start); `masks` is 0 where a step starts an episode and 1 elsewhere. A zero mask resets
+(..., 1) metres above the start (read only with `cfg.elevation`), `objectgoal` int (..., 1).
+`prev_actions` holds the action taken at the previous step (0..5; any value at an episode
+start); `masks` is 0 where a step starts an episode and 1 elsewhere. A zero mask resets
 the GRU state and selects the "episode start" previous-action embedding (index 0, else
 action + 1). Hidden states are (rnn_layers, N, hidden_size).
 """
@@ -128,9 +129,8 @@ class ObjectNavPolicy(nn.Module):
     def obs_keys(self) -> tuple[str, ...]:
         """The observation keys this policy reads (depth only when `cfg.use_depth`, elevation
         only when `cfg.elevation`)."""
-        skip = {"depth"} - ({"depth"} if self.cfg.use_depth else set())
-        skip |= set() if self.cfg.elevation else {"elevation"}
-        return tuple(k for k in OBS_KEYS if k not in skip)
+        unread = {"depth": not self.cfg.use_depth, "elevation": not self.cfg.elevation}
+        return tuple(k for k in OBS_KEYS if not unread.get(k, False))
 
     @property
     def device(self) -> torch.device:
