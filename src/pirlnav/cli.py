@@ -420,7 +420,13 @@ def cmd_compare(args) -> None:
         if name in arms:
             raise UsageError(f"--arm {name}: given twice")
         arms[name] = [p for p in paths.split(",") if p]
-    result = compare(arms)
+    gains = []
+    for spec in args.gain or []:
+        to, sep, frm = spec.partition("=")
+        if not sep or not to or not frm:
+            raise UsageError(f"--gain {spec!r}: expected ARM=FROM_ARM (e.g. rl=bc)")
+        gains.append((to, frm))
+    result = compare(arms, gains)
     print(to_markdown(result), end="")
     if args.json:
         write_text_atomic(Path(args.json), json.dumps(result, indent=1))
@@ -622,6 +628,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--arm", action="append", required=True, metavar="NAME=EVAL[,EVAL...]",
                    help="an arm and its evaluations (eval folders, their results.json, or run "
                    "folders with eval-val/), one per seed; repeat for each arm")
+    p.add_argument("--gain", action="append", metavar="ARM=FROM_ARM",
+                   help="also the gain of ARM over FROM_ARM (e.g. rl=bc: BC -> RL minus its "
+                   "BC), paired over episodes, and each gain against the first --gain: "
+                   "whether RL gains more from one BC than from another; repeatable")
     p.add_argument("--json", default=None, help="also write the numbers to this JSON file")
 
     p = add("pretrain-encoder", cmd_pretrain_encoder, "self-supervised pretraining (BYOL, no "

@@ -60,6 +60,29 @@ def test_the_difference_over_seeds_counts_how_runs_vary_with_their_seed(tmp_path
     assert "seeds_vs_first" not in one  # one seed of a: no interval over seeds
 
 
+def test_gains_and_their_difference_are_paired_over_episodes(tmp_path):
+    """Two BCs and an RL run from each: the gain is RL's per-episode success minus its own
+    BC's, and a gain against the first gain is the per-episode difference in differences."""
+    bc1, rl1 = write(tmp_path / "bc1", [0, 0, 1, 0]), write(tmp_path / "rl1", [1, 1, 1, 0])
+    bc2 = write(tmp_path / "bc2", [1, 0, 1, 1])
+    rl2 = [write(tmp_path / "rl2a", [1, 0, 1, 1]), write(tmp_path / "rl2b", [1, 1, 1, 1])]
+    r = compare({"bc1": [bc1], "rl1": [rl1], "bc2": [bc2], "rl2": rl2},
+                [("rl1", "bc1"), ("rl2", "bc2")])
+    g1, g2 = r["gains"]
+    se = lambda d: 1.96 * np.std(d, ddof=1) / 2  # noqa: E731 -- 4 episodes
+    assert (g1["to"], g1["from"]) == ("rl1", "bc1") and "vs_first" not in g1
+    assert g1["mean"] == pytest.approx(0.5) and g1["ci95"] == pytest.approx(se([1, 1, 0, 0]))
+    d2 = [0, 0.5, 0, 0]  # rl2's episode means (1, .5, 1, 1) minus bc2's
+    assert g2["mean"] == pytest.approx(0.125) and g2["ci95"] == pytest.approx(se(d2))
+    dd = np.subtract(d2, [1, 1, 0, 0])
+    assert g2["vs_first"]["mean"] == pytest.approx(dd.mean())
+    assert g2["vs_first"]["ci95"] == pytest.approx(se(dd))
+    md = to_markdown(r)
+    assert "| rl1 − bc1 | +50.0 ± " in md
+    assert f"| rl2 − bc2 | +12.5 ± {100 * se(d2):.1f} | -37.5 ± " in md
+    assert "gains" not in compare({"bc1": [bc1], "rl1": [rl1]})
+
+
 def test_bad_inputs_are_one_line(tmp_path, capsys):
     write(tmp_path / "a", [1, 0, 0, 0])
     write(tmp_path / "c", [1, 0, 0], categories=("bed", "bed", "sofa"))
@@ -73,6 +96,8 @@ def test_bad_inputs_are_one_line(tmp_path, capsys):
     bad(["--arm", f"a={tmp_path / 'a'}", "--arm", f"c={tmp_path / 'c'}"], "not the same episodes")
     bad(["--arm", f"a={tmp_path / 'none'}"], "no results.json")
     bad(["--arm", "a"], "expected NAME=EVAL")
+    bad(["--arm", f"a={tmp_path / 'a'}", "--gain", "a"], "expected ARM=FROM_ARM")
+    bad(["--arm", f"a={tmp_path / 'a'}", "--gain", "a=bc"], "no arm named 'bc'")
     (tmp_path / "x").mkdir()
     (tmp_path / "x" / "results.json").write_text("{}")
     bad(["--arm", f"x={tmp_path / 'x'}"], "not a `pirlnav eval` results.json")

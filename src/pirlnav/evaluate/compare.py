@@ -9,6 +9,11 @@ varies with its RL seed (a seed that is better everywhere shifts every episode a
 both arms have two or more seeds there is also the difference of the seed means with Welch's
 95% interval (t, Welch–Satterthwaite degrees of freedom): the test for "is this recipe
 better", where the paired one tests "are these policies different on these episodes".
+
+Gains (`gains`, `pirlnav compare --gain RL=BC`): an arm's per-episode success minus another
+arm's, its starting point's (BC → RL minus its own BC), mean ± 1.96 standard errors over
+episodes; and, against the first gain, the per-episode difference of the two gains, which is
+how "RL gains less from a stronger BC" is tested (a difference in differences, paired).
 """
 
 from __future__ import annotations
@@ -70,13 +75,26 @@ def welch_ci(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
     return diff, float(stats.t.ppf(0.975, df) * np.sqrt(se2))
 
 
-def compare(arms: dict[str, list[str | Path]]) -> dict:
-    """Statistics of every arm and its paired difference against the first (module docstring).
+def paired(d: np.ndarray) -> dict:
+    """Mean and 95% half-width (1.96 standard errors) of per-episode differences."""
+    return {"mean": float(d.mean()), "ci95": float(1.96 * d.std(ddof=1) / np.sqrt(len(d)))}
 
-    ValueError when the evaluations of the arms are not of the same episodes."""
+
+def compare(arms: dict[str, list[str | Path]], gains: list[tuple[str, str]] = ()) -> dict:
+    """Statistics of every arm and its paired difference against the first, and each gain
+    (to, from): arm `to`'s per-episode success minus arm `from`'s, with each gain's paired
+    difference against the first gain (module docstring).
+
+    ValueError when the evaluations of the arms are not of the same episodes, or a gain names
+    an arm that is not given."""
     if not arms or any(not evals for evals in arms.values()):
         raise ValueError("give at least one arm with at least one evaluation")
+    for pair in gains:
+        for name in pair:
+            if name not in arms:
+                raise ValueError(f"gain {pair[0]}={pair[1]}: no arm named {name!r}")
     out, keys, category, first = {}, None, {}, None
+    episode_means = {}
     for name, evals in arms.items():
         rows = []
         for path in evals:
@@ -90,7 +108,7 @@ def compare(arms: dict[str, list[str | Path]]) -> dict:
         m = np.array(rows)  # seeds x episodes
         per_seed = m.mean(1)
         mean, half = mean_ci_or_none(per_seed)
-        episode_mean = m.mean(0)
+        episode_mean = episode_means[name] = m.mean(0)
         cats = np.array([category[k] for k in keys])
         arm = {"evals": [str(results_file(p)) for p in evals], "seeds": len(evals),
                "success_per_seed": per_seed.tolist(), "success": mean,
@@ -100,14 +118,18 @@ def compare(arms: dict[str, list[str | Path]]) -> dict:
         if first is None:
             first, first_seeds = episode_mean, per_seed
         else:
-            d = episode_mean - first
-            arm["paired_vs_first"] = {"mean": float(d.mean()),
-                                      "ci95": float(1.96 * d.std(ddof=1) / np.sqrt(len(d)))}
+            arm["paired_vs_first"] = paired(episode_mean - first)
             diff, half = welch_ci(first_seeds, per_seed)
             if half == half:
                 arm["seeds_vs_first"] = {"mean": diff, "ci95": half}
         out[name] = arm
-    return {"episodes": len(keys), "arms": out}
+    result = {"episodes": len(keys), "arms": out}
+    if gains:
+        per_episode = [episode_means[to] - episode_means[frm] for to, frm in gains]
+        result["gains"] = [{"to": to, "from": frm, **paired(g),
+                            **({"vs_first": paired(g - per_episode[0])} if i else {})}
+                           for i, ((to, frm), g) in enumerate(zip(gains, per_episode))]  # fmt: skip
+    return result
 
 
 def to_markdown(result: dict) -> str:
@@ -133,4 +155,12 @@ def to_markdown(result: dict) -> str:
                      + f"{points(a.get('seeds_vs_first'))} | "
                      + " | ".join(pct(a["per_category"].get(c, float("nan"))) for c in cats)
                      + " |")  # fmt: skip
+    if result.get("gains"):
+        g0 = result["gains"][0]
+        lines += ["", "Gains: per-episode success (mean over seeds) of one arm minus another's, "
+                  f"paired; vs first: the per-episode difference from `{g0['to']}` − "
+                  f"`{g0['from']}`'s gain.", "",
+                  "| gain | paired (points) | vs first (points) |", "| --- | ---: | ---: |"]
+        lines += [f"| {g['to']} − {g['from']} | {points(g)} | {points(g.get('vs_first'))} |"
+                  for g in result["gains"]]
     return "\n".join(lines) + "\n"
