@@ -139,6 +139,13 @@ def test_sources(data, sources, table2):
     assert paired["BC → RL, equal BC train success"]["arms"]["BC → RL SP"]["evals"][0].endswith(
         f"rl-sp-{picked:010d}-s0/results.json")
     assert "## Paired against FE, per category" in report and "### BC → RL, equal BC" in report
+    # each source's RL gain over its own BC at equal steps, SP's against FE's
+    g_fe, g_sp = sources["gains"]
+    assert (g_fe["to"], g_fe["from"], g_sp["to"]) == ("BC → RL FE", "BC FE", "BC → RL SP")
+    rl_sp = paired["BC → RL, equal BC steps"]["arms"]["BC → RL SP"]
+    assert g_sp["mean"] == pytest.approx(rl_sp["success"] - bc_sp["success"])
+    assert g_sp["vs_first"]["mean"] == pytest.approx(g_sp["mean"] - g_fe["mean"])
+    assert "## RL's gain over its own BC, equal BC steps, paired" in report
     # every stage's time is kept, and ± over the RL seeds is their t interval (one seed: none)
     times = sources["stage_seconds"]
     evals = {f"evaluate that {src} run (seed 0) on 2 val episodes" for src in ("SP", "FE")}
@@ -190,6 +197,16 @@ def test_scaling(data, scaling):
     report = (root / "report.md").read_text()
     assert "| 4 |" in report and "| 8 |" in report and "+10.1 points at 20k" in report
     assert "### 4 demos" in report and "| BC → RL | 1 |" in report
+    # the paper's claim, paired: each n's gain over its own BC, and its change from n = 4's
+    g4, g8 = scaling["gains"]
+    assert (g4["to"], g4["from"]) == ("BC → RL, 4 demos", "BC, 4 demos") and "vs_first" not in g4
+    for g, r in zip((g4, g8), rows):
+        assert g["mean"] == pytest.approx(
+            r["paired"]["arms"]["BC → RL"]["paired_vs_first"]["mean"])
+    assert g8["vs_first"]["mean"] == pytest.approx(g8["mean"] - g4["mean"])
+    assert "## Does the RL gain shrink as the demos grow? Paired" in report
+    assert "the per-episode difference from `BC → RL, 4 demos` − `BC, 4 demos`'s gain" in report
+    assert "| BC → RL, 8 demos − BC, 8 demos | " in report
     assert (root / "scaling.png").stat().st_size > 0
     # the BC on all 8 demos is table2's and sources' FE BC: copied from one, not trained again
     runs = data / "runs" / "reproduce"
@@ -365,6 +382,8 @@ def test_two_presets_train_together_and_evaluate_on_each(tmp_path, monkeypatch):
     assert list(res["presets"]) == ["M"]
     arms = res["presets"]["M"]["arms"]
     assert list(arms) == ["BC, 4 demos", "BC → RL, 4 demos", "BC, 8 demos", "BC → RL, 8 demos"]
+    assert [g["to"] for g in res["presets"]["M"]["gains"]] == ["BC → RL, 4 demos",
+                                                               "BC → RL, 8 demos"]
     m_eval = runs / "evals/bc-n4-M/results.json"
     assert arms["BC, 4 demos"]["evals"] == [str(m_eval)]
     scenes = {e["scene_id"] for e in json.loads(m_eval.read_text())["episodes_detail"]}

@@ -132,6 +132,11 @@ def compare(arms: dict[str, list[str | Path]], gains: list[tuple[str, str]] = ()
     return result
 
 
+def _points(d: dict | None) -> str:
+    """A difference in points, "+m ± h"; blank when there is none."""
+    return f"{100 * d['mean']:+.1f} ± {100 * d['ci95']:.1f}" if d else ""
+
+
 def to_markdown(result: dict) -> str:
     """A table of the arms: seeds, success per seed, mean ± 95%, paired vs the first, and
     per-category success."""
@@ -146,21 +151,25 @@ def to_markdown(result: dict) -> str:
              "| arm | seeds | success per seed (%) | mean (%) | paired vs first (points) | "
              "over seeds vs first (points) | " + " | ".join(cats) + " |",
              "| --- | ---: | --- | ---: | ---: | ---: | " + " | ".join("---:" for _ in cats) + " |"]
-    points = lambda d: f"{100 * d['mean']:+.1f} ± {100 * d['ci95']:.1f}" if d else ""  # noqa: E731
     for name, a in arms.items():
         mean = pct(a["success"]) + (f" ± {pct(a['success_ci95'])}" if a["seeds"] > 1 else "")
         lines.append(f"| {name} | {a['seeds']} | "
                      + " / ".join(pct(s) for s in a["success_per_seed"])
-                     + f" | {mean} | {points(a.get('paired_vs_first'))} | "
-                     + f"{points(a.get('seeds_vs_first'))} | "
+                     + f" | {mean} | {_points(a.get('paired_vs_first'))} | "
+                     + f"{_points(a.get('seeds_vs_first'))} | "
                      + " | ".join(pct(a["per_category"].get(c, float("nan"))) for c in cats)
                      + " |")  # fmt: skip
     if result.get("gains"):
-        g0 = result["gains"][0]
-        lines += ["", "Gains: per-episode success (mean over seeds) of one arm minus another's, "
-                  f"paired; vs first: the per-episode difference from `{g0['to']}` − "
-                  f"`{g0['from']}`'s gain.", "",
-                  "| gain | paired (points) | vs first (points) |", "| --- | ---: | ---: |"]
-        lines += [f"| {g['to']} − {g['from']} | {points(g)} | {points(g.get('vs_first'))} |"
-                  for g in result["gains"]]
+        lines += ["", gains_markdown(result["gains"]).rstrip("\n")]
+    return "\n".join(lines) + "\n"
+
+
+def gains_markdown(gains: list[dict]) -> str:
+    """The table of `compare`'s gains: each paired, and each against the first gain."""
+    lines = ["Gains: per-episode success (mean over seeds) of one arm minus another's, paired; "
+             f"vs first: the per-episode difference from `{gains[0]['to']}` − "
+             f"`{gains[0]['from']}`'s gain.", "",
+             "| gain | paired (points) | vs first (points) |", "| --- | ---: | ---: |"]
+    lines += [f"| {g['to']} − {g['from']} | {_points(g)} | {_points(g.get('vs_first'))} |"
+              for g in gains]  # fmt: skip
     return "\n".join(lines) + "\n"

@@ -397,7 +397,7 @@ def reproduce(experiment: str, data_dir: str = "data", scale: str = "default",
         return {"plan_seconds": plan_stages(p.stages, f"reproduce {experiment}")}
     seconds = p.execute()
     results = finish()
-    arms = results.pop("arms")
+    arms, gains = results.pop("arms"), results.pop("gain_pairs", ())
     first = p.presets[0]
     meta = {"experiment": experiment, "scale": scale, "seeds": n_seeds,
             "sizes": asdict(sc), "seconds": float(sum(seconds.values())),
@@ -406,19 +406,20 @@ def reproduce(experiment: str, data_dir: str = "data", scale: str = "default",
                                   for h in p.presets),
             "val_episodes": report.count_episodes(p.episode_dirs[first, "val"]),
             "runs": str(p.runs), "data_dir": str(data)}  # fmt: skip
-    results = {**meta, **results, "presets": other_presets(p, arms)}
+    results = {**meta, **results, "presets": other_presets(p, arms, gains)}
     report.write(root, results)
     print(f"reproduce {experiment}: report in {root / 'report.md'}")
     return results
 
 
-def other_presets(p: Pipeline, arms: dict[str, list[Path]]) -> dict[str, dict]:
+def other_presets(p: Pipeline, arms: dict[str, list[Path]], gains=()) -> dict[str, dict]:
     """The experiment's arms (name: the first preset's evaluation folders) on each other
-    preset's val episodes: over seeds and paired against the first arm (`evaluate.compare`)."""
+    preset's val episodes: over seeds and paired against the first arm, with the `gains`
+    (pairs of arm names) paired (`evaluate.compare`)."""
     from pirlnav.evaluate.compare import compare
 
-    return {h: compare({name: [p.at(f, h) for f in folders] for name, folders in arms.items()})
-            for h in p.presets[1:]}  # fmt: skip
+    return {h: compare({name: [p.at(f, h) for f in folders] for name, folders in arms.items()},
+                       gains) for h in p.presets[1:]}  # fmt: skip
 
 
 def _table2(p: Pipeline):
@@ -607,8 +608,11 @@ def _sources(p: Pipeline):
         for what, steps_of in at.items():
             paired[f"BC → RL, {what}"] = compare({
                 f"BC → RL {src.upper()}": rl_evals(src, steps_of[src]) for src in order})
+        # RL's gain over its own BC at equal steps, per source, and each against FE's
+        pairs = [(f"BC → RL {src.upper()}", f"BC {src.upper()}") for src in order]
         return {"rows": rows, "train_success_target": sel["target"], "figures": [],
-                "hd": hd_note, "paired": paired, "arms": arms}
+                "hd": hd_note, "paired": paired, "gains": compare(arms, pairs)["gains"],
+                "arms": arms, "gain_pairs": pairs}  # fmt: skip
 
     return finish
 
@@ -671,8 +675,10 @@ def _scaling(p: Pipeline):
         for n in ns:
             arms[f"BC, {n} demos"] = [ev / f"bc-n{n}"]
             arms[f"BC → RL, {n} demos"] = [ev / f"pirlnav-n{n}-s{s}" for s in range(p.seeds)]
+        # RL's gain over its own BC at each n, and its change from the fewest demos' gain
+        pairs = [(f"BC → RL, {n} demos", f"BC, {n} demos") for n in ns]
         return {"rows": rows, "paper": report.PAPER_SCALING, "figures": ["scaling.png"],
-                "arms": arms}
+                "gains": compare(arms, pairs)["gains"], "arms": arms, "gain_pairs": pairs}
 
     return finish
 

@@ -359,7 +359,7 @@ def _sources(res: dict) -> list[str]:
                   "same val episodes; per-category columns are success (%).", ""]
         for what, paired in res["paired"].items():
             lines += [f"### {what}", "", to_markdown(paired), ""]
-    return lines
+    return lines + _gains(res, "RL's gain over its own BC, equal BC steps, paired")
 
 
 def _scaling(res: dict) -> list[str]:
@@ -386,7 +386,15 @@ def _scaling(res: dict) -> list[str]:
 
     for r in rows:
         lines += [f"### {r['demos']} demos", "", to_markdown(r["paired"]), ""]
-    return lines
+    return lines + _gains(res, "Does the RL gain shrink as the demos grow? Paired")
+
+
+def _gains(res: dict, title: str) -> list[str]:
+    """A section of RL's paired gains over its own BC on the val episodes (earlier
+    results.json have none)."""
+    from pirlnav.evaluate.compare import gains_markdown
+
+    return [f"## {title}", "", gains_markdown(res["gains"])] if res.get("gains") else []
 
 
 def _presets(res: dict) -> list[str]:
