@@ -8,7 +8,14 @@ import pytest
 import pirlnav.cli as cli
 from pirlnav import api
 from pirlnav.experiments.quickstart import SCALES, QuickstartScale
-from pirlnav.experiments.stages import PRIOR_S, Stage, pace, plan_stages, run_stages
+from pirlnav.experiments.stages import (
+    PRIOR_S,
+    Stage,
+    kind_pace,
+    pace,
+    plan_stages,
+    run_stages,
+)
 
 
 def test_default_scale_is_the_paper_recipe_shape():
@@ -50,6 +57,31 @@ def test_pace_follows_the_stages_not_one_paused_stage():
     assert pace(paused) == 2.0
     assert pace([(30.0, 10.0)]) == 1.0  # one short stage barely weighs against the prior
     assert pace([(30.0, PRIOR_S * 2)]) == 30.0 / (PRIOR_S * 2)
+
+
+def test_each_kind_of_stage_is_paced_by_its_own_kind(monkeypatch, capsys):
+    """SP demos that take half their estimate rescale the SP demos after them, not a BC that
+    ran as estimated (the whole-pipeline median would halve the BC's time left too); a kind
+    that has not finished yet takes the pace of all finished stages."""
+    clock = [0.0]
+    monkeypatch.setattr("pirlnav.experiments.stages.time.perf_counter", lambda: clock[0])
+
+    def taking(seconds):
+        return lambda: clock.__setitem__(0, clock[0] + seconds)
+
+    stages = [Stage("sp S", 600, lambda: False, taking(300), kind="demo-sp"),
+              Stage("bc one", 300, lambda: False, taking(300), kind="bc"),
+              Stage("sp M", 600, lambda: False, taking(300), kind="demo-sp"),
+              Stage("bc two", 300, lambda: False, taking(300), kind="bc")]  # fmt: skip
+    run_stages(stages, "t")
+    out = capsys.readouterr().out
+    assert "bc one (about 2.5 min;" in out  # no BC finished yet: all stages' pace, 0.5
+    assert "sp M (about 5.0 min; about 10.0 min left in all)" in out  # 0.5 x 600 + 1.0 x 300
+    assert "bc two (about 5.0 min;" in out  # BC's own pace, 1.0
+    finished = {"demo-sp": [(300.0, 600.0)], "bc": [(300.0, 300.0)]}
+    assert kind_pace(finished, "demo-sp") == 0.5 and kind_pace(finished, "bc") == 1.0
+    assert kind_pace(finished, "rl") == pace([(300.0, 600.0), (300.0, 300.0)])
+    assert kind_pace({}, "rl") == 1.0
 
 
 def test_quickstart_tiny_interrupted_then_resumed(tmp_path, monkeypatch):

@@ -174,7 +174,7 @@ def quickstart(data_dir: str = "data", scale: str = "default", out: str | None =
         return Stage(f"evaluate {'BC' if name == 'bc' else 'BC -> RL'} on {where}",
                      sc.estimates[4 if name == "bc" else 5],
                      lambda: output_done(out, call, (checkpoint_file(run),)),
-                     lambda: run_output_stage(out, call, (checkpoint_file(run),)))
+                     lambda: run_output_stage(out, call, (checkpoint_file(run),)), kind="eval")
 
     def demo_stage(h: str) -> Stage:
         def done() -> bool:  # collect_demos refuses a folder of another --per-house
@@ -183,7 +183,7 @@ def quickstart(data_dir: str = "data", scale: str = "default", out: str | None =
 
         where = f" in {h} houses" if several else ""
         return Stage(f"{sc.demos} FE demonstrations{where}", sc.estimates[1], done,
-                     demo_call[h])
+                     demo_call[h], kind="demo-fe")
 
     stages = [
         Stage("houses and episodes", sc.estimates[0], episodes_done, episodes),
@@ -195,11 +195,11 @@ def quickstart(data_dir: str = "data", scale: str = "default", out: str | None =
               lambda: adopt_twin(bc_run, bc_call, sc.bc_steps, data / "runs")
               or run_training(bc_run, bc_call),
               twin=lambda: copyable_twin(bc_run, bc_call, sc.bc_steps, data / "runs"),
-              progress=lambda: trained_fraction(bc_run, bc_call, sc.bc_steps)),
+              progress=lambda: trained_fraction(bc_run, bc_call, sc.bc_steps), kind="bc"),
         Stage(f"RL finetuning (pirlnav), {sc.rl_steps:,} steps", sc.estimates[3],
               lambda: train_done(rl_run, rl_call, sc.rl_steps),
               lambda: run_training(rl_run, rl_call),
-              progress=lambda: trained_fraction(rl_run, rl_call, sc.rl_steps)),
+              progress=lambda: trained_fraction(rl_run, rl_call, sc.rl_steps), kind="rl"),
         *[eval_stage(name, run, h) for h in presets
           for name, run in (("bc", bc_run), ("pirlnav", rl_run))],
     ]  # fmt: skip

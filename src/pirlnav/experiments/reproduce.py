@@ -128,8 +128,9 @@ SCALES = {
 
 # Seconds per unit on the 2-core reference machine, for the time left (table2 --scale strong
 # on 2026-12-16: BC 3,720 samples/s with the semantic loss, RL 3,870 env steps/s, 200 val
-# episodes in 9-15 s without videos).
-RATES = {"demo": 0.1, "bc": 1 / 3700, "rl": 1 / 3900, "eval": 0.07}
+# episodes in 9-15 s without videos; sources --scale large on 2026-12-17: 3,000 SP demos in
+# 168 s on S, 348 s on M, so about half of FE's 0.1 s per S demo).
+RATES = {"demo-fe": 0.1, "demo-sp": 0.055, "bc": 1 / 3700, "rl": 1 / 3900, "eval": 0.07}
 OVERHEAD_S = 1.0
 PRESET_COST = {"S": 1.0, "M": 2.5}
 """Cost of a demo or an episode in a preset's houses against S's (FE demos on M took 2.5x S's
@@ -159,8 +160,9 @@ class Pipeline:
         self.train_houses = sc.rl_houses
         """Houses of the RL training episodes (20 each)."""
 
-    def add(self, name: str, estimate: float, done, run, twin=None, progress=None) -> None:
-        self.stages.append(Stage(name, OVERHEAD_S + estimate, done, run, twin, progress))
+    def add(self, name: str, estimate: float, done, run, twin=None, progress=None,
+            kind: str = "") -> None:
+        self.stages.append(Stage(name, OVERHEAD_S + estimate, done, run, twin, progress, kind))
 
     def rel(self, run: Path) -> str:
         return str(run.relative_to(self.data / "runs"))
@@ -198,11 +200,12 @@ class Pipeline:
         for h in self.presets:
             folder = demos_dir(self.data, source, h, "train")
             self.add(f"{n} {source.upper()} demonstrations{self.where(h)}",
-                     RATES["demo"] * n * preset_cost(h),
+                     RATES[f"demo-{source}"] * n * preset_cost(h),
                      lambda folder=folder: demo_count(folder) >= n,
                      Call(api.collect_demos, {"source": source, "preset": h, "num": n,
                                               "per_house": self.sc.demos_per_house,
-                                              "envs": 2 * self.sc.envs, **self.d}))  # fmt: skip
+                                              "envs": 2 * self.sc.envs, **self.d}),
+                     kind=f"demo-{source}")  # fmt: skip
 
     def first_demos(self, source: str, n: int):
         """The folder holding exactly the first `n` demos of the source (a stage writes a
@@ -259,7 +262,7 @@ class Pipeline:
 
         self.add(f"BC {self.rel(run)}, {sc.bc_steps:,} steps", RATES["bc"] * sc.bc_steps,
                  lambda: train_done(run, call, sc.bc_steps), go, twin,
-                 lambda: trained_fraction(run, call, sc.bc_steps))  # fmt: skip
+                 lambda: trained_fraction(run, call, sc.bc_steps), kind="bc")  # fmt: skip
 
     def finetune_call(self, run: Path, init, recipe: str, seed: int) -> Call:
         """`api.finetune` of a BC run folder or checkpoint into `run`."""
@@ -300,7 +303,7 @@ class Pipeline:
                  lambda: self.run_finetune(run, init, recipe, seed),
                  lambda: self.finetune_twin(run, init, recipe, seed),
                  lambda: trained_fraction(run, self.finetune_call(run, init, recipe, seed),
-                                          sc.rl_steps))  # fmt: skip
+                                          sc.rl_steps), kind="rl")  # fmt: skip
 
     def at(self, out: Path, h: str) -> Path:
         """An evaluation folder on preset h's episodes: `out` itself for the first preset,
@@ -337,9 +340,12 @@ class Pipeline:
         n = episodes or self.sc.eval_episodes
         where = f" of {', '.join(self.presets)}" if len(self.presets) > 1 else ""
         self.add(f"evaluate {out.relative_to(self.evals)} on {n} {split} episodes{where}",
-                 RATES["eval"] * n * sum(map(preset_cost, self.presets)),
-                 lambda: self.eval_done(out, target, split, n),
-                 lambda: self.run_eval(out, target, split, n))  # fmt: skip
+                 self.eval_estimate(n), lambda: self.eval_done(out, target, split, n),
+                 lambda: self.run_eval(out, target, split, n), kind="eval")  # fmt: skip
+
+    def eval_estimate(self, episodes: int) -> float:
+        """Seconds of an evaluation of `episodes` on every preset."""
+        return RATES["eval"] * episodes * sum(map(preset_cost, self.presets))
 
     def execute(self) -> dict[str, float]:
         """Run the stages; seconds per stage, an earlier run's where cached."""
@@ -566,10 +572,10 @@ def _sources(p: Pipeline):
                 p.run_eval(ev / picked(src, s).name, picked(src, s))
 
             p.add(f"RL (pirlnav, seed {s}) from the {src.upper()} BC checkpoint nearest the "
-                  "common train success", RATES["rl"] * sc.rl_steps, rl_done, rl_go)
+                  "common train success", RATES["rl"] * sc.rl_steps, rl_done, rl_go, kind="rl")
             p.add(f"evaluate that {src.upper()} run (seed {s}) on {sc.eval_episodes} val "
-                  "episodes",
-                  RATES["eval"] * sc.eval_episodes, ev_done, ev_go)  # fmt: skip
+                  "episodes", p.eval_estimate(sc.eval_episodes), ev_done, ev_go,
+                  kind="eval")  # fmt: skip
 
     def finish() -> dict:
         sel, ts = selection(), train_success()

@@ -6,7 +6,11 @@ done is skipped, so a second run, or a run after an interruption, picks up where
 Time left is the remaining stages' estimates scaled by how fast the finished ones ran against
 theirs: the median of their time / estimate ratios, weighted by their estimates, with a prior of
 PRIOR_S seconds run as estimated. A median, so that one stage slowed by a pause (SIGSTOP, a
-suspended laptop) or by a job beside it does not inflate every later estimate.
+suspended laptop) or by a job beside it does not inflate every later estimate. Each stage is
+scaled by the finished stages of its own kind (a source's demos, BC, RL, evaluation:
+`Stage.kind`), and by all finished stages until one of its kind has finished: an estimate that
+is off for one kind (SP demos took half of FE's estimate) then rescales that kind alone, not
+every 45-minute BC after it.
 """
 
 from __future__ import annotations
@@ -45,6 +49,9 @@ class Stage:
     progress: Callable[[], float] | None = None
     """The fraction of its work already done (a training run interrupted and resumed), which
     the time left does not count."""
+    kind: str = ""
+    """What work it is ("demo-fe", "demo-sp", "bc", "rl", "eval"; "" for the rest): the time left
+    scales it by the pace of finished stages of the same kind (module docstring)."""
 
     def done_fraction(self) -> float:
         """`progress()` in [0, 1] (0 without one)."""
@@ -395,6 +402,13 @@ def pace(finished: list[tuple[float, float]]) -> float:
     return ratios[-1][0]
 
 
+def kind_pace(finished: dict[str, list[tuple[float, float]]], kind: str) -> float:
+    """`pace` of the finished stages of `kind` (`finished` by kind), or of all of them while
+    none of that kind has finished."""
+    own = finished.get(kind)
+    return pace(own if own else [f for fs in finished.values() for f in fs])
+
+
 def run_stages(stages: list[Stage], title: str, out=None) -> dict[str, float]:
     """Run the stages not yet done, in order; returns seconds per stage run (0 when cached)."""
     out = out or sys.stdout
@@ -402,7 +416,7 @@ def run_stages(stages: list[Stage], title: str, out=None) -> dict[str, float]:
     if repeated:  # seconds are keyed by name
         raise ValueError(f"stage names repeat: {repeated}")
     seconds: dict[str, float] = {}
-    finished: list[tuple[float, float]] = []
+    finished: dict[str, list[tuple[float, float]]] = {}  # (seconds, estimate) by kind
     n = len(stages)
     t_start = time.perf_counter()
     for i, stage in enumerate(stages):
@@ -410,9 +424,10 @@ def run_stages(stages: list[Stage], title: str, out=None) -> dict[str, float]:
             seconds[stage.name] = 0.0
             print(f"[{title} {i + 1}/{n}] {stage.name}: done already, skipped", file=out)
             continue
-        rate = pace(finished)
         own = stage.seconds_left()  # a twin search each: the current stage's made once
-        left = rate * (own + sum(s.seconds_left() for s in stages[i + 1:]))
+        rate = kind_pace(finished, stage.kind)
+        left = rate * own + sum(kind_pace(finished, s.kind) * s.seconds_left()
+                                for s in stages[i + 1:])  # fmt: skip
         this = f"about {fmt_seconds(rate * own)}" if own else "a copy of the same finished run"
         print(f"[{title} {i + 1}/{n}] {stage.name} ({this}; about {fmt_seconds(left)} left in "
               "all)", file=out, flush=True)  # fmt: skip
@@ -423,6 +438,6 @@ def run_stages(stages: list[Stage], title: str, out=None) -> dict[str, float]:
         print(f"[{title} {i + 1}/{n}] {stage.name}: took {fmt_seconds(seconds[stage.name])}"
               + (" (copied)" if copied else ""), file=out, flush=True)  # fmt: skip
         if not copied:
-            finished.append((seconds[stage.name], estimate))
+            finished.setdefault(stage.kind, []).append((seconds[stage.name], estimate))
     print(f"[{title}] finished in {fmt_seconds(time.perf_counter() - t_start)}", file=out)
     return seconds
