@@ -32,6 +32,26 @@ def recipe(tmp_path_factory):
     return data, val, train, demos, bc, rl, ev
 
 
+def test_a_trained_run_leaves_no_tensorboard_writer_open(recipe):
+    """A run's writer is closed when it ends (a thread and a file each: a pipeline that trains
+    many runs, or one in resumed pieces, in one process would keep them all); its events are
+    on disk."""
+    import threading
+
+    data, val, train, demos, *_ = recipe
+
+    def writers() -> int:
+        return sum("AsyncWriter" in type(t).__name__ for t in threading.enumerate())
+
+    before = writers()
+    api.train_bc(demos.path, BCConfig(num_envs=4, total_steps=2 * 4 * 64), name="bc-closed",
+                 data_dir=data, max_updates=1)  # fmt: skip
+    api.train_bc(demos.path, BCConfig(num_envs=4, total_steps=2 * 4 * 64), name="bc-closed",
+                 data_dir=data, resume=True)  # the second piece
+    assert writers() == before
+    assert len(list((data / "runs" / "bc-closed" / "tb").glob("events.out.tfevents.*"))) == 2
+
+
 def test_the_recipe_returns_result_objects(recipe):
     data, val, train, demos, bc, rl, ev = recipe
     assert val.path == data / "episodes" / "S" / "val" / "val.json.gz" and val.episodes == 3

@@ -282,7 +282,10 @@ def _train(trainer, run, state: dict | None, max_updates: int | None) -> RunResu
         trainer.load_state_dict(state)
         run.truncate_metrics(trainer.steps)
         print(f"resuming {run.path} at step {trainer.steps} (update {trainer.update})")
-    metrics = trainer.train(max_updates=max_updates)
+    try:
+        metrics = trainer.train(max_updates=max_updates)
+    finally:
+        run.close()
     return RunResult(run.path, trainer.steps, metrics)
 
 
@@ -422,7 +425,11 @@ def finetune(cfg: PPOConfig, *, init: PathLike | None = None,
         if run is not None:
             run.truncate_metrics(trainer.steps)
             print(f"resuming {run.path} at step {trainer.steps} (update {trainer.update})")
-    metrics = trainer.train(max_updates=max_updates)
+    try:
+        metrics = trainer.train(max_updates=max_updates)
+    finally:
+        if run is not None:
+            run.close()
     return RunResult(run_path, trainer.steps, metrics)
 
 

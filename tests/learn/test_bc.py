@@ -364,6 +364,21 @@ def test_bf16_autocast_update_on_cuda(demos):
     assert after.dtype == torch.float32  # autocast runs in bf16; the weights stay fp32
 
 
+def test_a_closed_run_writer_reopens_when_logging_again(tmp_path):
+    from pirlnav.learn.runs import RunDir
+
+    run = RunDir(tmp_path / "r", {}, False)
+    run.log(1, {"loss": 1.0})
+    first = run.tensorboard()
+    run.close()
+    run.close()  # twice: nothing left to close
+    run.log(2, {"loss": 0.5})
+    assert run.tensorboard() is not first
+    run.close()
+    lines = (tmp_path / "r" / "metrics.jsonl").read_text().splitlines()
+    assert [json.loads(x)["step"] for x in lines] == [1, 2]
+
+
 def test_resumed_run_takes_device_and_length_from_the_new_invocation(tmp_path):
     from pirlnav.learn.runs import RunDir
 

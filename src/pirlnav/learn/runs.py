@@ -60,6 +60,14 @@ class RunDir:
             self._tb = SummaryWriter(str(self.path / "tb"))
         return self._tb
 
+    def close(self) -> None:
+        """Close the TensorBoard writer (its thread and file): a pipeline that trains many
+        runs in one process, or one run in resumed pieces, would otherwise keep one open per
+        run. Logging again opens a new one."""
+        if self._tb is not None:
+            self._tb.close()
+            self._tb = None
+
     def log(self, step: int, metrics: dict) -> None:
         """Append one metrics line and the scalars to TensorBoard."""
         with open(self.path / "metrics.jsonl", "a") as fh:
