@@ -338,6 +338,47 @@ def test_bc_pieces_resume_after_a_kill(data, table2, monkeypatch):
         whole.read_text().splitlines())  # fmt: skip
 
 
+def test_bc_pieces_resume_after_a_kill_between_checkpoints(data, table2, monkeypatch):
+    """Killed 5 updates past a checkpoint, a BC's metrics run ahead of its last.pt. The piece
+    grid is counted from the checkpoint, which the resume goes on from, so the run still keeps
+    a checkpoint at each piece's end (counted from the metrics, it stopped short of the grid,
+    kept none and failed with "made no progress")."""
+    from dataclasses import replace
+
+    from pirlnav import api
+    from pirlnav.experiments import reproduce as rp
+    from pirlnav.experiments.stages import last_step
+
+    spu = 4 * 64  # the tiny scale's envs x 64 samples per update
+    monkeypatch.setitem(rp.SCALES, "tiny-long", replace(SCALES["tiny"], bc_steps=60 * spu))
+    real = api.train_bc
+
+    @functools.wraps(real)  # the same name: the stage's key stays the same
+    def killed(*args, **kwargs):
+        real(*args, **{**kwargs, "max_updates": 15})  # 20 updates a piece; checkpoints every 10
+        raise KeyboardInterrupt
+
+    def bc_stage():
+        p = rp.Pipeline("killed", "tiny-long", data, 1, data / "out" / "killed-long")
+        p.bc(p.runs / "bc", data / "demos/fe/S/train", keeps=3)
+        return p.runs / "bc", p.stages[0]
+
+    monkeypatch.setattr(api, "train_bc", killed)
+    run, stage = bc_stage()
+    with pytest.raises(KeyboardInterrupt):
+        stage.run()
+    lines = (run / "metrics.jsonl").read_text().splitlines()
+    assert json.loads(lines[-1])["step"] == 15 * spu and last_step(run) == 10 * spu
+    monkeypatch.setattr(api, "train_bc", real)
+    run, stage = bc_stage()
+    stage.run()
+    assert sorted(x.name for x in (run / "checkpoints").glob("ckpt-*.pt")) == [
+        f"ckpt-{s * spu:010d}.pt" for s in (20, 40, 60)]  # fmt: skip (the last: BC's own)
+    assert last_step(run) == 60 * spu
+    steps = [json.loads(x)["step"] for x in (run / "metrics.jsonl").read_text().splitlines()]
+    assert steps == [s * spu for s in range(1, 61)]  # the lines past the checkpoint dropped
+
+
 def test_curves_older_than_their_runs_are_redrawn(data, table2):
     import os
 

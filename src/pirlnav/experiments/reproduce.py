@@ -246,7 +246,8 @@ class Pipeline:
         def go():
             if keeps == 1 and adopt_twin(run, call, sc.bc_steps, self.data / "runs"):
                 return True  # the same BC finished elsewhere (the quickstart's, another one's)
-            # a run made otherwise is set aside by the first run_training: nothing of it kept
+            # a run made otherwise is set aside by the first run_training: nothing of it kept;
+            # steps are the checkpoint's, which a resume goes on from (`last_step`)
             step = last_step(run) if stamp_matches(run, stage_key(call)) else 0
             keep(step)  # an interrupted earlier call may have stopped before keeping it
             while not train_done(run, call, sc.bc_steps):

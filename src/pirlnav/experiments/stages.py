@@ -70,12 +70,20 @@ class Stage:
 
 
 def last_step(run: Path) -> int:
-    """Env steps of a run folder's last metrics line (0 without one or without a checkpoint)."""
+    """Env steps of a run folder's last checkpoint (0 without one): its own count where it
+    holds one, since a run killed between checkpoints has metrics lines past it (a resume
+    drops them and goes on from the checkpoint); else the last metrics line's."""
+    from pirlnav.learn.runs import checkpoint_steps
+
+    ckpt = run / "checkpoints" / "last.pt"
+    if not ckpt.exists():
+        return 0
+    steps = checkpoint_steps(ckpt)
+    if steps is not None:
+        return steps
     meta = run / "metrics.jsonl"
     lines = meta.read_text().splitlines() if meta.exists() else []
-    if not lines or not (run / "checkpoints" / "last.pt").exists():
-        return 0
-    return json.loads(lines[-1])["step"]
+    return json.loads(lines[-1])["step"] if lines else 0
 
 
 def run_reached(run: Path, steps: int) -> bool:

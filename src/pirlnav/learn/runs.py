@@ -133,6 +133,17 @@ def load_checkpoint(path: str | os.PathLike) -> dict:
     return state
 
 
+def checkpoint_steps(path: str | os.PathLike) -> int | None:
+    """The env steps a checkpoint was saved at; None when it is unreadable or holds no count.
+    Memory-mapped: the weights are not read (a few ms for a 15 MB BC checkpoint)."""
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=False, mmap=True)
+    except Exception:  # torch raises several types for corrupt or foreign files
+        return None
+    steps = state.get("steps") if isinstance(state, dict) else None
+    return None if steps is None else int(steps)
+
+
 def policy_digest(path: str | os.PathLike) -> str | None:
     """SHA-256 of the policy a checkpoint (or a run folder's last.pt) holds: its config and
     weights, what RL finetuning starts from. Two copies of one BC checkpoint, or two BC runs
