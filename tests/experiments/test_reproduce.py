@@ -301,11 +301,20 @@ def test_bad_input_exits_2(tmp_path, capsys, argv, match):
     assert not any(tmp_path.iterdir())  # nothing made before the check
 
 
+def bc_in_pieces(data, scale: str):
+    """(run folder, stage) of a BC of the scale kept at 3 points, in a fresh Pipeline (what a
+    new invocation builds)."""
+    from pirlnav.experiments.reproduce import Pipeline
+
+    p = Pipeline("killed", scale, data, 1, data / "out" / f"killed-{scale}")
+    p.bc(p.runs / "bc", data / "demos/fe/S/train", keeps=3)
+    return p.runs / "bc", p.stages[0]
+
+
 def test_bc_pieces_resume_after_a_kill(data, table2, monkeypatch):
     """Killed right after its second piece (before keeping it), BC in pieces resumes, keeps
     every piece's checkpoint and is still the one-go run."""
     from pirlnav import api
-    from pirlnav.experiments.reproduce import Pipeline
 
     real, calls = api.train_bc, []
 
@@ -317,19 +326,14 @@ def test_bc_pieces_resume_after_a_kill(data, table2, monkeypatch):
             raise KeyboardInterrupt
         return out
 
-    def bc_stage():
-        p = Pipeline("killed", "tiny", data, 1, data / "out" / "killed")
-        p.bc(p.runs / "bc", data / "demos/fe/S/train", keeps=3)
-        return p.runs / "bc", p.stages[0]
-
     monkeypatch.setattr(api, "train_bc", killed)
-    run, stage = bc_stage()
+    run, stage = bc_in_pieces(data, "tiny")
     with pytest.raises(KeyboardInterrupt):
         stage.run()
     assert sorted(x.name for x in (run / "checkpoints").glob("ckpt-*.pt")) == [
         "ckpt-0000000256.pt"]  # fmt: skip
     monkeypatch.undo()
-    run, stage = bc_stage()  # a new invocation builds its stages again
+    run, stage = bc_in_pieces(data, "tiny")  # a new invocation builds its stages again
     stage.run()
     assert sorted(x.name for x in (run / "checkpoints").glob("ckpt-*.pt")) == [
         f"ckpt-{s:010d}.pt" for s in (256, 512, 768)]  # fmt: skip
@@ -358,19 +362,14 @@ def test_bc_pieces_resume_after_a_kill_between_checkpoints(data, table2, monkeyp
         real(*args, **{**kwargs, "max_updates": 15})  # 20 updates a piece; checkpoints every 10
         raise KeyboardInterrupt
 
-    def bc_stage():
-        p = rp.Pipeline("killed", "tiny-long", data, 1, data / "out" / "killed-long")
-        p.bc(p.runs / "bc", data / "demos/fe/S/train", keeps=3)
-        return p.runs / "bc", p.stages[0]
-
     monkeypatch.setattr(api, "train_bc", killed)
-    run, stage = bc_stage()
+    run, stage = bc_in_pieces(data, "tiny-long")
     with pytest.raises(KeyboardInterrupt):
         stage.run()
     lines = (run / "metrics.jsonl").read_text().splitlines()
     assert json.loads(lines[-1])["step"] == 15 * spu and last_step(run) == 10 * spu
     monkeypatch.setattr(api, "train_bc", real)
-    run, stage = bc_stage()
+    run, stage = bc_in_pieces(data, "tiny-long")
     stage.run()
     assert sorted(x.name for x in (run / "checkpoints").glob("ckpt-*.pt")) == [
         f"ckpt-{s * spu:010d}.pt" for s in (20, 40, 60)]  # fmt: skip (the last: BC's own)
