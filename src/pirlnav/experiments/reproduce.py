@@ -405,6 +405,10 @@ def reproduce(experiment: str, data_dir: str = "data", scale: str = "default",
     seconds = p.execute()
     results = finish()
     arms, gains = results.pop("arms"), results.pop("gain_pairs", ())
+    if gains:  # RL's gain over its own BC, paired, on the first preset (the others': below)
+        from pirlnav.evaluate.compare import compare
+
+        results["gains"] = compare(arms, gains)["gains"]
     first = p.presets[0]
     meta = {"experiment": experiment, "scale": scale, "seeds": n_seeds,
             "sizes": asdict(sc), "seconds": float(sum(seconds.values())),
@@ -618,8 +622,7 @@ def _sources(p: Pipeline):
         # RL's gain over its own BC at equal steps, per source, and each against FE's
         pairs = [(f"BC → RL {src.upper()}", f"BC {src.upper()}") for src in order]
         return {"rows": rows, "train_success_target": sel["target"], "figures": [],
-                "hd": hd_note, "paired": paired, "gains": compare(arms, pairs)["gains"],
-                "arms": arms, "gain_pairs": pairs}  # fmt: skip
+                "hd": hd_note, "paired": paired, "arms": arms, "gain_pairs": pairs}
 
     return finish
 
@@ -685,7 +688,7 @@ def _scaling(p: Pipeline):
         # RL's gain over its own BC at each n, and its change from the fewest demos' gain
         pairs = [(f"BC → RL, {n} demos", f"BC, {n} demos") for n in ns]
         return {"rows": rows, "paper": report.PAPER_SCALING, "figures": ["scaling.png"],
-                "gains": compare(arms, pairs)["gains"], "arms": arms, "gain_pairs": pairs}
+                "arms": arms, "gain_pairs": pairs}
 
     return finish
 

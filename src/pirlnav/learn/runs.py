@@ -119,13 +119,14 @@ def checkpoint_file(path: str | os.PathLike) -> Path:
     return path / "checkpoints" / "last.pt" if path.is_dir() else path
 
 
-def load_checkpoint(path: str | os.PathLike) -> dict:
-    """torch.load a checkpoint; RunError names the file when it is missing or corrupt."""
+def load_checkpoint(path: str | os.PathLike, mmap: bool = False) -> dict:
+    """torch.load a checkpoint; RunError names the file when it is missing or corrupt.
+    `mmap` maps the tensors instead of reading them (for a look at its counts)."""
     path = Path(path)
     if not path.is_file():
         raise RunError(f"{path}: no such checkpoint")
     try:
-        state = torch.load(path, map_location="cpu", weights_only=False)
+        state = torch.load(path, map_location="cpu", weights_only=False, mmap=mmap)
     except Exception as err:  # torch raises several types for corrupt files
         raise RunError(f"{path}: not a readable checkpoint ({type(err).__name__}: {err})") from None
     if not isinstance(state, dict) or "policy" not in state:
@@ -137,10 +138,9 @@ def checkpoint_steps(path: str | os.PathLike) -> int | None:
     """The env steps a checkpoint was saved at; None when it is unreadable or holds no count.
     Memory-mapped: the weights are not read (a few ms for a 15 MB BC checkpoint)."""
     try:
-        state = torch.load(path, map_location="cpu", weights_only=False, mmap=True)
-    except Exception:  # torch raises several types for corrupt or foreign files
+        steps = load_checkpoint(path, mmap=True).get("steps")
+    except RunError:
         return None
-    steps = state.get("steps") if isinstance(state, dict) else None
     return None if steps is None else int(steps)
 
 
