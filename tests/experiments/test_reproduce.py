@@ -146,6 +146,7 @@ def test_sources(data, sources, table2):
     assert g_sp["mean"] == pytest.approx(rl_sp["success"] - bc_sp["success"])
     assert g_sp["vs_first"]["mean"] == pytest.approx(g_sp["mean"] - g_fe["mean"])
     assert "## RL's gain over its own BC, equal BC steps, paired" in report
+    assert (root / "sources.png").stat().st_size > 0 and "](sources.png)" in report
     # every stage's time is kept, and ± over the RL seeds is their t interval (one seed: none)
     times = sources["stage_seconds"]
     evals = {f"evaluate that {src} run (seed 0) on 2 val episodes" for src in ("SP", "FE")}

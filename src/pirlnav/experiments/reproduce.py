@@ -621,7 +621,8 @@ def _sources(p: Pipeline):
                 f"BC → RL {src.upper()}": rl_evals(src, steps_of[src]) for src in order})
         # RL's gain over its own BC at equal steps, per source, and each against FE's
         pairs = [(f"BC → RL {src.upper()}", f"BC {src.upper()}") for src in order]
-        return {"rows": rows, "train_success_target": sel["target"], "figures": [],
+        report.plot_sources(rows, sel["target"], tuple(p.presets), p.root / "sources.png")
+        return {"rows": rows, "train_success_target": sel["target"], "figures": ["sources.png"],
                 "hd": hd_note, "paired": paired, "arms": arms, "gain_pairs": pairs}
 
     return finish

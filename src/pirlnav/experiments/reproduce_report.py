@@ -186,6 +186,63 @@ def plot_scaling(rows: list[dict], out: Path) -> None:
     plt.close(fig)
 
 
+def plot_sources(rows: list[dict], target: float, presets: tuple[str, ...], out: Path) -> None:
+    """Left: each source's val success on the first preset, BC and BC -> RL from equal BC
+    steps and from equal train success (95% interval over RL seeds), the paper's BC and RL-FT
+    as markers. Right: train success along each BC (the mean over the presets), the common
+    target and each source's picked checkpoint."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from pirlnav.task.show import save_figure_atomic
+
+    fig, (bars, along) = plt.subplots(1, 2, figsize=(9, 4.2))
+    x = np.arange(len(rows))
+    arms = [("BC", lambda r: (r["bc"]["success"], 0.0)),
+            ("BC → RL, equal BC steps", lambda r: _seed_mean(r["rl_equal_steps"])),
+            ("BC → RL, equal train success",
+             lambda r: _seed_mean(r["equal_train_success"]["rl"]))]
+    width = 0.8 / len(arms)
+    for i, (label, value) in enumerate(arms):
+        mean, half = np.array([value(r) for r in rows]).T
+        bars.bar(x + (i - 1) * width, 100 * mean, width, label=label,
+                 yerr=100 * half if half.any() else None, capsize=3)  # fmt: skip
+    # the paper's BC on the BC bar, its RL-FT (from equal train success) on that arm's bar
+    for key, dx, marker, label in (("paper_bc_success", -width, "x", "paper BC"),
+                                   ("paper_rl_success", width, "*", "paper RL-FT")):  # fmt: skip
+        bars.scatter(x + dx, [r[key] for r in rows], marker=marker, s=60, color="k", zorder=3,
+                     label=label)  # fmt: skip
+    bars.set_xticks(x, [r["source"].upper() for r in rows])
+    bars.set_ylabel(f"val success, {presets[0]} houses (%)")
+    bars.set_ylim(0, 100)
+    bars.grid(axis="y", alpha=0.3)
+    bars.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=2)
+    for r in rows:
+        steps = [t["step"] / 1e6 for t in r["train_success_along_bc"]]
+        line, = along.plot(steps, [100 * t["success"] for t in r["train_success_along_bc"]],
+                           marker="o", label=r["source"].upper())  # fmt: skip
+        pick = r["equal_train_success"]
+        along.scatter([pick["bc_step"] / 1e6], [100 * pick["bc_train_success"]], s=150,
+                      facecolors="none", edgecolors=line.get_color(), zorder=3)  # fmt: skip
+    along.axhline(100 * target, ls="--", color="gray", label="common target (picks circled)")
+    along.set_xlabel("BC steps (millions)")
+    along.set_ylabel("train success, " + (" and ".join(presets) if len(presets) > 1 else
+                                           presets[0]) + " houses (%)")
+    along.set_ylim(0, 100)
+    along.grid(alpha=0.3)
+    along.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.18), ncol=3)
+    fig.tight_layout()
+    save_figure_atomic(fig, out)
+    plt.close(fig)
+
+
+def _seed_mean(stats: dict) -> tuple[float, float]:
+    """Success's mean over seeds and its 95% interval over them (0 for one seed)."""
+    return stats["success"], stats["success_seeds_ci95"] or 0.0
+
+
 def _pm(r: dict, k: str) -> str:
     """'mean ± 95% interval over seeds' in percent (just the mean for one seed)."""
     half = r.get(f"{k}_seeds_ci95")
@@ -350,6 +407,8 @@ def _sources(res: dict) -> list[str]:
         f"{PAPER_SOURCES['fe']['paper_bc_success']}% BC success (~12M steps each), then "
         f"{PAPER_SOURCES['sp']['paper_rl_success']}% / {PAPER_SOURCES['fe']['paper_rl_success']}%"
         " after RL-FT from equal train success.", "",
+        *(line for f in res.get("figures", [])  # reports before the figure have none
+          for line in (f"![val success per source, and train success along BC]({f})", "")),
     ]  # fmt: skip
     from pirlnav.evaluate.compare import to_markdown
 
