@@ -166,8 +166,7 @@ def plot_scaling(rows: list[dict], out: Path) -> None:
 
     n = [r["demos"] for r in rows]
     bc, bc_err = ([r["bc"][k] for r in rows] for k in ("success", "success_ci95"))
-    rl = [r["rl"]["success"] for r in rows]
-    rl_err = [r["rl"]["success_seeds_ci95"] or 0.0 for r in rows]  # None for one seed
+    rl, rl_err = zip(*(_seed_mean(r["rl"]) for r in rows))  # no interval for one seed: 0
     fig, ax = plt.subplots(figsize=(5, 3.5))
     ax.errorbar(n, [100 * v for v in bc], yerr=[100 * v for v in bc_err], marker="o",
                 capsize=3, label="BC (95% CI of the evaluation)")  # fmt: skip
@@ -228,8 +227,7 @@ def plot_sources(rows: list[dict], target: float, presets: tuple[str, ...], out:
                       facecolors="none", edgecolors=line.get_color(), zorder=3)  # fmt: skip
     along.axhline(100 * target, ls="--", color="gray", label="common target (picks circled)")
     along.set_xlabel("BC steps (millions)")
-    along.set_ylabel("train success, " + (" and ".join(presets) if len(presets) > 1 else
-                                           presets[0]) + " houses (%)")
+    along.set_ylabel(f"train success, {' and '.join(presets)} houses (%)")
     along.set_ylim(0, 100)
     along.grid(alpha=0.3)
     along.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.18), ncol=3)

@@ -73,9 +73,9 @@ def last_step(run: Path) -> int:
     """Env steps of a run folder's last checkpoint (0 without one): its own count where it
     holds one, since a run killed between checkpoints has metrics lines past it (a resume
     drops them and goes on from the checkpoint); else the last metrics line's."""
-    from pirlnav.learn.runs import checkpoint_steps
+    from pirlnav.learn.runs import checkpoint_file, checkpoint_steps
 
-    ckpt = run / "checkpoints" / "last.pt"
+    ckpt = checkpoint_file(run)
     if not ckpt.exists():
         return 0
     steps = checkpoint_steps(ckpt)
