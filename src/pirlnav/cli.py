@@ -242,8 +242,7 @@ def cmd_teleop(args) -> None:
         raise UsageError(f"--port must be in 0..65535, got {args.port}")
     if args.session_timeout <= 0:
         raise UsageError(f"--session-timeout must be positive, got {args.session_timeout}")
-    folder = episodes_or_default(args.episodes, data_dir=args.data_dir, preset="S",
-                                 split="train", benchmark=args.benchmark)  # fmt: skip
+    folder = Path(args.episodes) if args.episodes else _teleop_episodes(args)
     dataset = read_dataset(folder)
     if not dataset.episodes:
         raise UsageError(f"{folder}: has no episodes")
@@ -262,6 +261,18 @@ def cmd_teleop(args) -> None:
     print(f"pirlnav teleop: {len(dataset.episodes)} episodes of {folder}; "
           + ("practice, nothing recorded" if args.practice else f"demos -> {out}"), flush=True)
     serve(teleop, args.host, args.port)
+
+
+def _teleop_episodes(args) -> Path:
+    """Teleop's default episodes: DATA/episodes/BENCHMARK/S/teleop, train episodes of the demo
+    houses (from train house 0, before RL's first: human demos are demos), made if missing."""
+    from pirlnav.api import episodes_dir, make_episodes
+
+    folder = episodes_dir(args.data_dir, "S", "teleop", args.benchmark)
+    if not folder.exists():
+        make_episodes("train", preset="S", houses=400, per_house=20, start=0, out=folder,
+                      data_dir=args.data_dir, benchmark=args.benchmark)  # fmt: skip
+    return folder
 
 
 def cmd_bc(args) -> None:
@@ -630,9 +641,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--port", type=int, default=8765, help="port (default 8765; 0: any free)")
     p.add_argument("--resolution", type=int, default=256, help="egocentric view size (256)")
     p.add_argument("--episodes", "--episodes-file", default=None, help="Habitat json.gz "
-                   "episodes of embedded "
-                   "houses (default DATA/episodes/S/train, made if missing); demos go to "
-                   "DATA/demos/hd/PRESET/SPLIT")  # fmt: skip
+                   "episodes of embedded houses (default DATA/episodes/BENCHMARK/S/teleop: "
+                   "train episodes of the demo houses, made if missing); demos go to "
+                   "DATA/demos/BENCHMARK/hd/PRESET/SPLIT")  # fmt: skip
     p.add_argument("--practice", action="store_true", help="show the top-down map and the "
                    "path; nothing is recorded")  # fmt: skip
     p.add_argument("--session-timeout", type=float, default=1800.0, help="seconds a session "
@@ -672,7 +683,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--init", default=None, help="BC run folder or checkpoint .pt to start from "
                    "(its network)")  # fmt: skip
     p.add_argument("--episodes", default=None, help="episode folder the learner drives "
-                   "(default DATA/episodes/PRESET/train, made if missing)")  # fmt: skip
+                   "(default DATA/episodes/BENCHMARK/PRESET/train, made if missing)")  # fmt: skip
     _house_preset(p)
     p.add_argument("--houses", type=int, default=400, help="train houses when the episodes "
                    "are made (x 20 episodes)")  # fmt: skip
@@ -742,8 +753,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "demonstration split)")  # fmt: skip
     _house_preset(p, "house preset of the split (S, M)")
     p.add_argument("--episodes", "--episodes-file", dest="episodes", default=None,
-                   help="episode folder or json.gz (default DATA/episodes/PRESET/SPLIT, made "
-                   "if missing)")  # fmt: skip
+                   help="episode folder or json.gz (default "
+                   "DATA/episodes/BENCHMARK/PRESET/SPLIT, made if missing)")  # fmt: skip
     p.add_argument("--num-episodes", dest="num_episodes", type=int, default=None,
                    help="evaluate N episodes (default all; which ones: --subset)")
     p.add_argument("--subset", default="first", choices=["first", "houses"],
@@ -779,7 +790,7 @@ def build_parser() -> argparse.ArgumentParser:
         _device(p)
         p.add_argument("--episodes", "--episodes-file", dest="episodes", default=None,
                        nargs="+", help="training episodes folder; several are joined (default "
-                       "DATA/episodes/PRESET/train, made if missing)")  # fmt: skip
+                       "DATA/episodes/BENCHMARK/PRESET/train, made if missing)")  # fmt: skip
         p.add_argument("--houses", type=int, default=50, help="houses of the default training "
                        "episodes when they are made")  # fmt: skip
         _benchmark(p, "the default training episodes")
@@ -846,15 +857,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-gifs", action="store_true", help="skip the GIF of each mode")
 
     p = add("quickstart", cmd_quickstart, "the main job: S houses, FE demos, BC, PIRLNav RL "
-            "finetuning, val evaluation and a report (cached stages: rerun to resume)")
-    p.add_argument("--scale", default="default", help="default (S houses, about 22-30 min on 2 "
+            "finetuning, evaluation on val and test and a report (cached stages: rerun to "
+            "resume)")  # fmt: skip
+    p.add_argument("--scale", default="default", help="default (S houses, about 30 min on 2 "
                    "cores), large (S and M houses: twice the demos per preset, BC and RL "
-                   "trained on both, evaluated on each; about 1.75 h: 74.5 / 77.5%% on S "
-                   "val, 47.5 / 54.5%% on M, seeds 0 / 1) or tiny (a minute, for "
-                   "tests)")  # fmt: skip
+                   "trained on both, evaluated on each; a few hours; docs/results.md) or tiny "
+                   "(a minute, for tests)")  # fmt: skip
     p.add_argument("--seed", type=int, default=0, help="seed of BC and RL; the houses, "
                    "episodes, demos and evaluations stay the same, so seeds pair over the "
-                   "same val episodes (default 0)")  # fmt: skip
+                   "same val and test episodes (default 0)")  # fmt: skip
     p.add_argument("--out", default=None, help="report folder (default DATA/runs/quickstart, "
                    "or DATA/runs/quickstart-SCALE; -v1 added for benchmark v1, -seedN for a "
                    "seed other than 0)")  # fmt: skip

@@ -10,8 +10,8 @@ Every step is a cached `Stage` that makes one call of `pirlnav.api` (`make_episo
 commands), so a second run skips what is done and an interrupted one resumes. The report
 (report.md beside the paper's numbers, results.json, PNGs) goes to DATA/reproduce/EXPERIMENT or
 --out; runs and evaluations to DATA/runs/reproduce/EXPERIMENT/SCALE, episodes to
-DATA/episodes/PRESET/reproduce-SCALE, so scales never mix and a new --out reuses everything
-already computed. A scale of several house presets (`large`: S and M) trains every run on all
+DATA/episodes/BENCHMARK/PRESET/reproduce-SCALE, so scales never mix and a new --out reuses
+everything already computed. A scale of several house presets (`large`: S and M) trains every run on all
 of them and evaluates every run on each preset's val.
 """
 

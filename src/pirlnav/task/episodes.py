@@ -255,6 +255,20 @@ def field_with_sources(nav: NavGrid, points: np.ndarray) -> tuple[np.ndarray, np
     return dist.astype(np.float32), sources.astype(np.int64)
 
 
+def _start_nodes(house: House, nav: NavGrid, cfg: EpisodeConfig):
+    """What both samplers start from (after checking cfg): the grid's nav bank, its navigable
+    nodes and their positions, which of them lie on a storey floor (not on a flight), and
+    each one's storey where cfg.goal_floor needs it (else None)."""
+    check_episode_config(cfg)
+    nav_bank: NavBank = build_nav_bank([nav])
+    nodes = np.flatnonzero(nav.navigable.ravel())
+    node_pos = nav.node_positions(nodes)
+    floors = np.array([house.floor_height(s) for s in range(house.num_storeys)])
+    on_floor = np.min(np.abs(node_pos[:, 1:2] - floors[None]), axis=1) < 1e-6
+    node_floor = house.storeys_at(node_pos[:, 1]) if cfg.goal_floor != "any" else None
+    return nav_bank, nodes, node_pos, on_floor, node_floor
+
+
 def habitat_candidates(
     house: House, nav: NavGrid, goals: dict[str, list[Goal]], rng: np.random.Generator,
     cfg: EpisodeConfig, count: int,
@@ -267,15 +281,9 @@ def habitat_candidates(
     view point) and only on an island of radius >= island_radius; the heading is uniform.
     Drawing in proportion to the keep probability is Habitat's draw-and-reject loop, less its
     retry cap. `goal_floor` filters the starts as in `sample_episodes`."""
-    check_episode_config(cfg)
-    nav_bank: NavBank = build_nav_bank([nav])
-    nodes = np.flatnonzero(nav.navigable.ravel())
-    node_pos = nav.node_positions(nodes)
-    floors = np.array([house.floor_height(s) for s in range(house.num_storeys)])
-    on_floor = np.min(np.abs(node_pos[:, 1:2] - floors[None]), axis=1) < 1e-6
+    nav_bank, nodes, node_pos, on_floor, node_floor = _start_nodes(house, nav, cfg)
     if island_radius(nav) < cfg.island_radius:
         return {}
-    node_floor = house.storeys_at(node_pos[:, 1]) if cfg.goal_floor != "any" else None
     zeros = np.zeros(len(nodes), np.int64)
     out: dict[str, list[Episode]] = {}
     for name in [sorted(goals)[i] for i in rng.permutation(len(goals))]:
@@ -365,13 +373,7 @@ def sample_episodes(
 ) -> list[Episode]:
     """Episodes with a start on a storey floor whose goal category is present and reachable
     (and, with cfg.goal_floor, whose nearest goal is on another storey or on the same one)."""
-    check_episode_config(cfg)
-    nav_bank: NavBank = build_nav_bank([nav])
-    nodes = np.flatnonzero(nav.navigable.ravel())
-    node_pos = nav.node_positions(nodes)
-    floors = np.array([house.floor_height(s) for s in range(house.num_storeys)])
-    on_floor = np.min(np.abs(node_pos[:, 1:2] - floors[None]), axis=1) < 1e-6
-    node_floor = house.storeys_at(node_pos[:, 1]) if cfg.goal_floor != "any" else None
+    nav_bank, nodes, node_pos, on_floor, node_floor = _start_nodes(house, nav, cfg)
     per_category = {}
     for name, cat_goals in goals.items():
         fld = goal_field(nav, cat_goals)
