@@ -496,8 +496,9 @@ def evaluate(target: PathLike, *, episodes: PathLike | None = None, split: str =
     success, SPL, soft SPL, distance, per category, 95% intervals clustered by house, `video`
     GIFs, in `out` (default DATA/evals/NAME-PRESET-SPLIT). Episodes: `episodes`, else
     DATA/episodes/BENCHMARK/HOUSE_PRESET/SPLIT (sampled when missing). `subset`: the first
-    `num_episodes` of the file (`first`), or as many spread over every house (`houses`: each
-    house's first episodes in turn, task.dataset.spread_over_houses). A policy sees frames at
+    `num_episodes` of the file (`first`), or as many spread over every house (`houses`: the
+    houses in turn, each giving its episode of the category the subset has least of,
+    task.dataset.spread_over_houses). A policy sees frames at
     the resolution it was trained on; `resolution` is for baselines."""
     from pirlnav.config import EnvConfig, SimConfig
     from pirlnav.evaluate.run import run_evaluation

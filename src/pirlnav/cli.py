@@ -759,7 +759,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="evaluate N episodes (default all; which ones: --subset)")
     p.add_argument("--subset", default="first", choices=["first", "houses"],
                    help="with --num-episodes: the first N of the file (first), or N spread "
-                   "over every house, its first episodes in turn (houses)")
+                   "over every house, categories balanced (houses)")
     _benchmark(p, "the default episodes")
     _device(p, amp=False)
     p.add_argument("--envs", type=int, default=16, help="environments run together")

@@ -155,3 +155,22 @@ def test_v2_stairs_risers_are_half_the_climb():
     assert len(heights) >= 26 and np.allclose(rise, 0.1)  # 26 treads of 0.1 m
     assert nav.vertical and not build_navgrid(generate_house("M", seed, version=1)).vertical
     assert math.isclose(heights.max() * house.voxel_size + house.origin[1], house.floor_height(1))
+
+
+def test_a_subset_spread_over_houses_keeps_every_house_and_balances_categories():
+    from pirlnav.task.dataset import EpisodeDataset, spread_over_houses
+    from pirlnav.task.episodes import Episode
+
+    # 6 houses x 6 episodes; every house's first three are chairs, so "each house's first
+    # episodes" (the old rule) would give 18 chairs of 18
+    cats = ["chair", "chair", "chair", "bed", "sofa", "plant"]
+    eps = [Episode(f"{h}-{j}", f"house{h}", np.zeros(3), 0.0, cats[j], 2.0)
+           for h in range(6) for j in range(6)]  # fmt: skip
+    sub = spread_over_houses(EpisodeDataset(episodes=eps), 18)
+    per_house = [sum(e.scene_id == f"house{h}" for e in sub.episodes) for h in range(6)]
+    per_cat = {c: sum(e.object_category == c for e in sub.episodes) for c in set(cats)}
+    assert per_house == [3] * 6
+    assert sum(per_cat.values()) == 18 and max(per_cat.values()) - min(per_cat.values()) <= 1
+    assert [e.episode_id for e in sub.episodes] == sorted(
+        (e.episode_id for e in sub.episodes), key=lambda i: [int(x) for x in i.split("-")])
+    assert len(spread_over_houses(EpisodeDataset(episodes=eps), 100).episodes) == 36

@@ -343,16 +343,29 @@ def read_dataset(path: str | os.PathLike, check_categories: bool = True) -> Epis
 
 
 def spread_over_houses(dataset: EpisodeDataset, n: int) -> EpisodeDataset:
-    """The dataset's first `n` episodes when they are taken from its houses in turn: every
-    house's first episode, then every house's second, ... (a subset that spans all houses, for
-    an evaluation shorter than the split), kept in the file's order."""
-    rank, seen = [], {}
-    for ep in dataset.episodes:
-        rank.append(seen.get(ep.scene_id, 0))
-        seen[ep.scene_id] = rank[-1] + 1
-    order = sorted(range(len(rank)), key=lambda i: (rank[i], i))[:n]
-    keep = sorted(order)
-    return replace(dataset, episodes=[dataset.episodes[i] for i in keep])
+    """`n` episodes taken from the dataset's houses in turn (a subset that spans all houses,
+    for an evaluation shorter than the split), kept in the file's order. In each round every
+    house, in the order the file first names them, gives the one of its episodes not yet taken
+    whose goal category has the fewest episodes in the subset so far (ties: its earliest), so
+    each house gives n / houses episodes and the categories stay as balanced as the houses
+    allow: the split's first episodes of each house are not balanced by themselves
+    (task.episodes.balance_categories balances the whole split)."""
+    houses: dict[str, list[int]] = {}
+    for i, ep in enumerate(dataset.episodes):
+        houses.setdefault(ep.scene_id, []).append(i)
+    cats = [ep.object_category for ep in dataset.episodes]
+    n = min(n, len(dataset.episodes))
+    taken: list[int] = []
+    count: dict[str, int] = {}
+    while len(taken) < n:
+        for left in houses.values():
+            if not left or len(taken) == n:
+                continue
+            pick = min(left, key=lambda i: (count.get(cats[i], 0), i))
+            left.remove(pick)
+            count[cats[pick]] = count.get(cats[pick], 0) + 1
+            taken.append(pick)
+    return replace(dataset, episodes=[dataset.episodes[i] for i in sorted(taken)])
 
 
 def join_datasets(datasets: Iterable[EpisodeDataset]) -> EpisodeDataset:
