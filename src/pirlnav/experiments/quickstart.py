@@ -90,10 +90,11 @@ class QuickstartScale:
     """House presets: each gets `demos` FE demos, `rl_houses` RL houses and its own val
     episodes; BC and RL train on all of them together; results.json's `bc` / `pirlnav` are the
     first preset's, `presets` has every one's."""
-    estimates: tuple[float, ...] = (80, 230, 750, 520, 40, 40, 5, 90, 90)
+    estimates: tuple[float, ...] = (70, 200, 850, 590, 20, 20, 5, 45, 50)
     """Seconds per stage on the 2-core machine, for the time-left display: episodes (all
     presets), demos (per preset), BC, RL, val evaluation of BC and of BC -> RL (per preset),
-    report, test evaluation of BC and of BC -> RL (per preset)."""
+    report, test evaluation of BC and of BC -> RL (per preset). v2's run of 2026-12-20 divided
+    by that day's 1.7x slowdown (docs/results.md)."""
 
 
 SCALES = {
