@@ -20,6 +20,7 @@ import os
 import shutil
 import tempfile
 import zlib
+from collections import Counter
 from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -356,14 +357,14 @@ def spread_over_houses(dataset: EpisodeDataset, n: int) -> EpisodeDataset:
     cats = [ep.object_category for ep in dataset.episodes]
     n = min(n, len(dataset.episodes))
     taken: list[int] = []
-    count: dict[str, int] = {}
+    count: Counter[str] = Counter()
     while len(taken) < n:
-        for left in houses.values():
-            if not left or len(taken) == n:
-                continue
-            pick = min(left, key=lambda i: (count.get(cats[i], 0), i))
+        for left in (ids for ids in houses.values() if ids):
+            if len(taken) == n:
+                break
+            pick = min(left, key=lambda i: (count[cats[i]], i))
             left.remove(pick)
-            count[cats[pick]] = count.get(cats[pick], 0) + 1
+            count[cats[pick]] += 1
             taken.append(pick)
     return replace(dataset, episodes=[dataset.episodes[i] for i in sorted(taken)])
 
