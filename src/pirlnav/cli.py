@@ -258,6 +258,8 @@ def cmd_teleop(args) -> None:
     teleop = Teleop(dataset, Path(args.data_dir) / "houses", out, split, args.resolution,
                     args.practice, args.session_timeout,
                     extra={"preset": preset, "episodes": str(folder)})  # fmt: skip
+    for note in teleop.repaired:
+        print(f"pirlnav teleop: repaired the journal: {note}", flush=True)
     print(f"pirlnav teleop: {len(dataset.episodes)} episodes of {folder}; "
           + ("practice, nothing recorded" if args.practice else f"demos -> {out}"), flush=True)
     serve(teleop, args.host, args.port)

@@ -3,6 +3,7 @@ free loopback port in a thread (server.serve_in_thread), and one HTTP request.""
 
 import json
 import urllib.error
+import urllib.parse
 import urllib.request
 from pathlib import Path
 
@@ -22,10 +23,15 @@ running = serve_in_thread
 
 
 def http(method: str, url: str, body=None, headers=None, raw: bytes | None = None):
-    """(status, parsed JSON or text) of one request; 4xx / 5xx are returned, not raised."""
+    """(status, parsed JSON or text) of one request, sent as the page sends it (a JSON
+    content type, the Origin of `url`); a header given as None is left out. 4xx / 5xx are
+    returned, not raised."""
     data = raw if raw is not None else (json.dumps(body).encode() if body is not None else None)
-    req = urllib.request.Request(url, data=data, method=method, headers={
-        "Content-Type": "application/json", **(headers or {})})
+    parts = urllib.parse.urlsplit(url)
+    sent = {"Content-Type": "application/json", "Origin": f"{parts.scheme}://{parts.netloc}",
+            **(headers or {})}
+    req = urllib.request.Request(url, data=data, method=method,
+                                 headers={k: v for k, v in sent.items() if v is not None})
     try:
         with urllib.request.urlopen(req, timeout=30) as res:
             status, text = res.status, res.read().decode()

@@ -4,13 +4,15 @@ assignment, bad input, the token off loopback, the journal's recovery."""
 import json
 import shutil
 
+import numpy as np
 import pytest
 from teleop_helpers import http, make_teleop, running
 
 from pirlnav.cli import main
 from pirlnav.config import EnvConfig
-from pirlnav.experts.demos import load_demos
+from pirlnav.experts.demos import Demo, demo_to_json, load_demos
 from pirlnav.experts.replay import verify_replay
+from pirlnav.task.dataset import episode_from_json
 from pirlnav.task.env import load_houses
 from pirlnav.teleop.journal import Journal, JournalError, read_journal
 from pirlnav.teleop.server import MAX_BODY, is_loopback, listen
@@ -61,16 +63,25 @@ def test_recorded_demo_replays_exactly(data):
         verify_replay(demos, houses, EnvConfig(num_envs=1))
 
 
-def test_demos_stats_and_show_read_hd(data, capsys, tmp_path):
-    root, folder, _ = data
+def test_hd_demos_pass_every_check_the_other_sources_pass(data, capsys, tmp_path):
+    root, folder, actions = data
     teleop = make_teleop(root, folder)
     with running(teleop) as url:
         sid = http("POST", f"{url}/api/sessions")[1]["session"]
-        drive(url, sid, ["TURN_LEFT", "STOP"])  # a failed demo is kept, marked failed
+        assert drive(url, sid, actions)[-1]["success"]  # a successful demo
+        nxt = http("POST", f"{url}/api/sessions/{sid}/next")[1]
+        assert not drive(url, nxt["session"], ["TURN_LEFT", "STOP"])[-1]["success"]  # a failed one
+    teleop.close()
     hd = root / "demos" / "v2" / "hd" / "S" / "train"
+    main(["demos", "check", str(hd)])
+    assert "agree on all 2 demos" in capsys.readouterr().out
     main(["demos", "stats", str(hd)])
     out = capsys.readouterr().out
-    assert "1 hd demos of train" in out and "expert success 0.0% of 1 episodes" in out
+    assert "2 hd demos of train" in out and "expert success 50.0% of 2 episodes" in out
+    demos = load_demos(hd)
+    assert [bool(x) for x in demos.success] == [True, False]
+    houses = load_houses(demos.episodes, root / "houses")
+    assert verify_replay(demos, houses, EnvConfig(num_envs=1)) == 2  # to the recorded poses
     main(["show", str(hd), "--data-dir", str(root), "--resolution", "16",
           "--out", str(tmp_path / "hd.png")])  # fmt: skip
     assert (tmp_path / "hd.png").stat().st_size > 0
@@ -78,6 +89,20 @@ def test_demos_stats_and_show_read_hd(data, capsys, tmp_path):
           "--max-updates", "1"])  # fmt: skip
     assert "bc: 128 steps" in capsys.readouterr().out
     assert (root / "runs" / "bc-hd-tiny" / "checkpoints" / "last.pt").is_file()
+
+
+def test_successful_hd_content_says_so():
+    """The content file itself carries info.success (read_shard of a file with our block
+    reads a missing one as a failure: the bug `demos check` caught)."""
+    ep = episode_from_json({"episode_id": "1", "scene_id": "embedded/v2/S-000001",
+                            "start_position": [0, 0, 0], "start_rotation": [0, 0, 0, 1],
+                            "object_category": "bed", "info": {"geodesic_distance": 2.0}})
+    demo = Demo(ep, np.array([1, 0], np.uint8), np.zeros((3, 3), np.float32),
+                np.zeros(3, np.float32), True)  # fmt: skip
+    assert demo_to_json(demo)["info"]["success"] is True
+    assert "success" not in demo_to_json(demo, ours=False)["info"]  # Habitat-Web's: as read
+    demo.success = False
+    assert demo_to_json(demo, ours=False)["info"]["success"] is False
 
 
 def test_sessions_never_share_an_episode_and_restarts_skip_recorded(data):
@@ -136,6 +161,11 @@ def test_bad_requests_are_one_line_4xx_and_the_server_goes_on(data):
             (http("POST", act, raw=b"{not json"), 400, "not valid JSON"),
             (http("POST", act, raw=b"[1, 2]"), 400, "JSON object"),
             (http("POST", act, raw=b"\xff\xfe"), 400, "not valid JSON"),
+            (http("POST", act, raw=b"[" * 4000), 400, "nested too deeply"),
+            (http("POST", act, raw=b'{"action": ' + b"[" * 2000 + b"]" * 2000 + b"}"), 400,
+             "nested too deeply"),
+            (http("POST", act, {"action": "\u017ftop"}), 400, "unknown action"),
+            (http("POST", act, {"action": "STOP\u0000"}), 400, "unknown action"),
             (http("POST", act), 400, "expected a JSON object"),
             (http("POST", act, raw=b"{" + b" " * MAX_BODY + b"}"), 413, "over"),
             (http("POST", f"{url}/api/sessions/nope/action", {"action": 1}), 404, "unknown"),
@@ -155,9 +185,11 @@ def test_bad_requests_are_one_line_4xx_and_the_server_goes_on(data):
         assert status == 410 and "expired" in r["error"]
         status, r = http("POST", f"{url}/api/sessions")
         assert status == 200 and r["episode_id"] == first["episode_id"]
-    assert parse_action("stop") == 0 and parse_action(5) == 5
-    with pytest.raises(TeleopError):
-        parse_action("../x")
+    assert parse_action("stop") == 0 and parse_action("Move_Forward") == 1
+    assert parse_action(5) == 5
+    for bad in ("../x", "\u017ftop", "\uff33TOP", " STOP", 1.0, None):
+        with pytest.raises(TeleopError):
+            parse_action(bad)
 
 
 def test_token_off_loopback(data):
@@ -225,6 +257,46 @@ def test_cli_bad_input_is_exit_2(data, capsys):
     assert exc.value.code == 2 and "S-000099" in capsys.readouterr().err
 
 
+def test_a_dataset_write_that_fails_loses_nothing(data, monkeypatch):
+    root, folder, actions = data
+    teleop = make_teleop(root, folder)
+    hd = root / "demos" / "v2" / "hd" / "S" / "train"
+    with running(teleop) as url:
+        sid = http("POST", f"{url}/api/sessions")[1]["session"]
+        drive(url, sid, actions[:-1])
+
+        def full(*args, **kw):
+            raise OSError(28, "No space left on device")
+
+        with monkeypatch.context() as m:
+            m.setattr("pirlnav.teleop.record.write_shard", full)
+            status, r = http("POST", f"{url}/api/sessions/{sid}/action", {"action": actions[-1]})
+        assert status == 503 and "recorded in the journal" in r["error"], r
+        assert "No space left" in r["error"] and not (hd / "index.npz").exists()
+        status, r = http("POST", f"{url}/api/sessions/{sid}/next")  # the session goes on
+        assert status == 200
+        drive(url, r["session"], ["TURN_LEFT", "STOP"])  # the next end writes both houses' demos
+    teleop.close()
+    demos = load_demos(hd)
+    assert len(demos) == 2 and [bool(x) for x in demos.success] == [True, False]
+
+
+def test_a_restart_rebuilds_the_dataset_from_the_journal(data):
+    root, folder, actions = data
+    hd = root / "demos" / "v2" / "hd" / "S" / "train"
+    teleop = make_teleop(root, folder)
+    with running(teleop) as url:
+        sid = http("POST", f"{url}/api/sessions")[1]["session"]
+        drive(url, sid, actions)
+    teleop.close()
+    shard = next((hd / "content").glob("*.json.gz"))
+    lines = (hd / "journal.jsonl").read_text().splitlines()
+    assert json.loads(lines[-1])["kind"] == "end"
+    (hd / "journal.jsonl").write_text("\n".join(lines[:-1]) + "\n")  # as if the end was lost
+    make_teleop(root, folder).close()  # the journal records no demo now: neither does the dataset
+    assert not shard.exists() and not (hd / "index.npz").exists()
+
+
 def test_a_journal_that_cannot_be_written_loses_only_that_episode(data, monkeypatch):
     root, folder, _ = data
     teleop = make_teleop(root, folder)
@@ -237,7 +309,7 @@ def test_a_journal_that_cannot_be_written_loses_only_that_episode(data, monkeypa
         with monkeypatch.context() as m:
             m.setattr(teleop.journal, "append", full)
             status, r = http("POST", f"{url}/api/sessions/{a['session']}/action", {"action": 1})
-        assert status == 503 and "No space left" in r["error"]
+        assert status == 503 and "No space left" in r["error"] and "lost" in r["error"]
         status, r = http("POST", f"{url}/api/sessions/{a['session']}/action", {"action": 1})
         assert status == 404  # the session is gone; its episode is free again
         assert http("POST", f"{url}/api/sessions")[1]["episode_id"] == a["episode_id"]

@@ -99,3 +99,101 @@ def test_the_page_passes_the_token_on(data, driver):
     with running(make_teleop(root, folder), token="tok3n") as url:
         open_page(driver, url + "/?token=tok3n")
         assert press_actions(driver, actions[:1])[0]["action"] == actions[0]
+
+
+@pytest.fixture
+def foreign_page():
+    """Another local origin (a second port on 127.0.0.1) serving an empty page."""
+    import threading
+    from http.server import BaseHTTPRequestHandler, ThreadingHTTPServer
+
+    class Page(BaseHTTPRequestHandler):
+        def do_GET(self):
+            body = b"<!doctype html><title>elsewhere</title><p>another site"
+            self.send_response(200)
+            self.send_header("Content-Type", "text/html")
+            self.send_header("Content-Length", str(len(body)))
+            self.end_headers()
+            self.wfile.write(body)
+
+        def log_message(self, *args):
+            pass
+
+    server = ThreadingHTTPServer(("127.0.0.1", 0), Page)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    yield f"http://127.0.0.1:{server.server_address[1]}"
+    server.shutdown()
+
+
+ATTACK = """
+const [target, sid, done] = arguments;
+const text = {"Content-Type": "text/plain"}, json = {"Content-Type": "application/json"};
+const step = '{"action": "MOVE_FORWARD"}';
+const tries = [
+  ["/api/sessions", {method: "POST", mode: "no-cors", headers: text, body: "{}"}],
+  ["/api/sessions", {method: "POST", mode: "no-cors"}],
+  ["/api/sessions", {method: "POST", headers: json, body: "{}"}],
+  [`/api/sessions/${sid}/action`, {method: "POST", mode: "no-cors", headers: text, body: step}],
+  [`/api/sessions/${sid}/action`, {method: "POST", headers: json, body: step}],
+];
+Promise.all(tries.map(([path, init]) => fetch(target + path, init).then(
+  (r) => r.status, () => "blocked"))).then(done);
+"""
+"""Requests another page can send to the server at arguments[0]: each one's status (0 for an
+opaque no-cors answer) or "blocked" (the browser refused it: no CORS preflight granted)."""
+
+
+def test_another_local_origin_cannot_drive_it(data, driver, foreign_page):
+    from teleop_helpers import http
+
+    root, folder, _ = data
+    with running(make_teleop(root, folder)) as url:
+        sid = http("POST", f"{url}/api/sessions")[1]["session"]
+        driver.get(foreign_page + "/")
+        got = driver.execute_async_script(ATTACK, url, sid)
+        # no-cors answers are opaque (status 0); the JSON ones fail their CORS preflight.
+        assert got == [0, 0, "blocked", 0, "blocked"], got
+        assert http("GET", f"{url}/api/info")[1]["sessions"] == 1  # no session was made
+        status, r = http("POST", f"{url}/api/sessions/{sid}/action", {"action": "TURN_LEFT"})
+        assert status == 200 and r["step"] == 1  # and no step was taken
+
+
+def test_a_rebound_name_gets_no_page_and_no_session(data):
+    from teleop_helpers import http
+
+    root, folder, _ = data
+    with running(make_teleop(root, folder)) as url:
+        port = url.rsplit(":", 1)[1]
+        rebound = chrome(args=("--host-resolver-rules=MAP evil.example.com 127.0.0.1",
+                               "--no-proxy-server"))  # fmt: skip
+        try:
+            rebound.get(f"http://evil.example.com:{port}/")  # resolves here, as after rebinding
+            body = rebound.find_element("tag name", "body").text
+            assert "is not this server's address" in body, body
+            got = rebound.execute_async_script(ATTACK, f"http://evil.example.com:{port}", "x")
+            assert got == [421] * 5, got  # same-origin now, so readable: refused by Host
+        finally:
+            rebound.quit()
+        assert http("GET", f"{url}/api/info")[1]["sessions"] == 0
+
+
+def test_the_page_recovers_from_a_restart(data, driver):
+    root, folder, actions = data
+    teleop = make_teleop(root, folder)
+    with running(teleop) as url:
+        open_page(driver, url + "/")
+        press_actions(driver, actions[:1])
+    teleop.close()
+    port = int(url.rsplit(":", 1)[1])
+    with running(make_teleop(root, folder), port=port):  # the server is back, sessions gone
+        from selenium.webdriver.common.action_chains import ActionChains
+
+        ActionChains(driver).send_keys("w").perform()
+        text = wait_for(driver, "document.getElementById('message').textContent.includes("
+                        "'Press Enter') && document.getElementById('message').textContent")
+        assert "unknown session" in text, text
+        ActionChains(driver).send_keys("\ue007").perform()  # Enter: a new session
+        wait_for(driver, "window.teleop.state.session && !window.teleop.state.done")
+        assert driver.find_element("id", "step").text == "0"
+        assert press_actions(driver, actions[:1])[0]["action"] == actions[0]
+        assert driver.find_element("id", "step").text == "1"

@@ -1,5 +1,6 @@
 """`pirlnav teleop` as a process, killed with SIGKILL mid-episode: the journal keeps every
-answered step, and the restarted server discards the interrupted episode and offers it again."""
+answered step, a second server meanwhile is refused, and the restarted server (the lock went
+with the killed process) discards the interrupted episode and offers it again."""
 
 import os
 import signal
@@ -8,8 +9,10 @@ import sys
 import time
 from pathlib import Path
 
+import pytest
 from teleop_helpers import http
 
+from pirlnav.cli import main
 from pirlnav.experts.demos import load_demos
 from pirlnav.teleop.journal import read_journal
 
@@ -33,7 +36,7 @@ def start(data, folder):
     raise AssertionError(f"the server did not start: {proc.stdout.read()}")
 
 
-def test_kill_mid_episode(teleop_data, tmp_path):
+def test_kill_mid_episode(teleop_data, tmp_path, capsys):
     import shutil
 
     src, folder, actions = teleop_data
@@ -48,6 +51,14 @@ def test_kill_mid_episode(teleop_data, tmp_path):
         for a in ("TURN_LEFT", "MOVE_FORWARD", "LOOK_DOWN"):
             status, _ = http("POST", f"{url}/api/sessions/{cut['session']}/action", {"action": a})
             assert status == 200
+        # A second server on the same dataset is refused, naming the first; nothing changes.
+        before = journal.read_bytes()
+        with pytest.raises(SystemExit) as exc:
+            main(["teleop", "--port", "0", "--data-dir", str(tmp_path), "--episodes", str(folder)])
+        err = capsys.readouterr().err.strip()
+        assert exc.value.code == 2 and len(err.splitlines()) == 1
+        assert f"in use by another pirlnav teleop (pid {proc.pid} " in err, err
+        assert journal.read_bytes() == before
     finally:
         proc.send_signal(signal.SIGKILL)
         proc.wait()

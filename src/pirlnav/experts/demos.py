@@ -153,7 +153,7 @@ def demo_statistics(actions: np.ndarray, offsets: np.ndarray) -> dict:
     lengths = np.diff(offsets)
     hist = np.bincount(actions, minlength=len(ACTION_NAMES)).tolist() if n else [0] * 6
     return {
-        "demos": int(len(lengths)),
+        "demos": len(lengths),
         "steps": int(n),
         "mean_length": float(lengths.mean()) if len(lengths) else 0.0,
         "action_histogram": dict(zip(ACTION_NAMES, hist, strict=True)),
@@ -244,14 +244,18 @@ class Shard:
         return self._goals_json
 
 
-def demo_to_json(demo: Demo) -> dict:
-    """A demo's episode dict with its `reference_replay` (the one read, if its actions are)."""
+def demo_to_json(demo: Demo, ours: bool = True) -> dict:
+    """A demo's episode dict with its `reference_replay` (the one read, if its actions are).
+    `info.success` is written unless reading would give it back without: a file without our
+    `pirlnav` block (`ours` false: Habitat-Web's) counts a demo without the field as a success
+    (read_shard), so such a file's successful demos stay as they were."""
     ep = episode_to_json(demo.episode)
     raw = demo.episode.raw or {}
     replay = raw.get("reference_replay")
     if replay is None or not np.array_equal(actions_from_replay(replay, ""), demo.actions):
         ep["reference_replay"] = reference_replay(demo)
-    if not raw or "success" in (raw.get("info") or {}):
+    implied = raw and "success" not in (raw.get("info") or {}) and not ours and demo.success
+    if not implied:
         ep["info"] = {**ep["info"], "success": bool(demo.success)}
     return ep
 
@@ -262,7 +266,8 @@ def write_shard(folder: Path, shard: Shard) -> None:
     if shard.header is None or "pirlnav" in header:
         header["pirlnav"] = {"seed": shard.seed, "attempted": shard.attempted,
                              "reference_replay": REPLAY_LAYOUT}  # fmt: skip
-    obj = content_file([demo_to_json(d) for d in shard.demos], shard.goals_json(), header)
+    ours = "pirlnav" in header
+    obj = content_file([demo_to_json(d, ours) for d in shard.demos], shard.goals_json(), header)
     write_json_gz(folder / "content" / f"{shard.scene}.json.gz", obj)
 
 

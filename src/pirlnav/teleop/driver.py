@@ -27,8 +27,9 @@ def find_browser() -> tuple[str, str] | str:
     return browser, driver
 
 
-def chrome(width: int = 1180, height: int = 820):
-    """A headless Chromium WebDriver (the system's browser and driver, nothing downloaded)."""
+def chrome(width: int = 1180, height: int = 820, args: tuple[str, ...] = ()):
+    """A headless Chromium WebDriver (the system's browser and driver, nothing downloaded);
+    `args`: more command-line switches, e.g. --host-resolver-rules."""
     from selenium import webdriver
     from selenium.webdriver.chrome.service import Service
 
@@ -38,7 +39,7 @@ def chrome(width: int = 1180, height: int = 820):
     options = webdriver.ChromeOptions()
     options.binary_location = found[0]
     for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
-                f"--window-size={width},{height}", "--hide-scrollbars"):  # fmt: skip
+                f"--window-size={width},{height}", "--hide-scrollbars", *args):  # fmt: skip
         options.add_argument(arg)
     return webdriver.Chrome(service=Service(found[1]), options=options)
 

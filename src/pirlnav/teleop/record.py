@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from pirlnav.experts.demos import Demo, Shard, write_index, write_shard
+from pirlnav.experts.demos import Demo, Shard, shard_paths, write_index, write_shard
 from pirlnav.task.dataset import EpisodeDataset, goal_key
 from pirlnav.task.episodes import parse_scene_id
 from pirlnav.teleop.journal import Attempt
@@ -29,6 +29,8 @@ class Recorder:
         self.episodes = episodes
         self.by_key = {(e.scene_id, e.episode_id): e for e in episodes.episodes}
         self.shards: dict[str, Shard] = {}
+        self.pending: set[str] = set()
+        """Houses whose last write failed."""
 
     def demo(self, att: Attempt) -> Demo:
         """The demo of an ended attempt."""
@@ -37,10 +39,14 @@ class Recorder:
         return Demo(ep, np.asarray(att.actions, np.uint8), pos, yaw, att.success)
 
     def write(self, attempts: list[Attempt], scenes: set[str] | None = None) -> None:
-        """Rewrite the shards of `scenes` (default: every house with an ended attempt) from
-        the ended attempts, then the index; nothing is written while no attempt has ended."""
+        """Rewrite the shards of `scenes` (default: every house with an ended attempt) and of
+        any house a failed write left behind, from the ended attempts, then the index;
+        nothing is written while no attempt has ended. OSError if a write fails (the house
+        is written again next time)."""
         ended = [a for a in attempts if a.status == "ended"]
-        for scene in scenes if scenes is not None else {a.scene_id for a in ended}:
+        todo = set(scenes if scenes is not None else {a.scene_id for a in ended})
+        self.pending |= todo
+        for scene in sorted(self.pending):
             mine = [a for a in ended if a.scene_id == scene]
             if not mine:
                 continue
@@ -54,4 +60,17 @@ class Recorder:
         if self.shards:
             shards = sorted(self.shards.values(), key=lambda s: s.seed)
             write_index(self.folder, self.split, "hd", shards, self.extra)
+        self.pending = set()
 
+    def rebuild(self, attempts: list[Attempt]) -> None:
+        """Write every house's shard from the journal, and remove the shards (and, with none
+        left, the index) of houses the journal no longer records: the dataset is the journal's
+        after a crash between an `end` line and its dataset write, or a journal repair."""
+        self.write(attempts)
+        keep = {f"{shard.scene}.json.gz" for shard in self.shards.values()}
+        for path in shard_paths(self.folder):
+            if path.name not in keep:
+                path.unlink()
+        if not self.shards:
+            for name in ("index.npz", "meta.json"):
+                (self.folder / name).unlink(missing_ok=True)

@@ -7,8 +7,20 @@
     POST   /api/sessions/{id}/next        the next episode, once the current one ended
     DELETE /api/sessions/{id}             end the session
 
-Errors are a 4xx with `{"error": "<one line>"}`; the server keeps serving. On a host other
-than loopback every request needs the access token (`X-Teleop-Token` header or `?token=`).
+Errors are a 4xx with `{"error": "<one line>"}`; the server keeps serving. Who may talk to it
+(OriginGuard, TokenMiddleware):
+
+- on loopback, a request's Host must name this machine (localhost, 127.x, ::1 or the bound
+  host; any port, so an SSH tunnel works): a page on another name that resolves here (DNS
+  rebinding) gets 421;
+- everywhere, a POST or DELETE needs an Origin (or, without one, a Referer) of the page's own
+  origin, http://HOST where HOST is the request's Host, and a JSON content type: another
+  origin gets 403, another content type 415. So no other web page can drive it: a browser
+  sends a foreign page's requests with that page's Origin, and a JSON body cross-origin
+  needs a CORS preflight this server never grants;
+- off loopback every request also needs the access token (`X-Teleop-Token` header or
+  `?token=`).
+
 No request path or field is ever used as a file path: the page's files are read once, from
 a fixed list, when the app is made.
 """
@@ -24,6 +36,7 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from importlib import resources
+from urllib.parse import urlsplit
 
 from starlette.applications import Starlette
 from starlette.concurrency import run_in_threadpool
@@ -44,13 +57,17 @@ TOKEN_COOKIE = "teleop_token"
 
 
 def is_loopback(host: str) -> bool:
-    """Whether a --host only listens on this machine (127.0.0.0/8, ::1, localhost)."""
-    if host == "localhost":
-        return True
-    try:
-        return ipaddress.ip_address(host.strip("[]")).is_loopback
-    except ValueError:
-        return False  # a host name: it may resolve to any interface
+    """Whether a --host only listens on this machine (127.0.0.0/8, ::1, localhost); a host
+    name may resolve to any interface, so it is not."""
+    return host == "localhost" or _is_loopback_ip(host.strip("[]"))
+
+
+def host_name(authority: str) -> str:
+    """The name part of a Host header ("[::1]:8765" -> "::1", "Localhost:80" -> "localhost")."""
+    authority = authority.strip().lower()
+    if authority.startswith("["):
+        return authority[1:].split("]", 1)[0]
+    return authority.rsplit(":", 1)[0] if authority.count(":") == 1 else authority
 
 
 def error(status: int, message: str) -> JSONResponse:
@@ -76,13 +93,16 @@ async def read_json(request: Request, required: bool) -> dict:
         data = json.loads(body)
     except (ValueError, UnicodeDecodeError):
         raise TeleopError(400, "request body is not valid JSON") from None
+    except RecursionError:  # e.g. 4,000 nested [: the parser's stack, not the server's fault
+        raise TeleopError(400, "request body is nested too deeply") from None
     if not isinstance(data, dict):
         raise TeleopError(400, "request body must be a JSON object")
     return data
 
 
-def make_app(teleop: Teleop, token: str | None = None) -> Starlette:
-    """The ASGI app over a Teleop; with `token`, every request must carry it."""
+def make_app(teleop: Teleop, token: str | None = None, loopback: bool = True) -> Starlette:
+    """The ASGI app over a Teleop; with `token`, every request must carry it; `loopback`
+    (served on this machine only) checks the Host header too (OriginGuard)."""
     files = {path: ((resources.files("pirlnav.teleop") / "static" / name).read_bytes(), kind)
              for path, (name, kind) in STATIC.items()}  # fmt: skip
 
@@ -133,7 +153,65 @@ def make_app(teleop: Teleop, token: str | None = None) -> Starlette:
         TeleopError: teleop_error, HTTPException: http_error, Exception: server_error})
     if token is not None:
         app.add_middleware(TokenMiddleware, token=token)
+    app.add_middleware(OriginGuard, check_host=loopback)  # outermost: runs first
     return app
+
+
+LOOPBACK_NAMES = {"localhost", "localhost.", "127.0.0.1", "::1"}
+JSON_TYPES = {"application/json"}
+
+
+class OriginGuard:
+    """Refuses what another web page could send (see the module docstring): a Host that is
+    not this machine (421, when `check_host`), and a POST / DELETE whose Origin (or Referer)
+    is not http://HOST (403) or whose body is not declared JSON (415)."""
+
+    def __init__(self, app, check_host: bool):
+        self.app, self.check_host = app, check_host
+
+    def refusal(self, scope) -> JSONResponse | None:
+        """The answer refusing this request, or None to serve it."""
+        request = Request(scope)
+        host = request.headers.get("host", "")
+        if self.check_host:
+            bound = host_name(str((scope.get("server") or ("", 0))[0]))
+            name = host_name(host)
+            if not (name in LOOPBACK_NAMES or name == bound or _is_loopback_ip(name)):
+                shown = host[:80] or "(none)"
+                return error(421, f"Host {shown!r} is not this server's address: open the "
+                             "page as http://127.0.0.1:PORT/ or http://localhost:PORT/")
+        if request.method not in ("POST", "DELETE"):
+            return None
+        origin = request.headers.get("origin")
+        if origin is None and request.headers.get("referer"):
+            parts = urlsplit(request.headers["referer"])
+            origin = f"{parts.scheme}://{parts.netloc}"
+        if origin is None:
+            return error(403, f"a {request.method} needs an Origin header of this page's own "
+                         f"origin (http://{host})")
+        if origin.lower() != f"http://{host}".lower():
+            return error(403, f"requests from {origin[:80]!r} are refused: only this page's "
+                         f"own origin (http://{host}) may drive the server")
+        kind = request.headers.get("content-type", "").split(";")[0].strip().lower()
+        if kind not in JSON_TYPES:
+            return error(415, "the body must be declared JSON (Content-Type: "
+                         f"application/json), got {kind or 'none'!r}")
+        return None
+
+    async def __call__(self, scope, receive, send):
+        if scope["type"] == "http":
+            refused = self.refusal(scope)
+            if refused is not None:
+                await refused(scope, receive, send)
+                return
+        await self.app(scope, receive, send)
+
+
+def _is_loopback_ip(name: str) -> bool:
+    try:
+        return ipaddress.ip_address(name).is_loopback
+    except ValueError:
+        return False
 
 
 class TokenMiddleware:
@@ -181,14 +259,14 @@ def listen(host: str, port: int) -> socket.socket:
 
 @contextmanager
 def serve_in_thread(teleop: Teleop, host: str = "127.0.0.1", port: int = 0,
-                    token: str | None = None) -> Iterator[str]:  # fmt: skip
+                    token: str | None = None, loopback: bool | None = None) -> Iterator[str]:
     """Serve `teleop` from a thread while the block runs (tests, benchmarks); yields the
-    base URL."""
+    base URL. `loopback` (default: whether `host` is) checks the Host header."""
     import uvicorn
 
     sock = listen(host, port)
-    server = uvicorn.Server(uvicorn.Config(make_app(teleop, token), log_level="error",
-                                           lifespan="off"))  # fmt: skip
+    app = make_app(teleop, token, loopback=is_loopback(host) if loopback is None else loopback)
+    server = uvicorn.Server(uvicorn.Config(app, log_level="error", lifespan="off"))
     thread = threading.Thread(target=server.run, kwargs={"sockets": [sock]}, daemon=True)
     thread.start()
     deadline = time.monotonic() + 30
@@ -204,26 +282,29 @@ def serve_in_thread(teleop: Teleop, host: str = "127.0.0.1", port: int = 0,
 
 def serve(teleop: Teleop, host: str = "127.0.0.1", port: int = 8765, out=print) -> None:
     """Serve until interrupted; prints the page's address (with the token off loopback) once
-    the simulator's kernels are compiled."""
+    the simulator's kernels are compiled. The Teleop is closed (its journal unlocked) however
+    this ends."""
     import uvicorn
 
     token = None if is_loopback(host) else secrets.token_urlsafe(18)
-    sock = listen(host, port)  # a port in use fails here, before the warm-up's wait
-    teleop.warm_up()
-    bound = sock.getsockname()[1]
-    shown = f"[{host}]" if ":" in host else host
-    url = f"http://{shown}:{bound}/" + (f"?token={token}" if token else "")
-    app = make_app(teleop, token)
-    info = teleop.info()
-    left = (f"{info['episodes'] - info['recorded']} of {info['episodes']} episodes to record"
-            if not teleop.practice else "practice: nothing recorded")  # fmt: skip
-    out(f"pirlnav teleop: {url}  ({left})", flush=True)
-    if token:
-        out(f"pirlnav teleop: access token {token} (not loopback: every request needs it)",
-            flush=True)  # fmt: skip
-    config = uvicorn.Config(app, log_level="warning", access_log=False, lifespan="off")
+    sock = None
     try:
+        sock = listen(host, port)  # a port in use fails here, before the warm-up's wait
+        teleop.warm_up()
+        bound = sock.getsockname()[1]
+        shown = f"[{host}]" if ":" in host else host
+        url = f"http://{shown}:{bound}/" + (f"?token={token}" if token else "")
+        app = make_app(teleop, token, loopback=token is None)
+        info = teleop.info()
+        left = (f"{info['episodes'] - info['recorded']} of {info['episodes']} episodes to "
+                "record" if not teleop.practice else "practice: nothing recorded")
+        out(f"pirlnav teleop: {url}  ({left})", flush=True)
+        if token:
+            out(f"pirlnav teleop: access token {token} (not loopback: every request needs it)",
+                flush=True)  # fmt: skip
+        config = uvicorn.Config(app, log_level="warning", access_log=False, lifespan="off")
         uvicorn.Server(config).run(sockets=[sock])
     finally:
-        sock.close()
+        if sock is not None:
+            sock.close()
         teleop.close()

@@ -48,8 +48,9 @@ class Session:
 
 
 def parse_action(value) -> int:
-    """An action id from a name (any case) or an id; TeleopError 400 otherwise."""
-    if isinstance(value, str) and value.upper() in ACTION_NAMES:
+    """An action id from a name (ASCII, any case: not "ſtop", which str.upper() makes STOP)
+    or an id; TeleopError 400 otherwise."""
+    if isinstance(value, str) and value.isascii() and value.upper() in ACTION_NAMES:
         return ACTION_NAMES.index(value.upper())
     if isinstance(value, int) and not isinstance(value, bool) and 0 <= value < len(ACTION_NAMES):
         return value
@@ -80,19 +81,26 @@ class Teleop:
         self.houses: dict[str, House] = {}
         self.journal = self.recorder = None
         self._practice_next = 0
+        self.repaired: list[str] = []
+        """What repairing a damaged journal dropped (journal.repair_journal)."""
         if not practice:
             folder = Path(folder)
-            self.journal = Journal(folder / "journal.jsonl")
-            index = set(self.keys)
-            for att in self.journal.attempts.values():
-                if att.key not in index:
-                    raise JournalError(f"{self.journal.path}: records episode {att.episode_id} "
-                                       f"of {att.scene_id}, which the episodes given do not "
-                                       "have; give the episodes it was made with")  # fmt: skip
-            self.recorder = Recorder(folder, split, episodes, {"resolution": resolution,
-                                     "keep_failed": True, **(extra or {})})  # fmt: skip
-            # Heals a crash between an `end` line and the dataset write.
-            self.recorder.write(list(self.journal.attempts.values()))
+            self.journal = Journal(folder / "journal.jsonl")  # locked until close()
+            try:
+                self.repaired = self.journal.repaired
+                index = set(self.keys)
+                for att in self.journal.attempts.values():
+                    if att.key not in index:
+                        raise JournalError(f"{self.journal.path}: records episode "
+                                           f"{att.episode_id} of {att.scene_id}, which the "
+                                           "episodes given do not have; give the episodes it "
+                                           "was made with")  # fmt: skip
+                self.recorder = Recorder(folder, split, episodes, {"resolution": resolution,
+                                         "keep_failed": True, **(extra or {})})  # fmt: skip
+                self.recorder.rebuild(list(self.journal.attempts.values()))
+            except BaseException:
+                self.journal.close()
+                raise
 
     # -- episodes -----------------------------------------------------------------------------
     def recorded(self) -> set[int]:
@@ -197,15 +205,11 @@ class Teleop:
                 raise TeleopError(409, "the episode has ended: ask for the next one")
             r = run.step(a)
             if self.journal is not None:
-                try:
-                    self._journal_step(s, a, r)
-                except OSError as err:  # disk full, say: this episode cannot be kept
-                    self.held.pop(s.index, None)
-                    del self.sessions[s.id]
-                    raise TeleopError(503, f"the journal could not be written ({err}); this "
-                                      "episode is lost: start a new session") from None
+                self._journal_step(s, a, r)
             if r["done"]:
                 self.held.pop(s.index, None)
+                if self.recorder is not None:
+                    self._record(run.episode.scene_id)
             out = {"action": ACTION_NAMES[a], "step": run.steps, "done": r["done"],
                    "success": r["success"], "frame": None if r["done"] else run.frame()}
             if r["done"]:
@@ -216,14 +220,39 @@ class Teleop:
             return out
 
     def _journal_step(self, s: Session, action: int, r: dict) -> None:
-        """Journal a step (and the end, then the dataset, when it ended the episode)."""
+        """Journal a step (and the end, when it ended the episode). If the journal cannot be
+        written (disk full, say), the episode cannot be kept: the session ends and the episode
+        is offered again (TeleopError 503)."""
         run = s.episode
-        self.journal.append({"kind": "step", "attempt": s.attempt, "t": run.steps,
-                             "action": action, "position": r["position"], "yaw": r["yaw"]})
-        if r["done"]:
-            self.journal.append({"kind": "end", "attempt": s.attempt, "success": r["success"],
-                                 "steps": run.steps})  # fmt: skip
-            self.recorder.write(list(self.journal.attempts.values()), {run.episode.scene_id})
+        try:
+            self.journal.append({"kind": "step", "attempt": s.attempt, "t": run.steps,
+                                 "action": action, "position": r["position"], "yaw": r["yaw"]})
+            if r["done"]:
+                self.journal.append({"kind": "end", "attempt": s.attempt,
+                                     "success": r["success"], "steps": run.steps})  # fmt: skip
+        except OSError as err:
+            self.held.pop(s.index, None)
+            del self.sessions[s.id]
+            try:  # best effort: the attempt is abandoned at the next start otherwise
+                self.journal.append({"kind": "abandon", "attempt": s.attempt,
+                                     "reason": f"the journal could not be written: {err}"})
+            except OSError:
+                pass
+            raise TeleopError(503, f"the journal could not be written ({err}): this step was "
+                              "not recorded, so the episode is lost and will be offered "
+                              "again; start a new session") from None
+
+    def _record(self, scene: str) -> None:
+        """Write an ended episode's house into the demo dataset. The journal already holds
+        the episode, so a failed write loses nothing: it is retried at the next episode's end
+        and at the next start (TeleopError 503 saying so)."""
+        try:
+            self.recorder.write(list(self.journal.attempts.values()), {scene})
+        except OSError as err:
+            raise TeleopError(503, f"the episode is recorded in the journal, but the demo "
+                              f"dataset could not be written ({err}); it is written at the "
+                              "next episode's end or when the server restarts: start the "
+                              "next episode") from None
 
     def next(self, session_id: str) -> dict:
         """The session's next episode, once its current one has ended."""

@@ -22,8 +22,21 @@ async function api(method, path, body) {
   if (token) headers["X-Teleop-Token"] = token;
   const res = await fetch(path, { method, headers, body: body ? JSON.stringify(body) : undefined });
   const data = await res.json().catch(() => ({ error: `HTTP ${res.status}` }));
-  if (!res.ok) throw new Error(data.error || `HTTP ${res.status}`);
+  if (!res.ok) {
+    throw Object.assign(new Error(data.error || `HTTP ${res.status}`), { status: res.status });
+  }
   return data;
+}
+
+// The session is gone (the server restarted: 404; idle too long: 410; its journal or dataset
+// could not be written: 503) or its episode ended elsewhere (409): stop sending, say what
+// happened, and let Enter start a new session.
+const SESSION_LOST = new Set([404, 409, 410, 503]);
+function sessionLost(err) {
+  state.queue = [];
+  state.done = true;
+  if (err.status !== 409) state.session = null;
+  message(`${err.message.replace(/[.;:]\s*$/, "")}. Press Enter for a new episode.`);
 }
 
 function message(text) { $("message").textContent = text || ""; }
@@ -85,7 +98,11 @@ async function pump() {
   try {
     while (state.queue.length && !state.done) {
       const { action, t0 } = state.queue.shift();
-      try { await send(action, t0); } catch (err) { message(err.message); state.queue = []; }
+      try { await send(action, t0); } catch (err) {
+        if (SESSION_LOST.has(err.status)) { sessionLost(err); continue; }
+        message(err.message);
+        state.queue = [];
+      }
     }
   } finally { state.busy = false; }
 }
@@ -114,13 +131,17 @@ async function nextEpisode() {
   if (!state.done) return;
   state.done = false; // no second request while this one runs
   try {
-    const ep = state.session ? await api("POST", `/api/sessions/${state.session}/next`)
-                             : await api("POST", "/api/sessions");
-    await showEpisode(ep);
+    let ep = null;
+    if (state.session) {
+      try { ep = await api("POST", `/api/sessions/${state.session}/next`); } catch (err) {
+        if (err.status !== 404 && err.status !== 410) throw err;
+        state.session = null; // the server restarted or the session expired: a new one
+      }
+    }
+    await showEpisode(ep || await api("POST", "/api/sessions"));
   } catch (err) {
     state.done = true;
     message(err.message);
-    if (/session/.test(err.message)) state.session = null; // expired: start afresh next time
   }
 }
 
