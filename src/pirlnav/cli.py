@@ -639,7 +639,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = add("teleop", cmd_teleop, "serve a browser page to record human (HD) demonstrations "
             "by keyboard, and its JSON API")  # fmt: skip
     p.add_argument("--host", default="127.0.0.1", help="address to listen on (default "
-                   "127.0.0.1; any other prints an access token that every request needs)")
+                   "127.0.0.1; any other prints an access token that every request needs). "
+                   "Only the page's own origin may send steps, and one server may record into "
+                   "a data folder at a time (README: what is protected)")  # fmt: skip
     p.add_argument("--port", type=int, default=8765, help="port (default 8765; 0: any free)")
     p.add_argument("--resolution", type=int, default=256, help="egocentric view size (256)")
     p.add_argument("--episodes", "--episodes-file", default=None, help="Habitat json.gz "

@@ -227,13 +227,17 @@ def lock_journal(path: Path):
     fh = open(lock, "a+")  # noqa: SIM115 (held open: the lock lasts as long as the file)
     try:
         fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError:
+    except BlockingIOError:
         fh.seek(0)
         holder = fh.read().strip() or "holder unknown"
         fh.close()
         raise JournalLocked(f"{path}: in use by another pirlnav teleop ({holder}); one "
                             "server per dataset: stop that one, or record into another "
                             "--data-dir") from None
+    except OSError as err:  # e.g. a file system without locks
+        fh.close()
+        raise JournalError(f"{lock}: cannot be locked ({err.strerror or err}); record into a "
+                           "--data-dir on a local disk") from None
     fh.seek(0)
     fh.truncate()
     fh.write(f"pid {os.getpid()} on {socket.gethostname()} since "
