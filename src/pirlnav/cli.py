@@ -423,11 +423,34 @@ def cmd_agreement(args) -> None:
     print(f"  STOP probability {r['stop_probability_walking']:.4f} where the expert walks on, "
           f"{r['stop_probability_at_goal']:.3f} at its STOP; sampling, no early STOP along "
           f"the expert's path in {100 * r['no_early_stop']:.1f}% of demos")
+    if args.stairs:
+        from pirlnav.evaluate.stairs import stairs_probe
+
+        r = {"agreement": r, "stairs": stairs_probe(policy, demos, houses, args.envs)}
+        _print_stairs_probe(r["stairs"])
     if args.out:
         from pirlnav.atomic import write_text_atomic
 
         write_text_atomic(Path(args.out), json.dumps(r, indent=1))
         print(f"-> {args.out}")
+
+
+def _print_stairs_probe(r: dict) -> None:
+    short = {"STOP": "S", "MOVE_FORWARD": "F", "TURN_LEFT": "L", "TURN_RIGHT": "R",
+             "LOOK_UP": "U", "LOOK_DOWN": "D"}  # fmt: skip
+    print(f"stairs probe: {r['demos']} successful demos that change storey")
+    print(f"  {'phase':<16} {'steps':>6} {'agree':>6} {'p(expert)':>9} {'value':>7} "
+          f"{'steps left':>10}  policy / expert action shares")
+    for name, g in r["phases"].items():
+        if not g["steps"]:
+            continue
+        mix = " ".join(f"{short[a]} {100 * g['policy'][a]:.0f}/{100 * g['expert'][a]:.0f}"
+                       for a in short)  # fmt: skip
+        print(f"  {name:<16} {g['steps']:>6} {100 * g['agreement']:>5.1f}% "
+              f"{g['p_expert_action']:>9.3f} {g['value']:>7.3f} {g['steps_left']:>10.1f}  {mix}")
+    print("  on the flight, by share of the rise covered: " + ", ".join(
+        f"{100 * b['from']:.0f}-{100 * b['to']:.0f}% value {b['value']:.3f} "
+        f"P(F) {b['p_forward']:.2f} ({b['steps']})" for b in r["climb"] if b["steps"]))
 
 
 def cmd_plot(args) -> None:
@@ -847,6 +870,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("target", help="checkpoint .pt or run folder")
     p.add_argument("--demos", required=True, help="demo dataset folder")
     p.add_argument("--envs", type=int, default=16, help="environments replaying together")
+    p.add_argument("--stairs", action="store_true", help="also probe the demos that change "
+                   "storey: the policy's action shares, its agreement and its critic's value "
+                   "before, near, on and after the flight (M demos)")  # fmt: skip
     p.add_argument("--out", default=None, help="also write the numbers as JSON")
     p = add("plot", cmd_plot, "plot success, critic loss and learning rates of runs (PNG)")
     p.add_argument("runs", nargs="+", help="run folders (with metrics.jsonl)")

@@ -105,6 +105,19 @@ class DemoDataset:
         a, b = self.offsets[i] + i, self.offsets[i + 1] + i + 1
         return self.positions[a:b], self.yaws[a:b]
 
+    def subset(self, keep: list[int]) -> DemoDataset:
+        """The demos `keep` (indices, in that order) as a dataset of their own."""
+        if not keep:
+            raise ValueError("an empty subset of demos")
+        acts = [self.actions_of(i) for i in keep]
+        poses = [self.poses_of(i) for i in keep]
+        offsets = np.concatenate([[0], np.cumsum([len(a) for a in acts])]).astype(self.offsets.dtype)
+        episodes = EpisodeDataset([self.episodes.episodes[i] for i in keep],
+                                  self.episodes.goals_by_category)  # fmt: skip
+        return DemoDataset(episodes, np.concatenate(acts), offsets,
+                           np.concatenate([p for p, _ in poses]), np.concatenate([y for _, y in poses]),
+                           self.success[np.asarray(keep)], dict(self.meta))  # fmt: skip
+
 
 def inflection_weights(actions: np.ndarray, coef: float) -> np.ndarray:
     """Per-step BC weights: `coef` where the action differs from the previous one, else 1.

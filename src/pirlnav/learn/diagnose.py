@@ -9,6 +9,9 @@ The policy runs wherever its weights are (CPU or CUDA); the scoring is numpy on 
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+from dataclasses import dataclass
+
 import numpy as np
 import torch
 
@@ -24,31 +27,39 @@ PHASE_BINS = (0.0, 0.25, 0.5, 0.75, 1.0001)
 """Bins of the position in a demo (step / length) for agreement along demos."""
 
 
+@dataclass
+class ForcedStep:
+    """One step of a teacher-forced replay, for the envs whose demo is scored (first pass)."""
+
+    demo: np.ndarray
+    """(k,) demo index."""
+    step: np.ndarray
+    """(k,) step within the demo (0: the first action)."""
+    expert: np.ndarray
+    """(k,) the demo's action."""
+    previous: np.ndarray
+    """(k,) the demo's previous action (-1 at the first step)."""
+    logits: np.ndarray
+    """(k, actions) the policy's logits, float64."""
+    value: np.ndarray
+    """(k,) the critic's value estimate."""
+    ended: list[int]
+    """Demos whose last step this was."""
+
+
 @torch.no_grad()
-def demo_agreement(policy, demos: DemoDataset, houses: list[House], num_envs: int = 16) -> dict:
-    """Replay every demo once; returns accuracy overall, per expert action (with the confusion
-    matrix, rows the expert's action, columns the policy's), on inflection and other steps, and
-    along the demo (quarters of its length); and STOP's calibration: its mean probability at
-    the expert's other steps and at the expert's STOP, and `no_early_stop`, the mean over demos
-    of the chance that a policy sampling its actions never STOPs along the expert's path."""
+def teacher_forced(policy, demos: DemoDataset, houses: list[House],
+                   num_envs: int = 16) -> Iterator[ForcedStep]:  # fmt: skip
+    """Replay every demo once with teacher forcing (the env takes the demo's action) while the
+    policy reads the same observations, its recurrent state carried along each demo; one
+    ForcedStep per env step, covering each demo step exactly once."""
     size = policy.cfg.image_size
     n = min(num_envs, len(demos))
     rep = DemoReplayer(demos, houses, EnvConfig(sim=SimConfig(height=size, width=size),
                                                 num_envs=n), shuffle=False)  # fmt: skip
-    lengths = np.diff(demos.offsets)
     device = policy.device
     hidden = policy.initial_hidden(n)
     masks = torch.zeros(n, device=device)
-    confusion = np.zeros((NUM_POLICY_ACTIONS, NUM_POLICY_ACTIONS), np.int64)
-    phase_hits = np.zeros(len(PHASE_BINS) - 1)
-    phase_count = np.zeros(len(PHASE_BINS) - 1)
-    infl = np.zeros((2, 2), np.int64)  # [inflection step?][policy agrees?]
-    # STOP calibration: the policy's STOP probability where the expert walks on, and the chance
-    # that a policy sampling its actions does not STOP anywhere along the expert's path.
-    no_stop_log = np.zeros(n)
-    walk_stop_p: list[float] = []
-    goal_stop_p: list[float] = []
-    survive: list[float] = []
     idx = rep.env.episode_index.copy()
     started = set(idx.tolist())
     counting = np.ones(n, bool)  # an env replaying a demo a second time is not scored
@@ -58,37 +69,64 @@ def demo_agreement(policy, demos: DemoDataset, houses: list[House], num_envs: in
         want, prev = rep.actions(), rep.previous_actions()
         obs = obs_to_tensors({k: rep.obs[k] for k in policy.obs_keys}, device)
         x = policy.embed(obs, torch.from_numpy(np.maximum(prev, 0)).to(device), masks)
-        logits, _, hidden = policy.heads(x[None], masks[None], hidden)
-        got = logits[0].argmax(-1).cpu().numpy()
-        p_stop = torch.softmax(logits[0].float(), -1)[:, STOP].cpu().numpy().astype(np.float64)
-        c, hit = counting, want == got
-        walking = c & (want != STOP)
-        no_stop_log[walking] += np.log1p(-np.minimum(p_stop[walking], 1 - 1e-12))
-        walk_stop_p.extend(p_stop[walking].tolist())
-        goal_stop_p.extend(p_stop[c & (want == STOP)].tolist())
-        np.add.at(confusion, (want[c], got[c]), 1)
-        phase = np.digitize(step_in / lengths[idx], PHASE_BINS) - 1
-        np.add.at(phase_hits, phase[c], hit[c])
-        np.add.at(phase_count, phase[c], 1)
-        is_infl = (step_in == 0) | (want != prev)
-        np.add.at(infl, (is_infl[c].astype(int), hit[c].astype(int)), 1)
+        logits, value, hidden = policy.heads(x[None], masks[None], hidden)
         _, _, done, _ = rep.step()
         masks = torch.from_numpy((~done).astype(np.float32)).to(device)
+        c = counting.copy()
+        ended = [int(idx[e]) for e in np.flatnonzero(done & c)]
+        scored.update(ended)
         for e in np.flatnonzero(done):
-            if counting[e]:
-                scored.add(int(idx[e]))
-                survive.append(float(np.exp(no_stop_log[e])))
-            no_stop_log[e] = 0.0
             new = int(rep.env.episode_index[e])
             counting[e] = new not in started
             started.add(new)
+        yield ForcedStep(idx[c], step_in[c], want[c], prev[c],
+                         logits[0][c].double().cpu().numpy(),
+                         value[0][c].reshape(-1).double().cpu().numpy(), ended)
         idx = rep.env.episode_index.copy()
+
+
+def demo_agreement(policy, demos: DemoDataset, houses: list[House], num_envs: int = 16) -> dict:
+    """Replay every demo once (teacher_forced); returns accuracy overall, per expert action
+    (with the confusion matrix, rows the expert's action, columns the policy's), on inflection
+    and other steps, and along the demo (quarters of its length); and STOP's calibration: its
+    mean probability at the expert's other steps and at the expert's STOP, and
+    `no_early_stop`, the mean over demos of the chance that a policy sampling its actions
+    never STOPs along the expert's path."""
+    lengths = np.diff(demos.offsets)
+    confusion = np.zeros((NUM_POLICY_ACTIONS, NUM_POLICY_ACTIONS), np.int64)
+    phase_hits = np.zeros(len(PHASE_BINS) - 1)
+    phase_count = np.zeros(len(PHASE_BINS) - 1)
+    infl = np.zeros((2, 2), np.int64)  # [inflection step?][policy agrees?]
+    # STOP calibration: the policy's STOP probability where the expert walks on, and the chance
+    # that a policy sampling its actions does not STOP anywhere along the expert's path.
+    no_stop_log = np.zeros(len(demos))
+    walk_stop_p: list[float] = []
+    goal_stop_p: list[float] = []
+    survive: list[float] = []
+    scored = 0
+    for f in teacher_forced(policy, demos, houses, num_envs):
+        want, got = f.expert, f.logits.argmax(-1)
+        p = np.exp(f.logits - f.logits.max(-1, keepdims=True))
+        p_stop = p[:, STOP] / p.sum(-1)
+        hit = want == got
+        walking = want != STOP
+        no_stop_log[f.demo[walking]] += np.log1p(-np.minimum(p_stop[walking], 1 - 1e-12))
+        walk_stop_p.extend(p_stop[walking].tolist())
+        goal_stop_p.extend(p_stop[want == STOP].tolist())
+        np.add.at(confusion, (want, got), 1)
+        phase = np.digitize(f.step / lengths[f.demo], PHASE_BINS) - 1
+        np.add.at(phase_hits, phase, hit)
+        np.add.at(phase_count, phase, 1)
+        is_infl = (f.step == 0) | (want != f.previous)
+        np.add.at(infl, (is_infl.astype(int), hit.astype(int)), 1)
+        survive.extend(float(np.exp(no_stop_log[d])) for d in f.ended)
+        scored += len(f.ended)
     total = confusion.sum()
     per_action = {ACTION_NAMES[a]: {"steps": int(confusion[a].sum()),
                                     "accuracy": float(confusion[a, a] / max(confusion[a].sum(), 1))}
                   for a in range(NUM_POLICY_ACTIONS) if confusion[a].sum()}  # fmt: skip
     return {
-        "demos": len(scored),
+        "demos": scored,
         "steps": int(total),
         "accuracy": float(np.trace(confusion) / max(total, 1)),
         "per_action": per_action,
