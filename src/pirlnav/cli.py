@@ -287,7 +287,7 @@ def cmd_bc(args) -> None:
                    num_envs=args.envs, total_steps=args.steps, seed=args.seed,
                    checkpoint_every=args.checkpoint_every,
                    inflection_coef=args.inflection_coef, stop_weight=args.stop_weight,
-                   semantic_aux=args.semantic_aux,
+                   semantic_aux=args.semantic_aux, distance_aux=args.distance_aux,
                    encoder=str(Path(args.encoder).resolve()) if args.encoder else None,
                    device=args.device, amp=args.amp)  # fmt: skip
     r = train_bc(args.demos, cfg, name=args.name, resume=args.resume, data_dir=args.data_dir,
@@ -308,7 +308,8 @@ def cmd_dagger(args) -> None:
                        lr=args.lr, beta=args.beta, fe_style=args.fe_style,
                        checkpoint_every=args.checkpoint_every,
                        inflection_coef=args.inflection_coef, stop_weight=args.stop_weight,
-                       semantic_aux=args.semantic_aux, device=args.device,
+                       semantic_aux=args.semantic_aux, distance_aux=args.distance_aux,
+                       device=args.device,
                        amp=args.amp)  # fmt: skip
     r = train_dagger(cfg, episodes=args.episodes, house_preset=_check_preset(args.preset),
                      houses=_positive("--houses", args.houses), name=args.name,
@@ -423,6 +424,10 @@ def cmd_agreement(args) -> None:
     print(f"  STOP probability {r['stop_probability_walking']:.4f} where the expert walks on, "
           f"{r['stop_probability_at_goal']:.3f} at its STOP; sampling, no early STOP along "
           f"the expert's path in {100 * r['no_early_stop']:.1f}% of demos")
+    if "distance_head" in r:
+        print("  goal-distance head, mean absolute error by true distance: " + ", ".join(
+            f"{b['from']:g}-{b['to']:g} m {b['mae']:.2f} m ({b['steps']})"
+            for b in r["distance_head"] if b["steps"]))
     if args.stairs:
         from pirlnav.evaluate.stairs import stairs_probe
 
@@ -558,6 +563,10 @@ def _semantic_aux(p, frames: str) -> None:
                    "auxiliary loss: predict from the visual features which objects each frame "
                    f"shows, from the {frames} frames' semantics (not in the paper; default 0: "
                    "off; docs/agent.md)")  # fmt: skip
+    p.add_argument("--distance-aux", type=float, default=0.0, metavar="W", help="weight of an "
+                   "auxiliary loss: a head on the policy's state estimates the geodesic "
+                   "distance to the goal (the paper's section-7 guideline for the last mile; "
+                   "not in its agent; default 0: off, no head; learn/distance_aux.py)")
 
 
 def _policy_preset(p, old: str) -> None:

@@ -111,11 +111,12 @@ class DemoDataset:
             raise ValueError("an empty subset of demos")
         acts = [self.actions_of(i) for i in keep]
         poses = [self.poses_of(i) for i in keep]
-        offsets = np.concatenate([[0], np.cumsum([len(a) for a in acts])]).astype(self.offsets.dtype)
+        offsets = np.concatenate([[0], np.cumsum([len(a) for a in acts])])
         episodes = EpisodeDataset([self.episodes.episodes[i] for i in keep],
                                   self.episodes.goals_by_category)  # fmt: skip
-        return DemoDataset(episodes, np.concatenate(acts), offsets,
-                           np.concatenate([p for p, _ in poses]), np.concatenate([y for _, y in poses]),
+        return DemoDataset(episodes, np.concatenate(acts), offsets.astype(self.offsets.dtype),
+                           np.concatenate([p for p, _ in poses]),
+                           np.concatenate([y for _, y in poses]),
                            self.success[np.asarray(keep)], dict(self.meta))  # fmt: skip
 
 

@@ -29,6 +29,7 @@ from pirlnav.config import EnvConfig, SimConfig
 from pirlnav.devices import autocast, resolve_device
 from pirlnav.experts.demos import DemoDataset
 from pirlnav.experts.replay import DemoReplayer
+from pirlnav.learn.distance_aux import distance_loss
 from pirlnav.learn.runs import RunDir
 from pirlnav.learn.semantic_aux import (
     SemanticHead,
@@ -92,6 +93,10 @@ class BCConfig:
     semantic_aux: float = 0.0
     """Weight of the auxiliary loss that predicts, from the visual features, which objects each
     frame shows (`learn/semantic_aux.py`; not in the paper); 0 = off (the paper)."""
+    distance_aux: float = 0.0
+    """Weight of the auxiliary loss of the policy's goal-distance head (`learn/distance_aux.py`;
+    the paper's section-7 guideline, not its agent); > 0 gives the policy the head
+    (PolicyConfig.distance_head); 0 = off (the paper)."""
 
     def validate(self) -> None:
         """ValueError naming the first bad field."""
@@ -107,8 +112,9 @@ class BCConfig:
             raise ValueError(f"lr must be positive, got {self.lr}")
         if self.stop_weight is not None and not self.stop_weight > 0:
             raise ValueError(f"stop_weight must be positive, got {self.stop_weight}")
-        if not self.semantic_aux >= 0:
-            raise ValueError(f"semantic_aux must be at least 0, got {self.semantic_aux}")
+        for name in ("semantic_aux", "distance_aux"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name} must be at least 0, got {getattr(self, name)}")
         if self.seed < 0:  # numpy's generators refuse it later, without naming the field
             raise ValueError(f"seed must be >= 0, got {self.seed}")
         resolve_device(self.device)  # DeviceError (a ValueError): malformed, or no such device
@@ -137,18 +143,19 @@ def step_weights(first: np.ndarray, labels: np.ndarray, prev_labels: np.ndarray,
 
 def replay_rollout(replayer: DemoReplayer, steps: int, coef: float,
                    stop_weight: float | None = None, semantic: bool = False,
-                   keys: tuple[str, ...] = OBS_KEYS) -> dict[str, np.ndarray]:  # fmt: skip
+                   keys: tuple[str, ...] = OBS_KEYS,
+                   distance: bool = False) -> dict[str, np.ndarray]:  # fmt: skip
     """`steps` steps of teacher-forced demo replay: observations `keys` (T, N, ...; give the
     policy's `obs_keys` to keep only what it reads), labels, previous actions, masks (0 where a
     demo starts) and inflection weights (coef on the first step of a demo and where the action
     changes; `stop_weight`, when given, on the expert's STOPs); with `semantic`, the frames'
-    `semantic_targets` too."""
+    `semantic_targets` too, with `distance` the `distance_targets`."""
     obs_t, labels, prev, masks, weights = [], [], [], [], []
     for _ in range(steps):
         a, p = replayer.actions(), replayer.previous_actions()
         first = replayer.step_in_demo == 0
         # Before the step: a demo that ends restarts its env in another house.
-        obs_t.append(observed(replayer.env, replayer.obs, semantic, keys))
+        obs_t.append(observed(replayer.env, replayer.obs, semantic, keys, distance))
         replayer.step()
         labels.append(a)
         prev.append(np.maximum(p, 0))  # the policy embeds "start" itself where masks == 0
@@ -162,10 +169,14 @@ def replay_rollout(replayer: DemoReplayer, steps: int, coef: float,
 
 
 def observed(env, obs: Mapping[str, np.ndarray], semantic: bool,
-             keys: tuple[str, ...] = OBS_KEYS) -> dict[str, np.ndarray]:  # fmt: skip
-    """What a batch keeps of one step's observations: `keys` (the policy's), and with
-    `semantic` the frames' `semantic_targets` (from the env's instance-to-category tables)."""
+             keys: tuple[str, ...] = OBS_KEYS, distance: bool = False) -> dict[str, np.ndarray]:
+    """What a batch keeps of one step's observations: `keys` (the policy's), with `semantic`
+    the frames' `semantic_targets` (from the env's instance-to-category tables), and with
+    `distance` the `distance_targets`: each env's geodesic distance (m) to the goal from the
+    pose it observes from."""
     out = {k: obs[k] for k in keys}
+    if distance:
+        out["distance_targets"] = env.distance.astype(np.float32)
     if semantic:
         sem = obs["semantic"]
         out["semantic_targets"] = semantic_targets(object_pixel_counts(env, sem), sem[0].size)
@@ -179,14 +190,16 @@ BATCH_DTYPES = {
     "masks": torch.float32,
     "weights": torch.float32,
     "semantic_targets": torch.float32,
+    "distance_targets": torch.float32,
 }
 """The tensor dtype of each key of a replayed batch (`replay_rollout`) that `bc_loss` reads."""
 
 
-def batch_keys(policy, semantic: bool = False) -> tuple[str, ...]:
+def batch_keys(policy, semantic: bool = False, distance: bool = False) -> tuple[str, ...]:
     """The keys of a replayed batch that `bc_loss` reads for `policy` (its inputs and the
-    labels, previous actions, masks and weights; with `semantic`, the semantic targets)."""
-    extra = ("semantic_targets",) if semantic else ()
+    labels, previous actions, masks and weights; with `semantic`, the semantic targets; with
+    `distance`, the distance targets)."""
+    extra = ("semantic_targets",) * semantic + ("distance_targets",) * distance
     return (*policy.obs_keys, "labels", "prev_actions", "masks", "weights", *extra)
 
 
@@ -203,26 +216,33 @@ def _columns(value: np.ndarray | Tensor, envs: np.ndarray, key: str, device) -> 
 
 def bc_loss(policy, batch: Mapping[str, np.ndarray | Tensor], envs: np.ndarray,
             hidden: torch.Tensor, generator: torch.Generator | None = None,
-            amp: bool = False, semantic_head: SemanticHead | None = None):  # fmt: skip
+            amp: bool = False, semantic_head: SemanticHead | None = None,
+            distance: bool = False):  # fmt: skip
     """Inflection-weighted cross-entropy of `policy` on the envs `envs` of a replayed batch,
     from recurrent state `hidden`: (loss, logits (T, n, A), labels (T, n), final hidden,
-    semantic loss). With `semantic_head`, the batch's `semantic_targets` are predicted from the
-    visual features and that loss is returned (0 without; the caller weighs and adds it).
+    auxiliary losses). The last is a dict the caller weighs and adds: with `semantic_head`,
+    "semantic" (the batch's `semantic_targets` predicted from the visual features); with
+    `distance`, "distance" (the policy's distance head against `distance_targets`) and
+    "distance_error_m", its mean absolute error in metres (a metric, no gradient).
 
     `batch` holds numpy arrays (copied to the policy's device here) or tensors (already on it,
     as `BCTrainer.learn` sends them); `amp`: bf16 autocast on CUDA for the forward pass.
     """
     device = hidden.device
     semantic = semantic_head is not None
-    t = {k: _columns(batch[k], envs, k, device) for k in batch_keys(policy, semantic)}
-    aux = torch.zeros((), device=device)
+    t = {k: _columns(batch[k], envs, k, device) for k in batch_keys(policy, semantic, distance)}
+    aux: dict[str, Tensor] = {}
     with autocast(device, amp):
         obs = {k: t[k] for k in policy.obs_keys}
         x = policy.embed_sequence(obs, t["prev_actions"], t["masks"], generator)
-        logits, _, hidden = policy.heads(x, t["masks"], hidden)
+        logits, _, hidden, state = policy.heads_and_state(x, t["masks"], hidden)
         if semantic:
             features = x[..., : policy.cfg.visual_size].flatten(0, 1)
-            aux = semantic_loss(semantic_head, features, t["semantic_targets"].flatten(0, 1))
+            aux["semantic"] = semantic_loss(semantic_head, features,
+                                            t["semantic_targets"].flatten(0, 1))  # fmt: skip
+        if distance:
+            aux["distance"], aux["distance_error_m"] = distance_loss(
+                policy.goal_distance(state), t["distance_targets"])
     logits = logits.float()
     loss = weighted_cross_entropy(logits, t["labels"], t["weights"])
     return loss, logits, t["labels"], hidden, aux
@@ -249,7 +269,8 @@ class BCTrainer:
         self.cfg, self.run = cfg, run
         self.device = resolve_device(cfg.device)
         torch.manual_seed(cfg.seed)
-        self.policy_cfg = preset(cfg.preset, cfg.policy)
+        overrides = {**cfg.policy, **({"distance_head": True} if cfg.distance_aux > 0 else {})}
+        self.policy_cfg = preset(cfg.preset, overrides)
         # Built on the CPU from a CPU generator: the same initial weights on every device.
         self.policy = ObjectNavPolicy(self.policy_cfg, torch.Generator().manual_seed(cfg.seed))
         self.encoder_report = None
@@ -294,28 +315,36 @@ class BCTrainer:
         """One rollout of demo replay: observations, labels, previous actions, masks, weights."""
         return replay_rollout(self.replayer, self.cfg.rollout_length, self.coef,
                               self.cfg.stop_weight, self.semantic_head is not None,
-                              self.policy.obs_keys)  # fmt: skip
+                              self.policy.obs_keys, self.cfg.distance_aux > 0)  # fmt: skip
 
     def learn(self, batch: Mapping[str, np.ndarray | Tensor]) -> dict[str, float]:
         """Gradient steps on one rollout, one per minibatch of envs."""
         cfg = self.cfg
         envs = np.arange(cfg.num_envs)
         head = self.semantic_head
+        distance = cfg.distance_aux > 0
+        weights = {"semantic": cfg.semantic_aux, "distance": cfg.distance_aux}
         if self.device.type == "cuda":  # the whole rollout in one go; minibatches slice it there
-            batch = self.to_device({k: batch[k] for k in batch_keys(self.policy, head is not None)})
+            keys = batch_keys(self.policy, head is not None, distance)
+            batch = self.to_device({k: batch[k] for k in keys})
         params = [p for group in self.optimizer.param_groups for p in group["params"]]
         losses, accs, auxes = [], [], []
         for mb in np.array_split(envs, cfg.num_minibatches):
             loss, logits, labels, hidden, aux = bc_loss(
-                self.policy, batch, mb, self.hidden[:, mb], self.augment_rng, cfg.amp, head
+                self.policy, batch, mb, self.hidden[:, mb], self.augment_rng, cfg.amp, head,
+                distance,
             )
             self.optimizer.zero_grad(set_to_none=True)
-            (loss + cfg.semantic_aux * aux if head is not None else loss).backward()
+            total = loss
+            for k, w in weights.items():
+                if k in aux:
+                    total = total + w * aux[k]
+            total.backward()
             torch.nn.utils.clip_grad_norm_(params, cfg.max_grad_norm)
             self.optimizer.step()
             self.hidden[:, mb] = hidden.detach().to(self.hidden.dtype)
             losses.append(loss.detach())
-            auxes.append(aux.detach())
+            auxes.append({k: v.detach() for k, v in aux.items()})
             accs.append((logits.argmax(-1) == labels).float().mean())
         # One device-to-host sync per update, not two per minibatch.
         losses_ = torch.stack(losses).cpu().numpy().astype(np.float64)
@@ -325,8 +354,10 @@ class BCTrainer:
         self.steps += self.steps_per_update
         out = {"loss": float(np.mean(losses_)), "accuracy": float(np.mean(accs_)),
                "lr": float(self.optimizer.param_groups[0]["lr"])}  # fmt: skip
-        if head is not None:
-            out["semantic_loss"] = float(torch.stack(auxes).mean())
+        names = {"semantic": "semantic_loss", "distance": "distance_loss",
+                 "distance_error_m": "distance_error_m"}  # fmt: skip
+        for k in auxes[0]:
+            out[names[k]] = float(torch.stack([a[k] for a in auxes]).mean())
         return out
 
     def source_state_dict(self) -> dict:

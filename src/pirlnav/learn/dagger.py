@@ -127,7 +127,9 @@ class DaggerTrainer(BCTrainer):
                  init_state: dict | None = None, run: RunDir | None = None):  # fmt: skip
         self._setup(cfg, run)
         if init_state is not None:
-            self.policy.load_state_dict(init_state["policy"])
+            from pirlnav.policy.net import load_policy_weights
+
+            load_policy_weights(self.policy, init_state["policy"])
         env = ObjectNavEnv(dataset, houses, self.env_config(), shuffle=True)
         self.relabeller = ExpertRelabeller(env, cfg.beta, cfg.fe_style, cfg.seed)
         self.coef = cfg.inflection_coef or 1.0
@@ -153,7 +155,8 @@ class DaggerTrainer(BCTrainer):
                                        hidden)  # fmt: skip
             probs = torch.softmax(logits.float(), -1).cpu()
             action = torch.multinomial(probs, 1, generator=self.act_rng)[:, 0].numpy()
-            obs_t.append(observed(rel.env, obs, self.semantic_head is not None, keys))
+            obs_t.append(observed(rel.env, obs, self.semantic_head is not None, keys,
+                                  self.cfg.distance_aux > 0))  # fmt: skip
             labels.append(label)
             prev.append(rel.prev_actions.copy())
             masks.append(mask)

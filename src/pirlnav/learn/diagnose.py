@@ -18,6 +18,7 @@ import torch
 from pirlnav.config import EnvConfig, SimConfig
 from pirlnav.experts.demos import DemoDataset
 from pirlnav.experts.replay import DemoReplayer
+from pirlnav.learn.distance_aux import distance_errors
 from pirlnav.policy.net import obs_to_tensors
 from pirlnav.sim.agent import ACTION_NAMES, STOP
 from pirlnav.sim.house import House
@@ -43,6 +44,10 @@ class ForcedStep:
     """(k, actions) the policy's logits, float64."""
     value: np.ndarray
     """(k,) the critic's value estimate."""
+    distance: np.ndarray
+    """(k,) the geodesic distance (m) to the goal from the pose observed."""
+    estimate: np.ndarray | None
+    """(k,) the policy's distance head's estimate of it (m); None without a head."""
     ended: list[int]
     """Demos whose last step this was."""
 
@@ -69,7 +74,11 @@ def teacher_forced(policy, demos: DemoDataset, houses: list[House],
         want, prev = rep.actions(), rep.previous_actions()
         obs = obs_to_tensors({k: rep.obs[k] for k in policy.obs_keys}, device)
         x = policy.embed(obs, torch.from_numpy(np.maximum(prev, 0)).to(device), masks)
-        logits, value, hidden = policy.heads(x[None], masks[None], hidden)
+        logits, value, hidden, state = policy.heads_and_state(x[None], masks[None], hidden)
+        distance = rep.env.distance.copy()
+        estimate = None
+        if policy.cfg.distance_head:
+            estimate = torch.expm1(policy.goal_distance(state[0])).double().cpu().numpy()
         _, _, done, _ = rep.step()
         masks = torch.from_numpy((~done).astype(np.float32)).to(device)
         c = counting.copy()
@@ -81,7 +90,8 @@ def teacher_forced(policy, demos: DemoDataset, houses: list[House],
             started.add(new)
         yield ForcedStep(idx[c], step_in[c], want[c], prev[c],
                          logits[0][c].double().cpu().numpy(),
-                         value[0][c].reshape(-1).double().cpu().numpy(), ended)
+                         value[0][c].reshape(-1).double().cpu().numpy(), distance[c],
+                         None if estimate is None else estimate[c], ended)
         idx = rep.env.episode_index.copy()
 
 
@@ -91,7 +101,8 @@ def demo_agreement(policy, demos: DemoDataset, houses: list[House], num_envs: in
     and other steps, and along the demo (quarters of its length); and STOP's calibration: its
     mean probability at the expert's other steps and at the expert's STOP, and
     `no_early_stop`, the mean over demos of the chance that a policy sampling its actions
-    never STOPs along the expert's path."""
+    never STOPs along the expert's path. A policy with a distance head also gets
+    `distance_head`: its error by true distance (learn/distance_aux.distance_errors)."""
     lengths = np.diff(demos.offsets)
     confusion = np.zeros((NUM_POLICY_ACTIONS, NUM_POLICY_ACTIONS), np.int64)
     phase_hits = np.zeros(len(PHASE_BINS) - 1)
@@ -103,8 +114,13 @@ def demo_agreement(policy, demos: DemoDataset, houses: list[House], num_envs: in
     walk_stop_p: list[float] = []
     goal_stop_p: list[float] = []
     survive: list[float] = []
+    estimates: list[np.ndarray] = []
+    distances: list[np.ndarray] = []
     scored = 0
     for f in teacher_forced(policy, demos, houses, num_envs):
+        if f.estimate is not None:
+            estimates.append(f.estimate)
+            distances.append(f.distance)
         want, got = f.expert, f.logits.argmax(-1)
         p = np.exp(f.logits - f.logits.max(-1, keepdims=True))
         p_stop = p[:, STOP] / p.sum(-1)
@@ -122,6 +138,10 @@ def demo_agreement(policy, demos: DemoDataset, houses: list[House], num_envs: in
         survive.extend(float(np.exp(no_stop_log[d])) for d in f.ended)
         scored += len(f.ended)
     total = confusion.sum()
+    extra = {}
+    if estimates:  # the goal-distance head's error along the demos (learn/distance_aux.py)
+        extra["distance_head"] = distance_errors(np.concatenate(estimates),
+                                                 np.concatenate(distances))  # fmt: skip
     per_action = {ACTION_NAMES[a]: {"steps": int(confusion[a].sum()),
                                     "accuracy": float(confusion[a, a] / max(confusion[a].sum(), 1))}
                   for a in range(NUM_POLICY_ACTIONS) if confusion[a].sum()}  # fmt: skip
@@ -139,4 +159,5 @@ def demo_agreement(policy, demos: DemoDataset, houses: list[House], num_envs: in
         "stop_probability_walking": float(np.mean(walk_stop_p)) if walk_stop_p else 0.0,
         "stop_probability_at_goal": float(np.mean(goal_stop_p)) if goal_stop_p else 0.0,
         "no_early_stop": float(np.mean(survive)) if survive else 0.0,
+        **extra,
     }

@@ -41,6 +41,12 @@ class PolicyConfig:
     """Feed the height above the episode's start (the `elevation` sensor, Habitat's 3-D GPS
     axis) to the GRU as one more input. Habitat's ObjectNav GPS is 2-D, so off: a deviation, to
     measure whether RL keeps the stairs when the policy can tell storeys apart (docs/agent.md)."""
+    distance_head: bool = False
+    """A linear head on the GRU output estimating the geodesic distance to the nearest goal
+    (log(1 + metres); `ObjectNavPolicy.goal_distance`), trained by BC's `distance_aux` loss:
+    the paper's section-7 guideline of a goal-distance estimator for the last mile. Not in the
+    paper's agent; off by default. Its weights are drawn after all others, so the rest of the
+    policy initialises as without it."""
     compressed_size: int = 2048
     """ResNets: flat size after the 3x3 compression conv (REFERENCE.md: 32 ch x 8 x 8 = 2048)."""
     visual_size: int = 512

@@ -90,6 +90,7 @@ class ObjectNavPolicy(nn.Module):
         self.rnn = nn.GRU(self.rnn_input_size, cfg.hidden_size, cfg.rnn_layers)
         self.actor = nn.Linear(cfg.hidden_size, cfg.num_actions)
         self.critic = nn.Linear(cfg.hidden_size, 1)
+        self.distance_head = nn.Linear(cfg.hidden_size, 1) if cfg.distance_head else None
         if initialise:
             self.reset_parameters(generator or torch.Generator().manual_seed(0))
 
@@ -110,6 +111,9 @@ class ObjectNavPolicy(nn.Module):
         self.actor.bias.zero_()
         nn.init.orthogonal_(self.critic.weight, generator=generator)  # CriticHead
         self.critic.bias.zero_()
+        if self.distance_head is not None:  # last: the other weights are drawn as without it
+            nn.init.orthogonal_(self.distance_head.weight, gain=0.01, generator=generator)
+            self.distance_head.bias.zero_()
 
     @torch.no_grad()
     def init_critic_near_zero(
@@ -265,8 +269,21 @@ class ObjectNavPolicy(nn.Module):
     def heads(self, x: Tensor, masks: Tensor, hidden: Tensor) -> tuple[Tensor, Tensor, Tensor]:
         """GRU inputs x (T, N, F) -> logits (T, N, A), values (T, N, 1), final hidden (what
         follows `embed`; RL reuses stored inputs through it when the encoder is frozen)."""
+        logits, values, hidden, _ = self.heads_and_state(x, masks, hidden)
+        return logits, values, hidden
+
+    def heads_and_state(self, x: Tensor, masks: Tensor,
+                        hidden: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:  # fmt: skip
+        """`heads`, and the GRU outputs (T, N, H) the heads read (for `goal_distance`)."""
         out, hidden = self.run_rnn(x, masks, hidden)
-        return self.actor(out), self.critic(out), hidden
+        return self.actor(out), self.critic(out), hidden, out
+
+    def goal_distance(self, state: Tensor) -> Tensor:
+        """The distance head's estimate of log(1 + geodesic distance to the goal, m) from GRU
+        outputs (..., H) -> (...); needs `cfg.distance_head`."""
+        if self.distance_head is None:
+            raise ValueError("this policy has no distance head (policy distance_head=True)")
+        return self.distance_head(state)[..., 0]
 
     def forward(
         self,
@@ -283,6 +300,17 @@ class ObjectNavPolicy(nn.Module):
             one, prev_actions.reshape(1, -1), masks.reshape(1, -1), hidden, generator
         )
         return logits[0], values[0], hidden
+
+
+def load_policy_weights(policy: ObjectNavPolicy, weights: Mapping) -> None:
+    """Load `weights` into `policy`, every one of them, and all the policy has, except that a
+    distance head the weights lack keeps its fresh initialisation (a BC without the head,
+    continued with its loss, as DAgger does with `distance_aux`)."""
+    fresh = {k for k in policy.state_dict() if k.startswith("distance_head.")} - set(weights)
+    result = policy.load_state_dict(weights, strict=not fresh)
+    if fresh and (result.unexpected_keys or set(result.missing_keys) - fresh):
+        raise ValueError(f"policy weights do not match: missing {result.missing_keys}, "
+                         f"unexpected {result.unexpected_keys}")
 
 
 def policy_from_state(state: Mapping) -> ObjectNavPolicy:
