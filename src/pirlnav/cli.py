@@ -158,6 +158,20 @@ def cmd_demos(args) -> None:
                              "data/demos/sp/S/train, or a Habitat-Web demo file")  # fmt: skip
         _demo_stats(Path(args.path), check=args.action == "check")
         return
+    if args.action == "stairs":
+        from pirlnav.experts.demos import load_demos, write_storey_changing_demos
+
+        if not args.path or not args.out:
+            raise UsageError("demos stairs needs the dataset folder and --out DIR, e.g. "
+                             "demos stairs data/demos/v2/fe/M/train --out data/demos/v2/fe/"
+                             "M/train-stairs")  # fmt: skip
+        src, dst = Path(args.path), Path(args.out)
+        load_demos(src)  # one line naming the file if it is not a dataset
+        if dst.resolve() == src.resolve():
+            raise UsageError("--out must be another folder than the dataset")
+        n = write_storey_changing_demos(src, dst, Path(args.data_dir) / "houses")
+        print(f"{n} demos of {src} change storey -> {dst}")
+        return
     if args.path:
         raise UsageError(f"unexpected argument {args.path!r} (did you mean `demos stats`?)")
     r = collect_demos(args.source, args.split, preset=args.preset,
@@ -647,11 +661,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = add("demos", cmd_demos, "generate expert demonstrations (resumable), or `demos stats "
             "PATH` / `demos check PATH`")  # fmt: skip
-    p.add_argument("action", nargs="?", choices=["make", "stats", "check"], default="make",
-                   help="make (default); stats (also of a Habitat-Web demo file or folder); "
-                   "check (content/*.json.gz against index.npz)")  # fmt: skip
+    p.add_argument("action", nargs="?", choices=["make", "stats", "check", "stairs"],
+                   default="make", help="make (default); stats (also of a Habitat-Web demo "
+                   "file or folder); check (content/*.json.gz against index.npz); stairs (the "
+                   "demos that change storey, into --out: for `finetune --recipe dapg`)")
     p.add_argument("path", nargs="?", help="dataset folder (or Habitat-Web file) for "
-                   "`stats` and `check`")  # fmt: skip
+                   "`stats`, `check` and `stairs`")  # fmt: skip
+    p.add_argument("--out", default=None, help="`stairs`: the new dataset's folder")
     p.add_argument("--source", default="sp", help="sp (shortest path) or fe (frontier "
                    "exploration); hd demos come from `pirlnav teleop`")  # fmt: skip
     p.add_argument("--split", default="train", help="train, val or test")

@@ -87,3 +87,36 @@ def test_agreement_stairs_cli(stair_data, capsys, tmp_path):
     saved = json.loads(out_json.read_text())
     assert saved["stairs"]["phases"]["on the flight"]["steps"] > 0
     assert 0 <= saved["agreement"]["accuracy"] <= 1
+
+
+def test_demos_stairs_keeps_exactly_the_storey_changing_demos(stair_data, capsys, tmp_path):
+    data, folder, demos, houses = stair_data
+    by_name = {h.name: h for h in houses}
+    want = []
+    for i, ep in enumerate(demos.episodes.episodes):
+        house, pos = by_name[scene_name(ep.scene_id)], demos.poses_of(i)[0]
+        if house.storey_at(pos[0, 1]) != house.storey_at(pos[-1, 1]):
+            want.append((ep.scene_id, ep.episode_id))
+    assert 0 < len(want) < len(demos)
+    out = tmp_path / "stairs"
+    main(["demos", "stairs", str(folder), "--out", str(out), "--data-dir", str(data)])
+    assert f"{len(want)} demos of" in capsys.readouterr().out
+    got = load_demos(out)
+    assert [(e.scene_id, e.episode_id) for e in got.episodes.episodes] == want
+    assert got.meta["storey_changing_of"] == str(folder)
+    main(["demos", "check", str(out)])  # content and index agree
+    assert f"agree on all {len(want)} demos" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as exc:
+        main(["demos", "stairs", str(folder), "--data-dir", str(data)])
+    assert exc.value.code == 2 and "--out" in capsys.readouterr().err
+
+
+def test_write_first_demos_keeps_the_first_n(stair_data, tmp_path):
+    from pirlnav.experts.demos import write_first_demos
+
+    _, folder, demos, _ = stair_data
+    got = load_demos(write_first_demos(folder, tmp_path / "first", 15))
+    assert [e.episode_id for e in got.episodes.episodes] == [
+        e.episode_id for e in demos.episodes.episodes[:15]]
+    assert np.array_equal(got.actions, demos.actions[: demos.offsets[15]])
+    assert got.meta["first"] == 15

@@ -440,28 +440,62 @@ def load_demo_folders(folders: str | os.PathLike | list) -> DemoDataset:
 def write_first_demos(src: Path, dst: Path, n: int) -> Path:
     """A demo dataset of the first `n` demos of `src` (in its index order), written with the
     ordinary shard / index writers, so BC on it sees exactly those demos."""
-    import shutil
-
     meta = json.loads((src / "meta.json").read_text())
     if meta["demos"] < n:
         raise ValueError(f"{src}: {meta['demos']} demos, fewer than the {n} asked for")
+    left = [n]
+
+    def first(shard: Shard) -> Shard:
+        take = shard.demos[: left[0]]
+        left[0] -= len(take)
+        return Shard(shard.scene, shard.seed, take, shard.goals, shard.attempted)
+
+    write_demo_selection(src, dst, first, {"first_of": str(src), "first": n})
+    return dst
+
+
+def write_demo_selection(src: Path, dst: Path, choose, extra: dict) -> int:
+    """Write into `dst` (replacing it) the shards `choose(shard)` gives for each house of the
+    demo dataset `src`, in index order (a shard without demos is left out), with the ordinary
+    shard / index writers; `extra` joins meta.json. Returns the number of demos written."""
+    import shutil
+
+    meta = json.loads((src / "meta.json").read_text())
     shards = {s.seed: s for s in map(read_shard, shard_paths(src))}
     if dst.exists():
-        shutil.rmtree(dst)  # an earlier, interrupted subset: start again
-    kept, total = [], 0
+        shutil.rmtree(dst)  # an earlier, interrupted selection: start again
+    kept = []
     for seed in meta["houses"]:
-        s = shards[seed]
-        take = s.demos[: n - total]
-        if not take:
-            break
-        shard = Shard(s.scene, s.seed, take, s.goals, s.attempted)
-        write_shard(dst, shard)
-        kept.append(shard)
-        total += len(take)
-    extra = {k: meta[k] for k in ("preset", "resolution", "keep_failed", "episodes_per_house")
-             if k in meta} | {"first_of": str(src), "first": n}  # fmt: skip
-    write_index(dst, meta["split"], meta["source"], kept, extra)
-    return dst
+        shard = choose(shards[seed])
+        if shard.demos:
+            write_shard(dst, shard)
+            kept.append(shard)
+    if not kept:
+        raise ValueError(f"{src}: no demo was selected")
+    keep = {k: meta[k] for k in ("preset", "resolution", "keep_failed", "episodes_per_house")
+            if k in meta}  # fmt: skip
+    write_index(dst, meta["split"], meta["source"], kept, keep | extra)
+    return sum(len(s.demos) for s in kept)
+
+
+def write_storey_changing_demos(src: Path, dst: Path, houses_dir: Path) -> int:
+    """The demos of `src` that end on another storey than they start (the climbs and descents
+    of M houses), as a dataset of their own in `dst`, e.g. for `finetune --recipe dapg --demos
+    DST`: a BC loss on the stairs during RL. Each house's `attempted` becomes the number kept.
+    Returns that number."""
+    from pirlnav.sim.generate import load_or_generate
+    from pirlnav.task.episodes import parse_scene
+
+    def changing(shard: Shard) -> Shard:
+        if not shard.demos:
+            return shard
+        preset, seed, version = parse_scene(shard.demos[0].episode.scene_id)
+        house = load_or_generate(houses_dir, preset, seed, version=version)
+        take = [d for d in shard.demos
+                if house.storey_at(d.positions[0, 1]) != house.storey_at(d.positions[-1, 1])]
+        return Shard(shard.scene, shard.seed, take, shard.goals, len(take))
+
+    return write_demo_selection(src, dst, changing, {"storey_changing_of": str(src)})
 
 
 def shard_paths(folder: Path) -> list[Path]:
