@@ -831,8 +831,9 @@ def build_parser() -> argparse.ArgumentParser:
             p.add_argument("--from", dest="init", default=None,
                            help="BC checkpoint .pt or run folder to start from")
             p.add_argument("--recipe", default="pirlnav", help="pirlnav (default), naive, "
-                           "critic-only, critic-decay, actor-warmup, vpt, or dapg (pirlnav + a "
-                           "BC loss on --demos; not in the paper)")  # fmt: skip
+                           "critic-only, critic-decay, actor-warmup, vpt, dapg (pirlnav + a "
+                           "BC loss on --demos; not in the paper) or pirlnav-encoder (pirlnav "
+                           "with the visual encoder training too; not in the paper)")
         else:
             p.set_defaults(recipe="scratch", init=None)
         _policy_preset(p, "--policy")  # a BC checkpoint brings its own policy

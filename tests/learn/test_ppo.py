@@ -69,8 +69,15 @@ def test_pirlnav_schedule_at_chosen_steps():
     r = rates("pirlnav", 50e6)
     assert r["critic"] == r["actor"] == r["rnn"] == pytest.approx(1.5e-5)
     for name in RECIPES:
-        if name != "scratch":
+        if name not in ("scratch", "pirlnav-encoder"):
             assert rates(name, 10e6)["visual_encoder"] == rates(name, 10e6)["embeddings"] == 0
+    # The frozen-encoder ablation: the encoder follows the actor, from 0 in the critic phase.
+    for step in (4e6, 10e6, 50e6):
+        r, base = rates("pirlnav-encoder", step), rates("pirlnav", step)
+        assert r["visual_encoder"] == r["embeddings"] == base["actor"]
+        assert {k: r[k] for k in ("actor", "critic", "rnn")} == {
+            k: base[k] for k in ("actor", "critic", "rnn")}
+    assert rates("pirlnav-encoder", 4e6)["visual_encoder"] == 0
 
 
 def test_ablation_schedules():
@@ -186,6 +193,20 @@ def test_scratch_trains_every_group(world):
         assert not torch.equal(before[g], after[g]), g
     with pytest.raises(ValueError, match="BC policy"):
         PPOTrainer(small(), dataset, houses, None)
+
+
+def test_the_encoder_ablation_trains_the_encoder_after_the_critic_phase(world):
+    _, _, dataset, houses, bc = world
+    frozen = PPOTrainer(small(critic_until=0.0, warmup_until=0.0), dataset, houses, bc)
+    tr = PPOTrainer(small(recipe="pirlnav-encoder", critic_until=0.0, warmup_until=0.0),
+                    dataset, houses, bc)  # fmt: skip
+    for t in (frozen, tr):
+        before = snapshot(t.policy)
+        t.train_update()
+        after = snapshot(t.policy)
+        moved = {g for g in before if not torch.equal(before[g], after[g])}
+        want = {"actor", "critic", "rnn"} | ({"visual_encoder", "embeddings"} if t is tr else set())
+        assert moved == want, (t.cfg.recipe, moved)
 
 
 def params(trainer):

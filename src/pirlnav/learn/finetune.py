@@ -16,10 +16,14 @@ fractions of the run's total steps, so short runs keep the paper's shape.
     actor-warmup  critic phase, actor warms up over the window, critic at 1.5e-5 at once
     vpt           zero critic, everything at 1.5e-5, entropy -> rho * KL(pi_BC || pi)
     dapg          pirlnav's schedule + bc_loss_coef * BC loss on replayed demos (not the paper's)
+    pirlnav-encoder  pirlnav's schedule, the encoder and embeddings training at the actor's
+                  rate (an ablation of the paper's frozen encoder; not the paper's)
     scratch       random weights, everything trains (encoder included) at the PPO rate
 
-Throughout every BC recipe the visual encoder and the non-visual embeddings stay frozen (paper
-footnote: more stable); the RNN, shared by actor and critic, takes the lower of their rates.
+Throughout every other BC recipe the visual encoder and the non-visual embeddings stay frozen
+(paper footnote: more stable); the RNN, shared by actor and critic, takes the lower of their
+rates. A trained encoder cannot reuse the rollout's stored features, so its updates encode the
+frames again (slower).
 """
 
 from __future__ import annotations
@@ -64,6 +68,9 @@ RECIPES = {
                critic_init="zero", critic_phase=False, kl_to_bc=True),  # fmt: skip
         Recipe("dapg", "PIRLNav's schedule plus a decaying BC loss on replayed demos (DAPG-"
                "style; not in the paper)", bc_loss=True),  # fmt: skip
+        Recipe("pirlnav-encoder", "PIRLNav's schedule with the visual encoder and embeddings "
+               "training at the actor's rate (an ablation of the paper's frozen encoder; not "
+               "in the paper)", frozen=()),  # fmt: skip
         Recipe("scratch", "PPO from random weights, every group trains", from_bc=False,
                critic_init="random", critic_phase=False, frozen=()),  # fmt: skip
     )
