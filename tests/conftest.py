@@ -23,6 +23,22 @@ ROOM_BOXES = [
 ]
 
 
+@pytest.fixture
+def bad(capsys):
+    """`bad(argv, match)`: `pirlnav ARGV` exits 2 with one line on stderr containing `match`
+    (the project's rule for bad input); returns that line."""
+    from pirlnav.cli import main
+
+    def check(argv, match: str) -> str:
+        with pytest.raises(SystemExit) as exc:
+            main(list(argv))
+        err = capsys.readouterr().err.strip()
+        assert exc.value.code == 2 and len(err.splitlines()) == 1 and match in err, err
+        return err
+
+    return check
+
+
 @pytest.fixture(scope="session")
 def room():
     """The hand-built test room."""

@@ -123,15 +123,13 @@ def test_default_bc_name_comes_from_the_dataset_not_the_path(recipe, tmp_path, m
     assert (tmp_path / "runs" / "bc-sp-tiny" / "checkpoints" / "last.pt").is_file()
 
 
-def test_flags_mean_one_thing_everywhere(recipe, capsys):
+def test_flags_mean_one_thing_everywhere(recipe, capsys, bad):
     data, val, _, _, bc, _, _ = recipe
     d = ["--data-dir", str(data)]
+    check = bad
 
-    def bad(argv, match):
-        with pytest.raises(SystemExit) as exc:
-            main([*argv, *d])
-        err = capsys.readouterr().err.strip()
-        assert exc.value.code == 2 and len(err.splitlines()) == 1 and match in err, err
+    def bad(argv, match):  # the fixture's check, with the data dir
+        check([*argv, *d], match)
 
     bad(["eval", str(bc.path), "--episodes", "5"], "give a count with --num-episodes 5")
     bad(["pretrain-encoder", "--preset", "tiny"], "--preset is now --policy-preset")

@@ -106,24 +106,18 @@ def test_gains_and_their_difference_are_paired_over_episodes(tmp_path):
     assert "gains" not in compare({"bc1": [bc1], "rl1": [rl1]})
 
 
-def test_bad_inputs_are_one_line(tmp_path, capsys):
+def test_bad_inputs_are_one_line(tmp_path, bad):
     write(tmp_path / "a", [1, 0, 0, 0])
     write(tmp_path / "c", [1, 0, 0], categories=("bed", "bed", "sofa"))
 
-    def bad(argv, match):
-        with pytest.raises(SystemExit) as exc:
-            main(["compare", *argv])
-        err = capsys.readouterr().err
-        assert exc.value.code == 2 and match in err and len(err.strip().splitlines()) == 1, err
-
-    bad(["--arm", f"a={tmp_path / 'a'}", "--arm", f"c={tmp_path / 'c'}"], "not the same episodes")
-    bad(["--arm", f"a={tmp_path / 'none'}"], "no results.json")
-    bad(["--arm", "a"], "expected NAME=EVAL")
-    bad(["--arm", f"a={tmp_path / 'a'}", "--gain", "a"], "expected ARM=FROM_ARM")
-    bad(["--arm", f"a={tmp_path / 'a'}", "--gain", "a=bc"], "no arm named 'bc'")
+    bad(["compare", "--arm", f"a={tmp_path / 'a'}", "--arm", f"c={tmp_path / 'c'}"], "not the same episodes")
+    bad(["compare", "--arm", f"a={tmp_path / 'none'}"], "no results.json")
+    bad(["compare", "--arm", "a"], "expected NAME=EVAL")
+    bad(["compare", "--arm", f"a={tmp_path / 'a'}", "--gain", "a"], "expected ARM=FROM_ARM")
+    bad(["compare", "--arm", f"a={tmp_path / 'a'}", "--gain", "a=bc"], "no arm named 'bc'")
     (tmp_path / "x").mkdir()
     (tmp_path / "x" / "results.json").write_text("{}")
-    bad(["--arm", f"x={tmp_path / 'x'}"], "not a `pirlnav eval` results.json")
+    bad(["compare", "--arm", f"x={tmp_path / 'x'}"], "not a `pirlnav eval` results.json")
     main(["compare", "--arm", f"a={tmp_path / 'a'}", "--json", str(tmp_path / "out.json")])
     text = (tmp_path / "out.json").read_text()
     arm = json.loads(text)["arms"]["a"]

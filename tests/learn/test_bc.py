@@ -263,14 +263,8 @@ def test_semantic_aux_trains_its_head_resumes_and_stays_out_of_the_policy(demos)
         BCConfig(semantic_aux=-1.0).validate()
 
 
-def test_bad_inputs(demos, tmp_path, capsys):
+def test_bad_inputs(demos, tmp_path, bad):
     root, folder, _, _ = demos
-
-    def bad(argv, match):
-        with pytest.raises(SystemExit) as exc:
-            main(argv)
-        err = capsys.readouterr().err
-        assert exc.value.code == 2 and match in err and len(err.strip().splitlines()) == 1, err
 
     d = ["--data-dir", str(root)]
     bad(["bc", *d, "--demos", str(tmp_path / "none")], "missing")

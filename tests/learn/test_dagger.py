@@ -151,14 +151,8 @@ def test_cli_dagger_runs_resumes_and_starts_from_its_bc_checkpoint(ppo_world, ca
     assert "semantic_head" not in ck2 and ck2["bc_config"]["semantic_aux"] == 0.0
 
 
-def test_bad_inputs(ppo_world, tmp_path, capsys):
+def test_bad_inputs(ppo_world, tmp_path, bad):
     root = ppo_world["root"]
-
-    def bad(argv, match):
-        with pytest.raises(SystemExit) as exc:
-            main(argv)
-        err = capsys.readouterr().err
-        assert exc.value.code == 2 and match in err and len(err.strip().splitlines()) == 1, err
 
     d = ["dagger", "--data-dir", str(root), "--episodes", str(ppo_world["folder"])]
     bad(d, "give --init")

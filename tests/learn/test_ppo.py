@@ -248,14 +248,8 @@ def test_cli_finetune_killed_then_resumed_and_plotted(world, kill_after_checkpoi
     assert (root / "curves.png").stat().st_size > 10_000
 
 
-def test_bad_inputs(world, tmp_path, capsys):
+def test_bad_inputs(world, tmp_path, bad):
     root, _, _, _, _ = world
-
-    def bad(argv, match):
-        with pytest.raises(SystemExit) as exc:
-            main(argv)
-        err = capsys.readouterr().err
-        assert exc.value.code == 2 and match in err and len(err.strip().splitlines()) == 1, err
 
     d = ["--data-dir", str(root)]
     bad(["finetune", *d], "needs --from")

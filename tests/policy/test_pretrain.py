@@ -131,23 +131,20 @@ def test_cli_pretrain_then_bc_starts_from_the_encoder(demos, monkeypatch, capsys
     assert json.loads((root / "runs" / "enc-rand" / "config.json").read_text())["encoder"] is None
 
 
-def test_bad_encoder_files_are_one_line_errors(demos, tmp_path, capsys):
+def test_bad_encoder_files_are_one_line_errors(demos, tmp_path, capsys, bad):
     root, folder = demos
 
-    def bad(path, match):
-        with pytest.raises(SystemExit) as exc:
-            main(["bc", "--data-dir", str(root), "--demos", str(folder), "--envs", "4",
-                  "--name", "enc-bad", "--encoder", str(path)])  # fmt: skip
-        err = capsys.readouterr().err
-        assert exc.value.code == 2 and match in err and len(err.strip().splitlines()) == 1, err
+    def bad_encoder(path, match):
+        bad(["bc", "--data-dir", str(root), "--demos", str(folder), "--envs", "4",
+             "--name", "enc-bad", "--encoder", str(path)], match)  # fmt: skip
 
     corrupt = tmp_path / "corrupt.pt"
     corrupt.write_bytes(b"not a checkpoint")
-    bad(corrupt, "corrupt.pt: not a readable encoder checkpoint (UnpicklingError)")
-    bad(tmp_path / "none.pt", "none.pt: encoder file is missing")
+    bad_encoder(corrupt, "corrupt.pt: not a readable encoder checkpoint (UnpicklingError)")
+    bad_encoder(tmp_path / "none.pt", "none.pt: encoder file is missing")
     other = tmp_path / "other.pt"
     torch.save({"state_dict": {"fc.weight": torch.zeros(2, 2)}}, other)
-    bad(other, "other.pt: no tensor matches")
+    bad_encoder(other, "other.pt: no tensor matches")
     assert not (root / "runs" / "enc-bad").exists()  # failed before the run folder was made
     with pytest.raises(SystemExit) as exc:
         main(["pretrain-encoder", "--data-dir", str(root), "--houses", "1", "--batch", "1"])
