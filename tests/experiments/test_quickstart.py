@@ -7,7 +7,7 @@ import pytest
 
 import pirlnav.cli as cli
 from pirlnav import api
-from pirlnav.experiments.quickstart import SCALES, QuickstartScale
+from pirlnav.experiments.quickstart import SCALES
 from pirlnav.experiments.stages import (
     PRIOR_S,
     Stage,
@@ -21,7 +21,9 @@ from pirlnav.experiments.stages import (
 def test_default_scale_is_the_paper_recipe_shape():
     sc = SCALES["default"]
     assert sc.critic_until < sc.warmup_until < 1  # fractions of the RL steps
-    assert isinstance(sc, QuickstartScale) and sc.eval_episodes >= 200
+    assert sc.eval_episodes >= 200 and sc.rl_steps > 0 and sc.bc_steps > 0
+    with pytest.raises(AttributeError):
+        sc.rl_steps = 1  # frozen: a scale is a fixed recipe
 
 
 def test_stages_skip_what_is_done(capsys):

@@ -12,7 +12,6 @@ import pytest
 import pirlnav.cli as cli
 from pirlnav.experiments.reproduce import (
     SCALES,
-    ReproduceScale,
     pick_equal_train_success,
     reproduce,
 )
@@ -42,13 +41,17 @@ def scaling(data):
 
 
 def numbers_ok(stats: dict) -> None:
+    """An evaluation's summary is a possible one: rates in [0, 1], intervals finite and not
+    negative, and SPL at most the success rate (an episode's SPL is 0 unless it succeeds, and
+    at most 1)."""
     for k in ("success", "spl", "soft_spl"):
         assert 0.0 <= stats[k] <= 1.0 and math.isfinite(stats[f"{k}_ci95"])
+        assert stats[f"{k}_ci95"] >= 0.0
+    assert stats["spl"] <= stats["success"] + 1e-9, stats
 
 
 def test_scales_are_frozen_and_shaped_like_the_paper():
     for sc in SCALES.values():
-        assert isinstance(sc, ReproduceScale)
         assert 0 < sc.critic_until < sc.warmup_until < 1 and sc.final_lr > 0
         assert sc.envs % 2 == 0  # BC splits the envs into 2 mini-batches
     d = SCALES["default"]
