@@ -143,7 +143,7 @@ def stairs_probe(policy, demos, houses: list[House], num_envs: int = 16) -> dict
     value, and the mean steps left in the demo (what the value should discount); and on the
     flight, the value and P(MOVE_FORWARD) by share of the rise covered."""
     from pirlnav.learn.diagnose import NUM_POLICY_ACTIONS, teacher_forced
-    from pirlnav.sim.agent import ACTION_NAMES
+    from pirlnav.sim.agent import ACTION_NAMES, MOVE_FORWARD
 
     by_name = {h.name: h for h in houses}
     phases = demo_phases(demos, by_name)
@@ -153,6 +153,9 @@ def stairs_probe(policy, demos, houses: list[House], num_envs: int = 16) -> dict
                          "`pirlnav demos --house-preset M --split val`")
     sub = demos.subset(keep)
     lengths = np.diff(sub.offsets)
+    # Each step's phase and share of the rise, flat in the subset's order (row offset + step).
+    phase_of = np.concatenate([phases[i][0] for i in keep])
+    covered_of = np.concatenate([phases[i][1] for i in keep])
     k = len(PROBE_PHASES)
     bins = len(FRACTION_BINS) - 1
     steps, hits, p_exp, value, left = (np.zeros(k) for _ in range(5))
@@ -160,10 +163,8 @@ def stairs_probe(policy, demos, houses: list[House], num_envs: int = 16) -> dict
     expert = np.zeros((k, NUM_POLICY_ACTIONS))
     climb_n, climb_v, climb_fwd = np.zeros(bins), np.zeros(bins), np.zeros(bins)
     for f in teacher_forced(policy, sub, houses, num_envs):
-        phase = np.array([phases[keep[d]][0][t] for d, t in zip(f.demo, f.step)])
-        covered = np.array([phases[keep[d]][1][t] for d, t in zip(f.demo, f.step)])
-        p = np.exp(f.logits - f.logits.max(-1, keepdims=True))
-        p /= p.sum(-1, keepdims=True)
+        row = sub.offsets[f.demo] + f.step
+        phase, covered, p = phase_of[row], covered_of[row], f.probabilities
         rows = np.arange(len(phase))
         np.add.at(steps, phase, 1)
         np.add.at(hits, phase, p.argmax(-1) == f.expert)
@@ -176,7 +177,7 @@ def stairs_probe(policy, demos, houses: list[House], num_envs: int = 16) -> dict
         b = np.minimum(np.digitize(covered[on], FRACTION_BINS) - 1, bins - 1)
         np.add.at(climb_n, b, 1)
         np.add.at(climb_v, b, f.value[on])
-        np.add.at(climb_fwd, b, p[on, 1])
+        np.add.at(climb_fwd, b, p[on, MOVE_FORWARD])
     n = np.maximum(steps, 1)
     dist /= n[:, None]
     expert /= n[:, None]

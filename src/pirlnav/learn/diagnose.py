@@ -51,6 +51,12 @@ class ForcedStep:
     ended: list[int]
     """Demos whose last step this was."""
 
+    @property
+    def probabilities(self) -> np.ndarray:
+        """(k, actions) the policy's action probabilities (softmax of `logits`)."""
+        p = np.exp(self.logits - self.logits.max(-1, keepdims=True))
+        return p / p.sum(-1, keepdims=True)
+
 
 @torch.no_grad()
 def teacher_forced(policy, demos: DemoDataset, houses: list[House],
@@ -122,8 +128,7 @@ def demo_agreement(policy, demos: DemoDataset, houses: list[House], num_envs: in
             estimates.append(f.estimate)
             distances.append(f.distance)
         want, got = f.expert, f.logits.argmax(-1)
-        p = np.exp(f.logits - f.logits.max(-1, keepdims=True))
-        p_stop = p[:, STOP] / p.sum(-1)
+        p_stop = f.probabilities[:, STOP]
         hit = want == got
         walking = want != STOP
         no_stop_log[f.demo[walking]] += np.log1p(-np.minimum(p_stop[walking], 1 - 1e-12))

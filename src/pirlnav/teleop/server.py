@@ -10,8 +10,8 @@
 Errors are a 4xx with `{"error": "<one line>"}`; the server keeps serving. Who may talk to it
 (OriginGuard, TokenMiddleware):
 
-- on loopback, a request's Host must name this machine (localhost, 127.x, ::1 or the bound
-  host; any port, so an SSH tunnel works): a page on another name that resolves here (DNS
+- on loopback, a request's Host must name this machine (localhost, 127.x or ::1, among them
+  the bound address; any port, so an SSH tunnel works): a page on another name that resolves here (DNS
   rebinding) gets 421;
 - everywhere, a POST or DELETE needs an Origin (or, without one, a Referer) of the page's own
   origin, http://HOST where HOST is the request's Host, and a JSON content type: another
@@ -157,7 +157,8 @@ def make_app(teleop: Teleop, token: str | None = None, loopback: bool = True) ->
     return app
 
 
-LOOPBACK_NAMES = {"localhost", "localhost.", "127.0.0.1", "::1"}
+LOOPBACK_NAMES = {"localhost."}
+"""Loopback names `is_loopback` does not know (it knows localhost and the loopback IPs)."""
 JSON_TYPES = {"application/json"}
 
 
@@ -173,10 +174,9 @@ class OriginGuard:
         """The answer refusing this request, or None to serve it."""
         request = Request(scope)
         host = request.headers.get("host", "")
-        if self.check_host:
-            bound = host_name(str((scope.get("server") or ("", 0))[0]))
+        if self.check_host:  # served on loopback, so the bound address is one of these too
             name = host_name(host)
-            if not (name in LOOPBACK_NAMES or name == bound or _is_loopback_ip(name)):
+            if not (name in LOOPBACK_NAMES or is_loopback(name)):
                 shown = host[:80] or "(none)"
                 return error(421, f"Host {shown!r} is not this server's address: open the "
                              "page as http://127.0.0.1:PORT/ or http://localhost:PORT/")

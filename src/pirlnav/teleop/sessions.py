@@ -238,9 +238,9 @@ class Teleop:
                                      "reason": f"the journal could not be written: {err}"})
             except OSError:
                 pass
-            raise TeleopError(503, f"the journal could not be written ({err}): this step was "
-                              "not recorded, so the episode is lost and will be offered "
-                              "again; start a new session") from None
+            raise TeleopError(503, f"the journal could not be written ({err}): this step (or "
+                              "the episode's end) was not recorded, so the episode is lost "
+                              "and will be offered again; start a new session") from None
 
     def _record(self, scene: str) -> None:
         """Write an ended episode's house into the demo dataset. The journal already holds
