@@ -139,3 +139,32 @@ def test_a_field_added_at_its_default_leaves_old_stamps_and_digests_matching(tmp
         torch.save({"policy": {"w": torch.arange(3.0)}, "policy_config": cfg}, paths[-1])
     old_d, new_d, wide_d = (policy_digest(p) for p in paths)
     assert old_d == new_d != wide_d
+
+
+KEYED_FIELDS = {
+    "BCConfig": "amp checkpoint_every encoder eps inflection_coef keep_every lr max_grad_norm "
+    "num_envs num_minibatches optimizer policy preset rollout_length seed semantic_aux "
+    "shuffle_demos stop_weight total_steps weight_decay",
+    "PPOConfig": "amp bc_envs bc_loss_coef bc_loss_decay checkpoint_every clip critic_lr "
+    "critic_until demos distance_reward entropy_coef eps final_lr gae_lambda gamma keep_every "
+    "kl_coef kl_decay max_grad_norm normalize_advantage num_envs num_minibatches ppo_epochs "
+    "preset recipe rollout_length scratch_lr seed slack_reward success_window sync_frac "
+    "total_steps value_loss_coef warmup_until",
+    "PolicyConfig": "augment base_planes cnn_channels cnn_norm cnn_stem compressed_size "
+    "embed_size encoder groups hidden_size image_size jitter num_actions num_goals rnn_layers "
+    "shift_pad use_depth visual_size",
+}
+
+
+def test_default_configs_key_the_fields_finished_runs_were_stamped_with():
+    """The fields a default config puts in a stage's key are those of the stamps on disk. A
+    field added to BCConfig, PPOConfig or PolicyConfig changes every key, and every finished run
+    (hours of BC) would be set aside and retrained: give the new field's default in
+    stages.UNSTAMPED_DEFAULTS, or change this list on purpose when old runs must be redone."""
+    from pirlnav.experiments.stages import jsonable
+    from pirlnav.learn.bc import BCConfig
+    from pirlnav.learn.ppo import PPOConfig
+    from pirlnav.policy.config import preset
+
+    for cfg in (BCConfig(), PPOConfig(), preset("tiny")):
+        assert sorted(jsonable(cfg)) == KEYED_FIELDS[type(cfg).__name__].split(), type(cfg)

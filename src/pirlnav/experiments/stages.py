@@ -99,7 +99,7 @@ UNKEYED_FIELDS = ("device",)
 """Config fields that say where a call runs (a run begun on a GPU may finish on the CPU)."""
 
 
-UNSTAMPED_DEFAULTS = {"elevation": False}
+UNSTAMPED_DEFAULTS = {"elevation": False, "distance_head": False, "distance_aux": 0.0}
 """Config fields added after runs were stamped, left out of a key at these values: the stamps
 of runs made before the field existed (so with this value) still match."""
 
