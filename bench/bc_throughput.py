@@ -1,12 +1,15 @@
-"""Behaviour-cloning samples per second: demo replay + forward + backward, and network only.
+"""Behaviour-cloning samples per second: frames + forward + backward, and network only.
 
     python bench/bc_throughput.py                       # tiny preset, SP demos on S houses
     python bench/bc_throughput.py --preset small --json
 
-`samples_per_s` times whole BC updates (replaying demos through the simulator with rendering,
-then the gradient steps); `network_only_samples_per_s` times the same updates on one
-ready-made rollout, so the difference is what everything but the network costs. Medians of
---updates timed updates after two warm-up updates (this machine is noisy).
+`samples_per_s` times whole BC updates as BC runs them (frames read from the demos' frame
+cache, `learn/demo_frames.py`, then the gradient steps); `replay_samples_per_s` the same
+updates with every frame rendered by replaying the demos (the path before the cache, and BC's
+with --no-frame-cache); `network_only_samples_per_s` the same updates on one ready-made
+rollout, so the differences are what getting the frames costs. `cache_build_s` is the one-off
+rendering of the cache. Medians of --updates timed updates after two warm-up updates, the
+three ways interleaved update by update (this machine is noisy).
 """
 
 from __future__ import annotations
@@ -24,7 +27,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
 from pirlnav.experts.collect import collect_demos  # noqa: E402
 from pirlnav.experts.demos import load_demos  # noqa: E402
-from pirlnav.learn.bc import BCConfig, BCTrainer  # noqa: E402
+from pirlnav.learn.bc import BCConfig, BCTrainer, bc_frame_cache  # noqa: E402
 from pirlnav.task.env import load_houses  # noqa: E402
 
 
@@ -46,42 +49,55 @@ def main() -> None:
     houses = load_houses(demos.episodes, Path(args.data_dir) / "houses")
     cfg = BCConfig(preset=args.preset, num_envs=args.envs, total_steps=10**9,
                    semantic_aux=args.semantic_aux)  # fmt: skip
-    tr = BCTrainer(cfg, demos, houses)
-    for _ in range(2):
-        tr.learn(tr.collect())
-    full, replay, net = [], [], []
+    root = Path(args.data_dir) / "frames"
+    t0 = time.perf_counter()
+    frames = bc_frame_cache(cfg, demos, houses, root)
+    build_s = time.perf_counter() - t0  # 0 when the cache was made by an earlier run
+    if frames is None:
+        sys.exit("bc_throughput: no room on the disk for the frame cache")
+    cached, replayed = BCTrainer(cfg, demos, houses, frames=frames), BCTrainer(cfg, demos, houses)
+    for tr in (cached, replayed):
+        for _ in range(2):
+            tr.learn(tr.collect())
+    full, replay, collect, net = [], [], [], []
     for _ in range(args.updates):
+        for tr, times in ((cached, full), (replayed, replay)):
+            t0 = time.perf_counter()
+            batch = tr.collect()
+            t1 = time.perf_counter()
+            tr.learn(batch)
+            times.append(time.perf_counter() - t0)
+            if tr is cached:
+                collect.append(t1 - t0)
         t0 = time.perf_counter()
-        batch = tr.collect()
-        t1 = time.perf_counter()
-        tr.learn(batch)
-        t2 = time.perf_counter()
-        full.append(t2 - t0)
-        replay.append(t1 - t0)
-    for _ in range(args.updates):
-        t0 = time.perf_counter()
-        tr.learn(batch)
+        cached.learn(batch)
         net.append(time.perf_counter() - t0)
-    n = tr.steps_per_update
+    n = cached.steps_per_update
     out = {
         "preset": args.preset,
-        "resolution": tr.policy_cfg.image_size,
+        "resolution": cached.policy_cfg.image_size,
         "envs": args.envs,
         "semantic_aux": args.semantic_aux,
         "samples_per_update": n,
         "samples_per_s": n / float(np.median(full)),
+        "replay_samples_per_s": n / float(np.median(replay)),
         "network_only_samples_per_s": n / float(np.median(net)),
-        "replay_fraction": float(np.median(replay) / np.median(full)),
-        "parameters": sum(p.numel() for p in tr.policy.parameters()),
+        "frames_fraction": float(np.median(collect) / np.median(full)),
+        "cache_frames": int(demos.offsets[-1]),
+        "cache_bytes": frames.nbytes,
+        "cache_build_s": build_s,
+        "parameters": sum(p.numel() for p in cached.policy.parameters()),
     }
     if args.json:
         print(json.dumps(out))
     else:
         print(f"{args.preset} ({out['resolution']}px, {out['parameters'] / 1e6:.2f}M params): "
-              f"{out['samples_per_s']:.0f} samples/s end to end, "
-              f"{out['network_only_samples_per_s']:.0f} network only, replay "
-              f"{100 * out['replay_fraction']:.0f}% of an update")  # fmt: skip
-
+              f"{out['samples_per_s']:.0f} samples/s end to end from the frame cache "
+              f"({100 * out['frames_fraction']:.0f}% of an update reading frames), "
+              f"{out['replay_samples_per_s']:.0f} replaying, "
+              f"{out['network_only_samples_per_s']:.0f} network only; cache "
+              f"{out['cache_bytes'] / 2**20:.0f} MiB for {out['cache_frames']:,} frames, "
+              f"built in {out['cache_build_s']:.1f} s")  # fmt: skip
 
 if __name__ == "__main__":
     main()

@@ -321,7 +321,7 @@ def train_bc(demos: PathLike | Sequence[PathLike], cfg: BCConfig | None = None, 
     config.json (only `cfg.total_steps` may change); `max_updates` stops early (the run stays
     resumable)."""
     from pirlnav.experts.demos import load_demo_folders
-    from pirlnav.learn.bc import BCConfig, BCTrainer
+    from pirlnav.learn.bc import BCConfig, BCTrainer, bc_frame_cache
     from pirlnav.learn.runs import RunDir
     from pirlnav.policy.config import preset as policy_preset
     from pirlnav.task.env import load_houses
@@ -340,8 +340,9 @@ def train_bc(demos: PathLike | Sequence[PathLike], cfg: BCConfig | None = None, 
                  {"command": "bc", "demos": _path_json(demos), **asdict(cfg)},
                  resume=resume)  # fmt: skip
     state, cfg = _resumed(run, cfg, resume)
-    trainer = BCTrainer(cfg, dataset, load_houses(dataset.episodes, Path(data_dir) / "houses"),
-                        run)  # fmt: skip
+    houses = load_houses(dataset.episodes, Path(data_dir) / "houses")
+    frames = bc_frame_cache(cfg, dataset, houses, Path(data_dir) / "frames")
+    trainer = BCTrainer(cfg, dataset, houses, run, frames)
     if trainer.encoder_report is not None and state is None:
         print(trainer.encoder_report.summary())
     return _train(trainer, run, state, max_updates)

@@ -303,7 +303,8 @@ def cmd_bc(args) -> None:
                    inflection_coef=args.inflection_coef, stop_weight=args.stop_weight,
                    semantic_aux=args.semantic_aux, distance_aux=args.distance_aux,
                    encoder=str(Path(args.encoder).resolve()) if args.encoder else None,
-                   device=args.device, amp=args.amp)  # fmt: skip
+                   device=args.device, amp=args.amp,
+                   frame_cache=not args.no_frame_cache)  # fmt: skip
     r = train_bc(args.demos, cfg, name=args.name, resume=args.resume, data_dir=args.data_dir,
                  max_updates=args.max_updates)  # fmt: skip
     print(f"bc: {r.steps} steps, loss {r.metrics.get('loss', float('nan')):.4f} -> "
@@ -728,6 +729,9 @@ def build_parser() -> argparse.ArgumentParser:
                    "(a `pirlnav pretrain-encoder` .pt, or an OVRL-style checkpoint); default: "
                    "random init")  # fmt: skip
     _semantic_aux(p, "replayed")
+    p.add_argument("--no-frame-cache", action="store_true", help="render every demo frame on "
+                   "every pass instead of once into DATA/frames (the same batches either way; "
+                   "the cache takes ~12 KiB a frame at 64x64 RGB; learn/demo_frames.py)")
 
     p = add("dagger", cmd_dagger, "DAgger from a BC run: the policy drives train episodes "
             "and the FE expert labels every step it reaches; trains on those labels "

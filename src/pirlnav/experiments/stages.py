@@ -95,8 +95,9 @@ STAMP = "stage.json"
 """A stage's stamp in its output folder: the API call and the inputs that made it."""
 UNKEYED = ("resume", "max_updates", "progress")
 """Arguments that say how a call runs, not what it makes."""
-UNKEYED_FIELDS = ("device",)
-"""Config fields that say where a call runs (a run begun on a GPU may finish on the CPU)."""
+UNKEYED_FIELDS = ("device", "frame_cache")
+"""Config fields that say where a call runs (a run begun on a GPU may finish on the CPU) or
+where its batches come from when they are the same either way (BC's frame cache)."""
 
 
 UNSTAMPED_DEFAULTS = {"elevation": False, "distance_head": False, "distance_aux": 0.0}

@@ -16,7 +16,27 @@ from pirlnav.sim.house import House
 from pirlnav.task.env import ObjectNavEnv
 
 
-class DemoReplayer:
+class DemoCursor:
+    """Where each of N envs is in its demo: `episode_index` (N,) the demo, `step_in_demo` (N,)
+    the step; the demo actions there follow from them."""
+
+    demos: DemoDataset
+    episode_index: np.ndarray
+    step_in_demo: np.ndarray
+
+    def previous_actions(self) -> np.ndarray:
+        """Each env's previous demo action, -1 at the first step of a demo."""
+        d = self.demos
+        idx = d.offsets[self.episode_index] + self.step_in_demo - 1
+        return np.where(self.step_in_demo > 0, d.actions[np.maximum(idx, 0)], -1).astype(np.int64)
+
+    def actions(self) -> np.ndarray:
+        """The demo action each env takes next."""
+        d = self.demos
+        return d.actions[d.offsets[self.episode_index] + self.step_in_demo].astype(np.int64)
+
+
+class DemoReplayer(DemoCursor):
     """N envs stepping through demos, each env taking its demo's next action.
 
     `step()` returns (obs before the action, the demo actions, done, info); with teacher
@@ -45,20 +65,17 @@ class DemoReplayer:
 
     def load_state_dict(self, state: dict) -> None:
         """Continue from a state_dict; the current observation is rendered again."""
+        if "position" not in state["env"]:
+            raise ValueError("the replay state was saved by a frame-cache replayer (it holds no "
+                             "poses): resume with the frame cache on")  # fmt: skip
         self.env.load_state_dict(state["env"])
         self.step_in_demo = np.asarray(state["step_in_demo"]).copy()
         self.obs = self.env.observe()
 
-    def previous_actions(self) -> np.ndarray:
-        """Each env's previous demo action, -1 at the first step of a demo."""
-        d = self.demos
-        idx = d.offsets[self.env.episode_index] + self.step_in_demo - 1
-        return np.where(self.step_in_demo > 0, d.actions[np.maximum(idx, 0)], -1).astype(np.int64)
-
-    def actions(self) -> np.ndarray:
-        """The demo action each env takes next."""
-        d = self.demos
-        return d.actions[d.offsets[self.env.episode_index] + self.step_in_demo].astype(np.int64)
+    @property
+    def episode_index(self) -> np.ndarray:
+        """Each env's demo (its env's episode)."""
+        return self.env.episode_index
 
     def step(self) -> tuple[dict, np.ndarray, np.ndarray, dict]:
         """Take every env's next demo action; see the class docstring."""

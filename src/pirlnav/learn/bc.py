@@ -29,14 +29,10 @@ from pirlnav.config import EnvConfig, SimConfig
 from pirlnav.devices import autocast, resolve_device
 from pirlnav.experts.demos import DemoDataset
 from pirlnav.experts.replay import DemoReplayer
+from pirlnav.learn.demo_frames import CachedReplayer, FrameCache, demo_frame, frame_names
 from pirlnav.learn.distance_aux import distance_loss
 from pirlnav.learn.runs import RunDir
-from pirlnav.learn.semantic_aux import (
-    SemanticHead,
-    object_pixel_counts,
-    semantic_loss,
-    semantic_targets,
-)
+from pirlnav.learn.semantic_aux import SemanticHead, semantic_loss
 from pirlnav.policy.net import OBS_DTYPES, OBS_KEYS
 from pirlnav.policy.transfer import HostToDevice
 from pirlnav.sim.agent import STOP
@@ -97,6 +93,10 @@ class BCConfig:
     """Weight of the auxiliary loss of the policy's goal-distance head (`learn/distance_aux.py`;
     the paper's section-7 guideline, not its agent); > 0 gives the policy the head
     (PolicyConfig.distance_head); 0 = off (the paper)."""
+    frame_cache: bool = True
+    """Render each demo frame once into DATA/frames and train from there (`learn/demo_frames.py`;
+    the same batches bit for bit, so not part of a run's stamp); False replays the demos
+    through the simulator on every pass, as before."""
 
     def validate(self) -> None:
         """ValueError naming the first bad field."""
@@ -141,7 +141,7 @@ def step_weights(first: np.ndarray, labels: np.ndarray, prev_labels: np.ndarray,
     return w if stop_weight is None else np.where(labels == STOP, stop_weight, w)
 
 
-def replay_rollout(replayer: DemoReplayer, steps: int, coef: float,
+def replay_rollout(replayer: DemoReplayer | CachedReplayer, steps: int, coef: float,
                    stop_weight: float | None = None, semantic: bool = False,
                    keys: tuple[str, ...] = OBS_KEYS,
                    distance: bool = False) -> dict[str, np.ndarray]:  # fmt: skip
@@ -149,13 +149,14 @@ def replay_rollout(replayer: DemoReplayer, steps: int, coef: float,
     policy's `obs_keys` to keep only what it reads), labels, previous actions, masks (0 where a
     demo starts) and inflection weights (coef on the first step of a demo and where the action
     changes; `stop_weight`, when given, on the expert's STOPs); with `semantic`, the frames'
-    `semantic_targets` too, with `distance` the `distance_targets`."""
+    `semantic_targets` too, with `distance` the `distance_targets`. A CachedReplayer gives the
+    same batch as a DemoReplayer, reading its frames instead of rendering them."""
     obs_t, labels, prev, masks, weights = [], [], [], [], []
     for _ in range(steps):
         a, p = replayer.actions(), replayer.previous_actions()
         first = replayer.step_in_demo == 0
         # Before the step: a demo that ends restarts its env in another house.
-        obs_t.append(observed(replayer.env, replayer.obs, semantic, keys, distance))
+        obs_t.append(demo_frame(replayer, keys, semantic, distance))
         replayer.step()
         labels.append(a)
         prev.append(np.maximum(p, 0))  # the policy embeds "start" itself where masks == 0
@@ -166,21 +167,6 @@ def replay_rollout(replayer: DemoReplayer, steps: int, coef: float,
                  masks=np.stack(masks).astype(np.float32),
                  weights=np.stack(weights).astype(np.float32))  # fmt: skip
     return batch
-
-
-def observed(env, obs: Mapping[str, np.ndarray], semantic: bool,
-             keys: tuple[str, ...] = OBS_KEYS, distance: bool = False) -> dict[str, np.ndarray]:
-    """What a batch keeps of one step's observations: `keys` (the policy's), with `semantic`
-    the frames' `semantic_targets` (from the env's instance-to-category tables), and with
-    `distance` the `distance_targets`: each env's geodesic distance (m) to the goal from the
-    pose it observes from."""
-    out = {k: obs[k] for k in keys}
-    if distance:
-        out["distance_targets"] = env.distance.astype(np.float32)
-    if semantic:
-        sem = obs["semantic"]
-        out["semantic_targets"] = semantic_targets(object_pixel_counts(env, sem), sem[0].size)
-    return out
 
 
 BATCH_DTYPES = {
@@ -199,7 +185,7 @@ def batch_keys(policy, semantic: bool = False, distance: bool = False) -> tuple[
     """The keys of a replayed batch that `bc_loss` reads for `policy` (its inputs and the
     labels, previous actions, masks and weights; with `semantic`, the semantic targets; with
     `distance`, the distance targets)."""
-    extra = ("semantic_targets",) * semantic + ("distance_targets",) * distance
+    extra = frame_names((), semantic, distance)
     return (*policy.obs_keys, "labels", "prev_actions", "masks", "weights", *extra)
 
 
@@ -248,15 +234,42 @@ def bc_loss(policy, batch: Mapping[str, np.ndarray | Tensor], envs: np.ndarray,
     return loss, logits, t["labels"], hidden, aux
 
 
+def sim_config(policy_cfg) -> SimConfig:
+    """The simulator BC replays demos in: the policy's image size, defaults otherwise."""
+    return SimConfig(height=policy_cfg.image_size, width=policy_cfg.image_size)
+
+
+def bc_frame_cache(cfg: BCConfig, demos: DemoDataset, houses: list[House],
+                   root) -> FrameCache | None:  # fmt: skip
+    """The frame cache BC with `cfg` reads (under `root`, built when missing); None when
+    `cfg.frame_cache` is off or the cache would not fit on the disk (BC then replays)."""
+    from pirlnav.learn.demo_frames import frame_cache
+    from pirlnav.policy.config import preset
+    from pirlnav.policy.net import obs_keys_of
+
+    if not cfg.frame_cache:
+        return None
+    pcfg = preset(cfg.preset, cfg.policy)  # its image size and inputs (no head changes them)
+    return frame_cache(demos, houses, sim_config(pcfg), obs_keys_of(pcfg), cfg.semantic_aux > 0,
+                       cfg.distance_aux > 0, root)  # fmt: skip
+
+
 class BCTrainer:
     """Replays demos and trains a policy by inflection-weighted behaviour cloning."""
 
     progress_name = "bc"
 
     def __init__(self, cfg: BCConfig, demos: DemoDataset, houses: list[House],
-                 run: RunDir | None = None):  # fmt: skip
+                 run: RunDir | None = None, frames: FrameCache | None = None):  # fmt: skip
+        """`frames`: the demos' frame cache (`demo_frames.frame_cache`, made for this policy's
+        image size and `frame_names`); None replays the demos through the simulator."""
         self._setup(cfg, run)
-        self.replayer = DemoReplayer(demos, houses, self.env_config(), shuffle=cfg.shuffle_demos)
+        if frames is None:
+            self.replayer = DemoReplayer(demos, houses, self.env_config(),
+                                         shuffle=cfg.shuffle_demos)  # fmt: skip
+        else:
+            self.replayer = CachedReplayer(demos, frames, cfg.num_envs, cfg.seed,
+                                           shuffle=cfg.shuffle_demos)  # fmt: skip
         self.coef = inflection_coefficient(demos, cfg.inflection_coef)
 
     def _setup(self, cfg: BCConfig, run: RunDir | None) -> None:
@@ -302,8 +315,7 @@ class BCTrainer:
 
     def env_config(self) -> EnvConfig:
         """The envs' settings: the policy's image size, cfg.num_envs envs, cfg.seed."""
-        size = self.policy_cfg.image_size
-        return EnvConfig(sim=SimConfig(height=size, width=size), num_envs=self.cfg.num_envs,
+        return EnvConfig(sim=sim_config(self.policy_cfg), num_envs=self.cfg.num_envs,
                          seed=self.cfg.seed)  # fmt: skip
 
     @property

@@ -22,7 +22,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from pirlnav.learn.bc import BCConfig, BCTrainer, observed, step_weights
+from pirlnav.learn.bc import BCConfig, BCTrainer, step_weights
+from pirlnav.learn.demo_frames import observed
 from pirlnav.learn.runs import RunDir
 from pirlnav.policy.net import OBS_DTYPES
 from pirlnav.sim.house import House

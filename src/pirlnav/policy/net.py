@@ -65,6 +65,13 @@ def _linear_init(m: nn.Linear, generator: torch.Generator) -> None:
     nn.init.uniform_(m.bias, -bound, bound, generator=generator)
 
 
+def obs_keys_of(cfg: PolicyConfig) -> tuple[str, ...]:
+    """The observation keys a policy of `cfg` reads (depth only when `cfg.use_depth`,
+    elevation only when `cfg.elevation`)."""
+    unread = {"depth": not cfg.use_depth, "elevation": not cfg.elevation}
+    return tuple(k for k in OBS_KEYS if not unread.get(k, False))
+
+
 class ObjectNavPolicy(nn.Module):
     """PIRLNav's policy network at any `PolicyConfig` size; see the module doc for the API."""
 
@@ -131,10 +138,8 @@ class ObjectNavPolicy(nn.Module):
 
     @property
     def obs_keys(self) -> tuple[str, ...]:
-        """The observation keys this policy reads (depth only when `cfg.use_depth`, elevation
-        only when `cfg.elevation`)."""
-        unread = {"depth": not self.cfg.use_depth, "elevation": not self.cfg.elevation}
-        return tuple(k for k in OBS_KEYS if not unread.get(k, False))
+        """The observation keys this policy reads (`obs_keys_of` its config)."""
+        return obs_keys_of(self.cfg)
 
     @property
     def device(self) -> torch.device:

@@ -48,6 +48,42 @@ def load_houses(dataset: EpisodeDataset, cache_dir: str | os.PathLike) -> list[H
     return houses
 
 
+class EpisodeQueue:
+    """The order environments take episodes in: a seeded permutation of all of them (or
+    dataset order without `shuffle`), drawn anew when it runs out. ObjectNavEnv takes one per
+    env that starts an episode, in env order; the BC frame cache's replayer takes them the same
+    way without an env, so the two play the same demos in the same envs."""
+
+    def __init__(self, num_episodes: int, seed: int | None, shuffle: bool = True):
+        self.num_episodes = num_episodes
+        self.shuffle = shuffle
+        self.rng = np.random.default_rng(seed)
+        self.queue: list[int] = []
+
+    def next(self) -> int:
+        """The next episode's index."""
+        if not self.queue:
+            n = self.num_episodes
+            order = self.rng.permutation(n) if self.shuffle else np.arange(n)
+            self.queue = list(order[::-1])
+        return int(self.queue.pop())
+
+    def restart(self, seed: int | None = None) -> None:
+        """Draw a new order at the next episode (from a new generator when `seed` is given)."""
+        if seed is not None:
+            self.rng = np.random.default_rng(seed)
+        self.queue = []
+
+    def state_dict(self) -> dict:
+        """What is left of the order, and the generator (the keys ObjectNavEnv's state uses)."""
+        return {"queue": np.array(self.queue, np.int64), "rng": self.rng.bit_generator.state}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Continue from a state_dict (or an ObjectNavEnv's, which holds the same keys)."""
+        self.queue = [int(i) for i in state["queue"]]
+        self.rng.bit_generator.state = state["rng"]
+
+
 @dataclass
 class EpisodeTable:
     """The episodes of a dataset as arrays, resolved against the env's houses and fields."""
@@ -92,9 +128,7 @@ class ObjectNavEnv:
         # The same tables end to end (house h's at category_offset[h]), for batched kernels.
         self.category_offset = np.cumsum([0] + [len(t) for t in self.instance_category])
         self.category_table = np.concatenate(self.instance_category).astype(np.int32)
-        self._rng = np.random.default_rng(self.config.seed)
-        self._shuffle = shuffle
-        self._queue: list[int] = []
+        self._queue = EpisodeQueue(len(dataset.episodes), self.config.seed, shuffle)
         n = self.num_envs = int(self.config.num_envs)
         if n < 1:
             raise ValueError(f"num_envs must be at least 1, got {n}")
@@ -142,17 +176,10 @@ class ObjectNavEnv:
 
     # -- episodes -------------------------------------------------------------------------
 
-    def _next_episode(self) -> int:
-        if not self._queue:
-            n = len(self.dataset.episodes)
-            order = self._rng.permutation(n) if self._shuffle else np.arange(n)
-            self._queue = list(order[::-1])
-        return int(self._queue.pop())
-
     def _start(self, envs: np.ndarray) -> None:
         t = self.episodes
         for e in envs:
-            i = self._next_episode()
+            i = self._queue.next()
             self.episode_index[e] = i
             self.house[e] = t.house[i]
         idx = self.episode_index[envs]
@@ -170,9 +197,7 @@ class ObjectNavEnv:
 
     def reset(self, seed: int | None = None) -> dict[str, np.ndarray]:
         """Start every environment on a new episode; returns the first observations."""
-        if seed is not None:
-            self._rng = np.random.default_rng(seed)
-        self._queue = []
+        self._queue.restart(seed)
         self._start(np.arange(self.num_envs))
         return self.observe()
 
@@ -183,9 +208,7 @@ class ObjectNavEnv:
     def state_dict(self) -> dict:
         """Everything that moves: per-env state, the episode queue and its generator (resume)."""
         state = {k: getattr(self, k).copy() for k in self._STATE}
-        state["queue"] = np.array(self._queue, np.int64)
-        state["rng"] = self._rng.bit_generator.state
-        return state
+        return {**state, **self._queue.state_dict()}
 
     def load_state_dict(self, state: dict) -> None:
         """Restore what state_dict saved (same dataset, houses and num_envs)."""
@@ -195,8 +218,7 @@ class ObjectNavEnv:
                 raise ValueError(f"env state {k} has shape {value.shape}, expected "
                                  f"{getattr(self, k).shape}")  # fmt: skip
             setattr(self, k, value.copy())
-        self._queue = [int(i) for i in state["queue"]]
-        self._rng.bit_generator.state = state["rng"]
+        self._queue.load_state_dict(state)
 
     # -- sensors --------------------------------------------------------------------------
 
