@@ -25,7 +25,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
 from pirlnav import api  # noqa: E402
-from pirlnav.learn.runs import save_atomic  # noqa: E402
+from pirlnav.layout import save_atomic  # noqa: E402
 from pirlnav.policy.config import preset  # noqa: E402
 from pirlnav.policy.net import ObjectNavPolicy  # noqa: E402
 

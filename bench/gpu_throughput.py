@@ -80,8 +80,8 @@ def bc_throughput(preset: str, device: torch.device, amp: bool, envs: int, secon
 def ppo_throughput(preset: str, device: torch.device, amp: bool, envs: int, seconds: float,
                    dataset, houses) -> dict:  # fmt: skip
     """PPO env steps/s end to end (rollout + 2 epochs x 2 minibatches), pirlnav recipe phase 2."""
+    from pirlnav.layout import load_checkpoint, save_atomic
     from pirlnav.learn.ppo import PPOConfig, PPOTrainer
-    from pirlnav.learn.runs import load_checkpoint, save_atomic
     from pirlnav.policy.config import preset as policy_preset
     from pirlnav.policy.net import ObjectNavPolicy
 

@@ -27,9 +27,9 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
 from pirlnav.cli import main as cli  # noqa: E402
+from pirlnav.layout import save_atomic  # noqa: E402
 from pirlnav.learn.distributed import spawn_local, train_worker  # noqa: E402
 from pirlnav.learn.ppo import PPOConfig, PPOTrainer  # noqa: E402
-from pirlnav.learn.runs import save_atomic  # noqa: E402
 from pirlnav.policy.config import preset  # noqa: E402
 from pirlnav.policy.net import ObjectNavPolicy  # noqa: E402
 from pirlnav.task.dataset import read_dataset  # noqa: E402
@@ -58,7 +58,7 @@ def main() -> None:
         save_atomic({"policy": policy.state_dict(), "policy_config": asdict(policy.cfg)}, init)
         if args.workers == 1:
             torch.set_num_threads(2)
-            from pirlnav.learn.runs import load_checkpoint
+            from pirlnav.layout import load_checkpoint
 
             dataset = read_dataset(folder)
             tr = PPOTrainer(cfg, dataset, load_houses(dataset, Path(args.data_dir) / "houses"),

@@ -25,6 +25,15 @@ from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import TYPE_CHECKING
 
+from pirlnav.layout import (
+    episodes_dir,
+    evals_dir,
+    frames_dir,
+    houses_dir,
+    last_checkpoint,
+    run_dir,
+)
+
 if TYPE_CHECKING:  # the heavy modules load when a function runs, so `import pirlnav.api` is fast
     from pirlnav.evaluate.evaluator import Summary
     from pirlnav.learn.bc import BCConfig
@@ -81,7 +90,7 @@ class RunResult:
     @property
     def checkpoint(self) -> Path:
         """Its last checkpoint."""
-        return self.path / "checkpoints" / "last.pt"
+        return last_checkpoint(self.path)
 
 
 @dataclass(frozen=True)
@@ -130,11 +139,6 @@ def _progress(iterable: Iterable, desc: str, enabled: bool, total: int | None = 
                 total=total, disable=None if enabled else True)  # fmt: skip
 
 
-def episodes_dir(data_dir: PathLike, preset: str, split: str, benchmark: str = "v2") -> Path:
-    """Where `make_episodes` writes a split by default: DATA/episodes/BENCHMARK/PRESET/SPLIT."""
-    return Path(data_dir) / "episodes" / benchmark / preset / split
-
-
 def make_houses(preset: str = "S", split: str = "train", num: int = 10, start: int = 0, *,
                 data_dir: PathLike = "data", progress: bool = True,
                 benchmark: str = "v2") -> HousesResult:  # fmt: skip
@@ -147,7 +151,7 @@ def make_houses(preset: str = "S", split: str = "train", num: int = 10, start: i
     check_house_preset(preset)
     version = get_benchmark(benchmark).generator
     seeds = split_seeds(split, positive("num", num), start)
-    cache = Path(data_dir) / "houses"
+    cache = houses_dir(data_dir)
     names, rooms, storeys = [], 0, 0
     for seed in _progress(seeds, f"houses {preset}/{split}", progress):
         house = load_or_generate(cache, preset, seed, version=version)
@@ -208,7 +212,7 @@ def make_episodes(split: str = "val", *, preset: str = "S", houses: int | None =
     if workers is None:
         workers = max(1, min(os.cpu_count() or 1, len(seeds) // 16))
     dataset = dataset_from_house_seeds(
-        Path(data_dir) / "houses", preset, seeds, positive("per_house", per_house), cats,
+        houses_dir(data_dir), preset, seeds, positive("per_house", per_house), cats,
         workers=positive("workers", workers), goal_floor=goal_floor, benchmark=bench.name,
         progress=lambda it: _progress(it, f"episodes {preset}/{split}", progress, len(seeds)))  # fmt: skip
     if not dataset.episodes:
@@ -331,17 +335,17 @@ def train_bc(demos: PathLike | Sequence[PathLike], cfg: BCConfig | None = None, 
     _check_device(cfg.device)
     policy_preset(cfg.preset, cfg.policy)  # unknown presets and fields fail before any work
     if cfg.encoder and not resume:  # a bad encoder file fails before the run folder exists
-        from pirlnav.policy.pretrain import check_encoder_file
+        from pirlnav.learn.pretrain import check_encoder_file
 
         check_encoder_file(cfg.encoder, cfg.preset)
     dataset = load_demo_folders(_paths(demos))
     name = name or f"bc-{dataset.meta.get('source', 'demos')}-{cfg.preset}"
-    run = RunDir(Path(data_dir) / "runs" / name,
+    run = RunDir(run_dir(data_dir, name),
                  {"command": "bc", "demos": _path_json(demos), **asdict(cfg)},
                  resume=resume)  # fmt: skip
     state, cfg = _resumed(run, cfg, resume)
-    houses = load_houses(dataset.episodes, Path(data_dir) / "houses")
-    frames = bc_frame_cache(cfg, dataset, houses, Path(data_dir) / "frames")
+    houses = load_houses(dataset.episodes, houses_dir(data_dir))
+    frames = bc_frame_cache(cfg, dataset, houses, frames_dir(data_dir))
     trainer = BCTrainer(cfg, dataset, houses, run, frames)
     if trainer.encoder_report is not None and state is None:
         print(trainer.encoder_report.summary())
@@ -359,8 +363,9 @@ def train_dagger(cfg, *, episodes: PathLike | None = None, house_preset: str = "
     Episodes: `episodes`, else DATA/episodes/BENCHMARK/HOUSE_PRESET/train (`houses` houses x
     20, sampled when missing). The network is the checkpoint's. `resume` continues the run with its own
     config.json (only the total steps may change)."""
+    from pirlnav.layout import checkpoint_file, load_checkpoint
     from pirlnav.learn.dagger import DaggerConfig, DaggerTrainer
-    from pirlnav.learn.runs import RunDir, checkpoint_file, load_checkpoint
+    from pirlnav.learn.runs import RunDir
     from pirlnav.task.dataset import read_dataset
     from pirlnav.task.env import load_houses
 
@@ -376,12 +381,12 @@ def train_dagger(cfg, *, episodes: PathLike | None = None, house_preset: str = "
     name = name or f"dagger-{Path(cfg.init).stem if cfg.init else cfg.preset}"
     folder = episodes_or_default(episodes, data_dir=data_dir, preset=house_preset,
                                  split="train", houses=houses, benchmark=benchmark)  # fmt: skip
-    run = RunDir(Path(data_dir) / "runs" / name,
+    run = RunDir(run_dir(data_dir, name),
                  {"command": "dagger", "episodes": str(folder), **asdict(cfg)},
                  resume=resume)  # fmt: skip
     state, cfg = _resumed(run, cfg, resume)
     dataset = read_dataset(folder)
-    trainer = DaggerTrainer(cfg, dataset, load_houses(dataset, Path(data_dir) / "houses"),
+    trainer = DaggerTrainer(cfg, dataset, load_houses(dataset, houses_dir(data_dir)),
                             init_state, run)  # fmt: skip
     return _train(trainer, run, state, max_updates)
 
@@ -400,10 +405,11 @@ def finetune(cfg: PPOConfig, *, init: PathLike | None = None,
     boundaries given as fractions of cfg.total_steps are resolved to absolute steps and saved,
     so a resume with another total keeps them. Under torchrun (WORLD_SIZE > 1) this is one
     DD-PPO worker; only rank 0 writes the run."""
+    from pirlnav.layout import checkpoint_file, load_checkpoint
     from pirlnav.learn.distributed import init_from_env
     from pirlnav.learn.finetune import recipe as get_recipe
     from pirlnav.learn.ppo import PPOConfig, PPOTrainer
-    from pirlnav.learn.runs import RunDir, checkpoint_file, load_checkpoint, resumed_config
+    from pirlnav.learn.runs import RunDir, resumed_config
     from pirlnav.policy.config import preset as policy_preset
     from pirlnav.task.dataset import read_datasets
     from pirlnav.task.env import load_houses
@@ -428,10 +434,10 @@ def finetune(cfg: PPOConfig, *, init: PathLike | None = None,
         None, data_dir=data_dir, preset=house_preset, split="train", houses=houses,
         benchmark=benchmark)  # fmt: skip
     dataset = read_datasets(folder)
-    house_list = load_houses(dataset, Path(data_dir) / "houses")
+    house_list = load_houses(dataset, houses_dir(data_dir))
     name = name or f"{cfg.recipe}-{Path(init).stem if init else cfg.preset}"
-    run_path = Path(data_dir) / "runs" / name
-    ckpt = run_path / "checkpoints" / "last.pt"
+    run_path = run_dir(data_dir, name)
+    ckpt = last_checkpoint(run_path)
     if resume:  # every rank reads the saved config (only rank 0 makes a RunDir)
         cfg = PPOConfig(**_fields_of(PPOConfig, resumed_config(run_path, asdict(cfg))))
         cfg.validate()
@@ -443,7 +449,7 @@ def finetune(cfg: PPOConfig, *, init: PathLike | None = None,
         from pirlnav.experts.demos import load_demos
 
         demos = load_demos(cfg.demos)
-        demo_houses = load_houses(demos.episodes, Path(data_dir) / "houses")
+        demo_houses = load_houses(demos.episodes, houses_dir(data_dir))
     trainer = PPOTrainer(cfg, dataset, house_list, state0, run, workers, demos, demo_houses)
     if resume and ckpt.exists():
         trainer.load_state_dict(load_checkpoint(ckpt))  # every rank: its own envs and RNGs
@@ -462,7 +468,7 @@ def make_agent(target: PathLike, *, sample: bool = False, seed: int = 0,
                forward_steps: int = 10, device: str = "auto"):  # fmt: skip
     """A baseline agent by name (random, forward, oracle, fe or fe:STYLE), or the policy of a
     checkpoint .pt or run folder."""
-    from pirlnav.evaluate.evaluator import FrontierAgent, ForwardAgent, OracleAgent, RandomAgent
+    from pirlnav.evaluate.evaluator import ForwardAgent, FrontierAgent, OracleAgent, RandomAgent
     from pirlnav.evaluate.policy_agent import PolicyAgent
 
     target = str(target)
@@ -479,7 +485,7 @@ def make_agent(target: PathLike, *, sample: bool = False, seed: int = 0,
         check_fe_style(style)
         return FrontierAgent(style, seed)
     if Path(target).suffix == ".pt" or Path(target).is_dir():
-        from pirlnav.learn.runs import checkpoint_file
+        from pirlnav.layout import checkpoint_file
 
         return PolicyAgent.from_checkpoint(checkpoint_file(target), sample=sample, seed=seed,
                                            device=device)  # fmt: skip
@@ -521,7 +527,7 @@ def evaluate(target: PathLike, *, episodes: PathLike | None = None, split: str =
         from pirlnav.task.dataset import spread_over_houses
 
         dataset = spread_over_houses(dataset, positive("num_episodes", num_episodes))
-    houses = load_houses(dataset, Path(data_dir) / "houses")
+    houses = load_houses(dataset, houses_dir(data_dir))
     preset = episodes_preset(dataset, house_preset)
     if episodes:  # the split the file names (Habitat's {split}.json.gz), not --split's default
         split = (split_file(folder) if folder.is_dir() else folder).name.removesuffix(".json.gz")
@@ -529,7 +535,7 @@ def evaluate(target: PathLike, *, episodes: PathLike | None = None, split: str =
     cfg = EnvConfig(sim=SimConfig(height=resolution, width=resolution),
                     num_envs=positive("envs", envs), seed=seed)  # fmt: skip
     label = (Path(target).stem if str(target) not in BASELINE_AGENTS else str(target)).replace(":", "-")
-    out_dir = Path(out or Path(data_dir) / "evals" / f"{label}-{preset}-{split}")
+    out_dir = Path(out or evals_dir(data_dir, f"{label}-{preset}-{split}"))
     from pirlnav.task.benchmark import dataset_benchmark
 
     extra = {"split": split, "preset": preset, "benchmark": dataset_benchmark(dataset)}

@@ -12,6 +12,8 @@ import os
 import sys
 from pathlib import Path
 
+from pirlnav.layout import houses_dir
+
 EXIT_BAD_INPUT = 2
 PAPER_CRITIC_FRACTION = 8e6 / 300e6
 """The paper's critic phase ends at 8M of 300M steps: `finetune`'s default, as a fraction."""
@@ -86,7 +88,7 @@ def _episode_stats(args) -> None:
         try:
             for scene in dataset.scenes:
                 parse_scene(scene)
-            houses = load_houses(dataset, Path(args.data_dir) / "houses")
+            houses = load_houses(dataset, houses_dir(args.data_dir))
         except ValueError:  # not embedded houses (HM3D): no storeys or first frames
             houses = None
         columns[str(path)] = episode_stats(dataset, houses)
@@ -102,12 +104,11 @@ def cmd_export_scene(args) -> None:
     """Write an embedded house as a habitat-sim scene (glb, semantics, configs)."""
     from pirlnav.sim.export import export_scene
     from pirlnav.sim.generate import load_or_generate
+    from pirlnav.task.benchmark import get_benchmark
     from pirlnav.task.episodes import parse_house_name
 
-    from pirlnav.task.benchmark import get_benchmark
-
     preset, seed = parse_house_name(args.house)
-    house = load_or_generate(Path(args.data_dir) / "houses", _check_preset(preset), seed,
+    house = load_or_generate(houses_dir(args.data_dir), _check_preset(preset), seed,
                              version=get_benchmark(args.benchmark).generator)  # fmt: skip
     paths = export_scene(house, args.out)
     n = int((house.instance_category[1:] >= 0).sum())
@@ -140,7 +141,7 @@ def cmd_show(args) -> None:
     episode = dataset.episodes[index]
     path = demos.poses_of(index)[0] if demos else None
     preset, seed, version = parse_scene(episode.scene_id)
-    house = load_or_generate(Path(args.data_dir) / "houses", preset, seed, version=version)
+    house = load_or_generate(houses_dir(args.data_dir), preset, seed, version=version)
     fig = draw_episode(house, build_navgrid(house), episode, dataset.goals_of(episode), path=path,
                        resolution=args.resolution)  # fmt: skip
     out = Path(args.out or f"episode-{house.name}-{episode.episode_id}.png")
@@ -169,7 +170,7 @@ def cmd_demos(args) -> None:
         load_demos(src)  # one line naming the file if it is not a dataset
         if dst.resolve() == src.resolve():
             raise UsageError("--out must be another folder than the dataset")
-        n = write_storey_changing_demos(src, dst, Path(args.data_dir) / "houses")
+        n = write_storey_changing_demos(src, dst, houses_dir(args.data_dir))
         print(f"{n} demos of {src} change storey -> {dst}")
         return
     if args.path:
@@ -190,8 +191,13 @@ def _demo_stats(path: Path, check: bool) -> None:
     Habitat-Web copy against it); a Habitat-Web file or folder without an index from its JSON."""
     import numpy as np
 
-    from pirlnav.experts.demos import (FORK_MAX_REPLAY, check_demos, load_demos,
-                                       read_habitat_demos, turn_patterns)
+    from pirlnav.experts.demos import (
+        FORK_MAX_REPLAY,
+        check_demos,
+        load_demos,
+        read_habitat_demos,
+        turn_patterns,
+    )
     from pirlnav.task.episodes import parse_scene_id
 
     indexed = (path / "index.npz").is_file()
@@ -243,8 +249,7 @@ def _demo_stats(path: Path, check: bool) -> None:
 
 def cmd_teleop(args) -> None:
     """Serve the browser page that records human (HD) demonstrations."""
-    from pirlnav.api import episodes_or_default
-    from pirlnav.experts.collect import demos_dir
+    from pirlnav.layout import demos_dir
     from pirlnav.task.dataset import read_dataset
     from pirlnav.task.episodes import parse_scene_id
     from pirlnav.teleop.server import serve
@@ -269,7 +274,7 @@ def cmd_teleop(args) -> None:
     from pirlnav.task.benchmark import dataset_benchmark
 
     out = demos_dir(args.data_dir, "hd", preset, split, dataset_benchmark(dataset) or "v2")
-    teleop = Teleop(dataset, Path(args.data_dir) / "houses", out, split, args.resolution,
+    teleop = Teleop(dataset, houses_dir(args.data_dir), out, split, args.resolution,
                     args.practice, args.session_timeout,
                     extra={"preset": preset, "episodes": str(folder)})  # fmt: skip
     for note in teleop.repaired:
@@ -282,7 +287,8 @@ def cmd_teleop(args) -> None:
 def _teleop_episodes(args) -> Path:
     """Teleop's default episodes: DATA/episodes/BENCHMARK/S/teleop, train episodes of the demo
     houses (from train house 0, before RL's first: human demos are demos), made if missing."""
-    from pirlnav.api import episodes_dir, make_episodes
+    from pirlnav.api import make_episodes
+    from pirlnav.layout import episodes_dir
 
     folder = episodes_dir(args.data_dir, "S", "teleop", args.benchmark)
     if not folder.exists():
@@ -337,7 +343,7 @@ def cmd_dagger(args) -> None:
 
 def cmd_pretrain_encoder(args) -> None:
     """Self-supervised visual-encoder pretraining on frames of train-split houses."""
-    from pirlnav.policy.pretrain import PretrainConfig, pretrain_encoder, train_houses
+    from pirlnav.learn.pretrain import PretrainConfig, pretrain_encoder, train_houses
 
     cfg = PretrainConfig(preset=args.policy_preset, house_preset=args.house_preset, houses=args.houses,
                          frames=args.frames, steps=args.steps, batch=args.batch,
@@ -420,14 +426,14 @@ def _is_main_rank() -> bool:
 def cmd_agreement(args) -> None:
     """Per-action accuracy and per-step agreement of a policy with the expert along demos."""
     from pirlnav.experts.demos import load_demos
+    from pirlnav.layout import checkpoint_file, load_checkpoint
     from pirlnav.learn.diagnose import demo_agreement
-    from pirlnav.learn.runs import checkpoint_file, load_checkpoint
     from pirlnav.policy.net import policy_from_state
     from pirlnav.task.env import load_houses
 
     policy = policy_from_state(load_checkpoint(checkpoint_file(args.target))).eval()
     demos = load_demos(args.demos)
-    houses = load_houses(demos.episodes, Path(args.data_dir) / "houses")
+    houses = load_houses(demos.episodes, houses_dir(args.data_dir))
     r = demo_agreement(policy, demos, houses, _positive("--envs", args.envs))
     print(f"{args.target} on {r['demos']} demos of {args.demos} ({r['steps']} steps): "
           f"agreement {100 * r['accuracy']:.1f}% (inflection steps "

@@ -79,7 +79,7 @@ def tiny_checkpoint(path):
 
     import torch
 
-    from pirlnav.learn.runs import save_atomic
+    from pirlnav.layout import save_atomic
     from pirlnav.policy.config import preset
     from pirlnav.policy.net import ObjectNavPolicy
 

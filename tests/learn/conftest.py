@@ -5,7 +5,7 @@ from dataclasses import asdict
 import pytest
 import torch
 
-from pirlnav.learn.runs import load_checkpoint, save_atomic
+from pirlnav.layout import load_checkpoint, save_atomic
 from pirlnav.task.dataset import read_dataset
 from pirlnav.task.env import load_houses
 

@@ -10,8 +10,8 @@ import torch
 from pirlnav.cli import main
 from pirlnav.experts.collect import collect_demos
 from pirlnav.experts.demos import load_demos
+from pirlnav.layout import load_checkpoint
 from pirlnav.learn.bc import BCConfig, BCTrainer, weighted_cross_entropy
-from pirlnav.learn.runs import load_checkpoint
 from pirlnav.sim.agent import STOP
 from pirlnav.task.env import load_houses
 

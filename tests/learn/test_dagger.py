@@ -9,8 +9,8 @@ import torch
 from pirlnav.cli import main
 from pirlnav.config import EnvConfig, SimConfig
 from pirlnav.experts.collect import run_expert
+from pirlnav.layout import load_checkpoint
 from pirlnav.learn.dagger import DaggerConfig, DaggerTrainer, ExpertRelabeller
-from pirlnav.learn.runs import load_checkpoint
 from pirlnav.sim.agent import TURN_LEFT
 from pirlnav.task.dataset import EpisodeDataset
 from pirlnav.task.env import ObjectNavEnv

@@ -8,10 +8,10 @@ import pytest
 import torch
 
 from pirlnav.cli import main
+from pirlnav.layout import load_checkpoint
 from pirlnav.learn.finetune import RECIPES, LRSchedule, learning_rates
 from pirlnav.learn.ppo import PPOConfig, PPOTrainer, kl_divergence
 from pirlnav.learn.rollout import gae
-from pirlnav.learn.runs import load_checkpoint
 
 
 def test_ppo_defaults_are_the_papers():

@@ -24,6 +24,7 @@ from pirlnav.evaluate.failures import (
     summarise_failures,
 )
 from pirlnav.evaluate.trajectory import FILE_NAME, Trajectories, load_trajectories
+from pirlnav.layout import houses_dir
 from pirlnav.sim.categories import GOAL_CATEGORIES
 
 DISTANCE_BINS = (0.0, 2.0, 4.0, 6.0, 8.0, np.inf)
@@ -154,7 +155,7 @@ def _houses(traj: Trajectories, data_dir: str | os.PathLike, indices: list[int])
         name = scene_name(scene)
         if name not in out:
             preset, seed, version = parse_scene(scene)
-            out[name] = load_or_generate(Path(data_dir) / "houses", preset, seed, version=version)
+            out[name] = load_or_generate(houses_dir(data_dir), preset, seed, version=version)
     return out
 
 

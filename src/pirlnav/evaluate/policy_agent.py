@@ -12,7 +12,7 @@ import numpy as np
 import torch
 
 from pirlnav.devices import resolve_device
-from pirlnav.learn.runs import load_checkpoint
+from pirlnav.layout import load_checkpoint
 from pirlnav.policy.net import OBS_DTYPES
 from pirlnav.policy.transfer import HostToDevice
 

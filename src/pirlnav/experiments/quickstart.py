@@ -17,11 +17,12 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from pirlnav.atomic import write_text_atomic
-from pirlnav.experts.demos import demo_meta
 from pirlnav.experiments.stages import (
-    FirstDemos,
     Call,
+    FirstDemos,
     Stage,
+    adopt_twin,
+    copyable_twin,
     demo_count,
     fmt_seconds,
     one_or_all,
@@ -29,12 +30,11 @@ from pirlnav.experiments.stages import (
     plan_stages,
     run_output_stage,
     run_stages,
-    adopt_twin,
-    copyable_twin,
     run_training,
     train_done,
     trained_fraction,
 )
+from pirlnav.experts.demos import demo_meta
 
 
 @dataclass(frozen=True)
@@ -124,10 +124,9 @@ def quickstart(data_dir: str = "data", scale: str = "default", out: str | None =
     `plan`: print what is left to do and its estimate, run nothing, and return
     {"plan_seconds": ...}."""
     from pirlnav import api
-    from pirlnav.experts.collect import demos_dir
+    from pirlnav.layout import checkpoint_file, demos_dir, episodes_dir, runs_dir
     from pirlnav.learn.bc import BCConfig
     from pirlnav.learn.ppo import PPOConfig
-    from pirlnav.learn.runs import checkpoint_file
     from pirlnav.task.benchmark import get_benchmark
 
     if scale not in SCALES:
@@ -135,15 +134,16 @@ def quickstart(data_dir: str = "data", scale: str = "default", out: str | None =
     sc = SCALES[scale]
     bench = get_benchmark(benchmark)
     data = Path(data_dir)
-    root = Path(out) if out else data / "runs" / run_folder(scale, seed, bench.name)
+    runs = runs_dir(data)
+    root = Path(out) if out else runs / run_folder(scale, seed, bench.name)
     d = {"data_dir": str(data)}
     presets, several = sc.presets, len(sc.presets) > 1
     demos = {h: demos_dir(data, "fe", h, "train", bench.name) for h in presets}
     # BC sees exactly the first sc.demos of each dataset, should a larger scale have added more
     first = {h: FirstDemos(demos[h], sc.demos) for h in presets}
     bc_run, rl_run = root / "bc", root / "pirlnav"
-    runs_rel = lambda p: str(p.relative_to(data / "runs"))  # noqa: E731 -- run names
-    ep = {(h, split): data / "episodes" / bench.name / h / f"quickstart-{scale}" / split
+    runs_rel = lambda p: str(p.relative_to(runs))  # noqa: E731 -- run names
+    ep = {(h, split): episodes_dir(data, h, f"quickstart-{scale}/{split}", bench.name)
           for h in presets for split in ("train", *EVAL_SPLITS)}  # fmt: skip
     b = {"benchmark": bench.name}
     ep_call = {}
@@ -211,9 +211,9 @@ def quickstart(data_dir: str = "data", scale: str = "default", out: str | None =
           for h in presets],
         Stage(f"BC, {sc.bc_steps:,} steps", sc.estimates[2],
               lambda: train_done(bc_run, bc_call, sc.bc_steps),
-              lambda: adopt_twin(bc_run, bc_call, sc.bc_steps, data / "runs")
+              lambda: adopt_twin(bc_run, bc_call, sc.bc_steps, runs)
               or run_training(bc_run, bc_call),
-              twin=lambda: copyable_twin(bc_run, bc_call, sc.bc_steps, data / "runs"),
+              twin=lambda: copyable_twin(bc_run, bc_call, sc.bc_steps, runs),
               progress=lambda: trained_fraction(bc_run, bc_call, sc.bc_steps), kind="bc"),
         Stage(f"RL finetuning (pirlnav), {sc.rl_steps:,} steps", sc.estimates[3],
               lambda: train_done(rl_run, rl_call, sc.rl_steps),

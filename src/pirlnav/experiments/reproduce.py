@@ -23,13 +23,15 @@ import shutil
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-from pirlnav.atomic import atomic_path, write_text_atomic
 from pirlnav import api
+from pirlnav.atomic import atomic_path, write_text_atomic
 from pirlnav.experiments.quickstart import eval_name
 from pirlnav.experiments.stages import (
-    FirstDemos,
     Call,
+    FirstDemos,
     Stage,
+    adopt_twin,
+    copyable_twin,
     demo_count,
     last_step,
     one_or_all,
@@ -37,15 +39,22 @@ from pirlnav.experiments.stages import (
     plan_stages,
     run_output_stage,
     run_stages,
-    adopt_twin,
-    copyable_twin,
     run_training,
     stage_key,
     stamp_matches,
     train_done,
     trained_fraction,
 )
-from pirlnav.learn.runs import checkpoint_file
+from pirlnav.layout import (
+    checkpoint_file,
+    demos_dir,
+    episodes_dir,
+    kept_checkpoint,
+    last_checkpoint,
+    reproduce_dir,
+    run_dir,
+    runs_dir,
+)
 
 EXPERIMENTS = ("table2", "sources", "scaling", "failures")
 TABLE2_RECIPES = ("naive", "critic-only", "critic-decay", "actor-warmup", "vpt", "pirlnav")
@@ -151,12 +160,13 @@ class Pipeline:
         self.root, self.benchmark = root, benchmark
         # Runs, evaluations and episodes are per scale and benchmark, so they never mix in one
         # data folder (the default benchmark's runs in SCALE, another's in SCALE-BENCHMARK).
-        self.runs = data / "runs" / "reproduce" / experiment / (
+        self.runs = run_dir(data, "reproduce") / experiment / (
             scale if benchmark == "v2" else f"{scale}-{benchmark}")
         self.evals = self.runs / "evals"
         self.presets = self.sc.presets
-        self.episode_dirs = {(h, split): data / "episodes" / benchmark / h / f"reproduce-{scale}"
-                             / split for h in self.presets for split in ("train", "val")}  # fmt: skip
+        self.episode_dirs = {(h, split): episodes_dir(data, h, f"reproduce-{scale}/{split}",
+                                                      benchmark)
+                             for h in self.presets for split in ("train", "val")}  # fmt: skip
         sc = self.sc
         self.d = {"data_dir": str(data)}
         self.b = {"benchmark": benchmark}
@@ -169,7 +179,7 @@ class Pipeline:
         self.stages.append(Stage(name, OVERHEAD_S + estimate, done, run, twin, progress, kind))
 
     def rel(self, run: Path) -> str:
-        return str(run.relative_to(self.data / "runs"))
+        return str(run.relative_to(runs_dir(self.data)))
 
     # -- data ------------------------------------------------------------------------------
     def where(self, h: str) -> str:
@@ -199,8 +209,6 @@ class Pipeline:
 
     def demos(self, source: str, n: int) -> None:
         """Make the source's dataset of every preset hold at least `n` demos."""
-        from pirlnav.experts.collect import demos_dir
-
         for h in self.presets:
             folder = demos_dir(self.data, source, h, "train", self.benchmark)
             self.add(f"{n} {source.upper()} demonstrations{self.where(h)}",
@@ -214,8 +222,6 @@ class Pipeline:
     def first_demos(self, source: str, n: int):
         """The folder holding exactly the first `n` demos of the source (a stage writes a
         subset folder when the dataset has more): one FirstDemos, or one per preset."""
-        from pirlnav.experts.collect import demos_dir
-
         firsts = []
         for h in self.presets:
             first = FirstDemos(demos_dir(self.data, source, h, "train", self.benchmark), n)
@@ -231,13 +237,11 @@ class Pipeline:
         spu = sc.envs * 64
         _, chunk = _bc_pieces(sc, keeps)
         every = 10 if chunk % 10 == 0 else chunk  # last.pt must land on every piece's end
-        ckpts = run / "checkpoints"
-
         def keep(step: int) -> None:  # the last piece keeps its own ckpt-STEP.pt
-            kept = ckpts / f"ckpt-{step:010d}.pt"
+            kept = kept_checkpoint(run, step)
             if 0 < step < sc.bc_steps and (step // spu) % chunk == 0 and not kept.exists():
                 with atomic_path(kept) as tmp:
-                    shutil.copyfile(ckpts / "last.pt", tmp)
+                    shutil.copyfile(last_checkpoint(run), tmp)
 
         from pirlnav.learn.bc import BCConfig
 
@@ -248,7 +252,7 @@ class Pipeline:
                                                    semantic_aux=sc.semantic_aux)})  # fmt: skip
 
         def go():
-            if keeps == 1 and adopt_twin(run, call, sc.bc_steps, self.data / "runs"):
+            if keeps == 1 and adopt_twin(run, call, sc.bc_steps, runs_dir(self.data)):
                 return True  # the same BC finished elsewhere (the quickstart's, another one's)
             # a run made otherwise is set aside by the first run_training: nothing of it kept;
             # steps are the checkpoint's, which a resume goes on from (`last_step`)
@@ -263,7 +267,7 @@ class Pipeline:
                 keep(step)
 
         def twin():  # a BC kept in pieces has checkpoints a twin may lack: it trains
-            return None if keeps > 1 else copyable_twin(run, call, sc.bc_steps, self.data / "runs")
+            return None if keeps > 1 else copyable_twin(run, call, sc.bc_steps, runs_dir(self.data))
 
         self.add(f"BC {self.rel(run)}, {sc.bc_steps:,} steps", RATES["bc"] * sc.bc_steps,
                  lambda: train_done(run, call, sc.bc_steps), go, twin,
@@ -290,7 +294,7 @@ class Pipeline:
         """Finetune into `run` (resumed if begun with the same call), or copy the same
         finetuning from the same policy when it finished elsewhere (True: copied)."""
         call = self.finetune_call(run, init, recipe, seed)
-        if adopt_twin(run, call, self.sc.rl_steps, self.data / "runs"):
+        if adopt_twin(run, call, self.sc.rl_steps, runs_dir(self.data)):
             return True
         run_training(run, call)
         return False
@@ -298,7 +302,7 @@ class Pipeline:
     def finetune_twin(self, run: Path, init, recipe: str, seed: int) -> Path | None:
         """The finished run that `run_finetune` would copy (None: it trains)."""
         return copyable_twin(run, self.finetune_call(run, init, recipe, seed), self.sc.rl_steps,
-                             self.data / "runs")  # fmt: skip
+                             runs_dir(self.data))  # fmt: skip
 
     def finetune(self, run: Path, init, recipe: str, seed: int) -> None:
         """A stage: RL finetuning of `init` with a recipe."""
@@ -381,8 +385,8 @@ def reproduce(experiment: str, data_dir: str = "data", scale: str = "default",
     results.json holds. `evals`: more evaluation folders for `failures`; `seed`: which
     quickstart seed `failures` reads; `plan`: print the stages left and their estimate, run
     nothing, return {"plan_seconds": ...}."""
-    from pirlnav.task.benchmark import get_benchmark
     from pirlnav.experiments import reproduce_report as report
+    from pirlnav.task.benchmark import get_benchmark
 
     if experiment not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {experiment!r}; expected one of "
@@ -403,7 +407,7 @@ def reproduce(experiment: str, data_dir: str = "data", scale: str = "default",
     if n_seeds < 1:
         raise ValueError(f"--seeds must be at least 1, got {n_seeds}")
     data = Path(data_dir)
-    root = Path(out) if out else data / "reproduce" / experiment
+    root = Path(out) if out else reproduce_dir(data, experiment)
     p = Pipeline(experiment, scale, data, n_seeds, root, get_benchmark(benchmark).name)
     p.episodes()
     build = {"table2": _table2, "sources": _sources, "scaling": _scaling}[experiment]
@@ -494,8 +498,6 @@ def with_hd(p: Pipeline) -> tuple[tuple[str, ...], str]:
     """The sources compared, and a sentence on HD: human demos join SP and FE when
     DATA/demos/hd/PRESET/train holds at least the scale's `demos` for every preset (every
     source gets that many); the sentence names the preset's folder with the fewest."""
-    from pirlnav.experts.collect import demos_dir
-
     folders = [demos_dir(p.data, "hd", h, "train", p.benchmark) for h in p.presets]
     folder = min(folders, key=demo_count)
     n, want = demo_count(folder), p.sc.demos
@@ -522,7 +524,7 @@ def _sources(p: Pipeline):
     final = steps[-1]
 
     def ckpt_at(src: str, step: int) -> Path:
-        return bcs[src] / "checkpoints" / f"ckpt-{step:010d}.pt"
+        return kept_checkpoint(bcs[src], step)
 
     def rl_run(src: str, step: int, seed: int) -> Path:
         return p.runs / f"rl-{src}-{step:010d}-s{seed}"
@@ -717,7 +719,7 @@ def reproduce_failures(data_dir: str = "data", out: str | None = None,
         raise ValueError(f"unknown quickstart scale {scale!r} for `reproduce failures`; "
                          f"expected one of {', '.join(qs.SCALES)}")  # fmt: skip
     data = Path(data_dir)
-    quick = data / "runs" / qs.run_folder(scale, seed, benchmark) / "evals"
+    quick = run_dir(data, qs.run_folder(scale, seed, benchmark)) / "evals"
     presets = qs.SCALES[scale].presets
     folders = {}
     for h in presets:
@@ -738,9 +740,9 @@ def reproduce_failures(data_dir: str = "data", out: str | None = None,
     names = list(folders) + [e.name for e in extra]
     if len(set(names)) != len(names):
         names = list(folders) + [str(e) for e in extra]
-    root = Path(out) if out else data / "reproduce" / (
-        ("failures" if scale == "default" else f"failures-{scale}")
-        + (f"-seed{seed}" if seed else ""))
+    name = ("failures" if scale == "default" else f"failures-{scale}") + (
+        f"-seed{seed}" if seed else "")
+    root = Path(out) if out else reproduce_dir(data, name)
     bodies = failures_report([*folders.values(), *extra], root, data, names=names)
     results = {"experiment": "failures", "scale": scale, "seed": seed,
                "houses": " and ".join(presets),

@@ -26,7 +26,7 @@ from dataclasses import asdict, dataclass, field, is_dataclass
 from pathlib import Path
 
 from pirlnav.experts.demos import demo_meta
-
+from pirlnav.layout import last_checkpoint
 
 PRIOR_S = 120.0
 """Seconds of 'as estimated' the pace starts from, so one quick stage does not rescale all."""
@@ -73,7 +73,7 @@ def last_step(run: Path) -> int:
     """Env steps of a run folder's last checkpoint (0 without one): its own count where it
     holds one, since a run killed between checkpoints has metrics lines past it (a resume
     drops them and goes on from the checkpoint); else the last metrics line's."""
-    from pirlnav.learn.runs import checkpoint_file, checkpoint_steps
+    from pirlnav.layout import checkpoint_file, checkpoint_steps
 
     ckpt = checkpoint_file(run)
     if not ckpt.exists():
@@ -207,7 +207,7 @@ def run_training(run: Path, call: Call, **extra) -> None:
     key = stage_key(call)
     set_aside_if_stale(run, key)
     write_stamp(run, key)
-    call(resume=(run / "checkpoints" / "last.pt").exists(), **extra)
+    call(resume=last_checkpoint(run).exists(), **extra)
 
 
 SAVING_FIELDS = ("checkpoint_every",)
@@ -245,7 +245,7 @@ def same_training(a: dict, b: dict, digests: dict | None = None) -> bool:
 def init_unchanged(run: Path, key: dict) -> bool:
     """The policy a finished run started from (its stamp's `init`) is not newer than the run's
     stamp, so it is still the policy the run was trained from (no `init`: True)."""
-    from pirlnav.learn.runs import checkpoint_file
+    from pirlnav.layout import checkpoint_file
 
     init = key.get("args", {}).get("init")
     if init is None:

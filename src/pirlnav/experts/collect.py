@@ -24,18 +24,13 @@ from pirlnav.experts.demos import (
     write_index,
     write_shard,
 )
+from pirlnav.layout import demos_dir, houses_dir
 from pirlnav.sim.agent import STOP
 from pirlnav.sim.house import House
 from pirlnav.sim.navmesh import build_navgrid
 from pirlnav.task.dataset import EpisodeDataset, goal_key
 from pirlnav.task.env import ObjectNavEnv
 from pirlnav.task.episodes import house_episodes, split_seeds
-
-
-def demos_dir(data_dir: str | os.PathLike, source: str, preset: str, split: str,
-              benchmark: str = "v2") -> Path:  # fmt: skip
-    """Where `pirlnav demos` writes a dataset: DATA/demos/BENCHMARK/SOURCE/PRESET/SPLIT."""
-    return Path(data_dir) / "demos" / benchmark / source / preset / split
 
 
 def unknown_source(source: str) -> ValueError:
@@ -180,7 +175,7 @@ def collect_demos(
     # is a demo's; the other splits have no RL houses
     last = bench.rl_house_start if split == "train" and bench.rl_house_start else 1_000_000
     seeds = iter(s for s in split_seeds(split, last) if s not in done_seeds)
-    cache = Path(data_dir) / "houses"
+    cache = houses_dir(data_dir)
     while total < num:
         batch = []
         for seed in seeds:

@@ -10,14 +10,16 @@ import json
 import os
 from pathlib import Path
 
-import torch
-
-from pirlnav.atomic import atomic_path, write_bytes_atomic
-
-
-class RunError(ValueError):
-    """A run folder or checkpoint is unusable; the message names the file."""
-
+from pirlnav.atomic import write_bytes_atomic
+from pirlnav.layout import (
+    LAST,
+    RunError,
+    checkpoint_file,
+    checkpoints_dir,
+    kept_checkpoint,
+    load_checkpoint,
+    save_atomic,
+)
 
 RESUME_OVERRIDES = ("total_steps", "device", "amp")
 """Config keys a resumed run takes from the new invocation rather than its config.json: how
@@ -40,8 +42,8 @@ class RunDir:
 
     def __init__(self, path: str | os.PathLike, config: dict, resume: bool):
         self.path = Path(path)
-        self.ckpt_dir = self.path / "checkpoints"
-        exists = (self.ckpt_dir / "last.pt").exists()
+        self.ckpt_dir = checkpoints_dir(self.path)
+        exists = (self.ckpt_dir / LAST).exists()
         if exists and not resume:
             raise RunError(f"{self.path}: a run is already there; pass --resume to continue it "
                            "or choose another --name")  # fmt: skip
@@ -95,53 +97,16 @@ class RunDir:
     def save(self, state: dict, step: int, keep: bool = False) -> Path:
         """Write checkpoints/last.pt atomically (and ckpt-STEP.pt when `keep`)."""
         self.ckpt_dir.mkdir(parents=True, exist_ok=True)
-        path = self.ckpt_dir / "last.pt"
+        path = self.ckpt_dir / LAST
         save_atomic(state, path)
         if keep:
-            save_atomic(state, self.ckpt_dir / f"ckpt-{step:010d}.pt")
+            save_atomic(state, kept_checkpoint(self.path, step))
         return path
 
     def load_last(self) -> dict | None:
         """The last checkpoint, or None when there is none."""
-        path = self.ckpt_dir / "last.pt"
+        path = self.ckpt_dir / LAST
         return load_checkpoint(path) if path.exists() else None
-
-
-def save_atomic(obj, path: Path) -> None:
-    """torch.save through a temporary file and a rename."""
-    with atomic_path(path) as tmp:
-        torch.save(obj, tmp)
-
-
-def checkpoint_file(path: str | os.PathLike) -> Path:
-    """A checkpoint .pt as given, or a run folder's checkpoints/last.pt."""
-    path = Path(path)
-    return path / "checkpoints" / "last.pt" if path.is_dir() else path
-
-
-def load_checkpoint(path: str | os.PathLike, mmap: bool = False) -> dict:
-    """torch.load a checkpoint; RunError names the file when it is missing or corrupt.
-    `mmap` maps the tensors instead of reading them (for a look at its counts)."""
-    path = Path(path)
-    if not path.is_file():
-        raise RunError(f"{path}: no such checkpoint")
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=False, mmap=mmap)
-    except Exception as err:  # torch raises several types for corrupt files
-        raise RunError(f"{path}: not a readable checkpoint ({type(err).__name__}: {err})") from None
-    if not isinstance(state, dict) or "policy" not in state:
-        raise RunError(f"{path}: not a pirlnav checkpoint (no 'policy' weights)")
-    return state
-
-
-def checkpoint_steps(path: str | os.PathLike) -> int | None:
-    """The env steps a checkpoint was saved at; None when it is unreadable or holds no count.
-    Memory-mapped: the weights are not read (a few ms for a 15 MB BC checkpoint)."""
-    try:
-        steps = load_checkpoint(path, mmap=True).get("steps")
-    except RunError:
-        return None
-    return None if steps is None else int(steps)
 
 
 def policy_digest(path: str | os.PathLike) -> str | None:

@@ -9,9 +9,7 @@ import pytest
 import torch
 
 from pirlnav.cli import main
-from pirlnav.policy.config import tiny
-from pirlnav.policy.net import ObjectNavPolicy, load_pretrained_encoder
-from pirlnav.policy.pretrain import (
+from pirlnav.learn.pretrain import (
     EncoderPretrainer,
     PretrainConfig,
     embedding_std,
@@ -19,6 +17,8 @@ from pirlnav.policy.pretrain import (
     random_resized_crop,
     render_frames,
 )
+from pirlnav.policy.config import tiny
+from pirlnav.policy.net import ObjectNavPolicy, load_pretrained_encoder
 
 SMALL = PretrainConfig(houses=1, frames=64, steps=3, batch=32, proj_hidden=64, proj_dim=32)
 

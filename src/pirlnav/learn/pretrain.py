@@ -37,6 +37,7 @@ import torch.nn.functional as F
 from torch import Tensor, nn
 
 from pirlnav.config import SimConfig
+from pirlnav.layout import houses_dir
 from pirlnav.policy.augment import augment
 from pirlnav.policy.config import PolicyConfig
 from pirlnav.policy.config import preset as policy_preset
@@ -301,7 +302,7 @@ def encoder_file_state(encoder: VisualEncoder, meta: dict) -> dict:
 def save_encoder(path: str | Path, encoder: VisualEncoder, meta: dict) -> Path:
     """Write the encoder weights (atomically) and PATH.json with `meta` beside them."""
     from pirlnav.atomic import write_text_atomic
-    from pirlnav.learn.runs import save_atomic
+    from pirlnav.layout import save_atomic
 
     path = Path(path)
     save_atomic(encoder_file_state(encoder, meta), path)
@@ -335,7 +336,7 @@ def train_houses(data_dir: str | Path, house_preset: str, n: int,
     from pirlnav.task.episodes import split_seeds
 
     version = get_benchmark(benchmark).generator
-    return [load_or_generate(Path(data_dir) / "houses", house_preset, s, version=version)
+    return [load_or_generate(houses_dir(data_dir), house_preset, s, version=version)
             for s in split_seeds("train", n)]  # fmt: skip
 
 
