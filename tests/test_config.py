@@ -1,7 +1,7 @@
 """Every number REFERENCE.md fixes is the default in config."""
 
 from pirlnav.config import EnvConfig, SimConfig, TaskConfig
-from pirlnav.sim import agent, navmesh, render
+from pirlnav.sim import agent
 from pirlnav.sim.categories import GOAL_CATEGORIES
 
 
@@ -18,9 +18,7 @@ def test_sim_defaults_match_reference():
     assert (s.hfov, s.camera_height, s.agent_radius, s.agent_height) == (79.0, 0.88, 0.18, 0.88)
     assert (s.forward_step, s.turn_angle, s.tilt_angle) == (0.25, 30.0, 30.0)
     assert (s.depth_min, s.depth_max, s.normalize_depth) == (0.5, 5.0, True)
-    assert render.HFOV_DEG == 79.0 and (render.DEPTH_MIN, render.DEPTH_MAX) == (0.5, 5.0)
-    assert navmesh.AGENT_RADIUS == 0.18 and navmesh.AGENT_HEIGHT == 0.88
-    assert agent.FORWARD_STEP == 0.25
+    assert s.max_climb == 0.2  # habitat-sim's navmesh agent_max_climb
 
 
 def test_goal_category_ids():

@@ -43,7 +43,6 @@ from pirlnav.policy.config import PolicyConfig
 from pirlnav.policy.config import preset as policy_preset
 from pirlnav.policy.encoders import VisualEncoder, init_encoder, make_encoder
 from pirlnav.policy.fused_augment import augment_frames, can_fuse
-from pirlnav.sim.agent import TILT_ANGLE
 from pirlnav.sim.house import House
 
 
@@ -120,7 +119,8 @@ def sample_poses(
     pos[:, 1] += camera_height
     yaw = rng.uniform(-math.pi, math.pi, n)
     tilt = rng.random(n) < pitch_prob
-    pitch = np.where(tilt, np.where(rng.random(n) < 0.5, TILT_ANGLE, -TILT_ANGLE), 0.0)
+    angle = math.radians(SimConfig.tilt_angle)
+    pitch = np.where(tilt, np.where(rng.random(n) < 0.5, angle, -angle), 0.0)
     return house, pos, yaw, pitch
 
 

@@ -14,13 +14,11 @@ from dataclasses import dataclass
 import numba as nb
 import numpy as np
 
+from pirlnav.config import SimConfig
 from pirlnav.sim.navmesh import NavGrid
 
 STOP, MOVE_FORWARD, TURN_LEFT, TURN_RIGHT, LOOK_UP, LOOK_DOWN = range(6)
 ACTION_NAMES = ("STOP", "MOVE_FORWARD", "TURN_LEFT", "TURN_RIGHT", "LOOK_UP", "LOOK_DOWN")
-FORWARD_STEP = 0.25  # m, REFERENCE.md
-TURN_ANGLE = math.radians(30.0)  # REFERENCE.md
-TILT_ANGLE = math.radians(30.0)  # REFERENCE.md
 MAX_PITCH = math.radians(90.0)  # camera pitch is kept within +-90 degrees
 
 
@@ -142,9 +140,9 @@ def step_agents(
     pos: np.ndarray,
     yaw: np.ndarray,
     pitch: np.ndarray,
-    forward_step: float = FORWARD_STEP,
-    turn_angle: float = TURN_ANGLE,
-    tilt_angle: float = TILT_ANGLE,
+    forward_step: float = SimConfig.forward_step,
+    turn_angle: float = math.radians(SimConfig.turn_angle),
+    tilt_angle: float = math.radians(SimConfig.tilt_angle),
 ) -> tuple[np.ndarray, np.ndarray]:
     """Apply one action per agent in place; returns (collided bool[N], metres moved[N]: across
     the floor, or in 3-D where the house's paths count height).

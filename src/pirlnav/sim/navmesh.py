@@ -18,11 +18,9 @@ import numpy as np
 from scipy import ndimage, sparse
 from scipy.sparse import csgraph
 
+from pirlnav.config import SimConfig
 from pirlnav.sim.house import House
 
-AGENT_RADIUS = 0.18  # REFERENCE.md: body cylinder radius (m)
-AGENT_HEIGHT = 0.88  # REFERENCE.md: body height (m)
-MAX_CLIMB = 0.2  # habitat-sim navmesh agent_max_climb (m)
 MAX_LAYERS = 4
 
 # (dx, dz, intermediate columns that must be walkable too)
@@ -124,7 +122,10 @@ def counts_height(house: House) -> bool:
 
 
 def build_navgrid(
-    house: House, radius: float = AGENT_RADIUS, body: float = AGENT_HEIGHT, climb: float = MAX_CLIMB
+    house: House,
+    radius: float = SimConfig.agent_radius,
+    body: float = SimConfig.agent_height,
+    climb: float = SimConfig.max_climb,
 ) -> NavGrid:
     """The navigation grid of a house for a cylinder body (Habitat's, by default)."""
     vs = house.voxel_size

@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 
+from pirlnav.config import SimConfig
 from pirlnav.sim.kernels import (
     FACE_SHADE,
     columns_kernel,
@@ -19,16 +20,14 @@ from pirlnav.sim.kernels import (
 )
 from pirlnav.sim.world import WorldBank
 
-HFOV_DEG = 79.0  # REFERENCE.md: RGB and depth HFOV
-DEPTH_MIN, DEPTH_MAX = 0.5, 5.0  # REFERENCE.md: Habitat's normalised depth range
 
-
-def focal_length(width: int, hfov_deg: float = HFOV_DEG) -> float:
+def focal_length(width: int, hfov_deg: float = SimConfig.hfov) -> float:
     """Pinhole focal length in pixels for a horizontal field of view."""
     return 0.5 * width / math.tan(math.radians(hfov_deg) / 2.0)
 
 
-def normalise_depth(depth: np.ndarray, lo: float = DEPTH_MIN, hi: float = DEPTH_MAX) -> np.ndarray:
+def normalise_depth(depth: np.ndarray, lo: float = SimConfig.depth_min,
+                    hi: float = SimConfig.depth_max) -> np.ndarray:  # fmt: skip
     """Habitat's normalised depth: clip to [lo, hi] m, then map to [0, 1] (a float32 copy; the
     env applies the same kernel in place)."""
     out = np.array(depth, np.float32)
@@ -39,7 +38,8 @@ def normalise_depth(depth: np.ndarray, lo: float = DEPTH_MIN, hi: float = DEPTH_
 class Renderer:
     """Renders batches of camera poses in a WorldBank into preallocated output arrays."""
 
-    def __init__(self, bank: WorldBank, height: int, width: int, hfov_deg: float = HFOV_DEG):
+    def __init__(self, bank: WorldBank, height: int, width: int,
+                 hfov_deg: float = SimConfig.hfov):  # fmt: skip
         if height < 1 or width < 1:
             raise ValueError(f"resolution must be positive, got {height}x{width}")
         if not 0.0 < hfov_deg < 180.0:
