@@ -12,13 +12,10 @@ import os
 import sys
 from pathlib import Path
 
+from pirlnav.config import PAPER_CRITIC_FRACTION, PAPER_WARMUP_FRACTION
 from pirlnav.layout import houses_dir
 
 EXIT_BAD_INPUT = 2
-PAPER_CRITIC_FRACTION = 8e6 / 300e6
-"""The paper's critic phase ends at 8M of 300M steps: `finetune`'s default, as a fraction."""
-PAPER_WARMUP_FRACTION = 12e6 / 300e6
-"""The paper's transition window ends at 12M of 300M steps."""
 FE_STYLE_NAMES = ("grid", "smooth", "stairs")
 """experts/frontier.FE_STYLES's names (not imported: the parser stays light; a test keeps them
 equal)."""

@@ -99,3 +99,10 @@ class EnvConfig:
     """Environments stepped together."""
     seed: int = 0
     """Seed of the episode order."""
+
+
+PAPER_CRITIC_FRACTION = 8e6 / 300e6
+"""PIRLNav's critic-only phase ends at 8M of its 300M RL steps; as a fraction of the run, the
+default of `PPOConfig.critic_until` and `finetune --critic-until` at any run length."""
+PAPER_WARMUP_FRACTION = 12e6 / 300e6
+"""Its transition window ends at 12M of 300M steps (`warmup_until`, `--warmup-until`)."""

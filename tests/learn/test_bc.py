@@ -33,6 +33,7 @@ def test_bc_defaults_are_the_papers():
         64, 2, 1e-3, 1e-5, 0.0)
     assert c.max_grad_norm == 0.2 and c.optimizer == "adam"
     assert c.semantic_aux == 0.0  # the auxiliary loss is ours, off unless asked for
+    c.validate()  # the defaults are a run as they are
 
 
 @pytest.fixture(scope="module")

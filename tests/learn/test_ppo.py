@@ -20,8 +20,11 @@ def test_ppo_defaults_are_the_papers():
     assert (c.gamma, c.gae_lambda, c.value_loss_coef, c.max_grad_norm, c.eps) == (
         0.99, 0.95, 0.5, 0.2, 1e-5)  # fmt: skip
     assert c.normalize_advantage is False and c.sync_frac == 0.6
-    assert (c.critic_lr, c.final_lr, c.critic_until, c.warmup_until) == (2.5e-4, 1.5e-5, 8e6,
-                                                                          12e6)  # fmt: skip
+    assert (c.critic_lr, c.final_lr) == (2.5e-4, 1.5e-5)
+    # the paper's 8M -> 12M of 300M steps, as fractions: the same schedule at any run length
+    assert (c.critic_until * 300e6, c.warmup_until * 300e6) == pytest.approx((8e6, 12e6))
+    assert c.resolved().critic_until == pytest.approx(8e6 / 300e6 * c.total_steps)
+    c.validate()  # the defaults are a run as they are
     assert (c.kl_coef, c.kl_decay) == (0.2, 0.995)
     from pirlnav.policy.config import PRESETS, preset
 

@@ -28,7 +28,13 @@ from dataclasses import asdict, dataclass, replace
 
 import torch
 
-from pirlnav.config import EnvConfig, SimConfig, TaskConfig
+from pirlnav.config import (
+    PAPER_CRITIC_FRACTION,
+    PAPER_WARMUP_FRACTION,
+    EnvConfig,
+    SimConfig,
+    TaskConfig,
+)
 from pirlnav.devices import resolve_device
 from pirlnav.learn.bc import inflection_coefficient, replay_rollout
 from pirlnav.learn.collector import RolloutCollector
@@ -80,10 +86,11 @@ class PPOConfig:
     """Actor and critic rate after the window; naive and VPT use it throughout (paper: 1.5e-5)."""
     scratch_lr: float = 2.5e-4
     """Rate of every group for PPO from scratch (habitat's PPO default)."""
-    critic_until: float = 8e6
-    """End of phase 1 / start of the window, env steps; <= 1 means a fraction of total_steps."""
-    warmup_until: float = 12e6
-    """End of the window, env steps; <= 1 means a fraction (paper: 8M -> 12M)."""
+    critic_until: float = PAPER_CRITIC_FRACTION
+    """End of phase 1 / start of the window, env steps; <= 1 means a fraction of total_steps
+    (default: the paper's 8M of 300M, as a fraction, so it holds at any run length)."""
+    warmup_until: float = PAPER_WARMUP_FRACTION
+    """End of the window, env steps, or a fraction (default: the paper's 12M of 300M)."""
     kl_coef: float = 0.2
     """VPT: rho at the start (paper: 0.2)."""
     kl_decay: float = 0.995
