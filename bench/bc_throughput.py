@@ -39,16 +39,21 @@ def main() -> None:
     ap.add_argument("--updates", type=int, default=5)
     ap.add_argument("--demos", type=int, default=200, help="SP demos to replay (made if missing)")
     ap.add_argument("--data-dir", default="data")
-    ap.add_argument("--semantic-aux", type=float, default=0.0,
-                    help="weight of BC's auxiliary semantic loss (0: off, the paper's BC)")
+    ap.add_argument(
+        "--semantic-aux",
+        type=float,
+        default=0.0,
+        help="weight of BC's auxiliary semantic loss (0: off, the paper's BC)",
+    )
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(2)
     folder = collect_demos("sp", "train", "S", args.demos, args.data_dir, progress=False)
     demos = load_demos(folder)
     houses = load_houses(demos.episodes, Path(args.data_dir) / "houses")
-    cfg = BCConfig(preset=args.preset, num_envs=args.envs, total_steps=10**9,
-                   semantic_aux=args.semantic_aux)  # fmt: skip
+    cfg = BCConfig(
+        preset=args.preset, num_envs=args.envs, total_steps=10**9, semantic_aux=args.semantic_aux
+    )
     root = Path(args.data_dir) / "frames"
     t0 = time.perf_counter()
     frames = bc_frame_cache(cfg, demos, houses, root)
@@ -91,13 +96,16 @@ def main() -> None:
     if args.json:
         print(json.dumps(out))
     else:
-        print(f"{args.preset} ({out['resolution']}px, {out['parameters'] / 1e6:.2f}M params): "
-              f"{out['samples_per_s']:.0f} samples/s end to end from the frame cache "
-              f"({100 * out['frames_fraction']:.0f}% of an update reading frames), "
-              f"{out['replay_samples_per_s']:.0f} replaying, "
-              f"{out['network_only_samples_per_s']:.0f} network only; cache "
-              f"{out['cache_bytes'] / 2**20:.0f} MiB for {out['cache_frames']:,} frames, "
-              f"built in {out['cache_build_s']:.1f} s")  # fmt: skip
+        print(
+            f"{args.preset} ({out['resolution']}px, {out['parameters'] / 1e6:.2f}M params): "
+            f"{out['samples_per_s']:.0f} samples/s end to end from the frame cache "
+            f"({100 * out['frames_fraction']:.0f}% of an update reading frames), "
+            f"{out['replay_samples_per_s']:.0f} replaying, "
+            f"{out['network_only_samples_per_s']:.0f} network only; cache "
+            f"{out['cache_bytes'] / 2**20:.0f} MiB for {out['cache_frames']:,} frames, "
+            f"built in {out['cache_build_s']:.1f} s"
+        )
+
 
 if __name__ == "__main__":
     main()

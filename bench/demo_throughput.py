@@ -42,8 +42,9 @@ def main() -> None:
     cache = Path(args.data_dir) / "houses"
     houses = (load_or_generate(cache, args.houses, s) for s in split_seeds("val", args.num_houses))
     dataset, houses = dataset_from_houses(houses, args.per_house)
-    run_expert(args.source, EpisodeDataset(dataset.episodes[:2], dataset.goals_by_category),
-               houses, sim, 2)  # compile  # fmt: skip
+    run_expert(
+        args.source, EpisodeDataset(dataset.episodes[:2], dataset.goals_by_category), houses, sim, 2
+    )  # compile
     t0 = time.perf_counter()
     demos = run_expert(args.source, dataset, houses, sim, args.envs)
     wall = time.perf_counter() - t0
@@ -66,9 +67,11 @@ def main() -> None:
     if args.json:
         print(json.dumps(out))
     else:
-        print(f"{args.source} on {len(demos)} {args.houses} episodes: {out['steps_per_s']:.0f} demo "
-              f"steps/s, success {100 * out['success_rate']:.1f}%, {out['mean_steps']:.1f} steps "
-              f"per demo, path / d0 {out['path_over_d0']:.2f}")  # fmt: skip
+        print(
+            f"{args.source} on {len(demos)} {args.houses} episodes: {out['steps_per_s']:.0f} demo "
+            f"steps/s, success {100 * out['success_rate']:.1f}%, {out['mean_steps']:.1f} steps "
+            f"per demo, path / d0 {out['path_over_d0']:.2f}"
+        )
 
 
 if __name__ == "__main__":

@@ -40,14 +40,21 @@ def main() -> None:
         film.add(rgb, p, 0.1 * i)
         times.append(time.perf_counter() - t)
     tenth = max(1, args.steps // 10)
-    early, late = 1e3 * np.median(times[1:tenth + 1]), 1e3 * np.median(times[-tenth:])
-    res = {"steps": args.steps, "seconds": float(sum(times)), "early_ms_per_frame": early,
-           "late_ms_per_frame": late, "late_over_early": late / early}  # fmt: skip
+    early, late = 1e3 * np.median(times[1 : tenth + 1]), 1e3 * np.median(times[-tenth:])
+    res = {
+        "steps": args.steps,
+        "seconds": float(sum(times)),
+        "early_ms_per_frame": early,
+        "late_ms_per_frame": late,
+        "late_over_early": late / early,
+    }
     if args.json:
         print(json.dumps(res))
     else:
-        print(f"{args.steps} frames in {res['seconds']:.2f} s; median {early:.2f} ms per frame "
-              f"over the first tenth, {late:.2f} ms over the last ({late / early:.2f}x)")
+        print(
+            f"{args.steps} frames in {res['seconds']:.2f} s; median {early:.2f} ms per frame "
+            f"over the first tenth, {late:.2f} ms over the last ({late / early:.2f}x)"
+        )
 
 
 if __name__ == "__main__":

@@ -27,8 +27,15 @@ def timed(data: Path, houses: int, workers: int) -> tuple[float, bytes]:
     """Seconds of one make_episodes call and the (decompressed) split it wrote."""
     out = data / f"episodes-{workers}-{time.perf_counter_ns()}"
     t = time.perf_counter()
-    r = make_episodes("train", houses=houses, per_house=20, out=out, data_dir=data,
-                      progress=False, workers=workers)  # fmt: skip
+    r = make_episodes(
+        "train",
+        houses=houses,
+        per_house=20,
+        out=out,
+        data_dir=data,
+        progress=False,
+        workers=workers,
+    )
     seconds = time.perf_counter() - t
     files = [Path(r.path), *sorted((out / "content").glob("*.json.gz"))]
     return seconds, b"".join(gzip.decompress(p.read_bytes()) for p in files)  # no gzip mtime
@@ -57,9 +64,11 @@ def main() -> None:
     base = result[f"workers_{args.workers[0]}"]["empty_cache_s"]
     for w in args.workers:
         r = result[f"workers_{w}"]
-        print(f"{args.houses} houses, {w} worker(s): {r['empty_cache_s']:.1f} s from an empty "
-              f"cache ({base / r['empty_cache_s']:.2f}x), {r['cached_houses_s']:.1f} s with the "
-              "houses cached")  # fmt: skip
+        print(
+            f"{args.houses} houses, {w} worker(s): {r['empty_cache_s']:.1f} s from an empty "
+            f"cache ({base / r['empty_cache_s']:.2f}x), {r['cached_houses_s']:.1f} s with the "
+            "houses cached"
+        )
 
 
 if __name__ == "__main__":

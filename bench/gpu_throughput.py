@@ -55,8 +55,9 @@ def timed(step, device: torch.device, seconds: float) -> tuple[int, float]:
     return calls, time.perf_counter() - t0
 
 
-def bc_throughput(preset: str, device: torch.device, amp: bool, envs: int, seconds: float,
-                  demos, houses) -> dict:  # fmt: skip
+def bc_throughput(
+    preset: str, device: torch.device, amp: bool, envs: int, seconds: float, demos, houses
+) -> dict:
     """BC samples/s end to end and network only, with `envs` envs x 64 steps per update."""
     from pirlnav.learn.bc import BCConfig, BCTrainer
 
@@ -77,16 +78,23 @@ def bc_throughput(preset: str, device: torch.device, amp: bool, envs: int, secon
     }
 
 
-def ppo_throughput(preset: str, device: torch.device, amp: bool, envs: int, seconds: float,
-                   dataset, houses) -> dict:  # fmt: skip
+def ppo_throughput(
+    preset: str, device: torch.device, amp: bool, envs: int, seconds: float, dataset, houses
+) -> dict:
     """PPO env steps/s end to end (rollout + 2 epochs x 2 minibatches), pirlnav recipe phase 2."""
     from pirlnav.layout import load_checkpoint, save_atomic
     from pirlnav.learn.ppo import PPOConfig, PPOTrainer
     from pirlnav.policy.config import preset as policy_preset
     from pirlnav.policy.net import ObjectNavPolicy
 
-    kw = dict(recipe="pirlnav", preset=preset, num_envs=envs, total_steps=10**9,
-              critic_until=0.0, warmup_until=0.0)  # fmt: skip
+    kw = dict(
+        recipe="pirlnav",
+        preset=preset,
+        num_envs=envs,
+        total_steps=10**9,
+        critic_until=0.0,
+        warmup_until=0.0,
+    )
     kw.update(device=str(device), amp=amp)
     policy = ObjectNavPolicy(policy_preset(preset))
     with tempfile.TemporaryDirectory() as tmp:
@@ -98,8 +106,11 @@ def ppo_throughput(preset: str, device: torch.device, amp: bool, envs: int, seco
     metrics: list[dict] = []
     updates, wall = timed(lambda: metrics.append(tr.train_update()), device, seconds)
     steps = sum(m["update_steps"] for m in metrics)
-    return {"steps_per_update": steps // updates, "steps_per_s": steps / wall,
-            "timed_updates": updates}  # fmt: skip
+    return {
+        "steps_per_update": steps // updates,
+        "steps_per_s": steps / wall,
+        "timed_updates": updates,
+    }
 
 
 def main() -> None:
@@ -117,8 +128,10 @@ def main() -> None:
     args = ap.parse_args()
     wants_cuda = args.device.strip().lower() == "auto" or args.device.lower().startswith("cuda")
     if wants_cuda and not torch.cuda.is_available():
-        print("gpu_throughput: no CUDA device is available on this machine; nothing measured "
-              "(--device cpu measures the CPU)")  # fmt: skip
+        print(
+            "gpu_throughput: no CUDA device is available on this machine; nothing measured "
+            "(--device cpu measures the CPU)"
+        )
         return
     try:
         device = resolve_device(args.device)
@@ -142,25 +155,57 @@ def main() -> None:
         if args.skip != "bc":
             folder = collect_demos("sp", "train", "S", args.demos, args.data_dir, progress=False)
             demos = load_demos(folder)
-            row["bc"] = bc_throughput(preset, device, args.amp, args.envs, args.seconds, demos,
-                                      load_houses(demos.episodes, houses_dir))  # fmt: skip
+            row["bc"] = bc_throughput(
+                preset,
+                device,
+                args.amp,
+                args.envs,
+                args.seconds,
+                demos,
+                load_houses(demos.episodes, houses_dir),
+            )
         if args.skip != "ppo":
             episodes = Path(args.data_dir) / "episodes" / "S" / "train"
             if not episodes.exists():
                 with contextlib.redirect_stdout(sys.stderr):  # keep stdout one JSON object
-                    cli(["episodes", "--data-dir", args.data_dir, "--split", "train",
-                         "--houses", "20"])  # fmt: skip
+                    cli(
+                        [
+                            "episodes",
+                            "--data-dir",
+                            args.data_dir,
+                            "--split",
+                            "train",
+                            "--houses",
+                            "20",
+                        ]
+                    )
             dataset = read_dataset(episodes)
-            row["ppo"] = ppo_throughput(preset, device, args.amp, args.envs, args.seconds,
-                                        dataset, load_houses(dataset, houses_dir))  # fmt: skip
+            row["ppo"] = ppo_throughput(
+                preset,
+                device,
+                args.amp,
+                args.envs,
+                args.seconds,
+                dataset,
+                load_houses(dataset, houses_dir),
+            )
         results.append(row)
         if not args.json:
             print(summary_line(row, device, args.amp), flush=True)
     if args.json:
         name = torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu"
-        print(json.dumps({"device": str(device), "device_name": name, "amp": args.amp,
-                          "envs": args.envs, "torch_threads": torch.get_num_threads(),
-                          "results": results}))  # fmt: skip
+        print(
+            json.dumps(
+                {
+                    "device": str(device),
+                    "device_name": name,
+                    "amp": args.amp,
+                    "envs": args.envs,
+                    "torch_threads": torch.get_num_threads(),
+                    "results": results,
+                }
+            )
+        )
 
 
 def summary_line(row: dict, device: torch.device, amp: bool) -> str:
@@ -169,13 +214,18 @@ def summary_line(row: dict, device: torch.device, amp: bool) -> str:
     parts = [f"{row['preset']} on {device}{amp_note}:"]
     if "bc" in row:
         bc = row["bc"]
-        parts.append(f"BC {bc['samples_per_s']:.0f} samples/s end to end, "
-                     f"{bc['network_only_samples_per_s']:.0f} network only "
-                     f"({bc['parameters'] / 1e6:.2f}M params);")  # fmt: skip
+        parts.append(
+            f"BC {bc['samples_per_s']:.0f} samples/s end to end, "
+            f"{bc['network_only_samples_per_s']:.0f} network only "
+            f"({bc['parameters'] / 1e6:.2f}M params);"
+        )
     if "ppo" in row:
         ppo = row["ppo"]
-        parts.append(f"PPO {ppo['steps_per_s']:.0f} env steps/s" if "steps_per_s" in ppo
-                     else f"PPO skipped ({ppo['skipped']})")  # fmt: skip
+        parts.append(
+            f"PPO {ppo['steps_per_s']:.0f} env steps/s"
+            if "steps_per_s" in ppo
+            else f"PPO skipped ({ppo['skipped']})"
+        )
     return " ".join(parts)
 
 

@@ -34,7 +34,8 @@ def main() -> None:
     else:
         for key, value in result.items():
             print(
-                f"{key[0]} house ({args.voxel_size} m voxels): {value * 1000:.1f} ms mean over 5 seeds"
+                f"{key[0]} house ({args.voxel_size} m voxels): "
+                f"{value * 1000:.1f} ms mean over 5 seeds"
             )
 
 

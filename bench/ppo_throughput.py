@@ -51,8 +51,14 @@ def main() -> None:
     if not folder.exists():
         cli(["episodes", "--data-dir", args.data_dir, "--split", "train", "--houses", "20"])
     policy = ObjectNavPolicy(preset(args.preset))
-    cfg = PPOConfig(recipe=args.recipe, preset=args.preset, num_envs=args.envs,
-                    total_steps=10**9, critic_until=0.0, warmup_until=0.0)  # fmt: skip
+    cfg = PPOConfig(
+        recipe=args.recipe,
+        preset=args.preset,
+        num_envs=args.envs,
+        total_steps=10**9,
+        critic_until=0.0,
+        warmup_until=0.0,
+    )
     with tempfile.TemporaryDirectory() as tmp:
         init = Path(tmp) / "init.pt"
         save_atomic({"policy": policy.state_dict(), "policy_config": asdict(policy.cfg)}, init)
@@ -61,8 +67,12 @@ def main() -> None:
             from pirlnav.layout import load_checkpoint
 
             dataset = read_dataset(folder)
-            tr = PPOTrainer(cfg, dataset, load_houses(dataset, Path(args.data_dir) / "houses"),
-                            load_checkpoint(init) if cfg.recipe != "scratch" else None)
+            tr = PPOTrainer(
+                cfg,
+                dataset,
+                load_houses(dataset, Path(args.data_dir) / "houses"),
+                load_checkpoint(init) if cfg.recipe != "scratch" else None,
+            )
             for _ in range(2):
                 tr.train_update()
             t0 = time.perf_counter()
@@ -70,13 +80,19 @@ def main() -> None:
             seconds = time.perf_counter() - t0
             steps = sum(m["update_steps"] for m in metrics)
         else:
-            spec = {"cfg": asdict(cfg), "episodes": str(folder),
-                    "houses": str(Path(args.data_dir) / "houses"),
-                    "init": str(init) if cfg.recipe != "scratch" else None,
-                    "updates": args.updates + 2, "out": tmp}  # fmt: skip
+            spec = {
+                "cfg": asdict(cfg),
+                "episodes": str(folder),
+                "houses": str(Path(args.data_dir) / "houses"),
+                "init": str(init) if cfg.recipe != "scratch" else None,
+                "updates": args.updates + 2,
+                "out": tmp,
+            }
             spawn_local(args.workers, train_worker, spec)
-            ranks = [torch.load(Path(tmp) / f"rank-{r}.pt", weights_only=False)
-                     for r in range(args.workers)]  # fmt: skip
+            ranks = [
+                torch.load(Path(tmp) / f"rank-{r}.pt", weights_only=False)
+                for r in range(args.workers)
+            ]
             metrics = ranks[0]["metrics"][2:]  # drop the warm-up updates
             seconds = sum(m["rollout_s"] + m["learn_s"] for m in metrics)
             steps = sum(m["update_steps"] for m in metrics)
@@ -97,10 +113,12 @@ def main() -> None:
     if args.json:
         print(json.dumps(out))
     else:
-        print(f"{args.preset} {args.recipe} x{args.workers} worker(s): {out['steps_per_s']:.0f} "
-              f"env steps/s end to end (sim {100 * out['sim_fraction']:.0f}%, acting "
-              f"{100 * out['acting_fraction']:.0f}%, learning "
-              f"{100 * out['learning_fraction']:.0f}%)")  # fmt: skip
+        print(
+            f"{args.preset} {args.recipe} x{args.workers} worker(s): {out['steps_per_s']:.0f} "
+            f"env steps/s end to end (sim {100 * out['sim_fraction']:.0f}%, acting "
+            f"{100 * out['acting_fraction']:.0f}%, learning "
+            f"{100 * out['learning_fraction']:.0f}%)"
+        )
 
 
 if __name__ == "__main__":

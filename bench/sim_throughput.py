@@ -117,16 +117,27 @@ def main() -> None:
             r = measure(dataset, houses, n, res, args.seconds, args.actions, args.repeats)
             results.append(r)
             if not args.json:
-                print(f"{args.houses} houses  {res:4d}x{res:<4d} {n:4d} envs  "
-                      f"{r['steps_per_s']:9.0f} steps/s (best {r['steps_per_s_best']:6.0f})  "
-                      f"render {100 * r['render_fraction']:4.1f}%"
-                      f"  level cameras {100 * r['level_camera_fraction']:5.1f}%", flush=True)  # fmt: skip
-    meta = {"houses": args.houses, "num_houses": len(houses), "actions": args.actions,
-            "setup_seconds": setup, "machine": platform.machine(),
-            "cpus": __import__("os").cpu_count()}  # fmt: skip
+                print(
+                    f"{args.houses} houses  {res:4d}x{res:<4d} {n:4d} envs  "
+                    f"{r['steps_per_s']:9.0f} steps/s (best {r['steps_per_s_best']:6.0f})  "
+                    f"render {100 * r['render_fraction']:4.1f}%"
+                    f"  level cameras {100 * r['level_camera_fraction']:5.1f}%",
+                    flush=True,
+                )
+    meta = {
+        "houses": args.houses,
+        "num_houses": len(houses),
+        "actions": args.actions,
+        "setup_seconds": setup,
+        "machine": platform.machine(),
+        "cpus": __import__("os").cpu_count(),
+    }
     if args.json:
-        out = dict(results[0]) if len(results) == 1 else {"results": results,
-                                                           "steps_per_s": results[-1]["steps_per_s"]}  # fmt: skip
+        out = (
+            dict(results[0])
+            if len(results) == 1
+            else {"results": results, "steps_per_s": results[-1]["steps_per_s"]}
+        )
         print(json.dumps({**out, **meta}))
 
 

@@ -35,15 +35,27 @@ from pirlnav.teleop.driver import chrome, open_page, press_actions  # noqa: E402
 from pirlnav.teleop.server import serve_in_thread  # noqa: E402
 from pirlnav.teleop.sessions import Teleop  # noqa: E402
 
-CYCLE = ["TURN_LEFT", "MOVE_FORWARD", "TURN_RIGHT", "LOOK_DOWN", "LOOK_UP", "TURN_RIGHT",
-         "MOVE_FORWARD", "TURN_LEFT"]  # fmt: skip
+CYCLE = [
+    "TURN_LEFT",
+    "MOVE_FORWARD",
+    "TURN_RIGHT",
+    "LOOK_DOWN",
+    "LOOK_UP",
+    "TURN_RIGHT",
+    "MOVE_FORWARD",
+    "TURN_LEFT",
+]
 """Level views except the one after LOOK_DOWN (and after LOOK_UP from level, never here)."""
 
 
 def stats(ms: list[float]) -> dict:
     a = np.asarray(ms)
-    return {"n": len(a), "median_ms": round(float(np.median(a)), 1),
-            "p95_ms": round(float(np.percentile(a, 95)), 1), "max_ms": round(float(a.max()), 1)}
+    return {
+        "n": len(a),
+        "median_ms": round(float(np.median(a)), 1),
+        "p95_ms": round(float(np.percentile(a, 95)), 1),
+        "max_ms": round(float(a.max()), 1),
+    }
 
 
 def main() -> None:
@@ -54,8 +66,9 @@ def main() -> None:
     ap.add_argument("--screenshot", default=None, help="PNG of the page near the goal")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
     args = ap.parse_args()
-    houses = [load_or_generate(Path(args.data_dir) / "houses", "S", s)
-              for s in split_seeds("train", 1)]  # fmt: skip
+    houses = [
+        load_or_generate(Path(args.data_dir) / "houses", "S", s) for s in split_seeds("train", 1)
+    ]
     dataset, houses = dataset_from_houses(houses, 6)
     demos = run_expert("sp", dataset, houses, SimConfig(height=8, width=8), num_envs=6)
     first = next(i for i, d in enumerate(demos) if d.success and len(d.actions) > 12)
@@ -79,16 +92,22 @@ def main() -> None:
             driver.quit()
             teleop.close()
     by = {k: stats([x["ms"] for x in lat if x["action"] == k]) for k in dict.fromkeys(cycle)}
-    out = {"resolution": args.resolution, "presses": stats([x["ms"] for x in lat]),
-           "server": stats([x["server_ms"] for x in lat]), "by_action": by,
-           "machine": f"{platform.machine()}, {platform.python_version()}"}  # fmt: skip
+    out = {
+        "resolution": args.resolution,
+        "presses": stats([x["ms"] for x in lat]),
+        "server": stats([x["server_ms"] for x in lat]),
+        "by_action": by,
+        "machine": f"{platform.machine()}, {platform.python_version()}",
+    }
     if args.json:
         print(json.dumps(out))
         return
     p, s = out["presses"], out["server"]
-    print(f"teleop {args.resolution}x{args.resolution}: {p['n']} presses, key press -> frame "
-          f"drawn median {p['median_ms']} ms, p95 {p['p95_ms']} ms, max {p['max_ms']} ms "
-          f"(server share median {s['median_ms']} ms, p95 {s['p95_ms']} ms)")
+    print(
+        f"teleop {args.resolution}x{args.resolution}: {p['n']} presses, key press -> frame "
+        f"drawn median {p['median_ms']} ms, p95 {p['p95_ms']} ms, max {p['max_ms']} ms "
+        f"(server share median {s['median_ms']} ms, p95 {s['p95_ms']} ms)"
+    )
     for k, v in by.items():
         print(f"  {k:<13} n={v['n']:>3}  median {v['median_ms']:>6} ms  p95 {v['p95_ms']:>6} ms")
 

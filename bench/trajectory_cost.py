@@ -95,8 +95,9 @@ def main() -> None:
     cache = Path(args.data_dir) / "houses"
     houses = [load_or_generate(cache, "S", s) for s in split_seeds("val", args.houses)]
     dataset, houses = dataset_from_houses(houses, -(-args.episodes // args.houses))
-    cfg = EnvConfig(sim=SimConfig(height=args.resolution, width=args.resolution),
-                    num_envs=args.envs)  # fmt: skip
+    cfg = EnvConfig(
+        sim=SimConfig(height=args.resolution, width=args.resolution), num_envs=args.envs
+    )
     spent = time_recorder()
     times = {"plain": [], "recorded": []}
     steps, arrays = 0, None
@@ -105,25 +106,33 @@ def main() -> None:
         res = evaluate(make_agent(args.agent), dataset, houses, cfg, args.episodes)
         times["plain"].append(time.perf_counter() - t)
         t = time.perf_counter()
-        _, arrays = evaluate_with_trajectories(make_agent(args.agent), dataset, houses, cfg,
-                                               args.episodes)  # fmt: skip
+        _, arrays = evaluate_with_trajectories(
+            make_agent(args.agent), dataset, houses, cfg, args.episodes
+        )
         times["recorded"].append(time.perf_counter() - t)
         steps = sum(r.num_steps for r in res)
     buf = io.BytesIO()
     np.savez_compressed(buf, **arrays)
     plain, rec = (float(np.median(v)) for v in times.values())
-    print(f"{args.agent} agent, {args.episodes} episodes ({steps} env steps), {args.envs} envs, "
-          f"{args.resolution}x{args.resolution}, median of {args.repeats}:")
+    print(
+        f"{args.agent} agent, {args.episodes} episodes ({steps} env steps), {args.envs} envs, "
+        f"{args.resolution}x{args.resolution}, median of {args.repeats}:"
+    )
     print(f"  evaluate                   {plain:7.2f} s  ({steps / plain:,.0f} steps/s)")
     print(f"  evaluate_with_trajectories {rec:7.2f} s  ({steps / rec:,.0f} steps/s)")
     inside = sum(spent.values()) / args.repeats
-    print(f"  time inside the recorder   {inside:7.2f} s  ({1e6 * inside / steps:.1f} us per env "
-          f"step, {100 * inside / plain:.1f}% of the plain run; "
-          + ", ".join(f"{k} {v / args.repeats:.2f} s" for k, v in spent.items()) + ")")
-    print(f"  extra {100 * (rec / plain - 1):+.1f}%, {1e6 * (rec - plain) / steps:+.1f} us per "
-          f"env step; trajectories.npz {buf.tell() / 1024:.0f} KiB "
-          f"({buf.tell() / args.episodes / 1024:.1f} KiB per episode, "
-          f"{buf.tell() / steps:.0f} bytes per step)")
+    print(
+        f"  time inside the recorder   {inside:7.2f} s  ({1e6 * inside / steps:.1f} us per env "
+        f"step, {100 * inside / plain:.1f}% of the plain run; "
+        + ", ".join(f"{k} {v / args.repeats:.2f} s" for k, v in spent.items())
+        + ")"
+    )
+    print(
+        f"  extra {100 * (rec / plain - 1):+.1f}%, {1e6 * (rec - plain) / steps:+.1f} us per "
+        f"env step; trajectories.npz {buf.tell() / 1024:.0f} KiB "
+        f"({buf.tell() / args.episodes / 1024:.1f} KiB per episode, "
+        f"{buf.tell() / steps:.0f} bytes per step)"
+    )
 
 
 if __name__ == "__main__":

@@ -54,8 +54,9 @@ def room_nav(room):
 @pytest.fixture(scope="session")
 def room_dataset(room, room_nav):
     """Ten episodes in the test room."""
-    eps, goals = house_episodes(room, room_nav, SimConfig(), TaskConfig(),
-                                EpisodeConfig(episodes_per_house=10))  # fmt: skip
+    eps, goals = house_episodes(
+        room, room_nav, SimConfig(), TaskConfig(), EpisodeConfig(episodes_per_house=10)
+    )
     return EpisodeDataset(eps, {goal_key(eps[0].scene_id, c): g for c, g in goals.items()})
 
 
@@ -70,8 +71,12 @@ SRC = str(Path(__file__).resolve().parents[1] / "src")
 def _kill_after_checkpoint(args: list[str], checkpoint: Path, timeout: float = 120.0) -> None:
     """Start `python -m pirlnav.cli ARGS`, wait for `checkpoint`, let it run a moment, kill it."""
     env = {**os.environ, "PYTHONPATH": SRC}
-    proc = subprocess.Popen([sys.executable, "-m", "pirlnav.cli", *args], env=env,
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)  # fmt: skip
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "pirlnav.cli", *args],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     try:
         deadline = time.time() + timeout
         while not checkpoint.exists() and time.time() < deadline:

@@ -19,8 +19,21 @@ def run_bad(argv, capsys, match):
 @pytest.fixture(scope="module")
 def data(tmp_path_factory):
     root = tmp_path_factory.mktemp("data")
-    main(["episodes", "--data-dir", str(root), "--preset", "S", "--split", "val", "--houses", "2",
-          "--per-house", "4"])  # fmt: skip
+    main(
+        [
+            "episodes",
+            "--data-dir",
+            str(root),
+            "--preset",
+            "S",
+            "--split",
+            "val",
+            "--houses",
+            "2",
+            "--per-house",
+            "4",
+        ]
+    )
     return root
 
 
@@ -33,14 +46,43 @@ def test_houses_and_episodes(data, capsys):
 
 def test_show_writes_png(data, tmp_path):
     out = tmp_path / "ep.png"
-    main(["show", str(data / "episodes" / "v2" / "S" / "val"), "--data-dir", str(data), "--index", "1",
-          "--resolution", "32", "--out", str(out)])  # fmt: skip
+    main(
+        [
+            "show",
+            str(data / "episodes" / "v2" / "S" / "val"),
+            "--data-dir",
+            str(data),
+            "--index",
+            "1",
+            "--resolution",
+            "32",
+            "--out",
+            str(out),
+        ]
+    )
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def test_episode_categories_filter(data, tmp_path):
-    main(["episodes", "--data-dir", str(data), "--preset", "S", "--split", "val", "--houses", "2",
-          "--per-house", "3", "--categories", "bed", "--out", str(tmp_path / "beds")])  # fmt: skip
+    main(
+        [
+            "episodes",
+            "--data-dir",
+            str(data),
+            "--preset",
+            "S",
+            "--split",
+            "val",
+            "--houses",
+            "2",
+            "--per-house",
+            "3",
+            "--categories",
+            "bed",
+            "--out",
+            str(tmp_path / "beds"),
+        ]
+    )
     assert {e.object_category for e in read_dataset(tmp_path / "beds").episodes} == {"bed"}
 
 
@@ -51,14 +93,32 @@ def test_bad_inputs(data, tmp_path, capsys):
     run_bad(["houses", *d, "--split", "dev"], capsys, "unknown split")
     run_bad(["episodes", *d, "--categories", "bed,unicorn"], capsys, "unknown goal category")
     run_bad(["episodes", *d, "--goal-floor", "up"], capsys, "goal floor must be one of any")
-    run_bad(["episodes", *d, "--houses", "2", "--goal-floor", "other", "--out",
-             str(tmp_path / "stairs")], capsys,
-            "on another storey (one-storey houses have none)")  # S houses: one storey
+    run_bad(
+        [
+            "episodes",
+            *d,
+            "--houses",
+            "2",
+            "--goal-floor",
+            "other",
+            "--out",
+            str(tmp_path / "stairs"),
+        ],
+        capsys,
+        "on another storey (one-storey houses have none)",
+    )  # S houses: one storey
     assert not (tmp_path / "stairs").exists()
     run_bad(["show", str(tmp_path / "missing.json.gz"), *d], capsys, "no such episode file")
-    run_bad(["show", str(data / "episodes" / "v2" / "S" / "val"), *d, "--index", "99"], capsys, "--index")
-    run_bad(["show", str(data / "episodes" / "v2" / "S" / "val"), *d, "--resolution", "0"], capsys,
-            "--resolution")  # fmt: skip
+    run_bad(
+        ["show", str(data / "episodes" / "v2" / "S" / "val"), *d, "--index", "99"],
+        capsys,
+        "--index",
+    )
+    run_bad(
+        ["show", str(data / "episodes" / "v2" / "S" / "val"), *d, "--resolution", "0"],
+        capsys,
+        "--resolution",
+    )
 
 
 def test_corrupt_house_file_is_reported_and_left_alone(data, capsys):
@@ -67,8 +127,11 @@ def test_corrupt_house_file_is_reported_and_left_alone(data, capsys):
     path.write_bytes(original[: len(original) // 3])
     truncated = path.read_bytes()
     try:
-        err = run_bad(["houses", "--data-dir", str(data), "--split", "val", "--num", "1"], capsys,
-                      str(path.name))  # fmt: skip
+        err = run_bad(
+            ["houses", "--data-dir", str(data), "--split", "val", "--num", "1"],
+            capsys,
+            str(path.name),
+        )
         assert "not a readable house file" in err
         assert path.read_bytes() == truncated  # nothing overwritten behind the user's back
     finally:

@@ -23,6 +23,12 @@ def test_sim_defaults_match_reference():
 
 def test_goal_category_ids():
     assert GOAL_CATEGORIES == ("chair", "bed", "plant", "toilet", "tv_monitor", "sofa")
-    assert agent.ACTION_NAMES == ("STOP", "MOVE_FORWARD", "TURN_LEFT", "TURN_RIGHT", "LOOK_UP",
-                                  "LOOK_DOWN")  # fmt: skip
+    assert agent.ACTION_NAMES == (
+        "STOP",
+        "MOVE_FORWARD",
+        "TURN_LEFT",
+        "TURN_RIGHT",
+        "LOOK_UP",
+        "LOOK_DOWN",
+    )
     assert EnvConfig().sim == SimConfig()

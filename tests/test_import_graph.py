@@ -41,8 +41,11 @@ def imported_parts(tree: ast.AST) -> set[str]:
     out = set()
     for node in ast.walk(tree):
         if isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            mods = ([f"pirlnav.{a.name}" for a in node.names] if node.module == "pirlnav"
-                    else [node.module])  # fmt: skip
+            mods = (
+                [f"pirlnav.{a.name}" for a in node.names]
+                if node.module == "pirlnav"
+                else [node.module]
+            )
         elif isinstance(node, ast.Import):
             mods = [a.name for a in node.names]
         else:
@@ -66,17 +69,25 @@ def test_every_part_is_on_a_floor():
 
 
 def test_no_import_runs_back_up():
-    upward = [(part, other) for part, others in import_graph().items() if part in FLOOR
-              for other in others if FLOOR.get(other, -1) >= FLOOR[part]]  # fmt: skip
+    upward = [
+        (part, other)
+        for part, others in import_graph().items()
+        if part in FLOOR
+        for other in others
+        if FLOOR.get(other, -1) >= FLOOR[part]
+    ]
     assert upward == [], "imports that do not go down a floor: " + ", ".join(
-        f"{a} -> {b}" for a, b in upward)
+        f"{a} -> {b}" for a, b in upward
+    )
 
 
 def test_the_check_sees_lazy_imports():
     tree = ast.parse("def f():\n    from pirlnav.learn.runs import RunDir\n")
     assert imported_parts(tree) == {"learn"}
     assert imported_parts(ast.parse("from pirlnav import api\nimport pirlnav.sim.agent")) == {
-        "api", "sim"}
+        "api",
+        "sim",
+    }
 
 
 if __name__ == "__main__":

@@ -25,9 +25,13 @@ def recipe(tmp_path_factory):
     train = api.make_episodes("train", houses=2, per_house=4, progress=False, **d)
     demos = api.collect_demos("sp", num=4, per_house=4, envs=4, progress=False, **d)
     bc = api.train_bc(demos.path, BCConfig(num_envs=4, total_steps=4 * 64), name="bc", **d)
-    rl = api.finetune(PPOConfig(num_envs=4, total_steps=2 * 4 * 64, critic_until=0.25,
-                                warmup_until=0.5), init=bc.path, episodes=train.folder,
-                      name="rl", **d)  # fmt: skip
+    rl = api.finetune(
+        PPOConfig(num_envs=4, total_steps=2 * 4 * 64, critic_until=0.25, warmup_until=0.5),
+        init=bc.path,
+        episodes=train.folder,
+        name="rl",
+        **d,
+    )
     ev = api.evaluate(rl.path, episodes=val.folder, num_episodes=2, envs=2, sample=True, **d)
     return data, val, train, demos, bc, rl, ev
 
@@ -44,10 +48,20 @@ def test_a_trained_run_leaves_no_tensorboard_writer_open(recipe):
         return sum("AsyncWriter" in type(t).__name__ for t in threading.enumerate())
 
     before = writers()
-    api.train_bc(demos.path, BCConfig(num_envs=4, total_steps=2 * 4 * 64), name="bc-closed",
-                 data_dir=data, max_updates=1)  # fmt: skip
-    api.train_bc(demos.path, BCConfig(num_envs=4, total_steps=2 * 4 * 64), name="bc-closed",
-                 data_dir=data, resume=True)  # the second piece
+    api.train_bc(
+        demos.path,
+        BCConfig(num_envs=4, total_steps=2 * 4 * 64),
+        name="bc-closed",
+        data_dir=data,
+        max_updates=1,
+    )
+    api.train_bc(
+        demos.path,
+        BCConfig(num_envs=4, total_steps=2 * 4 * 64),
+        name="bc-closed",
+        data_dir=data,
+        resume=True,
+    )  # the second piece
     assert writers() == before
     assert len(list((data / "runs" / "bc-closed" / "tb").glob("events.out.tfevents.*"))) == 2
 
@@ -92,8 +106,9 @@ def test_api_raises_instead_of_exiting(recipe, tmp_path):
     with pytest.raises(ValueError, match="unknown house preset 'XL'"):
         api.make_episodes("val", preset="XL", data_dir=tmp_path)
     with pytest.raises(ValueError, match="needs a BC checkpoint"):
-        api.finetune(PPOConfig(total_steps=4096, critic_until=0.1, warmup_until=0.2),
-                     data_dir=tmp_path)  # fmt: skip
+        api.finetune(
+            PPOConfig(total_steps=4096, critic_until=0.1, warmup_until=0.2), data_dir=tmp_path
+        )
     with pytest.raises(ValueError, match="missing|no such|not a demo"):
         api.train_bc(tmp_path / "none", data_dir=tmp_path)
     assert not (tmp_path / "runs").exists()  # nothing made before the check
@@ -103,9 +118,11 @@ def test_api_raises_instead_of_exiting(recipe, tmp_path):
 def test_cuda_where_there_is_none_is_one_line_and_makes_nothing(recipe, tmp_path, capsys):
     data, val, _, demos, bc, _, _ = recipe
     runs = sorted(p.name for p in (data / "runs").iterdir())
-    for argv in (["bc", "--demos", str(demos.path), "--name", "gpu"],
-                 ["finetune", "--from", str(bc.path), "--name", "gpu"],
-                 ["eval", str(bc.path), "--episodes", str(val.folder)]):  # fmt: skip
+    for argv in (
+        ["bc", "--demos", str(demos.path), "--name", "gpu"],
+        ["finetune", "--from", str(bc.path), "--name", "gpu"],
+        ["eval", str(bc.path), "--episodes", str(val.folder)],
+    ):
         with pytest.raises(SystemExit) as exc:
             main([*argv, "--data-dir", str(data), "--device", "cuda"])
         err = capsys.readouterr().err.strip()
@@ -136,8 +153,25 @@ def test_flags_mean_one_thing_everywhere(recipe, capsys, bad):
     bad(["finetune", "--from", str(bc.path), "--policy", "tiny"], "--policy is now --policy-preset")
     # old spellings that kept their meaning are aliases
     for flag in ("--episodes", "--episodes-file"):
-        main(["eval", "oracle", "--resolution", "16", "--envs", "2", "--num-episodes", "1",
-              flag, str(val.folder), "--house-preset", "S", "--out", str(data / "o"), *d])
+        main(
+            [
+                "eval",
+                "oracle",
+                "--resolution",
+                "16",
+                "--envs",
+                "2",
+                "--num-episodes",
+                "1",
+                flag,
+                str(val.folder),
+                "--house-preset",
+                "S",
+                "--out",
+                str(data / "o"),
+                *d,
+            ]
+        )
         assert json.loads((data / "o" / "results.json").read_text())["episodes"] == 1
     capsys.readouterr()
 
@@ -161,8 +195,13 @@ def test_only_the_cli_imports_the_cli():
 def test_readme_recipe_uses_only_the_api():
     readme = (SRC.parents[1] / "README.md").read_text()
     block = readme.split("```python\nfrom pirlnav import api", 1)[1].split("```", 1)[0]
-    calls = {n.func.attr for n in ast.walk(ast.parse("from pirlnav import api" + block))
-             if isinstance(n, ast.Call) and isinstance(n.func, ast.Attribute)
-             and isinstance(n.func.value, ast.Name) and n.func.value.id == "api"}  # fmt: skip
+    calls = {
+        n.func.attr
+        for n in ast.walk(ast.parse("from pirlnav import api" + block))
+        if isinstance(n, ast.Call)
+        and isinstance(n.func, ast.Attribute)
+        and isinstance(n.func.value, ast.Name)
+        and n.func.value.id == "api"
+    }
     assert calls <= set(dir(api)) and {"train_bc", "finetune", "evaluate"} <= calls
     assert len(block.strip().splitlines()) <= 20

@@ -135,13 +135,27 @@ def _progress(iterable: Iterable, desc: str, enabled: bool, total: int | None = 
     from tqdm import tqdm
 
     # disable=None: a bar on a terminal, nothing in logs and pipes.
-    return tqdm(iterable, desc=desc, unit="house", dynamic_ncols=True, leave=False,
-                total=total, disable=None if enabled else True)  # fmt: skip
+    return tqdm(
+        iterable,
+        desc=desc,
+        unit="house",
+        dynamic_ncols=True,
+        leave=False,
+        total=total,
+        disable=None if enabled else True,
+    )
 
 
-def make_houses(preset: str = "S", split: str = "train", num: int = 10, start: int = 0, *,
-                data_dir: PathLike = "data", progress: bool = True,
-                benchmark: str = "v2") -> HousesResult:  # fmt: skip
+def make_houses(
+    preset: str = "S",
+    split: str = "train",
+    num: int = 10,
+    start: int = 0,
+    *,
+    data_dir: PathLike = "data",
+    progress: bool = True,
+    benchmark: str = "v2",
+) -> HousesResult:
     """Generate (or load from DATA/houses) `num` houses of a split, from its `start`-th, with
     the house generator of `benchmark`."""
     from pirlnav.sim.generate import load_or_generate
@@ -174,13 +188,22 @@ def parse_categories(text: str | Sequence[str] | None) -> tuple[str, ...] | None
     return names or GOAL_CATEGORIES
 
 
-def make_episodes(split: str = "val", *, preset: str = "S", houses: int | None = None,
-                  per_house: int | None = None, start: int | None = None,
-                  categories: str | Sequence[str] | None = None,
-                  scene_format: str = "embedded", out: PathLike | None = None,
-                  data_dir: PathLike = "data", progress: bool = True,
-                  workers: int | None = None, goal_floor: str = "any",
-                  benchmark: str = "v2") -> EpisodesResult:  # fmt: skip
+def make_episodes(
+    split: str = "val",
+    *,
+    preset: str = "S",
+    houses: int | None = None,
+    per_house: int | None = None,
+    start: int | None = None,
+    categories: str | Sequence[str] | None = None,
+    scene_format: str = "embedded",
+    out: PathLike | None = None,
+    data_dir: PathLike = "data",
+    progress: bool = True,
+    workers: int | None = None,
+    goal_floor: str = "any",
+    benchmark: str = "v2",
+) -> EpisodesResult:
     """Sample `per_house` ObjectNav episodes in each of `houses` houses of a split as
     benchmark `benchmark` samples them (task/benchmark.py) and write them in Habitat's json.gz
     layout to `out` (default DATA/episodes/BENCHMARK/PRESET/SPLIT). Without sizes, val and
@@ -201,24 +224,32 @@ def make_episodes(split: str = "val", *, preset: str = "S", houses: int | None =
     per_house = full_per_house if per_house is None else per_house
     start = bench.start(split, start)
     if goal_floor not in GOAL_FLOORS:
-        raise ValueError(f"goal floor must be one of {', '.join(GOAL_FLOORS)}, got "
-                         f"{goal_floor!r}")  # fmt: skip
+        raise ValueError(f"goal floor must be one of {', '.join(GOAL_FLOORS)}, got {goal_floor!r}")
     if scene_format not in SCENE_FORMATS:
-        raise ValueError(f"scene format must be one of {', '.join(SCENE_FORMATS)}, got "
-                         f"{scene_format!r}")  # fmt: skip
+        raise ValueError(
+            f"scene format must be one of {', '.join(SCENE_FORMATS)}, got {scene_format!r}"
+        )
     cats = parse_categories(categories)
     seeds = split_seeds(split, positive("houses", houses), start)
     # one process per core from 32 houses on (below, starting the processes costs more)
     if workers is None:
         workers = max(1, min(os.cpu_count() or 1, len(seeds) // 16))
     dataset = dataset_from_house_seeds(
-        houses_dir(data_dir), preset, seeds, positive("per_house", per_house), cats,
-        workers=positive("workers", workers), goal_floor=goal_floor, benchmark=bench.name,
-        progress=lambda it: _progress(it, f"episodes {preset}/{split}", progress, len(seeds)))  # fmt: skip
+        houses_dir(data_dir),
+        preset,
+        seeds,
+        positive("per_house", per_house),
+        cats,
+        workers=positive("workers", workers),
+        goal_floor=goal_floor,
+        benchmark=bench.name,
+        progress=lambda it: _progress(it, f"episodes {preset}/{split}", progress, len(seeds)),
+    )
     if not dataset.episodes:
-        raise ValueError("no episode could be sampled: no house has a reachable goal category"
-                         + (" on another storey (one-storey houses have none)"
-                            if goal_floor == "other" else ""))  # fmt: skip
+        raise ValueError(
+            "no episode could be sampled: no house has a reachable goal category"
+            + (" on another storey (one-storey houses have none)" if goal_floor == "other" else "")
+        )
     if scene_format != "embedded":
         dataset = with_scene_format(dataset, scene_format)
     folder = Path(out) if out else episodes_dir(data_dir, preset, split, bench.name)
@@ -226,25 +257,48 @@ def make_episodes(split: str = "val", *, preset: str = "S", houses: int | None =
     return EpisodesResult(Path(path), len(dataset.episodes), len(dataset.scenes))
 
 
-def episodes_or_default(episodes: PathLike | None, *, data_dir: PathLike, preset: str,
-                        split: str, houses: int | None = None, per_house: int | None = None,
-                        benchmark: str = "v2") -> Path:  # fmt: skip
+def episodes_or_default(
+    episodes: PathLike | None,
+    *,
+    data_dir: PathLike,
+    preset: str,
+    split: str,
+    houses: int | None = None,
+    per_house: int | None = None,
+    benchmark: str = "v2",
+) -> Path:
     """`episodes` as given, else DATA/episodes/BENCHMARK/PRESET/SPLIT, sampled first when
     missing (`make_episodes`'s sizes when none are given)."""
     if episodes:
         return Path(episodes)
     folder = episodes_dir(data_dir, check_house_preset(preset), split, benchmark)
     if not folder.exists():
-        make_episodes(split, preset=preset, houses=houses, per_house=per_house,
-                      data_dir=data_dir, benchmark=benchmark)  # fmt: skip
+        make_episodes(
+            split,
+            preset=preset,
+            houses=houses,
+            per_house=per_house,
+            data_dir=data_dir,
+            benchmark=benchmark,
+        )
     return folder
 
 
-def collect_demos(source: str = "sp", split: str = "train", *, preset: str = "S",
-                  num: int = 100, per_house: int = 20, envs: int = 32, resolution: int = 64,
-                  keep_failed: bool = False, data_dir: PathLike = "data",
-                  progress: bool = True, fe_style: str | None = None,
-                  benchmark: str = "v2") -> DemosResult:  # fmt: skip
+def collect_demos(
+    source: str = "sp",
+    split: str = "train",
+    *,
+    preset: str = "S",
+    num: int = 100,
+    per_house: int = 20,
+    envs: int = 32,
+    resolution: int = 64,
+    keep_failed: bool = False,
+    data_dir: PathLike = "data",
+    progress: bool = True,
+    fe_style: str | None = None,
+    benchmark: str = "v2",
+) -> DemosResult:
     """Make (or complete) a dataset of `num` expert demos (`sp` shortest path, `fe` frontier
     exploration, in the style `fe_style`: experts/frontier.FE_STYLES, default the benchmark's)
     in the houses of `benchmark`, in DATA/demos/BENCHMARK/SOURCE/PRESET/SPLIT; resumable house
@@ -253,11 +307,20 @@ def collect_demos(source: str = "sp", split: str = "train", *, preset: str = "S"
     from pirlnav.experts.demos import load_demos
 
     check_house_preset(preset)
-    folder = collect(source, split, preset, positive("num", num), data_dir,
-                     per_house=positive("per_house", per_house),
-                     num_envs=positive("envs", envs), resolution=resolution,
-                     keep_failed=keep_failed, progress=progress, fe_style=fe_style,
-                     benchmark=benchmark)  # fmt: skip
+    folder = collect(
+        source,
+        split,
+        preset,
+        positive("num", num),
+        data_dir,
+        per_house=positive("per_house", per_house),
+        num_envs=positive("envs", envs),
+        resolution=resolution,
+        keep_failed=keep_failed,
+        progress=progress,
+        fe_style=fe_style,
+        benchmark=benchmark,
+    )
     return DemosResult(Path(folder), load_demos(folder).meta)
 
 
@@ -314,10 +377,15 @@ def _train(trainer, run, state: dict | None, max_updates: int | None) -> RunResu
     return RunResult(run.path, trainer.steps, metrics)
 
 
-def train_bc(demos: PathLike | Sequence[PathLike], cfg: BCConfig | None = None, *,
-             name: str | None = None,
-             resume: bool = False, data_dir: PathLike = "data",
-             max_updates: int | None = None) -> RunResult:  # fmt: skip
+def train_bc(
+    demos: PathLike | Sequence[PathLike],
+    cfg: BCConfig | None = None,
+    *,
+    name: str | None = None,
+    resume: bool = False,
+    data_dir: PathLike = "data",
+    max_updates: int | None = None,
+) -> RunResult:
     """Behaviour cloning on a demo dataset (or several folders, joined) into DATA/runs/NAME
     (default bc-SOURCE-PRESET).
 
@@ -340,9 +408,11 @@ def train_bc(demos: PathLike | Sequence[PathLike], cfg: BCConfig | None = None, 
         check_encoder_file(cfg.encoder, cfg.preset)
     dataset = load_demo_folders(_paths(demos))
     name = name or f"bc-{dataset.meta.get('source', 'demos')}-{cfg.preset}"
-    run = RunDir(run_dir(data_dir, name),
-                 {"command": "bc", "demos": _path_json(demos), **asdict(cfg)},
-                 resume=resume)  # fmt: skip
+    run = RunDir(
+        run_dir(data_dir, name),
+        {"command": "bc", "demos": _path_json(demos), **asdict(cfg)},
+        resume=resume,
+    )
     state, cfg = _resumed(run, cfg, resume)
     houses = load_houses(dataset.episodes, houses_dir(data_dir))
     frames = bc_frame_cache(cfg, dataset, houses, frames_dir(data_dir))
@@ -352,17 +422,25 @@ def train_bc(demos: PathLike | Sequence[PathLike], cfg: BCConfig | None = None, 
     return _train(trainer, run, state, max_updates)
 
 
-def train_dagger(cfg, *, episodes: PathLike | None = None, house_preset: str = "S",
-                 houses: int = 400, name: str | None = None, resume: bool = False,
-                 data_dir: PathLike = "data", max_updates: int | None = None,
-                 benchmark: str = "v2") -> RunResult:  # fmt: skip
+def train_dagger(
+    cfg,
+    *,
+    episodes: PathLike | None = None,
+    house_preset: str = "S",
+    houses: int = 400,
+    name: str | None = None,
+    resume: bool = False,
+    data_dir: PathLike = "data",
+    max_updates: int | None = None,
+    benchmark: str = "v2",
+) -> RunResult:
     """DAgger (learn/dagger.py) from the BC checkpoint or run folder `cfg.init` into
     DATA/runs/NAME (default dagger-CHECKPOINT): the learner drives train episodes, the FE
     expert labels every step.
 
     Episodes: `episodes`, else DATA/episodes/BENCHMARK/HOUSE_PRESET/train (`houses` houses x
-    20, sampled when missing). The network is the checkpoint's. `resume` continues the run with its own
-    config.json (only the total steps may change)."""
+    20, sampled when missing). The network is the checkpoint's. `resume` continues the run
+    with its own config.json (only the total steps may change)."""
     from pirlnav.layout import checkpoint_file, load_checkpoint
     from pirlnav.learn.dagger import DaggerConfig, DaggerTrainer
     from pirlnav.learn.runs import RunDir
@@ -379,23 +457,40 @@ def train_dagger(cfg, *, episodes: PathLike | None = None, house_preset: str = "
             raise ValueError(f"{cfg.init}: not a policy checkpoint (no policy_config)")
         cfg = replace(cfg, policy=init_state["policy_config"])
     name = name or f"dagger-{Path(cfg.init).stem if cfg.init else cfg.preset}"
-    folder = episodes_or_default(episodes, data_dir=data_dir, preset=house_preset,
-                                 split="train", houses=houses, benchmark=benchmark)  # fmt: skip
-    run = RunDir(run_dir(data_dir, name),
-                 {"command": "dagger", "episodes": str(folder), **asdict(cfg)},
-                 resume=resume)  # fmt: skip
+    folder = episodes_or_default(
+        episodes,
+        data_dir=data_dir,
+        preset=house_preset,
+        split="train",
+        houses=houses,
+        benchmark=benchmark,
+    )
+    run = RunDir(
+        run_dir(data_dir, name),
+        {"command": "dagger", "episodes": str(folder), **asdict(cfg)},
+        resume=resume,
+    )
     state, cfg = _resumed(run, cfg, resume)
     dataset = read_dataset(folder)
-    trainer = DaggerTrainer(cfg, dataset, load_houses(dataset, houses_dir(data_dir)),
-                            init_state, run)  # fmt: skip
+    trainer = DaggerTrainer(
+        cfg, dataset, load_houses(dataset, houses_dir(data_dir)), init_state, run
+    )
     return _train(trainer, run, state, max_updates)
 
 
-def finetune(cfg: PPOConfig, *, init: PathLike | None = None,
-             episodes: PathLike | Sequence[PathLike] | None = None,
-             house_preset: str = "S", houses: int = 50,
-             name: str | None = None, resume: bool = False, data_dir: PathLike = "data",
-             max_updates: int | None = None, benchmark: str = "v2") -> RunResult:  # fmt: skip
+def finetune(
+    cfg: PPOConfig,
+    *,
+    init: PathLike | None = None,
+    episodes: PathLike | Sequence[PathLike] | None = None,
+    house_preset: str = "S",
+    houses: int = 50,
+    name: str | None = None,
+    resume: bool = False,
+    data_dir: PathLike = "data",
+    max_updates: int | None = None,
+    benchmark: str = "v2",
+) -> RunResult:
     """RL finetuning of a BC checkpoint or run folder `init` with `cfg.recipe` (or PPO from
     scratch with recipe `scratch`) into DATA/runs/NAME (default RECIPE-CHECKPOINT).
 
@@ -421,8 +516,10 @@ def finetune(cfg: PPOConfig, *, init: PathLike | None = None,
     state0 = None
     if r.from_bc:
         if not init:
-            raise ValueError(f"recipe {cfg.recipe} needs a BC checkpoint to start from (init: "
-                             "a .pt or a run folder)")  # fmt: skip
+            raise ValueError(
+                f"recipe {cfg.recipe} needs a BC checkpoint to start from (init: "
+                "a .pt or a run folder)"
+            )
         state0 = load_checkpoint(checkpoint_file(init))
     else:
         policy_preset(cfg.preset)
@@ -430,9 +527,18 @@ def finetune(cfg: PPOConfig, *, init: PathLike | None = None,
         raise ValueError(f"recipe {cfg.recipe} replays demos: give --demos DEMO_FOLDER (cfg.demos)")
     workers = init_from_env(cfg.sync_frac, device=cfg.device)
     main_rank = workers is None or workers.is_main
-    folder = _paths(episodes) if episodes else episodes_or_default(
-        None, data_dir=data_dir, preset=house_preset, split="train", houses=houses,
-        benchmark=benchmark)  # fmt: skip
+    folder = (
+        _paths(episodes)
+        if episodes
+        else episodes_or_default(
+            None,
+            data_dir=data_dir,
+            preset=house_preset,
+            split="train",
+            houses=houses,
+            benchmark=benchmark,
+        )
+    )
     dataset = read_datasets(folder)
     house_list = load_houses(dataset, houses_dir(data_dir))
     name = name or f"{cfg.recipe}-{Path(init).stem if init else cfg.preset}"
@@ -441,8 +547,12 @@ def finetune(cfg: PPOConfig, *, init: PathLike | None = None,
     if resume:  # every rank reads the saved config (only rank 0 makes a RunDir)
         cfg = PPOConfig(**_fields_of(PPOConfig, resumed_config(run_path, asdict(cfg))))
         cfg.validate()
-    run_cfg = {"command": "finetune" if init else "ppo", "from": str(init) if init else None,
-               "episodes": _path_json(episodes) if episodes else None, **asdict(cfg)}  # fmt: skip
+    run_cfg = {
+        "command": "finetune" if init else "ppo",
+        "from": str(init) if init else None,
+        "episodes": _path_json(episodes) if episodes else None,
+        **asdict(cfg),
+    }
     run = RunDir(run_path, run_cfg, resume) if main_rank else None
     demos = demo_houses = None
     if r.bc_loss:
@@ -464,8 +574,14 @@ def finetune(cfg: PPOConfig, *, init: PathLike | None = None,
     return RunResult(run_path, trainer.steps, metrics)
 
 
-def make_agent(target: PathLike, *, sample: bool = False, seed: int = 0,
-               forward_steps: int = 10, device: str = "auto"):  # fmt: skip
+def make_agent(
+    target: PathLike,
+    *,
+    sample: bool = False,
+    seed: int = 0,
+    forward_steps: int = 10,
+    device: str = "auto",
+):
     """A baseline agent by name (random, forward, oracle, fe or fe:STYLE), or the policy of a
     checkpoint .pt or run folder."""
     from pirlnav.evaluate.evaluator import ForwardAgent, FrontierAgent, OracleAgent, RandomAgent
@@ -487,18 +603,34 @@ def make_agent(target: PathLike, *, sample: bool = False, seed: int = 0,
     if Path(target).suffix == ".pt" or Path(target).is_dir():
         from pirlnav.layout import checkpoint_file
 
-        return PolicyAgent.from_checkpoint(checkpoint_file(target), sample=sample, seed=seed,
-                                           device=device)  # fmt: skip
-    raise ValueError(f"{target}: not an agent; known: {', '.join(BASELINE_AGENTS)}, "
-                     "a checkpoint .pt or a run folder")  # fmt: skip
+        return PolicyAgent.from_checkpoint(
+            checkpoint_file(target), sample=sample, seed=seed, device=device
+        )
+    raise ValueError(
+        f"{target}: not an agent; known: {', '.join(BASELINE_AGENTS)}, "
+        "a checkpoint .pt or a run folder"
+    )
 
 
-def evaluate(target: PathLike, *, episodes: PathLike | None = None, split: str = "val",
-             house_preset: str = "S", num_episodes: int | None = None, envs: int = 16,
-             sample: bool = False, seed: int = 0, resolution: int = 64, video: int = 0,
-             forward_steps: int = 10, device: str = "auto", out: PathLike | None = None,
-             data_dir: PathLike = "data", benchmark: str = "v2",
-             subset: str = "first") -> EvalResult:  # fmt: skip
+def evaluate(
+    target: PathLike,
+    *,
+    episodes: PathLike | None = None,
+    split: str = "val",
+    house_preset: str = "S",
+    num_episodes: int | None = None,
+    envs: int = 16,
+    sample: bool = False,
+    seed: int = 0,
+    resolution: int = 64,
+    video: int = 0,
+    forward_steps: int = 10,
+    device: str = "auto",
+    out: PathLike | None = None,
+    data_dir: PathLike = "data",
+    benchmark: str = "v2",
+    subset: str = "first",
+) -> EvalResult:
     """Evaluate an agent (see `make_agent`) on `num_episodes` (default all) of a split:
     success, SPL, soft SPL, distance, per category, 95% intervals clustered by house, `video`
     GIFs, in `out` (default DATA/evals/NAME-PRESET-SPLIT). Episodes: `episodes`, else
@@ -513,15 +645,15 @@ def evaluate(target: PathLike, *, episodes: PathLike | None = None, split: str =
     from pirlnav.task.env import load_houses
 
     _check_device(device)
-    agent = make_agent(target, sample=sample, seed=seed, forward_steps=forward_steps,
-                       device=device)  # fmt: skip
+    agent = make_agent(target, sample=sample, seed=seed, forward_steps=forward_steps, device=device)
     resolution = getattr(agent, "image_size", None) or resolution
     if video < 0 or resolution < 8:
         raise ValueError(f"video must be >= 0 and resolution >= 8 (got {video}, {resolution})")
     if subset not in ("first", "houses"):
         raise ValueError(f"subset must be first or houses, got {subset!r}")
-    folder = episodes_or_default(episodes, data_dir=data_dir, preset=house_preset, split=split,
-                                 benchmark=benchmark)  # fmt: skip
+    folder = episodes_or_default(
+        episodes, data_dir=data_dir, preset=house_preset, split=split, benchmark=benchmark
+    )
     dataset = read_dataset(folder)
     if subset == "houses" and num_episodes:
         from pirlnav.task.dataset import spread_over_houses
@@ -532,15 +664,19 @@ def evaluate(target: PathLike, *, episodes: PathLike | None = None, split: str =
     if episodes:  # the split the file names (Habitat's {split}.json.gz), not --split's default
         split = (split_file(folder) if folder.is_dir() else folder).name.removesuffix(".json.gz")
     n = positive("num_episodes", num_episodes) if num_episodes else None
-    cfg = EnvConfig(sim=SimConfig(height=resolution, width=resolution),
-                    num_envs=positive("envs", envs), seed=seed)  # fmt: skip
-    label = (Path(target).stem if str(target) not in BASELINE_AGENTS else str(target)).replace(":", "-")
+    cfg = EnvConfig(
+        sim=SimConfig(height=resolution, width=resolution),
+        num_envs=positive("envs", envs),
+        seed=seed,
+    )
+    label = (Path(target).stem if str(target) not in BASELINE_AGENTS else str(target)).replace(
+        ":", "-"
+    )
     out_dir = Path(out or evals_dir(data_dir, f"{label}-{preset}-{split}"))
     from pirlnav.task.benchmark import dataset_benchmark
 
     extra = {"split": split, "preset": preset, "benchmark": dataset_benchmark(dataset)}
-    summary, _ = run_evaluation(agent, str(target), dataset, houses, out_dir, cfg, n, video,
-                                extra)  # fmt: skip
+    summary, _ = run_evaluation(agent, str(target), dataset, houses, out_dir, cfg, n, video, extra)
     return EvalResult(out_dir, summary, preset, split)
 
 

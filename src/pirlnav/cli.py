@@ -19,8 +19,10 @@ EXIT_BAD_INPUT = 2
 FE_STYLE_NAMES = ("grid", "smooth", "stairs")
 """experts/frontier.FE_STYLES's names (not imported: the parser stays light; a test keeps them
 equal)."""
-PLAN_HELP = ("print the stages left (done, copied from the same finished run, or to run "
-             "with an estimate) and the time they would take, then stop without running any")
+PLAN_HELP = (
+    "print the stages left (done, copied from the same finished run, or to run "
+    "with an estimate) and the time they would take, then stop without running any"
+)
 
 
 class UsageError(ValueError):
@@ -43,10 +45,18 @@ def cmd_houses(args) -> None:
     """Generate (or load from the cache) a range of houses of a split."""
     from pirlnav.api import make_houses
 
-    r = make_houses(args.preset, args.split, _positive("--num", args.num), args.start,
-                    data_dir=args.data_dir, benchmark=args.benchmark)  # fmt: skip
-    print(f"{len(r.names)} {args.preset} houses of {args.split} in {r.cache}: "
-          f"{r.mean_rooms:.1f} rooms and {r.mean_storeys:.2f} storeys on average")  # fmt: skip
+    r = make_houses(
+        args.preset,
+        args.split,
+        _positive("--num", args.num),
+        args.start,
+        data_dir=args.data_dir,
+        benchmark=args.benchmark,
+    )
+    print(
+        f"{len(r.names)} {args.preset} houses of {args.split} in {r.cache}: "
+        f"{r.mean_rooms:.1f} rooms and {r.mean_storeys:.2f} storeys on average"
+    )
 
 
 def cmd_episodes(args) -> None:
@@ -59,12 +69,26 @@ def cmd_episodes(args) -> None:
         return
     if args.path:
         raise UsageError(f"unexpected argument {args.path!r} (did you mean `episodes stats`?)")
-    sizes = {k: _positive(flag, v) for k, flag, v in (("houses", "--houses", args.houses),
-             ("per_house", "--per-house", args.per_house)) if v is not None}  # fmt: skip
-    r = make_episodes(args.split, preset=args.preset, start=args.start,
-                      categories=args.categories, scene_format=args.scene_format,
-                      out=args.out, data_dir=args.data_dir, goal_floor=args.goal_floor,
-                      benchmark=args.benchmark, **sizes)  # fmt: skip
+    sizes = {
+        k: _positive(flag, v)
+        for k, flag, v in (
+            ("houses", "--houses", args.houses),
+            ("per_house", "--per-house", args.per_house),
+        )
+        if v is not None
+    }
+    r = make_episodes(
+        args.split,
+        preset=args.preset,
+        start=args.start,
+        categories=args.categories,
+        scene_format=args.scene_format,
+        out=args.out,
+        data_dir=args.data_dir,
+        goal_floor=args.goal_floor,
+        benchmark=args.benchmark,
+        **sizes,
+    )
     print(f"{r.episodes} episodes in {r.houses} houses ({args.benchmark}) -> {r.path}")
 
 
@@ -77,8 +101,9 @@ def _episode_stats(args) -> None:
     from pirlnav.task.episodes import parse_scene
 
     if not args.path:
-        raise UsageError("episodes stats needs a split folder (or its json.gz), e.g. "
-                         "data/episodes/v2/S/val")  # fmt: skip
+        raise UsageError(
+            "episodes stats needs a split folder (or its json.gz), e.g. data/episodes/v2/S/val"
+        )
     columns = {}
     for path in [args.path, *(args.against or [])]:
         dataset = read_dataset(path)
@@ -105,8 +130,12 @@ def cmd_export_scene(args) -> None:
     from pirlnav.task.episodes import parse_house_name
 
     preset, seed = parse_house_name(args.house)
-    house = load_or_generate(houses_dir(args.data_dir), _check_preset(preset), seed,
-                             version=get_benchmark(args.benchmark).generator)  # fmt: skip
+    house = load_or_generate(
+        houses_dir(args.data_dir),
+        _check_preset(preset),
+        seed,
+        version=get_benchmark(args.benchmark).generator,
+    )
     paths = export_scene(house, args.out)
     n = int((house.instance_category[1:] >= 0).sum())
     print(f"{house.name}: {n} instances -> " + ", ".join(str(p) for p in paths.values()))
@@ -139,8 +168,14 @@ def cmd_show(args) -> None:
     path = demos.poses_of(index)[0] if demos else None
     preset, seed, version = parse_scene(episode.scene_id)
     house = load_or_generate(houses_dir(args.data_dir), preset, seed, version=version)
-    fig = draw_episode(house, build_navgrid(house), episode, dataset.goals_of(episode), path=path,
-                       resolution=args.resolution)  # fmt: skip
+    fig = draw_episode(
+        house,
+        build_navgrid(house),
+        episode,
+        dataset.goals_of(episode),
+        path=path,
+        resolution=args.resolution,
+    )
     out = Path(args.out or f"episode-{house.name}-{episode.episode_id}.png")
     save_figure_atomic(fig, out)
     print(f"wrote {out}")
@@ -152,17 +187,21 @@ def cmd_demos(args) -> None:
 
     if args.action in ("stats", "check"):
         if not args.path:
-            raise UsageError(f"demos {args.action} needs the dataset folder, e.g. "
-                             "data/demos/sp/S/train, or a Habitat-Web demo file")  # fmt: skip
+            raise UsageError(
+                f"demos {args.action} needs the dataset folder, e.g. "
+                "data/demos/sp/S/train, or a Habitat-Web demo file"
+            )
         _demo_stats(Path(args.path), check=args.action == "check")
         return
     if args.action == "stairs":
         from pirlnav.experts.demos import load_demos, write_storey_changing_demos
 
         if not args.path or not args.out:
-            raise UsageError("demos stairs needs the dataset folder and --out DIR, e.g. "
-                             "demos stairs data/demos/v2/fe/M/train --out data/demos/v2/fe/"
-                             "M/train-stairs")  # fmt: skip
+            raise UsageError(
+                "demos stairs needs the dataset folder and --out DIR, e.g. "
+                "demos stairs data/demos/v2/fe/M/train --out data/demos/v2/fe/"
+                "M/train-stairs"
+            )
         src, dst = Path(args.path), Path(args.out)
         load_demos(src)  # one line naming the file if it is not a dataset
         if dst.resolve() == src.resolve():
@@ -172,15 +211,24 @@ def cmd_demos(args) -> None:
         return
     if args.path:
         raise UsageError(f"unexpected argument {args.path!r} (did you mean `demos stats`?)")
-    r = collect_demos(args.source, args.split, preset=args.preset,
-                      num=_positive("--num", args.num),
-                      per_house=_positive("--per-house", args.per_house),
-                      envs=_positive("--envs", args.envs), resolution=args.resolution,
-                      keep_failed=args.keep_failed, data_dir=args.data_dir,
-                      fe_style=args.fe_style, benchmark=args.benchmark)  # fmt: skip
+    r = collect_demos(
+        args.source,
+        args.split,
+        preset=args.preset,
+        num=_positive("--num", args.num),
+        per_house=_positive("--per-house", args.per_house),
+        envs=_positive("--envs", args.envs),
+        resolution=args.resolution,
+        keep_failed=args.keep_failed,
+        data_dir=args.data_dir,
+        fe_style=args.fe_style,
+        benchmark=args.benchmark,
+    )
     meta = r.meta
-    print(f"{meta['demos']} {args.source} demos ({meta['steps']} steps, expert success "
-          f"{100 * meta['expert_success_rate']:.1f}%) -> {r.path}")
+    print(
+        f"{meta['demos']} {args.source} demos ({meta['steps']} steps, expert success "
+        f"{100 * meta['expert_success_rate']:.1f}%) -> {r.path}"
+    )
 
 
 def _demo_stats(path: Path, check: bool) -> None:
@@ -201,32 +249,44 @@ def _demo_stats(path: Path, check: bool) -> None:
     if indexed:
         demos = load_demos(path)
         meta = demos.meta
-        print(f"{path}: {meta['demos']} {meta['source']} demos of {meta['split']} "
-              f"({meta.get('preset', '?')} houses, {len(meta['houses'])} houses)")
-        print(f"  steps {meta['steps']}, mean length {meta['mean_length']:.1f}, expert success "
-              f"{100 * meta['expert_success_rate']:.1f}% of {meta['attempted_episodes']} episodes")
+        print(
+            f"{path}: {meta['demos']} {meta['source']} demos of {meta['split']} "
+            f"({meta.get('preset', '?')} houses, {len(meta['houses'])} houses)"
+        )
+        print(
+            f"  steps {meta['steps']}, mean length {meta['mean_length']:.1f}, expert success "
+            f"{100 * meta['expert_success_rate']:.1f}% of {meta['attempted_episodes']} episodes"
+        )
     else:
         if check:
             raise UsageError(f"{path}: no index.npz to check the Habitat-Web files against")
         demos = read_habitat_demos(path)
         meta = demos.meta
-        print(f"{path}: {meta['demos']} Habitat-Web demos in {meta['files']} file(s), "
-              f"{len(demos.episodes.scenes)} scenes")
+        print(
+            f"{path}: {meta['demos']} Habitat-Web demos in {meta['files']} file(s), "
+            f"{len(demos.episodes.scenes)} scenes"
+        )
         print(f"  steps {meta['steps']}, mean length {meta['mean_length']:.1f}")
     lengths = np.diff(demos.offsets)
     if len(lengths):
-        print(f"  length min {lengths.min()}, median {int(np.median(lengths))}, max "
-              f"{lengths.max()}; {int((lengths + 1 > FORK_MAX_REPLAY).sum())} demos over "
-              f"PIRLNav's limit (reference_replay > {FORK_MAX_REPLAY} entries: its loader drops "
-              "them)")  # fmt: skip
+        print(
+            f"  length min {lengths.min()}, median {int(np.median(lengths))}, max "
+            f"{lengths.max()}; {int((lengths + 1 > FORK_MAX_REPLAY).sum())} demos over "
+            f"PIRLNav's limit (reference_replay > {FORK_MAX_REPLAY} entries: its loader drops "
+            "them)"
+        )
     steps = max(meta["steps"], 1)
     shares = (f"{k} {v / steps:.1%}" for k, v in meta["action_histogram"].items())
     print("  actions " + ", ".join(shares))
-    print(f"  inflection coefficient {meta['inflection_coefficient']:.4f} "
-          f"({meta['inflection_steps']} inflection steps)")
+    print(
+        f"  inflection coefficient {meta['inflection_coefficient']:.4f} "
+        f"({meta['inflection_steps']} inflection steps)"
+    )
     turns = turn_patterns(demos.actions, demos.offsets)
-    print(f"  zig-zags (F, turn, F, opposite turn) {turns['zigzag_share']:.1%} of steps, "
-          f"reversals (a turn undone at once) {turns['reversal_share']:.1%}")
+    print(
+        f"  zig-zags (F, turn, F, opposite turn) {turns['zigzag_share']:.1%} of steps, "
+        f"reversals (a turn undone at once) {turns['reversal_share']:.1%}"
+    )
     if not indexed:
         foreign = []
         for scene in demos.episodes.scenes:
@@ -235,13 +295,17 @@ def _demo_stats(path: Path, check: bool) -> None:
             except ValueError:
                 foreign.append(scene)
         if foreign:
-            print(f"  not checked: {len(foreign)} scenes are not embedded houses (e.g. "
-                  f"{foreign[0]}), so the demos cannot be replayed here: success, SPL and "
-                  "poses are not verified; statistics come from the actions alone")  # fmt: skip
+            print(
+                f"  not checked: {len(foreign)} scenes are not embedded houses (e.g. "
+                f"{foreign[0]}), so the demos cannot be replayed here: success, SPL and "
+                "poses are not verified; statistics come from the actions alone"
+            )
     if check:
         n = check_demos(path)
-        print(f"  check: content/*.json.gz and index.npz agree on all {n} demos "
-              "(keys, actions, poses, success)")
+        print(
+            f"  check: content/*.json.gz and index.npz agree on all {n} demos "
+            "(keys, actions, poses, success)"
+        )
 
 
 def cmd_teleop(args) -> None:
@@ -271,13 +335,23 @@ def cmd_teleop(args) -> None:
     from pirlnav.task.benchmark import dataset_benchmark
 
     out = demos_dir(args.data_dir, "hd", preset, split, dataset_benchmark(dataset) or "v2")
-    teleop = Teleop(dataset, houses_dir(args.data_dir), out, split, args.resolution,
-                    args.practice, args.session_timeout,
-                    extra={"preset": preset, "episodes": str(folder)})  # fmt: skip
+    teleop = Teleop(
+        dataset,
+        houses_dir(args.data_dir),
+        out,
+        split,
+        args.resolution,
+        args.practice,
+        args.session_timeout,
+        extra={"preset": preset, "episodes": str(folder)},
+    )
     for note in teleop.repaired:
         print(f"pirlnav teleop: repaired the journal: {note}", flush=True)
-    print(f"pirlnav teleop: {len(dataset.episodes)} episodes of {folder}; "
-          + ("practice, nothing recorded" if args.practice else f"demos -> {out}"), flush=True)
+    print(
+        f"pirlnav teleop: {len(dataset.episodes)} episodes of {folder}; "
+        + ("practice, nothing recorded" if args.practice else f"demos -> {out}"),
+        flush=True,
+    )
     serve(teleop, args.host, args.port)
 
 
@@ -289,8 +363,16 @@ def _teleop_episodes(args) -> Path:
 
     folder = episodes_dir(args.data_dir, "S", "teleop", args.benchmark)
     if not folder.exists():
-        make_episodes("train", preset="S", houses=400, per_house=20, start=0, out=folder,
-                      data_dir=args.data_dir, benchmark=args.benchmark)  # fmt: skip
+        make_episodes(
+            "train",
+            preset="S",
+            houses=400,
+            per_house=20,
+            start=0,
+            out=folder,
+            data_dir=args.data_dir,
+            benchmark=args.benchmark,
+        )
     return folder
 
 
@@ -300,18 +382,31 @@ def cmd_bc(args) -> None:
     from pirlnav.learn.bc import BCConfig
     from pirlnav.policy.config import parse_overrides
 
-    cfg = BCConfig(preset=args.policy_preset, policy=parse_overrides(args.policy_set),
-                   num_envs=args.envs, total_steps=args.steps, seed=args.seed,
-                   checkpoint_every=args.checkpoint_every,
-                   inflection_coef=args.inflection_coef, stop_weight=args.stop_weight,
-                   semantic_aux=args.semantic_aux, distance_aux=args.distance_aux,
-                   encoder=str(Path(args.encoder).resolve()) if args.encoder else None,
-                   device=args.device, amp=args.amp,
-                   frame_cache=not args.no_frame_cache)  # fmt: skip
-    r = train_bc(args.demos, cfg, name=args.name, resume=args.resume, data_dir=args.data_dir,
-                 max_updates=args.max_updates)  # fmt: skip
-    print(f"bc: {r.steps} steps, loss {r.metrics.get('loss', float('nan')):.4f} -> "
-          f"{r.checkpoint}")
+    cfg = BCConfig(
+        preset=args.policy_preset,
+        policy=parse_overrides(args.policy_set),
+        num_envs=args.envs,
+        total_steps=args.steps,
+        seed=args.seed,
+        checkpoint_every=args.checkpoint_every,
+        inflection_coef=args.inflection_coef,
+        stop_weight=args.stop_weight,
+        semantic_aux=args.semantic_aux,
+        distance_aux=args.distance_aux,
+        encoder=str(Path(args.encoder).resolve()) if args.encoder else None,
+        device=args.device,
+        amp=args.amp,
+        frame_cache=not args.no_frame_cache,
+    )
+    r = train_bc(
+        args.demos,
+        cfg,
+        name=args.name,
+        resume=args.resume,
+        data_dir=args.data_dir,
+        max_updates=args.max_updates,
+    )
+    print(f"bc: {r.steps} steps, loss {r.metrics.get('loss', float('nan')):.4f} -> {r.checkpoint}")
 
 
 def cmd_dagger(args) -> None:
@@ -321,30 +416,55 @@ def cmd_dagger(args) -> None:
 
     if not args.resume and not args.init:
         raise UsageError("dagger: give --init BC_RUN (a run folder or checkpoint), or --resume")
-    cfg = DaggerConfig(init=str(Path(args.init).resolve()) if args.init else "",
-                       num_envs=args.envs, total_steps=args.steps, seed=args.seed,
-                       lr=args.lr, beta=args.beta, fe_style=args.fe_style,
-                       checkpoint_every=args.checkpoint_every,
-                       inflection_coef=args.inflection_coef, stop_weight=args.stop_weight,
-                       semantic_aux=args.semantic_aux, distance_aux=args.distance_aux,
-                       device=args.device,
-                       amp=args.amp)  # fmt: skip
-    r = train_dagger(cfg, episodes=args.episodes, house_preset=_check_preset(args.preset),
-                     houses=_positive("--houses", args.houses), name=args.name,
-                     resume=args.resume, data_dir=args.data_dir,
-                     max_updates=args.max_updates, benchmark=args.benchmark)  # fmt: skip
-    print(f"dagger: {r.steps} steps, loss {r.metrics.get('loss', float('nan')):.4f}, success of "
-          f"the driven train episodes {r.metrics.get('train_success', float('nan')):.2f} -> "
-          f"{r.checkpoint}")
+    cfg = DaggerConfig(
+        init=str(Path(args.init).resolve()) if args.init else "",
+        num_envs=args.envs,
+        total_steps=args.steps,
+        seed=args.seed,
+        lr=args.lr,
+        beta=args.beta,
+        fe_style=args.fe_style,
+        checkpoint_every=args.checkpoint_every,
+        inflection_coef=args.inflection_coef,
+        stop_weight=args.stop_weight,
+        semantic_aux=args.semantic_aux,
+        distance_aux=args.distance_aux,
+        device=args.device,
+        amp=args.amp,
+    )
+    r = train_dagger(
+        cfg,
+        episodes=args.episodes,
+        house_preset=_check_preset(args.preset),
+        houses=_positive("--houses", args.houses),
+        name=args.name,
+        resume=args.resume,
+        data_dir=args.data_dir,
+        max_updates=args.max_updates,
+        benchmark=args.benchmark,
+    )
+    print(
+        f"dagger: {r.steps} steps, loss {r.metrics.get('loss', float('nan')):.4f}, success of "
+        f"the driven train episodes {r.metrics.get('train_success', float('nan')):.2f} -> "
+        f"{r.checkpoint}"
+    )
 
 
 def cmd_pretrain_encoder(args) -> None:
     """Self-supervised visual-encoder pretraining on frames of train-split houses."""
     from pirlnav.learn.pretrain import PretrainConfig, pretrain_encoder, train_houses
 
-    cfg = PretrainConfig(preset=args.policy_preset, house_preset=args.house_preset, houses=args.houses,
-                         frames=args.frames, steps=args.steps, batch=args.batch,
-                         momentum=args.momentum, flip=args.flip, seed=args.seed)  # fmt: skip
+    cfg = PretrainConfig(
+        preset=args.policy_preset,
+        house_preset=args.house_preset,
+        houses=args.houses,
+        frames=args.frames,
+        steps=args.steps,
+        batch=args.batch,
+        momentum=args.momentum,
+        flip=args.flip,
+        seed=args.seed,
+    )
     cfg.validate()
     from pirlnav.policy.config import preset as policy_preset
 
@@ -353,10 +473,12 @@ def cmd_pretrain_encoder(args) -> None:
     out = Path(args.out or Path(args.data_dir) / "encoders" / name)
     houses = train_houses(args.data_dir, cfg.house_preset, cfg.houses, args.benchmark)
     meta = pretrain_encoder(cfg, houses, out)
-    print(f"pretrain-encoder: {meta['steps']} steps on {meta['frames']} frames of "
-          f"{meta['houses']} houses, loss {meta['final_loss']:.4f}, embedding std "
-          f"{meta['final_std']:.4f} (spread ~{meta['std_if_spread']:.4f}, collapsed 0), "
-          f"{meta['seconds']:.0f} s -> {out}")
+    print(
+        f"pretrain-encoder: {meta['steps']} steps on {meta['frames']} frames of "
+        f"{meta['houses']} houses, loss {meta['final_loss']:.4f}, embedding std "
+        f"{meta['final_std']:.4f} (spread ~{meta['std_if_spread']:.4f}, collapsed 0), "
+        f"{meta['seconds']:.0f} s -> {out}"
+    )
 
 
 def cmd_eval(args) -> None:
@@ -364,12 +486,24 @@ def cmd_eval(args) -> None:
     from pirlnav.api import evaluate
 
     _check_episodes_folder(args)
-    r = evaluate(args.target, episodes=args.episodes, split=args.split,
-                 house_preset=args.preset, num_episodes=args.num_episodes, envs=args.envs,
-                 sample=args.sample, seed=args.seed, resolution=args.resolution,
-                 video=args.video, forward_steps=args.forward_steps, device=args.device,
-                 out=args.out, data_dir=args.data_dir, benchmark=args.benchmark,
-                 subset=args.subset)  # fmt: skip
+    r = evaluate(
+        args.target,
+        episodes=args.episodes,
+        split=args.split,
+        house_preset=args.preset,
+        num_episodes=args.num_episodes,
+        envs=args.envs,
+        sample=args.sample,
+        seed=args.seed,
+        resolution=args.resolution,
+        video=args.video,
+        forward_steps=args.forward_steps,
+        device=args.device,
+        out=args.out,
+        data_dir=args.data_dir,
+        benchmark=args.benchmark,
+        subset=args.subset,
+    )
     print(r.summary.to_markdown(f"{args.target} on {r.preset}/{r.split}"))
     print(f"results in {r.path}")
 
@@ -379,14 +513,31 @@ def _check_episodes_folder(args) -> None:
     values = [args.episodes] if isinstance(args.episodes, str) else args.episodes or []
     for value in values:
         if value.isdigit() and not Path(value).exists():
-            raise UsageError(f"--episodes is the episode folder (or json.gz); give a count "
-                             f"with --num-episodes {value}")  # fmt: skip
+            raise UsageError(
+                f"--episodes is the episode folder (or json.gz); give a count "
+                f"with --num-episodes {value}"
+            )
 
 
-FINETUNE_OVERRIDES = ("critic_until", "warmup_until", "critic_lr", "final_lr", "scratch_lr",
-                      "entropy_coef", "demos", "bc_loss_coef", "bc_loss_decay", "slack_reward",
-                      "distance_reward", "ppo_epochs", "num_minibatches", "rollout_length",
-                      "normalize_advantage", "gamma", "elevation")
+FINETUNE_OVERRIDES = (
+    "critic_until",
+    "warmup_until",
+    "critic_lr",
+    "final_lr",
+    "scratch_lr",
+    "entropy_coef",
+    "demos",
+    "bc_loss_coef",
+    "bc_loss_decay",
+    "slack_reward",
+    "distance_reward",
+    "ppo_epochs",
+    "num_minibatches",
+    "rollout_length",
+    "normalize_advantage",
+    "gamma",
+    "elevation",
+)
 """PPOConfig fields `finetune` / `ppo` set only when their flag is given."""
 
 
@@ -399,21 +550,38 @@ def cmd_finetune(args) -> None:
 
     _check_episodes_folder(args)
     if recipe(args.recipe).from_bc and not args.init:
-        raise UsageError(f"recipe {args.recipe} needs --from BC_CHECKPOINT (a .pt or a run "
-                         "folder)")  # fmt: skip
-    overrides = {k: getattr(args, k) for k in FINETUNE_OVERRIDES
-                 if getattr(args, k, None) is not None}  # fmt: skip
-    cfg = PPOConfig(recipe=args.recipe, preset=args.policy_preset, num_envs=args.envs,
-                    total_steps=args.steps, seed=args.seed,
-                    checkpoint_every=args.checkpoint_every, device=args.device, amp=args.amp,
-                    **overrides)  # fmt: skip
-    r = finetune(cfg, init=args.init, episodes=args.episodes, house_preset=args.preset,
-                 houses=args.houses, name=args.name, resume=args.resume,
-                 data_dir=args.data_dir, max_updates=args.max_updates,
-                 benchmark=args.benchmark)  # fmt: skip
+        raise UsageError(f"recipe {args.recipe} needs --from BC_CHECKPOINT (a .pt or a run folder)")
+    overrides = {
+        k: getattr(args, k) for k in FINETUNE_OVERRIDES if getattr(args, k, None) is not None
+    }
+    cfg = PPOConfig(
+        recipe=args.recipe,
+        preset=args.policy_preset,
+        num_envs=args.envs,
+        total_steps=args.steps,
+        seed=args.seed,
+        checkpoint_every=args.checkpoint_every,
+        device=args.device,
+        amp=args.amp,
+        **overrides,
+    )
+    r = finetune(
+        cfg,
+        init=args.init,
+        episodes=args.episodes,
+        house_preset=args.preset,
+        houses=args.houses,
+        name=args.name,
+        resume=args.resume,
+        data_dir=args.data_dir,
+        max_updates=args.max_updates,
+        benchmark=args.benchmark,
+    )
     if _is_main_rank():
-        print(f"{args.recipe}: {r.steps} steps, training success "
-              f"{r.metrics.get('success', float('nan')):.3f} -> {r.checkpoint}")
+        print(
+            f"{args.recipe}: {r.steps} steps, training success "
+            f"{r.metrics.get('success', float('nan')):.3f} -> {r.checkpoint}"
+        )
 
 
 def _is_main_rank() -> bool:
@@ -432,20 +600,33 @@ def cmd_agreement(args) -> None:
     demos = load_demos(args.demos)
     houses = load_houses(demos.episodes, houses_dir(args.data_dir))
     r = demo_agreement(policy, demos, houses, _positive("--envs", args.envs))
-    print(f"{args.target} on {r['demos']} demos of {args.demos} ({r['steps']} steps): "
-          f"agreement {100 * r['accuracy']:.1f}% (inflection steps "
-          f"{100 * r['inflection_accuracy']:.1f}%, others {100 * r['other_accuracy']:.1f}%)")
+    print(
+        f"{args.target} on {r['demos']} demos of {args.demos} ({r['steps']} steps): "
+        f"agreement {100 * r['accuracy']:.1f}% (inflection steps "
+        f"{100 * r['inflection_accuracy']:.1f}%, others {100 * r['other_accuracy']:.1f}%)"
+    )
     for name, a in r["per_action"].items():
         print(f"  {name:<13} {a['steps']:>7} steps  {100 * a['accuracy']:5.1f}%")
-    print("  along the demo: " + ", ".join(f"{b['from']:.0%}-{b['to']:.0%} "
-                                           f"{100 * b['accuracy']:.1f}%" for b in r["along_demo"]))
-    print(f"  STOP probability {r['stop_probability_walking']:.4f} where the expert walks on, "
-          f"{r['stop_probability_at_goal']:.3f} at its STOP; sampling, no early STOP along "
-          f"the expert's path in {100 * r['no_early_stop']:.1f}% of demos")
+    print(
+        "  along the demo: "
+        + ", ".join(
+            f"{b['from']:.0%}-{b['to']:.0%} {100 * b['accuracy']:.1f}%" for b in r["along_demo"]
+        )
+    )
+    print(
+        f"  STOP probability {r['stop_probability_walking']:.4f} where the expert walks on, "
+        f"{r['stop_probability_at_goal']:.3f} at its STOP; sampling, no early STOP along "
+        f"the expert's path in {100 * r['no_early_stop']:.1f}% of demos"
+    )
     if "distance_head" in r:
-        print("  goal-distance head, mean absolute error by true distance: " + ", ".join(
-            f"{b['from']:g}-{b['to']:g} m {b['mae']:.2f} m ({b['steps']})"
-            for b in r["distance_head"] if b["steps"]))
+        print(
+            "  goal-distance head, mean absolute error by true distance: "
+            + ", ".join(
+                f"{b['from']:g}-{b['to']:g} m {b['mae']:.2f} m ({b['steps']})"
+                for b in r["distance_head"]
+                if b["steps"]
+            )
+        )
     if args.stairs:
         from pirlnav.evaluate.stairs import stairs_probe
 
@@ -459,21 +640,38 @@ def cmd_agreement(args) -> None:
 
 
 def _print_stairs_probe(r: dict) -> None:
-    short = {"STOP": "S", "MOVE_FORWARD": "F", "TURN_LEFT": "L", "TURN_RIGHT": "R",
-             "LOOK_UP": "U", "LOOK_DOWN": "D"}  # fmt: skip
+    short = {
+        "STOP": "S",
+        "MOVE_FORWARD": "F",
+        "TURN_LEFT": "L",
+        "TURN_RIGHT": "R",
+        "LOOK_UP": "U",
+        "LOOK_DOWN": "D",
+    }
     print(f"stairs probe: {r['demos']} successful demos that change storey")
-    print(f"  {'phase':<16} {'steps':>6} {'agree':>6} {'p(expert)':>9} {'value':>7} "
-          f"{'steps left':>10}  policy / expert action shares")
+    print(
+        f"  {'phase':<16} {'steps':>6} {'agree':>6} {'p(expert)':>9} {'value':>7} "
+        f"{'steps left':>10}  policy / expert action shares"
+    )
     for name, g in r["phases"].items():
         if not g["steps"]:
             continue
-        mix = " ".join(f"{short[a]} {100 * g['policy'][a]:.0f}/{100 * g['expert'][a]:.0f}"
-                       for a in short)  # fmt: skip
-        print(f"  {name:<16} {g['steps']:>6} {100 * g['agreement']:>5.1f}% "
-              f"{g['p_expert_action']:>9.3f} {g['value']:>7.3f} {g['steps_left']:>10.1f}  {mix}")
-    print("  on the flight, by share of the rise covered: " + ", ".join(
-        f"{100 * b['from']:.0f}-{100 * b['to']:.0f}% value {b['value']:.3f} "
-        f"P(F) {b['p_forward']:.2f} ({b['steps']})" for b in r["climb"] if b["steps"]))
+        mix = " ".join(
+            f"{short[a]} {100 * g['policy'][a]:.0f}/{100 * g['expert'][a]:.0f}" for a in short
+        )
+        print(
+            f"  {name:<16} {g['steps']:>6} {100 * g['agreement']:>5.1f}% "
+            f"{g['p_expert_action']:>9.3f} {g['value']:>7.3f} {g['steps_left']:>10.1f}  {mix}"
+        )
+    print(
+        "  on the flight, by share of the rise covered: "
+        + ", ".join(
+            f"{100 * b['from']:.0f}-{100 * b['to']:.0f}% value {b['value']:.3f} "
+            f"P(F) {b['p_forward']:.2f} ({b['steps']})"
+            for b in r["climb"]
+            if b["steps"]
+        )
+    )
 
 
 def cmd_plot(args) -> None:
@@ -481,8 +679,9 @@ def cmd_plot(args) -> None:
     from pirlnav.learn.plot import plot_runs
 
     out = Path(args.out)
-    plot_runs([Path(r) for r in args.runs], out, labels=args.labels.split(",") if args.labels
-              else None)  # fmt: skip
+    plot_runs(
+        [Path(r) for r in args.runs], out, labels=args.labels.split(",") if args.labels else None
+    )
     print(f"plot of {len(args.runs)} runs -> {out}")
 
 
@@ -490,16 +689,26 @@ def cmd_quickstart(args) -> None:
     """The main job: houses, FE demos, BC, PIRLNav finetuning, evaluation and a report."""
     from pirlnav.experiments.quickstart import quickstart
 
-    quickstart(args.data_dir, args.scale, args.out, args.seed, plan=args.plan,
-               benchmark=args.benchmark)  # fmt: skip
+    quickstart(
+        args.data_dir, args.scale, args.out, args.seed, plan=args.plan, benchmark=args.benchmark
+    )
 
 
 def cmd_reproduce(args) -> None:
     """One of the paper's experiments at a scale this machine can run, with a report."""
     from pirlnav.experiments.reproduce import reproduce
 
-    reproduce(args.experiment, args.data_dir, args.scale, args.seeds, args.out,
-              evals=args.evals, seed=args.seed, plan=args.plan, benchmark=args.benchmark)
+    reproduce(
+        args.experiment,
+        args.data_dir,
+        args.scale,
+        args.seeds,
+        args.out,
+        evals=args.evals,
+        seed=args.seed,
+        plan=args.plan,
+        benchmark=args.benchmark,
+    )
 
 
 def cmd_failures(args) -> None:
@@ -509,8 +718,10 @@ def cmd_failures(args) -> None:
     bodies = failures_report(args.evals, args.out, args.data_dir, gifs=not args.no_gifs)
     for name, b in bodies.items():
         top = sorted(b["modes"].items(), key=lambda kv: -kv[1]["count"])
-        print(f"{name}: {b['failed']} of {b['episodes']} episodes failed; " + ", ".join(
-            f"{m} {v['count']}" for m, v in top if v["count"]))  # fmt: skip
+        print(
+            f"{name}: {b['failed']} of {b['episodes']} episodes failed; "
+            + ", ".join(f"{m} {v['count']}" for m, v in top if v["count"])
+        )
     out = args.out or (args.evals[0] if len(args.evals) == 1 else "failures")
     print(f"report in {Path(out) / 'failures.md'}")
 
@@ -553,43 +764,68 @@ class _Renamed(argparse.Action):
         raise SystemExit(EXIT_BAD_INPUT)
 
 
-def _house_preset(p, text: str = "house size preset: S (1 floor, 3-6 rooms) or M (1-2 "
-                  "floors, 5-10 rooms)") -> None:  # fmt: skip
+def _house_preset(
+    p, text: str = "house size preset: S (1 floor, 3-6 rooms) or M (1-2 floors, 5-10 rooms)"
+) -> None:
     p.add_argument("--house-preset", "--preset", dest="preset", default="S", help=text)
 
 
 def _benchmark(p, what: str = "the houses and episodes it makes") -> None:
     from pirlnav.task.benchmark import BENCHMARKS, DEFAULT_BENCHMARK
 
-    p.add_argument("--benchmark", default=DEFAULT_BENCHMARK, choices=list(BENCHMARKS),
-                   help=f"benchmark version of {what} (default {DEFAULT_BENCHMARK}; "
-                   "docs/benchmark.md)")  # fmt: skip
+    p.add_argument(
+        "--benchmark",
+        default=DEFAULT_BENCHMARK,
+        choices=list(BENCHMARKS),
+        help=f"benchmark version of {what} (default {DEFAULT_BENCHMARK}; docs/benchmark.md)",
+    )
 
 
 def _device(p, amp: bool = True) -> None:
     from pirlnav.devices import DEVICE_CHOICES
 
-    p.add_argument("--device", default="auto", help=f"{DEVICE_CHOICES} (default auto: CUDA "
-                   "when available); the simulator renders on the CPU either way")  # fmt: skip
+    p.add_argument(
+        "--device",
+        default="auto",
+        help=f"{DEVICE_CHOICES} (default auto: CUDA "
+        "when available); the simulator renders on the CPU either way",
+    )
     if amp:
-        p.add_argument("--amp", action="store_true", help="bf16 autocast on CUDA (no effect "
-                       "on the CPU)")  # fmt: skip
+        p.add_argument(
+            "--amp", action="store_true", help="bf16 autocast on CUDA (no effect on the CPU)"
+        )
 
 
 def _semantic_aux(p, frames: str) -> None:
-    p.add_argument("--semantic-aux", type=float, default=0.0, metavar="W", help="weight of an "
-                   "auxiliary loss: predict from the visual features which objects each frame "
-                   f"shows, from the {frames} frames' semantics (not in the paper; default 0: "
-                   "off; docs/agent.md)")  # fmt: skip
-    p.add_argument("--distance-aux", type=float, default=0.0, metavar="W", help="weight of an "
-                   "auxiliary loss: a head on the policy's state estimates the geodesic "
-                   "distance to the goal (the paper's section-7 guideline for the last mile; "
-                   "not in its agent; default 0: off, no head; learn/distance_aux.py)")
+    p.add_argument(
+        "--semantic-aux",
+        type=float,
+        default=0.0,
+        metavar="W",
+        help="weight of an "
+        "auxiliary loss: predict from the visual features which objects each frame "
+        f"shows, from the {frames} frames' semantics (not in the paper; default 0: "
+        "off; docs/agent.md)",
+    )
+    p.add_argument(
+        "--distance-aux",
+        type=float,
+        default=0.0,
+        metavar="W",
+        help="weight of an "
+        "auxiliary loss: a head on the policy's state estimates the geodesic "
+        "distance to the goal (the paper's section-7 guideline for the last mile; "
+        "not in its agent; default 0: off, no head; learn/distance_aux.py)",
+    )
 
 
 def _policy_preset(p, old: str) -> None:
-    p.add_argument("--policy-preset", default="tiny", help="policy preset: tiny (64 px CNN, "
-                   "GRU 256), small (128 px, GRU 512) or paper (ResNet-50 GN, GRU 2x2048)")
+    p.add_argument(
+        "--policy-preset",
+        default="tiny",
+        help="policy preset: tiny (64 px CNN, "
+        "GRU 256), small (128 px, GRU 512) or paper (ResNet-50 GN, GRU 2x2048)",
+    )
     p.add_argument(old, action=_Renamed, new="--policy-preset")
 
 
@@ -604,8 +840,9 @@ def build_parser() -> argparse.ArgumentParser:
     def add(name, func, help_text):
         # help is %-formatted by argparse, a description is not: one text for both
         p = sub.add_parser(name, help=help_text, description=help_text.replace("%%", "%"))
-        p.add_argument("--data-dir", default="data", help="root of houses/, episodes/, runs/ "
-                       "(default: ./data)")  # fmt: skip
+        p.add_argument(
+            "--data-dir", default="data", help="root of houses/, episodes/, runs/ (default: ./data)"
+        )
         p.set_defaults(func=func)
         return p
 
@@ -616,64 +853,121 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--num", type=int, default=10, help="number of houses")
     p.add_argument("--start", type=int, default=0, help="index of the first house in the split")
 
-    p = add("episodes", cmd_episodes, "sample ObjectNav episodes as Habitat's generators do "
-            "and write Habitat json.gz, or `episodes stats DIR`: what a split holds")  # fmt: skip
-    p.add_argument("action", nargs="?", choices=["make", "stats"], default="make",
-                   help="make (default) or stats (counts by category and storey change, "
-                   "distance and straightness distributions, goal in the first frame)")
+    p = add(
+        "episodes",
+        cmd_episodes,
+        "sample ObjectNav episodes as Habitat's generators do "
+        "and write Habitat json.gz, or `episodes stats DIR`: what a split holds",
+    )
+    p.add_argument(
+        "action",
+        nargs="?",
+        choices=["make", "stats"],
+        default="make",
+        help="make (default) or stats (counts by category and storey change, "
+        "distance and straightness distributions, goal in the first frame)",
+    )
     p.add_argument("path", nargs="?", help="`stats`: the split folder or its json.gz")
-    p.add_argument("--against", nargs="+", default=None, metavar="DIR", help="`stats`: more "
-                   "splits to set beside it (e.g. the same split of benchmark v1)")
-    p.add_argument("--json", action="store_true", help="`stats`: one JSON object of DIR's "
-                   "numbers instead of the table")  # fmt: skip
+    p.add_argument(
+        "--against",
+        nargs="+",
+        default=None,
+        metavar="DIR",
+        help="`stats`: more splits to set beside it (e.g. the same split of benchmark v1)",
+    )
+    p.add_argument(
+        "--json",
+        action="store_true",
+        help="`stats`: one JSON object of DIR's numbers instead of the table",
+    )
     _house_preset(p)
     _benchmark(p)
     p.add_argument("--split", default="val", help="train, val or test")
-    p.add_argument("--houses", type=int, default=None, help="number of houses (default: the "
-                   "benchmark's full val / test split, v2: 50; train 400)")  # fmt: skip
-    p.add_argument("--start", type=int, default=None, help="index of the first house in the "
-                   "split (default 0; train: RL's first house, v2: 500000, past every demo "
-                   "house)")  # fmt: skip
-    p.add_argument("--per-house", type=int, default=None, help="episodes per house (default "
-                   "20)")  # fmt: skip
-    p.add_argument("--categories", default=None, help="comma-separated goal categories "
-                   "(default: all six)")  # fmt: skip
-    p.add_argument("--goal-floor", default="any", help="any (Habitat's sampling), other (only "
-                   "starts whose nearest goal is on another storey: the episodes that need the "
-                   "stairs) or same (nearest goal on the start's storey)")  # fmt: skip
-    p.add_argument("--out", default=None, help="output folder (default: "
-                   "DATA/episodes/BENCHMARK/PRESET/SPLIT)")  # fmt: skip
+    p.add_argument(
+        "--houses",
+        type=int,
+        default=None,
+        help="number of houses (default: the benchmark's full val / test split, v2: 50; train 400)",
+    )
+    p.add_argument(
+        "--start",
+        type=int,
+        default=None,
+        help="index of the first house in the "
+        "split (default 0; train: RL's first house, v2: 500000, past every demo "
+        "house)",
+    )
+    p.add_argument("--per-house", type=int, default=None, help="episodes per house (default 20)")
+    p.add_argument(
+        "--categories", default=None, help="comma-separated goal categories (default: all six)"
+    )
+    p.add_argument(
+        "--goal-floor",
+        default="any",
+        help="any (Habitat's sampling), other (only "
+        "starts whose nearest goal is on another storey: the episodes that need the "
+        "stairs) or same (nearest goal on the start's storey)",
+    )
+    p.add_argument(
+        "--out", default=None, help="output folder (default: DATA/episodes/BENCHMARK/PRESET/SPLIT)"
+    )
 
-    p.add_argument("--scene-format", default="embedded", help="scene_id form: embedded "
-                   "(embedded/v2/S-000000) or glb (embedded/v2/S-000000.glb, the file "
-                   "`export-scene` writes; put it in a scenes folder's embedded/v2/)")  # fmt: skip
+    p.add_argument(
+        "--scene-format",
+        default="embedded",
+        help="scene_id form: embedded "
+        "(embedded/v2/S-000000) or glb (embedded/v2/S-000000.glb, the file "
+        "`export-scene` writes; put it in a scenes folder's embedded/v2/)",
+    )
 
-    p = add("export-scene", cmd_export_scene, "write a house as a habitat-sim scene: .glb, "
-            ".semantic.glb, .semantic.txt (HM3D layout), stage and scene dataset configs")  # fmt: skip
-    p.add_argument("house", help="house name, e.g. S-1000000 (generated into DATA/houses when "
-                   "missing)")  # fmt: skip
+    p = add(
+        "export-scene",
+        cmd_export_scene,
+        "write a house as a habitat-sim scene: .glb, "
+        ".semantic.glb, .semantic.txt (HM3D layout), stage and scene dataset configs",
+    )
+    p.add_argument(
+        "house", help="house name, e.g. S-1000000 (generated into DATA/houses when missing)"
+    )
     p.add_argument("--out", required=True, help="output folder")
     _benchmark(p, "the house (which house generator)")
 
     p = add("show", cmd_show, "draw an episode: egocentric views and a top-down map (PNG)")
-    p.add_argument("episodes", help="a split's <split>.json.gz or its folder, or a demo "
-                   "dataset folder (its path is drawn)")  # fmt: skip
+    p.add_argument(
+        "episodes",
+        help="a split's <split>.json.gz or its folder, or a demo "
+        "dataset folder (its path is drawn)",
+    )
     p.add_argument("--episode", default=None, help="episode id (default: use --index)")
     p.add_argument("--index", type=int, default=0, help="episode position in the file")
     p.add_argument("--resolution", type=int, default=256, help="egocentric image size")
     p.add_argument("--out", default=None, help="PNG path (default: episode-HOUSE-ID.png)")
 
-    p = add("demos", cmd_demos, "generate expert demonstrations (resumable), or `demos stats "
-            "PATH` / `demos check PATH`")  # fmt: skip
-    p.add_argument("action", nargs="?", choices=["make", "stats", "check", "stairs"],
-                   default="make", help="make (default); stats (also of a Habitat-Web demo "
-                   "file or folder); check (content/*.json.gz against index.npz); stairs (the "
-                   "demos that change storey, into --out: for `finetune --recipe dapg`)")
-    p.add_argument("path", nargs="?", help="dataset folder (or Habitat-Web file) for "
-                   "`stats`, `check` and `stairs`")  # fmt: skip
+    p = add(
+        "demos",
+        cmd_demos,
+        "generate expert demonstrations (resumable), or `demos stats PATH` / `demos check PATH`",
+    )
+    p.add_argument(
+        "action",
+        nargs="?",
+        choices=["make", "stats", "check", "stairs"],
+        default="make",
+        help="make (default); stats (also of a Habitat-Web demo "
+        "file or folder); check (content/*.json.gz against index.npz); stairs (the "
+        "demos that change storey, into --out: for `finetune --recipe dapg`)",
+    )
+    p.add_argument(
+        "path",
+        nargs="?",
+        help="dataset folder (or Habitat-Web file) for `stats`, `check` and `stairs`",
+    )
     p.add_argument("--out", default=None, help="`stairs`: the new dataset's folder")
-    p.add_argument("--source", default="sp", help="sp (shortest path) or fe (frontier "
-                   "exploration); hd demos come from `pirlnav teleop`")  # fmt: skip
+    p.add_argument(
+        "--source",
+        default="sp",
+        help="sp (shortest path) or fe (frontier exploration); hd demos come from `pirlnav teleop`",
+    )
     p.add_argument("--split", default="train", help="train, val or test")
     _house_preset(p)
     p.add_argument("--num", type=int, default=100, help="number of demos in the dataset")
@@ -681,144 +975,295 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--envs", type=int, default=32, help="environments run together")
     p.add_argument("--resolution", type=int, default=64, help="camera size (FE maps from depth)")
     p.add_argument("--keep-failed", action="store_true", help="also keep demos that fail")
-    p.add_argument("--fe-style", default=None, choices=FE_STYLE_NAMES,
-                   help="FE expert's path following: grid (aim 0.4 m along the grid path), "
-                   "smooth (straight lines up to 2 m, fewer zig-zags; docs/agent.md) or stairs "
-                   "(grid, and it takes flights of stairs down and up: docs/benchmark.md); "
-                   "default: the benchmark's (v1 grid, v2 stairs)")  # fmt: skip
+    p.add_argument(
+        "--fe-style",
+        default=None,
+        choices=FE_STYLE_NAMES,
+        help="FE expert's path following: grid (aim 0.4 m along the grid path), "
+        "smooth (straight lines up to 2 m, fewer zig-zags; docs/agent.md) or stairs "
+        "(grid, and it takes flights of stairs down and up: docs/benchmark.md); "
+        "default: the benchmark's (v1 grid, v2 stairs)",
+    )
     _benchmark(p, "the houses and episodes of the demos")
 
-    p = add("teleop", cmd_teleop, "serve a browser page to record human (HD) demonstrations "
-            "by keyboard, and its JSON API")  # fmt: skip
-    p.add_argument("--host", default="127.0.0.1", help="address to listen on (default "
-                   "127.0.0.1; any other prints an access token that every request needs). "
-                   "Only the page's own origin may send steps, and one server may record into "
-                   "a data folder at a time (README: what is protected)")  # fmt: skip
+    p = add(
+        "teleop",
+        cmd_teleop,
+        "serve a browser page to record human (HD) demonstrations by keyboard, and its JSON API",
+    )
+    p.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="address to listen on (default "
+        "127.0.0.1; any other prints an access token that every request needs). "
+        "Only the page's own origin may send steps, and one server may record into "
+        "a data folder at a time (README: what is protected)",
+    )
     p.add_argument("--port", type=int, default=8765, help="port (default 8765; 0: any free)")
     p.add_argument("--resolution", type=int, default=256, help="egocentric view size (256)")
-    p.add_argument("--episodes", "--episodes-file", default=None, help="Habitat json.gz "
-                   "episodes of embedded houses (default DATA/episodes/BENCHMARK/S/teleop: "
-                   "train episodes of the demo houses, made if missing); demos go to "
-                   "DATA/demos/BENCHMARK/hd/PRESET/SPLIT")  # fmt: skip
-    p.add_argument("--practice", action="store_true", help="show the top-down map and the "
-                   "path; nothing is recorded")  # fmt: skip
-    p.add_argument("--session-timeout", type=float, default=1800.0, help="seconds a session "
-                   "may sit idle before its episode is given back (default 1800)")
+    p.add_argument(
+        "--episodes",
+        "--episodes-file",
+        default=None,
+        help="Habitat json.gz "
+        "episodes of embedded houses (default DATA/episodes/BENCHMARK/S/teleop: "
+        "train episodes of the demo houses, made if missing); demos go to "
+        "DATA/demos/BENCHMARK/hd/PRESET/SPLIT",
+    )
+    p.add_argument(
+        "--practice",
+        action="store_true",
+        help="show the top-down map and the path; nothing is recorded",
+    )
+    p.add_argument(
+        "--session-timeout",
+        type=float,
+        default=1800.0,
+        help="seconds a session may sit idle before its episode is given back (default 1800)",
+    )
     _benchmark(p, "the default episodes")
 
     p = add("bc", cmd_bc, "behaviour cloning on demonstrations (inflection weighted, resumable)")
-    p.add_argument("--demos", required=True, nargs="+", help="demo dataset folder (pirlnav "
-                   "demos); several are joined, e.g. the S and the M demos")  # fmt: skip
+    p.add_argument(
+        "--demos",
+        required=True,
+        nargs="+",
+        help="demo dataset folder (pirlnav demos); several are joined, e.g. the S and the M demos",
+    )
     _policy_preset(p, "--preset")
-    p.add_argument("--policy-set", nargs="+", default=[], metavar="FIELD=VALUE",
-                   help="override fields of the policy preset (PolicyConfig), e.g. "
-                   "--policy-set image_size=96 cnn_stem=6, or cnn_channels=(32,64,128)")
+    p.add_argument(
+        "--policy-set",
+        nargs="+",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override fields of the policy preset (PolicyConfig), e.g. "
+        "--policy-set image_size=96 cnn_stem=6, or cnn_channels=(32,64,128)",
+    )
     _device(p)
     p.add_argument("--steps", type=int, default=200_000, help="environment steps to train")
     p.add_argument("--envs", type=int, default=16, help="environments replaying demos")
-    p.add_argument("--name", default=None, help="run name (default bc-SOURCE-POLICYPRESET, "
-                   "from the dataset's meta.json)")  # fmt: skip
-    p.add_argument("--resume", action="store_true", help="continue the run from its last "
-                   "checkpoint, same schedule and optimiser state")  # fmt: skip
+    p.add_argument(
+        "--name",
+        default=None,
+        help="run name (default bc-SOURCE-POLICYPRESET, from the dataset's meta.json)",
+    )
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run from its last checkpoint, same schedule and optimiser state",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--checkpoint-every", type=int, default=10, help="updates between checkpoints")
-    p.add_argument("--inflection-coef", type=float, default=None,
-                   help="default: the dataset's all steps / inflection steps")
-    p.add_argument("--stop-weight", type=float, default=None,
-                   help="loss weight of the expert's STOP steps (default: the inflection "
-                   "coefficient, as the paper; lower: fewer early STOPs)")  # fmt: skip
+    p.add_argument(
+        "--inflection-coef",
+        type=float,
+        default=None,
+        help="default: the dataset's all steps / inflection steps",
+    )
+    p.add_argument(
+        "--stop-weight",
+        type=float,
+        default=None,
+        help="loss weight of the expert's STOP steps (default: the inflection "
+        "coefficient, as the paper; lower: fewer early STOPs)",
+    )
     p.add_argument("--max-updates", type=int, default=None, help=argparse.SUPPRESS)
-    p.add_argument("--encoder", default=None, help="start from a pretrained visual encoder "
-                   "(a `pirlnav pretrain-encoder` .pt, or an OVRL-style checkpoint); default: "
-                   "random init")  # fmt: skip
+    p.add_argument(
+        "--encoder",
+        default=None,
+        help="start from a pretrained visual encoder "
+        "(a `pirlnav pretrain-encoder` .pt, or an OVRL-style checkpoint); default: "
+        "random init",
+    )
     _semantic_aux(p, "replayed")
-    p.add_argument("--no-frame-cache", action="store_true", help="render every demo frame on "
-                   "every pass instead of once into DATA/frames (the same batches either way; "
-                   "the cache takes ~12 KiB a frame at 64x64 RGB; learn/demo_frames.py)")
+    p.add_argument(
+        "--no-frame-cache",
+        action="store_true",
+        help="render every demo frame on "
+        "every pass instead of once into DATA/frames (the same batches either way; "
+        "the cache takes ~12 KiB a frame at 64x64 RGB; learn/demo_frames.py)",
+    )
 
-    p = add("dagger", cmd_dagger, "DAgger from a BC run: the policy drives train episodes "
-            "and the FE expert labels every step it reaches; trains on those labels "
-            "(resumable; docs/agent.md)")  # fmt: skip
-    p.add_argument("--init", default=None, help="BC run folder or checkpoint .pt to start from "
-                   "(its network)")  # fmt: skip
-    p.add_argument("--episodes", default=None, help="episode folder the learner drives "
-                   "(default DATA/episodes/BENCHMARK/PRESET/train, made if missing)")  # fmt: skip
+    p = add(
+        "dagger",
+        cmd_dagger,
+        "DAgger from a BC run: the policy drives train episodes "
+        "and the FE expert labels every step it reaches; trains on those labels "
+        "(resumable; docs/agent.md)",
+    )
+    p.add_argument(
+        "--init", default=None, help="BC run folder or checkpoint .pt to start from (its network)"
+    )
+    p.add_argument(
+        "--episodes",
+        default=None,
+        help="episode folder the learner drives "
+        "(default DATA/episodes/BENCHMARK/PRESET/train, made if missing)",
+    )
     _house_preset(p)
-    p.add_argument("--houses", type=int, default=400, help="train houses when the episodes "
-                   "are made (x 20 episodes)")  # fmt: skip
+    p.add_argument(
+        "--houses",
+        type=int,
+        default=400,
+        help="train houses when the episodes are made (x 20 episodes)",
+    )
     _device(p)
-    p.add_argument("--steps", type=int, default=1_000_000, help="environment steps to train "
-                   "(default 1M: ~17 min on one core)")  # fmt: skip
+    p.add_argument(
+        "--steps",
+        type=int,
+        default=1_000_000,
+        help="environment steps to train",
+    )
     p.add_argument("--envs", type=int, default=16, help="environments run together")
-    p.add_argument("--beta", type=float, default=0.5, help="probability that a step takes the "
-                   "expert's action instead of the policy's (default 0.5; at 0 the labels "
-                   "follow a plan the policy cannot see, docs/agent.md)")
-    p.add_argument("--lr", type=float, default=2.5e-4, help="peak learning rate, decayed "
-                   "linearly to 0")  # fmt: skip
-    p.add_argument("--fe-style", default="grid", choices=FE_STYLE_NAMES,
-                   help="the labelling FE expert's path following (as `demos --fe-style`)")
+    p.add_argument(
+        "--beta",
+        type=float,
+        default=0.5,
+        help="probability that a step takes the "
+        "expert's action instead of the policy's (default 0.5; at 0 the labels "
+        "follow a plan the policy cannot see, docs/agent.md)",
+    )
+    p.add_argument(
+        "--lr", type=float, default=2.5e-4, help="peak learning rate, decayed linearly to 0"
+    )
+    p.add_argument(
+        "--fe-style",
+        default="grid",
+        choices=FE_STYLE_NAMES,
+        help="the labelling FE expert's path following (as `demos --fe-style`)",
+    )
     p.add_argument("--name", default=None, help="run name (default dagger-INIT)")
-    p.add_argument("--resume", action="store_true", help="continue the run from its last "
-                   "checkpoint (weights, optimiser, schedule; new episodes)")  # fmt: skip
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run from its last "
+        "checkpoint (weights, optimiser, schedule; new episodes)",
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--checkpoint-every", type=int, default=10, help="updates between checkpoints")
-    p.add_argument("--inflection-coef", type=float, default=None, help="weight of the steps "
-                   "where the expert's label changes (default 1: none)")  # fmt: skip
+    p.add_argument(
+        "--inflection-coef",
+        type=float,
+        default=None,
+        help="weight of the steps where the expert's label changes (default 1: none)",
+    )
     p.add_argument("--stop-weight", type=float, default=None, help="loss weight of STOP labels")
     _semantic_aux(p, "driven")
     _benchmark(p, "the default episodes")
     p.add_argument("--max-updates", type=int, default=None, help=argparse.SUPPRESS)
 
-    p = add("compare", cmd_compare, "compare evaluations of the same episodes, each arm one or "
-            "more seeds: success per seed, mean with a 95%% interval over seeds, the "
-            "difference against the first arm paired over episodes and over seeds (Welch's t: "
-            "the one that counts how runs vary with their seed), per-category success")  # fmt: skip
-    p.add_argument("--arm", action="append", required=True, metavar="NAME=EVAL[,EVAL...]",
-                   help="an arm and its evaluations (eval folders, their results.json, or run "
-                   "folders with eval-val/), one per seed; repeat for each arm")
-    p.add_argument("--gain", action="append", metavar="ARM=FROM_ARM",
-                   help="also the gain of ARM over FROM_ARM (e.g. rl=bc: BC -> RL minus its "
-                   "BC), paired over episodes, and each gain against the first --gain: "
-                   "whether RL gains more from one BC than from another; repeatable")
+    p = add(
+        "compare",
+        cmd_compare,
+        "compare evaluations of the same episodes, each arm one or "
+        "more seeds: success per seed, mean with a 95%% interval over seeds, the "
+        "difference against the first arm paired over episodes and over seeds (Welch's t: "
+        "the one that counts how runs vary with their seed), per-category success",
+    )
+    p.add_argument(
+        "--arm",
+        action="append",
+        required=True,
+        metavar="NAME=EVAL[,EVAL...]",
+        help="an arm and its evaluations (eval folders, their results.json, or run "
+        "folders with eval-val/), one per seed; repeat for each arm",
+    )
+    p.add_argument(
+        "--gain",
+        action="append",
+        metavar="ARM=FROM_ARM",
+        help="also the gain of ARM over FROM_ARM (e.g. rl=bc: BC -> RL minus its "
+        "BC), paired over episodes, and each gain against the first --gain: "
+        "whether RL gains more from one BC than from another; repeatable",
+    )
     p.add_argument("--json", default=None, help="also write the numbers to this JSON file")
 
-    p = add("pretrain-encoder", cmd_pretrain_encoder, "self-supervised pretraining (BYOL, no "
-            "labels) of a policy preset's visual encoder on frames rendered from random poses "
-            "in train-split houses; for `pirlnav bc --encoder`")  # fmt: skip
+    p = add(
+        "pretrain-encoder",
+        cmd_pretrain_encoder,
+        "self-supervised pretraining (BYOL, no "
+        "labels) of a policy preset's visual encoder on frames rendered from random poses "
+        "in train-split houses; for `pirlnav bc --encoder`",
+    )
     _policy_preset(p, "--preset")
     p.add_argument("--house-preset", default="S", help="house size preset (S, M)")
-    p.add_argument("--houses", type=int, default=100, help="first N train-split houses to "
-                   "render in (generated into DATA/houses if missing)")  # fmt: skip
-    p.add_argument("--frames", type=int, default=16384, help="frames rendered once, reused "
-                   "every step (uint8: 12 KB each at 64 px)")  # fmt: skip
-    p.add_argument("--steps", type=int, default=1000, help="gradient steps (about 0.1-0.2 s "
-                   "each for tiny at --batch 256 on 2 cores)")  # fmt: skip
+    p.add_argument(
+        "--houses",
+        type=int,
+        default=100,
+        help="first N train-split houses to render in (generated into DATA/houses if missing)",
+    )
+    p.add_argument(
+        "--frames",
+        type=int,
+        default=16384,
+        help="frames rendered once, reused every step (uint8: 12 KB each at 64 px)",
+    )
+    p.add_argument(
+        "--steps",
+        type=int,
+        default=1000,
+        help="gradient steps",
+    )
     p.add_argument("--batch", type=int, default=256, help="frames per step, two views each")
-    p.add_argument("--momentum", type=float, default=0.99, help="EMA rate of the target "
-                   "network (BYOL); 0 gives SimSiam")  # fmt: skip
-    p.add_argument("--flip", action="store_true", help="also mirror views left-right (off by "
-                   "default: left and right matter for navigation)")  # fmt: skip
+    p.add_argument(
+        "--momentum",
+        type=float,
+        default=0.99,
+        help="EMA rate of the target network (BYOL); 0 gives SimSiam",
+    )
+    p.add_argument(
+        "--flip",
+        action="store_true",
+        help="also mirror views left-right (off by default: left and right matter for navigation)",
+    )
     p.add_argument("--seed", type=int, default=0, help="seed of poses, weights, augmentations")
-    p.add_argument("--out", default=None, help="encoder .pt (a .json of what made it is "
-                   "written beside it; default DATA/encoders/PRESET-HOUSEPRESET.pt)")
+    p.add_argument(
+        "--out",
+        default=None,
+        help="encoder .pt (a .json of what made it is "
+        "written beside it; default DATA/encoders/PRESET-HOUSEPRESET.pt)",
+    )
     _benchmark(p, "the houses")
 
-    p = add("eval", cmd_eval, "evaluate an agent on a split (success, SPL, soft SPL, per "
-            "category, 95%% CIs; JSON, Markdown, GIFs)")  # fmt: skip
-    p.add_argument("target", help="agent: random, forward, oracle, a checkpoint .pt or a run "
-                   "folder")  # fmt: skip
+    p = add(
+        "eval",
+        cmd_eval,
+        "evaluate an agent on a split (success, SPL, soft SPL, per "
+        "category, 95%% CIs; JSON, Markdown, GIFs)",
+    )
+    p.add_argument(
+        "target", help="agent: random, forward, oracle, a checkpoint .pt or a run folder"
+    )
     p.add_argument("--sample", action="store_true", help="sample policy actions (default argmax)")
-    p.add_argument("--split", default="val", help="split to evaluate on (default val, not the "
-                   "demonstration split)")  # fmt: skip
+    p.add_argument(
+        "--split",
+        default="val",
+        help="split to evaluate on (default val, not the demonstration split)",
+    )
     _house_preset(p, "house preset of the split (S, M)")
-    p.add_argument("--episodes", "--episodes-file", dest="episodes", default=None,
-                   help="episode folder or json.gz (default "
-                   "DATA/episodes/BENCHMARK/PRESET/SPLIT, made if missing)")  # fmt: skip
-    p.add_argument("--num-episodes", dest="num_episodes", type=int, default=None,
-                   help="evaluate N episodes (default all; which ones: --subset)")
-    p.add_argument("--subset", default="first", choices=["first", "houses"],
-                   help="with --num-episodes: the first N of the file (first), or N spread "
-                   "over every house, categories balanced (houses)")
+    p.add_argument(
+        "--episodes",
+        "--episodes-file",
+        dest="episodes",
+        default=None,
+        help="episode folder or json.gz (default "
+        "DATA/episodes/BENCHMARK/PRESET/SPLIT, made if missing)",
+    )
+    p.add_argument(
+        "--num-episodes",
+        dest="num_episodes",
+        type=int,
+        default=None,
+        help="evaluate N episodes (default all; which ones: --subset)",
+    )
+    p.add_argument(
+        "--subset",
+        default="first",
+        choices=["first", "houses"],
+        help="with --num-episodes: the first N of the file (first), or N spread "
+        "over every house, categories balanced (houses)",
+    )
     _benchmark(p, "the default episodes")
     _device(p, amp=False)
     p.add_argument("--envs", type=int, default=16, help="environments run together")
@@ -829,18 +1274,30 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="output folder (default DATA/evals/NAME)")
 
     for cmd, func, text in (
-        ("finetune", cmd_finetune, "RL-finetune a BC checkpoint with a recipe (pirlnav, naive, "
-         "critic-only, critic-decay, actor-warmup, vpt); DD-PPO under torchrun"),
+        (
+            "finetune",
+            cmd_finetune,
+            "RL-finetune a BC checkpoint with a recipe (pirlnav, naive, "
+            "critic-only, critic-decay, actor-warmup, vpt); DD-PPO under torchrun",
+        ),
         ("ppo", cmd_finetune, "PPO from scratch (the `scratch` recipe); DD-PPO under torchrun"),
-    ):  # fmt: skip
+    ):
         p = add(cmd, func, text)
         if cmd == "finetune":
-            p.add_argument("--from", dest="init", default=None,
-                           help="BC checkpoint .pt or run folder to start from")
-            p.add_argument("--recipe", default="pirlnav", help="pirlnav (default), naive, "
-                           "critic-only, critic-decay, actor-warmup, vpt, dapg (pirlnav + a "
-                           "BC loss on --demos; not in the paper) or pirlnav-encoder (pirlnav "
-                           "with the visual encoder training too; not in the paper)")
+            p.add_argument(
+                "--from",
+                dest="init",
+                default=None,
+                help="BC checkpoint .pt or run folder to start from",
+            )
+            p.add_argument(
+                "--recipe",
+                default="pirlnav",
+                help="pirlnav (default), naive, "
+                "critic-only, critic-decay, actor-warmup, vpt, dapg (pirlnav + a "
+                "BC loss on --demos; not in the paper) or pirlnav-encoder (pirlnav "
+                "with the visual encoder training too; not in the paper)",
+            )
         else:
             p.set_defaults(recipe="scratch", init=None)
         _policy_preset(p, "--policy")  # a BC checkpoint brings its own policy
@@ -848,116 +1305,221 @@ def build_parser() -> argparse.ArgumentParser:
         p.add_argument("--envs", type=int, default=16, help="environments per worker")
         _house_preset(p, "house preset of the training episodes (S, M)")
         _device(p)
-        p.add_argument("--episodes", "--episodes-file", dest="episodes", default=None,
-                       nargs="+", help="training episodes folder; several are joined (default "
-                       "DATA/episodes/BENCHMARK/PRESET/train, made if missing)")  # fmt: skip
-        p.add_argument("--houses", type=int, default=50, help="houses of the default training "
-                       "episodes when they are made")  # fmt: skip
+        p.add_argument(
+            "--episodes",
+            "--episodes-file",
+            dest="episodes",
+            default=None,
+            nargs="+",
+            help="training episodes folder; several are joined (default "
+            "DATA/episodes/BENCHMARK/PRESET/train, made if missing)",
+        )
+        p.add_argument(
+            "--houses",
+            type=int,
+            default=50,
+            help="houses of the default training episodes when they are made",
+        )
         _benchmark(p, "the default training episodes")
-        p.add_argument("--critic-until", type=float, default=PAPER_CRITIC_FRACTION,
-                       help="end of the critic phase in env steps, or a fraction of --steps if "
-                       "<= 1 (default 8/300: the paper's 8M of 300M at any run length)")
-        p.add_argument("--warmup-until", type=float, default=PAPER_WARMUP_FRACTION,
-                       help="end of the transition window, steps or fraction (default 12/300: "
-                       "the paper's 12M of 300M)")  # fmt: skip
-        p.add_argument("--critic-lr", type=float, default=None, help="critic rate in phase 1 "
-                       "(paper: 2.5e-4)")  # fmt: skip
-        p.add_argument("--final-lr", type=float, default=None, help="actor / critic rate after "
-                       "the window (paper: 1.5e-5)")  # fmt: skip
+        p.add_argument(
+            "--critic-until",
+            type=float,
+            default=PAPER_CRITIC_FRACTION,
+            help="end of the critic phase in env steps, or a fraction of --steps if "
+            "<= 1 (default 8/300: the paper's 8M of 300M at any run length)",
+        )
+        p.add_argument(
+            "--warmup-until",
+            type=float,
+            default=PAPER_WARMUP_FRACTION,
+            help="end of the transition window, steps or fraction (default 12/300: "
+            "the paper's 12M of 300M)",
+        )
+        p.add_argument(
+            "--critic-lr", type=float, default=None, help="critic rate in phase 1 (paper: 2.5e-4)"
+        )
+        p.add_argument(
+            "--final-lr",
+            type=float,
+            default=None,
+            help="actor / critic rate after the window (paper: 1.5e-5)",
+        )
         p.add_argument("--scratch-lr", type=float, default=None, help="PPO-from-scratch rate")
         p.add_argument("--entropy-coef", type=float, default=None, help="entropy bonus (0.01)")
-        p.add_argument("--ppo-epochs", type=int, default=None, help="passes over each rollout "
-                       "(paper: 2)")  # fmt: skip
-        p.add_argument("--minibatches", dest="num_minibatches", type=int, default=None,
-                       help="minibatches per pass, split by environment (paper: 2)")
-        p.add_argument("--rollout-length", type=int, default=None, help="steps per env per "
-                       "update (paper: 64)")  # fmt: skip
-        p.add_argument("--normalize-advantage", action=argparse.BooleanOptionalAction,
-                       default=None, help="standardise advantages per update (paper: off)")
-        p.add_argument("--gamma", type=float, default=None, help="discount of the returns "
-                       "(paper: 0.99)")  # fmt: skip
-        p.add_argument("--elevation", action="store_true", default=None, help="the policy also "
-                       "reads the height above the start (a BC without that input gains a "
-                       "zero-initialised one, so it starts acting as it did; paper: 2-D GPS)")
-        p.add_argument("--demos", default=None, help="dapg recipe: demo dataset folder whose "
-                       "replay gives the BC loss")  # fmt: skip
-        p.add_argument("--bc-loss-coef", type=float, default=None, help="dapg: weight of the "
-                       "BC loss at the start (0.1)")  # fmt: skip
-        p.add_argument("--bc-loss-decay", type=float, default=None, help="dapg: the weight's "
-                       "factor per update (0.999)")  # fmt: skip
-        p.add_argument("--slack-reward", type=float, default=None, help="reward every step "
-                       "(paper: 0)")  # fmt: skip
-        p.add_argument("--distance-reward", type=float, default=None, help="weight of the "
-                       "decrease in geodesic distance to the goal (paper: 0, sparse success)")
+        p.add_argument(
+            "--ppo-epochs", type=int, default=None, help="passes over each rollout (paper: 2)"
+        )
+        p.add_argument(
+            "--minibatches",
+            dest="num_minibatches",
+            type=int,
+            default=None,
+            help="minibatches per pass, split by environment (paper: 2)",
+        )
+        p.add_argument(
+            "--rollout-length", type=int, default=None, help="steps per env per update (paper: 64)"
+        )
+        p.add_argument(
+            "--normalize-advantage",
+            action=argparse.BooleanOptionalAction,
+            default=None,
+            help="standardise advantages per update (paper: off)",
+        )
+        p.add_argument(
+            "--gamma", type=float, default=None, help="discount of the returns (paper: 0.99)"
+        )
+        p.add_argument(
+            "--elevation",
+            action="store_true",
+            default=None,
+            help="the policy also "
+            "reads the height above the start (a BC without that input gains a "
+            "zero-initialised one, so it starts acting as it did; paper: 2-D GPS)",
+        )
+        p.add_argument(
+            "--demos",
+            default=None,
+            help="dapg recipe: demo dataset folder whose replay gives the BC loss",
+        )
+        p.add_argument(
+            "--bc-loss-coef",
+            type=float,
+            default=None,
+            help="dapg: weight of the BC loss at the start (0.1)",
+        )
+        p.add_argument(
+            "--bc-loss-decay",
+            type=float,
+            default=None,
+            help="dapg: the weight's factor per update (0.999)",
+        )
+        p.add_argument(
+            "--slack-reward", type=float, default=None, help="reward every step (paper: 0)"
+        )
+        p.add_argument(
+            "--distance-reward",
+            type=float,
+            default=None,
+            help="weight of the "
+            "decrease in geodesic distance to the goal (paper: 0, sparse success)",
+        )
         p.add_argument("--name", default=None, help="run name (default RECIPE-CHECKPOINT)")
-        p.add_argument("--resume", action="store_true", help="continue the run from its last "
-                       "checkpoint")  # fmt: skip
+        p.add_argument(
+            "--resume", action="store_true", help="continue the run from its last checkpoint"
+        )
         p.add_argument("--seed", type=int, default=0)
-        p.add_argument("--checkpoint-every", type=int, default=10, help="updates between "
-                       "checkpoints")  # fmt: skip
+        p.add_argument(
+            "--checkpoint-every", type=int, default=10, help="updates between checkpoints"
+        )
         p.add_argument("--max-updates", type=int, default=None, help=argparse.SUPPRESS)
 
-    p = add("agreement", cmd_agreement, "how a policy imitates its expert: per-action "
-            "accuracy and agreement along demos, replayed with teacher forcing (use held-out "
-            "demos, e.g. `pirlnav demos --split val`)")  # fmt: skip
+    p = add(
+        "agreement",
+        cmd_agreement,
+        "how a policy imitates its expert: per-action "
+        "accuracy and agreement along demos, replayed with teacher forcing (use held-out "
+        "demos, e.g. `pirlnav demos --split val`)",
+    )
     p.add_argument("target", help="checkpoint .pt or run folder")
     p.add_argument("--demos", required=True, help="demo dataset folder")
     p.add_argument("--envs", type=int, default=16, help="environments replaying together")
-    p.add_argument("--stairs", action="store_true", help="also probe the demos that change "
-                   "storey: the policy's action shares, its agreement and its critic's value "
-                   "before, near, on and after the flight (M demos)")  # fmt: skip
+    p.add_argument(
+        "--stairs",
+        action="store_true",
+        help="also probe the demos that change "
+        "storey: the policy's action shares, its agreement and its critic's value "
+        "before, near, on and after the flight (M demos)",
+    )
     p.add_argument("--out", default=None, help="also write the numbers as JSON")
     p = add("plot", cmd_plot, "plot success, critic loss and learning rates of runs (PNG)")
     p.add_argument("runs", nargs="+", help="run folders (with metrics.jsonl)")
     p.add_argument("--out", default="runs.png", help="PNG path (default runs.png)")
     p.add_argument("--labels", default=None, help="comma-separated legend labels")
 
-    p = add("failures", cmd_failures, "label every failed episode of evaluations with a "
-            "failure mode (paper section 7); failures.json, failures.md, a bar chart, GIFs")
+    p = add(
+        "failures",
+        cmd_failures,
+        "label every failed episode of evaluations with a "
+        "failure mode (paper section 7); failures.json, failures.md, a bar chart, GIFs",
+    )
     p.add_argument("evals", nargs="+", help="evaluation folders (pirlnav eval's output)")
-    p.add_argument("--out", default=None, help="report folder (default: the evaluation "
-                   "folder when one is given, else ./failures)")  # fmt: skip
+    p.add_argument(
+        "--out",
+        default=None,
+        help="report folder (default: the evaluation folder when one is given, else ./failures)",
+    )
     p.add_argument("--no-gifs", action="store_true", help="skip the GIF of each mode")
 
-    p = add("quickstart", cmd_quickstart, "the main job: S houses, FE demos, BC, PIRLNav RL "
-            "finetuning, evaluation on val and test and a report (cached stages: rerun to "
-            "resume)")  # fmt: skip
-    p.add_argument("--scale", default="default", help="default (S houses, about 30 min on 2 "
-                   "cores), large (S and M houses: twice the demos per preset, BC and RL "
-                   "trained on both, evaluated on each; a few hours; docs/results.md) or tiny "
-                   "(a minute, for tests)")  # fmt: skip
-    p.add_argument("--seed", type=int, default=0, help="seed of BC and RL; the houses, "
-                   "episodes, demos and evaluations stay the same, so seeds pair over the "
-                   "same val and test episodes (default 0)")  # fmt: skip
-    p.add_argument("--out", default=None, help="report folder (default DATA/runs/quickstart, "
-                   "or DATA/runs/quickstart-SCALE; -v1 added for benchmark v1, -seedN for a "
-                   "seed other than 0)")  # fmt: skip
+    p = add(
+        "quickstart",
+        cmd_quickstart,
+        "the main job: S houses, FE demos, BC, PIRLNav RL "
+        "finetuning, evaluation on val and test and a report (cached stages: rerun to "
+        "resume)",
+    )
+    p.add_argument(
+        "--scale",
+        default="default",
+        help="default (S houses; --plan estimates the time), large (S and M houses: twice "
+        "the demos per preset, BC and RL trained on both, evaluated on each; "
+        "docs/results.md) or tiny (for tests)",
+    )
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        help="seed of BC and RL; the houses, "
+        "episodes, demos and evaluations stay the same, so seeds pair over the "
+        "same val and test episodes (default 0)",
+    )
+    p.add_argument(
+        "--out",
+        default=None,
+        help="report folder (default DATA/runs/quickstart, "
+        "or DATA/runs/quickstart-SCALE; -v1 added for benchmark v1, -seedN for a "
+        "seed other than 0)",
+    )
     p.add_argument("--plan", action="store_true", help=PLAN_HELP)
     _benchmark(p, "its houses, episodes and demos")
 
-    p = add("reproduce", cmd_reproduce, "reproduce a paper experiment (table2, sources, "
-            "scaling) at a chosen scale, with a report beside the paper's numbers")
-    p.add_argument("experiment", help="table2 (RL-finetuning ablations and VPT), sources (SP "
-                   "vs FE demos), scaling (success against the number of demos) or failures "
-                   "(failure modes of the quickstart's policies; --scale picks which quickstart)")
-    p.add_argument("--scale", default="default", help="tiny (tests), small (under an hour), "
-                   "default (a few hours on 2 cores; BC ~10%% val success), strong (the "
-                   "quickstart's BC with the semantic loss, ~35%%; table2 in ~1.7 h with 3 "
-                   "seeds) or large (the quickstart's large agent on S and M houses, 1M-step "
-                   "RL runs: table2 took 2.3 h with the demos already made, so ~2.7 h from "
-                   "an empty folder and ~1.6 h after `quickstart --scale large` (seed 0) in "
-                   "the same data folder, whose demos and BC it reuses; after table2, "
-                   "--plan gives sources 2.9 h and scaling 2.3 h, which reuse its BC and RL "
-                   "runs where they are the same training; for failures, which quickstart's "
-                   "evaluations)")  # fmt: skip
-    p.add_argument("--seeds", type=int, default=None, help="RL seeds per method (default: "
-                   "the scale's)")  # fmt: skip
-    p.add_argument("--out", default=None, help="report folder (default "
-                   "DATA/reproduce/EXPERIMENT)")  # fmt: skip
-    p.add_argument("--evals", nargs="*", default=None, help="failures: more evaluation "
-                   "folders beside the quickstart's BC and BC -> RL")
-    p.add_argument("--seed", type=int, default=None, help="failures: which quickstart seed's "
-                   "evaluations (the quickstart's --seed; default 0)")
+    p = add(
+        "reproduce",
+        cmd_reproduce,
+        "reproduce a paper experiment (table2, sources, "
+        "scaling) at a chosen scale, with a report beside the paper's numbers",
+    )
+    p.add_argument(
+        "experiment",
+        help="table2 (RL-finetuning ablations and VPT), sources (SP "
+        "vs FE demos), scaling (success against the number of demos) or failures "
+        "(failure modes of the quickstart's policies; --scale picks which quickstart)",
+    )
+    p.add_argument(
+        "--scale",
+        default="default",
+        help="tiny (tests), small, default (the paper's BC without our semantic loss), "
+        "strong (the quickstart's BC with the semantic loss) or large (the quickstart's "
+        "large agent on S and M houses, 1M-step RL runs; it reuses the demos and BC of "
+        "`quickstart --scale large` in the same data folder); for failures, which "
+        "quickstart's evaluations. --plan estimates the time; docs/performance.md has "
+        "what each took",
+    )
+    p.add_argument(
+        "--seeds", type=int, default=None, help="RL seeds per method (default: the scale's)"
+    )
+    p.add_argument("--out", default=None, help="report folder (default DATA/reproduce/EXPERIMENT)")
+    p.add_argument(
+        "--evals",
+        nargs="*",
+        default=None,
+        help="failures: more evaluation folders beside the quickstart's BC and BC -> RL",
+    )
+    p.add_argument(
+        "--seed",
+        type=int,
+        default=None,
+        help="failures: which quickstart seed's evaluations (the quickstart's --seed; default 0)",
+    )
     p.add_argument("--plan", action="store_true", help=PLAN_HELP)
     _benchmark(p, "its houses, episodes and demos")
     return parser

@@ -32,11 +32,13 @@ def resolve_device(spec: str | torch.device = "auto") -> torch.device:
         if index and not index.isdigit():
             raise DeviceError(f"device {spec!r}: expected {DEVICE_CHOICES}")
         if not torch.cuda.is_available():
-            raise DeviceError(f"device {spec!r}: CUDA is not available on this machine "
-                              "(use --device cpu or auto)")  # fmt: skip
+            raise DeviceError(
+                f"device {spec!r}: CUDA is not available on this machine (use --device cpu or auto)"
+            )
         if index and int(index) >= torch.cuda.device_count():
-            raise DeviceError(f"device {spec!r}: this machine has {torch.cuda.device_count()} "
-                              "CUDA device(s)")  # fmt: skip
+            raise DeviceError(
+                f"device {spec!r}: this machine has {torch.cuda.device_count()} CUDA device(s)"
+            )
         return torch.device(text if index else "cuda")
     raise DeviceError(f"device {spec!r}: expected {DEVICE_CHOICES}")
 

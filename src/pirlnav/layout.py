@@ -49,8 +49,9 @@ def episodes_dir(data_dir: PathLike, preset: str, split: str, benchmark: str = "
     return Path(data_dir) / "episodes" / benchmark / preset / split
 
 
-def demos_dir(data_dir: PathLike, source: str, preset: str, split: str,
-              benchmark: str = "v2") -> Path:  # fmt: skip
+def demos_dir(
+    data_dir: PathLike, source: str, preset: str, split: str, benchmark: str = "v2"
+) -> Path:
     """DATA/demos/BENCHMARK/SOURCE/PRESET/SPLIT: where `pirlnav demos` writes a dataset."""
     return Path(data_dir) / "demos" / benchmark / source / preset / split
 

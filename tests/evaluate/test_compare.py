@@ -10,11 +10,16 @@ from pirlnav.cli import main
 from pirlnav.evaluate.compare import compare, to_markdown
 
 
-def write(folder, successes, categories=("bed", "bed", "sofa", "sofa"), order=None,
-          per_house=2):
-    detail = [{"scene_id": f"embedded/v1/S-{i // per_house:06d}",
-               "episode_id": str(i % per_house), "category": c, "success": float(s)}
-              for i, (s, c) in enumerate(zip(successes, categories))]  # fmt: skip
+def write(folder, successes, categories=("bed", "bed", "sofa", "sofa"), order=None, per_house=2):
+    detail = [
+        {
+            "scene_id": f"embedded/v1/S-{i // per_house:06d}",
+            "episode_id": str(i % per_house),
+            "category": c,
+            "success": float(s),
+        }
+        for i, (s, c) in enumerate(zip(successes, categories))
+    ]
     if order:
         detail = [detail[i] for i in order]
     folder.mkdir(parents=True)
@@ -33,8 +38,10 @@ def clustered_half(d, per_house=2):
 
 def test_seed_means_intervals_and_the_paired_difference_by_hand(tmp_path):
     a = [write(tmp_path / "a0", [1, 0, 0, 0]), write(tmp_path / "a1", [1, 1, 0, 0])]
-    b = [write(tmp_path / "b0", [1, 1, 1, 0], order=(3, 2, 1, 0)),  # joined by key
-         write(tmp_path / "b1", [0, 1, 1, 1])]
+    b = [
+        write(tmp_path / "b0", [1, 1, 1, 0], order=(3, 2, 1, 0)),  # joined by key
+        write(tmp_path / "b1", [0, 1, 1, 1]),
+    ]
     r = compare({"a": a, "b": b})
     ra, rb = r["arms"]["a"], r["arms"]["b"]
     assert r["episodes"] == 4 and ra["success_per_seed"] == [0.25, 0.5]
@@ -73,12 +80,16 @@ def test_the_difference_over_seeds_counts_how_runs_vary_with_their_seed(tmp_path
     d = np.array([1, 1, 1, 0.5] * 2) - np.array([2, 2, 1, 0] * 2) / 3
     assert p["ci95"] == pytest.approx(stats.t.ppf(0.975, 7) * d.std(ddof=1) / np.sqrt(8))
     assert p["mean"] > p["ci95"]  # per episode: clear
-    assert p["detectable"] == pytest.approx((stats.t.ppf(0.975, 7) + stats.t.ppf(0.8, 7))
-                                            * d.std(ddof=1) / np.sqrt(8))  # fmt: skip
+    assert p["detectable"] == pytest.approx(
+        (stats.t.ppf(0.975, 7) + stats.t.ppf(0.8, 7)) * d.std(ddof=1) / np.sqrt(8)
+    )
     total = rb["total_vs_first"]
     assert total["ci95"] == pytest.approx(np.hypot(p["ci95"], rb["seeds_vs_first"]["ci95"]))
     assert total["detectable"] > p["detectable"]  # seeds add their own noise
-    assert f"| b | 2 | 75.0 / 100.0 | 87.5 ± {100 * rb['success_ci95_total']:.1f} | +45.8 ± " in to_markdown(r)
+    assert (
+        f"| b | 2 | 75.0 / 100.0 | 87.5 ± {100 * rb['success_ci95_total']:.1f} | +45.8 ± "
+        in to_markdown(r)
+    )
     one = compare({"a": a[:1], "b": b})["arms"]["b"]
     assert "seeds_vs_first" not in one and "total_vs_first" not in one  # one seed of a
 
@@ -89,8 +100,9 @@ def test_gains_and_their_difference_are_paired_over_episodes(tmp_path):
     bc1, rl1 = write(tmp_path / "bc1", [0, 0, 1, 0]), write(tmp_path / "rl1", [1, 1, 1, 0])
     bc2 = write(tmp_path / "bc2", [1, 0, 1, 1])
     rl2 = [write(tmp_path / "rl2a", [1, 0, 1, 1]), write(tmp_path / "rl2b", [1, 1, 1, 1])]
-    r = compare({"bc1": [bc1], "rl1": [rl1], "bc2": [bc2], "rl2": rl2},
-                [("rl1", "bc1"), ("rl2", "bc2")])
+    r = compare(
+        {"bc1": [bc1], "rl1": [rl1], "bc2": [bc2], "rl2": rl2}, [("rl1", "bc1"), ("rl2", "bc2")]
+    )
     g1, g2 = r["gains"]
     se = clustered_half  # 4 episodes in 2 houses
     assert (g1["to"], g1["from"]) == ("rl1", "bc1") and "vs_first" not in g1
@@ -110,7 +122,10 @@ def test_bad_inputs_are_one_line(tmp_path, bad):
     write(tmp_path / "a", [1, 0, 0, 0])
     write(tmp_path / "c", [1, 0, 0], categories=("bed", "bed", "sofa"))
 
-    bad(["compare", "--arm", f"a={tmp_path / 'a'}", "--arm", f"c={tmp_path / 'c'}"], "not the same episodes")
+    bad(
+        ["compare", "--arm", f"a={tmp_path / 'a'}", "--arm", f"c={tmp_path / 'c'}"],
+        "not the same episodes",
+    )
     bad(["compare", "--arm", f"a={tmp_path / 'none'}"], "no results.json")
     bad(["compare", "--arm", "a"], "expected NAME=EVAL")
     bad(["compare", "--arm", f"a={tmp_path / 'a'}", "--gain", "a"], "expected ARM=FROM_ARM")

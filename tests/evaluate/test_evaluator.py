@@ -40,8 +40,9 @@ def test_oracle_succeeds_and_random_rarely(room, room_dataset):
 
 
 def test_summary_tables(room, room_dataset):
-    results = evaluate(OracleAgent(), room_dataset, [room], EnvConfig(num_envs=5),
-                       record_paths=True)  # fmt: skip
+    results = evaluate(
+        OracleAgent(), room_dataset, [room], EnvConfig(num_envs=5), record_paths=True
+    )
     s = summarise(results)
     js = s.to_json()
     assert js["episodes"] == len(results) and set(js["overall"]) >= {"success", "spl", "soft_spl"}
@@ -58,7 +59,9 @@ def test_cli_eval_writes_results_and_videos(tmp_path, capsys):
 
     d = ["--data-dir", str(tmp_path)]
     main(["episodes", *d, "--split", "val", "--houses", "1", "--per-house", "3"])
-    main(["eval", "oracle", *d, "--video", "1", "--resolution", "16", "--out", str(tmp_path / "ev")])
+    main(
+        ["eval", "oracle", *d, "--video", "1", "--resolution", "16", "--out", str(tmp_path / "ev")]
+    )
     out = capsys.readouterr().out
     assert "| all | 3 | 100.0" in out
     res = json.loads((tmp_path / "ev" / "results.json").read_text())
@@ -92,8 +95,9 @@ def short_episodes(size: int) -> EnvConfig:
     """Two envs, 64x64 frames, 40-step episodes: a policy evaluation in a second."""
     from pirlnav.config import SimConfig, TaskConfig
 
-    return EnvConfig(sim=SimConfig(height=size, width=size),
-                     task=TaskConfig(max_episode_steps=40), num_envs=2)  # fmt: skip
+    return EnvConfig(
+        sim=SimConfig(height=size, width=size), task=TaskConfig(max_episode_steps=40), num_envs=2
+    )
 
 
 def test_policy_agent_on_an_explicit_cpu_device_acts_as_the_default(room, room_dataset, tmp_path):
@@ -103,8 +107,11 @@ def test_policy_agent_on_an_explicit_cpu_device_acts_as_the_default(room, room_d
     runs = []
     for kw in ({}, {"device": "cpu"}):
         agent = PolicyAgent.from_checkpoint(ckpt, sample=True, seed=3, **kw)
-        runs.append(evaluate(agent, room_dataset, [room], short_episodes(64), num_episodes=3,
-                             record_paths=True))  # fmt: skip
+        runs.append(
+            evaluate(
+                agent, room_dataset, [room], short_episodes(64), num_episodes=3, record_paths=True
+            )
+        )
     for a, b in zip(*runs, strict=True):
         assert a.num_steps == b.num_steps and np.array_equal(a.path, b.path)
 
@@ -143,8 +150,12 @@ def test_policy_agent_runs_a_cpu_checkpoint_on_cuda(room, room_dataset, tmp_path
         keys = agent.policy.obs_keys
         t = agent.to_device({k: obs[k] for k in keys})
         with torch.no_grad():
-            out, _, _ = agent.policy(t, agent.prev[:2], torch.zeros(2, device=agent.device),
-                                     agent.policy.initial_hidden(2))  # fmt: skip
+            out, _, _ = agent.policy(
+                t,
+                agent.prev[:2],
+                torch.zeros(2, device=agent.device),
+                agent.policy.initial_hidden(2),
+            )
         logits.append(out.cpu())
     torch.testing.assert_close(logits[0], logits[1], rtol=1e-3, atol=1e-4)
     results = evaluate(gpu, room_dataset, [room], short_episodes(64), num_episodes=2)

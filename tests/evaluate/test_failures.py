@@ -87,8 +87,9 @@ def recorded(hall):
         eps.append(Episode(str(k), scene_id(hall), start, yaw, "sofa", 0.0))
         scripts.append(actions if actions is not None else [STOP])
     ds = EpisodeDataset(eps, {goal_key(eps[0].scene_id, "sofa"): goals["sofa"]})
-    results, arrays = evaluate_with_trajectories(ScriptedAgent(scripts), ds, [hall],
-                                                 EnvConfig(sim, task, num_envs=3))  # fmt: skip
+    results, arrays = evaluate_with_trajectories(
+        ScriptedAgent(scripts), ds, [hall], EnvConfig(sim, task, num_envs=3)
+    )
     traj = Trajectories({**arrays, "format_version": np.asarray(FORMAT_VERSION)})
     return results, traj, goals
 
@@ -186,13 +187,19 @@ def test_the_goal_storey_breakdown_splits_the_episodes_that_need_the_stairs():
 
     # four episodes in two-storey houses: two start on the goal's storey (one solved), two
     # below it (none solved: one never climbed, one climbed and stopped at a look-alike)
-    arrays = {"success": np.array([1, 0, 0, 0], np.float32),
-              "goal_category": np.zeros(4, np.int16), "d0": np.full(4, 3.0, np.float32),
-              "num_floors": np.full(4, 2, np.int16),
-              "start_floor": np.array([0, 1, 0, 0], np.int16),
-              "goal_floor": np.array([0, 1, 1, 1], np.int16)}  # fmt: skip
-    labels = [EpisodeLabel(1, "1", "early_stop"), EpisodeLabel(2, "2", "inter_floor"),
-              EpisodeLabel(3, "3", "semantic_confusion")]  # fmt: skip
+    arrays = {
+        "success": np.array([1, 0, 0, 0], np.float32),
+        "goal_category": np.zeros(4, np.int16),
+        "d0": np.full(4, 3.0, np.float32),
+        "num_floors": np.full(4, 2, np.int16),
+        "start_floor": np.array([0, 1, 0, 0], np.int16),
+        "goal_floor": np.array([0, 1, 1, 1], np.int16),
+    }
+    labels = [
+        EpisodeLabel(1, "1", "early_stop"),
+        EpisodeLabel(2, "2", "inter_floor"),
+        EpisodeLabel(3, "3", "semantic_confusion"),
+    ]
     rows = breakdowns(Trajectories(arrays), labels)["goal_storey"]
     same, other = rows["on the start's storey"], rows["on another storey"]
     assert (same["episodes"], same["success"], same["failed"]) == (2, 0.5, 1)

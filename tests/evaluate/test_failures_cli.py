@@ -19,8 +19,21 @@ def evals(tmp_path_factory):
     d = ["--data-dir", str(root)]
     main(["episodes", *d, "--split", "val", "--houses", "1", "--per-house", "6"])
     for agent in ("random", "forward"):
-        main(["eval", agent, *d, "--resolution", "16", "--envs", "3", "--video", "3",
-              "--out", str(root / "evals" / agent)])  # fmt: skip
+        main(
+            [
+                "eval",
+                agent,
+                *d,
+                "--resolution",
+                "16",
+                "--envs",
+                "3",
+                "--video",
+                "3",
+                "--out",
+                str(root / "evals" / agent),
+            ]
+        )
     return root
 
 
@@ -98,8 +111,12 @@ def test_reproduce_failures_beside_the_paper(evals, tmp_path, capsys):
 def test_reproduce_failures_of_a_two_preset_quickstart(evals, tmp_path, capsys):
     """`--scale large` reads DATA/runs/quickstart-large: BC and BC -> RL on each preset's val."""
     quick = tmp_path / "runs" / "quickstart-large" / "evals"
-    for name, src in (("bc", "random"), ("pirlnav", "forward"), ("bc-M", "forward"),
-                      ("pirlnav-M", "random")):  # fmt: skip
+    for name, src in (
+        ("bc", "random"),
+        ("pirlnav", "forward"),
+        ("bc-M", "forward"),
+        ("pirlnav-M", "random"),
+    ):
         shutil.copytree(evals / "evals" / src, quick / name)
     res = reproduce("failures", str(tmp_path), scale="large")
     assert list(res["failures"]) == ["BC (S)", "BC -> RL (S)", "BC (M)", "BC -> RL (M)"]
@@ -120,8 +137,12 @@ def test_reproduce_failures_reads_the_quickstart_seed_it_is_given(evals, tmp_pat
     """`--seed 1` reads DATA/runs/quickstart-large-seed1 (quickstart --seed 1) and reports in
     failures-large-seed1; seed 0's folder is neither needed nor read."""
     quick = tmp_path / "runs" / "quickstart-large-seed1" / "evals"
-    for name, src in (("bc", "random"), ("pirlnav", "forward"), ("bc-M", "random"),
-                      ("pirlnav-M", "forward")):  # fmt: skip
+    for name, src in (
+        ("bc", "random"),
+        ("pirlnav", "forward"),
+        ("bc-M", "random"),
+        ("pirlnav-M", "forward"),
+    ):
         shutil.copytree(evals / "evals" / src, quick / name)
     with pytest.raises(ValueError, match="quickstart-large/evals"):
         reproduce("failures", str(tmp_path), scale="large")
@@ -130,9 +151,21 @@ def test_reproduce_failures_reads_the_quickstart_seed_it_is_given(evals, tmp_pat
     assert (tmp_path / "reproduce" / "failures-large-seed1" / "report.md").exists()
     shutil.rmtree(quick / "bc")
     with pytest.raises(SystemExit) as exc:
-        main(["reproduce", "failures", "--scale", "large", "--seed", "1", "--data-dir",
-              str(tmp_path)])  # fmt: skip
+        main(
+            [
+                "reproduce",
+                "failures",
+                "--scale",
+                "large",
+                "--seed",
+                "1",
+                "--data-dir",
+                str(tmp_path),
+            ]
+        )
     assert exc.value.code == 2 and "--seed 1" in capsys.readouterr().err
     with pytest.raises(SystemExit) as exc:
         main(["reproduce", "table2", "--seed", "1", "--data-dir", str(tmp_path)])
-    assert exc.value.code == 2 and "--seed is for `reproduce failures` only" in capsys.readouterr().err
+    assert (
+        exc.value.code == 2 and "--seed is for `reproduce failures` only" in capsys.readouterr().err
+    )

@@ -44,15 +44,22 @@ def test_with_one_episode_per_house_clustering_cannot_widen_it():
 def test_one_house_or_one_seed_has_no_interval():
     assert math.isnan(clustered_se([1, 0, 1], ["A", "A", "A"])[1])
     assert math.isnan(seed_ci([0.5])[1])
-    assert seed_ci([0.25, 0.5])[1] == pytest.approx(stats.t.ppf(0.975, 1) * np.std([0.25, 0.5], ddof=1) / math.sqrt(2))
+    assert seed_ci([0.25, 0.5])[1] == pytest.approx(
+        stats.t.ppf(0.975, 1) * np.std([0.25, 0.5], ddof=1) / math.sqrt(2)
+    )
 
 
 def test_detectable_difference_is_about_2_8_standard_errors():
     assert detectable(0.01, float("inf")) == pytest.approx((1.959964 + 0.841621) * 0.01, rel=1e-5)
-    assert detectable(0.01, 9) == pytest.approx((stats.t.ppf(0.975, 9) + stats.t.ppf(0.8, 9)) * 0.01)
+    assert detectable(0.01, 9) == pytest.approx(
+        (stats.t.ppf(0.975, 9) + stats.t.ppf(0.8, 9)) * 0.01
+    )
 
 
 def test_combined_half_widths_and_json_safe():
     assert combined(3.0, 4.0) == 5.0 and combined(3.0, float("nan")) == 3.0
     assert math.isnan(combined(float("nan")))
-    assert json_safe({"a": [float("nan"), 1.0], "b": (2, float("nan"))}) == {"a": [None, 1.0], "b": [2, None]}
+    assert json_safe({"a": [float("nan"), 1.0], "b": (2, float("nan"))}) == {
+        "a": [None, 1.0],
+        "b": [2, None],
+    }

@@ -74,12 +74,40 @@ def test_probe_counts_every_step_of_every_climb_in_its_phase(stair_demos):
 
 def test_agreement_stairs_cli(stair_data, capsys, tmp_path):
     data, folder, _, _ = stair_data
-    main(["bc", "--demos", str(folder), "--data-dir", str(tmp_path), "--steps", "64",
-          "--envs", "2", "--max-updates", "1", "--name", "probe"])  # fmt: skip
+    main(
+        [
+            "bc",
+            "--demos",
+            str(folder),
+            "--data-dir",
+            str(tmp_path),
+            "--steps",
+            "64",
+            "--envs",
+            "2",
+            "--max-updates",
+            "1",
+            "--name",
+            "probe",
+        ]
+    )
     capsys.readouterr()
     out_json = tmp_path / "probe.json"
-    main(["agreement", str(tmp_path / "runs" / "probe"), "--demos", str(folder), "--data-dir",
-          str(data), "--envs", "4", "--stairs", "--out", str(out_json)])  # fmt: skip
+    main(
+        [
+            "agreement",
+            str(tmp_path / "runs" / "probe"),
+            "--demos",
+            str(folder),
+            "--data-dir",
+            str(data),
+            "--envs",
+            "4",
+            "--stairs",
+            "--out",
+            str(out_json),
+        ]
+    )
     out = capsys.readouterr().out
     assert "stairs probe:" in out and "on the flight" in out and "by share of the rise" in out
     import json
@@ -117,6 +145,7 @@ def test_write_first_demos_keeps_the_first_n(stair_data, tmp_path):
     _, folder, demos, _ = stair_data
     got = load_demos(write_first_demos(folder, tmp_path / "first", 15))
     assert [e.episode_id for e in got.episodes.episodes] == [
-        e.episode_id for e in demos.episodes.episodes[:15]]
+        e.episode_id for e in demos.episodes.episodes[:15]
+    ]
     assert np.array_equal(got.actions, demos.actions[: demos.offsets[15]])
     assert got.meta["first"] == 15

@@ -28,8 +28,10 @@ def test_default_scale_is_the_paper_recipe_shape():
 
 def test_stages_skip_what_is_done(capsys):
     ran = []
-    stages = [Stage("a", 1, lambda: True, lambda: ran.append("a")),
-              Stage("b", 1, lambda: False, lambda: ran.append("b"))]  # fmt: skip
+    stages = [
+        Stage("a", 1, lambda: True, lambda: ran.append("a")),
+        Stage("b", 1, lambda: False, lambda: ran.append("b")),
+    ]
     seconds = run_stages(stages, "t")
     assert ran == ["b"] and seconds["a"] == 0.0
     out = capsys.readouterr().out
@@ -37,8 +39,10 @@ def test_stages_skip_what_is_done(capsys):
 
 
 def test_a_copied_stage_does_not_count_in_the_pace(capsys):
-    stages = [Stage("copied", 1000, lambda: False, lambda: True),
-              Stage("next", 100, lambda: False, lambda: None)]  # fmt: skip
+    stages = [
+        Stage("copied", 1000, lambda: False, lambda: True),
+        Stage("next", 100, lambda: False, lambda: None),
+    ]
     run_stages(stages, "t")
     out = capsys.readouterr().out
     assert "copied: took 0 s (copied)" in out
@@ -71,10 +75,12 @@ def test_each_kind_of_stage_is_paced_by_its_own_kind(monkeypatch, capsys):
     def taking(seconds):
         return lambda: clock.__setitem__(0, clock[0] + seconds)
 
-    stages = [Stage("sp S", 600, lambda: False, taking(300), kind="demo-sp"),
-              Stage("bc one", 300, lambda: False, taking(300), kind="bc"),
-              Stage("sp M", 600, lambda: False, taking(300), kind="demo-sp"),
-              Stage("bc two", 300, lambda: False, taking(300), kind="bc")]  # fmt: skip
+    stages = [
+        Stage("sp S", 600, lambda: False, taking(300), kind="demo-sp"),
+        Stage("bc one", 300, lambda: False, taking(300), kind="bc"),
+        Stage("sp M", 600, lambda: False, taking(300), kind="demo-sp"),
+        Stage("bc two", 300, lambda: False, taking(300), kind="bc"),
+    ]
     run_stages(stages, "t")
     out = capsys.readouterr().out
     assert "bc one (about 2.5 min;" in out  # no BC finished yet: all stages' pace, 0.5
@@ -95,9 +101,20 @@ def test_quickstart_tiny_interrupted_then_resumed(tmp_path, monkeypatch):
 
     monkeypatch.setattr(api, "finetune", failing_finetune)
     with pytest.raises(KeyboardInterrupt):
-        cli.cmd_quickstart(type("A", (), {"data_dir": str(tmp_path), "scale": "tiny",
-                                          "out": None, "seed": 0, "plan": False,
-                                          "benchmark": "v2"})())  # fmt: skip
+        cli.cmd_quickstart(
+            type(
+                "A",
+                (),
+                {
+                    "data_dir": str(tmp_path),
+                    "scale": "tiny",
+                    "out": None,
+                    "seed": 0,
+                    "plan": False,
+                    "benchmark": "v2",
+                },
+            )()
+        )
     root = tmp_path / "runs" / "quickstart-tiny"
     bc_ckpt = root / "bc" / "checkpoints" / "last.pt"
     assert bc_ckpt.exists() and not (root / "report.md").exists()
@@ -111,7 +128,10 @@ def test_quickstart_tiny_interrupted_then_resumed(tmp_path, monkeypatch):
         assert 0.0 <= results[name]["success"] <= 1.0
     assert results["seconds"] > 0
     tiny = SCALES["tiny"]
-    assert results["benchmark"] == "v2" and results["test"]["pirlnav"]["episodes"] == tiny.test_episodes
+    assert (
+        results["benchmark"] == "v2"
+        and results["test"]["pirlnav"]["episodes"] == tiny.test_episodes
+    )
     assert results["test"]["bc"]["houses"] == tiny.val_houses  # the subset spans every house
     test_eval = json.loads((root / "evals" / "pirlnav-test" / "results.json").read_text())
     assert test_eval["split"] == "test" and test_eval["benchmark"] == "v2"
@@ -135,8 +155,14 @@ def test_paired_difference_by_hand(tmp_path):
 
     def write(name, successes, order=(0, 1, 2, 3)):
         # two scenes, each numbering its episodes from 0 (as habitat does per content file)
-        detail = [{"scene_id": f"embedded/v1/S-00000{i // 2}", "episode_id": str(i % 2),
-                   "success": float(s)} for i, s in enumerate(successes)]  # fmt: skip
+        detail = [
+            {
+                "scene_id": f"embedded/v1/S-00000{i // 2}",
+                "episode_id": str(i % 2),
+                "success": float(s),
+            }
+            for i, s in enumerate(successes)
+        ]
         detail = [detail[i] for i in order]
         (tmp_path / name).write_text(json.dumps({"episodes_detail": detail}))
         return tmp_path / name
@@ -157,8 +183,9 @@ def test_paired_difference_by_hand(tmp_path):
         paired_difference(bc, other)
 
 
-def test_changed_settings_rerun_what_they_touch_and_the_report_follows_the_runs(tmp_path,
-                                                                               monkeypatch):
+def test_changed_settings_rerun_what_they_touch_and_the_report_follows_the_runs(
+    tmp_path, monkeypatch
+):
     from dataclasses import replace
 
     import pirlnav.experiments.quickstart as qs
@@ -188,8 +215,15 @@ def test_two_presets_train_together_and_report_each(tmp_path, monkeypatch, capsy
     tiny = qs.SCALES["tiny"]
     monkeypatch.setitem(qs.SCALES, "tiny-sm", replace(tiny, presets=("S", "M")))
     # more S demos than the scale's (a larger scale collected them): BC sees the first ones
-    api.collect_demos("fe", preset="S", num=tiny.demos + 6, per_house=tiny.demos_per_house,
-                      envs=4, data_dir=tmp_path, progress=False)  # fmt: skip
+    api.collect_demos(
+        "fe",
+        preset="S",
+        num=tiny.demos + 6,
+        per_house=tiny.demos_per_house,
+        envs=4,
+        data_dir=tmp_path,
+        progress=False,
+    )
     cli.main(["quickstart", "--data-dir", str(tmp_path), "--scale", "tiny-sm"])
     root = tmp_path / "runs" / "quickstart-tiny-sm"
     results = json.loads((root / "results.json").read_text())
@@ -202,8 +236,14 @@ def test_two_presets_train_together_and_report_each(tmp_path, monkeypatch, capsy
     bc_config = json.loads((root / "bc" / "config.json").read_text())
     s_demos, m_demos = bc_config["demos"]
     assert s_demos.endswith(f"S/train-first{tiny.demos}") and m_demos.endswith("M/train")
-    assert json.loads((tmp_path / "demos" / "v2" / "fe" / "S" / f"train-first{tiny.demos}" /
-                       "meta.json").read_text())["demos"] == tiny.demos  # fmt: skip
+    assert (
+        json.loads(
+            (
+                tmp_path / "demos" / "v2" / "fe" / "S" / f"train-first{tiny.demos}" / "meta.json"
+            ).read_text()
+        )["demos"]
+        == tiny.demos
+    )
     rl_config = json.loads((root / "pirlnav" / "config.json").read_text())
     assert [p.split("/")[-3] for p in rl_config["episodes"]] == ["S", "M"]  # EPISODES/PRESET/..
     assert (root / "evals" / "pirlnav-M" / "results.json").exists()
@@ -234,8 +274,10 @@ def test_a_second_seed_trains_beside_the_first_on_the_same_data(tmp_path, capsys
     results = json.loads((second / "results.json").read_text())
     assert (results["sizes"]["bc_seed"], results["sizes"]["rl_seed"]) == (1, 1)
     assert "BC seed 1, RL seed 1" in (second / "report.md").read_text()
-    weights = [torch.load(r / "bc" / "checkpoints" / "last.pt", weights_only=False)
-               for r in (first, second)]  # fmt: skip
+    weights = [
+        torch.load(r / "bc" / "checkpoints" / "last.pt", weights_only=False)
+        for r in (first, second)
+    ]
     assert weights[0].keys() == weights[1].keys()
     a, b = (w["policy"] for w in weights)
     assert any(not torch.equal(a[k], b[k]) for k in a)  # another initialisation and order
@@ -247,11 +289,17 @@ def test_a_second_seed_trains_beside_the_first_on_the_same_data(tmp_path, capsys
 
 def test_a_plan_names_each_stages_work_and_runs_nothing(capsys, tmp_path):
     ran = []
-    stages = [Stage("made", 50, lambda: True, lambda: ran.append("made")),
-              Stage("twin", 3000, lambda: False, lambda: ran.append("twin"),
-                    twin=lambda: tmp_path / "other-run"),
-              Stage("left", 600, lambda: False, lambda: ran.append("left"),
-                    twin=lambda: None)]  # fmt: skip
+    stages = [
+        Stage("made", 50, lambda: True, lambda: ran.append("made")),
+        Stage(
+            "twin",
+            3000,
+            lambda: False,
+            lambda: ran.append("twin"),
+            twin=lambda: tmp_path / "other-run",
+        ),
+        Stage("left", 600, lambda: False, lambda: ran.append("left"), twin=lambda: None),
+    ]
     assert plan_stages(stages, "t") == 600  # only the stage with work to do counts
     out = capsys.readouterr().out
     assert ran == []
@@ -263,13 +311,16 @@ def test_a_plan_names_each_stages_work_and_runs_nothing(capsys, tmp_path):
     stages[1] = Stage("twin", 3000, lambda: False, lambda: True, twin=lambda: tmp_path)
     run_stages(stages, "t")
     assert "twin (a copy of the same finished run; about 10.0 min left in all)" in (
-        capsys.readouterr().out)
+        capsys.readouterr().out
+    )
     assert plan_stages(stages[:1], "t") == 0 and "nothing left to run" in capsys.readouterr().out
 
 
 def test_quickstart_plan_writes_nothing(tmp_path, capsys):
-    assert cli.main(["quickstart", "--scale", "tiny", "--data-dir", str(tmp_path / "d"),
-                     "--plan"]) is None  # fmt: skip
+    assert (
+        cli.main(["quickstart", "--scale", "tiny", "--data-dir", str(tmp_path / "d"), "--plan"])
+        is None
+    )
     out = capsys.readouterr().out
     assert "[quickstart 1/" in out and "to run" in out and "nothing was run" in out
     assert not any(tmp_path.iterdir())

@@ -10,12 +10,12 @@ import numpy as np
 import pytest
 
 import pirlnav.cli as cli
+from pirlnav.experiments.quickstart import SCALES as QUICKSTART_SCALES
 from pirlnav.experiments.reproduce import (
     SCALES,
     pick_equal_train_success,
     reproduce,
 )
-from pirlnav.experiments.quickstart import SCALES as QUICKSTART_SCALES
 from pirlnav.experiments.reproduce_report import PAPER_TABLE2, TABLE2_NAMES
 from pirlnav.experts.demos import load_demos
 
@@ -63,19 +63,36 @@ def test_scales_are_frozen_and_shaped_like_the_paper():
     assert d.semantic_aux == 0.0  # the paper's BC; `strong` is the quickstart's agent
     s, q = SCALES["strong"], QUICKSTART_SCALES["default"]
     assert (s.bc_steps, s.semantic_aux, s.demos, s.demos_per_house, s.rl_houses) == (
-        q.bc_steps, q.semantic_aux, q.demos, q.demos_per_house, q.rl_houses)
+        q.bc_steps,
+        q.semantic_aux,
+        q.demos,
+        q.demos_per_house,
+        q.rl_houses,
+    )
     assert s.rl_steps == 1_000_000 and s.seeds == 3
     big, qbig = SCALES["large"], QUICKSTART_SCALES["large"]  # the quickstart's large agent
     assert (big.presets, big.demos, big.bc_steps, big.semantic_aux, big.rl_houses) == (
-        qbig.presets, qbig.demos, qbig.bc_steps, qbig.semantic_aux, qbig.rl_houses)
+        qbig.presets,
+        qbig.demos,
+        qbig.bc_steps,
+        qbig.semantic_aux,
+        qbig.rl_houses,
+    )
     assert big.rl_steps == 1_000_000 and big.seeds == 3
 
 
 def test_table2(data, table2):
     root = data / "out" / "table2"
     rows = table2["rows"]
-    assert [r["key"] for r in rows] == ["bc", "naive", "critic-only", "critic-decay",
-                                        "actor-warmup", "vpt", "pirlnav"]  # fmt: skip
+    assert [r["key"] for r in rows] == [
+        "bc",
+        "naive",
+        "critic-only",
+        "critic-decay",
+        "actor-warmup",
+        "vpt",
+        "pirlnav",
+    ]
     for r in rows:
         numbers_ok(r)
         assert r["runs"] == 1 and r["success_std"] == 0.0
@@ -92,8 +109,11 @@ def test_table2(data, table2):
             assert e["vs_frozen"] == 0.0  # the same frozen actor and seed: the same rollouts
     # paired against PIRLNav over the same val episodes, each recipe and BC an arm
     arms = table2["paired"]["arms"]
-    assert list(arms) == [TABLE2_NAMES["pirlnav"], *(TABLE2_NAMES[k] for k in TABLE2_NAMES
-                                                     if k != "pirlnav"), "BC"]  # fmt: skip
+    assert list(arms) == [
+        TABLE2_NAMES["pirlnav"],
+        *(TABLE2_NAMES[k] for k in TABLE2_NAMES if k != "pirlnav"),
+        "BC",
+    ]
     assert "paired_vs_first" not in arms[TABLE2_NAMES["pirlnav"]]
     by_key = {r["method"]: r for r in rows}
     for name, arm in arms.items():
@@ -140,7 +160,8 @@ def test_sources(data, sources, table2):
     assert bc_sp["success"] == pytest.approx(rows[0]["bc"]["success"])
     picked = rows[0]["equal_train_success"]["bc_step"]
     assert paired["BC → RL, equal BC train success"]["arms"]["BC → RL SP"]["evals"][0].endswith(
-        f"rl-sp-{picked:010d}-s0/results.json")
+        f"rl-sp-{picked:010d}-s0/results.json"
+    )
     assert "## Paired against FE, per category" in report and "### BC → RL, equal BC" in report
     # each source's RL gain over its own BC at equal steps, SP's against FE's
     g_fe, g_sp = sources["gains"]
@@ -158,8 +179,12 @@ def test_sources(data, sources, table2):
     assert sum(k.startswith("evaluate") for k in times) == 2 + 2 + 2 + 2 * 3  # checkpoints each
     assert rows[0]["rl_equal_steps"]["success_seeds_ci95"] is None
     for src in ("sp", "fe"):
-        ckpts = sorted(p.name for p in (data / "runs/reproduce/sources/tiny" / f"bc-{src}" /
-                                        "checkpoints").glob("ckpt-*.pt"))  # fmt: skip
+        ckpts = sorted(
+            p.name
+            for p in (data / "runs/reproduce/sources/tiny" / f"bc-{src}" / "checkpoints").glob(
+                "ckpt-*.pt"
+            )
+        )
         assert ckpts == [f"ckpt-{s:010d}.pt" for s in steps]
     # BC in resumed pieces is the same run as BC in one go (table2's: same demos, steps, seed).
     pieces = (data / "runs/reproduce/sources/tiny/bc-fe/metrics.jsonl").read_text().splitlines()
@@ -175,8 +200,10 @@ def test_sources_take_hd_once_enough_is_recorded(tmp_path):
     p = SimpleNamespace(data=tmp_path, sc=SCALES["tiny"], presets=("S",), benchmark="v2")
     hd = tmp_path / "demos" / "v2" / "hd" / "S" / "train"
     hd.mkdir(parents=True)
-    for n, want in ((SCALES["tiny"].demos - 1, ("sp", "fe")), (SCALES["tiny"].demos, ("sp", "fe",
-                                                                                      "hd"))):
+    for n, want in (
+        (SCALES["tiny"].demos - 1, ("sp", "fe")),
+        (SCALES["tiny"].demos, ("sp", "fe", "hd")),
+    ):
         (hd / "meta.json").write_text(json.dumps({"demos": n}))
         sources, note = with_hd(p)
         assert sources == want, note
@@ -205,8 +232,7 @@ def test_scaling(data, scaling):
     g4, g8 = scaling["gains"]
     assert (g4["to"], g4["from"]) == ("BC → RL, 4 demos", "BC, 4 demos") and "vs_first" not in g4
     for g, r in zip((g4, g8), rows):
-        assert g["mean"] == pytest.approx(
-            r["paired"]["arms"]["BC → RL"]["paired_vs_first"]["mean"])
+        assert g["mean"] == pytest.approx(r["paired"]["arms"]["BC → RL"]["paired_vs_first"]["mean"])
     assert g8["vs_first"]["mean"] == pytest.approx(g8["mean"] - g4["mean"])
     assert "## Does the RL gain shrink as the demos grow? Paired" in report
     assert "the per-episode difference from `BC → RL, 4 demos` − `BC, 4 demos`'s gain" in report
@@ -215,24 +241,29 @@ def test_scaling(data, scaling):
     # the BC on all 8 demos is table2's and sources' FE BC: copied from one, not trained again
     runs = data / "runs" / "reproduce"
     mine = (runs / "scaling/tiny/bc-n8/metrics.jsonl").read_text()
-    assert mine in ((runs / "sources/tiny/bc-fe/metrics.jsonl").read_text(),
-                    (runs / "table2/tiny/bc/metrics.jsonl").read_text())
+    assert mine in (
+        (runs / "sources/tiny/bc-fe/metrics.jsonl").read_text(),
+        (runs / "table2/tiny/bc/metrics.jsonl").read_text(),
+    )
     assert (runs / "scaling/tiny/bc-n4/metrics.jsonl").read_text() != mine
     # and so is the RL from it: the same finetuning from the same weights, copied too
     rl = json.loads((runs / "scaling/tiny/pirlnav-n8-s0/config.json").read_text())
     assert rl["from"].endswith("scaling/tiny/bc-n8")
     assert Path(rl["copied_from"]).name in ("pirlnav-s0", "rl-fe-0000000768-s0")  # table2's or
     # sources' equal-steps FE run: its BC, trained in pieces, holds the very same weights
-    assert "copied_from" not in json.loads((runs / "scaling/tiny/pirlnav-n4-s0/config.json")
-                                          .read_text())  # fmt: skip
+    assert "copied_from" not in json.loads(
+        (runs / "scaling/tiny/pirlnav-n4-s0/config.json").read_text()
+    )
     assert json.loads((runs / "scaling/tiny/bc-n8/stage.json").read_text())["args"]["name"] == (
-        "reproduce/scaling/tiny/bc-n8")
+        "reproduce/scaling/tiny/bc-n8"
+    )
     full = load_demos(data / "demos/v2/fe/S/train")
     first = load_demos(data / "demos/v2/fe/S/train-first4")
     assert len(full) == 8 and len(first) == 4
     assert np.array_equal(first.actions, full.actions[: first.offsets[-1]])
     assert [e.episode_id for e in first.episodes.episodes] == [
-        e.episode_id for e in full.episodes.episodes[:4]]  # fmt: skip
+        e.episode_id for e in full.episodes.episodes[:4]
+    ]
 
 
 def test_second_call_is_cached(data, table2, sources, scaling, capsys):
@@ -241,8 +272,18 @@ def test_second_call_is_cached(data, table2, sources, scaling, capsys):
     assert len(stamps) > 40
     capsys.readouterr()
     for name, first in (("table2", table2), ("sources", sources), ("scaling", scaling)):
-        again = cli.main(["reproduce", name, "--scale", "tiny", "--data-dir", str(data),
-                          "--out", str(data / "out" / name)])  # fmt: skip
+        again = cli.main(
+            [
+                "reproduce",
+                name,
+                "--scale",
+                "tiny",
+                "--data-dir",
+                str(data),
+                "--out",
+                str(data / "out" / name),
+            ]
+        )
         assert again is None
         out = capsys.readouterr().out
         stage_lines = [x for x in out.splitlines() if x.startswith(f"[reproduce {name} ")]
@@ -258,8 +299,10 @@ def test_equal_train_success_finetunes_the_picked_checkpoint(data, sources, monk
     import pirlnav.experiments.reproduce as rp
 
     def first(ts):
-        return {"target": 0.5, "picked": {s: {"step": v[0][0], "train_success": v[0][1]}
-                                          for s, v in ts.items()}}  # fmt: skip
+        return {
+            "target": 0.5,
+            "picked": {s: {"step": v[0][0], "train_success": v[0][1]} for s, v in ts.items()},
+        }
 
     monkeypatch.setattr(rp, "pick_equal_train_success", first)
     res = reproduce("sources", str(data), "tiny", out=str(data / "out" / "sources-early"))
@@ -282,8 +325,10 @@ def test_bc_pieces_keep_checkpoints_on_the_save_grid():
 
 
 def test_pick_equal_train_success():
-    ts = {"sp": [(100, 0.05), (200, 0.20), (300, 0.30)],
-          "fe": [(100, 0.10), (200, 0.40), (300, 0.60)]}  # fmt: skip
+    ts = {
+        "sp": [(100, 0.05), (200, 0.20), (300, 0.30)],
+        "fe": [(100, 0.10), (200, 0.40), (300, 0.60)],
+    }
     sel = pick_equal_train_success(ts)
     assert sel["target"] == 0.30  # the highest level both reach
     assert sel["picked"]["sp"] == {"step": 300, "train_success": 0.30}
@@ -292,11 +337,14 @@ def test_pick_equal_train_success():
     assert tie["picked"]["a"]["step"] == 2  # the later checkpoint on ties
 
 
-@pytest.mark.parametrize("argv, match", [
-    (["reproduce", "table3"], "unknown experiment 'table3'"),
-    (["reproduce", "table2", "--scale", "huge"], "unknown reproduce scale 'huge'"),
-    (["reproduce", "scaling", "--seeds", "0"], "--seeds must be at least 1"),
-])  # fmt: skip
+@pytest.mark.parametrize(
+    "argv, match",
+    [
+        (["reproduce", "table3"], "unknown experiment 'table3'"),
+        (["reproduce", "table2", "--scale", "huge"], "unknown reproduce scale 'huge'"),
+        (["reproduce", "scaling", "--seeds", "0"], "--seeds must be at least 1"),
+    ],
+)
 def test_bad_input_exits_2(tmp_path, capsys, argv, match):
     with pytest.raises(SystemExit) as exc:
         cli.main([*argv, "--data-dir", str(tmp_path)])
@@ -334,16 +382,17 @@ def test_bc_pieces_resume_after_a_kill(data, table2, monkeypatch):
     run, stage = bc_in_pieces(data, "tiny")
     with pytest.raises(KeyboardInterrupt):
         stage.run()
-    assert sorted(x.name for x in (run / "checkpoints").glob("ckpt-*.pt")) == [
-        "ckpt-0000000256.pt"]  # fmt: skip
+    assert sorted(x.name for x in (run / "checkpoints").glob("ckpt-*.pt")) == ["ckpt-0000000256.pt"]
     monkeypatch.undo()
     run, stage = bc_in_pieces(data, "tiny")  # a new invocation builds its stages again
     stage.run()
     assert sorted(x.name for x in (run / "checkpoints").glob("ckpt-*.pt")) == [
-        f"ckpt-{s:010d}.pt" for s in (256, 512, 768)]  # fmt: skip
+        f"ckpt-{s:010d}.pt" for s in (256, 512, 768)
+    ]
     whole = data / "runs/reproduce/table2/tiny/bc/metrics.jsonl"
     assert _without_speed((run / "metrics.jsonl").read_text().splitlines()) == _without_speed(
-        whole.read_text().splitlines())  # fmt: skip
+        whole.read_text().splitlines()
+    )
 
 
 def test_bc_pieces_resume_after_a_kill_between_checkpoints(data, table2, monkeypatch):
@@ -376,7 +425,8 @@ def test_bc_pieces_resume_after_a_kill_between_checkpoints(data, table2, monkeyp
     run, stage = bc_in_pieces(data, "tiny-long")
     stage.run()
     assert sorted(x.name for x in (run / "checkpoints").glob("ckpt-*.pt")) == [
-        f"ckpt-{s * spu:010d}.pt" for s in (20, 40, 60)]  # fmt: skip (the last: BC's own)
+        f"ckpt-{s * spu:010d}.pt" for s in (20, 40, 60)
+    ]  # the last: BC's own
     assert last_step(run) == 60 * spu
     steps = [json.loads(x)["step"] for x in (run / "metrics.jsonl").read_text().splitlines()]
     assert steps == [s * spu for s in range(1, 61)]  # the lines past the checkpoint dropped
@@ -404,8 +454,10 @@ def test_a_scales_semantic_loss_reaches_its_bc_run(data, table2, monkeypatch):
     p.stages[0].run()
     cfg = json.loads((p.runs / "bc" / "config.json").read_text())
     assert cfg["semantic_aux"] == 2.0 and p.stages[0].done()
-    assert json.loads((data / "runs/reproduce/table2/tiny/bc/config.json").read_text())[
-        "semantic_aux"] == 0.0  # fmt: skip
+    assert (
+        json.loads((data / "runs/reproduce/table2/tiny/bc/config.json").read_text())["semantic_aux"]
+        == 0.0
+    )
 
 
 def test_two_presets_train_together_and_evaluate_on_each(tmp_path, monkeypatch):
@@ -421,13 +473,16 @@ def test_two_presets_train_together_and_evaluate_on_each(tmp_path, monkeypatch):
     bc = json.loads((runs / "bc-n8/config.json").read_text())
     assert [Path(d).parent.name for d in bc["demos"]] == ["S", "M"]
     rl = json.loads((runs / "pirlnav-n4-s0/config.json").read_text())
-    assert rl["episodes"] == [str(tmp_path / f"episodes/v2/{h}/reproduce-tiny-sm/train")
-                              for h in ("S", "M")]  # fmt: skip
+    assert rl["episodes"] == [
+        str(tmp_path / f"episodes/v2/{h}/reproduce-tiny-sm/train") for h in ("S", "M")
+    ]
     assert list(res["presets"]) == ["M"]
     arms = res["presets"]["M"]["arms"]
     assert list(arms) == ["BC, 4 demos", "BC → RL, 4 demos", "BC, 8 demos", "BC → RL, 8 demos"]
-    assert [g["to"] for g in res["presets"]["M"]["gains"]] == ["BC → RL, 4 demos",
-                                                               "BC → RL, 8 demos"]
+    assert [g["to"] for g in res["presets"]["M"]["gains"]] == [
+        "BC → RL, 4 demos",
+        "BC → RL, 8 demos",
+    ]
     m_eval = runs / "evals/bc-n4-M/results.json"
     assert arms["BC, 4 demos"]["evals"] == [str(m_eval)]
     scenes = {e["scene_id"] for e in json.loads(m_eval.read_text())["episodes_detail"]}
@@ -445,8 +500,10 @@ def test_seed_stats_interval_is_the_t_interval_over_seeds():
     from pirlnav.experiments.reproduce_report import _pm, seed_stats
 
     metrics = ("success", "spl", "soft_spl")
-    evals = [{"episodes": 200, **{k: v for k in metrics}, **{f"{k}_ci95": 0.07 for k in metrics}}
-             for v in (0.27, 0.315, 0.315)]
+    evals = [
+        {"episodes": 200, **{k: v for k in metrics}, **{f"{k}_ci95": 0.07 for k in metrics}}
+        for v in (0.27, 0.315, 0.315)
+    ]
     st = seed_stats(evals)
     half = stats.t.ppf(0.975, 2) * np.std([0.27, 0.315, 0.315], ddof=1) / np.sqrt(3)
     assert st["success_seeds_ci95"] == pytest.approx(half) and st["success_ci95"] == 0.07
@@ -460,13 +517,26 @@ def test_the_early_drop_is_measured_against_the_frozen_actor_seed_by_seed():
     from pirlnav.experiments.reproduce_report import _ci, against_frozen_actor
 
     def recipe(key, early):
-        return {"key": key, "method": TABLE2_NAMES[key], "early_training_success": {
-            "fraction": 0.1, "early_per_seed": early, "start_per_seed": [0.3, 0.5],
-            "start": 0.4, "start_ci95": 1.0, "early": float(np.mean(early)),
-            "early_ci95": 0.1, "start_episodes_per_seed": [14, 9]}}  # fmt: skip
+        return {
+            "key": key,
+            "method": TABLE2_NAMES[key],
+            "early_training_success": {
+                "fraction": 0.1,
+                "early_per_seed": early,
+                "start_per_seed": [0.3, 0.5],
+                "start": 0.4,
+                "start_ci95": 1.0,
+                "early": float(np.mean(early)),
+                "early_ci95": 0.1,
+                "start_episodes_per_seed": [14, 9],
+            },
+        }
 
-    rows = [{"key": "bc", "method": "BC"}, recipe("naive", [0.40, 0.50]),
-            recipe("pirlnav", [0.50, 0.55])]
+    rows = [
+        {"key": "bc", "method": "BC"},
+        recipe("naive", [0.40, 0.50]),
+        recipe("pirlnav", [0.50, 0.55]),
+    ]
     against_frozen_actor(rows, "pirlnav", critic_until=0.1)
     naive = rows[1]["early_training_success"]
     assert naive["vs_frozen_per_seed"] == pytest.approx([-0.10, -0.05])
@@ -477,8 +547,11 @@ def test_the_early_drop_is_measured_against_the_frozen_actor_seed_by_seed():
     assert _ci(naive, "vs_frozen", sign=True) == "-7.5 ± 31.8"
     assert _ci(rows[2]["early_training_success"], "vs_frozen", sign=True) == "+0.0 ± 0.0"
     # a span longer than the critic phase is not the frozen actor's: no difference is made
-    later = [{"key": "bc", "method": "BC"}, recipe("naive", [0.4, 0.5]),
-             recipe("pirlnav", [0.5, 0.5])]
+    later = [
+        {"key": "bc", "method": "BC"},
+        recipe("naive", [0.4, 0.5]),
+        recipe("pirlnav", [0.5, 0.5]),
+    ]
     against_frozen_actor(later, "pirlnav", critic_until=0.05)
     assert "vs_frozen" not in later[1]["early_training_success"]
 
@@ -487,16 +560,26 @@ def test_the_lowest_training_success_waits_for_a_full_window(tmp_path):
     from pirlnav.experiments.reproduce_report import early_late
 
     # 14 episodes in the first update (2 of them successes), 100 by the fourth update
-    lines = [(4096, 2 / 14, 14), (8192, 0.40, 30), (12288, 0.45, 30), (16384, 0.35, 30),
-             (20480, 0.38, 30), (24576, 0.50, 30), (28672, 0.60, 30), (32768, 0.62, 30)]
-    (tmp_path / "metrics.jsonl").write_text("".join(
-        json.dumps({"step": s, "success": y, "episodes": n}) + "\n" for s, y, n in lines))
+    lines = [
+        (4096, 2 / 14, 14),
+        (8192, 0.40, 30),
+        (12288, 0.45, 30),
+        (16384, 0.35, 30),
+        (20480, 0.38, 30),
+        (24576, 0.50, 30),
+        (28672, 0.60, 30),
+        (32768, 0.62, 30),
+    ]
+    (tmp_path / "metrics.jsonl").write_text(
+        "".join(json.dumps({"step": s, "success": y, "episodes": n}) + "\n" for s, y, n in lines)
+    )
     got = early_late(tmp_path)
     assert got == {"start": 2 / 14, "min_first_half": 0.35, "end": 0.62}
 
 
-def test_a_plan_runs_nothing_and_names_the_bc_it_would_copy(data, table2, scaling, tmp_path,
-                                                             capsys):  # fmt: skip
+def test_a_plan_runs_nothing_and_names_the_bc_it_would_copy(
+    data, table2, scaling, tmp_path, capsys
+):
     """Scaling's BC on all the demos is table2's BC: with scaling's copy of it set aside, a
     plan of scaling says it would copy it again, trains nothing and writes nothing."""
     mine = data / "runs/reproduce/scaling/tiny/bc-n8"
@@ -504,8 +587,10 @@ def test_a_plan_runs_nothing_and_names_the_bc_it_would_copy(data, table2, scalin
     try:
         before = sorted(data.rglob("*"))
         capsys.readouterr()
-        assert cli.main(["reproduce", "scaling", "--scale", "tiny", "--data-dir", str(data),
-                         "--plan"]) is None  # fmt: skip
+        assert (
+            cli.main(["reproduce", "scaling", "--scale", "tiny", "--data-dir", str(data), "--plan"])
+            is None
+        )
         out = capsys.readouterr().out
         assert sorted(data.rglob("*")) == before
     finally:
@@ -516,8 +601,10 @@ def test_a_plan_runs_nothing_and_names_the_bc_it_would_copy(data, table2, scalin
     assert "to run, about" in lines["evaluate bc-n8 on 2 val episodes"]  # its stamp's gone
     assert "left in all" in out and "nothing was run" in out
     # with it back, nothing is left
-    assert cli.main(["reproduce", "scaling", "--scale", "tiny", "--data-dir", str(data),
-                     "--plan"]) is None  # fmt: skip
+    assert (
+        cli.main(["reproduce", "scaling", "--scale", "tiny", "--data-dir", str(data), "--plan"])
+        is None
+    )
     assert "nothing left to run" in capsys.readouterr().out
 
 
@@ -525,4 +612,5 @@ def test_a_plan_of_failures_is_a_clear_error(tmp_path, capsys):
     with pytest.raises(SystemExit) as exc:
         cli.main(["reproduce", "failures", "--plan", "--data-dir", str(tmp_path)])
     assert exc.value.code == 2 and "--plan is for the experiments that train" in (
-        capsys.readouterr().err)  # fmt: skip
+        capsys.readouterr().err
+    )

@@ -36,11 +36,13 @@ def test_a_resumed_run_counts_only_its_steps_left(tmp_path):
     call = Call(fake_train, {"cfg": Cfg(), "name": "bc", "data_dir": str(tmp_path)})
     run = half_trained(tmp_path, call, 400)
     assert trained_fraction(run, call, 1000) == 0.4
-    other = Call(fake_train, {"cfg": Cfg(total_steps=2000), "name": "bc",
-                              "data_dir": str(tmp_path)})  # fmt: skip
+    other = Call(
+        fake_train, {"cfg": Cfg(total_steps=2000), "name": "bc", "data_dir": str(tmp_path)}
+    )
     assert trained_fraction(run, other, 2000) == 0.0  # made otherwise: it starts afresh
-    stage = Stage("BC", 600.0, lambda: False, lambda: None,
-                  progress=lambda: trained_fraction(run, call, 1000))
+    stage = Stage(
+        "BC", 600.0, lambda: False, lambda: None, progress=lambda: trained_fraction(run, call, 1000)
+    )
     fresh = Stage("RL", 300.0, lambda: False, lambda: None)
     assert stage.seconds_left() == 360.0 and fresh.seconds_left() == 300.0
     out = io.StringIO()

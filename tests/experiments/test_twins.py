@@ -81,8 +81,9 @@ def test_rl_from_a_copy_of_the_same_policy_is_the_same_training(tmp_path):
         calls.append(name)
         run = tmp_path / "runs" / name
         (run / "checkpoints").mkdir(parents=True, exist_ok=True)
-        (run / "config.json").write_text(json.dumps({"command": "finetune", "from": init,
-                                                     **cfg.__dict__}))  # fmt: skip
+        (run / "config.json").write_text(
+            json.dumps({"command": "finetune", "from": init, **cfg.__dict__})
+        )
         (run / "metrics.jsonl").write_text(json.dumps({"step": cfg.total_steps}) + "\n")
         (run / "checkpoints" / "last.pt").write_bytes(f"rl of {name}".encode())
 
@@ -96,8 +97,9 @@ def test_rl_from_a_copy_of_the_same_policy_is_the_same_training(tmp_path):
     other_bc = bc("other/bc", torch.arange(4.0) + 1)
 
     def rl(name: str, init: str):
-        return tmp_path / "runs" / name, Call(fake_finetune, {
-            "cfg": Cfg(), "init": init, "name": name, "data_dir": str(tmp_path)})
+        return tmp_path / "runs" / name, Call(
+            fake_finetune, {"cfg": Cfg(), "init": init, "name": name, "data_dir": str(tmp_path)}
+        )
 
     first, call = rl("table2/pirlnav-s0", table2_bc)
     run_training(first, call)

@@ -1,4 +1,5 @@
-"""SP expert, demo datasets (Habitat-Web layout, index, statistics), resumable collection, replay."""
+"""SP expert, demo datasets (Habitat-Web layout, index, statistics), resumable collection and
+replay."""
 
 import gzip
 import json
@@ -62,7 +63,9 @@ def test_turn_patterns_count_zigzags_and_reversals_within_demos():
     assert got["reversal_share"] == pytest.approx(2 / 12)  # R L at t=3, L R at t=4
     # nothing counts across a demo boundary: F R | F L is no zig-zag, L | R no reversal
     assert turn_patterns(np.array([F, R, F, L], np.uint8), np.array([0, 2, 4])) == {
-        "zigzag_share": 0.0, "reversal_share": 0.0}
+        "zigzag_share": 0.0,
+        "reversal_share": 0.0,
+    }
     assert turn_patterns(np.array([L, R], np.uint8), np.array([0, 1, 2]))["reversal_share"] == 0
 
 
@@ -153,14 +156,15 @@ def test_bad_demos_are_clear_errors(sp_data, tmp_path, capsys):
 
 
 def test_cli_demos_and_stats(tmp_path, capsys):
-    main(["demos", "--data-dir", str(tmp_path), "--source", "sp", "--num", "4",
-          "--per-house", "4"])  # fmt: skip
+    main(["demos", "--data-dir", str(tmp_path), "--source", "sp", "--num", "4", "--per-house", "4"])
     folder = tmp_path / "demos" / "v2" / "sp" / "S" / "train"
     main(["demos", "stats", str(folder)])
     out = capsys.readouterr().out
     assert "4 sp demos" in out and "inflection coefficient" in out
     png = tmp_path / "demo.png"
-    main(["show", str(folder), "--data-dir", str(tmp_path), "--resolution", "16", "--out", str(png)])
+    main(
+        ["show", str(folder), "--data-dir", str(tmp_path), "--resolution", "16", "--out", str(png)]
+    )
     assert png.read_bytes()[:4] == b"\x89PNG"
     with pytest.raises(SystemExit) as exc:
         main(["demos", "--data-dir", str(tmp_path), "--source", "teleop"])

@@ -48,8 +48,14 @@ def run_episodes(ds, houses, seed=0, max_steps=500, style="grid"):
         for e in range(n):
             if final[e] is None:
                 actions[e].append(int(act[e]))
-                seen[e].append((obs["depth"][e].copy(), cats[e].copy(), obs["gps"][e].copy(),
-                                obs["compass"][e].copy()))  # fmt: skip
+                seen[e].append(
+                    (
+                        obs["depth"][e].copy(),
+                        cats[e].copy(),
+                        obs["gps"][e].copy(),
+                        obs["compass"][e].copy(),
+                    )
+                )
         obs, _, done, info = env.step(act)
         for e in np.flatnonzero(done):
             if final[e] is None:
@@ -183,8 +189,12 @@ def test_gives_up_when_boxed_in():
 
 def test_rejects_images_of_the_wrong_size():
     expert = FrontierExpert(2, SIM)
-    obs = {"depth": np.zeros((2, 32, 32, 1), np.float32), "gps": np.zeros((2, 2)),
-           "compass": np.zeros((2, 1)), "objectgoal": np.zeros((2, 1), np.int64)}  # fmt: skip
+    obs = {
+        "depth": np.zeros((2, 32, 32, 1), np.float32),
+        "gps": np.zeros((2, 2)),
+        "compass": np.zeros((2, 1)),
+        "objectgoal": np.zeros((2, 1), np.int64),
+    }
     with pytest.raises(ValueError, match="64x64"):
         expert.act(obs, np.zeros((2, 32, 32), np.int32), np.zeros(2))
 
@@ -244,8 +254,14 @@ def test_stairs_style_goes_down_and_up_a_flight():
             for offset in (0.0, -15.0):
                 yaw = math.atan2(away[0], away[1]) + math.radians(offset)  # facing -away
                 start = np.array([x, house.floor_height(storey), z])
-                eps.append(dataclasses.replace(ds.episodes[0], episode_id=str(len(eps)),
-                                               start_position=start, start_yaw=yaw))  # fmt: skip
+                eps.append(
+                    dataclasses.replace(
+                        ds.episodes[0],
+                        episode_id=str(len(eps)),
+                        start_position=start,
+                        start_yaw=yaw,
+                    )
+                )
                 targets.append(house.floor_height(1 - storey))
         houses.append(house)
     dataset, targets = EpisodeDataset(eps, goals), np.array(targets)

@@ -17,12 +17,23 @@ from pirlnav.experts.demos import (
 from pirlnav.sim.agent import LOOK_DOWN, MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 
 SCENE = "hm3d/train/00006-HkseAnWCgqk/HkseAnWCgqk.basis.glb"
-MAPS = {"category_to_task_category_id": {"chair": 0, "bed": 1},
-        "category_to_scene_annotation_category_id": {"chair": 3, "bed": 11}}  # fmt: skip
-GOAL = {"position": [1.0, 0.2, -1.5], "radius": None, "object_id": 41, "object_name": "chair_41",
-        "object_name_id": 12, "object_category": "chair", "room_id": None, "room_name": None,
-        "view_points": [{"agent_state": {"position": [1.0, 0.0, -0.5],
-                                         "rotation": [0, 0, 0, 1]}, "iou": 0.2}]}  # fmt: skip
+MAPS = {
+    "category_to_task_category_id": {"chair": 0, "bed": 1},
+    "category_to_scene_annotation_category_id": {"chair": 3, "bed": 11},
+}
+GOAL = {
+    "position": [1.0, 0.2, -1.5],
+    "radius": None,
+    "object_id": 41,
+    "object_name": "chair_41",
+    "object_name_id": 12,
+    "object_category": "chair",
+    "room_id": None,
+    "room_name": None,
+    "view_points": [
+        {"agent_state": {"position": [1.0, 0.0, -0.5], "rotation": [0, 0, 0, 1]}, "iou": 0.2}
+    ],
+}
 
 
 def step(action, state=None):
@@ -45,7 +56,9 @@ def hm3d_demo(episode_id, actions):
         "reference_replay": [step("STOP")] + [step(a) for a in actions] + [step("STOP")],
         "is_thda": False,
         "scene_dataset": "hm3d",
-        "scene_dataset_config": "./data/scene_datasets/hm3d/hm3d_annotated_basis.scene_dataset_config.json",
+        "scene_dataset_config": (
+            "./data/scene_datasets/hm3d/hm3d_annotated_basis.scene_dataset_config.json"
+        ),
         "additional_obj_config_paths": [],
         "attempts": 1,
     }
@@ -53,9 +66,14 @@ def hm3d_demo(episode_id, actions):
 
 @pytest.fixture
 def hm3d_file(tmp_path):
-    data = {"episodes": [hm3d_demo("7", ["TURN_LEFT", "MOVE_FORWARD", "MOVE_FORWARD"]),
-                         hm3d_demo("8", ["LOOK_DOWN", "TURN_RIGHT", "MOVE_FORWARD"])],
-            **MAPS, "goals_by_category": {"HkseAnWCgqk.basis.glb_chair": [GOAL]}}  # fmt: skip
+    data = {
+        "episodes": [
+            hm3d_demo("7", ["TURN_LEFT", "MOVE_FORWARD", "MOVE_FORWARD"]),
+            hm3d_demo("8", ["LOOK_DOWN", "TURN_RIGHT", "MOVE_FORWARD"]),
+        ],
+        **MAPS,
+        "goals_by_category": {"HkseAnWCgqk.basis.glb_chair": [GOAL]},
+    }
     path = tmp_path / "hd" / "content" / "HkseAnWCgqk.json.gz"
     path.parent.mkdir(parents=True)
     path.write_bytes(gzip.compress(json.dumps(data).encode()))
@@ -87,11 +105,18 @@ def test_older_project_layout_is_still_read(hm3d_file, tmp_path):
     path, data = hm3d_file
     ep = data["episodes"][0]
     state = {"position": [0.5, 0.0, 1.0], "rotation": [0, 0, 0, 1], "sensor_data": {}}
-    ep["reference_replay"] = [step("STOP", state), step("TURN_LEFT", state),
-                              step("STOP", state), step("STOP", state)]  # fmt: skip
+    ep["reference_replay"] = [
+        step("STOP", state),
+        step("TURN_LEFT", state),
+        step("STOP", state),
+        step("STOP", state),
+    ]
     ep["info"]["success"] = True
-    old = {"episodes": [ep], "goals_by_category": data["goals_by_category"],
-           "pirlnav": {"seed": 3, "attempted": 5}}  # fmt: skip
+    old = {
+        "episodes": [ep],
+        "goals_by_category": data["goals_by_category"],
+        "pirlnav": {"seed": 3, "attempted": 5},
+    }
     path.write_bytes(gzip.compress(json.dumps(old).encode()))
     shard = read_shard(path)
     assert shard.seed == 3 and shard.demos[0].actions.tolist() == [TURN_LEFT, STOP]
@@ -101,8 +126,11 @@ def test_older_project_layout_is_still_read(hm3d_file, tmp_path):
     assert new.demos[0].actions.tolist() == [TURN_LEFT, STOP]
     with gzip.open(tmp_path / "out" / "content" / path.name, "rt") as fh:
         top = json.load(fh)
-    assert [s["action"] for s in top["episodes"][0]["reference_replay"]] == ["STOP", "TURN_LEFT",
-                                                                            "STOP"]
+    assert [s["action"] for s in top["episodes"][0]["reference_replay"]] == [
+        "STOP",
+        "TURN_LEFT",
+        "STOP",
+    ]
     assert top["pirlnav"]["reference_replay"] == "habitat-web"
 
 

@@ -50,7 +50,8 @@ def target_disc(nav, point: np.ndarray, radius: float = 0.3) -> np.ndarray:
     nodes = np.flatnonzero(nav.navigable.ravel())
     pos = nav.node_positions(nodes)
     near = (np.hypot(pos[:, 0] - point[0], pos[:, 2] - point[2]) <= radius) & (
-        np.abs(pos[:, 1] - point[1]) < 1e-6)  # fmt: skip
+        np.abs(pos[:, 1] - point[1]) < 1e-6
+    )
     return pos[near]
 
 
@@ -77,12 +78,21 @@ def test_every_flight_is_climbed_and_descended_from_random_headings(version):
             cat = ("chair", "bed", "plant", "sofa")[k]  # one goal per episode, by category
             sid = scene_id(house)
             disc = target_disc(nav, target)
-            goals[goal_key(sid, cat)] = [Goal(0, "target", cat, target, 0.3, -1, "", disc,
-                                              np.ones(len(disc)))]  # fmt: skip
-            episodes.append(Episode(str(len(episodes)), sid, start,
-                                    float(rng.uniform(-math.pi, math.pi)), cat, 0.0))
-    results = evaluate(OracleAgent(), EpisodeDataset(episodes, goals), houses,
-                       EnvConfig(num_envs=16), record_paths=True)  # fmt: skip
+            goals[goal_key(sid, cat)] = [
+                Goal(0, "target", cat, target, 0.3, -1, "", disc, np.ones(len(disc)))
+            ]
+            episodes.append(
+                Episode(
+                    str(len(episodes)), sid, start, float(rng.uniform(-math.pi, math.pi)), cat, 0.0
+                )
+            )
+    results = evaluate(
+        OracleAgent(),
+        EpisodeDataset(episodes, goals),
+        houses,
+        EnvConfig(num_envs=16),
+        record_paths=True,
+    )
     failed = [r.episode_id for r in results if r.success < 1]
     assert not failed, f"SP failed to cross the flight in episodes {failed}"
     for ep, r in zip(episodes, results):  # every path really changed storey

@@ -18,12 +18,29 @@ def ppo_world(tmp_path_factory):
     from pirlnav.policy.net import ObjectNavPolicy
 
     root = tmp_path_factory.mktemp("ddppo")
-    main(["episodes", "--data-dir", str(root), "--split", "train", "--houses", "3",
-          "--per-house", "6"])  # fmt: skip
+    main(
+        [
+            "episodes",
+            "--data-dir",
+            str(root),
+            "--split",
+            "train",
+            "--houses",
+            "3",
+            "--per-house",
+            "6",
+        ]
+    )
     folder = root / "episodes" / "v2" / "S" / "train"
     dataset = read_dataset(folder)
     policy = ObjectNavPolicy(preset("tiny"), torch.Generator().manual_seed(3))
-    save_atomic({"policy": policy.state_dict(), "policy_config": asdict(policy.cfg)},
-                root / "bc.pt")  # fmt: skip
-    return {"root": root, "folder": folder, "dataset": dataset,
-            "houses": load_houses(dataset, root / "houses"), "bc": load_checkpoint(root / "bc.pt")}
+    save_atomic(
+        {"policy": policy.state_dict(), "policy_config": asdict(policy.cfg)}, root / "bc.pt"
+    )
+    return {
+        "root": root,
+        "folder": folder,
+        "dataset": dataset,
+        "houses": load_houses(dataset, root / "houses"),
+        "bc": load_checkpoint(root / "bc.pt"),
+    }

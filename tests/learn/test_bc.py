@@ -24,13 +24,19 @@ def test_weighted_cross_entropy_by_hand():
     env0 = (1 * ce[0, 0] + 3 * ce[1, 0]) / 4
     env1 = (2 * ce[0, 1] + 1 * ce[1, 1]) / 3
     assert weighted_cross_entropy(logits, labels, weights).item() == pytest.approx(
-        ((env0 + env1) / 2).item())
+        ((env0 + env1) / 2).item()
+    )
 
 
 def test_bc_defaults_are_the_papers():
     c = BCConfig()
     assert (c.rollout_length, c.num_minibatches, c.lr, c.eps, c.weight_decay) == (
-        64, 2, 1e-3, 1e-5, 0.0)
+        64,
+        2,
+        1e-3,
+        1e-5,
+        0.0,
+    )
     assert c.max_grad_norm == 0.2 and c.optimizer == "adam"
     assert c.semantic_aux == 0.0  # the auxiliary loss is ours, off unless asked for
     c.validate()  # the defaults are a run as they are
@@ -130,23 +136,68 @@ def test_resume_gives_the_same_next_updates(demos):
 def test_cli_bc_killed_then_resumed(demos, kill_after_checkpoint):
     root, folder, _, _ = demos
     run = root / "runs" / "killed"
-    kill_after_checkpoint(["bc", "--data-dir", str(root), "--demos", str(folder), "--steps",
-                           str(4 * 64 * 40), "--envs", "4", "--name", "killed",
-                           "--checkpoint-every", "1"], run / "checkpoints" / "last.pt")
+    kill_after_checkpoint(
+        [
+            "bc",
+            "--data-dir",
+            str(root),
+            "--demos",
+            str(folder),
+            "--steps",
+            str(4 * 64 * 40),
+            "--envs",
+            "4",
+            "--name",
+            "killed",
+            "--checkpoint-every",
+            "1",
+        ],
+        run / "checkpoints" / "last.pt",
+    )
     killed_at = load_checkpoint(run / "checkpoints" / "last.pt")["update"]
     assert 1 <= killed_at < 40
-    main(["bc", "--data-dir", str(root), "--demos", str(folder), "--steps", str(4 * 64 * 40),
-          "--envs", "4", "--name", "killed", "--resume", "--max-updates", "2"])  # fmt: skip
+    main(
+        [
+            "bc",
+            "--data-dir",
+            str(root),
+            "--demos",
+            str(folder),
+            "--steps",
+            str(4 * 64 * 40),
+            "--envs",
+            "4",
+            "--name",
+            "killed",
+            "--resume",
+            "--max-updates",
+            "2",
+        ]
+    )
     assert load_checkpoint(run / "checkpoints" / "last.pt")["update"] == killed_at + 2
-    steps = [int(json.loads(line)["step"])
-             for line in (run / "metrics.jsonl").read_text().splitlines()]  # fmt: skip
+    steps = [
+        int(json.loads(line)["step"]) for line in (run / "metrics.jsonl").read_text().splitlines()
+    ]
     assert steps == sorted(set(steps))  # no duplicate lines from before the kill
 
 
 def test_cli_bc_policy_overrides_reach_the_network_and_survive_resume(demos):
     root, folder, _, _ = demos
-    argv = ["bc", "--data-dir", str(root), "--demos", str(folder), "--envs", "4", "--name",
-            "wide", "--policy-set", "image_size=96", "cnn_stem=6", "cnn_channels=(8,16,32)"]
+    argv = [
+        "bc",
+        "--data-dir",
+        str(root),
+        "--demos",
+        str(folder),
+        "--envs",
+        "4",
+        "--name",
+        "wide",
+        "--policy-set",
+        "image_size=96",
+        "cnn_stem=6",
+        "cnn_channels=(8,16,32)",
+    ]
     main([*argv, "--steps", str(4 * 64)])
     state = load_checkpoint(root / "runs" / "wide" / "checkpoints" / "last.pt")
     assert state["policy_config"]["image_size"] == 96
@@ -163,14 +214,24 @@ def test_a_resumed_run_keeps_its_network_when_the_preset_changes(demos, monkeypa
     import pirlnav.policy.config as policy_config
 
     root, folder, _, _ = demos
-    argv = ["bc", "--data-dir", str(root), "--demos", str(folder), "--envs", "4", "--name",
-            "old-tiny"]
+    argv = [
+        "bc",
+        "--data-dir",
+        str(root),
+        "--demos",
+        str(folder),
+        "--envs",
+        "4",
+        "--name",
+        "old-tiny",
+    ]
     main([*argv, "--steps", str(4 * 64)])
     before = load_checkpoint(root / "runs" / "old-tiny" / "checkpoints" / "last.pt")
     tiny = policy_config.PRESETS["tiny"]
     changed = lambda: replace(tiny(), cnn_norm=not tiny().cnn_norm)  # noqa: E731
-    monkeypatch.setattr(policy_config, "PRESETS",
-                        MappingProxyType({**policy_config.PRESETS, "tiny": changed}))
+    monkeypatch.setattr(
+        policy_config, "PRESETS", MappingProxyType({**policy_config.PRESETS, "tiny": changed})
+    )
     main([*argv, "--resume", "--steps", str(2 * 4 * 64)])
     after = load_checkpoint(root / "runs" / "old-tiny" / "checkpoints" / "last.pt")
     assert after["update"] == 2 and after["policy_config"] == before["policy_config"]
@@ -210,8 +271,10 @@ def test_replayed_semantic_targets_are_of_each_frame_and_its_house(demos):
     env, want, starts = ref.env, [], 0
     for _ in range(len(batch)):
         obs, _, done, info = ref.step()
-        cats = [env.instance_category[env.episodes.house[i]][obs["semantic"][e]]
-                for e, i in enumerate(info["episode_index"])]  # the house the frame is of
+        cats = [
+            env.instance_category[env.episodes.house[i]][obs["semantic"][e]]
+            for e, i in enumerate(info["episode_index"])
+        ]  # the house the frame is of
         want.append(semantic_targets(category_counts(np.stack(cats)), obs["semantic"][0].size))
         starts += int(done.sum())
     assert starts > 0 and batch.any()  # demos end (and the envs change house) within the batch
@@ -237,8 +300,9 @@ def test_semantic_aux_trains_its_head_resumes_and_stays_out_of_the_policy(demos)
         last = a.learn(fixed)["semantic_loss"]
     assert last < 0.5 * first
     with torch.no_grad():  # it reads the frames: in-sight categories score above absent ones
-        frames = obs_to_tensors({k: fixed[k].reshape(-1, *fixed[k].shape[2:])
-                                 for k in a.policy.obs_keys})  # fmt: skip
+        frames = obs_to_tensors(
+            {k: fixed[k].reshape(-1, *fixed[k].shape[2:]) for k in a.policy.obs_keys}
+        )
         logits = a.semantic_head(a.policy.visual_features(frames)).numpy()
     targets = fixed["semantic_targets"].reshape(len(logits), -1)
     aucs = []
@@ -274,7 +338,10 @@ def test_bad_inputs(demos, tmp_path, bad):
     bad(["bc", *d, "--demos", str(folder), "--envs", "3"], "multiple of num_minibatches")
     bad(["bc", *d, "--demos", str(folder), "--semantic-aux", "-1"], "semantic_aux must be")
     bad(["bc", *d, "--demos", str(folder), "--seed", "-1"], "seed must be >= 0, got -1")
-    bad(["bc", *d, "--demos", str(folder), "--policy-set", "width=3"], "unknown policy field 'width'")
+    bad(
+        ["bc", *d, "--demos", str(folder), "--policy-set", "width=3"],
+        "unknown policy field 'width'",
+    )
     bad(["bc", *d, "--demos", str(folder), "--policy-set", "image_size"], "expected FIELD=VALUE")
     bad(["bc", *d, "--demos", str(folder), "--policy-set", "image_size=97"], "multiple of cnn_stem")
     corrupt = tmp_path / "corrupt.pt"
@@ -285,12 +352,46 @@ def test_bad_inputs(demos, tmp_path, bad):
 def test_cli_dapg_finetunes_with_the_demos_bc_loss(demos):
     root, folder, _, _ = demos
     d = ["--data-dir", str(root)]
-    main(["bc", *d, "--demos", str(folder), "--steps", str(4 * 64), "--envs", "4", "--name",
-          "bc-for-dapg"])  # fmt: skip
-    main(["finetune", *d, "--from", str(root / "runs" / "bc-for-dapg"), "--recipe", "dapg",
-          "--demos", str(folder), "--episodes-file", str(folder / "train.json.gz"), "--steps",
-          str(4 * 64 * 4), "--envs", "4", "--critic-until", "0", "--warmup-until", "0",
-          "--name", "dapg", "--max-updates", "1"])  # fmt: skip
+    main(
+        [
+            "bc",
+            *d,
+            "--demos",
+            str(folder),
+            "--steps",
+            str(4 * 64),
+            "--envs",
+            "4",
+            "--name",
+            "bc-for-dapg",
+        ]
+    )
+    main(
+        [
+            "finetune",
+            *d,
+            "--from",
+            str(root / "runs" / "bc-for-dapg"),
+            "--recipe",
+            "dapg",
+            "--demos",
+            str(folder),
+            "--episodes-file",
+            str(folder / "train.json.gz"),
+            "--steps",
+            str(4 * 64 * 4),
+            "--envs",
+            "4",
+            "--critic-until",
+            "0",
+            "--warmup-until",
+            "0",
+            "--name",
+            "dapg",
+            "--max-updates",
+            "1",
+        ]
+    )
     line = json.loads((root / "runs" / "dapg" / "metrics.jsonl").read_text().splitlines()[-1])
     assert line["bc_loss"] > 0 and line["bc_loss_coef"] == 0.1
 
@@ -378,7 +479,8 @@ def test_resumed_run_takes_device_and_length_from_the_new_invocation(tmp_path):
     from pirlnav.learn.runs import RunDir
 
     RunDir(tmp_path / "r", {"lr": 1e-3, "device": "cuda", "amp": True, "total_steps": 10}, False)
-    run = RunDir(tmp_path / "r", {"lr": 5.0, "device": "cpu", "amp": False, "total_steps": 20},
-                 resume=True)  # fmt: skip
+    run = RunDir(
+        tmp_path / "r", {"lr": 5.0, "device": "cpu", "amp": False, "total_steps": 20}, resume=True
+    )
     assert run.config == {"lr": 1e-3, "device": "cpu", "amp": False, "total_steps": 20}
     assert json.loads((tmp_path / "r" / "config.json").read_text()) == run.config

@@ -46,7 +46,10 @@ def test_defaults_are_bcs_but_the_rate_and_who_drives():
     d, b = DaggerConfig(), BCConfig()
     assert (d.beta, d.lr, d.fe_style) == (0.5, 2.5e-4, "grid")  # measured in docs/agent.md
     assert (d.rollout_length, d.num_minibatches, d.max_grad_norm) == (
-        b.rollout_length, b.num_minibatches, b.max_grad_norm)
+        b.rollout_length,
+        b.num_minibatches,
+        b.max_grad_norm,
+    )
 
 
 def test_with_beta_one_the_expert_drives_exactly_as_when_it_made_demos(ppo_world):
@@ -93,8 +96,7 @@ def test_beta_mixes_per_step(ppo_world):
 def test_dagger_batches_hold_the_experts_labels_and_training_fits_them(room, room_dataset):
     """The learner (random weights) drives the room; the batch's labels are the expert's
     proposals, its previous actions the actions taken; training fits the labels."""
-    cfg = DaggerConfig(num_envs=4, rollout_length=16, num_minibatches=1, lr=3e-3, beta=0.0,
-                       seed=0)  # fmt: skip
+    cfg = DaggerConfig(num_envs=4, rollout_length=16, num_minibatches=1, lr=3e-3, beta=0.0, seed=0)
     tr = DaggerTrainer(cfg, room_dataset, [room])
     rel, seen = tr.relabeller, {"labels": [], "taken": [], "first": []}
     labels_of, step_of = rel.labels, rel.step
@@ -126,8 +128,21 @@ def test_dagger_batches_hold_the_experts_labels_and_training_fits_them(room, roo
 
 def test_cli_dagger_runs_resumes_and_starts_from_its_bc_checkpoint(ppo_world, capsys):
     root = ppo_world["root"]
-    args = ["dagger", "--data-dir", str(root), "--init", str(root / "bc.pt"), "--episodes",
-            str(ppo_world["folder"]), "--envs", "2", "--name", "dg", "--checkpoint-every", "1"]
+    args = [
+        "dagger",
+        "--data-dir",
+        str(root),
+        "--init",
+        str(root / "bc.pt"),
+        "--episodes",
+        str(ppo_world["folder"]),
+        "--envs",
+        "2",
+        "--name",
+        "dg",
+        "--checkpoint-every",
+        "1",
+    ]
     main([*args, "--steps", str(2 * 64 * 2)])
     ck = load_checkpoint(root / "runs" / "dg" / "checkpoints" / "last.pt")
     assert ck["steps"] == 2 * 64 * 2 and ck["policy_config"] == ppo_world["bc"]["policy_config"]
@@ -138,8 +153,7 @@ def test_cli_dagger_runs_resumes_and_starts_from_its_bc_checkpoint(ppo_world, ca
     from pirlnav.api import make_agent
 
     make_agent(root / "runs" / "dg")
-    moved = [not torch.equal(ck2["policy"][k], ppo_world["bc"]["policy"][k])
-             for k in ck2["policy"]]  # fmt: skip
+    moved = [not torch.equal(ck2["policy"][k], ppo_world["bc"]["policy"][k]) for k in ck2["policy"]]
     assert any(moved)
     # the auxiliary semantic loss of `bc --semantic-aux`, on the frames the learner drives to
     main([*args[:-4], "--name", "dg-aux", "--semantic-aux", "2", "--steps", str(2 * 64)])

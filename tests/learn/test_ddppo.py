@@ -24,8 +24,9 @@ def test_workers_needed_is_habitats_rule():
 
 
 def small(**kw):
-    base = dict(num_envs=4, rollout_length=8, total_steps=4 * 8 * 10, critic_until=0.0,
-                warmup_until=0.0)  # fmt: skip
+    base = dict(
+        num_envs=4, rollout_length=8, total_steps=4 * 8 * 10, critic_until=0.0, warmup_until=0.0
+    )
     return PPOConfig(**{**base, **kw})
 
 
@@ -50,9 +51,15 @@ def test_two_gloo_workers_stay_identical_and_preempt_a_blocked_one(ppo_world, tm
     root, folder = ppo_world["root"], ppo_world["folder"]
     cfg = asdict(small(rollout_length=16))  # the paper's sync_frac 0.6: one of two suffices
     assert cfg["sync_frac"] == 0.6
-    spec = {"cfg": cfg, "episodes": str(folder), "houses": str(root / "houses"),
-            "init": str(root / "bc.pt"), "updates": 2, "out": str(tmp_path),
-            "workers_class": BlockedWorkers}  # fmt: skip
+    spec = {
+        "cfg": cfg,
+        "episodes": str(folder),
+        "houses": str(root / "houses"),
+        "init": str(root / "bc.pt"),
+        "updates": 2,
+        "out": str(tmp_path),
+        "workers_class": BlockedWorkers,
+    }
     spawn_local(2, train_worker, spec)
     r0, r1 = (torch.load(tmp_path / f"rank-{r}.pt", weights_only=False) for r in (0, 1))
     assert torch.equal(r0["params"], r1["params"])
@@ -78,8 +85,9 @@ def learn_on(data: dict, workers, envs: torch.Tensor) -> torch.Tensor:
     cfg = data["cfg"]
     policy = policy_from_state(data["init"])
     policy.load_state_dict(data["policy"])
-    updater = PPOUpdater(cfg, policy, None, True, torch.Generator().manual_seed(0), workers,
-                         torch.device("cpu"))  # fmt: skip
+    updater = PPOUpdater(
+        cfg, policy, None, True, torch.Generator().manual_seed(0), workers, torch.device("cpu")
+    )
     updater.apply_rates(learning_rates(data["schedule"], 0))
     updater.learn(data["storage"].subset(envs), data["next_value"][envs])
     return torch.cat([q.detach().flatten() for q in policy.parameters()])
@@ -93,15 +101,21 @@ def test_two_workers_on_two_halves_equal_one_process_on_the_whole(ppo_world, tmp
     tr = PPOTrainer(cfg, ppo_world["dataset"], ppo_world["houses"], ppo_world["bc"])
     tr._apply_rates()
     tr.collect()
-    data = {"cfg": cfg, "init": ppo_world["bc"], "policy": tr.policy.state_dict(),
-            "schedule": tr.schedule, "storage": tr.storage,
-            "next_value": tr.collector.next_value(tr.policy)}  # fmt: skip
+    data = {
+        "cfg": cfg,
+        "init": ppo_world["bc"],
+        "policy": tr.policy.state_dict(),
+        "schedule": tr.schedule,
+        "storage": tr.storage,
+        "next_value": tr.collector.next_value(tr.policy),
+    }
     torch.save(data, tmp_path / "rollout.pt")
     whole = learn_on(data, SingleProcess(), torch.arange(4))
     start = torch.cat([q.detach().flatten() for q in tr.policy.parameters()])
     assert not torch.allclose(whole, start)  # the update moved the weights
-    spawn_local(2, fixed_rollout_worker, {"data": str(tmp_path / "rollout.pt"),
-                                          "out": str(tmp_path)})  # fmt: skip
+    spawn_local(
+        2, fixed_rollout_worker, {"data": str(tmp_path / "rollout.pt"), "out": str(tmp_path)}
+    )
     r0, r1 = (torch.load(tmp_path / f"rank-{r}.pt", weights_only=False) for r in (0, 1))
     assert torch.equal(r0["params"], r1["params"])
     assert torch.allclose(r0["params"], whole, atol=1e-6, rtol=1e-5)
@@ -130,16 +144,25 @@ def resume_worker(rank: int, spec: dict) -> None:
     b.load_state_dict(load_checkpoint(ckpt))
     b.train_update()
     same = all(torch.equal(p, q) for p, q in zip(a.policy.parameters(), b.policy.parameters()))
-    save_atomic({"same": same, "rng_equal": torch.equal(a.sample_rng.get_state(),
-                                                       b.sample_rng.get_state())},
-                Path(spec["out"]) / f"rank-{rank}.pt")  # fmt: skip
+    save_atomic(
+        {
+            "same": same,
+            "rng_equal": torch.equal(a.sample_rng.get_state(), b.sample_rng.get_state()),
+        },
+        Path(spec["out"]) / f"rank-{rank}.pt",
+    )
 
 
 def test_resume_restores_every_ranks_envs_and_rngs(ppo_world, tmp_path):
     root, folder = ppo_world["root"], ppo_world["folder"]
     cfg = asdict(replace(small(), sync_frac=1.0))  # no preemption: timing cannot matter
-    spec = {"cfg": cfg, "episodes": str(folder), "houses": str(root / "houses"),
-            "init": str(root / "bc.pt"), "out": str(tmp_path)}  # fmt: skip
+    spec = {
+        "cfg": cfg,
+        "episodes": str(folder),
+        "houses": str(root / "houses"),
+        "init": str(root / "bc.pt"),
+        "out": str(tmp_path),
+    }
     spawn_local(2, resume_worker, spec)
     ckpt = load_checkpoint(tmp_path / "last.pt")
     assert ckpt["world_size"] == 2 and len(ckpt["workers"]) == 2

@@ -32,13 +32,16 @@ def demos(tmp_path_factory):
 def cache(demos):
     """Every observation key (depth and elevation are float), both targets."""
     root, d, houses = demos
-    return frame_cache(d, houses, SIM, OBS_KEYS, True, True, root / "frames", io.StringIO(),
-                       progress=False)  # fmt: skip
+    return frame_cache(
+        d, houses, SIM, OBS_KEYS, True, True, root / "frames", io.StringIO(), progress=False
+    )
 
 
 def rollouts(replayer, n, steps=40):
-    return [replay_rollout(replayer, steps, 2.0, semantic=True, keys=OBS_KEYS, distance=True)
-            for _ in range(n)]  # fmt: skip
+    return [
+        replay_rollout(replayer, steps, 2.0, semantic=True, keys=OBS_KEYS, distance=True)
+        for _ in range(n)
+    ]
 
 
 def assert_same(a: list[dict], b: list[dict]):
@@ -81,8 +84,13 @@ def test_either_replayers_state_resumes_the_cached_one(demos, cache):
 
 def test_bc_from_the_cache_trains_the_same_weights(demos):
     root, d, houses = demos
-    cfg = BCConfig(num_envs=4, rollout_length=16, total_steps=4 * 16 * 3, semantic_aux=1.0,
-                   policy={"image_size": 32})  # fmt: skip
+    cfg = BCConfig(
+        num_envs=4,
+        rollout_length=16,
+        total_steps=4 * 16 * 3,
+        semantic_aux=1.0,
+        policy={"image_size": 32},
+    )
     frames = bc_frame_cache(cfg, d, houses, root / "bc-frames")
     assert frames is not None and "semantic_targets" in frames.arrays
     assert "distance_targets" not in frames.arrays and "depth" not in frames.arrays
@@ -90,8 +98,9 @@ def test_bc_from_the_cache_trains_the_same_weights(demos):
     assert isinstance(with_cache.replayer, CachedReplayer)
     for t in (with_cache, without):
         t.train(progress=False)
-    for (name, p), q in zip(with_cache.policy.state_dict().items(),
-                            without.policy.state_dict().values(), strict=True):  # fmt: skip
+    for (name, p), q in zip(
+        with_cache.policy.state_dict().items(), without.policy.state_dict().values(), strict=True
+    ):
         assert torch.equal(p, q), name
     off = BCConfig(**{**cfg.__dict__, "frame_cache": False})
     assert bc_frame_cache(off, d, houses, root / "bc-frames") is None
@@ -103,9 +112,11 @@ def test_a_cache_is_found_again_and_keyed_on_what_made_it(demos, cache, monkeypa
     same = frame_cache(d, houses, SIM, OBS_KEYS, True, True, root / "frames", out)
     assert same.folder == cache.folder and out.getvalue() == ""  # opened, not rendered again
     folders = {cache.folder.name}
-    for sim, keys, code in ((SimConfig(height=24, width=24), OBS_KEYS, None),
-                            (SIM, ("rgb", "gps", "compass", "objectgoal"), None),
-                            (SIM, OBS_KEYS, "another renderer")):  # fmt: skip
+    for sim, keys, code in (
+        (SimConfig(height=24, width=24), OBS_KEYS, None),
+        (SIM, ("rgb", "gps", "compass", "objectgoal"), None),
+        (SIM, OBS_KEYS, "another renderer"),
+    ):
         if code:
             monkeypatch.setattr(demo_frames, "code_digest", lambda: code)
         key = demo_frames.frames_key(d, sim, demo_frames.frame_names(keys, True, True))
@@ -144,12 +155,14 @@ def test_an_interrupted_build_leaves_no_cache(demos, monkeypatch):
 
     monkeypatch.setattr(demo_frames, "demo_frame", failing)
     with pytest.raises(KeyboardInterrupt):
-        frame_cache(d, houses, SIM, OBS_KEYS, False, False, root / "broken", io.StringIO(),
-                    progress=False)  # fmt: skip
+        frame_cache(
+            d, houses, SIM, OBS_KEYS, False, False, root / "broken", io.StringIO(), progress=False
+        )
     assert list((root / "broken").iterdir()) == []
     monkeypatch.setattr(demo_frames, "demo_frame", real)
-    made = frame_cache(d, houses, SIM, OBS_KEYS, False, False, root / "broken", io.StringIO(),
-                       progress=False)  # fmt: skip
+    made = frame_cache(
+        d, houses, SIM, OBS_KEYS, False, False, root / "broken", io.StringIO(), progress=False
+    )
     assert isinstance(made, FrameCache) and made.nbytes > 32 * 32 * 3 * d.offsets[-1]
     sample = demo_frames._sample_frame(d, houses, SIM, OBS_KEYS, False, False)
     assert demo_frames.cache_bytes(sample, int(d.offsets[-1])) == made.nbytes  # the estimate

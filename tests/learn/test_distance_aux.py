@@ -33,8 +33,9 @@ def test_distance_loss_and_errors_by_hand():
 
 def test_the_head_leaves_the_rest_of_the_policy_as_it_was():
     plain = ObjectNavPolicy(preset("tiny"), torch.Generator().manual_seed(4))
-    headed = ObjectNavPolicy(replace(preset("tiny"), distance_head=True),
-                             torch.Generator().manual_seed(4))  # fmt: skip
+    headed = ObjectNavPolicy(
+        replace(preset("tiny"), distance_head=True), torch.Generator().manual_seed(4)
+    )
     a, b = plain.state_dict(), headed.state_dict()
     assert set(b) - set(a) == {"distance_head.weight", "distance_head.bias"}
     assert all(torch.equal(a[k], b[k]) for k in a)
@@ -49,8 +50,15 @@ def test_the_head_leaves_the_rest_of_the_policy_as_it_was():
 
 def test_bc_learns_the_distance_and_agreement_reports_it(room, room_dataset):
     demos = hand_demos(room_dataset, 4)
-    cfg = BCConfig(num_envs=4, rollout_length=9, num_minibatches=1, total_steps=4 * 9 * 150,
-                   lr=3e-3, seed=0, distance_aux=1.0)  # fmt: skip
+    cfg = BCConfig(
+        num_envs=4,
+        rollout_length=9,
+        num_minibatches=1,
+        total_steps=4 * 9 * 150,
+        lr=3e-3,
+        seed=0,
+        distance_aux=1.0,
+    )
     tr = BCTrainer(cfg, demos, [room])
     assert tr.policy.cfg.distance_head
     first = tr.learn(tr.collect())
@@ -74,11 +82,19 @@ def test_rl_finetunes_a_policy_with_the_head_and_leaves_the_head_alone(room, roo
 
     from pirlnav.learn.ppo import PPOConfig, PPOTrainer
 
-    bc = ObjectNavPolicy(replace(preset("tiny"), distance_head=True),
-                         torch.Generator().manual_seed(1))  # fmt: skip
+    bc = ObjectNavPolicy(
+        replace(preset("tiny"), distance_head=True), torch.Generator().manual_seed(1)
+    )
     state = {"policy": bc.state_dict(), "policy_config": asdict(bc.cfg)}
-    cfg = PPOConfig(recipe="naive", num_envs=2, rollout_length=4, total_steps=10**5,
-                    critic_until=0.0, warmup_until=0.0, seed=0)  # fmt: skip
+    cfg = PPOConfig(
+        recipe="naive",
+        num_envs=2,
+        rollout_length=4,
+        total_steps=10**5,
+        critic_until=0.0,
+        warmup_until=0.0,
+        seed=0,
+    )
     tr = PPOTrainer(cfg, room_dataset, [room], state)
     before = {k: v.clone() for k, v in tr.policy.state_dict().items()}
     tr.train_update()

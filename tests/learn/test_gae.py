@@ -39,8 +39,9 @@ def rollout():
     return r, v, done, nv
 
 
-@pytest.mark.parametrize("g,lam", list(itertools.product((0.0, 0.5, 0.9, 0.99),
-                                                         (0.0, 0.5, 0.95, 1.0))))
+@pytest.mark.parametrize(
+    "g,lam", list(itertools.product((0.0, 0.5, 0.9, 0.99), (0.0, 0.5, 0.95, 1.0)))
+)
 def test_gae_is_its_definition(rollout, g, lam):
     r, v, done, nv = rollout
     adv, ret = gae(r, v, done, nv, g, lam)

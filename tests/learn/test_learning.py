@@ -28,8 +28,11 @@ def stop_task(room, room_dataset):
     eps = []
     for i, ep in enumerate(room_dataset.episodes):
         vp = room_dataset.goals_of(ep)[0].view_points
-        eps.append(replace(ep, episode_id=f"s{i}", start_position=vp[i % len(vp)].copy(),
-                           geodesic_distance=0.0))  # fmt: skip
+        eps.append(
+            replace(
+                ep, episode_id=f"s{i}", start_position=vp[i % len(vp)].copy(), geodesic_distance=0.0
+            )
+        )
     return EpisodeDataset(eps, dict(room_dataset.goals_by_category)), [room]
 
 
@@ -44,8 +47,16 @@ def stats(metrics):
 
 def test_ppo_learns_to_stop_on_the_goal(stop_task):
     dataset, houses = stop_task
-    cfg = PPOConfig(recipe="naive", num_envs=8, rollout_length=16, total_steps=10**6,
-                    final_lr=3e-3, entropy_coef=0.0, slack_reward=-0.1, seed=1)  # fmt: skip
+    cfg = PPOConfig(
+        recipe="naive",
+        num_envs=8,
+        rollout_length=16,
+        total_steps=10**6,
+        final_lr=3e-3,
+        entropy_coef=0.0,
+        slack_reward=-0.1,
+        seed=1,
+    )
     tr = PPOTrainer(cfg, dataset, houses, random_bc_state())
     length0, _ = stats(tr.train_update())
     assert length0 > 2.5  # a random policy stops after about 6 steps
@@ -61,10 +72,19 @@ def test_ppo_with_the_surrogate_sign_flipped_does_not_learn(stop_task, monkeypat
 
     dataset, houses = stop_task
     real = ppo.gae
-    monkeypatch.setattr(ppo, "gae", lambda *a, **k: tuple(-x if i == 0 else x
-                                                          for i, x in enumerate(real(*a, **k))))
-    cfg = PPOConfig(recipe="naive", num_envs=8, rollout_length=16, total_steps=10**6,
-                    final_lr=3e-3, entropy_coef=0.0, slack_reward=-0.1, seed=1)  # fmt: skip
+    monkeypatch.setattr(
+        ppo, "gae", lambda *a, **k: tuple(-x if i == 0 else x for i, x in enumerate(real(*a, **k)))
+    )
+    cfg = PPOConfig(
+        recipe="naive",
+        num_envs=8,
+        rollout_length=16,
+        total_steps=10**6,
+        final_lr=3e-3,
+        entropy_coef=0.0,
+        slack_reward=-0.1,
+        seed=1,
+    )
     tr = PPOTrainer(cfg, dataset, houses, random_bc_state())
     for _ in range(41):
         m = tr.train_update()
@@ -75,21 +95,39 @@ def test_ppo_with_the_surrogate_sign_flipped_does_not_learn(stop_task, monkeypat
 def hand_demos(dataset: EpisodeDataset, n: int) -> DemoDataset:
     """n demos of a fixed, action-rich script (turns, forwards, stop), replayable anywhere
     in the open room (a blocked forward step simply does not move)."""
-    script = np.array([TURN_LEFT, MOVE_FORWARD, MOVE_FORWARD, TURN_RIGHT, TURN_RIGHT,
-                       MOVE_FORWARD, TURN_LEFT, MOVE_FORWARD, STOP], np.uint8)  # fmt: skip
+    script = np.array(
+        [
+            TURN_LEFT,
+            MOVE_FORWARD,
+            MOVE_FORWARD,
+            TURN_RIGHT,
+            TURN_RIGHT,
+            MOVE_FORWARD,
+            TURN_LEFT,
+            MOVE_FORWARD,
+            STOP,
+        ],
+        np.uint8,
+    )
     eps = dataset.episodes[:n]
     offsets = np.arange(n + 1) * len(script)
     T = len(script)
-    return DemoDataset(EpisodeDataset(list(eps), dict(dataset.goals_by_category)),
-                       np.tile(script, n), offsets, np.zeros(((T + 1) * n, 3), np.float32),
-                       np.zeros((T + 1) * n, np.float32), np.zeros(n, bool),
-                       {"inflection_coefficient": 1.0})  # fmt: skip
+    return DemoDataset(
+        EpisodeDataset(list(eps), dict(dataset.goals_by_category)),
+        np.tile(script, n),
+        offsets,
+        np.zeros(((T + 1) * n, 3), np.float32),
+        np.zeros((T + 1) * n, np.float32),
+        np.zeros(n, bool),
+        {"inflection_coefficient": 1.0},
+    )
 
 
 def test_bc_overfits_a_handful_of_demos(room, room_dataset):
     demos = hand_demos(room_dataset, 4)
-    cfg = BCConfig(num_envs=4, rollout_length=9, num_minibatches=1, total_steps=4 * 9 * 150,
-                   lr=3e-3, seed=0)  # fmt: skip
+    cfg = BCConfig(
+        num_envs=4, rollout_length=9, num_minibatches=1, total_steps=4 * 9 * 150, lr=3e-3, seed=0
+    )
     tr = BCTrainer(cfg, demos, [room])
     first = tr.learn(tr.collect())
     for _ in range(tr.num_updates - 1):
@@ -119,9 +157,19 @@ def test_agreement_scores_every_demo_step_once(room, room_dataset):
 
 def test_dapg_bc_term_fits_the_demos_during_rl(room, room_dataset):
     demos = hand_demos(room_dataset, 4)
-    cfg = PPOConfig(recipe="dapg", num_envs=4, rollout_length=9, total_steps=10**6,
-                    critic_until=0.0, warmup_until=0.0, final_lr=3e-3, bc_envs=4,
-                    bc_loss_coef=5.0, bc_loss_decay=1.0, seed=0)  # fmt: skip
+    cfg = PPOConfig(
+        recipe="dapg",
+        num_envs=4,
+        rollout_length=9,
+        total_steps=10**6,
+        critic_until=0.0,
+        warmup_until=0.0,
+        final_lr=3e-3,
+        bc_envs=4,
+        bc_loss_coef=5.0,
+        bc_loss_decay=1.0,
+        seed=0,
+    )
     tr = PPOTrainer(cfg, room_dataset, [room], random_bc_state(), demos=demos)
     first = tr.train_update()
     for _ in range(60):

@@ -18,7 +18,12 @@ def test_ppo_defaults_are_the_papers():
     c = PPOConfig()
     assert (c.rollout_length, c.ppo_epochs, c.num_minibatches, c.clip) == (64, 2, 2, 0.2)
     assert (c.gamma, c.gae_lambda, c.value_loss_coef, c.max_grad_norm, c.eps) == (
-        0.99, 0.95, 0.5, 0.2, 1e-5)  # fmt: skip
+        0.99,
+        0.95,
+        0.5,
+        0.2,
+        1e-5,
+    )
     assert c.normalize_advantage is False and c.sync_frac == 0.6
     assert (c.critic_lr, c.final_lr) == (2.5e-4, 1.5e-5)
     # the paper's 8M -> 12M of 300M steps, as fractions: the same schedule at any run length
@@ -48,8 +53,14 @@ def test_gae_by_hand_with_an_episode_end_inside():
     assert torch.allclose(ret, adv + v)
 
 
-PAPER = dict(total_steps=300_000_000, critic_until=8e6, warmup_until=12e6, critic_lr=2.5e-4,
-             final_lr=1.5e-5, scratch_lr=2.5e-4)  # fmt: skip
+PAPER = dict(
+    total_steps=300_000_000,
+    critic_until=8e6,
+    warmup_until=12e6,
+    critic_lr=2.5e-4,
+    final_lr=1.5e-5,
+    scratch_lr=2.5e-4,
+)
 
 
 def rates(name, step, **kw):
@@ -79,7 +90,8 @@ def test_pirlnav_schedule_at_chosen_steps():
         r, base = rates("pirlnav-encoder", step), rates("pirlnav", step)
         assert r["visual_encoder"] == r["embeddings"] == base["actor"]
         assert {k: r[k] for k in ("actor", "critic", "rnn")} == {
-            k: base[k] for k in ("actor", "critic", "rnn")}
+            k: base[k] for k in ("actor", "critic", "rnn")
+        }
     assert rates("pirlnav-encoder", 4e6)["visual_encoder"] == 0
 
 
@@ -115,14 +127,17 @@ def world(ppo_world):
 
 
 def small(**kw):
-    base = dict(num_envs=4, rollout_length=8, total_steps=4 * 8 * 10, critic_until=0.3,
-                warmup_until=0.6)  # fmt: skip
+    base = dict(
+        num_envs=4, rollout_length=8, total_steps=4 * 8 * 10, critic_until=0.3, warmup_until=0.6
+    )
     return PPOConfig(**{**base, **kw})
 
 
 def snapshot(policy):
-    return {g: torch.cat([p.detach().flatten().clone() for p in ps])
-            for g, ps in policy.parameter_groups().items()}  # fmt: skip
+    return {
+        g: torch.cat([p.detach().flatten().clone() for p in ps])
+        for g, ps in policy.parameter_groups().items()
+    }
 
 
 def test_phase1_trains_only_the_critic_then_phase2_the_actor(world):
@@ -177,8 +192,12 @@ def test_vpt_kl_term_holds_the_policy_near_bc(world):
     kl = {}
     for rho in (0.0, 20.0):
         # a per-step penalty gives every step an advantage, so PPO moves the actor
-        tr = PPOTrainer(small(recipe="vpt", final_lr=2e-3, kl_coef=rho, kl_decay=1.0,
-                              slack_reward=-0.1), dataset, houses, bc)  # fmt: skip
+        tr = PPOTrainer(
+            small(recipe="vpt", final_lr=2e-3, kl_coef=rho, kl_decay=1.0, slack_reward=-0.1),
+            dataset,
+            houses,
+            bc,
+        )
         for _ in range(4):
             m = tr.train_update()
         kl[rho] = m["kl_bc"]
@@ -201,8 +220,9 @@ def test_scratch_trains_every_group(world):
 def test_the_encoder_ablation_trains_the_encoder_after_the_critic_phase(world):
     _, _, dataset, houses, bc = world
     frozen = PPOTrainer(small(critic_until=0.0, warmup_until=0.0), dataset, houses, bc)
-    tr = PPOTrainer(small(recipe="pirlnav-encoder", critic_until=0.0, warmup_until=0.0),
-                    dataset, houses, bc)  # fmt: skip
+    tr = PPOTrainer(
+        small(recipe="pirlnav-encoder", critic_until=0.0, warmup_until=0.0), dataset, houses, bc
+    )
     for t in (frozen, tr):
         before = snapshot(t.policy)
         t.train_update()
@@ -235,9 +255,25 @@ def test_resume_gives_the_same_next_updates(world):
 def test_cli_finetune_killed_then_resumed_and_plotted(world, kill_after_checkpoint):
     root = world[0]
     run = root / "runs" / "killed"
-    args = ["finetune", "--data-dir", str(root), "--from", str(root / "bc.pt"),
-            "--steps", str(4 * 64 * 60), "--envs", "4", "--name", "killed",
-            "--checkpoint-every", "1", "--critic-until", "0.1", "--warmup-until", "0.2"]
+    args = [
+        "finetune",
+        "--data-dir",
+        str(root),
+        "--from",
+        str(root / "bc.pt"),
+        "--steps",
+        str(4 * 64 * 60),
+        "--envs",
+        "4",
+        "--name",
+        "killed",
+        "--checkpoint-every",
+        "1",
+        "--critic-until",
+        "0.1",
+        "--warmup-until",
+        "0.2",
+    ]
     kill_after_checkpoint(args, run / "checkpoints" / "last.pt")
     killed_at = load_checkpoint(run / "checkpoints" / "last.pt")["update"]
     assert 1 <= killed_at < 60
@@ -260,32 +296,80 @@ def test_bad_inputs(world, tmp_path, bad):
     bad(["finetune", *d, "--from", str(root / "bc.pt"), "--recipe", "magic"], "unknown recipe")
     bad(["finetune", *d, "--from", str(root / "bc.pt"), "--seed", "-1"], "seed must be >= 0")
     bad(["finetune", *d, "--from", str(root / "bc.pt"), "--recipe", "dapg"], "give --demos")
-    bad(["finetune", *d, "--from", str(root / "bc.pt"), "--recipe", "dapg", "--demos",
-         str(tmp_path / "none")], "none")  # fmt: skip
+    bad(
+        [
+            "finetune",
+            *d,
+            "--from",
+            str(root / "bc.pt"),
+            "--recipe",
+            "dapg",
+            "--demos",
+            str(tmp_path / "none"),
+        ],
+        "none",
+    )
     bad(["ppo", *d, "--policy-preset", "huge"], "unknown policy preset")
     bad(["ppo", *d, "--policy", "tiny"], "--policy is now --policy-preset")
-    bad(["finetune", *d, "--from", str(root / "bc.pt"), "--steps", "1000000", "--critic-until",
-         "2e6"], "critic_until (--critic-until) is at step 2,000,000, at or past the end")
-    bad(["finetune", *d, "--from", str(root / "bc.pt"), "--steps", "1000000", "--warmup-until",
-         "1.0"], "warmup_until (--warmup-until) is at step 1,000,000")  # fmt: skip
-    bad(["finetune", *d, "--from", str(root / "bc.pt"), "--gamma", "1.5"],
-        "gamma must be in [0, 1], got 1.5")  # fmt: skip
+    bad(
+        [
+            "finetune",
+            *d,
+            "--from",
+            str(root / "bc.pt"),
+            "--steps",
+            "1000000",
+            "--critic-until",
+            "2e6",
+        ],
+        "critic_until (--critic-until) is at step 2,000,000, at or past the end",
+    )
+    bad(
+        [
+            "finetune",
+            *d,
+            "--from",
+            str(root / "bc.pt"),
+            "--steps",
+            "1000000",
+            "--warmup-until",
+            "1.0",
+        ],
+        "warmup_until (--warmup-until) is at step 1,000,000",
+    )
+    bad(
+        ["finetune", *d, "--from", str(root / "bc.pt"), "--gamma", "1.5"],
+        "gamma must be in [0, 1], got 1.5",
+    )
     bad(["plot", str(tmp_path)], "no metrics.jsonl")
 
 
 def test_window_boundaries_are_saved_absolute_and_kept_on_resume(world):
     root = world[0]
     run = root / "runs" / "window"
-    args = ["finetune", "--data-dir", str(root), "--from", str(root / "bc.pt"), "--envs", "4",
-            "--name", "window", "--critic-until", "0.5", "--warmup-until", "0.75",
-            "--max-updates", "1"]  # fmt: skip
+    args = [
+        "finetune",
+        "--data-dir",
+        str(root),
+        "--from",
+        str(root / "bc.pt"),
+        "--envs",
+        "4",
+        "--name",
+        "window",
+        "--critic-until",
+        "0.5",
+        "--warmup-until",
+        "0.75",
+        "--max-updates",
+        "1",
+    ]
     main([*args, "--steps", str(4 * 64 * 4)])
     saved = json.loads((run / "config.json").read_text())
     assert (saved["critic_until"], saved["warmup_until"]) == (512, 768)
     main([*args, "--steps", str(4 * 64 * 8), "--resume"])  # longer: the window stays put
     saved = json.loads((run / "config.json").read_text())
-    assert (saved["critic_until"], saved["warmup_until"], saved["total_steps"]) == (512, 768,
-                                                                                   2048)
+    assert (saved["critic_until"], saved["warmup_until"], saved["total_steps"]) == (512, 768, 2048)
     cfg = PPOConfig(**{k: v for k, v in saved.items() if k in PPOConfig.__dataclass_fields__})
     r = learning_rates(LRSchedule.from_config(cfg), 600)
     assert r["actor"] > 0  # in the window at 600 (a window moved to 1024 would still be off)
@@ -295,18 +379,41 @@ def test_default_window_is_the_papers_fraction():
     from pirlnav.cli import build_parser
 
     args = build_parser().parse_args(["finetune", "--from", "x.pt", "--steps", "300000000"])
-    cfg = PPOConfig(total_steps=args.steps, critic_until=args.critic_until,
-                    warmup_until=args.warmup_until).resolved()
+    cfg = PPOConfig(
+        total_steps=args.steps, critic_until=args.critic_until, warmup_until=args.warmup_until
+    ).resolved()
     assert (cfg.critic_until, cfg.warmup_until) == pytest.approx((8e6, 12e6))
 
 
 def test_update_shape_flags_reach_the_run(world):
     root = world[0]
     run = root / "runs" / "shape"
-    main(["finetune", "--data-dir", str(root), "--from", str(root / "bc.pt"), "--envs", "4",
-          "--name", "shape", "--steps", str(4 * 16 * 8), "--ppo-epochs", "3", "--minibatches",
-          "4", "--rollout-length", "16", "--normalize-advantage", "--gamma", "0.999",
-          "--max-updates", "1"])  # fmt: skip
+    main(
+        [
+            "finetune",
+            "--data-dir",
+            str(root),
+            "--from",
+            str(root / "bc.pt"),
+            "--envs",
+            "4",
+            "--name",
+            "shape",
+            "--steps",
+            str(4 * 16 * 8),
+            "--ppo-epochs",
+            "3",
+            "--minibatches",
+            "4",
+            "--rollout-length",
+            "16",
+            "--normalize-advantage",
+            "--gamma",
+            "0.999",
+            "--max-updates",
+            "1",
+        ]
+    )
     saved = json.loads((run / "config.json").read_text())
     assert (saved["ppo_epochs"], saved["num_minibatches"], saved["rollout_length"]) == (3, 4, 16)
     assert saved["normalize_advantage"] is True and saved["gamma"] == 0.999
@@ -319,9 +426,28 @@ def test_finetune_elevation_widens_the_bc_policy(world):
     it, through a new GRU input column that starts at zero, beside the BC's weights."""
     root = world[0]
     run = root / "runs" / "elevation"
-    main(["finetune", "--data-dir", str(root), "--from", str(root / "bc.pt"), "--envs", "4",
-          "--name", "elevation", "--steps", str(4 * 16), "--rollout-length", "16",
-          "--critic-until", "0.5", "--warmup-until", "0.75", "--elevation"])  # fmt: skip
+    main(
+        [
+            "finetune",
+            "--data-dir",
+            str(root),
+            "--from",
+            str(root / "bc.pt"),
+            "--envs",
+            "4",
+            "--name",
+            "elevation",
+            "--steps",
+            str(4 * 16),
+            "--rollout-length",
+            "16",
+            "--critic-until",
+            "0.5",
+            "--warmup-until",
+            "0.75",
+            "--elevation",
+        ]
+    )
     assert json.loads((run / "config.json").read_text())["elevation"] is True
     bc, rl = load_checkpoint(root / "bc.pt"), load_checkpoint(run / "checkpoints" / "last.pt")
     assert not bc["policy_config"].get("elevation") and rl["policy_config"]["elevation"]
@@ -330,9 +456,24 @@ def test_finetune_elevation_widens_the_bc_policy(world):
     # phase 1 trains only the critic: the GRU is the BC's, the new column still zero
     assert torch.equal(w_rl[:, :-1], w_bc) and not w_rl[:, -1].any()
     out = root / "evals" / "elevation"  # the evaluator feeds it the height too
-    main(["eval", str(run), "--data-dir", str(root), "--episodes", str(root / "episodes" / "v2"
-          / "S" / "train"), "--num-episodes", "2", "--envs", "2", "--resolution", "64", "--out",
-          str(out)])  # fmt: skip
+    main(
+        [
+            "eval",
+            str(run),
+            "--data-dir",
+            str(root),
+            "--episodes",
+            str(root / "episodes" / "v2" / "S" / "train"),
+            "--num-episodes",
+            "2",
+            "--envs",
+            "2",
+            "--resolution",
+            "64",
+            "--out",
+            str(out),
+        ]
+    )
     assert json.loads((out / "results.json").read_text())["episodes"] == 2
 
 

@@ -11,8 +11,9 @@ from pirlnav.learn.ppo import PPOConfig, PPOTrainer
 
 
 def small(**kw):
-    base = dict(num_envs=4, rollout_length=8, total_steps=4 * 8 * 10, critic_until=0.1,
-                warmup_until=0.2)  # fmt: skip
+    base = dict(
+        num_envs=4, rollout_length=8, total_steps=4 * 8 * 10, critic_until=0.1, warmup_until=0.2
+    )
     return PPOConfig(**{**base, **kw})
 
 

@@ -73,8 +73,7 @@ def test_ssl_loss_falls_and_does_not_collapse(frames):
 @pytest.fixture(scope="module")
 def encoder_file(room, tmp_path_factory):
     out = tmp_path_factory.mktemp("enc") / "encoder.pt"
-    meta = pretrain_encoder(SMALL, [room], out, progress=False,
-                            policy_cfg=small_policy())  # fmt: skip
+    meta = pretrain_encoder(SMALL, [room], out, progress=False, policy_cfg=small_policy())
     return out, meta
 
 
@@ -107,14 +106,30 @@ def test_cli_pretrain_then_bc_starts_from_the_encoder(demos, monkeypatch, capsys
 
     root, folder = demos
     enc = root / "enc" / "tiny.pt"
-    main(["pretrain-encoder", "--data-dir", str(root), "--houses", "1", "--frames", "64",
-          "--steps", "2", "--batch", "16", "--out", str(enc)])  # fmt: skip
+    main(
+        [
+            "pretrain-encoder",
+            "--data-dir",
+            str(root),
+            "--houses",
+            "1",
+            "--frames",
+            "64",
+            "--steps",
+            "2",
+            "--batch",
+            "16",
+            "--out",
+            str(enc),
+        ]
+    )
     assert "2 steps on 64 frames of 1 houses" in capsys.readouterr().out
     seen = {}
 
     def no_training(self, progress=True, max_updates=None):  # the weights BC would start from
-        seen[self.run.path.name] = {k: v.clone() for k, v in
-                                    self.policy.visual_encoder.state_dict().items()}
+        seen[self.run.path.name] = {
+            k: v.clone() for k, v in self.policy.visual_encoder.state_dict().items()
+        }
         return {}
 
     monkeypatch.setattr(BCTrainer, "train", no_training)
@@ -135,8 +150,22 @@ def test_bad_encoder_files_are_one_line_errors(demos, tmp_path, capsys, bad):
     root, folder = demos
 
     def bad_encoder(path, match):
-        bad(["bc", "--data-dir", str(root), "--demos", str(folder), "--envs", "4",
-             "--name", "enc-bad", "--encoder", str(path)], match)  # fmt: skip
+        bad(
+            [
+                "bc",
+                "--data-dir",
+                str(root),
+                "--demos",
+                str(folder),
+                "--envs",
+                "4",
+                "--name",
+                "enc-bad",
+                "--encoder",
+                str(path),
+            ],
+            match,
+        )
 
     corrupt = tmp_path / "corrupt.pt"
     corrupt.write_bytes(b"not a checkpoint")

@@ -73,8 +73,9 @@ def test_matches_the_torch_augment_call_and_advances_the_generator_alike():
     out = augment_frames(x, g1, JITTER, 4, *norm())
     ref = augment(x.permute(0, 3, 1, 2).float() / 255, g2, JITTER, 4)
     scale, shift = norm()
-    torch.testing.assert_close(out, ref * scale.view(1, 3, 1, 1) + shift.view(1, 3, 1, 1),
-                               atol=1e-4, rtol=0)  # fmt: skip
+    torch.testing.assert_close(
+        out, ref * scale.view(1, 3, 1, 1) + shift.view(1, 3, 1, 1), atol=1e-4, rtol=0
+    )
     assert torch.equal(g1.get_state(), g2.get_state())
 
 

@@ -28,10 +28,15 @@ def two_demos(dataset: EpisodeDataset) -> DemoDataset:
     """Two 3-step scripted demos (turn, forward, stop) in the open test room."""
     script = np.array([TURN_LEFT, MOVE_FORWARD, STOP], np.uint8)
     n, t = 2, len(script)
-    return DemoDataset(EpisodeDataset(list(dataset.episodes[:n]), dict(dataset.goals_by_category)),
-                       np.tile(script, n), np.arange(n + 1) * t,
-                       np.zeros(((t + 1) * n, 3), np.float32), np.zeros((t + 1) * n, np.float32),
-                       np.zeros(n, bool), {"inflection_coefficient": 1.0})  # fmt: skip
+    return DemoDataset(
+        EpisodeDataset(list(dataset.episodes[:n]), dict(dataset.goals_by_category)),
+        np.tile(script, n),
+        np.arange(n + 1) * t,
+        np.zeros(((t + 1) * n, 3), np.float32),
+        np.zeros((t + 1) * n, np.float32),
+        np.zeros(n, bool),
+        {"inflection_coefficient": 1.0},
+    )
 
 
 def flat(policy) -> torch.Tensor:
@@ -42,8 +47,14 @@ def flat(policy) -> torch.Tensor:
 @pytest.fixture(scope="module")
 def bc_trainer(room, room_dataset):
     """A BC trainer of the paper's policy: 2 envs x 2 steps per update, one minibatch."""
-    cfg = BCConfig(preset="paper", num_envs=2, rollout_length=2, num_minibatches=1,
-                   total_steps=40, device="cpu")  # fmt: skip
+    cfg = BCConfig(
+        preset="paper",
+        num_envs=2,
+        rollout_length=2,
+        num_minibatches=1,
+        total_steps=40,
+        device="cpu",
+    )
     t0 = time.perf_counter()
     tr = BCTrainer(cfg, two_demos(room_dataset), [room])
     print(f"paper BCTrainer built in {time.perf_counter() - t0:.1f} s")
@@ -54,8 +65,12 @@ def test_paper_preset_has_about_49m_parameters(bc_trainer):
     n = sum(p.numel() for p in bc_trainer.policy.parameters())
     assert abs(n - PAPER_PARAMETERS) < 0.05 * PAPER_PARAMETERS, n  # within 5%
     cfg = bc_trainer.policy_cfg
-    assert (cfg.encoder, cfg.base_planes, cfg.groups, cfg.image_size) == ("resnet50_gn", 32, 16,
-                                                                          256)  # fmt: skip
+    assert (cfg.encoder, cfg.base_planes, cfg.groups, cfg.image_size) == (
+        "resnet50_gn",
+        32,
+        16,
+        256,
+    )
     assert (cfg.rnn_layers, cfg.hidden_size) == (2, 2048)
 
 
@@ -72,18 +87,30 @@ def test_paper_preset_one_bc_update(bc_trainer):
 
 
 def test_paper_preset_one_ppo_update_from_the_bc_weights(bc_trainer, room, room_dataset):
-    cfg = PPOConfig(recipe="pirlnav", preset="paper", num_envs=2, rollout_length=2,
-                    num_minibatches=1, ppo_epochs=1, total_steps=40, critic_until=0.0,
-                    warmup_until=0.0)  # fmt: skip
+    cfg = PPOConfig(
+        recipe="pirlnav",
+        preset="paper",
+        num_envs=2,
+        rollout_length=2,
+        num_minibatches=1,
+        ppo_epochs=1,
+        total_steps=40,
+        critic_until=0.0,
+        warmup_until=0.0,
+    )
     t0 = time.perf_counter()
     tr = PPOTrainer(cfg, room_dataset, [room], bc_trainer.state_dict())
     t1 = time.perf_counter()
-    groups = {g: torch.cat([p.detach().flatten() for p in ps]).clone()
-              for g, ps in tr.policy.parameter_groups().items()}  # fmt: skip
+    groups = {
+        g: torch.cat([p.detach().flatten() for p in ps]).clone()
+        for g, ps in tr.policy.parameter_groups().items()
+    }
     m = tr.train_update()
     print(f"paper PPOTrainer built in {t1 - t0:.1f} s, update in {time.perf_counter() - t1:.1f} s")
-    after = {g: torch.cat([p.detach().flatten() for p in ps])
-             for g, ps in tr.policy.parameter_groups().items()}  # fmt: skip
+    after = {
+        g: torch.cat([p.detach().flatten() for p in ps])
+        for g, ps in tr.policy.parameter_groups().items()
+    }
     assert all(torch.isfinite(v).all() for v in after.values()) and np.isfinite(m["value_loss"])
     for g in ("rnn", "actor", "critic"):  # phase 2 of the pirlnav recipe: these train
         assert not torch.equal(groups[g], after[g]), g

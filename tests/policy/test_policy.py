@@ -367,8 +367,11 @@ def test_with_elevation_acts_as_before_and_then_learns_from_the_height():
     prev, masks, h = torch.tensor([0, 1, 2, 3, 4]), torch.ones(5), src.initial_hidden(5)
     higher = {**obs, "elevation": obs["elevation"] + 3.0}
     with torch.no_grad():
-        want, got, up = src(obs, prev, masks, h), wide(obs, prev, masks, h), wide(higher, prev,
-                                                                                   masks, h)
+        want, got, up = (
+            src(obs, prev, masks, h),
+            wide(obs, prev, masks, h),
+            wide(higher, prev, masks, h),
+        )
     for a, b, c in zip(want[:2], got[:2], up[:2], strict=True):
         assert torch.equal(a, b) and torch.equal(a, c)
     logits, _, _ = wide(obs, prev, masks, h)

@@ -43,8 +43,9 @@ def test_glb_loads_with_the_house_bounds_and_one_mesh_per_instance(exported):
         i = int(name.split("_")[0])
         assert np.allclose(mesh.bounds.ravel(), house.instance_bbox[i], atol=1e-4), name
         colours = np.unique(mesh.visual.vertex_colors[:, :3], axis=0)
-        pal = np.unique(np.round(house.palette[np.unique(house.material[house.instance == i])]
-                                 * 255), axis=0)  # fmt: skip
+        pal = np.unique(
+            np.round(house.palette[np.unique(house.material[house.instance == i])] * 255), axis=0
+        )
         # every face wears one of the instance's materials (a material wholly inside shows none)
         assert (np.abs(colours[:, None] - pal[None]).max(-1) <= 1).any(1).all(), name
 
@@ -118,24 +119,61 @@ def test_rays_on_the_mesh_agree_with_the_voxel_world(exported):
 
 
 def test_cli_export_scene_and_glb_scene_ids(tmp_path, capsys):
-    main(["export-scene", "S-1", "--out", str(tmp_path / "scenes" / "embedded" / "v2"),
-          "--data-dir", str(tmp_path)])  # fmt: skip
+    main(
+        [
+            "export-scene",
+            "S-1",
+            "--out",
+            str(tmp_path / "scenes" / "embedded" / "v2"),
+            "--data-dir",
+            str(tmp_path),
+        ]
+    )
     assert (tmp_path / "houses" / "v2" / "S-000001.npz").is_file()  # generated when missing
     assert (tmp_path / "scenes" / "embedded" / "v2" / "S-000001.glb").is_file()
-    main(["export-scene", "S-1", "--benchmark", "v1", "--out", str(tmp_path / "v1"),
-          "--data-dir", str(tmp_path)])  # fmt: skip
+    main(
+        [
+            "export-scene",
+            "S-1",
+            "--benchmark",
+            "v1",
+            "--out",
+            str(tmp_path / "v1"),
+            "--data-dir",
+            str(tmp_path),
+        ]
+    )
     assert (tmp_path / "houses" / "v1" / "S-000001.npz").is_file()  # v1's generator
     assert "S-000001:" in capsys.readouterr().out
-    main(["episodes", "--houses", "2", "--start", "1", "--per-house", "2", "--scene-format",
-          "glb", "--data-dir", str(tmp_path), "--out", str(tmp_path / "ep")])  # fmt: skip
+    main(
+        [
+            "episodes",
+            "--houses",
+            "2",
+            "--start",
+            "1",
+            "--per-house",
+            "2",
+            "--scene-format",
+            "glb",
+            "--data-dir",
+            str(tmp_path),
+            "--out",
+            str(tmp_path / "ep"),
+        ]
+    )
     from pirlnav.task.dataset import read_dataset
     from pirlnav.task.env import load_houses
 
     ds = read_dataset(tmp_path / "ep")
-    assert {e.scene_id for e in ds.episodes} == {"embedded/v2/S-1000001.glb",
-                                                 "embedded/v2/S-1000002.glb"}  # fmt: skip
+    assert {e.scene_id for e in ds.episodes} == {
+        "embedded/v2/S-1000001.glb",
+        "embedded/v2/S-1000002.glb",
+    }
     assert sorted(p.name for p in (tmp_path / "ep" / "content").iterdir()) == [
-        "S-1000001.json.gz", "S-1000002.json.gz"]  # fmt: skip
+        "S-1000001.json.gz",
+        "S-1000002.json.gz",
+    ]
     assert all(ds.goals_of(e) for e in ds.episodes)
     assert [h.name for h in load_houses(ds, tmp_path / "houses")] == ["S-1000001", "S-1000002"]
     with pytest.raises(SystemExit) as exc:

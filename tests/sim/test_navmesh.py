@@ -38,8 +38,20 @@ def test_body_clearance_from_walls(room, room_nav):
 
 
 def test_forward_turns_and_tilt(room_nav):
-    log = walk(room_nav, [MOVE_FORWARD, TURN_LEFT, TURN_LEFT, TURN_LEFT, MOVE_FORWARD,
-                          TURN_RIGHT, LOOK_UP, LOOK_DOWN, LOOK_DOWN])  # fmt: skip
+    log = walk(
+        room_nav,
+        [
+            MOVE_FORWARD,
+            TURN_LEFT,
+            TURN_LEFT,
+            TURN_LEFT,
+            MOVE_FORWARD,
+            TURN_RIGHT,
+            LOOK_UP,
+            LOOK_DOWN,
+            LOOK_DOWN,
+        ],
+    )
     assert np.allclose(log[0][0], [0.0, 0.0, -0.25])  # yaw 0 faces -z
     assert log[3][1] == pytest.approx(math.pi / 2)  # three left turns: +90 deg
     assert np.allclose(log[4][0], [-0.25, 0.0, -0.25])  # facing -x now

@@ -23,8 +23,9 @@ def box_room():
 
 def render_one(bank, pos, yaw, pitch=0.0, res=33, method="auto"):
     r = Renderer(bank, res, res)
-    return r.render(np.zeros(1, np.int64), np.array([pos]), np.array([yaw]), np.array([pitch]),
-                    method=method)  # fmt: skip
+    return r.render(
+        np.zeros(1, np.int64), np.array([pos]), np.array([yaw]), np.array([pitch]), method=method
+    )
 
 
 @pytest.mark.parametrize("method", ["pixel", "columns"])
@@ -72,8 +73,10 @@ def test_level_kernels_agree_on_random_views(box_room):
     pos = np.c_[g.uniform(-1.5, 1.5, n), np.full(n, EYE), g.uniform(0.0, 2.5, n)]
     yaw = g.uniform(-math.pi, math.pi, n)
     r = Renderer(bank, 48, 64)
-    a = {k: v.copy() for k, v in r.render(np.zeros(n, np.int64), pos, yaw, np.zeros(n),
-                                          method="pixel").items()}  # fmt: skip
+    a = {
+        k: v.copy()
+        for k, v in r.render(np.zeros(n, np.int64), pos, yaw, np.zeros(n), method="pixel").items()
+    }
     b = r.render(np.zeros(n, np.int64), pos, yaw, np.zeros(n), method="columns")
     assert np.abs(a["depth"] - b["depth"]).max() < 1e-3
     assert (a["instance"] != b["instance"]).mean() < 1e-3

@@ -32,7 +32,10 @@ def test_kernels_agree_in_generated_houses(preset, seed):
     cam, yaw = views(house, 24, rng)
     r = Renderer(bank, 40, 40)
     zeros = np.zeros(len(cam), np.int64)
-    a = {k: v.copy() for k, v in r.render(zeros, cam, yaw, np.zeros(len(cam)), method="pixel").items()}
+    a = {
+        k: v.copy()
+        for k, v in r.render(zeros, cam, yaw, np.zeros(len(cam)), method="pixel").items()
+    }
     b = r.render(zeros, cam, yaw, np.zeros(len(cam)), method="columns")
     close = np.abs(a["depth"] - b["depth"]) < 1e-3
     assert close.mean() > 0.9999  # both exact: only float ties at voxel edges may differ
@@ -54,7 +57,10 @@ def test_bank_of_several_houses_renders_each():
     out = r.render(np.array(idx), np.concatenate(cams), np.concatenate(yaws), np.zeros(12))
     for j, k in enumerate(idx):  # every pixel hits geometry of its own house
         single = Renderer(build_world_bank([houses[k]]), 24, 24).render(
-            np.zeros(1, np.int64), np.concatenate(cams)[j : j + 1], np.concatenate(yaws)[j : j + 1],
-            np.zeros(1))  # fmt: skip
+            np.zeros(1, np.int64),
+            np.concatenate(cams)[j : j + 1],
+            np.concatenate(yaws)[j : j + 1],
+            np.zeros(1),
+        )
         assert np.array_equal(single["instance"][0], out["instance"][j])
         assert np.array_equal(single["rgb"][0], out["rgb"][j])

@@ -30,8 +30,16 @@ def test_v1_houses_and_episodes_are_made_again_bit_for_bit(tmp_path):
     assert digest_house(generate_house("M", 1_000_001, version=1)) == "3f9b76e6067eaf13"
     from pirlnav import api
 
-    r = api.make_episodes("val", preset="S", houses=2, per_house=20, out=tmp_path / "v1",
-                          data_dir=tmp_path, progress=False, benchmark="v1")  # fmt: skip
+    r = api.make_episodes(
+        "val",
+        preset="S",
+        houses=2,
+        per_house=20,
+        out=tmp_path / "v1",
+        data_dir=tmp_path,
+        progress=False,
+        benchmark="v1",
+    )
     files = sorted((r.folder / "content").glob("*.json.gz"))
     digest = hashlib.sha256(b"".join(gzip.open(f).read() for f in files)).hexdigest()[:16]
     assert digest == "5a34878f62584e22"
@@ -61,7 +69,11 @@ def test_habitat_straightness_rate():
 def test_habitat_numbers_are_the_episode_defaults():
     cfg, v2 = EpisodeConfig(), get_benchmark("v2")
     assert (cfg.min_distance, cfg.max_distance, cfg.straightness_ratio, cfg.island_radius) == (
-        1.0, 30.0, 1.1, 1.5)  # fmt: skip
+        1.0,
+        30.0,
+        1.1,
+        1.5,
+    )
     assert cfg.sampler == v2.sampler == "habitat" and BENCHMARKS["v1"].sampler == "v1"
     assert v2.eval_houses >= 40 and v2.eval_houses * v2.eval_per_house >= 1000
 
@@ -80,8 +92,13 @@ def test_v2_episodes_follow_habitats_rules_and_balance_categories(v2_val):
     assert d.min() >= 1.0 and d.max() <= 30.0
     assert np.all(ratio >= 1.0 - 1e-6)  # to the view point the geodesic distance goes to
     assert np.mean(ratio < 1.1) < 0.2  # straight paths mostly rejected (v1: about half)
-    counts = np.bincount([["chair", "bed", "plant", "toilet", "tv_monitor", "sofa"].index(
-        e.object_category) for e in ds.episodes], minlength=6)  # fmt: skip
+    counts = np.bincount(
+        [
+            ["chair", "bed", "plant", "toilet", "tv_monitor", "sofa"].index(e.object_category)
+            for e in ds.episodes
+        ],
+        minlength=6,
+    )
     assert counts.max() - counts.min() <= 2, counts  # equal by construction (the bar: 4 points)
 
 
@@ -97,12 +114,20 @@ def test_rl_houses_are_apart_from_the_demo_houses(tmp_path):
     from pirlnav.task.episodes import parse_scene_id
 
     v2 = get_benchmark("v2")
-    r = api.make_episodes("train", preset="S", houses=2, per_house=3, out=tmp_path / "rl",
-                          data_dir=tmp_path, progress=False)  # fmt: skip
+    r = api.make_episodes(
+        "train",
+        preset="S",
+        houses=2,
+        per_house=3,
+        out=tmp_path / "rl",
+        data_dir=tmp_path,
+        progress=False,
+    )
     seeds = {parse_scene_id(s)[1] for s in read_dataset(r.folder).scenes}
     assert min(seeds) == v2.rl_house_start
-    demos = api.collect_demos("sp", preset="S", num=4, per_house=2, envs=4, data_dir=tmp_path,
-                              progress=False)  # fmt: skip
+    demos = api.collect_demos(
+        "sp", preset="S", num=4, per_house=2, envs=4, data_dir=tmp_path, progress=False
+    )
     demo_seeds = set(demos.meta["houses"])
     assert max(demo_seeds) < v2.rl_house_start and demos.meta["benchmark"] == "v2"
     assert get_benchmark("v1").start("train", None) == 0  # v1's RL episodes overlapped the demos'
@@ -111,8 +136,21 @@ def test_rl_houses_are_apart_from_the_demo_houses(tmp_path):
 def test_episode_stats_json_and_table(tmp_path, capsys):
     from pirlnav.cli import main
 
-    main(["episodes", "--house-preset", "S", "--split", "val", "--houses", "6", "--out",
-          str(tmp_path / "val"), "--data-dir", str(tmp_path)])  # fmt: skip
+    main(
+        [
+            "episodes",
+            "--house-preset",
+            "S",
+            "--split",
+            "val",
+            "--houses",
+            "6",
+            "--out",
+            str(tmp_path / "val"),
+            "--data-dir",
+            str(tmp_path),
+        ]
+    )
     capsys.readouterr()
     main(["episodes", "stats", str(tmp_path / "val"), "--json", "--data-dir", str(tmp_path)])
     s = json.loads(capsys.readouterr().out)
@@ -124,11 +162,35 @@ def test_episode_stats_json_and_table(tmp_path, capsys):
     assert 1.0 <= s["geodesic_distance"]["min"] <= s["geodesic_distance"]["max"] <= 30.0
     assert s["cross_storey"] == 0.0  # S houses have one storey
     assert 0.0 <= s["goal_visible_at_start"] <= 1.0 and 0.0 <= s["share_ratio_below_1_1"] < 0.2
-    main(["episodes", "--house-preset", "S", "--split", "val", "--houses", "2", "--benchmark",
-          "v1", "--out", str(tmp_path / "v1"), "--data-dir", str(tmp_path)])  # fmt: skip
+    main(
+        [
+            "episodes",
+            "--house-preset",
+            "S",
+            "--split",
+            "val",
+            "--houses",
+            "2",
+            "--benchmark",
+            "v1",
+            "--out",
+            str(tmp_path / "v1"),
+            "--data-dir",
+            str(tmp_path),
+        ]
+    )
     capsys.readouterr()
-    main(["episodes", "stats", str(tmp_path / "val"), "--against", str(tmp_path / "v1"),
-          "--data-dir", str(tmp_path)])  # fmt: skip
+    main(
+        [
+            "episodes",
+            "stats",
+            str(tmp_path / "val"),
+            "--against",
+            str(tmp_path / "v1"),
+            "--data-dir",
+            str(tmp_path),
+        ]
+    )
     table = capsys.readouterr().out
     assert "| episodes | 120 | 40 | 2,000 |" in table and "ratio below 1.1" in table
     with pytest.raises(SystemExit) as exc:
@@ -146,8 +208,13 @@ def test_v2_stairs_risers_are_half_the_climb():
             break
     nav = build_navgrid(house)
     box = house.instance_bbox[np.flatnonzero(house.instance_category == CATEGORY_ID["stairs"])[0]]
-    inside = (((np.arange(nav.shape[1]) + 0.5) * house.voxel_size + house.origin[0])[:, None] > box[0] + 0.05) & (
-        ((np.arange(nav.shape[1]) + 0.5) * house.voxel_size + house.origin[0])[:, None] < box[3] - 0.05)  # fmt: skip
+    inside = (
+        ((np.arange(nav.shape[1]) + 0.5) * house.voxel_size + house.origin[0])[:, None]
+        > box[0] + 0.05
+    ) & (
+        ((np.arange(nav.shape[1]) + 0.5) * house.voxel_size + house.origin[0])[:, None]
+        < box[3] - 0.05
+    )
     z = (np.arange(nav.shape[2]) + 0.5) * house.voxel_size + house.origin[2]
     inside = inside & (z[None] > box[2] + 0.05) & (z[None] < box[5] - 0.05)
     heights = np.unique(nav.height[:, inside][nav.navigable[:, inside]])
@@ -164,13 +231,17 @@ def test_a_subset_spread_over_houses_keeps_every_house_and_balances_categories()
     # 6 houses x 6 episodes; every house's first three are chairs, so "each house's first
     # episodes" (the old rule) would give 18 chairs of 18
     cats = ["chair", "chair", "chair", "bed", "sofa", "plant"]
-    eps = [Episode(f"{h}-{j}", f"house{h}", np.zeros(3), 0.0, cats[j], 2.0)
-           for h in range(6) for j in range(6)]  # fmt: skip
+    eps = [
+        Episode(f"{h}-{j}", f"house{h}", np.zeros(3), 0.0, cats[j], 2.0)
+        for h in range(6)
+        for j in range(6)
+    ]
     sub = spread_over_houses(EpisodeDataset(episodes=eps), 18)
     per_house = [sum(e.scene_id == f"house{h}" for e in sub.episodes) for h in range(6)]
     per_cat = {c: sum(e.object_category == c for e in sub.episodes) for c in set(cats)}
     assert per_house == [3] * 6
     assert sum(per_cat.values()) == 18 and max(per_cat.values()) - min(per_cat.values()) <= 1
     assert [e.episode_id for e in sub.episodes] == sorted(
-        (e.episode_id for e in sub.episodes), key=lambda i: [int(x) for x in i.split("-")])
+        (e.episode_id for e in sub.episodes), key=lambda i: [int(x) for x in i.split("-")]
+    )
     assert len(spread_over_houses(EpisodeDataset(episodes=eps), 100).episodes) == 36

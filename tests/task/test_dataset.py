@@ -21,8 +21,9 @@ def test_round_trip(room_dataset, tmp_path):
         assert abs(a.geodesic_distance - b.geodesic_distance) < 1e-3
     for key, goals in room_dataset.goals_by_category.items():
         assert [g.object_id for g in back.goals_by_category[key]] == [g.object_id for g in goals]
-        assert np.allclose(back.goals_by_category[key][0].view_points, goals[0].view_points,
-                           atol=1e-4)  # fmt: skip
+        assert np.allclose(
+            back.goals_by_category[key][0].view_points, goals[0].view_points, atol=1e-4
+        )
 
 
 def test_habitat_layout(room_dataset, tmp_path):
@@ -35,13 +36,30 @@ def test_habitat_layout(room_dataset, tmp_path):
     with gzip.open(tmp_path / "val" / "content" / f"{scene}.json.gz", "rt") as fh:
         content = json.load(fh)
     ep = content["episodes"][0]
-    for key in ("episode_id", "scene_id", "start_position", "start_rotation", "info", "goals",
-                "object_category", "start_room", "shortest_paths"):  # fmt: skip
+    for key in (
+        "episode_id",
+        "scene_id",
+        "start_position",
+        "start_rotation",
+        "info",
+        "goals",
+        "object_category",
+        "start_room",
+        "shortest_paths",
+    ):
         assert key in ep
     assert ep["goals"] == [] and len(ep["start_rotation"]) == 4
     goal = content["goals_by_category"][f"{scene}_bed"][0]
-    for key in ("position", "radius", "object_id", "object_name", "object_category", "room_id",
-                "room_name", "view_points"):  # fmt: skip
+    for key in (
+        "position",
+        "radius",
+        "object_id",
+        "object_name",
+        "object_category",
+        "room_id",
+        "room_name",
+        "view_points",
+    ):
         assert key in goal
     vp = goal["view_points"][0]
     assert set(vp) == {"agent_state", "iou"} and set(vp["agent_state"]) == {"position", "rotation"}

@@ -21,8 +21,9 @@ def one_episode(room_dataset, **changes):
 
 
 def make_env(room, dataset, n=1, **task):
-    return ObjectNavEnv(dataset, [room], EnvConfig(num_envs=n, task=TaskConfig(**task)),
-                        shuffle=False)  # fmt: skip
+    return ObjectNavEnv(
+        dataset, [room], EnvConfig(num_envs=n, task=TaskConfig(**task)), shuffle=False
+    )
 
 
 def test_gps_and_compass_signs(room, room_dataset):

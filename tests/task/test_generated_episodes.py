@@ -34,8 +34,13 @@ def test_every_episode_is_solvable(preset, seeds):
             assert np.isfinite(field[start])
             for g in goals[ep.object_category]:
                 assert len(g.view_points) > 0
-                gap = np.maximum(np.maximum(house.instance_bbox[g.object_id][[0, 2]] - g.view_points[:, [0, 2]],
-                                            g.view_points[:, [0, 2]] - house.instance_bbox[g.object_id][[3, 5]]), 0)  # fmt: skip
+                gap = np.maximum(
+                    np.maximum(
+                        house.instance_bbox[g.object_id][[0, 2]] - g.view_points[:, [0, 2]],
+                        g.view_points[:, [0, 2]] - house.instance_bbox[g.object_id][[3, 5]],
+                    ),
+                    0,
+                )
                 assert np.all(np.hypot(gap[:, 0], gap[:, 1]) <= 1.0 + 1e-6)
 
 
@@ -108,8 +113,17 @@ def test_episodes_sampled_in_processes_are_those_of_one(tmp_path):
     ref, _ = dataset_from_houses((generate_house("S", s) for s in seeds), 4)
 
     def key(d):
-        return [(e.episode_id, e.scene_id, e.object_category, tuple(e.start_position),
-                 e.start_yaw, e.geodesic_distance) for e in d.episodes]  # fmt: skip
+        return [
+            (
+                e.episode_id,
+                e.scene_id,
+                e.object_category,
+                tuple(e.start_position),
+                e.start_yaw,
+                e.geodesic_distance,
+            )
+            for e in d.episodes
+        ]
 
     assert key(one) == key(two) == key(again) == key(ref)
     assert [e.episode_id for e in ref.episodes] == [str(i) for i in range(len(ref.episodes))]
@@ -141,8 +155,9 @@ def test_goal_floor_picks_the_episodes_that_need_the_stairs():
         house = generate_house("M", seed)
         nav = build_navgrid(house)
         for rule, n in counts.items():
-            eps, goals = house_episodes(house, nav, SimConfig(), TaskConfig(),
-                                        replace(CFG, goal_floor=rule))  # fmt: skip
+            eps, goals = house_episodes(
+                house, nav, SimConfig(), TaskConfig(), replace(CFG, goal_floor=rule)
+            )
             for ep in eps:
                 start, goal = nearest_goal_storey(house, nav, ep, goals)
                 n[start == goal] += 1
@@ -151,8 +166,9 @@ def test_goal_floor_picks_the_episodes_that_need_the_stairs():
     assert counts["any"][0] > 0 and counts["any"][1] > 0  # Habitat's sampling mixes both
     house = generate_house("M", 0)
     with pytest.raises(ValueError, match="goal_floor must be one of"):
-        house_episodes(house, build_navgrid(house), SimConfig(), TaskConfig(),
-                       replace(CFG, goal_floor="up"))  # fmt: skip
+        house_episodes(
+            house, build_navgrid(house), SimConfig(), TaskConfig(), replace(CFG, goal_floor="up")
+        )
 
 
 def test_storeys_at_is_storey_at_for_every_height():

@@ -13,11 +13,23 @@ from pirlnav.task.dataset import DatasetError, quaternion_json, read_dataset, wr
 SCENE = "hm3d/val/00800-TEEsavR23oF/TEEsavR23oF.basis.glb"
 CONFIG = "./data/scene_datasets/hm3d/hm3d_annotated_basis.scene_dataset_config.json"
 MAPS = {
-    "category_to_task_category_id": {"chair": 0, "bed": 1, "plant": 2, "toilet": 3,
-                                     "tv_monitor": 4, "sofa": 5},
-    "category_to_scene_annotation_category_id": {"chair": 0, "bed": 1, "plant": 2, "toilet": 3,
-                                                 "tv_monitor": 4, "sofa": 5},
-}  # fmt: skip
+    "category_to_task_category_id": {
+        "chair": 0,
+        "bed": 1,
+        "plant": 2,
+        "toilet": 3,
+        "tv_monitor": 4,
+        "sofa": 5,
+    },
+    "category_to_scene_annotation_category_id": {
+        "chair": 0,
+        "bed": 1,
+        "plant": 2,
+        "toilet": 3,
+        "tv_monitor": 4,
+        "sofa": 5,
+    },
+}
 
 
 def hm3d_goal(object_id, category="chair", name_id=True):
@@ -29,9 +41,15 @@ def hm3d_goal(object_id, category="chair", name_id=True):
         "object_category": category,
         "room_id": None,
         "room_name": None,
-        "view_points": [{"agent_state": {"position": [1.0, 0.0, -2.0],
-                                         "rotation": [0.0, 0.382683, 0.0, 0.92388]},
-                         "iou": 0.31}],  # fmt: skip
+        "view_points": [
+            {
+                "agent_state": {
+                    "position": [1.0, 0.0, -2.0],
+                    "rotation": [0.0, 0.382683, 0.0, 0.92388],
+                },
+                "iou": 0.31,
+            }
+        ],
     }
     if name_id:
         g["object_name_id"] = 7
@@ -46,8 +64,11 @@ def hm3d_episode(episode_id, category="chair"):
         "additional_obj_config_paths": [],
         "start_position": [-0.123456789, 0.0, 2.5],
         "start_rotation": [0, 0.9659258, 0, -0.2588190],
-        "info": {"geodesic_distance": 6.123456, "euclidean_distance": 4.5,
-                 "closest_goal_object_id": 123},  # fmt: skip
+        "info": {
+            "geodesic_distance": 6.123456,
+            "euclidean_distance": 4.5,
+            "closest_goal_object_id": 123,
+        },
         "goals": [],
         "start_room": None,
         "shortest_paths": None,
@@ -105,7 +126,8 @@ def test_hm3d_round_trip_keeps_every_field(hm3d_split, tmp_path):
     for name in ("val.json.gz", "content/TEEsavR23oF.json.gz"):
         assert read_gz(tmp_path / "again" / name) == read_gz(out / name)
         assert gzip.decompress((tmp_path / "again" / name).read_bytes()) == gzip.decompress(
-            (out / name).read_bytes())
+            (out / name).read_bytes()
+        )
 
 
 def test_a_changed_field_is_written_and_the_rest_kept(hm3d_split, tmp_path):
@@ -116,7 +138,8 @@ def test_a_changed_field_is_written_and_the_rest_kept(hm3d_split, tmp_path):
     ep = read_gz(tmp_path / "out" / "content" / "TEEsavR23oF.json.gz")["episodes"][0]
     assert ep["start_position"] == [5.0, 0.0, 5.0]
     assert {k: v for k, v in ep.items() if k != "start_position"} == {
-        k: v for k, v in content["episodes"][0].items() if k != "start_position"}
+        k: v for k, v in content["episodes"][0].items() if k != "start_position"
+    }
 
 
 def test_goals_inside_episodes_and_no_object_category(tmp_path):
@@ -138,7 +161,9 @@ def test_a_file_without_goals_names_the_episode(tmp_path):
     content = {"episodes": [hm3d_episode("4")], **MAPS}
     write_gz(tmp_path / "v" / "v.json.gz", {"episodes": [], **MAPS})
     write_gz(tmp_path / "v" / "content" / "TEEsavR23oF.json.gz", content)
-    with pytest.raises(DatasetError, match="episode 4 has no goals for TEEsavR23oF.basis.glb_chair"):
+    with pytest.raises(
+        DatasetError, match="episode 4 has no goals for TEEsavR23oF.basis.glb_chair"
+    ):
         read_dataset(tmp_path / "v")
 
 
@@ -165,8 +190,11 @@ def test_raw_dicts_are_not_shared_with_the_caller(hm3d_split, tmp_path):
 
 def test_other_categories_are_refused_unless_asked(tmp_path):
     ep = hm3d_episode("5", "couch")
-    content = {"episodes": [ep], "goals_by_category": {
-        "TEEsavR23oF.basis.glb_couch": [hm3d_goal(3, "couch")]}, **MAPS}  # fmt: skip
+    content = {
+        "episodes": [ep],
+        "goals_by_category": {"TEEsavR23oF.basis.glb_couch": [hm3d_goal(3, "couch")]},
+        **MAPS,
+    }
     write_gz(tmp_path / "v" / "v.json.gz", {"episodes": [], **MAPS})
     write_gz(tmp_path / "v" / "content" / "TEEsavR23oF.json.gz", content)
     with pytest.raises(DatasetError, match="unknown category 'couch'"):

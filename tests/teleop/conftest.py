@@ -1,6 +1,5 @@
 """Teleop fixtures: a small episode split whose first episode the SP expert solves."""
 
-
 import pytest
 
 from pirlnav.config import SimConfig

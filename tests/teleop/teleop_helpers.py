@@ -14,8 +14,13 @@ from pirlnav.teleop.sessions import Teleop
 
 def make_teleop(data: Path, folder: Path, **kw) -> Teleop:
     """A Teleop recording into DATA/demos/v2/hd/S/train."""
-    return Teleop(read_dataset(folder), data / "houses", data / "demos" / "v2" / "hd" / "S" / "train",
-                  "train", **{"resolution": 32, **kw})
+    return Teleop(
+        read_dataset(folder),
+        data / "houses",
+        data / "demos" / "v2" / "hd" / "S" / "train",
+        "train",
+        **{"resolution": 32, **kw},
+    )
 
 
 running = serve_in_thread
@@ -28,10 +33,14 @@ def http(method: str, url: str, body=None, headers=None, raw: bytes | None = Non
     returned, not raised."""
     data = raw if raw is not None else (json.dumps(body).encode() if body is not None else None)
     parts = urllib.parse.urlsplit(url)
-    sent = {"Content-Type": "application/json", "Origin": f"{parts.scheme}://{parts.netloc}",
-            **(headers or {})}
-    req = urllib.request.Request(url, data=data, method=method,
-                                 headers={k: v for k, v in sent.items() if v is not None})
+    sent = {
+        "Content-Type": "application/json",
+        "Origin": f"{parts.scheme}://{parts.netloc}",
+        **(headers or {}),
+    }
+    req = urllib.request.Request(
+        url, data=data, method=method, headers={k: v for k, v in sent.items() if v is not None}
+    )
     try:
         with urllib.request.urlopen(req, timeout=30) as res:
             status, text = res.status, res.read().decode()

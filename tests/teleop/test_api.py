@@ -82,11 +82,34 @@ def test_hd_demos_pass_every_check_the_other_sources_pass(data, capsys, tmp_path
     assert [bool(x) for x in demos.success] == [True, False]
     houses = load_houses(demos.episodes, root / "houses")
     assert verify_replay(demos, houses, EnvConfig(num_envs=1)) == 2  # to the recorded poses
-    main(["show", str(hd), "--data-dir", str(root), "--resolution", "16",
-          "--out", str(tmp_path / "hd.png")])  # fmt: skip
+    main(
+        [
+            "show",
+            str(hd),
+            "--data-dir",
+            str(root),
+            "--resolution",
+            "16",
+            "--out",
+            str(tmp_path / "hd.png"),
+        ]
+    )
     assert (tmp_path / "hd.png").stat().st_size > 0
-    main(["bc", "--demos", str(hd), "--data-dir", str(root), "--steps", "128", "--envs", "2",
-          "--max-updates", "1"])  # fmt: skip
+    main(
+        [
+            "bc",
+            "--demos",
+            str(hd),
+            "--data-dir",
+            str(root),
+            "--steps",
+            "128",
+            "--envs",
+            "2",
+            "--max-updates",
+            "1",
+        ]
+    )
     assert "bc: 128 steps" in capsys.readouterr().out
     assert (root / "runs" / "bc-hd-tiny" / "checkpoints" / "last.pt").is_file()
 
@@ -94,11 +117,19 @@ def test_hd_demos_pass_every_check_the_other_sources_pass(data, capsys, tmp_path
 def test_successful_hd_content_says_so():
     """The content file itself carries info.success (read_shard of a file with our block
     reads a missing one as a failure: the bug `demos check` caught)."""
-    ep = episode_from_json({"episode_id": "1", "scene_id": "embedded/v2/S-000001",
-                            "start_position": [0, 0, 0], "start_rotation": [0, 0, 0, 1],
-                            "object_category": "bed", "info": {"geodesic_distance": 2.0}})
-    demo = Demo(ep, np.array([1, 0], np.uint8), np.zeros((3, 3), np.float32),
-                np.zeros(3, np.float32), True)  # fmt: skip
+    ep = episode_from_json(
+        {
+            "episode_id": "1",
+            "scene_id": "embedded/v2/S-000001",
+            "start_position": [0, 0, 0],
+            "start_rotation": [0, 0, 0, 1],
+            "object_category": "bed",
+            "info": {"geodesic_distance": 2.0},
+        }
+    )
+    demo = Demo(
+        ep, np.array([1, 0], np.uint8), np.zeros((3, 3), np.float32), np.zeros(3, np.float32), True
+    )
     assert demo_to_json(demo)["info"]["success"] is True
     assert "success" not in demo_to_json(demo, ours=False)["info"]  # Habitat-Web's: as read
     demo.success = False
@@ -162,19 +193,25 @@ def test_bad_requests_are_one_line_4xx_and_the_server_goes_on(data):
             (http("POST", act, raw=b"[1, 2]"), 400, "JSON object"),
             (http("POST", act, raw=b"\xff\xfe"), 400, "not valid JSON"),
             (http("POST", act, raw=b"[" * 4000), 400, "nested too deeply"),
-            (http("POST", act, raw=b'{"action": ' + b"[" * 2000 + b"]" * 2000 + b"}"), 400,
-             "nested too deeply"),
+            (
+                http("POST", act, raw=b'{"action": ' + b"[" * 2000 + b"]" * 2000 + b"}"),
+                400,
+                "nested too deeply",
+            ),
             (http("POST", act, {"action": "\u017ftop"}), 400, "unknown action"),
             (http("POST", act, {"action": "STOP\u0000"}), 400, "unknown action"),
             (http("POST", act), 400, "expected a JSON object"),
             (http("POST", act, raw=b"{" + b" " * MAX_BODY + b"}"), 413, "over"),
             (http("POST", f"{url}/api/sessions/nope/action", {"action": 1}), 404, "unknown"),
-            (http("POST", f"{url}/api/sessions/..%2F..%2Fetc/action", {"action": 1}), 404,
-             "Not Found"),
+            (
+                http("POST", f"{url}/api/sessions/..%2F..%2Fetc/action", {"action": 1}),
+                404,
+                "Not Found",
+            ),
             (http("GET", f"{url}/../../etc/passwd"), 404, "Not Found"),
             (http("GET", f"{url}/static/../sessions.py"), 404, "Not Found"),
             (http("GET", f"{url}/api/sessions"), 405, "Method Not Allowed"),
-        ]  # fmt: skip
+        ]
         for (status, body), want, text in cases:
             assert status == want and text in body["error"], (status, body)
             assert "\n" not in json.dumps(body)
@@ -215,8 +252,9 @@ def test_journal_drops_the_step_in_flight_and_rejects_corruption(tmp_path):
     path = tmp_path / "journal.jsonl"
     j = Journal(path)
     j.append({"kind": "start", "attempt": "a", "scene_id": "s", "episode_id": "1"})
-    j.append({"kind": "step", "attempt": "a", "t": 1, "action": 1, "position": [0, 0, 0],
-              "yaw": 0.0})  # fmt: skip
+    j.append(
+        {"kind": "step", "attempt": "a", "t": 1, "action": 1, "position": [0, 0, 0], "yaw": 0.0}
+    )
     j.close()
     with open(path, "ab") as fh:
         fh.write(b'{"kind":"step","attempt":"a","t":2,"act')  # cut by a kill
@@ -237,11 +275,16 @@ def test_journal_drops_the_step_in_flight_and_rejects_corruption(tmp_path):
 def test_cli_bad_input_is_exit_2(data, capsys):
     root, folder, _ = data
     busy = listen("127.0.0.1", 0)  # a port already taken
-    for argv, text in ((["--resolution", "4"], "--resolution"), (["--port", "70000"], "--port"),
-                       (["--episodes", str(root / "none")], "no such"),
-                       (["--session-timeout", "0"], "--session-timeout"),
-                       (["--episodes", str(folder), "--port", str(busy.getsockname()[1])],
-                        "cannot listen on 127.0.0.1")):  # fmt: skip
+    for argv, text in (
+        (["--resolution", "4"], "--resolution"),
+        (["--port", "70000"], "--port"),
+        (["--episodes", str(root / "none")], "no such"),
+        (["--session-timeout", "0"], "--session-timeout"),
+        (
+            ["--episodes", str(folder), "--port", str(busy.getsockname()[1])],
+            "cannot listen on 127.0.0.1",
+        ),
+    ):
         with pytest.raises(SystemExit) as exc:
             main(["teleop", "--data-dir", str(root), *argv])
         assert exc.value.code == 2
@@ -250,9 +293,17 @@ def test_cli_bad_input_is_exit_2(data, capsys):
     with pytest.raises(SystemExit) as exc:  # a journal of other episodes
         hd = root / "demos" / "v2" / "hd" / "S" / "train"
         hd.mkdir(parents=True, exist_ok=True)  # the busy port's run made it
-        (hd / "journal.jsonl").write_text(json.dumps({"kind": "start", "attempt": "x",
-                                          "scene_id": "embedded/v1/S-000099",
-                                          "episode_id": "7"}) + "\n")  # fmt: skip
+        (hd / "journal.jsonl").write_text(
+            json.dumps(
+                {
+                    "kind": "start",
+                    "attempt": "x",
+                    "scene_id": "embedded/v1/S-000099",
+                    "episode_id": "7",
+                }
+            )
+            + "\n"
+        )
         main(["teleop", "--data-dir", str(root), "--episodes", str(folder)])
     assert exc.value.code == 2 and "S-000099" in capsys.readouterr().err
 

@@ -41,8 +41,11 @@ def test_sp_actions_by_keyboard_record_a_demo_that_replays(data, driver):
         # Arrow keys for the first half, letters after: both maps are exercised.
         from selenium.webdriver.common.keys import Keys
 
-        arrows = {"MOVE_FORWARD": Keys.ARROW_UP, "TURN_LEFT": Keys.ARROW_LEFT,
-                  "TURN_RIGHT": Keys.ARROW_RIGHT}  # fmt: skip
+        arrows = {
+            "MOVE_FORWARD": Keys.ARROW_UP,
+            "TURN_LEFT": Keys.ARROW_LEFT,
+            "TURN_RIGHT": Keys.ARROW_RIGHT,
+        }
         half = len(actions) // 2
         lat = press_actions(driver, actions[:half], keys=arrows)
         lat += press_actions(driver, actions[half:])
@@ -70,7 +73,8 @@ def test_practice_shows_the_map_and_records_nothing(data, driver):
             "const c = document.getElementById('map'), d = c.getContext('2d')"
             ".getImageData(0, 0, c.width, c.height).data; let n = 0;"
             "for (let i = 0; i < d.length; i += 4) if (d[i] === 78 && d[i + 1] === 161) n++;"
-            "return n;")  # fmt: skip
+            "return n;"
+        )
         assert blue > 0
     assert not (root / "demos").exists()
 
@@ -80,14 +84,19 @@ def test_presses_queue_in_order_and_a_held_key_does_not_pile_up(data, driver):
     with running(make_teleop(root, folder)) as url:
         open_page(driver, url + "/")
         keys = ["a", "a", "d", "w", "e"]  # pressed faster than frames come back
-        driver.execute_script("for (const key of arguments[0]) document.dispatchEvent("
-                              "new KeyboardEvent('keydown', {key}));", keys)  # fmt: skip
+        driver.execute_script(
+            "for (const key of arguments[0]) document.dispatchEvent("
+            "new KeyboardEvent('keydown', {key}));",
+            keys,
+        )
         wait_for(driver, "window.teleop.latencies.length >= 5")
         got = driver.execute_script("return window.teleop.latencies.map((x) => x.action)")
         assert got == ["TURN_LEFT", "TURN_LEFT", "TURN_RIGHT", "MOVE_FORWARD", "LOOK_DOWN"]
         # 20 auto-repeats of a held key at once: one goes out, one waits, the rest are dropped.
-        driver.execute_script("for (let i = 0; i < 20; i++) document.dispatchEvent("
-                              "new KeyboardEvent('keydown', {key: 'a', repeat: true}));")
+        driver.execute_script(
+            "for (let i = 0; i < 20; i++) document.dispatchEvent("
+            "new KeyboardEvent('keydown', {key: 'a', repeat: true}));"
+        )
         wait_for(driver, "window.teleop.latencies.length >= 7")
         wait_for(driver, "!window.teleop.state.busy")
         assert driver.execute_script("return window.teleop.latencies.length") == 7
@@ -164,8 +173,9 @@ def test_a_rebound_name_gets_no_page_and_no_session(data):
     root, folder, _ = data
     with running(make_teleop(root, folder)) as url:
         port = url.rsplit(":", 1)[1]
-        rebound = chrome(args=("--host-resolver-rules=MAP evil.example.com 127.0.0.1",
-                               "--no-proxy-server"))  # fmt: skip
+        rebound = chrome(
+            args=("--host-resolver-rules=MAP evil.example.com 127.0.0.1", "--no-proxy-server")
+        )
         try:
             rebound.get(f"http://evil.example.com:{port}/")  # resolves here, as after rebinding
             body = rebound.find_element("tag name", "body").text
@@ -189,8 +199,11 @@ def test_the_page_recovers_from_a_restart(data, driver):
         from selenium.webdriver.common.action_chains import ActionChains
 
         ActionChains(driver).send_keys("w").perform()
-        text = wait_for(driver, "document.getElementById('message').textContent.includes("
-                        "'Press Enter') && document.getElementById('message').textContent")
+        text = wait_for(
+            driver,
+            "document.getElementById('message').textContent.includes("
+            "'Press Enter') && document.getElementById('message').textContent",
+        )
         assert "unknown session" in text, text
         ActionChains(driver).send_keys("\ue007").perform()  # Enter: a new session
         wait_for(driver, "window.teleop.state.session && !window.teleop.state.done")

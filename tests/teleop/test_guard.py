@@ -47,7 +47,7 @@ def test_foreign_host_origin_and_content_type_are_refused(data):
             ({"Content-Type": "text/plain"}, 415, "declared JSON"),
             ({"Content-Type": "application/x-www-form-urlencoded"}, 415, "declared JSON"),
             ({"Content-Type": None}, 415, "declared JSON"),
-        ]  # fmt: skip
+        ]
         for headers, want, text in refused:
             status, r = http("POST", f"{url}/api/sessions", headers=headers)
             assert status == want and text in r["error"], (headers, status, r)
@@ -61,8 +61,11 @@ def test_foreign_host_origin_and_content_type_are_refused(data):
         assert http("POST", act, {"action": "TURN_LEFT"}, headers=headers)[0] == 200
         status, r = http("POST", act, {"action": "TURN_LEFT"}, headers={"Origin": "http://x.org"})
         assert status == 403 and r["error"]
-        local = {"Host": f"localhost:{port}", "Origin": f"http://localhost:{port}",
-                 "Content-Type": "application/json; charset=utf-8"}
+        local = {
+            "Host": f"localhost:{port}",
+            "Origin": f"http://localhost:{port}",
+            "Content-Type": "application/json; charset=utf-8",
+        }
         assert http("POST", act, {"action": "MOVE_FORWARD"}, headers=local)[0] == 200
         # Through an SSH tunnel the browser's Host and Origin name the tunnel's port.
         tunnel = {"Host": "localhost:9999", "Origin": "http://localhost:9999"}

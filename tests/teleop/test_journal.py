@@ -10,13 +10,23 @@ from pirlnav.teleop.journal import Journal, JournalError, JournalLocked, read_jo
 
 
 def step(a, t, action=1):
-    return {"kind": "step", "attempt": a, "t": t, "action": action, "position": [0, 0, t],
-            "yaw": 0.0}  # fmt: skip
+    return {
+        "kind": "step",
+        "attempt": a,
+        "t": t,
+        "action": action,
+        "position": [0, 0, t],
+        "yaw": 0.0,
+    }
 
 
 def start(a, episode):
-    return {"kind": "start", "attempt": a, "scene_id": "embedded/v2/S-000001",
-            "episode_id": episode}  # fmt: skip
+    return {
+        "kind": "start",
+        "attempt": a,
+        "scene_id": "embedded/v2/S-000001",
+        "episode_id": episode,
+    }
 
 
 def test_one_journal_one_holder(tmp_path):
@@ -36,13 +46,21 @@ def test_a_journal_two_servers_wrote_is_repaired(tmp_path):
     """The issue's case: server 2's restart abandons server 1's live attempt, server 1 goes on
     and ends it, then a restart abandons it again; both servers recorded episode 2."""
     path = tmp_path / "journal.jsonl"
-    records = [start("A", "1"), step("A", 1), start("B", "3"),
-               {"kind": "abandon", "attempt": "A"}, {"kind": "abandon", "attempt": "B"},
-               step("A", 2), {"kind": "end", "attempt": "A", "success": True, "steps": 2},
-               {"kind": "abandon", "attempt": "A"},
-               start("C", "2"), {"kind": "end", "attempt": "C", "success": True, "steps": 0},
-               start("D", "2"), step("D", 1), {"kind": "end", "attempt": "D", "success": False,
-                                               "steps": 1}]  # fmt: skip
+    records = [
+        start("A", "1"),
+        step("A", 1),
+        start("B", "3"),
+        {"kind": "abandon", "attempt": "A"},
+        {"kind": "abandon", "attempt": "B"},
+        step("A", 2),
+        {"kind": "end", "attempt": "A", "success": True, "steps": 2},
+        {"kind": "abandon", "attempt": "A"},
+        start("C", "2"),
+        {"kind": "end", "attempt": "C", "success": True, "steps": 0},
+        start("D", "2"),
+        step("D", 1),
+        {"kind": "end", "attempt": "D", "success": False, "steps": 1},
+    ]
     damaged = "".join(json.dumps(r) + "\n" for r in records)
     path.write_text(damaged)
     with pytest.raises(JournalError, match=r"jsonl:6: step after the attempt was abandoned"):
@@ -70,6 +88,7 @@ def test_a_failed_write_changes_neither_disk_nor_memory(tmp_path, monkeypatch):
     j.append(step("a", 1))
     size = path.stat().st_size
     with monkeypatch.context() as m:
+
         def full(fd):
             raise OSError(28, "No space left on device")
 

@@ -21,10 +21,26 @@ SRC = str(Path(__file__).resolve().parents[2] / "src")
 
 def start(data, folder):
     """The server on a free port; (process, base URL) once it listens."""
-    proc = subprocess.Popen([sys.executable, "-m", "pirlnav.cli", "teleop", "--port", "0",
-                             "--resolution", "32", "--data-dir", str(data), "--episodes",
-                             str(folder)], env={**os.environ, "PYTHONPATH": SRC},
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)  # fmt: skip
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "pirlnav.cli",
+            "teleop",
+            "--port",
+            "0",
+            "--resolution",
+            "32",
+            "--data-dir",
+            str(data),
+            "--episodes",
+            str(folder),
+        ],
+        env={**os.environ, "PYTHONPATH": SRC},
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
         line = proc.stdout.readline()

@@ -50,8 +50,10 @@ def episode_successes(path: str | Path) -> tuple[dict, dict]:
     except (json.JSONDecodeError, KeyError, TypeError) as e:
         raise ValueError(f"{f}: not a `pirlnav eval` results.json ({e})") from None
     keys = [(e["scene_id"], e["episode_id"]) for e in detail]
-    return ({k: float(e["success"]) for k, e in zip(keys, detail)},
-            {k: e.get("category", "") for k, e in zip(keys, detail)})  # fmt: skip
+    return (
+        {k: float(e["success"]) for k, e in zip(keys, detail)},
+        {k: e.get("category", "") for k, e in zip(keys, detail)},
+    )
 
 
 def mean_ci(values: np.ndarray) -> tuple[float, float]:
@@ -86,8 +88,13 @@ def paired(d: np.ndarray, houses: np.ndarray) -> dict:
     """Mean, 95% half-width clustered by house, standard error, and the smallest detectable
     difference (80% power at 5%) of per-episode differences `d` in `houses`."""
     mean, se, groups = clustered_se(d, houses)
-    return {"mean": mean, "ci95": t_critical(groups - 1) * se, "se": se, "houses": groups,
-            "detectable": detectable(se, groups - 1)}  # fmt: skip
+    return {
+        "mean": mean,
+        "ci95": t_critical(groups - 1) * se,
+        "se": se,
+        "houses": groups,
+        "detectable": detectable(se, groups - 1),
+    }
 
 
 def welch_se(a: np.ndarray, b: np.ndarray) -> tuple[float, float]:
@@ -123,8 +130,10 @@ def compare(arms: dict[str, list[str | Path]], gains: list[tuple[str, str]] = ()
                 keys, category = sorted(succ), cat
                 houses = np.array([k[0] for k in keys])
             if sorted(succ) != keys:
-                raise ValueError(f"{results_file(path)}: not the same episodes as "
-                                 f"{results_file(next(iter(arms.values()))[0])}")  # fmt: skip
+                raise ValueError(
+                    f"{results_file(path)}: not the same episodes as "
+                    f"{results_file(next(iter(arms.values()))[0])}"
+                )
             rows.append([succ[k] for k in keys])
         m = np.array(rows)  # seeds x episodes
         per_seed = m.mean(1)
@@ -133,13 +142,16 @@ def compare(arms: dict[str, list[str | Path]], gains: list[tuple[str, str]] = ()
         _, se_h, groups = clustered_se(episode_mean, houses)
         half_h = t_critical(groups - 1) * se_h
         cats = np.array([category[k] for k in keys])
-        arm = {"evals": [str(results_file(p)) for p in evals], "seeds": len(evals),
-               "success_per_seed": per_seed.tolist(), "success": mean,
-               "success_ci95": half,  # one seed: None, no interval
-               "success_ci95_houses": half_h,
-               "success_ci95_total": combined(half if half is not None else float("nan"), half_h),
-               "per_category": {c: float(episode_mean[cats == c].mean())
-                                for c in sorted(set(cats))}}  # fmt: skip
+        arm = {
+            "evals": [str(results_file(p)) for p in evals],
+            "seeds": len(evals),
+            "success_per_seed": per_seed.tolist(),
+            "success": mean,
+            "success_ci95": half,  # one seed: None, no interval
+            "success_ci95_houses": half_h,
+            "success_ci95_total": combined(half if half is not None else float("nan"), half_h),
+            "per_category": {c: float(episode_mean[cats == c].mean()) for c in sorted(set(cats))},
+        }
         if first is None:
             first, first_seeds = episode_mean, per_seed
         else:
@@ -149,15 +161,24 @@ def compare(arms: dict[str, list[str | Path]], gains: list[tuple[str, str]] = ()
                 arm["seeds_vs_first"] = {"mean": diff, "ci95": half}
                 se_w, df_w = welch_se(first_seeds, per_seed)
                 se = float(np.hypot(p["se"], se_w))
-                arm["total_vs_first"] = {"mean": diff, "ci95": combined(p["ci95"], half),
-                                         "detectable": detectable(se, min(groups - 1, df_w))}  # fmt: skip
+                arm["total_vs_first"] = {
+                    "mean": diff,
+                    "ci95": combined(p["ci95"], half),
+                    "detectable": detectable(se, min(groups - 1, df_w)),
+                }
         out[name] = arm
     result = {"episodes": len(keys), "houses": int(len(set(houses))), "arms": out}
     if gains:
         per_episode = [episode_means[to] - episode_means[frm] for to, frm in gains]
-        result["gains"] = [{"to": to, "from": frm, **paired(g, houses),
-                            **({"vs_first": paired(g - per_episode[0], houses)} if i else {})}
-                           for i, ((to, frm), g) in enumerate(zip(gains, per_episode))]  # fmt: skip
+        result["gains"] = [
+            {
+                "to": to,
+                "from": frm,
+                **paired(g, houses),
+                **({"vs_first": paired(g - per_episode[0], houses)} if i else {}),
+            }
+            for i, ((to, frm), g) in enumerate(zip(gains, per_episode))
+        ]
     return json_safe(result)
 
 
@@ -166,8 +187,9 @@ def _points(d: dict | None) -> str:
     is none."""
     if not d:
         return ""
-    return f"{100 * d['mean']:+.1f}" + (f" ± {100 * d['ci95']:.1f}" if d.get("ci95") is not None
-                                        else "")  # fmt: skip
+    return f"{100 * d['mean']:+.1f}" + (
+        f" ± {100 * d['ci95']:.1f}" if d.get("ci95") is not None else ""
+    )
 
 
 def _detectable(d: dict | None) -> str:
@@ -183,30 +205,36 @@ def to_markdown(result: dict) -> str:
     names = list(arms)
     cats = sorted({c for a in arms.values() for c in a["per_category"]})
     pct = lambda x: "" if x is None or x != x else f"{100 * x:.1f}"  # noqa: E731 -- NaN: blank
-    lines = [f"{result['episodes']} episodes in {result.get('houses', '?')} houses; every ± "
-             "is a 95% interval that counts the houses (episodes of a house are one cluster: "
-             "cluster-robust SE, t with houses − 1 df). mean: over seeds and houses together; "
-             f"paired: per-episode success (mean over seeds) minus `{names[0]}`'s, clustered "
-             "by house; detectable: the smallest true difference that comparison finds with "
-             "80% power at 5%; over seeds: the difference of the seed means (Welch's t) and "
-             "its interval with the paired one's added, which also counts how runs vary with "
-             "their seed.", "",
-             "| arm | seeds | success per seed (%) | mean (%) | paired vs first (points) | "
-             "detectable (points) | over seeds and houses vs first (points) | "
-             "detectable (points) | " + " | ".join(cats) + " |",
-             "| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | "
-             + " | ".join("---:" for _ in cats) + " |"]  # fmt: skip
+    lines = [
+        f"{result['episodes']} episodes in {result.get('houses', '?')} houses; every ± "
+        "is a 95% interval that counts the houses (episodes of a house are one cluster: "
+        "cluster-robust SE, t with houses − 1 df). mean: over seeds and houses together; "
+        f"paired: per-episode success (mean over seeds) minus `{names[0]}`'s, clustered "
+        "by house; detectable: the smallest true difference that comparison finds with "
+        "80% power at 5%; over seeds: the difference of the seed means (Welch's t) and "
+        "its interval with the paired one's added, which also counts how runs vary with "
+        "their seed.",
+        "",
+        "| arm | seeds | success per seed (%) | mean (%) | paired vs first (points) | "
+        "detectable (points) | over seeds and houses vs first (points) | "
+        "detectable (points) | " + " | ".join(cats) + " |",
+        "| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | "
+        + " | ".join("---:" for _ in cats)
+        + " |",
+    ]
     for name, a in arms.items():
         total = a.get("success_ci95_total", a.get("success_ci95"))
         mean = pct(a["success"]) + (f" ± {pct(total)}" if total is not None else "")
-        lines.append(f"| {name} | {a['seeds']} | "
-                     + " / ".join(pct(s) for s in a["success_per_seed"])
-                     + f" | {mean} | {_points(a.get('paired_vs_first'))} | "
-                     + f"{_detectable(a.get('paired_vs_first'))} | "
-                     + f"{_points(a.get('total_vs_first'))} | "
-                     + f"{_detectable(a.get('total_vs_first'))} | "
-                     + " | ".join(pct(a["per_category"].get(c, float("nan"))) for c in cats)
-                     + " |")  # fmt: skip
+        lines.append(
+            f"| {name} | {a['seeds']} | "
+            + " / ".join(pct(s) for s in a["success_per_seed"])
+            + f" | {mean} | {_points(a.get('paired_vs_first'))} | "
+            + f"{_detectable(a.get('paired_vs_first'))} | "
+            + f"{_points(a.get('total_vs_first'))} | "
+            + f"{_detectable(a.get('total_vs_first'))} | "
+            + " | ".join(pct(a["per_category"].get(c, float("nan"))) for c in cats)
+            + " |"
+        )
     if result.get("gains"):
         lines += ["", gains_markdown(result["gains"]).rstrip("\n")]
     return "\n".join(lines) + "\n"
@@ -214,11 +242,17 @@ def to_markdown(result: dict) -> str:
 
 def gains_markdown(gains: list[dict]) -> str:
     """The table of `compare`'s gains: each paired, and each against the first gain."""
-    lines = ["Gains: per-episode success (mean over seeds) of one arm minus another's, paired "
-             f"and clustered by house; vs first: the per-episode difference from "
-             f"`{gains[0]['to']}` − `{gains[0]['from']}`'s gain.", "",
-             "| gain | paired (points) | vs first (points) | detectable (points) |",
-             "| --- | ---: | ---: | ---: |"]  # fmt: skip
-    lines += [f"| {g['to']} − {g['from']} | {_points(g)} | {_points(g.get('vs_first'))} | "
-              f"{_detectable(g.get('vs_first') or g)} |" for g in gains]  # fmt: skip
+    lines = [
+        "Gains: per-episode success (mean over seeds) of one arm minus another's, paired "
+        f"and clustered by house; vs first: the per-episode difference from "
+        f"`{gains[0]['to']}` − `{gains[0]['from']}`'s gain.",
+        "",
+        "| gain | paired (points) | vs first (points) | detectable (points) |",
+        "| --- | ---: | ---: | ---: |",
+    ]
+    lines += [
+        f"| {g['to']} − {g['from']} | {_points(g)} | {_points(g.get('vs_first'))} | "
+        f"{_detectable(g.get('vs_first') or g)} |"
+        for g in gains
+    ]
     return "\n".join(lines) + "\n"

@@ -79,23 +79,30 @@ class Summary:
 
     def to_json(self) -> dict:
         """A JSON-ready dict."""
+
         def pack(d, iid=None):
-            return {k: {"mean": m, "ci95": c, **({"ci95_episodes": iid[k][1]} if iid else {})}
-                    for k, (m, c) in d.items()}  # fmt: skip
+            return {
+                k: {"mean": m, "ci95": c, **({"ci95_episodes": iid[k][1]} if iid else {})}
+                for k, (m, c) in d.items()
+            }
 
         from pirlnav.evaluate.intervals import json_safe
 
-        return json_safe({
-            "episodes": self.episodes,
-            "houses": self.houses,
-            "interval": INTERVAL,
-            "overall": pack(self.overall, self.overall_episodes),
-            "per_category": {c: {"episodes": self.counts[c], **pack(d)}
-                             for c, d in self.per_category.items()},
-        })  # fmt: skip
+        return json_safe(
+            {
+                "episodes": self.episodes,
+                "houses": self.houses,
+                "interval": INTERVAL,
+                "overall": pack(self.overall, self.overall_episodes),
+                "per_category": {
+                    c: {"episodes": self.counts[c], **pack(d)} for c, d in self.per_category.items()
+                },
+            }
+        )
 
     def to_markdown(self, title: str = "") -> str:
         """The results as a Markdown table (percentages for success, SPL, soft SPL)."""
+
         def cell(metric, mc):
             m, c = mc
             scale, digits = (1, 2) if metric == "distance_to_goal" else (100, 1)
@@ -103,7 +110,7 @@ class Summary:
             return f"{scale * m:.{digits}f} ± {half}"
 
         head = "| | episodes | success (%) | SPL (%) | soft SPL (%) | distance to goal (m) |"
-        note = (f"{self.episodes} episodes in {self.houses} houses; ± is the {INTERVAL}.")
+        note = f"{self.episodes} episodes in {self.houses} houses; ± is the {INTERVAL}."
         lines = ([f"### {title}", ""] if title else []) + [note, "", head, "|" + " --- |" * 6]
         rows = [("all", self.episodes, self.overall)] + [
             (c, self.counts[c], d) for c, d in self.per_category.items()
@@ -129,8 +136,9 @@ def summarise(results: list[EpisodeResult]) -> Summary:
             per_cat[c] = agg(rs)
             counts[c] = len(rs)
     iid = {k: mean_ci(np.array([getattr(r, k) for r in results])) for k in METRICS}
-    return Summary(len(results), agg(results), per_cat, counts,
-                   len({r.scene_id for r in results}), iid)  # fmt: skip
+    return Summary(
+        len(results), agg(results), per_cat, counts, len({r.scene_id for r in results}), iid
+    )
 
 
 def evaluate(
@@ -170,8 +178,9 @@ def _run(agent, dataset, houses, config, num_episodes, record_paths, on_step, re
     subset = EpisodeDataset(eps, dataset.goals_by_category)
     config = config or EnvConfig()
     n = min(config.num_envs, len(eps))
-    env = ObjectNavEnv(subset, houses, EnvConfig(config.sim, config.task, n, config.seed),
-                       shuffle=False)  # fmt: skip
+    env = ObjectNavEnv(
+        subset, houses, EnvConfig(config.sim, config.task, n, config.seed), shuffle=False
+    )
     obs = env.reset()
     agent.reset(np.arange(n))
     recorder = TrajectoryRecorder(env) if record else None
@@ -199,11 +208,16 @@ def _run(agent, dataset, houses, config, num_episodes, record_paths, on_step, re
             if counted[e]:
                 ep = eps[i]
                 results[i] = EpisodeResult(
-                    ep.episode_id, ep.scene_id, ep.object_category, float(info["success"][e]),
-                    float(info["spl"][e]), float(info["soft_spl"][e]),
-                    float(info["distance_to_goal"][e]), int(info["num_steps"][e]),
+                    ep.episode_id,
+                    ep.scene_id,
+                    ep.object_category,
+                    float(info["success"][e]),
+                    float(info["spl"][e]),
+                    float(info["soft_spl"][e]),
+                    float(info["distance_to_goal"][e]),
+                    int(info["num_steps"][e]),
                     np.array(paths[e]) if record_paths else None,
-                )  # fmt: skip
+                )
             paths[e] = [env.position[e].copy()]
             counted[e] = int(env.episode_index[e]) not in started
             started.add(int(env.episode_index[e]))
@@ -220,12 +234,14 @@ def _run(agent, dataset, houses, config, num_episodes, record_paths, on_step, re
         "episode_id": np.array([e.episode_id for e in eps]),
         "scene_id": np.array([e.scene_id for e in eps]),
         "success": np.array([r.success for r in ordered], np.float32),
-        "image_height": np.asarray(sim.height), "image_width": np.asarray(sim.width),
-        "hfov": np.asarray(sim.hfov), "camera_height": np.asarray(sim.camera_height),
+        "image_height": np.asarray(sim.height),
+        "image_width": np.asarray(sim.width),
+        "hfov": np.asarray(sim.hfov),
+        "camera_height": np.asarray(sim.camera_height),
         "success_distance": np.asarray(env.config.task.success_distance),
         "max_episode_steps": np.asarray(env.config.task.max_episode_steps),
         "cell_size": np.asarray(CELL_SIZE),
-    }  # fmt: skip
+    }
     return ordered, arrays
 
 

@@ -38,8 +38,12 @@ MODE_NAMES = {
     "exploration": "exploration failure",
 }
 
-EXTRA_FLAGS = ("repeated_collisions_near_goal", "step_limit", "unannotated_goal_in_view",
-               "goal_seen")  # fmt: skip
+EXTRA_FLAGS = (
+    "repeated_collisions_near_goal",
+    "step_limit",
+    "unannotated_goal_in_view",
+    "goal_seen",
+)
 
 
 @dataclass(frozen=True)
@@ -123,7 +127,8 @@ def episode_facts(traj: Trajectories, i: int, cfg: FailureConfig) -> EpisodeFact
     v = traj.views(i)
     pixels = int(traj["image_height"]) * int(traj["image_width"])
     visible = (v["pixels"] >= cfg.min_view_share * pixels) & (
-        v["distance"] <= cfg.max_view_distance)
+        v["distance"] <= cfg.max_view_distance
+    )
     is_goal = v["category"] == goal_cat
     annotated = np.isin(v["instance"], goals)
     seen_rows = v["row"][visible & is_goal & annotated]
@@ -147,8 +152,11 @@ def episode_facts(traj: Trajectories, i: int, cfg: FailureConfig) -> EpisodeFact
     revisit[first] = False
     moves = len(seq) - 1
     coverage = len(first) / max(int(traj["reachable_cells"][i]), 1)
-    looping = (moves >= cfg.loop_min_moves and revisit[1:].mean() >= cfg.loop_revisit_share
-               and coverage < cfg.loop_max_coverage)  # fmt: skip
+    looping = (
+        moves >= cfg.loop_min_moves
+        and revisit[1:].mean() >= cfg.loop_revisit_share
+        and coverage < cfg.loop_max_coverage
+    )
     step_of_move = np.concatenate([[0], change])
     revisits = np.flatnonzero(revisit)
     return EpisodeFacts(
@@ -176,7 +184,8 @@ def mode_tests(f: EpisodeFacts, cfg: FailureConfig, success_distance: float) -> 
         "semantic_confusion": f.confusion,
         "last_mile": f.min_distance <= cfg.last_mile_distance,
         "recognition": f.goal_seen_step >= 0 and f.min_distance > success_distance,
-        "early_stop": f.stopped and f.goal_seen_step < 0
+        "early_stop": f.stopped
+        and f.goal_seen_step < 0
         and f.final_distance >= cfg.early_stop_distance,
         "looping": f.looping,
         "exploration": True,
@@ -216,8 +225,9 @@ def label_episode(
         "goal_seen": f.goal_seen_step >= 0,
     }
     flags += [k for k in EXTRA_FLAGS if extra[k]]
-    return EpisodeLabel(i, str(traj["episode_id"][i]), mode, flags, decisive_step(mode, f),
-                        str(traj["scene_id"][i]))  # fmt: skip
+    return EpisodeLabel(
+        i, str(traj["episode_id"][i]), mode, flags, decisive_step(mode, f), str(traj["scene_id"][i])
+    )
 
 
 def label_failures(traj: Trajectories, cfg: FailureConfig | None = None) -> list[EpisodeLabel]:
@@ -226,22 +236,36 @@ def label_failures(traj: Trajectories, cfg: FailureConfig | None = None) -> list
     return [lab for lab in labels if lab is not None]
 
 
-def summarise_failures(traj: Trajectories, labels: list[EpisodeLabel], examples: int = 5,
-                       cfg: FailureConfig | None = None) -> dict:  # fmt: skip
+def summarise_failures(
+    traj: Trajectories,
+    labels: list[EpisodeLabel],
+    examples: int = 5,
+    cfg: FailureConfig | None = None,
+) -> dict:
     """failures.json's body: counts, shares and example ids per mode (they sum to the failed
     count), and the label of every failed episode."""
     failed = len(labels)
     modes = {}
     for m in MODES:
         ids = [lab.key for lab in labels if lab.mode == m]
-        modes[m] = {"count": len(ids), "share": len(ids) / failed if failed else 0.0,
-                    "examples": ids[:examples]}  # fmt: skip
+        modes[m] = {
+            "count": len(ids),
+            "share": len(ids) / failed if failed else 0.0,
+            "examples": ids[:examples],
+        }
     return {
         "episodes": traj.num_episodes,
         "failed": failed,
         "modes": modes,
-        "per_episode": [{"scene_id": lab.scene_id, "episode_id": lab.episode_id,
-                         "mode": lab.mode, "flags": lab.flags} for lab in labels],  # fmt: skip
+        "per_episode": [
+            {
+                "scene_id": lab.scene_id,
+                "episode_id": lab.episode_id,
+                "mode": lab.mode,
+                "flags": lab.flags,
+            }
+            for lab in labels
+        ],
         "precedence": list(MODES),
         "thresholds": asdict(cfg or FailureConfig()),
         "dataset_checks": {

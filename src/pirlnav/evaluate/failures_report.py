@@ -51,8 +51,9 @@ def load_eval(folder: str | os.PathLike) -> tuple[dict, Trajectories]:
         raise EvalFolderError(f"{res_path}: not a readable results file ({err})") from None
     traj = load_trajectories(folder / FILE_NAME)
     if traj.num_episodes != n:
-        raise EvalFolderError(f"{folder / FILE_NAME}: {traj.num_episodes} episodes, but "
-                              f"results.json has {n}")  # fmt: skip
+        raise EvalFolderError(
+            f"{folder / FILE_NAME}: {traj.num_episodes} episodes, but results.json has {n}"
+        )
     return results, traj
 
 
@@ -61,8 +62,12 @@ def _group(success: np.ndarray, labels: list[EpisodeLabel], members: np.ndarray)
     idx = set(np.flatnonzero(members).tolist())
     modes = {m: sum(1 for lab in labels if lab.mode == m and lab.index in idx) for m in MODES}
     n = len(idx)
-    return {"episodes": n, "success": float(success[members].mean()) if n else float("nan"),
-            "failed": sum(modes.values()), "modes": modes}  # fmt: skip
+    return {
+        "episodes": n,
+        "success": float(success[members].mean()) if n else float("nan"),
+        "failed": sum(modes.values()),
+        "modes": modes,
+    }
 
 
 GOAL_STOREYS = ("on the start's storey", "on another storey")
@@ -129,8 +134,13 @@ def plot_modes(groups: dict[str, dict[str, float]], out: Path, title: str = "") 
         pos = y - 0.4 + h * (k + 0.5)
         bars = ax.barh(pos, vals, height=h, label=name)
         for b, v in zip(bars, vals):
-            ax.text(b.get_width() + 0.8, b.get_y() + b.get_height() / 2, f"{v:.0f}%",
-                    va="center", fontsize=7)  # fmt: skip
+            ax.text(
+                b.get_width() + 0.8,
+                b.get_y() + b.get_height() / 2,
+                f"{v:.0f}%",
+                va="center",
+                fontsize=7,
+            )
     ax.set_yticks(y, [MODE_NAMES.get(m, m) for m in modes])
     ax.invert_yaxis()
     ax.set_xlabel("share of failed episodes (%)")
@@ -161,73 +171,122 @@ def _houses(traj: Trajectories, data_dir: str | os.PathLike, indices: list[int])
 
 def _table(rows: dict[str, dict], label: str) -> list[str]:
     """A Markdown breakdown table: episodes, success and mode counts per group."""
-    head = f"| {label} | episodes | success (%) | failed | " + " | ".join(
-        MODE_NAMES[m] for m in MODES) + " |"
+    head = (
+        f"| {label} | episodes | success (%) | failed | "
+        + " | ".join(MODE_NAMES[m] for m in MODES)
+        + " |"
+    )
     lines = [head, "| --- |" + " ---: |" * (3 + len(MODES))]
     for key, g in rows.items():
-        lines.append(f"| {key} | {g['episodes']} | {100 * g['success']:.1f} | {g['failed']} | "
-                     + " | ".join(str(g["modes"][m]) for m in MODES) + " |")
+        lines.append(
+            f"| {key} | {g['episodes']} | {100 * g['success']:.1f} | {g['failed']} | "
+            + " | ".join(str(g["modes"][m]) for m in MODES)
+            + " |"
+        )
     return lines
 
 
-def report_markdown(bodies: dict[str, dict], gifs: dict[str, dict[str, str]],
-                    chart: str = "failures.png") -> str:  # fmt: skip
+def report_markdown(
+    bodies: dict[str, dict], gifs: dict[str, dict[str, str]], chart: str = "failures.png"
+) -> str:
     """failures.md: mode shares of each evaluation, the chart, breakdowns and a GIF per mode."""
     names = list(bodies)
-    lines = ["# Failure modes", "",
-             "Every failed episode labelled from the simulator's ground truth with the first "
-             "mode whose test holds, in this order: "
-             + ", ".join(MODE_NAMES[m] for m in MODES) + " (definitions and thresholds: "
-             "docs/failures.md).", "",
-             "| mode | " + " | ".join(names) + " |",
-             "| --- |" + " ---: |" * len(names)]  # fmt: skip
-    lines.append("| failed / episodes | " + " | ".join(
-        f"{b['failed']} / {b['episodes']}" for b in bodies.values()) + " |")
+    lines = [
+        "# Failure modes",
+        "",
+        "Every failed episode labelled from the simulator's ground truth with the first "
+        "mode whose test holds, in this order: "
+        + ", ".join(MODE_NAMES[m] for m in MODES)
+        + " (definitions and thresholds: "
+        "docs/failures.md).",
+        "",
+        "| mode | " + " | ".join(names) + " |",
+        "| --- |" + " ---: |" * len(names),
+    ]
+    lines.append(
+        "| failed / episodes | "
+        + " | ".join(f"{b['failed']} / {b['episodes']}" for b in bodies.values())
+        + " |"
+    )
     for m in MODES:
-        lines.append(f"| {MODE_NAMES[m]} | " + " | ".join(
-            f"{b['modes'][m]['count']} ({100 * b['modes'][m]['share']:.0f}%)"
-            for b in bodies.values()) + " |")
-    lines += ["", f"![failure modes]({chart})", "",
-              "Missing annotations and navmesh failures, 36% of the paper's failures, cannot "
-              "happen here: goals and view points are computed from the same voxels the agent "
-              "sees and walks in. Unreachable view points in these episodes: "
-              + ", ".join(f"{n} {b['dataset_checks']['unreachable_view_points']} of "
-                          f"{b['dataset_checks']['view_points']}" for n, b in bodies.items())
-              + ".", ""]  # fmt: skip
+        lines.append(
+            f"| {MODE_NAMES[m]} | "
+            + " | ".join(
+                f"{b['modes'][m]['count']} ({100 * b['modes'][m]['share']:.0f}%)"
+                for b in bodies.values()
+            )
+            + " |"
+        )
+    lines += [
+        "",
+        f"![failure modes]({chart})",
+        "",
+        "Missing annotations and navmesh failures, 36% of the paper's failures, cannot "
+        "happen here: goals and view points are computed from the same voxels the agent "
+        "sees and walks in. Unreachable view points in these episodes: "
+        + ", ".join(
+            f"{n} {b['dataset_checks']['unreachable_view_points']} of "
+            f"{b['dataset_checks']['view_points']}"
+            for n, b in bodies.items()
+        )
+        + ".",
+        "",
+    ]
     stairs = {n: b["stairs"] for n, b in bodies.items() if "stairs" in b}
     if stairs:
         from pirlnav.evaluate.stairs import stairs_markdown
 
-        lines += ["## Stairs", "", "Episodes whose nearest goal lies on another storey: how "
-                  "many approached the flight (came within 1.5 m of it on the start's storey), "
-                  "stepped onto it, reached the goal's storey, and were solved; and how far "
-                  "along the rise the attempts that never reached the other storey got.", "",
-                  *stairs_markdown(stairs), ""]  # fmt: skip
+        lines += [
+            "## Stairs",
+            "",
+            "Episodes whose nearest goal lies on another storey: how "
+            "many approached the flight (came within 1.5 m of it on the start's storey), "
+            "stepped onto it, reached the goal's storey, and were solved; and how far "
+            "along the rise the attempts that never reached the other storey got.",
+            "",
+            *stairs_markdown(stairs),
+            "",
+        ]
     for n, b in bodies.items():
         lines += [f"## {n}", ""]
         if b["agent"]:
             lines += [f"Agent `{b['agent']}`.", ""]
-        for key, label in (("category", "goal"), ("start_distance", "start distance"),
-                           ("floors", "house"), ("goal_storey", "nearest goal")):  # fmt: skip
+        for key, label in (
+            ("category", "goal"),
+            ("start_distance", "start distance"),
+            ("floors", "house"),
+            ("goal_storey", "nearest goal"),
+        ):
             lines += [*_table(b["breakdowns"][key], label), ""]
         flags: dict[str, int] = {}
         for e in b["per_episode"]:
             for f in e["flags"]:
                 flags[f] = flags.get(f, 0) + 1
         if flags:
-            lines += ["Secondary flags (failed episodes where the test also holds): "
-                      + ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in sorted(flags.items()))
-                      + ".", ""]  # fmt: skip
+            lines += [
+                "Secondary flags (failed episodes where the test also holds): "
+                + ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in sorted(flags.items()))
+                + ".",
+                "",
+            ]
         for m, path in gifs.get(n, {}).items():
-            lines += [f"**{MODE_NAMES[m]}** (the decisive step framed in red, the goal outlined "
-                      f"in green): ![{m}]({path})", ""]  # fmt: skip
+            lines += [
+                f"**{MODE_NAMES[m]}** (the decisive step framed in red, the goal outlined "
+                f"in green): ![{m}]({path})",
+                "",
+            ]
     return "\n".join(lines)
 
 
-def failures_report(folders: list[str | os.PathLike], out: str | os.PathLike | None = None,
-                    data_dir: str | os.PathLike = "data", gifs: bool = True,
-                    cfg: FailureConfig | None = None, names: list[str] | None = None,
-                    houses: dict | None = None) -> dict[str, dict]:  # fmt: skip
+def failures_report(
+    folders: list[str | os.PathLike],
+    out: str | os.PathLike | None = None,
+    data_dir: str | os.PathLike = "data",
+    gifs: bool = True,
+    cfg: FailureConfig | None = None,
+    names: list[str] | None = None,
+    houses: dict | None = None,
+) -> dict[str, dict]:
     """Analyse evaluation folders: failures.json into each, failures.md, failures.png and one
     GIF per mode (houses from `houses` by name, else DATA/houses) into `out` (default: the
     folder itself when one is given). Returns the failures.json bodies by name."""
@@ -258,9 +317,14 @@ def failures_report(folders: list[str | os.PathLike], out: str | os.PathLike | N
         hs = houses or _houses(traj, data_dir, idx)
         written = write_videos(traj, list(first.values()), idx, hs, out / "gifs" / name, name)
         gif_paths[name] = {m: p.relative_to(out).as_posix() for m, p in zip(first, written)}
-    plot_modes({f"{n} ({b['failed']} failed)": {m: b["modes"][m]["share"] for m in MODES}
-                for n, b in bodies.items()},
-               out / "failures.png", "failure modes of failed episodes")
+    plot_modes(
+        {
+            f"{n} ({b['failed']} failed)": {m: b["modes"][m]["share"] for m in MODES}
+            for n, b in bodies.items()
+        },
+        out / "failures.png",
+        "failure modes of failed episodes",
+    )
     write_text_atomic(out / "failures.md", report_markdown(bodies, gif_paths))
     return bodies
 

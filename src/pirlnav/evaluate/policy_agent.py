@@ -31,8 +31,9 @@ class PolicyAgent:
         self.masks = None
 
     @classmethod
-    def from_checkpoint(cls, path, sample: bool = False, seed: int = 0,
-                        device: str = "auto") -> PolicyAgent:  # fmt: skip
+    def from_checkpoint(
+        cls, path, sample: bool = False, seed: int = 0, device: str = "auto"
+    ) -> PolicyAgent:
         """Load the policy of a BC or RL checkpoint, written on any device, onto `device`
         (RunError names a bad file; DeviceError a device this machine lacks)."""
         from pirlnav.policy.net import policy_from_state
@@ -63,8 +64,9 @@ class PolicyAgent:
         n = len(obs["gps"])
         keys = self.policy.obs_keys
         tensors = self.to_device({k: obs[k] for k in keys}, {k: OBS_DTYPES[k] for k in keys})
-        logits, _, self.hidden[:, :n] = self.policy(tensors, self.prev[:n], self.masks[:n],
-                                                    self.hidden[:, :n])  # fmt: skip
+        logits, _, self.hidden[:, :n] = self.policy(
+            tensors, self.prev[:n], self.masks[:n], self.hidden[:, :n]
+        )
         if self.sample:
             probs = torch.softmax(logits.float(), -1).cpu()
             actions = torch.multinomial(probs, 1, generator=self.generator)[:, 0]

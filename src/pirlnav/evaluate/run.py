@@ -61,8 +61,12 @@ def write_videos(
     failure marked, named INDEX-CATEGORY-success.gif or INDEX-CATEGORY-failure-MODE.gif."""
     from pirlnav.sim.categories import GOAL_CATEGORIES
 
-    sim = SimConfig(height=int(traj["image_height"]), width=int(traj["image_width"]),
-                    hfov=float(traj["hfov"]), camera_height=float(traj["camera_height"]))
+    sim = SimConfig(
+        height=int(traj["image_height"]),
+        width=int(traj["image_width"]),
+        hfov=float(traj["hfov"]),
+        camera_height=float(traj["camera_height"]),
+    )
     by_index = {lab.index: lab for lab in labels}
     navs: dict[str, object] = {}
     paths = []
@@ -74,9 +78,16 @@ def write_videos(
         rows = {k: traj[k][r] for k in ("position", "yaw", "pitch")}
         lab = by_index.get(i)
         cat = GOAL_CATEGORIES[int(traj["goal_category"][i])]
-        film = film_trajectory(house, navs[house.name], rows, sim, f"{name}: {cat}",
-                               traj.ragged("goal_instance", "goal_offset", i),
-                               lab.step if lab else None, lab.mode.replace("_", " ") if lab else "")
+        film = film_trajectory(
+            house,
+            navs[house.name],
+            rows,
+            sim,
+            f"{name}: {cat}",
+            traj.ragged("goal_instance", "goal_offset", i),
+            lab.step if lab else None,
+            lab.mode.replace("_", " ") if lab else "",
+        )
         tag = f"failure-{lab.mode}" if lab else "success"
         paths.append(film.write(out_dir / f"{i:03d}-{cat}-{tag}.gif"))
     return paths
@@ -103,11 +114,24 @@ def run_evaluation(
         labels = label_failures(traj)
         picked = pick_videos(traj["success"], labels, videos)
         write_videos(traj, labels, picked, {h.name: h for h in houses}, out_dir / "videos", name)
-    payload = {"agent": name, **(extra or {}), **summary.to_json(),
-               "episodes_detail": [{"episode_id": r.episode_id, "scene_id": r.scene_id,
-                                    "category": r.category, "success": r.success, "spl": r.spl,
-                                    "soft_spl": r.soft_spl, "distance_to_goal": r.distance_to_goal,
-                                    "num_steps": r.num_steps} for r in results]}  # fmt: skip
+    payload = {
+        "agent": name,
+        **(extra or {}),
+        **summary.to_json(),
+        "episodes_detail": [
+            {
+                "episode_id": r.episode_id,
+                "scene_id": r.scene_id,
+                "category": r.category,
+                "success": r.success,
+                "spl": r.spl,
+                "soft_spl": r.soft_spl,
+                "distance_to_goal": r.distance_to_goal,
+                "num_steps": r.num_steps,
+            }
+            for r in results
+        ],
+    }
     write_text_atomic(out_dir / "results.json", json.dumps(payload, indent=1))
     write_text_atomic(out_dir / "results.md", summary.to_markdown(name))
     return summary, results

@@ -32,8 +32,10 @@ def flight_box(house: House) -> np.ndarray | None:
 def flight_geometry(box: np.ndarray, pos: np.ndarray, y0: float, y1: float):
     """For poses pos (T, 3) going from the walking plane y0 towards y1: (horizontal gap (m) to
     the flight's footprint, on the flight between the storeys, share of the rise covered)."""
-    gap = np.hypot(np.maximum(np.maximum(box[0] - pos[:, 0], pos[:, 0] - box[3]), 0.0),
-                   np.maximum(np.maximum(box[2] - pos[:, 2], pos[:, 2] - box[5]), 0.0))
+    gap = np.hypot(
+        np.maximum(np.maximum(box[0] - pos[:, 0], pos[:, 0] - box[3]), 0.0),
+        np.maximum(np.maximum(box[2] - pos[:, 2], pos[:, 2] - box[5]), 0.0),
+    )
     lo, hi = min(y0, y1), max(y0, y1)
     on_flight = (gap <= 0.0) & (pos[:, 1] > lo + 0.05) & (pos[:, 1] < hi - 0.05)
     return gap, on_flight, np.clip((pos[:, 1] - y0) / (y1 - y0), 0.0, 1.0)
@@ -56,15 +58,18 @@ def stair_episodes(traj: Trajectories, houses: dict[str, House]) -> list[dict]:
         start, goal = int(traj["start_floor"][i]), int(traj["goal_floor"][i])
         y0, y1 = house.floor_height(start), house.floor_height(goal)
         gap, on_flight, covered = flight_geometry(box, pos, y0, y1)
-        out.append({
-            "index": int(i), "direction": "up" if y1 > y0 else "down",
-            "approached": bool(np.any((gap <= APPROACH) & (floor == start))),
-            "attempted": bool(on_flight.any()),
-            "fraction": float(covered.max()),
-            "reached": bool(np.any(floor == goal)),
-            "success": bool(traj["success"][i] > 0),
-            "steps_on_flight": int(on_flight.sum()),
-        })  # fmt: skip
+        out.append(
+            {
+                "index": int(i),
+                "direction": "up" if y1 > y0 else "down",
+                "approached": bool(np.any((gap <= APPROACH) & (floor == start))),
+                "attempted": bool(on_flight.any()),
+                "fraction": float(covered.max()),
+                "reached": bool(np.any(floor == goal)),
+                "success": bool(traj["success"][i] > 0),
+                "steps_on_flight": int(on_flight.sum()),
+            }
+        )
     return out
 
 
@@ -77,34 +82,50 @@ def summarise_stairs(records: list[dict]) -> dict:
         share = lambda k: sum(r[k] for r in rs) / n if n else float("nan")  # noqa: E731
         stopped = [r["fraction"] for r in rs if r["attempted"] and not r["reached"]]
         hist = np.histogram(stopped, bins=FRACTION_BINS)[0].tolist() if stopped else [0] * 4
-        return {"episodes": n, "approached": share("approached"), "attempted": share("attempted"),
-                "reached": share("reached"), "success": share("success"),
-                "failed_attempts": len(stopped),
-                "failed_attempt_fraction_median": float(np.median(stopped)) if stopped else None,
-                "failed_attempts_by_fraction": hist,
-                "steps_on_flight_median": float(np.median([r["steps_on_flight"] for r in rs
-                                                           if r["attempted"]] or [0]))}  # fmt: skip
+        return {
+            "episodes": n,
+            "approached": share("approached"),
+            "attempted": share("attempted"),
+            "reached": share("reached"),
+            "success": share("success"),
+            "failed_attempts": len(stopped),
+            "failed_attempt_fraction_median": float(np.median(stopped)) if stopped else None,
+            "failed_attempts_by_fraction": hist,
+            "steps_on_flight_median": float(
+                np.median([r["steps_on_flight"] for r in rs if r["attempted"]] or [0])
+            ),
+        }
 
-    return {"all": group(records), "up": group([r for r in records if r["direction"] == "up"]),
-            "down": group([r for r in records if r["direction"] == "down"])}  # fmt: skip
+    return {
+        "all": group(records),
+        "up": group([r for r in records if r["direction"] == "up"]),
+        "down": group([r for r in records if r["direction"] == "down"]),
+    }
 
 
 def stairs_markdown(summaries: dict[str, dict]) -> list[str]:
     """Lines of a table: per evaluation and direction, the stairs shares."""
     pct = lambda x: "—" if x is None or x != x else f"{100 * x:.0f}%"  # noqa: E731
-    bins = ", ".join(f"{100 * a:.0f}-{100 * b:.0f}%" for a, b in zip(FRACTION_BINS[:-1],
-                                                                     FRACTION_BINS[1:]))  # fmt: skip
-    lines = ["| evaluation | direction | episodes | approached the flight | stepped on it | "
-             "reached the goal's storey | solved | failed attempts, by share of the rise "
-             f"covered ({bins}) |", "| --- | --- | ---: | ---: | ---: | ---: | ---: | --- |"]
+    bins = ", ".join(
+        f"{100 * a:.0f}-{100 * b:.0f}%" for a, b in zip(FRACTION_BINS[:-1], FRACTION_BINS[1:])
+    )
+    lines = [
+        "| evaluation | direction | episodes | approached the flight | stepped on it | "
+        "reached the goal's storey | solved | failed attempts, by share of the rise "
+        f"covered ({bins}) |",
+        "| --- | --- | ---: | ---: | ---: | ---: | ---: | --- |",
+    ]
     for name, s in summaries.items():
         for key in ("up", "down", "all"):
             g = s[key]
             if not g["episodes"]:
                 continue
-            lines.append(f"| {name} | {key} | {g['episodes']} | {pct(g['approached'])} | "
-                         f"{pct(g['attempted'])} | {pct(g['reached'])} | {pct(g['success'])} | "
-                         + " / ".join(str(c) for c in g["failed_attempts_by_fraction"]) + " |")
+            lines.append(
+                f"| {name} | {key} | {g['episodes']} | {pct(g['approached'])} | "
+                f"{pct(g['attempted'])} | {pct(g['reached'])} | {pct(g['success'])} | "
+                + " / ".join(str(c) for c in g["failed_attempts_by_fraction"])
+                + " |"
+            )
     return lines
 
 
@@ -127,8 +148,9 @@ def demo_phases(demos, houses: dict[str, House]) -> dict[int, tuple[np.ndarray, 
         if box is None or start == goal:
             continue
         pos = pos[:-1]  # the pose each action was taken from
-        gap, on_flight, covered = flight_geometry(box, pos, house.floor_height(start),
-                                                  house.floor_height(goal))  # fmt: skip
+        gap, on_flight, covered = flight_geometry(
+            box, pos, house.floor_height(start), house.floor_height(goal)
+        )
         storey = house.storeys_at(pos[:, 1])
         phase = np.where(gap <= APPROACH, 1, 0)
         phase = np.where(on_flight, 2, np.where(storey == goal, 3, phase))
@@ -149,8 +171,10 @@ def stairs_probe(policy, demos, houses: list[House], num_envs: int = 16) -> dict
     phases = demo_phases(demos, by_name)
     keep = sorted(phases)
     if not keep:
-        raise ValueError("no successful demo changes storey: give demos of M houses, e.g. "
-                         "`pirlnav demos --house-preset M --split val`")
+        raise ValueError(
+            "no successful demo changes storey: give demos of M houses, e.g. "
+            "`pirlnav demos --house-preset M --split val`"
+        )
     sub = demos.subset(keep)
     lengths = np.diff(sub.offsets)
     # Each step's phase and share of the rise, flat in the subset's order (row offset + step).
@@ -183,14 +207,26 @@ def stairs_probe(policy, demos, houses: list[House], num_envs: int = 16) -> dict
     expert /= n[:, None]
     return {
         "demos": len(keep),
-        "phases": {name: {"steps": int(steps[j]), "agreement": float(hits[j] / n[j]),
-                          "p_expert_action": float(p_exp[j] / n[j]),
-                          "value": float(value[j] / n[j]),
-                          "steps_left": float(left[j] / n[j]),
-                          "policy": dict(zip(ACTION_NAMES, dist[j].round(4).tolist())),
-                          "expert": dict(zip(ACTION_NAMES, expert[j].round(4).tolist()))}
-                   for j, name in enumerate(PROBE_PHASES)},
-        "climb": [{"from": FRACTION_BINS[j], "to": FRACTION_BINS[j + 1], "steps": int(climb_n[j]),
-                   "value": float(climb_v[j] / max(climb_n[j], 1)),
-                   "p_forward": float(climb_fwd[j] / max(climb_n[j], 1))} for j in range(bins)],
-    }  # fmt: skip
+        "phases": {
+            name: {
+                "steps": int(steps[j]),
+                "agreement": float(hits[j] / n[j]),
+                "p_expert_action": float(p_exp[j] / n[j]),
+                "value": float(value[j] / n[j]),
+                "steps_left": float(left[j] / n[j]),
+                "policy": dict(zip(ACTION_NAMES, dist[j].round(4).tolist())),
+                "expert": dict(zip(ACTION_NAMES, expert[j].round(4).tolist())),
+            }
+            for j, name in enumerate(PROBE_PHASES)
+        },
+        "climb": [
+            {
+                "from": FRACTION_BINS[j],
+                "to": FRACTION_BINS[j + 1],
+                "steps": int(climb_n[j]),
+                "value": float(climb_v[j] / max(climb_n[j], 1)),
+                "p_forward": float(climb_fwd[j] / max(climb_n[j], 1)),
+            }
+            for j in range(bins)
+        ],
+    }

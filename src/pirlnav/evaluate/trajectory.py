@@ -27,7 +27,7 @@ import numpy as np
 
 from pirlnav.atomic import atomic_path
 from pirlnav.sim.agent import LOOK_DOWN, LOOK_UP, MAX_PITCH
-from pirlnav.sim.categories import GOAL_CATEGORIES, STRUCTURE_CATEGORIES, CATEGORIES
+from pirlnav.sim.categories import CATEGORIES, GOAL_CATEGORIES, STRUCTURE_CATEGORIES
 from pirlnav.sim.house import House
 from pirlnav.sim.navmesh import NavGrid
 
@@ -63,8 +63,9 @@ def floor_table(houses: list[House]) -> np.ndarray:
 def cells_of(position: np.ndarray, floor: np.ndarray, cell: float = CELL_SIZE) -> np.ndarray:
     """Integer (n, 3) keys (floor, cell x, cell z) of positions on their floors."""
     p = np.asarray(position)
-    return np.stack([np.asarray(floor), np.floor(p[:, 0] / cell), np.floor(p[:, 2] / cell)],
-                    axis=1).astype(np.int64)  # fmt: skip
+    return np.stack(
+        [np.asarray(floor), np.floor(p[:, 0] / cell), np.floor(p[:, 2] / cell)], axis=1
+    ).astype(np.int64)
 
 
 def reachable_cells(house: House, nav: NavGrid, cell: float = CELL_SIZE) -> int:
@@ -119,8 +120,9 @@ class TrajectoryRecorder:
             "depth": obs["depth"],
         }
 
-    def _view_entries(self, semantic: np.ndarray, depth: np.ndarray, keep: np.ndarray,
-                      first_row: int) -> np.ndarray:  # fmt: skip
+    def _view_entries(
+        self, semantic: np.ndarray, depth: np.ndarray, keep: np.ndarray, first_row: int
+    ) -> np.ndarray:
         """(n, 5) rows [row id, instance, category, pixels, mean depth m] of kept envs."""
         env = self.env
         n, inst = len(semantic), self.num_instances
@@ -128,8 +130,9 @@ class TrajectoryRecorder:
         dsum = np.zeros((n, inst), np.float64)
         lo, hi = self.depth_range or (0.0, 1.0)
         scale = hi - lo if self.depth_range else 1.0
-        _instance_histogram(semantic.reshape(n, -1), depth.reshape(n, -1), float(lo),
-                            float(scale), count, dsum)  # fmt: skip
+        _instance_histogram(
+            semantic.reshape(n, -1), depth.reshape(n, -1), float(lo), float(scale), count, dsum
+        )
         e, i = np.nonzero(count)
         cat = self.category_table[env.house[e], i]
         ok = (i > 0) & (cat >= 0) & (cat < NUM_OBJECT_CATEGORIES) & keep[e]
@@ -137,8 +140,9 @@ class TrajectoryRecorder:
         c = count[e, i]
         return np.stack([first_row + e, i, cat, c, dsum[e, i] / c], axis=1)
 
-    def after(self, seen: dict, actions: np.ndarray, info: dict, done: np.ndarray,
-              keep: np.ndarray) -> None:  # fmt: skip
+    def after(
+        self, seen: dict, actions: np.ndarray, info: dict, done: np.ndarray, keep: np.ndarray
+    ) -> None:
         """Record the step from `seen` (what `before` returned) with its action and outcome;
         `keep` marks envs whose episode still counts (not a repeat after the queue wrapped)."""
         n = len(actions)
@@ -146,8 +150,11 @@ class TrajectoryRecorder:
         self.views.append(self._view_entries(seen["semantic"], seen["depth"], keep, first))
         self._count += n
         row = {k: v for k, v in seen.items() if k not in ("semantic", "depth")}
-        row |= {"action": np.asarray(actions, np.int8), "collided": np.asarray(info["collided"]),
-                "keep": np.array(keep, bool)}  # fmt: skip
+        row |= {
+            "action": np.asarray(actions, np.int8),
+            "collided": np.asarray(info["collided"]),
+            "keep": np.array(keep, bool),
+        }
         self.rows.append(row)
         if not done.any():
             return
@@ -155,15 +162,19 @@ class TrajectoryRecorder:
         tilt = np.radians(self.env.config.sim.tilt_angle)
         pitch = seen["pitch"] + tilt * (actions == LOOK_UP) - tilt * (actions == LOOK_DOWN)
         last = {
-            "episode": seen["episode"], "step": info["num_steps"],
-            "position": info["position"].astype(np.float32), "yaw": info["yaw"].astype(np.float32),
+            "episode": seen["episode"],
+            "step": info["num_steps"],
+            "position": info["position"].astype(np.float32),
+            "yaw": info["yaw"].astype(np.float32),
             "pitch": np.clip(pitch, -MAX_PITCH, MAX_PITCH).astype(np.float32),
             "distance": info["distance_to_goal"].astype(np.float32),
-            "floor": floors_of(self.floor_heights, seen_house(self.env, seen),
-                               info["position"][:, 1]),
-            "action": np.full(n, -1, np.int8), "collided": np.zeros(n, bool),
+            "floor": floors_of(
+                self.floor_heights, seen_house(self.env, seen), info["position"][:, 1]
+            ),
+            "action": np.full(n, -1, np.int8),
+            "collided": np.zeros(n, bool),
             "keep": np.array(keep, bool) & done,
-        }  # fmt: skip
+        }
         self.rows.append(last)
         self._count += n
 
@@ -188,7 +199,8 @@ class TrajectoryRecorder:
         vorder = np.argsort(vrow, kind="stable")
         views, vrow = views[vorder], vrow[vorder]
         out["view_offset"] = np.concatenate(
-            [[0], np.cumsum(np.bincount(vrow, minlength=len(order)))]).astype(np.int64)
+            [[0], np.cumsum(np.bincount(vrow, minlength=len(order)))]
+        ).astype(np.int64)
         out["view_instance"] = views[:, 1].astype(np.int32)
         out["view_category"] = views[:, 2].astype(np.int16)
         out["view_pixels"] = views[:, 3].astype(np.int32)
@@ -218,9 +230,18 @@ def episode_context(env, final_positions: list[np.ndarray]) -> dict[str, np.ndar
     floors = floor_table(env.houses)
     reach = {}
     goals, near_inst, near_cat, near_dist = [], [], [], []
-    out = {k: np.zeros(len(ds.episodes), np.int64) for k in
-           ("goal_category", "num_floors", "start_floor", "goal_floor", "reachable_cells",
-            "view_points", "unreachable_view_points")}  # fmt: skip
+    out = {
+        k: np.zeros(len(ds.episodes), np.int64)
+        for k in (
+            "goal_category",
+            "num_floors",
+            "start_floor",
+            "goal_floor",
+            "reachable_cells",
+            "view_points",
+            "unreachable_view_points",
+        )
+    }
     for i, ep in enumerate(ds.episodes):
         k = int(t.house[i])
         house, nav = env.houses[k], env.navs[k]
@@ -250,8 +271,10 @@ def episode_context(env, final_positions: list[np.ndarray]) -> dict[str, np.ndar
         p = final_positions[i]
         box = house.instance_bbox.astype(np.float64)
         cat = house.instance_category
-        gap = np.hypot(np.maximum(np.maximum(box[:, 0] - p[0], p[0] - box[:, 3]), 0.0),
-                       np.maximum(np.maximum(box[:, 2] - p[2], p[2] - box[:, 5]), 0.0))
+        gap = np.hypot(
+            np.maximum(np.maximum(box[:, 0] - p[0], p[0] - box[:, 3]), 0.0),
+            np.maximum(np.maximum(box[:, 2] - p[2], p[2] - box[:, 5]), 0.0),
+        )
         same_floor = (box[:, 4] > p[1] + 0.05) & (box[:, 1] < p[1] + 2.0)
         near = (gap <= NEAR_END_RADIUS) & same_floor & (cat >= 0) & (cat < NUM_OBJECT_CATEGORIES)
         near[0] = False
@@ -314,8 +337,9 @@ def load_trajectories(path: str | os.PathLike) -> Trajectories:
     """Read a trajectories.npz; TrajectoryFileError names the file and the problem."""
     path = Path(path)
     if not path.is_file():
-        raise TrajectoryFileError(f"{path}: no such file (evaluations record it since issue 11; "
-                                  "re-run `pirlnav eval`)")  # fmt: skip
+        raise TrajectoryFileError(
+            f"{path}: no such file (evaluations record it since issue 11; re-run `pirlnav eval`)"
+        )
     try:
         with np.load(path, allow_pickle=False) as data:
             arrays = {k: data[k] for k in data.files}

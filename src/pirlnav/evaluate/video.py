@@ -50,8 +50,9 @@ def _label(frame: np.ndarray, text: str) -> np.ndarray:
 class EpisodeFilm:
     """Accumulates the frames of one episode in one house."""
 
-    def __init__(self, house: House, nav: NavGrid, title: str = "",
-                 goals: np.ndarray | None = None):  # fmt: skip
+    def __init__(
+        self, house: House, nav: NavGrid, title: str = "", goals: np.ndarray | None = None
+    ):
         self.house, self.nav, self.title = house, nav, title
         self.goals = goals
         """Instance ids outlined in green on the map (the episode's goal objects)."""
@@ -99,7 +100,7 @@ class EpisodeFilm:
 
         trail, drawn = self._trails.get(storey, (np.zeros(base.shape[:2], bool), 1))
         if len(self.path) > drawn:  # the new segments of the path, densely sampled
-            pts = np.array([to_px(p) for p in self.path[drawn - 1:]])
+            pts = np.array([to_px(p) for p in self.path[drawn - 1 :]])
             seg = np.concatenate([np.linspace(a, b, 12) for a, b in zip(pts[:-1], pts[1:])])
             r = np.clip(seg[:, 0].astype(int), 0, frame_map.shape[0] - 1)
             c = np.clip(seg[:, 1].astype(int), 0, frame_map.shape[1] - 1)
@@ -144,10 +145,17 @@ class EpisodeFilm:
         return path
 
 
-def film_trajectory(house: House, nav: NavGrid, rows: dict[str, np.ndarray], sim,
-                    title: str = "", goals: np.ndarray | None = None,
-                    event_step: int | None = None, event: str = "",
-                    hold: int = 8) -> EpisodeFilm:  # fmt: skip
+def film_trajectory(
+    house: House,
+    nav: NavGrid,
+    rows: dict[str, np.ndarray],
+    sim,
+    title: str = "",
+    goals: np.ndarray | None = None,
+    event_step: int | None = None,
+    event: str = "",
+    hold: int = 8,
+) -> EpisodeFilm:
     """An EpisodeFilm of a recorded trajectory, its views rendered again (the same renderer
     and poses give the frames the agent saw); the frame of `event_step` is marked with
     `event` and held `hold` frames. `rows`: position, yaw, pitch (T + 1,); `sim`: SimConfig."""

@@ -103,20 +103,42 @@ SCALES = {
     # empty folder on 2 cores, 1.75 h, BC 60.0 -> BC -> RL 74.5% on S, 35.5 -> 47.5% on M; seed
     # 1: 49.5 -> 77.5% and 30.0 -> 54.5% (2026-12-16, docs/results.md). Estimates: seed 0's
     # stage times (demos: S's and M's mean).
-    "large": QuickstartScale(presets=("S", "M"), demos=3000, bc_steps=10_000_000,
-                             rl_steps=6_000_000, test_episodes=1000,
-                             estimates=(200, 800, 2960, 1790, 40, 40, 5, 150, 150)),
-    "tiny": QuickstartScale(demos=12, demos_per_house=6, rl_houses=3, bc_steps=4 * 64 * 3,
-                            rl_steps=4 * 64 * 3, val_houses=2,
-                            val_per_house=3, eval_episodes=6, test_episodes=4, videos=1,
-                            envs=4, rl_envs=4, estimates=(5, 10, 10, 10, 5, 5, 1, 5, 5)),  # fmt: skip
+    "large": QuickstartScale(
+        presets=("S", "M"),
+        demos=3000,
+        bc_steps=10_000_000,
+        rl_steps=6_000_000,
+        test_episodes=1000,
+        estimates=(200, 800, 2960, 1790, 40, 40, 5, 150, 150),
+    ),
+    "tiny": QuickstartScale(
+        demos=12,
+        demos_per_house=6,
+        rl_houses=3,
+        bc_steps=4 * 64 * 3,
+        rl_steps=4 * 64 * 3,
+        val_houses=2,
+        val_per_house=3,
+        eval_episodes=6,
+        test_episodes=4,
+        videos=1,
+        envs=4,
+        rl_envs=4,
+        estimates=(5, 10, 10, 10, 5, 5, 1, 5, 5),
+    ),
 }
 EVAL_SPLITS = ("val", "test")
 """Splits every policy is evaluated on: val (for choosing) and test (for reporting)."""
 
 
-def quickstart(data_dir: str = "data", scale: str = "default", out: str | None = None,
-               seed: int = 0, plan: bool = False, benchmark: str = "v2") -> dict:  # fmt: skip
+def quickstart(
+    data_dir: str = "data",
+    scale: str = "default",
+    out: str | None = None,
+    seed: int = 0,
+    plan: bool = False,
+    benchmark: str = "v2",
+) -> dict:
     """Run (or finish) the quickstart on a benchmark's houses and episodes; returns what
     results.json holds. `seed` seeds BC and RL (their initialisation, demo order, augmentation
     and RL's sampling); the houses, episodes, demos and the evaluations' sampling stay the
@@ -143,35 +165,89 @@ def quickstart(data_dir: str = "data", scale: str = "default", out: str | None =
     first = {h: FirstDemos(demos[h], sc.demos) for h in presets}
     bc_run, rl_run = root / "bc", root / "pirlnav"
     runs_rel = lambda p: str(p.relative_to(runs))  # noqa: E731 -- run names
-    ep = {(h, split): episodes_dir(data, h, f"quickstart-{scale}/{split}", bench.name)
-          for h in presets for split in ("train", *EVAL_SPLITS)}  # fmt: skip
+    ep = {
+        (h, split): episodes_dir(data, h, f"quickstart-{scale}/{split}", bench.name)
+        for h in presets
+        for split in ("train", *EVAL_SPLITS)
+    }
     b = {"benchmark": bench.name}
     ep_call = {}
     for h in presets:
         for split in EVAL_SPLITS:
-            ep_call[h, split] = Call(api.make_episodes, {
-                "split": split, "preset": h, "houses": sc.val_houses,
-                "per_house": sc.val_per_house, "out": str(ep[h, split]), **d, **b})  # fmt: skip
-        ep_call[h, "train"] = Call(api.make_episodes, {
-            "split": "train", "preset": h, "houses": sc.rl_houses, "per_house": 20,
-            "out": str(ep[h, "train"]), **d, **b})  # fmt: skip
-    demo_call = {h: Call(api.collect_demos, {"source": "fe", "preset": h, "num": sc.demos,
-                                             "per_house": sc.demos_per_house,
-                                             "envs": 2 * sc.envs, **d, **b})
-                 for h in presets}  # fmt: skip
-    bc_cfg = BCConfig(total_steps=sc.bc_steps, num_envs=sc.envs, semantic_aux=sc.semantic_aux,
-                      seed=seed)  # fmt: skip
-    bc_call = Call(api.train_bc, {"demos": one_or_all([first[h] for h in presets]),
-                                  "name": runs_rel(bc_run), **d, "cfg": bc_cfg})
-    rl_cfg = PPOConfig(recipe="pirlnav", total_steps=sc.rl_steps, critic_until=sc.critic_until,
-                       warmup_until=sc.warmup_until, critic_lr=sc.critic_lr,
-                       final_lr=sc.final_lr, entropy_coef=sc.entropy_coef,
-                       num_envs=sc.rl_envs, seed=seed)  # fmt: skip
+            ep_call[h, split] = Call(
+                api.make_episodes,
+                {
+                    "split": split,
+                    "preset": h,
+                    "houses": sc.val_houses,
+                    "per_house": sc.val_per_house,
+                    "out": str(ep[h, split]),
+                    **d,
+                    **b,
+                },
+            )
+        ep_call[h, "train"] = Call(
+            api.make_episodes,
+            {
+                "split": "train",
+                "preset": h,
+                "houses": sc.rl_houses,
+                "per_house": 20,
+                "out": str(ep[h, "train"]),
+                **d,
+                **b,
+            },
+        )
+    demo_call = {
+        h: Call(
+            api.collect_demos,
+            {
+                "source": "fe",
+                "preset": h,
+                "num": sc.demos,
+                "per_house": sc.demos_per_house,
+                "envs": 2 * sc.envs,
+                **d,
+                **b,
+            },
+        )
+        for h in presets
+    }
+    bc_cfg = BCConfig(
+        total_steps=sc.bc_steps, num_envs=sc.envs, semantic_aux=sc.semantic_aux, seed=seed
+    )
+    bc_call = Call(
+        api.train_bc,
+        {
+            "demos": one_or_all([first[h] for h in presets]),
+            "name": runs_rel(bc_run),
+            **d,
+            "cfg": bc_cfg,
+        },
+    )
+    rl_cfg = PPOConfig(
+        recipe="pirlnav",
+        total_steps=sc.rl_steps,
+        critic_until=sc.critic_until,
+        warmup_until=sc.warmup_until,
+        critic_lr=sc.critic_lr,
+        final_lr=sc.final_lr,
+        entropy_coef=sc.entropy_coef,
+        num_envs=sc.rl_envs,
+        seed=seed,
+    )
     for cfg in (bc_cfg, rl_cfg):
         cfg.validate()  # a bad setting fails now, not after the demos' stages
-    rl_call = Call(api.finetune, {"cfg": rl_cfg, "init": str(bc_run),
-                                  "episodes": one_or_all([str(ep[h, "train"]) for h in presets]),
-                                  "name": runs_rel(rl_run), **d})  # fmt: skip
+    rl_call = Call(
+        api.finetune,
+        {
+            "cfg": rl_cfg,
+            "init": str(bc_run),
+            "episodes": one_or_all([str(ep[h, "train"]) for h in presets]),
+            "name": runs_rel(rl_run),
+            **d,
+        },
+    )
 
     def episodes_done() -> bool:
         return all(output_done(ep[k], ep_call[k], made=f"{k[1]}.json.gz") for k in ep)
@@ -185,43 +261,77 @@ def quickstart(data_dir: str = "data", scale: str = "default", out: str | None =
         out = root / "evals" / eval_name(name, h, presets, split)
         n = sc.eval_episodes if split == "val" else sc.test_episodes
         video = sc.videos if h == presets[0] and split == "test" else 0
-        call = Call(api.evaluate, {"target": str(run), "episodes": str(ep[h, split]),
-                                   "num_episodes": n, "envs": sc.envs, "subset": "houses",
-                                   "sample": True, "video": video, "out": str(out), **d})  # fmt: skip
+        call = Call(
+            api.evaluate,
+            {
+                "target": str(run),
+                "episodes": str(ep[h, split]),
+                "num_episodes": n,
+                "envs": sc.envs,
+                "subset": "houses",
+                "sample": True,
+                "video": video,
+                "out": str(out),
+                **d,
+            },
+        )
         where = f"{h} {split}" if several else split
         slot = (4 if name == "bc" else 5) if split == "val" else (7 if name == "bc" else 8)
-        return Stage(f"evaluate {'BC' if name == 'bc' else 'BC -> RL'} on {n} {where} "
-                     "episodes", sc.estimates[slot],
-                     lambda: output_done(out, call, (checkpoint_file(run),)),
-                     lambda: run_output_stage(out, call, (checkpoint_file(run),)), kind="eval")
+        return Stage(
+            f"evaluate {'BC' if name == 'bc' else 'BC -> RL'} on {n} {where} episodes",
+            sc.estimates[slot],
+            lambda: output_done(out, call, (checkpoint_file(run),)),
+            lambda: run_output_stage(out, call, (checkpoint_file(run),)),
+            kind="eval",
+        )
 
     def demo_stage(h: str) -> Stage:
         def done() -> bool:  # collect_demos refuses a folder of another --per-house
-            return demo_count(demos[h]) >= sc.demos and demo_meta(demos[h]).get(
-                "episodes_per_house") == sc.demos_per_house
+            return (
+                demo_count(demos[h]) >= sc.demos
+                and demo_meta(demos[h]).get("episodes_per_house") == sc.demos_per_house
+            )
 
         where = f" in {h} houses" if several else ""
-        return Stage(f"{sc.demos} FE demonstrations{where}", sc.estimates[1], done,
-                     demo_call[h], kind="demo-fe")
+        return Stage(
+            f"{sc.demos} FE demonstrations{where}",
+            sc.estimates[1],
+            done,
+            demo_call[h],
+            kind="demo-fe",
+        )
 
     stages = [
         Stage("houses and episodes", sc.estimates[0], episodes_done, episodes),
         *[demo_stage(h) for h in presets],
-        *[first[h].stage(f"first {sc.demos} FE demos" + (f" of {h}" if several else ""))
-          for h in presets],
-        Stage(f"BC, {sc.bc_steps:,} steps", sc.estimates[2],
-              lambda: train_done(bc_run, bc_call, sc.bc_steps),
-              lambda: adopt_twin(bc_run, bc_call, sc.bc_steps, runs)
-              or run_training(bc_run, bc_call),
-              twin=lambda: copyable_twin(bc_run, bc_call, sc.bc_steps, runs),
-              progress=lambda: trained_fraction(bc_run, bc_call, sc.bc_steps), kind="bc"),
-        Stage(f"RL finetuning (pirlnav), {sc.rl_steps:,} steps", sc.estimates[3],
-              lambda: train_done(rl_run, rl_call, sc.rl_steps),
-              lambda: run_training(rl_run, rl_call),
-              progress=lambda: trained_fraction(rl_run, rl_call, sc.rl_steps), kind="rl"),
-        *[eval_stage(name, run, h, split) for split in EVAL_SPLITS for h in presets
-          for name, run in (("bc", bc_run), ("pirlnav", rl_run))],
-    ]  # fmt: skip
+        *[
+            first[h].stage(f"first {sc.demos} FE demos" + (f" of {h}" if several else ""))
+            for h in presets
+        ],
+        Stage(
+            f"BC, {sc.bc_steps:,} steps",
+            sc.estimates[2],
+            lambda: train_done(bc_run, bc_call, sc.bc_steps),
+            lambda: adopt_twin(bc_run, bc_call, sc.bc_steps, runs) or run_training(bc_run, bc_call),
+            twin=lambda: copyable_twin(bc_run, bc_call, sc.bc_steps, runs),
+            progress=lambda: trained_fraction(bc_run, bc_call, sc.bc_steps),
+            kind="bc",
+        ),
+        Stage(
+            f"RL finetuning (pirlnav), {sc.rl_steps:,} steps",
+            sc.estimates[3],
+            lambda: train_done(rl_run, rl_call, sc.rl_steps),
+            lambda: run_training(rl_run, rl_call),
+            progress=lambda: trained_fraction(rl_run, rl_call, sc.rl_steps),
+            kind="rl",
+        ),
+        *[
+            eval_stage(name, run, h, split)
+            for split in EVAL_SPLITS
+            for h in presets
+            for name, run in (("bc", bc_run), ("pirlnav", rl_run))
+        ],
+    ]
     if plan:
         return {"plan_seconds": plan_stages(stages, "quickstart")}
     times_path = root / "stage_seconds.json"
@@ -232,10 +342,12 @@ def quickstart(data_dir: str = "data", scale: str = "default", out: str | None =
     results = write_report(root, bc_run, rl_run, seconds, scale, presets, bench.name)
     for h, r in results["presets"].items():
         t = r["test"]
-        print(f"quickstart: BC success {100 * t['bc']['success']:.1f}%, BC -> RL "
-              f"{100 * t['pirlnav']['success']:.1f}% on {t['pirlnav']['episodes']} {h} test "
-              f"episodes of {t['pirlnav']['houses']} houses (val: {100 * r['bc']['success']:.1f}"
-              f"% and {100 * r['pirlnav']['success']:.1f}%)")  # fmt: skip
+        print(
+            f"quickstart: BC success {100 * t['bc']['success']:.1f}%, BC -> RL "
+            f"{100 * t['pirlnav']['success']:.1f}% on {t['pirlnav']['episodes']} {h} test "
+            f"episodes of {t['pirlnav']['houses']} houses (val: {100 * r['bc']['success']:.1f}"
+            f"% and {100 * r['pirlnav']['success']:.1f}%)"
+        )
     print(f"quickstart: report in {root / 'report.md'}")
     return results
 
@@ -260,9 +372,11 @@ def eval_name(policy: str, preset: str, presets: tuple[str, ...], split: str = "
 def _overall(path: Path) -> dict:
     r = json.loads(path.read_text())
     o = r["overall"]
-    return {k: o[k]["mean"] for k in ("success", "spl", "soft_spl")} | {
-        f"{k}_ci95": o[k]["ci95"] for k in ("success", "spl", "soft_spl")
-    } | {"episodes": r["episodes"], "houses": r.get("houses")}
+    return (
+        {k: o[k]["mean"] for k in ("success", "spl", "soft_spl")}
+        | {f"{k}_ci95": o[k]["ci95"] for k in ("success", "spl", "soft_spl")}
+        | {"episodes": r["episodes"], "houses": r.get("houses")}
+    )
 
 
 def paired_difference(bc_path: Path, rl_path: Path) -> tuple[float, float, int, int]:
@@ -295,28 +409,48 @@ def run_settings(bc_run: Path, rl_run: Path) -> dict:
         "demo_houses": sum(len(m["houses"]) for m in metas),
         "demo_presets": [Path(f).parent.name for f in folders],  # DATA/demos/fe/PRESET/train
         "bc_steps": bc["total_steps"],
-        "bc_envs": bc["num_envs"], "shuffle_demos": bc.get("shuffle_demos", False),
+        "bc_envs": bc["num_envs"],
+        "shuffle_demos": bc.get("shuffle_demos", False),
         "semantic_aux": bc.get("semantic_aux", 0.0),
-        "rl_steps": rl["total_steps"], "rl_envs": rl["num_envs"],
-        "rl_episodes": as_list(rl.get("episodes")), "critic_until": rl["critic_until"],
-        "warmup_until": rl["warmup_until"], "critic_lr": rl["critic_lr"],
-        "final_lr": rl["final_lr"], "entropy_coef": rl["entropy_coef"],
-        "bc_seed": bc.get("seed", 0), "rl_seed": rl.get("seed", 0),
-    }  # fmt: skip
+        "rl_steps": rl["total_steps"],
+        "rl_envs": rl["num_envs"],
+        "rl_episodes": as_list(rl.get("episodes")),
+        "critic_until": rl["critic_until"],
+        "warmup_until": rl["warmup_until"],
+        "critic_lr": rl["critic_lr"],
+        "final_lr": rl["final_lr"],
+        "entropy_coef": rl["entropy_coef"],
+        "bc_seed": bc.get("seed", 0),
+        "rl_seed": rl.get("seed", 0),
+    }
 
 
 def _split_results(root: Path, h: str, presets: tuple[str, ...], split: str) -> dict:
     """BC's and BC -> RL's overall numbers on one preset's split, and their paired difference."""
-    paths = {n: root / "evals" / eval_name(n, h, presets, split) / "results.json"
-             for n in ("bc", "pirlnav")}  # fmt: skip
+    paths = {
+        n: root / "evals" / eval_name(n, h, presets, split) / "results.json"
+        for n in ("bc", "pirlnav")
+    }
     diff, half, only_rl, only_bc = paired_difference(paths["bc"], paths["pirlnav"])
     return {n: _overall(path) for n, path in paths.items()} | {
-        "paired_success_difference": {"mean": diff, "ci95": half, "only_rl": only_rl,
-                                      "only_bc": only_bc}}  # fmt: skip
+        "paired_success_difference": {
+            "mean": diff,
+            "ci95": half,
+            "only_rl": only_rl,
+            "only_bc": only_bc,
+        }
+    }
 
 
-def write_report(root: Path, bc_run: Path, rl_run: Path, seconds: dict, scale: str,
-                 presets: tuple[str, ...] = ("S",), benchmark: str = "v2") -> dict:  # fmt: skip
+def write_report(
+    root: Path,
+    bc_run: Path,
+    rl_run: Path,
+    seconds: dict,
+    scale: str,
+    presets: tuple[str, ...] = ("S",),
+    benchmark: str = "v2",
+) -> dict:
     """report.md, results.json and curves.png from the runs and evaluations under `root`.
     results.json's `bc` / `pirlnav` are the first preset's val numbers (as before the test
     split was used); `test` holds its test numbers, the ones to report."""
@@ -330,10 +464,17 @@ def write_report(root: Path, bc_run: Path, rl_run: Path, seconds: dict, scale: s
     first = by_preset[presets[0]]
     total = float(sum(seconds.values()))
     st = run_settings(bc_run, rl_run)
-    results = {"bc": first["bc"], "pirlnav": first["pirlnav"], "test": first["test"],
-               "benchmark": benchmark, "seconds": total, "scale": scale, "sizes": st,
-               "paired_success_difference": first["paired_success_difference"],
-               "presets": by_preset}  # fmt: skip
+    results = {
+        "bc": first["bc"],
+        "pirlnav": first["pirlnav"],
+        "test": first["test"],
+        "benchmark": benchmark,
+        "seconds": total,
+        "scale": scale,
+        "sizes": st,
+        "paired_success_difference": first["paired_success_difference"],
+        "presets": by_preset,
+    }
     plot_runs([rl_run], root / "curves.png", labels=["BC -> RL (pirlnav)"])
     plot_runs([bc_run], root / "bc_curve.png", labels=["BC"])
     videos = []
@@ -344,6 +485,7 @@ def write_report(root: Path, bc_run: Path, rl_run: Path, seconds: dict, scale: s
             dst.parent.mkdir(parents=True, exist_ok=True)
             shutil.copyfile(gif, dst)
             videos.append(dst.relative_to(root))
+
     def pct(r: dict, k: str) -> str:
         half = r[k + "_ci95"]
         return f"{100 * r[k]:.1f} ± " + ("—" if half is None else f"{100 * half:.1f}")
@@ -352,31 +494,45 @@ def write_report(root: Path, bc_run: Path, rl_run: Path, seconds: dict, scale: s
     for h, r in by_preset.items():
         for label, key in (("BC", "bc"), ("BC -> RL (pirlnav)", "pirlnav")):
             t, v = r["test"][key], r[key]
-            table.append(f"| {label} | {h} | {t['episodes']} in {t['houses']} | "
-                         f"**{pct(t, 'success')}** | {pct(t, 'spl')} | {pct(t, 'soft_spl')} | "
-                         f"{v['episodes']} in {v['houses']} | {pct(v, 'success')} | "
-                         f"{pct(v, 'spl')} |")  # fmt: skip
+            table.append(
+                f"| {label} | {h} | {t['episodes']} in {t['houses']} | "
+                f"**{pct(t, 'success')}** | {pct(t, 'spl')} | {pct(t, 'soft_spl')} | "
+                f"{v['episodes']} in {v['houses']} | {pct(v, 'success')} | "
+                f"{pct(v, 'spl')} |"
+            )
         p = r["test"]["paired_success_difference"]
-        verdict = ("BC -> RL is above BC" if p["ci95"] == p["ci95"] and p["mean"] - p["ci95"] > 0 else
-                   "BC -> RL is not clearly above BC at this scale (the paired interval "
-                   "includes 0)")  # fmt: skip
-        verdicts.append(f"{h} test: success {100 * p['mean']:+.1f} ± {100 * p['ci95']:.1f} "
-                        f"points over the same episodes, clustered by house (RL solved "
-                        f"{p['only_rl']} that BC did not, BC {p['only_bc']} that RL did not): "
-                        f"{verdict}.")  # fmt: skip
+        verdict = (
+            "BC -> RL is above BC"
+            if p["ci95"] == p["ci95"] and p["mean"] - p["ci95"] > 0
+            else "BC -> RL is not clearly above BC at this scale (the paired interval includes 0)"
+        )
+        verdicts.append(
+            f"{h} test: success {100 * p['mean']:+.1f} ± {100 * p['ci95']:.1f} "
+            f"points over the same episodes, clustered by house (RL solved "
+            f"{p['only_rl']} that BC did not, BC {p['only_bc']} that RL did not): "
+            f"{verdict}."
+        )
     frac = lambda x: f"{x / st['rl_steps']:.0%}"  # noqa: E731
     houses = " and ".join(presets)
-    cite = ", ".join(f"pirlnav-objectnav {benchmark}, {h} test, "
-                     f"{by_preset[h]['test']['pirlnav']['episodes']} episodes" for h in presets)
+    cite = ", ".join(
+        f"pirlnav-objectnav {benchmark}, {h} test, "
+        f"{by_preset[h]['test']['pirlnav']['episodes']} episodes"
+        for h in presets
+    )
     lines = [
-        f"# Quickstart: BC -> RL on embedded {houses} houses (benchmark {benchmark})", "",
+        f"# Quickstart: BC -> RL on embedded {houses} houses (benchmark {benchmark})",
+        "",
         f"{st['demos']} frontier-exploration demos from {st['demo_houses']} train houses "
         f"({', '.join(st['demo_presets'])}), BC "
         f"for {st['bc_steps']:,} steps ({st['bc_envs']} envs, demos "
         f"{'shuffled every epoch' if st['shuffle_demos'] else 'in dataset order'}"
-        + (f"; plus {st['semantic_aux']:g} x an auxiliary loss predicting from the visual "
-           "features which objects each frame shows, not in the paper"
-           if st["semantic_aux"] else "") + "), RL "
+        + (
+            f"; plus {st['semantic_aux']:g} x an auxiliary loss predicting from the visual "
+            "features which objects each frame shows, not in the paper"
+            if st["semantic_aux"]
+            else ""
+        )
+        + "), RL "
         f"finetuning with the PIRLNav recipe for {st['rl_steps']:,} steps on the episodes of "
         f"{', '.join(f'`{e}`' for e in st['rl_episodes'])} (critic only for the first "
         f"{frac(st['critic_until'])}, transition window to {frac(st['warmup_until'])}; "
@@ -386,19 +542,42 @@ def write_report(root: Path, bc_run: Path, rl_run: Path, seconds: dict, scale: s
         f"300M steps), evaluated on test episodes (for reporting) and val episodes (for "
         "choosing) of unseen houses, each a subset spread over every house of its split, "
         f"actions sampled from each policy as in RL training. ± is the {INTERVAL}. Settings "
-        "are read from the runs' own config.json.", "",
+        "are read from the runs' own config.json.",
+        "",
         "| policy | houses | test episodes | **test success (%)** | test SPL (%) | "
         "test soft SPL (%) | val episodes | val success (%) | val SPL (%) |",
-        "| --- | --- | ---: | --- | --- | --- | ---: | --- | --- |", *table, "",
-        *verdicts, "", f"Cite as: {cite}.", "", f"Total time {fmt_seconds(total)} (scale "
-        f"`{scale}`, BC seed {st['bc_seed']}, RL seed {st['rl_seed']}).", "",
-        "## Stages", "", "| stage | seconds |", "| --- | ---: |",
-        *[f"| {k} | {v:.0f} |" for k, v in seconds.items()], "",
-        "## Learning curves", "", "RL finetuning: training success, critic loss and learning "
-        "rates (actor solid, critic dashed).", "", "![RL curves](curves.png)", "",
-        "BC:", "", "![BC curve](bc_curve.png)", "",
-        "## Episodes (test)", "", *[f"![{v.stem}]({v.as_posix()})" for v in videos], "",
-    ]  # fmt: skip
+        "| --- | --- | ---: | --- | --- | --- | ---: | --- | --- |",
+        *table,
+        "",
+        *verdicts,
+        "",
+        f"Cite as: {cite}.",
+        "",
+        f"Total time {fmt_seconds(total)} (scale "
+        f"`{scale}`, BC seed {st['bc_seed']}, RL seed {st['rl_seed']}).",
+        "",
+        "## Stages",
+        "",
+        "| stage | seconds |",
+        "| --- | ---: |",
+        *[f"| {k} | {v:.0f} |" for k, v in seconds.items()],
+        "",
+        "## Learning curves",
+        "",
+        "RL finetuning: training success, critic loss and learning "
+        "rates (actor solid, critic dashed).",
+        "",
+        "![RL curves](curves.png)",
+        "",
+        "BC:",
+        "",
+        "![BC curve](bc_curve.png)",
+        "",
+        "## Episodes (test)",
+        "",
+        *[f"![{v.stem}]({v.as_posix()})" for v in videos],
+        "",
+    ]
     write_text_atomic(root / "report.md", "\n".join(lines))
     from pirlnav.evaluate.intervals import json_safe
 

@@ -11,8 +11,8 @@ commands), so a second run skips what is done and an interrupted one resumes. Th
 (report.md beside the paper's numbers, results.json, PNGs) goes to DATA/reproduce/EXPERIMENT or
 --out; runs and evaluations to DATA/runs/reproduce/EXPERIMENT/SCALE, episodes to
 DATA/episodes/BENCHMARK/PRESET/reproduce-SCALE, so scales never mix and a new --out reuses
-everything already computed. A scale of several house presets (`large`: S and M) trains every run on all
-of them and evaluates every run on each preset's val.
+everything already computed. A scale of several house presets (`large`: S and M) trains every
+run on all of them and evaluates every run on each preset's val.
 """
 
 from __future__ import annotations
@@ -114,6 +114,7 @@ class ReproduceScale:
     tables are the first preset's; each other preset gets its paired table."""
 
 
+# fmt: off
 SCALES = {
     "default": ReproduceScale(),
     "strong": ReproduceScale(bc_steps=3_000_000, semantic_aux=5.0, rl_steps=1_000_000, seeds=3,
@@ -133,7 +134,8 @@ SCALES = {
     "large": ReproduceScale(presets=("S", "M"), demos=3000, bc_steps=10_000_000,
                             semantic_aux=5.0, rl_steps=1_000_000, seeds=3,
                             scaling_demos=(750, 1500, 3000)),
-}  # fmt: skip
+}
+# fmt: on
 
 # Seconds per unit on the 2-core reference machine, for the time left (table2 --scale strong
 # on 2026-12-16: BC 3,720 samples/s with the semantic loss, RL 3,870 env steps/s, 200 val
@@ -154,19 +156,25 @@ def preset_cost(preset: str) -> float:
 class Pipeline:
     """The stages of one experiment and the API calls they make."""
 
-    def __init__(self, experiment: str, scale: str, data: Path, seeds: int, root: Path,
-                 benchmark: str = "v2"):  # fmt: skip
+    def __init__(
+        self, experiment: str, scale: str, data: Path, seeds: int, root: Path, benchmark: str = "v2"
+    ):
         self.experiment, self.data, self.sc, self.seeds = experiment, data, SCALES[scale], seeds
         self.root, self.benchmark = root, benchmark
         # Runs, evaluations and episodes are per scale and benchmark, so they never mix in one
         # data folder (the default benchmark's runs in SCALE, another's in SCALE-BENCHMARK).
-        self.runs = run_dir(data, "reproduce") / experiment / (
-            scale if benchmark == "v2" else f"{scale}-{benchmark}")
+        self.runs = (
+            run_dir(data, "reproduce")
+            / experiment
+            / (scale if benchmark == "v2" else f"{scale}-{benchmark}")
+        )
         self.evals = self.runs / "evals"
         self.presets = self.sc.presets
-        self.episode_dirs = {(h, split): episodes_dir(data, h, f"reproduce-{scale}/{split}",
-                                                      benchmark)
-                             for h in self.presets for split in ("train", "val")}  # fmt: skip
+        self.episode_dirs = {
+            (h, split): episodes_dir(data, h, f"reproduce-{scale}/{split}", benchmark)
+            for h in self.presets
+            for split in ("train", "val")
+        }
         sc = self.sc
         self.d = {"data_dir": str(data)}
         self.b = {"benchmark": benchmark}
@@ -174,8 +182,9 @@ class Pipeline:
         self.train_houses = sc.rl_houses
         """Houses of the RL training episodes (20 each)."""
 
-    def add(self, name: str, estimate: float, done, run, twin=None, progress=None,
-            kind: str = "") -> None:
+    def add(
+        self, name: str, estimate: float, done, run, twin=None, progress=None, kind: str = ""
+    ) -> None:
         self.stages.append(Stage(name, OVERHEAD_S + estimate, done, run, twin, progress, kind))
 
     def rel(self, run: Path) -> str:
@@ -190,10 +199,21 @@ class Pipeline:
         ep, sc = self.episode_dirs, self.sc
         houses = {"val": sc.val_houses, "train": self.train_houses}
         per_house = {"val": sc.val_per_house, "train": 20}
-        calls = {(h, split): Call(api.make_episodes, {
-            "split": split, "preset": h, "houses": houses[split],
-            "per_house": per_house[split], "out": str(ep[h, split]), **self.d, **self.b})
-            for h, split in ep}  # fmt: skip
+        calls = {
+            (h, split): Call(
+                api.make_episodes,
+                {
+                    "split": split,
+                    "preset": h,
+                    "houses": houses[split],
+                    "per_house": per_house[split],
+                    "out": str(ep[h, split]),
+                    **self.d,
+                    **self.b,
+                },
+            )
+            for h, split in ep
+        }
 
         def done(k) -> bool:
             return output_done(ep[k], calls[k], made=f"{k[1]}.json.gz")
@@ -204,20 +224,35 @@ class Pipeline:
                     run_output_stage(ep[k], calls[k])
 
         # the quickstart's same episodes: 55 s for S, 150 s for S and M (2026-12-16)
-        self.add("houses and episodes", 45 * sum(map(preset_cost, self.presets)),
-                 lambda: all(map(done, ep)), run)  # fmt: skip
+        self.add(
+            "houses and episodes",
+            45 * sum(map(preset_cost, self.presets)),
+            lambda: all(map(done, ep)),
+            run,
+        )
 
     def demos(self, source: str, n: int) -> None:
         """Make the source's dataset of every preset hold at least `n` demos."""
         for h in self.presets:
             folder = demos_dir(self.data, source, h, "train", self.benchmark)
-            self.add(f"{n} {source.upper()} demonstrations{self.where(h)}",
-                     RATES[f"demo-{source}"] * n * preset_cost(h),
-                     lambda folder=folder: demo_count(folder) >= n,
-                     Call(api.collect_demos, {"source": source, "preset": h, "num": n,
-                                              "per_house": self.sc.demos_per_house,
-                                              "envs": 2 * self.sc.envs, **self.d, **self.b}),
-                     kind=f"demo-{source}")  # fmt: skip
+            self.add(
+                f"{n} {source.upper()} demonstrations{self.where(h)}",
+                RATES[f"demo-{source}"] * n * preset_cost(h),
+                lambda folder=folder: demo_count(folder) >= n,
+                Call(
+                    api.collect_demos,
+                    {
+                        "source": source,
+                        "preset": h,
+                        "num": n,
+                        "per_house": self.sc.demos_per_house,
+                        "envs": 2 * self.sc.envs,
+                        **self.d,
+                        **self.b,
+                    },
+                ),
+                kind=f"demo-{source}",
+            )
 
     def first_demos(self, source: str, n: int):
         """The folder holding exactly the first `n` demos of the source (a stage writes a
@@ -237,6 +272,7 @@ class Pipeline:
         spu = sc.envs * 64
         _, chunk = _bc_pieces(sc, keeps)
         every = 10 if chunk % 10 == 0 else chunk  # last.pt must land on every piece's end
+
         def keep(step: int) -> None:  # the last piece keeps its own ckpt-STEP.pt
             kept = kept_checkpoint(run, step)
             if 0 < step < sc.bc_steps and (step // spu) % chunk == 0 and not kept.exists():
@@ -246,10 +282,20 @@ class Pipeline:
         from pirlnav.learn.bc import BCConfig
 
         # the demo folder (a FirstDemos) is resolved when the call's key is taken or it runs
-        call = Call(api.train_bc, {"demos": demos, "name": self.rel(run), **self.d,
-                                   "cfg": BCConfig(total_steps=sc.bc_steps, num_envs=sc.envs,
-                                                   checkpoint_every=every,
-                                                   semantic_aux=sc.semantic_aux)})  # fmt: skip
+        call = Call(
+            api.train_bc,
+            {
+                "demos": demos,
+                "name": self.rel(run),
+                **self.d,
+                "cfg": BCConfig(
+                    total_steps=sc.bc_steps,
+                    num_envs=sc.envs,
+                    checkpoint_every=every,
+                    semantic_aux=sc.semantic_aux,
+                ),
+            },
+        )
 
         def go():
             if keeps == 1 and adopt_twin(run, call, sc.bc_steps, runs_dir(self.data)):
@@ -269,22 +315,37 @@ class Pipeline:
         def twin():  # a BC kept in pieces has checkpoints a twin may lack: it trains
             return None if keeps > 1 else copyable_twin(run, call, sc.bc_steps, runs_dir(self.data))
 
-        self.add(f"BC {self.rel(run)}, {sc.bc_steps:,} steps", RATES["bc"] * sc.bc_steps,
-                 lambda: train_done(run, call, sc.bc_steps), go, twin,
-                 lambda: trained_fraction(run, call, sc.bc_steps), kind="bc")  # fmt: skip
+        self.add(
+            f"BC {self.rel(run)}, {sc.bc_steps:,} steps",
+            RATES["bc"] * sc.bc_steps,
+            lambda: train_done(run, call, sc.bc_steps),
+            go,
+            twin,
+            lambda: trained_fraction(run, call, sc.bc_steps),
+            kind="bc",
+        )
 
     def finetune_call(self, run: Path, init, recipe: str, seed: int) -> Call:
         """`api.finetune` of a BC run folder or checkpoint into `run`."""
         from pirlnav.learn.ppo import PPOConfig
 
         sc = self.sc
-        cfg = PPOConfig(recipe=recipe, total_steps=sc.rl_steps, critic_until=sc.critic_until,
-                        warmup_until=sc.warmup_until, critic_lr=sc.critic_lr,
-                        final_lr=sc.final_lr, entropy_coef=sc.entropy_coef, seed=seed,
-                        num_envs=sc.rl_envs)  # fmt: skip
+        cfg = PPOConfig(
+            recipe=recipe,
+            total_steps=sc.rl_steps,
+            critic_until=sc.critic_until,
+            warmup_until=sc.warmup_until,
+            critic_lr=sc.critic_lr,
+            final_lr=sc.final_lr,
+            entropy_coef=sc.entropy_coef,
+            seed=seed,
+            num_envs=sc.rl_envs,
+        )
         episodes = one_or_all([str(self.episode_dirs[h, "train"]) for h in self.presets])
-        return Call(api.finetune, {"cfg": cfg, "init": str(init), "name": self.rel(run),
-                                   "episodes": episodes, **self.d})
+        return Call(
+            api.finetune,
+            {"cfg": cfg, "init": str(init), "name": self.rel(run), "episodes": episodes, **self.d},
+        )
 
     def finetune_done(self, run: Path, init, recipe: str, seed: int) -> bool:
         """The run exists, made by this call, and reached rl_steps."""
@@ -301,18 +362,22 @@ class Pipeline:
 
     def finetune_twin(self, run: Path, init, recipe: str, seed: int) -> Path | None:
         """The finished run that `run_finetune` would copy (None: it trains)."""
-        return copyable_twin(run, self.finetune_call(run, init, recipe, seed), self.sc.rl_steps,
-                             runs_dir(self.data))  # fmt: skip
+        return copyable_twin(
+            run, self.finetune_call(run, init, recipe, seed), self.sc.rl_steps, runs_dir(self.data)
+        )
 
     def finetune(self, run: Path, init, recipe: str, seed: int) -> None:
         """A stage: RL finetuning of `init` with a recipe."""
         sc = self.sc
-        self.add(f"RL {self.rel(run)} ({recipe}, seed {seed}), {sc.rl_steps:,} steps",
-                 RATES["rl"] * sc.rl_steps, lambda: self.finetune_done(run, init, recipe, seed),
-                 lambda: self.run_finetune(run, init, recipe, seed),
-                 lambda: self.finetune_twin(run, init, recipe, seed),
-                 lambda: trained_fraction(run, self.finetune_call(run, init, recipe, seed),
-                                          sc.rl_steps), kind="rl")  # fmt: skip
+        self.add(
+            f"RL {self.rel(run)} ({recipe}, seed {seed}), {sc.rl_steps:,} steps",
+            RATES["rl"] * sc.rl_steps,
+            lambda: self.finetune_done(run, init, recipe, seed),
+            lambda: self.run_finetune(run, init, recipe, seed),
+            lambda: self.finetune_twin(run, init, recipe, seed),
+            lambda: trained_fraction(run, self.finetune_call(run, init, recipe, seed), sc.rl_steps),
+            kind="rl",
+        )
 
     def at(self, out: Path, h: str) -> Path:
         """An evaluation folder on preset h's episodes: `out` itself for the first preset,
@@ -324,16 +389,28 @@ class Pipeline:
         n = episodes or self.sc.eval_episodes
         # v2 evaluates subsets spread over every house (v1 took the file's first episodes)
         subset = {} if self.benchmark == "v1" else {"subset": "houses"}
-        return Call(api.evaluate, {"target": str(target), "split": split,
-                                   "episodes": str(self.episode_dirs[h, split]),
-                                   "num_episodes": n, "envs": self.sc.envs, "sample": True,
-                                   "out": str(self.at(out, h)), **self.d, **subset})  # fmt: skip
+        return Call(
+            api.evaluate,
+            {
+                "target": str(target),
+                "split": split,
+                "episodes": str(self.episode_dirs[h, split]),
+                "num_episodes": n,
+                "envs": self.sc.envs,
+                "sample": True,
+                "out": str(self.at(out, h)),
+                **self.d,
+                **subset,
+            },
+        )
 
     def eval_outputs(self, out: Path, target, split: str, episodes: int | None) -> list:
         """(folder, call, inputs) of the evaluation on each preset."""
         inputs = (checkpoint_file(target),)
-        return [(self.at(out, h), self.eval_call(out, target, split, episodes, h), inputs)
-                for h in self.presets]  # fmt: skip
+        return [
+            (self.at(out, h), self.eval_call(out, target, split, episodes, h), inputs)
+            for h in self.presets
+        ]
 
     def eval_done(self, out: Path, target, split: str = "val", episodes: int | None = None):
         """results.json exists on every preset, made by this call from the checkpoint as it
@@ -350,9 +427,13 @@ class Pipeline:
         """A stage: evaluation of a run folder or checkpoint into `out`, on every preset."""
         n = episodes or self.sc.eval_episodes
         where = f" of {', '.join(self.presets)}" if len(self.presets) > 1 else ""
-        self.add(f"evaluate {out.relative_to(self.evals)} on {n} {split} episodes{where}",
-                 self.eval_estimate(n), lambda: self.eval_done(out, target, split, n),
-                 lambda: self.run_eval(out, target, split, n), kind="eval")  # fmt: skip
+        self.add(
+            f"evaluate {out.relative_to(self.evals)} on {n} {split} episodes{where}",
+            self.eval_estimate(n),
+            lambda: self.eval_done(out, target, split, n),
+            lambda: self.run_eval(out, target, split, n),
+            kind="eval",
+        )
 
     def eval_estimate(self, episodes: int) -> float:
         """Seconds of an evaluation of `episodes` on every preset."""
@@ -372,15 +453,24 @@ def overall(path: Path) -> dict:
     """success / SPL / soft SPL means and 95% intervals of one results.json."""
     r = json.loads(path.read_text())
     o = r["overall"]
-    return {k: o[k]["mean"] for k in ("success", "spl", "soft_spl")} | {
-        f"{k}_ci95": o[k]["ci95"] for k in ("success", "spl", "soft_spl")
-    } | {"episodes": r["episodes"]}
+    return (
+        {k: o[k]["mean"] for k in ("success", "spl", "soft_spl")}
+        | {f"{k}_ci95": o[k]["ci95"] for k in ("success", "spl", "soft_spl")}
+        | {"episodes": r["episodes"]}
+    )
 
 
-def reproduce(experiment: str, data_dir: str = "data", scale: str = "default",
-              seeds: int | None = None, out: str | None = None,
-              evals: list[str] | None = None, seed: int | None = None,
-              plan: bool = False, benchmark: str = "v2") -> dict:  # fmt: skip
+def reproduce(
+    experiment: str,
+    data_dir: str = "data",
+    scale: str = "default",
+    seeds: int | None = None,
+    out: str | None = None,
+    evals: list[str] | None = None,
+    seed: int | None = None,
+    plan: bool = False,
+    benchmark: str = "v2",
+) -> dict:
     """Run (or finish) one experiment on a benchmark's houses and episodes; returns what its
     results.json holds. `evals`: more evaluation folders for `failures`; `seed`: which
     quickstart seed `failures` reads; `plan`: print the stages left and their estimate, run
@@ -389,12 +479,15 @@ def reproduce(experiment: str, data_dir: str = "data", scale: str = "default",
     from pirlnav.task.benchmark import get_benchmark
 
     if experiment not in EXPERIMENTS:
-        raise ValueError(f"unknown experiment {experiment!r}; expected one of "
-                         f"{', '.join(EXPERIMENTS)}")  # fmt: skip
+        raise ValueError(
+            f"unknown experiment {experiment!r}; expected one of {', '.join(EXPERIMENTS)}"
+        )
     if experiment == "failures":
         if plan:
-            raise ValueError("--plan is for the experiments that train (table2, sources, "
-                             "scaling); `reproduce failures` only reads evaluations")
+            raise ValueError(
+                "--plan is for the experiments that train (table2, sources, "
+                "scaling); `reproduce failures` only reads evaluations"
+            )
         return reproduce_failures(data_dir, out, evals, scale, seed or 0, benchmark)
     if evals:
         raise ValueError("--evals is for `reproduce failures` only")
@@ -422,13 +515,18 @@ def reproduce(experiment: str, data_dir: str = "data", scale: str = "default",
 
         results["gains"] = compare(arms, gains)["gains"]
     first = p.presets[0]
-    meta = {"experiment": experiment, "scale": scale, "seeds": n_seeds,
-            "sizes": asdict(sc), "seconds": float(sum(seconds.values())),
-            "stage_seconds": seconds,
-            "train_episodes": sum(report.count_episodes(p.episode_dirs[h, "train"])
-                                  for h in p.presets),
-            "val_episodes": report.count_episodes(p.episode_dirs[first, "val"]),
-            "runs": str(p.runs), "data_dir": str(data)}  # fmt: skip
+    meta = {
+        "experiment": experiment,
+        "scale": scale,
+        "seeds": n_seeds,
+        "sizes": asdict(sc),
+        "seconds": float(sum(seconds.values())),
+        "stage_seconds": seconds,
+        "train_episodes": sum(report.count_episodes(p.episode_dirs[h, "train"]) for h in p.presets),
+        "val_episodes": report.count_episodes(p.episode_dirs[first, "val"]),
+        "runs": str(p.runs),
+        "data_dir": str(data),
+    }
     results = {**meta, **results, "presets": other_presets(p, arms, gains)}
     report.write(root, results)
     print(f"reproduce {experiment}: report in {root / 'report.md'}")
@@ -441,8 +539,10 @@ def other_presets(p: Pipeline, arms: dict[str, list[Path]], gains=()) -> dict[st
     (pairs of arm names) paired (`evaluate.compare`)."""
     from pirlnav.evaluate.compare import compare
 
-    return {h: compare({name: [p.at(f, h) for f in folders] for name, folders in arms.items()},
-                       gains) for h in p.presets[1:]}  # fmt: skip
+    return {
+        h: compare({name: [p.at(f, h) for f in folders] for name, folders in arms.items()}, gains)
+        for h in p.presets[1:]
+    }
 
 
 def _table2(p: Pipeline):
@@ -466,7 +566,8 @@ def _table2(p: Pipeline):
     def curves_done() -> bool:  # the report folder may hold another scale's picture
         metrics = [v[0] / "metrics.jsonl" for v in runs.values()]
         return curves.exists() and all(
-            m.exists() and m.stat().st_mtime <= curves.stat().st_mtime for m in metrics)
+            m.exists() and m.stat().st_mtime <= curves.stat().st_mtime for m in metrics
+        )
 
     def plot() -> None:
         from pirlnav.learn.plot import plot_runs
@@ -478,8 +579,11 @@ def _table2(p: Pipeline):
     def finish() -> dict:
         rows = [report.row("BC", "bc", [overall(ev / "bc" / "results.json")])]
         for r, seed_runs in runs.items():
-            row = report.row(report.TABLE2_NAMES[r], r,
-                             [overall(ev / run.name / "results.json") for run in seed_runs])
+            row = report.row(
+                report.TABLE2_NAMES[r],
+                r,
+                [overall(ev / run.name / "results.json") for run in seed_runs],
+            )
             row["training_success"] = report.early_late(seed_runs[0])
             row["early_training_success"] = report.early_over_seeds(seed_runs, sc.rl_steps)
             rows.append(row)
@@ -502,12 +606,16 @@ def with_hd(p: Pipeline) -> tuple[tuple[str, ...], str]:
     folder = min(folders, key=demo_count)
     n, want = demo_count(folder), p.sc.demos
     if n >= want:
-        return (*SOURCES, "hd"), (f"HD included: the first {want} of the {n} human demos in "
-                                  f"{folder} (as recorded, failed ones too)")  # fmt: skip
+        return (*SOURCES, "hd"), (
+            f"HD included: the first {want} of the {n} human demos in "
+            f"{folder} (as recorded, failed ones too)"
+        )
     if n == 0:
         return SOURCES, f"HD left out: no HD dataset in {folder} (record one: `pirlnav teleop`)"
-    return SOURCES, (f"HD left out: {folder} has {n} human demos, fewer than the {want} each "
-                     "source gets at this scale")  # fmt: skip
+    return SOURCES, (
+        f"HD left out: {folder} has {n} human demos, fewer than the {want} each "
+        "source gets at this scale"
+    )
 
 
 def _sources(p: Pipeline):
@@ -549,16 +657,31 @@ def _sources(p: Pipeline):
 
     def train_success() -> dict[str, list[tuple[int, float]]]:
         """Per source, (BC step, train success): the mean over the presets' train episodes."""
-        return {src: [(st, sum(overall(p.at(train_eval(src, st), h) / "results.json")["success"]
-                               for h in p.presets) / len(p.presets))
-                      for st in steps] for src in sources}  # fmt: skip
+        return {
+            src: [
+                (
+                    st,
+                    sum(
+                        overall(p.at(train_eval(src, st), h) / "results.json")["success"]
+                        for h in p.presets
+                    )
+                    / len(p.presets),
+                )
+                for st in steps
+            ]
+            for src in sources
+        }
 
     def selection() -> dict | None:
         """The common target (the highest train success every source reaches) and, per
         source, the kept checkpoint closest to it (the later one on ties); None until the
         train evaluations exist."""
-        if not all((p.at(train_eval(src, st), h) / "results.json").exists() for src in sources
-                   for st in steps for h in p.presets):  # fmt: skip
+        if not all(
+            (p.at(train_eval(src, st), h) / "results.json").exists()
+            for src in sources
+            for st in steps
+            for h in p.presets
+        ):
             return None
         return pick_equal_train_success(train_success())
 
@@ -568,6 +691,7 @@ def _sources(p: Pipeline):
 
     for src in sources:  # equal train success: runs named by their BC step, so a pick of the
         for s in range(p.seeds):  # final checkpoint reuses the equal-steps run
+
             def rl_done(src=src, s=s) -> bool:
                 sel = selection()
                 if sel is None:
@@ -586,16 +710,28 @@ def _sources(p: Pipeline):
             def ev_go(src=src, s=s) -> None:
                 p.run_eval(ev / picked(src, s).name, picked(src, s))
 
-            p.add(f"RL (pirlnav, seed {s}) from the {src.upper()} BC checkpoint nearest the "
-                  "common train success", RATES["rl"] * sc.rl_steps, rl_done, rl_go, kind="rl")
-            p.add(f"evaluate that {src.upper()} run (seed {s}) on {sc.eval_episodes} val "
-                  "episodes", p.eval_estimate(sc.eval_episodes), ev_done, ev_go,
-                  kind="eval")  # fmt: skip
+            p.add(
+                f"RL (pirlnav, seed {s}) from the {src.upper()} BC checkpoint nearest the "
+                "common train success",
+                RATES["rl"] * sc.rl_steps,
+                rl_done,
+                rl_go,
+                kind="rl",
+            )
+            p.add(
+                f"evaluate that {src.upper()} run (seed {s}) on {sc.eval_episodes} val episodes",
+                p.eval_estimate(sc.eval_episodes),
+                ev_done,
+                ev_go,
+                kind="eval",
+            )
 
     def finish() -> dict:
         sel, ts = selection(), train_success()
-        at = {"equal BC steps": {src: final for src in sources},
-              "equal BC train success": {src: sel["picked"][src]["step"] for src in sources}}
+        at = {
+            "equal BC steps": {src: final for src in sources},
+            "equal BC train success": {src: sel["picked"][src]["step"] for src in sources},
+        }
 
         def rl_evals(src: str, step: int) -> list[Path]:
             """The val evaluations of the source's RL seeds from its BC checkpoint at `step`."""
@@ -607,33 +743,45 @@ def _sources(p: Pipeline):
         rows = []
         for src in sources:
             st = at["equal BC train success"][src]
-            rows.append({
-                "source": src,
-                "bc_steps": final,
-                "bc": overall(ev / f"bc-{src}" / "results.json"),
-                "bc_train_success": dict(ts[src])[final],
-                "rl_equal_steps": stats(src, final),
-                "equal_train_success": {
-                    "bc_step": st, "bc_train_success": sel["picked"][src]["train_success"],
-                    "rl": stats(src, st),
-                },
-                "train_success_along_bc": [{"step": a, "success": b} for a, b in ts[src]],
-                **report.PAPER_SOURCES[src],
-            })  # fmt: skip
+            rows.append(
+                {
+                    "source": src,
+                    "bc_steps": final,
+                    "bc": overall(ev / f"bc-{src}" / "results.json"),
+                    "bc_train_success": dict(ts[src])[final],
+                    "rl_equal_steps": stats(src, final),
+                    "equal_train_success": {
+                        "bc_step": st,
+                        "bc_train_success": sel["picked"][src]["train_success"],
+                        "rl": stats(src, st),
+                    },
+                    "train_success_along_bc": [{"step": a, "success": b} for a, b in ts[src]],
+                    **report.PAPER_SOURCES[src],
+                }
+            )
         arms = {f"BC {src.upper()}": [ev / f"bc-{src}"] for src in sources} | {
-            f"BC → RL {src.upper()}": rl_evals(src, final) for src in sources}
+            f"BC → RL {src.upper()}": rl_evals(src, final) for src in sources
+        }
         # per stage, every source paired against FE (the paper's main source) on the same
         # val episodes, with per-category success
         order = ["fe", *(src for src in sources if src != "fe")]
         paired = {"BC": compare({f"BC {src.upper()}": [ev / f"bc-{src}"] for src in order})}
         for what, steps_of in at.items():
-            paired[f"BC → RL, {what}"] = compare({
-                f"BC → RL {src.upper()}": rl_evals(src, steps_of[src]) for src in order})
+            paired[f"BC → RL, {what}"] = compare(
+                {f"BC → RL {src.upper()}": rl_evals(src, steps_of[src]) for src in order}
+            )
         # RL's gain over its own BC at equal steps, per source, and each against FE's
         pairs = [(f"BC → RL {src.upper()}", f"BC {src.upper()}") for src in order]
         report.plot_sources(rows, sel["target"], tuple(p.presets), p.root / "sources.png")
-        return {"rows": rows, "train_success_target": sel["target"], "figures": ["sources.png"],
-                "hd": hd_note, "paired": paired, "arms": arms, "gain_pairs": pairs}
+        return {
+            "rows": rows,
+            "train_success_target": sel["target"],
+            "figures": ["sources.png"],
+            "hd": hd_note,
+            "paired": paired,
+            "arms": arms,
+            "gain_pairs": pairs,
+        }
 
     return finish
 
@@ -643,10 +791,14 @@ def pick_equal_train_success(train_success: dict[str, list[tuple[int, float]]]) 
     target, the highest train success that every source reaches, and per source the
     checkpoint closest to it (the later one on ties)."""
     target = min(max(v for _, v in rows) for rows in train_success.values())
-    pick = {src: min(rows, key=lambda x: (abs(x[1] - target), -x[0]))
-            for src, rows in train_success.items()}  # fmt: skip
-    return {"target": target, "picked": {src: {"step": st, "train_success": v}
-                                         for src, (st, v) in pick.items()}}  # fmt: skip
+    pick = {
+        src: min(rows, key=lambda x: (abs(x[1] - target), -x[0]))
+        for src, rows in train_success.items()
+    }
+    return {
+        "target": target,
+        "picked": {src: {"step": st, "train_success": v} for src, (st, v) in pick.items()},
+    }
 
 
 def _bc_pieces(sc: ReproduceScale, keeps: int) -> tuple[int, int]:
@@ -684,13 +836,25 @@ def _scaling(p: Pipeline):
         rows = []
         for n in ns:
             bc = overall(ev / f"bc-n{n}" / "results.json")
-            rl = report.seed_stats([overall(ev / f"pirlnav-n{n}-s{s}" / "results.json")
-                                    for s in range(p.seeds)])  # fmt: skip
+            rl = report.seed_stats(
+                [overall(ev / f"pirlnav-n{n}-s{s}" / "results.json") for s in range(p.seeds)]
+            )
             # over seeds and paired against BC on the same episodes, per category
-            paired = compare({"BC": [ev / f"bc-n{n}"],
-                              "BC → RL": [ev / f"pirlnav-n{n}-s{s}" for s in range(p.seeds)]})
-            rows.append({"demos": n, "bc": bc, "rl": rl, "gain": rl["success"] - bc["success"],
-                         "paired": paired})  # fmt: skip
+            paired = compare(
+                {
+                    "BC": [ev / f"bc-n{n}"],
+                    "BC → RL": [ev / f"pirlnav-n{n}-s{s}" for s in range(p.seeds)],
+                }
+            )
+            rows.append(
+                {
+                    "demos": n,
+                    "bc": bc,
+                    "rl": rl,
+                    "gain": rl["success"] - bc["success"],
+                    "paired": paired,
+                }
+            )
         report.plot_scaling(rows, p.root / "scaling.png")
         arms = {}
         for n in ns:
@@ -698,15 +862,25 @@ def _scaling(p: Pipeline):
             arms[f"BC → RL, {n} demos"] = [ev / f"pirlnav-n{n}-s{s}" for s in range(p.seeds)]
         # RL's gain over its own BC at each n, and its change from the fewest demos' gain
         pairs = [(f"BC → RL, {n} demos", f"BC, {n} demos") for n in ns]
-        return {"rows": rows, "paper": report.PAPER_SCALING, "figures": ["scaling.png"],
-                "arms": arms, "gain_pairs": pairs}
+        return {
+            "rows": rows,
+            "paper": report.PAPER_SCALING,
+            "figures": ["scaling.png"],
+            "arms": arms,
+            "gain_pairs": pairs,
+        }
 
     return finish
 
 
-def reproduce_failures(data_dir: str = "data", out: str | None = None,
-                       evals: list[str] | None = None, scale: str = "default",
-                       seed: int = 0, benchmark: str = "v2") -> dict:  # fmt: skip
+def reproduce_failures(
+    data_dir: str = "data",
+    out: str | None = None,
+    evals: list[str] | None = None,
+    scale: str = "default",
+    seed: int = 0,
+    benchmark: str = "v2",
+) -> dict:
     """Failure modes (paper section 7) of a quickstart's BC and BC -> RL evaluations (the
     quickstart of `scale` and `seed`: every preset's val evaluations) and of any other
     evaluation folders, beside the paper's figure: DATA/reproduce/failures (failures-SCALE,
@@ -716,8 +890,10 @@ def reproduce_failures(data_dir: str = "data", out: str | None = None,
     from pirlnav.experiments import reproduce_report as report
 
     if scale not in qs.SCALES:
-        raise ValueError(f"unknown quickstart scale {scale!r} for `reproduce failures`; "
-                         f"expected one of {', '.join(qs.SCALES)}")  # fmt: skip
+        raise ValueError(
+            f"unknown quickstart scale {scale!r} for `reproduce failures`; "
+            f"expected one of {', '.join(qs.SCALES)}"
+        )
     data = Path(data_dir)
     quick = run_dir(data, qs.run_folder(scale, seed, benchmark)) / "evals"
     presets = qs.SCALES[scale].presets
@@ -726,31 +902,41 @@ def reproduce_failures(data_dir: str = "data", out: str | None = None,
         suffix = f" ({h})" if len(presets) > 1 else ""
         for label, policy in (("BC", "bc"), ("BC -> RL", "pirlnav")):
             folders[label + suffix] = quick / qs.eval_name(policy, h, presets)
-    command = f"pirlnav quickstart --data-dir {data}" + (
-        f" --scale {scale}" if scale != "default" else "") + (f" --seed {seed}" if seed else "") + (
-        f" --benchmark {benchmark}" if benchmark != "v2" else "")
+    command = (
+        f"pirlnav quickstart --data-dir {data}"
+        + (f" --scale {scale}" if scale != "default" else "")
+        + (f" --seed {seed}" if seed else "")
+        + (f" --benchmark {benchmark}" if benchmark != "v2" else "")
+    )
     for name, folder in folders.items():
         if not (folder / "results.json").is_file():
-            raise ValueError(f"{folder}: no quickstart evaluation of {name}; run `{command}` "
-                             "first")  # fmt: skip
+            raise ValueError(f"{folder}: no quickstart evaluation of {name}; run `{command}` first")
         if not (folder / "trajectories.npz").is_file():
-            raise ValueError(f"{folder}: evaluated before trajectories were recorded; delete "
-                             f"the folder and run `{command}` again (it re-evaluates)")
+            raise ValueError(
+                f"{folder}: evaluated before trajectories were recorded; delete "
+                f"the folder and run `{command}` again (it re-evaluates)"
+            )
     extra = [Path(e) for e in evals or []]
     names = list(folders) + [e.name for e in extra]
     if len(set(names)) != len(names):
         names = list(folders) + [str(e) for e in extra]
     name = ("failures" if scale == "default" else f"failures-{scale}") + (
-        f"-seed{seed}" if seed else "")
+        f"-seed{seed}" if seed else ""
+    )
     root = Path(out) if out else reproduce_dir(data, name)
     bodies = failures_report([*folders.values(), *extra], root, data, names=names)
-    results = {"experiment": "failures", "scale": scale, "seed": seed,
-               "houses": " and ".join(presets),
-               "data_dir": str(data),
-               "evaluations": {n: str(f) for n, f in zip(names, [*folders.values(), *extra])},
-               "failures": {n: {k: b[k] for k in ("episodes", "failed", "modes")}
-                            for n, b in bodies.items()},
-               "paper": report.PAPER_FAILURES}  # fmt: skip
+    results = {
+        "experiment": "failures",
+        "scale": scale,
+        "seed": seed,
+        "houses": " and ".join(presets),
+        "data_dir": str(data),
+        "evaluations": {n: str(f) for n, f in zip(names, [*folders.values(), *extra])},
+        "failures": {
+            n: {k: b[k] for k in ("episodes", "failed", "modes")} for n, b in bodies.items()
+        },
+        "paper": report.PAPER_FAILURES,
+    }
     report.write_failures(root, results)
     print(f"reproduce failures: report in {root / 'report.md'}")
     return results

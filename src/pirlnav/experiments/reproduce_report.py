@@ -99,8 +99,9 @@ def early_late(run: Path, window: int = 100) -> dict:
     xs, ys = series(metrics, "success")
     if not ys:
         return {"start": float("nan"), "min_first_half": float("nan"), "end": float("nan")}
-    seen = dict(zip([r["step"] for r in metrics],
-                    np.cumsum([r.get("episodes", window) for r in metrics])))  # fmt: skip
+    seen = dict(
+        zip([r["step"] for r in metrics], np.cumsum([r.get("episodes", window) for r in metrics]))
+    )
     half = max(1, len(ys) // 2)
     full = [y for x, y in zip(xs[:half], ys[:half]) if seen[x] >= window] or ys[:half]
     return {"start": ys[0], "min_first_half": min(full), "end": ys[-1]}
@@ -121,8 +122,12 @@ def early_over_seeds(runs: list[Path], rl_steps: int, frac: float = 0.1) -> dict
         start.append(ys[0] if ys else float("nan"))
         early.append(float(np.mean(first)) if first else float("nan"))
         start_episodes.append(int(metrics[0].get("episodes", 0)) if metrics else 0)
-    out = {"fraction": frac, "start_per_seed": start, "early_per_seed": early,
-           "start_episodes_per_seed": start_episodes}  # fmt: skip
+    out = {
+        "fraction": frac,
+        "start_per_seed": start,
+        "early_per_seed": early,
+        "start_episodes_per_seed": start_episodes,
+    }
     for k, v in (("start", start), ("early", early)):
         out[k], out[f"{k}_ci95"] = mean_ci_or_none(v)
     return out
@@ -170,10 +175,22 @@ def plot_scaling(rows: list[dict], out: Path) -> None:
     bc_err = [r["bc"]["success_ci95"] or 0.0 for r in rows]  # one house: no interval
     rl, rl_err = zip(*(_seed_mean(r["rl"]) for r in rows))  # no interval for one seed: 0
     fig, ax = plt.subplots(figsize=(5, 3.5))
-    ax.errorbar(n, [100 * v for v in bc], yerr=[100 * v for v in bc_err], marker="o",
-                capsize=3, label="BC (95% CI of the evaluation)")  # fmt: skip
-    ax.errorbar(n, [100 * v for v in rl], yerr=[100 * v for v in rl_err], marker="s",
-                capsize=3, label="BC → RL, PIRLNav (95% interval over seeds)")  # fmt: skip
+    ax.errorbar(
+        n,
+        [100 * v for v in bc],
+        yerr=[100 * v for v in bc_err],
+        marker="o",
+        capsize=3,
+        label="BC (95% CI of the evaluation)",
+    )
+    ax.errorbar(
+        n,
+        [100 * v for v in rl],
+        yerr=[100 * v for v in rl_err],
+        marker="s",
+        capsize=3,
+        label="BC → RL, PIRLNav (95% interval over seeds)",
+    )
     ax.set_xscale("log")
     ax.minorticks_off()
     ax.set_xticks(n, [str(v) for v in n])
@@ -201,20 +218,30 @@ def plot_sources(rows: list[dict], target: float, presets: tuple[str, ...], out:
 
     fig, (bars, along) = plt.subplots(1, 2, figsize=(9, 4.2))
     x = np.arange(len(rows))
-    arms = [("BC", lambda r: (r["bc"]["success"], 0.0)),
-            ("BC → RL, equal BC steps", lambda r: _seed_mean(r["rl_equal_steps"])),
-            ("BC → RL, equal train success",
-             lambda r: _seed_mean(r["equal_train_success"]["rl"]))]
+    arms = [
+        ("BC", lambda r: (r["bc"]["success"], 0.0)),
+        ("BC → RL, equal BC steps", lambda r: _seed_mean(r["rl_equal_steps"])),
+        ("BC → RL, equal train success", lambda r: _seed_mean(r["equal_train_success"]["rl"])),
+    ]
     width = 0.8 / len(arms)
     for i, (label, value) in enumerate(arms):
         mean, half = np.array([value(r) for r in rows]).T
-        bars.bar(x + (i - 1) * width, 100 * mean, width, label=label,
-                 yerr=100 * half if half.any() else None, capsize=3)  # fmt: skip
+        bars.bar(
+            x + (i - 1) * width,
+            100 * mean,
+            width,
+            label=label,
+            yerr=100 * half if half.any() else None,
+            capsize=3,
+        )
     # the paper's BC on the BC bar, its RL-FT (from equal train success) on that arm's bar
-    for key, dx, marker, label in (("paper_bc_success", -width, "x", "paper BC"),
-                                   ("paper_rl_success", width, "*", "paper RL-FT")):  # fmt: skip
-        bars.scatter(x + dx, [r[key] for r in rows], marker=marker, s=60, color="k", zorder=3,
-                     label=label)  # fmt: skip
+    for key, dx, marker, label in (
+        ("paper_bc_success", -width, "x", "paper BC"),
+        ("paper_rl_success", width, "*", "paper RL-FT"),
+    ):
+        bars.scatter(
+            x + dx, [r[key] for r in rows], marker=marker, s=60, color="k", zorder=3, label=label
+        )
     bars.set_xticks(x, [r["source"].upper() for r in rows])
     bars.set_ylabel(f"val success, {presets[0]} houses (%)")
     bars.set_ylim(0, 100)
@@ -222,11 +249,21 @@ def plot_sources(rows: list[dict], target: float, presets: tuple[str, ...], out:
     bars.legend(fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.1), ncol=2)
     for r in rows:
         steps = [t["step"] / 1e6 for t in r["train_success_along_bc"]]
-        line, = along.plot(steps, [100 * t["success"] for t in r["train_success_along_bc"]],
-                           marker="o", label=r["source"].upper())  # fmt: skip
+        (line,) = along.plot(
+            steps,
+            [100 * t["success"] for t in r["train_success_along_bc"]],
+            marker="o",
+            label=r["source"].upper(),
+        )
         pick = r["equal_train_success"]
-        along.scatter([pick["bc_step"] / 1e6], [100 * pick["bc_train_success"]], s=150,
-                      facecolors="none", edgecolors=line.get_color(), zorder=3)  # fmt: skip
+        along.scatter(
+            [pick["bc_step"] / 1e6],
+            [100 * pick["bc_train_success"]],
+            s=150,
+            facecolors="none",
+            edgecolors=line.get_color(),
+            zorder=3,
+        )
     along.axhline(100 * target, ls="--", color="gray", label="common target (picks circled)")
     along.set_xlabel("BC steps (millions)")
     along.set_ylabel(f"train success, {' and '.join(presets)} houses (%)")
@@ -272,21 +309,31 @@ def _setup(res: dict) -> list[str]:
         "evaluation uses "
         f"{min(sz['eval_episodes'], res['val_episodes'])} val episodes in unseen houses "
         f"(actions sampled from the policy, as in RL training)"
-        + (f"; the tables are on {house_presets(res)[0]} val, each other preset's at the end"
-           if several else "") + f". Runs and evaluations: `{res['runs']}`.", "",
+        + (
+            f"; the tables are on {house_presets(res)[0]} val, each other preset's at the end"
+            if several
+            else ""
+        )
+        + f". Runs and evaluations: `{res['runs']}`.",
+        "",
         f"**Learning rates {sz.get('critic_lr', 2.5e-4):g} (critic, phase 1) and "
         f"{sz['final_lr']:g} (both, after the window); entropy bonus "
         f"{sz.get('entropy_coef', 0.01):g}.** The paper's rates are 2.5e-4 and 1.5e-5 "
         "over 300M steps"
-        + ("; our runs are hundreds of times shorter, so this scale uses the larger value "
-           "above (chosen for run length, not tuned). It is a parameter of the scale "
-           "(`ReproduceScale.final_lr`), not the paper's setting." if sz["final_lr"] != 1.5e-5
-           else ", as here."), "",
+        + (
+            "; our runs are hundreds of times shorter, so this scale uses the larger value "
+            "above (chosen for run length, not tuned). It is a parameter of the scale "
+            "(`ReproduceScale.final_lr`), not the paper's setting."
+            if sz["final_lr"] != 1.5e-5
+            else ", as here."
+        ),
+        "",
         "The paper's numbers come from HM3D with 20k-240k demos, a ResNet-50 policy and "
         "hundreds of millions of steps; ours from procedurally generated houses at a tiny "
         "fraction of that, so only the direction of the differences is comparable, and "
-        "differences smaller than the evaluation's 95% interval are noise.", "",
-    ]  # fmt: skip
+        "differences smaller than the evaluation's 95% interval are noise.",
+        "",
+    ]
 
 
 def _footer(res: dict) -> list[str]:
@@ -301,57 +348,82 @@ def _footer(res: dict) -> list[str]:
 def _table2(res: dict) -> list[str]:
     rows = res["rows"]
     lines = [
-        f"# Table 2: RL-finetuning ablations and VPT (embedded {houses(res)} houses)", "",
+        f"# Table 2: RL-finetuning ablations and VPT (embedded {houses(res)} houses)",
+        "",
         f"One BC checkpoint on {res['sizes']['demos']} FE demonstrations, then every "
         "finetuning recipe from it; success and SPL on val, mean ± 95% interval over seeds (t).",
         "",
         *_setup(res),
         "| method | runs | success (%) | SPL (%) | eval 95% CI of success (±) | paper success "
-        "| paper SPL |", "| --- | ---: | ---: | ---: | ---: | ---: | ---: |",
-        *[f"| {r['method']} | {r['runs']} | {_pm(r, 'success')} | {_pm(r, 'spl')} | "
-          + ("—" if r["success_ci95"] is None else f"{100 * r['success_ci95']:.1f}")
-          + f" | {r['paper_success']} | {r['paper_spl']} |"
-          for r in rows], "",
-        "## Training success along RL (seed 0)", "",
+        "| paper SPL |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: |",
+        *[
+            f"| {r['method']} | {r['runs']} | {_pm(r, 'success')} | {_pm(r, 'spl')} | "
+            + ("—" if r["success_ci95"] is None else f"{100 * r['success_ci95']:.1f}")
+            + f" | {r['paper_success']} | {r['paper_spl']} |"
+            for r in rows
+        ],
+        "",
+        "## Training success along RL (seed 0)",
+        "",
         "The paper's naive finetuning drops sharply early (its critic is untrained) and then "
-        "recovers; PIRLNav's critic phase avoids the drop.", "",
+        "recovers; PIRLNav's critic phase avoids the drop.",
+        "",
         "| method | first update | lowest in the first half (window full) | last update |",
         "| --- | ---: | ---: | ---: |",
-        *[f"| {r['method']} | {100 * r['training_success']['start']:.1f} | "
-          f"{100 * r['training_success']['min_first_half']:.1f} | "
-          f"{100 * r['training_success']['end']:.1f} |" for r in rows if "training_success" in r],
-        "", "![RL curves of seed 0 of every recipe](curves.png)", "",
-    ]  # fmt: skip
+        *[
+            f"| {r['method']} | {100 * r['training_success']['start']:.1f} | "
+            f"{100 * r['training_success']['min_first_half']:.1f} | "
+            f"{100 * r['training_success']['end']:.1f} |"
+            for r in rows
+            if "training_success" in r
+        ],
+        "",
+        "![RL curves of seed 0 of every recipe](curves.png)",
+        "",
+    ]
     from pirlnav.evaluate.compare import to_markdown
 
     early = [r for r in rows if "early_training_success" in r]
     frac = early[0]["early_training_success"]["fraction"]  # the recipes' rows
     frozen = "vs_frozen" in early[0]["early_training_success"]
     lines += [
-        "## Over seeds, paired against PIRLNav, per category", "",
+        "## Over seeds, paired against PIRLNav, per category",
+        "",
         "Every evaluation is of the same val episodes, so each recipe's per-episode "
         "success (mean over its seeds) is compared with PIRLNav's on the same episodes; "
-        "per-category columns are success (%) over those episodes.", "",
-        to_markdown(res["paired"]), "",
-        f"## Training success over the first {frac:.0%} of RL steps, per seed", "",
+        "per-category columns are success (%) over those episodes.",
+        "",
+        to_markdown(res["paired"]),
+        "",
+        f"## Training success over the first {frac:.0%} of RL steps, per seed",
+        "",
         "Mean training success (last 100 episodes, each update) over the updates in the "
         f"first {frac:.0%} of the run, beside the first update's (BC's own rollouts, before "
         "any update, over the episodes that update finished: "
         + " / ".join(map(str, early[0]["early_training_success"]["start_episodes_per_seed"]))
         + " per seed here): naive's early drop in the paper is the first below the second."
-        + (f" PIRLNav's actor is frozen over the first {frac:.0%} (its critic phase), so its "
-           "column there is BC's own level on the same seed's training episodes, from many "
-           "more episodes; the last column is each recipe's difference from it, seed by seed."
-           if frozen else ""), "",
+        + (
+            f" PIRLNav's actor is frozen over the first {frac:.0%} (its critic phase), so its "
+            "column there is BC's own level on the same seed's training episodes, from many "
+            "more episodes; the last column is each recipe's difference from it, seed by seed."
+            if frozen
+            else ""
+        ),
+        "",
         f"| method | first update (%) | first {frac:.0%} (%) | first {frac:.0%}, per seed "
         "(%) |" + (" against PIRLNav's frozen actor (points) |" if frozen else ""),
         "| --- | ---: | ---: | --- |" + (" ---: |" if frozen else ""),
-        *[f"| {r['method']} | {_ci(r['early_training_success'], 'start')} | "
-          f"{_ci(r['early_training_success'], 'early')} | "
-          + " / ".join(f"{100 * v:.1f}" for v in r["early_training_success"]["early_per_seed"])
-          + " |" + (f" {_ci(r['early_training_success'], 'vs_frozen', sign=True)} |"
-                    if frozen else "") for r in early], "",
-    ]  # fmt: skip
+        *[
+            f"| {r['method']} | {_ci(r['early_training_success'], 'start')} | "
+            f"{_ci(r['early_training_success'], 'early')} | "
+            + " / ".join(f"{100 * v:.1f}" for v in r["early_training_success"]["early_per_seed"])
+            + " |"
+            + (f" {_ci(r['early_training_success'], 'vs_frozen', sign=True)} |" if frozen else "")
+            for r in early
+        ],
+        "",
+    ]
     return lines
 
 
@@ -367,56 +439,87 @@ def _sources(res: dict) -> list[str]:
     rows = res["rows"]
     tgt = res["train_success_target"]
     lines = [
-        "# Demonstration sources: " + " against ".join(r["source"].upper() for r in rows)
-        + f" (embedded {houses(res)} houses)", "",
+        "# Demonstration sources: "
+        + " against ".join(r["source"].upper() for r in rows)
+        + f" (embedded {houses(res)} houses)",
+        "",
         f"BC on {res['sizes']['demos']} demos of each source, then RL finetuning (PIRLNav "
-        "recipe); success on val, BC → RL's mean ± 95% interval over seeds (t).", "",
+        "recipe); success on val, BC → RL's mean ± 95% interval over seeds (t).",
+        "",
         *([f"{res['hd']}.", ""] if res.get("hd") else []),
         *_setup(res),
-        "## Equal BC steps", "",
-        "Both sources' final BC checkpoints, after the same number of BC steps.", "",
+        "## Equal BC steps",
+        "",
+        "Both sources' final BC checkpoints, after the same number of BC steps.",
+        "",
         "| source | BC val success (%) | BC val SPL (%) | BC train success (%) | BC → RL val "
         "success (%) | BC → RL val SPL (%) | paper BC | paper RL-FT* |",
         "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
-        *[f"| {r['source'].upper()} | {100 * r['bc']['success']:.1f} | {100 * r['bc']['spl']:.1f}"
-          f" | {100 * r['bc_train_success']:.1f} | {_pm(r['rl_equal_steps'], 'success')} | "
-          f"{_pm(r['rl_equal_steps'], 'spl')} | {r['paper_bc_success']} | "
-          f"{r['paper_rl_success']} |" for r in rows], "",
+        *[
+            f"| {r['source'].upper()} | {100 * r['bc']['success']:.1f} | {100 * r['bc']['spl']:.1f}"
+            f" | {100 * r['bc_train_success']:.1f} | {_pm(r['rl_equal_steps'], 'success')} | "
+            f"{_pm(r['rl_equal_steps'], 'spl')} | {r['paper_bc_success']} | "
+            f"{r['paper_rl_success']} |"
+            for r in rows
+        ],
+        "",
         "\\* The paper's RL-FT column starts from checkpoints of equal BC *train* success "
-        "(~48%), which is the variant below, not this one.", "",
-        "## Equal BC train success", "",
+        "(~48%), which is the variant below, not this one.",
+        "",
+        "## Equal BC train success",
+        "",
         f"Each BC run kept {res['sizes']['bc_keeps']} checkpoints along one schedule (the run "
         "is trained in resumed pieces and the checkpoint after each piece is kept); each was "
         f"evaluated on {res['sizes']['train_eval_episodes']} train-split episodes (the houses "
         "the demos come from). The common target is the highest train success every source "
         f"reaches, {100 * tgt:.1f}%; per source the checkpoint closest to it is finetuned "
-        "(the later one on ties; the paper's target is ~48%).", "",
+        "(the later one on ties; the paper's target is ~48%).",
+        "",
         "| source | BC checkpoint (steps) | BC train success (%) | BC → RL val success (%) | "
-        "BC → RL val SPL (%) | paper RL-FT |", "| --- | ---: | ---: | ---: | ---: | ---: |",
-        *[f"| {r['source'].upper()} | {r['equal_train_success']['bc_step']:,} | "
-          f"{100 * r['equal_train_success']['bc_train_success']:.1f} | "
-          f"{_pm(r['equal_train_success']['rl'], 'success')} | "
-          f"{_pm(r['equal_train_success']['rl'], 'spl')} | {r['paper_rl_success']} |"
-          for r in rows], "",
-        "Train success along BC:", "",
-        "| source | " + " | ".join(f"{t['step']:,}" for t in rows[0]["train_success_along_bc"])
-        + " |", "| --- |" + " ---: |" * len(rows[0]["train_success_along_bc"]),
-        *[f"| {r['source'].upper()} | " + " | ".join(f"{100 * t['success']:.1f}"
-                                                     for t in r["train_success_along_bc"])
-          + " |" for r in rows], "",
+        "BC → RL val SPL (%) | paper RL-FT |",
+        "| --- | ---: | ---: | ---: | ---: | ---: |",
+        *[
+            f"| {r['source'].upper()} | {r['equal_train_success']['bc_step']:,} | "
+            f"{100 * r['equal_train_success']['bc_train_success']:.1f} | "
+            f"{_pm(r['equal_train_success']['rl'], 'success')} | "
+            f"{_pm(r['equal_train_success']['rl'], 'spl')} | {r['paper_rl_success']} |"
+            for r in rows
+        ],
+        "",
+        "Train success along BC:",
+        "",
+        "| source | "
+        + " | ".join(f"{t['step']:,}" for t in rows[0]["train_success_along_bc"])
+        + " |",
+        "| --- |" + " ---: |" * len(rows[0]["train_success_along_bc"]),
+        *[
+            f"| {r['source'].upper()} | "
+            + " | ".join(f"{100 * t['success']:.1f}" for t in r["train_success_along_bc"])
+            + " |"
+            for r in rows
+        ],
+        "",
         f"Paper: SP {PAPER_SOURCES['sp']['paper_bc_success']}% / FE "
         f"{PAPER_SOURCES['fe']['paper_bc_success']}% BC success (~12M steps each), then "
         f"{PAPER_SOURCES['sp']['paper_rl_success']}% / {PAPER_SOURCES['fe']['paper_rl_success']}%"
-        " after RL-FT from equal train success.", "",
-        *(line for f in res.get("figures", [])  # reports before the figure have none
-          for line in (f"![val success per source, and train success along BC]({f})", "")),
-    ]  # fmt: skip
+        " after RL-FT from equal train success.",
+        "",
+        *(
+            line
+            for f in res.get("figures", [])  # reports before the figure have none
+            for line in (f"![val success per source, and train success along BC]({f})", "")
+        ),
+    ]
     from pirlnav.evaluate.compare import to_markdown
 
     if res.get("paired"):  # reports written before the paired tables existed have none
-        lines += ["## Paired against FE, per category", "",
-                  "Each source's per-episode success (mean over its seeds) against FE's on the "
-                  "same val episodes; per-category columns are success (%).", ""]
+        lines += [
+            "## Paired against FE, per category",
+            "",
+            "Each source's per-episode success (mean over its seeds) against FE's on the "
+            "same val episodes; per-category columns are success (%).",
+            "",
+        ]
         for what, paired in res["paired"].items():
             lines += [f"### {what}", "", to_markdown(paired), ""]
     return lines + _gains(res, "RL's gain over its own BC, equal BC steps, paired")
@@ -426,22 +529,34 @@ def _scaling(res: dict) -> list[str]:
     rows = res["rows"]
     lines = [
         "# Scaling: success against the number of FE demonstrations (embedded "
-        f"{houses(res)} houses)", "",
+        f"{houses(res)} houses)",
+        "",
         "BC on the first n demos of one FE dataset (same BC steps for every n), then RL "
         "finetuning (PIRLNav recipe) of each; success on val, BC → RL's mean ± 95% interval "
-        "over seeds (t).", "", *_setup(res),
+        "over seeds (t).",
+        "",
+        *_setup(res),
         "| demos | BC val success (%) | BC → RL val success (%) | RL gain (points) | BC val SPL "
-        "(%) | BC → RL val SPL (%) |", "| ---: | ---: | ---: | ---: | ---: | ---: |",
-        *[f"| {r['demos']} | {100 * r['bc']['success']:.1f} | {_pm(r['rl'], 'success')} | "
-          f"{100 * r['gain']:+.1f} | {100 * r['bc']['spl']:.1f} | {_pm(r['rl'], 'spl')} |"
-          for r in rows], "",
+        "(%) | BC → RL val SPL (%) |",
+        "| ---: | ---: | ---: | ---: | ---: | ---: |",
+        *[
+            f"| {r['demos']} | {100 * r['bc']['success']:.1f} | {_pm(r['rl'], 'success')} | "
+            f"{100 * r['gain']:+.1f} | {100 * r['bc']['spl']:.1f} | {_pm(r['rl'], 'spl')} |"
+            for r in rows
+        ],
+        "",
         "Paper (human demos, HM3D): the RL gain shrinks as the demos grow: "
         + ", ".join(f"+{p['gain']} points at {p['demos'] // 1000}k" for p in PAPER_SCALING)
-        + ".", "", "![val success against demos](scaling.png)", "",
-        "## Over seeds, paired against BC, per category", "",
+        + ".",
+        "",
+        "![val success against demos](scaling.png)",
+        "",
+        "## Over seeds, paired against BC, per category",
+        "",
         "Each BC → RL arm's per-episode success (mean over its seeds) against its BC's on "
-        "the same val episodes; per-category columns are success (%).", "",
-    ]  # fmt: skip
+        "the same val episodes; per-category columns are success (%).",
+        "",
+    ]
     from pirlnav.evaluate.compare import to_markdown
 
     for r in rows:
@@ -463,11 +578,16 @@ def _presets(res: dict) -> list[str]:
 
     lines = []
     for h, paired in res.get("presets", {}).items():
-        lines += [f"## On {h} val houses", "",
-                  f"The same runs, each evaluated on {h} val episodes (evaluation folders "
-                  f"EVAL-{h}); over seeds and paired against the first arm on the same "
-                  "episodes; per-category columns are success (%).", "",
-                  to_markdown(paired), ""]  # fmt: skip
+        lines += [
+            f"## On {h} val houses",
+            "",
+            f"The same runs, each evaluated on {h} val episodes (evaluation folders "
+            f"EVAL-{h}); over seeds and paired against the first arm on the same "
+            "episodes; per-category columns are success (%).",
+            "",
+            to_markdown(paired),
+            "",
+        ]
     return lines
 
 
@@ -487,31 +607,48 @@ def write_failures(root: Path, res: dict) -> None:
     names = list(evals)
     dataset = sum(v for k, v in PAPER_FAILURES.items() if not PAPER_FAILURE_MODES[k])
     lines = [
-        f"# Failure modes: the paper's section 7 on embedded {res.get('houses', 'S')} houses", "",
+        f"# Failure modes: the paper's section 7 on embedded {res.get('houses', 'S')} houses",
+        "",
         "Every failed val episode of each evaluation labelled automatically from the "
         "simulator's ground truth (`pirlnav failures`; definitions in docs/failures.md), beside "
-        "the paper's hand annotation of 592 failed HM3D val episodes of its best agent.", "",
+        "the paper's hand annotation of 592 failed HM3D val episodes of its best agent.",
+        "",
         f"Missing annotations and navmesh failures ({dataset}% of the paper's failures) cannot "
         "happen here by construction, so the last column renormalises the paper's shares "
         f"over its other {100 - dataset}%. The paper's exploration failure is a catch-all that "
         "includes early termination; ours splits early stop from it, so the two are summed "
-        "for the comparison.", "",
+        "for the comparison.",
+        "",
         "| paper mode | " + " | ".join(f"{n} (%)" for n in names) + " | paper (%) | paper "
-        "without dataset issues (%) |", "| --- |" + " ---: |" * (len(names) + 2),
-    ]  # fmt: skip
+        "without dataset issues (%) |",
+        "| --- |" + " ---: |" * (len(names) + 2),
+    ]
     for mode, share in PAPER_FAILURES.items():
         ours = PAPER_FAILURE_MODES[mode]
-        cells = [f"{100 * sum(evals[n]['modes'][m]['share'] for m in ours):.1f}" if ours
-                 else "— (cannot happen)" for n in names]  # fmt: skip
+        cells = [
+            f"{100 * sum(evals[n]['modes'][m]['share'] for m in ours):.1f}"
+            if ours
+            else "— (cannot happen)"
+            for n in names
+        ]
         renorm = f"{100 * share / (100 - dataset):.1f}" if ours else "—"
         lines.append(f"| {mode} | " + " | ".join(cells) + f" | {share} | {renorm} |")
-    lines += ["| failed / episodes | " + " | ".join(
-        f"{evals[n]['failed']} / {evals[n]['episodes']}" for n in names) + " | 592 / — | |", "",
+    lines += [
+        "| failed / episodes | "
+        + " | ".join(f"{evals[n]['failed']} / {evals[n]['episodes']}" for n in names)
+        + " | 592 / — | |",
+        "",
         "With few failed episodes a share moves by 100 / failed points per episode; read "
-        "differences against that.", "", "![failure modes](failures_vs_paper.png)", "",
+        "differences against that.",
+        "",
+        "![failure modes](failures_vs_paper.png)",
+        "",
         "Per-category, start-distance and floor breakdowns, flags and one GIF per mode: "
         "[failures.md](failures.md). Evaluations: "
-        + ", ".join(f"`{p}`" for p in res["evaluations"].values()) + ".", ""]  # fmt: skip
+        + ", ".join(f"`{p}`" for p in res["evaluations"].values())
+        + ".",
+        "",
+    ]
     groups = {n: {m: v["share"] for m, v in evals[n]["modes"].items()} for n in names}
     paper = {m: 0.0 for m in next(iter(groups.values()))}
     for mode, share in PAPER_FAILURES.items():

@@ -108,8 +108,14 @@ of runs made before the field existed (so with this value) still match."""
 def jsonable(value):
     """A JSON form of an API argument: configs as dicts, paths as strings, tuples as lists."""
     if is_dataclass(value) and not isinstance(value, type):
-        return jsonable({k: v for k, v in asdict(value).items() if k not in UNKEYED_FIELDS
-                         and not (k in UNSTAMPED_DEFAULTS and v == UNSTAMPED_DEFAULTS[k])})
+        return jsonable(
+            {
+                k: v
+                for k, v in asdict(value).items()
+                if k not in UNKEYED_FIELDS
+                and not (k in UNSTAMPED_DEFAULTS and v == UNSTAMPED_DEFAULTS[k])
+            }
+        )
     if isinstance(value, dict):
         return {str(k): jsonable(v) for k, v in value.items()}
     if isinstance(value, (list, tuple)):
@@ -138,9 +144,10 @@ class Call:
 
     def key(self) -> dict:
         """The function's name and its arguments less UNKEYED, in JSON form."""
-        return {"call": self.fn.__name__,
-                "args": {k: jsonable(v) for k, v in sorted(self.kwargs.items())
-                         if k not in UNKEYED}}  # fmt: skip
+        return {
+            "call": self.fn.__name__,
+            "args": {k: jsonable(v) for k, v in sorted(self.kwargs.items()) if k not in UNKEYED},
+        }
 
 
 def signature(path: Path) -> dict | None:
@@ -185,8 +192,10 @@ def set_aside_if_stale(folder: Path, key: dict, out=None) -> None:
             n += 1
         dest = folder.with_name(f"{folder.name}.stale-{n}")
         folder.rename(dest)
-        print(f"{folder}: made by other settings; moved to {dest.name}, starting afresh",
-              file=out or sys.stdout)  # fmt: skip
+        print(
+            f"{folder}: made by other settings; moved to {dest.name}, starting afresh",
+            file=out or sys.stdout,
+        )
 
 
 def trained_fraction(run: Path, call: Call, steps: int) -> float:
@@ -220,6 +229,7 @@ def same_training(a: dict, b: dict, digests: dict | None = None) -> bool:
     where the policy they start from (`init`) lies, so long as it is the same policy
     (`policy_digest`): RL from table2's BC and from a bit-identical copy of it is one run.
     `digests`: a memo of checkpoint digests by path, for a search over many stamps."""
+
     def core(key: dict) -> dict:
         args = {k: v for k, v in key.get("args", {}).items() if k not in ("name", "init")}
         if isinstance(args.get("cfg"), dict):
@@ -269,9 +279,13 @@ def finished_twin(run: Path, key: dict, steps: int, runs: Path) -> Path | None:
             theirs = json.loads(stamp.read_text())
         except ValueError:
             continue
-        if (isinstance(theirs, dict) and theirs.get("call") == key.get("call")
-                and run_reached(other, steps) and same_training(theirs, key, digests)
-                and init_unchanged(other, theirs)):  # fmt: skip
+        if (
+            isinstance(theirs, dict)
+            and theirs.get("call") == key.get("call")
+            and run_reached(other, steps)
+            and same_training(theirs, key, digests)
+            and init_unchanged(other, theirs)
+        ):
             return other
     return None
 
@@ -311,13 +325,16 @@ def adopt_twin(run: Path, call: Call, steps: int, runs: Path, out=None) -> bool:
     write_stamp(tmp, key)
     shutil.rmtree(run, ignore_errors=True)  # empty, or made by this call with no progress
     tmp.rename(run)
-    print(f"{run}: the same training as {twin}, which finished; copied, not trained again",
-          file=out or sys.stdout)  # fmt: skip
+    print(
+        f"{run}: the same training as {twin}, which finished; copied, not trained again",
+        file=out or sys.stdout,
+    )
     return True
 
 
-def output_done(out: Path, call: Call, inputs: tuple[Path, ...] = (),
-                made: str = "results.json") -> bool:  # fmt: skip
+def output_done(
+    out: Path, call: Call, inputs: tuple[Path, ...] = (), made: str = "results.json"
+) -> bool:
     """A stage writing into `out` is done: its file `made` exists and the folder was made by
     `call` from the inputs as they are now (a retrained or extended run makes it stale)."""
     return (Path(out) / made).exists() and stamp_matches(out, stage_key(call, inputs))
@@ -349,11 +366,15 @@ def plan_stages(stages: list[Stage], title: str, out=None) -> float:
         else:
             left, part = stage.work_left_s(), stage.done_fraction()
             what = f"to run, about {fmt_seconds(left)}" + (
-                f" (resumes {part:.0%} of the way)" if part > 0 else "")
+                f" (resumes {part:.0%} of the way)" if part > 0 else ""
+            )
             total += left
         print(f"[{title} {i + 1}/{n}] {stage.name}: {what}", file=out)
-    left = (f"about {fmt_seconds(total)} left in all on the 2-core reference machine" if total
-            else "nothing left to run")
+    left = (
+        f"about {fmt_seconds(total)} left in all on the 2-core reference machine"
+        if total
+        else "nothing left to run"
+    )
     print(f"[{title}] {left} (a plan: nothing was run)", file=out)
     return total
 
@@ -380,8 +401,12 @@ class FirstDemos:
         """The stage that writes the subset folder when the dataset holds more than n."""
         from pirlnav.experts.demos import write_first_demos
 
-        return Stage(name, 2, lambda: demo_count(self.full) == self.n or demo_count(self.sub)
-                     == self.n, lambda: write_first_demos(self.full, self.sub, self.n))  # fmt: skip
+        return Stage(
+            name,
+            2,
+            lambda: demo_count(self.full) == self.n or demo_count(self.sub) == self.n,
+            lambda: write_first_demos(self.full, self.sub, self.n),
+        )
 
 
 def one_or_all(paths: list):
@@ -435,17 +460,25 @@ def run_stages(stages: list[Stage], title: str, out=None) -> dict[str, float]:
             continue
         own = stage.seconds_left()  # a twin search each: the current stage's made once
         rate = kind_pace(finished, stage.kind)
-        left = rate * own + sum(kind_pace(finished, s.kind) * s.seconds_left()
-                                for s in stages[i + 1:])  # fmt: skip
+        left = rate * own + sum(
+            kind_pace(finished, s.kind) * s.seconds_left() for s in stages[i + 1 :]
+        )
         this = f"about {fmt_seconds(rate * own)}" if own else "a copy of the same finished run"
-        print(f"[{title} {i + 1}/{n}] {stage.name} ({this}; about {fmt_seconds(left)} left in "
-              "all)", file=out, flush=True)  # fmt: skip
+        print(
+            f"[{title} {i + 1}/{n}] {stage.name} ({this}; about {fmt_seconds(left)} left in all)",
+            file=out,
+            flush=True,
+        )
         t0 = time.perf_counter()
         estimate = stage.work_left_s()  # what this run does
         copied = stage.run() is True
         seconds[stage.name] = time.perf_counter() - t0
-        print(f"[{title} {i + 1}/{n}] {stage.name}: took {fmt_seconds(seconds[stage.name])}"
-              + (" (copied)" if copied else ""), file=out, flush=True)  # fmt: skip
+        print(
+            f"[{title} {i + 1}/{n}] {stage.name}: took {fmt_seconds(seconds[stage.name])}"
+            + (" (copied)" if copied else ""),
+            file=out,
+            flush=True,
+        )
         if not copied:
             finished.setdefault(stage.kind, []).append((seconds[stage.name], estimate))
     print(f"[{title}] finished in {fmt_seconds(time.perf_counter() - t_start)}", file=out)

@@ -35,8 +35,9 @@ from pirlnav.task.episodes import house_episodes, split_seeds
 
 def unknown_source(source: str) -> ValueError:
     """The error for a source that no expert here makes demos of."""
-    return ValueError(f"unknown demo source {source!r}; known: sp, fe (hd demos come from "
-                      "`pirlnav teleop`)")
+    return ValueError(
+        f"unknown demo source {source!r}; known: sp, fe (hd demos come from `pirlnav teleop`)"
+    )
 
 
 def check_fe_style(fe_style: str) -> None:
@@ -71,9 +72,14 @@ def make_expert(source: str, env: ObjectNavEnv, seed: int, fe_style: str = "grid
 
 
 def run_expert(
-    source: str, dataset: EpisodeDataset, houses: list[House], sim: SimConfig, num_envs: int,
-    seed: int = 0, fe_style: str = "grid",
-) -> list[Demo]:  # fmt: skip
+    source: str,
+    dataset: EpisodeDataset,
+    houses: list[House],
+    sim: SimConfig,
+    num_envs: int,
+    seed: int = 0,
+    fe_style: str = "grid",
+) -> list[Demo]:
     """Every episode of `dataset` once, driven by the expert; demos in episode order."""
     n = min(num_envs, len(dataset.episodes))
     env = ObjectNavEnv(dataset, houses, EnvConfig(sim=sim, num_envs=n, seed=seed), shuffle=False)
@@ -101,9 +107,13 @@ def run_expert(
         for e in np.flatnonzero(done):
             i = int(episode[e])
             if i not in demos and t[e] <= MAX_DEMO_STEPS:
-                demos[i] = Demo(dataset.episodes[i], acts[e, : t[e]].copy(),
-                                pos[e, : t[e] + 1].copy(), yaw[e, : t[e] + 1].copy(),
-                                bool(info["success"][e]))  # fmt: skip
+                demos[i] = Demo(
+                    dataset.episodes[i],
+                    acts[e, : t[e]].copy(),
+                    pos[e, : t[e] + 1].copy(),
+                    yaw[e, : t[e] + 1].copy(),
+                    bool(info["success"][e]),
+                )
         t[done] = 0
         pos[done, 0], yaw[done, 0] = env.position[done], env.yaw[done]
         if reset is not None and done.any():
@@ -154,23 +164,37 @@ def collect_demos(
     had_meta = demo_meta(folder)
     had = had_meta.get("episodes_per_house", per_house)
     if had != per_house:  # completing a dataset: it must be the same kind of dataset
-        raise ValueError(f"{folder}: its demos were made with --per-house {had}, not "
-                         f"{per_house}; use --per-house {had}, or another --data-dir")
+        raise ValueError(
+            f"{folder}: its demos were made with --per-house {had}, not "
+            f"{per_house}; use --per-house {had}, or another --data-dir"
+        )
     had_style = had_meta.get("fe_style", "grid") if had_meta else fe_style
     if source == "fe" and had_style != fe_style:
-        raise ValueError(f"{folder}: its demos were made with --fe-style {had_style}, not "
-                         f"{fe_style}; use --fe-style {had_style}, or another --data-dir")
+        raise ValueError(
+            f"{folder}: its demos were made with --fe-style {had_style}, not "
+            f"{fe_style}; use --fe-style {had_style}, or another --data-dir"
+        )
     shards = [read_shard(p) for p in shard_paths(folder)]
     done_seeds = {s.seed for s in shards}
     total = sum(len(s.demos) for s in shards)
-    extra = {"preset": preset, "resolution": resolution, "keep_failed": keep_failed,
-             "episodes_per_house": per_house}  # fmt: skip
+    extra = {
+        "preset": preset,
+        "resolution": resolution,
+        "keep_failed": keep_failed,
+        "episodes_per_house": per_house,
+    }
     if bench.name != "v1":  # v1's meta.json stays as it was
         extra["benchmark"] = bench.name
     if source == "fe":
         extra["fe_style"] = fe_style
-    bar = tqdm(total=num, initial=min(total, num), desc=f"demos {source}/{preset}/{split}",
-               unit="demo", disable=None if progress else True, dynamic_ncols=True)  # fmt: skip
+    bar = tqdm(
+        total=num,
+        initial=min(total, num),
+        desc=f"demos {source}/{preset}/{split}",
+        unit="demo",
+        disable=None if progress else True,
+        dynamic_ncols=True,
+    )
     # demos stay in the train houses before RL's (Benchmark.rl_house_start), so no RL episode
     # is a demo's; the other splits have no RL houses
     last = bench.rl_house_start if split == "train" and bench.rl_house_start else 1_000_000
@@ -180,8 +204,9 @@ def collect_demos(
         batch = []
         for seed in seeds:
             house = load_or_generate(cache, preset, seed, version=bench.generator)
-            eps, goals = house_episodes(house, build_navgrid(house), sim, TaskConfig(), cfg,
-                                        categories=None)  # fmt: skip
+            eps, goals = house_episodes(
+                house, build_navgrid(house), sim, TaskConfig(), cfg, categories=None
+            )
             if eps:
                 batch.append((house, eps, goals))
             if len(batch) == houses_per_batch:
@@ -192,8 +217,9 @@ def collect_demos(
         for house, eps, goals in batch:
             for cat, g in goals.items():
                 dataset.goals_by_category[goal_key(eps[0].scene_id, cat)] = g
-        demos = run_expert(source, dataset, [h for h, _, _ in batch], sim, num_envs, seed=total,
-                           fe_style=fe_style)
+        demos = run_expert(
+            source, dataset, [h for h, _, _ in batch], sim, num_envs, seed=total, fe_style=fe_style
+        )
         start = 0
         for house, eps, goals in batch:
             mine = demos[start : start + len(eps)]

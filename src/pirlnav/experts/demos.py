@@ -112,12 +112,18 @@ class DemoDataset:
         acts = [self.actions_of(i) for i in keep]
         poses = [self.poses_of(i) for i in keep]
         offsets = np.concatenate([[0], np.cumsum([len(a) for a in acts])])
-        episodes = EpisodeDataset([self.episodes.episodes[i] for i in keep],
-                                  self.episodes.goals_by_category)  # fmt: skip
-        return DemoDataset(episodes, np.concatenate(acts), offsets.astype(self.offsets.dtype),
-                           np.concatenate([p for p, _ in poses]),
-                           np.concatenate([y for _, y in poses]),
-                           self.success[np.asarray(keep)], dict(self.meta))  # fmt: skip
+        episodes = EpisodeDataset(
+            [self.episodes.episodes[i] for i in keep], self.episodes.goals_by_category
+        )
+        return DemoDataset(
+            episodes,
+            np.concatenate(acts),
+            offsets.astype(self.offsets.dtype),
+            np.concatenate([p for p, _ in poses]),
+            np.concatenate([y for _, y in poses]),
+            self.success[np.asarray(keep)],
+            dict(self.meta),
+        )
 
 
 def inflection_weights(actions: np.ndarray, coef: float) -> np.ndarray:
@@ -278,8 +284,11 @@ def write_shard(folder: Path, shard: Shard) -> None:
     """Write one house's demos in the Habitat-Web layout (atomically)."""
     header = dict(shard.header) if shard.header is not None else {"goals_by_category": {}}
     if shard.header is None or "pirlnav" in header:
-        header["pirlnav"] = {"seed": shard.seed, "attempted": shard.attempted,
-                             "reference_replay": REPLAY_LAYOUT}  # fmt: skip
+        header["pirlnav"] = {
+            "seed": shard.seed,
+            "attempted": shard.attempted,
+            "reference_replay": REPLAY_LAYOUT,
+        }
     ours = "pirlnav" in header
     obj = content_file([demo_to_json(d, ours) for d in shard.demos], shard.goals_json(), header)
     write_json_gz(folder / "content" / f"{shard.scene}.json.gz", obj)
@@ -309,8 +318,14 @@ def read_shard(path: Path) -> Shard:
         header = file_header(data)
         scene = path.name.removesuffix(".json.gz")
         if info is not None:
-            return Shard(scene, int(info["seed"]), demos, scratch.goals_by_category,
-                         int(info["attempted"]), header)  # fmt: skip
+            return Shard(
+                scene,
+                int(info["seed"]),
+                demos,
+                scratch.goals_by_category,
+                int(info["attempted"]),
+                header,
+            )
         seed = _seed_of(demos[0].episode.scene_id) if demos else -1
         return Shard(scene, seed, demos, scratch.goals_by_category, len(demos), header)
     except (KeyError, TypeError, IndexError, ValueError) as err:
@@ -318,7 +333,9 @@ def read_shard(path: Path) -> Shard:
             raise
         if isinstance(err, DatasetError):  # already names the file
             raise DemoFileError(str(err)) from None
-        raise DemoFileError(f"{path}: malformed demo episode ({type(err).__name__}: {err})") from None
+        raise DemoFileError(
+            f"{path}: malformed demo episode ({type(err).__name__}: {err})"
+        ) from None
 
 
 def _seed_of(scene: str) -> int:
@@ -378,8 +395,10 @@ def load_demos(folder: str | os.PathLike) -> DemoDataset:
     meta_path, index_path = folder / "meta.json", folder / "index.npz"
     for p in (meta_path, index_path):
         if not p.is_file():
-            raise DemoFileError(f"{p}: missing: not a finished demo dataset "
-                                "(run `pirlnav demos` again to complete it)")  # fmt: skip
+            raise DemoFileError(
+                f"{p}: missing: not a finished demo dataset "
+                "(run `pirlnav demos` again to complete it)"
+            )
     try:
         meta = json.loads(meta_path.read_text())
     except (OSError, ValueError) as err:
@@ -393,9 +412,14 @@ def load_demos(folder: str | os.PathLike) -> DemoDataset:
     try:
         goals = {k: [goal_from_json(g) for g in v] for k, v in goals_raw.items()}
         eps = [
-            Episode(str(a["episode_id"][i]), str(a["scene_id"][i]), a["start_position"][i],
-                    float(a["start_yaw"][i]), str(a["object_category"][i]),
-                    float(a["geodesic_distance"][i]))  # fmt: skip
+            Episode(
+                str(a["episode_id"][i]),
+                str(a["scene_id"][i]),
+                a["start_position"][i],
+                float(a["start_yaw"][i]),
+                str(a["object_category"][i]),
+                float(a["geodesic_distance"][i]),
+            )
             for i in range(len(a["episode_id"]))
         ]
         offsets = a["offsets"]
@@ -405,8 +429,15 @@ def load_demos(folder: str | os.PathLike) -> DemoDataset:
             raise ValueError(f"action id {int(a['actions'].max())} is not an action")
     except (KeyError, ValueError, IndexError) as err:
         raise DemoFileError(f"{index_path}: inconsistent index ({err})") from None
-    return DemoDataset(EpisodeDataset(eps, goals), a["actions"], offsets, a["positions"],
-                       a["yaws"], a["success"], meta)  # fmt: skip
+    return DemoDataset(
+        EpisodeDataset(eps, goals),
+        a["actions"],
+        offsets,
+        a["positions"],
+        a["yaws"],
+        a["success"],
+        meta,
+    )
 
 
 def join_demos(datasets: list[DemoDataset], names: list[str] | None = None) -> DemoDataset:
@@ -417,17 +448,29 @@ def join_demos(datasets: list[DemoDataset], names: list[str] | None = None) -> D
     if not datasets:
         raise DemoFileError("no demo dataset to join")
     starts = np.cumsum([0] + [len(d.actions) for d in datasets])[:-1]  # of each in the join
-    offsets = np.concatenate([datasets[0].offsets[:1]] + [d.offsets[1:] + s for d, s in
-                                                           zip(datasets, starts, strict=True)])
+    offsets = np.concatenate(
+        [datasets[0].offsets[:1]]
+        + [d.offsets[1:] + s for d, s in zip(datasets, starts, strict=True)]
+    )
     actions = np.concatenate([d.actions for d in datasets])
-    parts = [dict(d.meta, folder=n) for d, n in
-             zip(datasets, names or [None] * len(datasets), strict=True)]
-    meta = {"source": "+".join(dict.fromkeys(str(d.meta.get("source", "demos")) for d in datasets)),
-            "parts": parts, **demo_statistics(actions, offsets)}  # fmt: skip
-    return DemoDataset(join_datasets([d.episodes for d in datasets]), actions, offsets,
-                       np.concatenate([d.positions for d in datasets]),
-                       np.concatenate([d.yaws for d in datasets]),
-                       np.concatenate([d.success for d in datasets]), meta)  # fmt: skip
+    parts = [
+        dict(d.meta, folder=n)
+        for d, n in zip(datasets, names or [None] * len(datasets), strict=True)
+    ]
+    meta = {
+        "source": "+".join(dict.fromkeys(str(d.meta.get("source", "demos")) for d in datasets)),
+        "parts": parts,
+        **demo_statistics(actions, offsets),
+    }
+    return DemoDataset(
+        join_datasets([d.episodes for d in datasets]),
+        actions,
+        offsets,
+        np.concatenate([d.positions for d in datasets]),
+        np.concatenate([d.yaws for d in datasets]),
+        np.concatenate([d.success for d in datasets]),
+        meta,
+    )
 
 
 def load_demo_folders(folders: str | os.PathLike | list) -> DemoDataset:
@@ -472,8 +515,11 @@ def write_demo_selection(src: Path, dst: Path, choose, extra: dict) -> int:
             kept.append(shard)
     if not kept:
         raise ValueError(f"{src}: no demo was selected")
-    keep = {k: meta[k] for k in ("preset", "resolution", "keep_failed", "episodes_per_house")
-            if k in meta}  # fmt: skip
+    keep = {
+        k: meta[k]
+        for k in ("preset", "resolution", "keep_failed", "episodes_per_house")
+        if k in meta
+    }
     write_index(dst, meta["split"], meta["source"], kept, keep | extra)
     return sum(len(s.demos) for s in kept)
 
@@ -491,8 +537,11 @@ def write_storey_changing_demos(src: Path, dst: Path, houses_dir: Path) -> int:
             return shard
         preset, seed, version = parse_scene(shard.demos[0].episode.scene_id)
         house = load_or_generate(houses_dir, preset, seed, version=version)
-        take = [d for d in shard.demos
-                if house.storey_at(d.positions[0, 1]) != house.storey_at(d.positions[-1, 1])]
+        take = [
+            d
+            for d in shard.demos
+            if house.storey_at(d.positions[0, 1]) != house.storey_at(d.positions[-1, 1])
+        ]
         return Shard(shard.scene, shard.seed, take, shard.goals, len(take))
 
     return write_demo_selection(src, dst, changing, {"storey_changing_of": str(src)})
@@ -515,15 +564,26 @@ def read_habitat_demos(path: str | os.PathLike) -> DemoDataset:
     demos = [d for s in shards for d in s.demos]
     empty = [d.episode for d in demos if len(d.actions) == 0]
     if empty:
-        raise DemoFileError(f"{path}: demo {empty[0].episode_id} ({empty[0].scene_id}) has "
-                            "no actions")  # fmt: skip
+        raise DemoFileError(
+            f"{path}: demo {empty[0].episode_id} ({empty[0].scene_id}) has no actions"
+        )
     a = index_arrays(demos)
     goals = {k: v for s in shards for k, v in s.goals.items()}
-    meta = {"source": "habitat-web", "files": len(paths),
-            "attempted_episodes": sum(s.attempted for s in shards),
-            **demo_statistics(a["actions"], a["offsets"])}  # fmt: skip
-    return DemoDataset(EpisodeDataset([d.episode for d in demos], goals), a["actions"],
-                       a["offsets"], a["positions"], a["yaws"], a["success"], meta)  # fmt: skip
+    meta = {
+        "source": "habitat-web",
+        "files": len(paths),
+        "attempted_episodes": sum(s.attempted for s in shards),
+        **demo_statistics(a["actions"], a["offsets"]),
+    }
+    return DemoDataset(
+        EpisodeDataset([d.episode for d in demos], goals),
+        a["actions"],
+        a["offsets"],
+        a["positions"],
+        a["yaws"],
+        a["success"],
+        meta,
+    )
 
 
 def check_demos(folder: str | os.PathLike) -> int:

@@ -43,7 +43,7 @@ from pirlnav.experts.mapping import (
     integrate_kernel,
     mark_disc,
     visible_goal,
-)  # fmt: skip
+)
 from pirlnav.sim.agent import LOOK_DOWN, LOOK_UP, MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT
 from pirlnav.sim.categories import CATEGORY_ID
 
@@ -109,10 +109,37 @@ def _heap_pop(keys, vals, n):
 
 @nb.njit(cache=True)
 def _search(
-    e, start, want_goal, optimistic, relaxed, th, turn, turn_cost, height, flags, clear2, sem,
-    goal, offsets, dist, parent, closed, ref, stamp, keys, vals, climb_cm, cam_cm, spacing_cm,
-    inflate2, cap2, probe2, max_pops, out_goal, share_cm=0,
-):  # fmt: skip
+    e,
+    start,
+    want_goal,
+    optimistic,
+    relaxed,
+    th,
+    turn,
+    turn_cost,
+    height,
+    flags,
+    clear2,
+    sem,
+    goal,
+    offsets,
+    dist,
+    parent,
+    closed,
+    ref,
+    stamp,
+    keys,
+    vals,
+    climb_cm,
+    cam_cm,
+    spacing_cm,
+    inflate2,
+    cap2,
+    probe2,
+    max_pops,
+    out_goal,
+    share_cm=0,
+):
     """Dijkstra from `start` to the nearest goal target (want_goal) or frontier; node or -1.
 
     Costs are in cells, higher near obstacles; leaving the start costs the turns to face the
@@ -301,13 +328,54 @@ def _path_drop(height, e, path, n_path, plane, size, half, cell, ax, ay, foot_cm
 
 @nb.njit(cache=True)
 def plan_kernel(
-    gps, compass, foot, goal, goal_pixels, new_goal, stuck, rand_turn, steps, last_action,
-    goal_retry, spin, nudge, last_target, last_kind,
-    height, flags, clear2, sem, goal_cells, offsets, dist, parent, closed, ref, stamp_box,
-    keys, vals, path, cell, climb, cam_h, spacing, inflate2, cap2, min_frontier, lookahead,
-    step_len, turn, max_pops, sight, keep_forward, out, out_drop=None, out_probe=None,
-    drop_reach=2.0, share_cm=0,
-):  # fmt: skip
+    gps,
+    compass,
+    foot,
+    goal,
+    goal_pixels,
+    new_goal,
+    stuck,
+    rand_turn,
+    steps,
+    last_action,
+    goal_retry,
+    spin,
+    nudge,
+    last_target,
+    last_kind,
+    height,
+    flags,
+    clear2,
+    sem,
+    goal_cells,
+    offsets,
+    dist,
+    parent,
+    closed,
+    ref,
+    stamp_box,
+    keys,
+    vals,
+    path,
+    cell,
+    climb,
+    cam_h,
+    spacing,
+    inflate2,
+    cap2,
+    min_frontier,
+    lookahead,
+    step_len,
+    turn,
+    max_pops,
+    sight,
+    keep_forward,
+    out,
+    out_drop=None,
+    out_probe=None,
+    drop_reach=2.0,
+    share_cm=0,
+):
     """One action per environment (see the module docstring); updates the planner state.
 
     Stairs (off by default): `out_drop` gets the lowest known height (cm, relative to the
@@ -350,11 +418,37 @@ def plan_kernel(
         for _ in range(8):
             stamp_box[0] += 1
             tgt = _search(
-                e, start, goal_mode, goal_mode, relaxed, th, turn, step_len / cell, height,
-                flags, clear2, sem, goal[e], offsets, dist, parent, closed, ref, stamp_box[0],
-                keys, vals, climb_cm, cam_cm, spacing_cm, inflate2, cap2,
-                int((min_frontier / cell) ** 2), max_pops, out_goal, share_cm,
-            )  # fmt: skip
+                e,
+                start,
+                goal_mode,
+                goal_mode,
+                relaxed,
+                th,
+                turn,
+                step_len / cell,
+                height,
+                flags,
+                clear2,
+                sem,
+                goal[e],
+                offsets,
+                dist,
+                parent,
+                closed,
+                ref,
+                stamp_box[0],
+                keys,
+                vals,
+                climb_cm,
+                cam_cm,
+                spacing_cm,
+                inflate2,
+                cap2,
+                int((min_frontier / cell) ** 2),
+                max_pops,
+                out_goal,
+                share_cm,
+            )
             if tgt < 0:
                 if goal_mode:
                     goal_retry[e] = steps[e] + 10
@@ -419,9 +513,23 @@ def plan_kernel(
                 n_path += 1
                 node = parent[node]
             if out_drop is not None:
-                out_drop[e] = min(out_drop[e], _path_drop(height, e, path, n_path, plane, size,
-                                                          half, cell, ax, ay, foot_cm,
-                                                          drop_reach))  # fmt: skip
+                out_drop[e] = min(
+                    out_drop[e],
+                    _path_drop(
+                        height,
+                        e,
+                        path,
+                        n_path,
+                        plane,
+                        size,
+                        half,
+                        cell,
+                        ax,
+                        ay,
+                        foot_cm,
+                        drop_reach,
+                    ),
+                )
             wx, wy = 0.0, 0.0
             aim = 0
             for k in range(n_path - 1, -1, -1):
@@ -442,8 +550,9 @@ def plan_kernel(
                     py = (p % size - half + 0.5) * cell
                     if (px - ax) ** 2 + (py - ay) ** 2 > sight * sight:
                         break
-                    if not _clear_line(height, flags, clear2, e, s0, ax, ay, px, py, cell,
-                                       half, size, inflate2):  # fmt: skip
+                    if not _clear_line(
+                        height, flags, clear2, e, s0, ax, ay, px, py, cell, half, size, inflate2
+                    ):
                         break
                     wx, wy = px, py
             delta = _wrap(math.atan2(-(wy - ay), wx - ax) - th)
@@ -472,8 +581,11 @@ def plan_kernel(
                 undo = TURN_RIGHT if want == TURN_LEFT else TURN_LEFT
                 # Never undo the last turn when either heading is within a turn of the aim:
                 # the path (and so the aim) may depend on the heading and flip back and forth.
-                if (last_action[e] == undo and abs(delta) <= turn + tol
-                        and _unsafe(flags, e, s0, ax, ay, th, step_len, cell, half, size) == 0):
+                if (
+                    last_action[e] == undo
+                    and abs(delta) <= turn + tol
+                    and _unsafe(flags, e, s0, ax, ay, th, step_len, cell, half, size) == 0
+                ):
                     out[e] = MOVE_FORWARD
                 else:
                     out[e] = want
@@ -544,10 +656,14 @@ class FrontierExpert:
         self.seed = int(seed)
         size = int(math.ceil(map_size / cell / 2.0)) * 2
         self.spec = MapSpec(
-            cell=cell, size=size, floor_spacing=floor_spacing, climb=sim.max_climb + 0.05,
-            camera_height=sim.camera_height, inflate=sim.agent_radius + 0.5 * cell,
+            cell=cell,
+            size=size,
+            floor_spacing=floor_spacing,
+            climb=sim.max_climb + 0.05,
+            camera_height=sim.camera_height,
+            inflate=sim.agent_radius + 0.5 * cell,
             stop_radius=stop_radius,
-        )  # fmt: skip
+        )
         self.maps = LayeredMaps(self.num_envs, self.spec)
         self.focal = 0.5 * sim.width / math.tan(math.radians(sim.hfov) / 2.0)
         self.lookahead = float(lookahead)
@@ -594,9 +710,15 @@ class FrontierExpert:
         self.maps.reset(envs)
         for e in envs:  # an episode's actions depend on the seed and its observations only
             self._rngs[e] = np.random.default_rng(self.seed)
-        for arr, value in ((self._steps, 0), (self._last_action, -1), (self._goal_retry, 0),
-                           (self._spin, 0), (self._nudge, 0), (self._last_target, -1),
-                           (self._last_kind, KIND_NONE)):  # fmt: skip
+        for arr, value in (
+            (self._steps, 0),
+            (self._last_action, -1),
+            (self._goal_retry, 0),
+            (self._spin, 0),
+            (self._nudge, 0),
+            (self._last_target, -1),
+            (self._last_kind, KIND_NONE),
+        ):
             arr[envs] = value
         self._pitch[envs] = 0.0
         self._floor[envs] = 0.0
@@ -617,8 +739,10 @@ class FrontierExpert:
         cats = np.ascontiguousarray(categories, np.int32)
         foot = np.asarray(elevation, np.float64).reshape(n)
         if depth.shape[1:] != (sim.height, sim.width) or cats.shape != depth.shape:
-            raise ValueError(f"expected {sim.height}x{sim.width} images for {n} envs, got "
-                             f"depth {depth.shape} and categories {cats.shape}")  # fmt: skip
+            raise ValueError(
+                f"expected {sim.height}x{sim.width} images for {n} envs, got "
+                f"depth {depth.shape} and categories {cats.shape}"
+            )
         # A forward step that fell short hit something just ahead of the body: mark three
         # cells across its front (where exactly is unknown).
         moved = np.hypot(*(gps - self._last_gps).T)
@@ -635,13 +759,40 @@ class FrontierExpert:
             self._track_stairs(foot)
             pitch = self._pitch
         integrate_kernel(
-            depth, cats, gps, compass, foot, goal, bump_xy, bumped, CATEGORY_ID["stairs"],
-            m.height, m.low, m.flags, m.clear2, m.sem, m.goal_cells, self.focal, sim.depth_min,
-            sim.depth_max, sim.normalize_depth, spec.camera_height, spec.cell,
-            spec.floor_spacing, spec.band, spec.climb, spec.clear_cap, spec.stop_cells,
-            spec.fill_gap, sim.agent_radius, goal_pixels, new_goal, pitch, self.share_slots,
+            depth,
+            cats,
+            gps,
+            compass,
+            foot,
+            goal,
+            bump_xy,
+            bumped,
+            CATEGORY_ID["stairs"],
+            m.height,
+            m.low,
+            m.flags,
+            m.clear2,
+            m.sem,
+            m.goal_cells,
+            self.focal,
+            sim.depth_min,
+            sim.depth_max,
+            sim.normalize_depth,
+            spec.camera_height,
+            spec.cell,
+            spec.floor_spacing,
+            spec.band,
+            spec.climb,
+            spec.clear_cap,
+            spec.stop_cells,
+            spec.fill_gap,
+            sim.agent_radius,
+            goal_pixels,
+            new_goal,
+            pitch,
+            self.share_slots,
             self.weak_guesses,
-        )  # fmt: skip
+        )
         # Stuck: never farther than 0.3 m from here over the last `stuck_steps` steps.
         k = self.stuck_steps
         self._history[np.arange(n), self._steps % k] = gps
@@ -653,17 +804,54 @@ class FrontierExpert:
             self._history[e] = gps[e] + 1e3  # restart the window
         actions = np.zeros(n, np.int64)
         plan_kernel(
-            gps, compass, foot, goal, goal_pixels, new_goal, stuck, rand_turn, self._steps,
-            self._last_action, self._goal_retry, self._spin, self._nudge, self._last_target,
-            self._last_kind, m.height, m.flags, m.clear2, m.sem, m.goal_cells, self._offsets,
-            self._dist, self._parent, self._closed, self._ref, self._stamp, self._keys, self._vals,
-            self._path, spec.cell, spec.climb, spec.camera_height, spec.floor_spacing,
-            spec.inflate2, spec.clear_cap**2, self.probe_radius, self.lookahead,
-            sim.forward_step, math.radians(sim.turn_angle), self.max_pops, self.sight,
-            math.radians(self.keep_forward), actions,
-            self._drop if self.look_down else None, self._probe if self.look_down else None,
-            2.0, int(round(spec.band * 100.0)) if self.share_slots else 0,
-        )  # fmt: skip
+            gps,
+            compass,
+            foot,
+            goal,
+            goal_pixels,
+            new_goal,
+            stuck,
+            rand_turn,
+            self._steps,
+            self._last_action,
+            self._goal_retry,
+            self._spin,
+            self._nudge,
+            self._last_target,
+            self._last_kind,
+            m.height,
+            m.flags,
+            m.clear2,
+            m.sem,
+            m.goal_cells,
+            self._offsets,
+            self._dist,
+            self._parent,
+            self._closed,
+            self._ref,
+            self._stamp,
+            self._keys,
+            self._vals,
+            self._path,
+            spec.cell,
+            spec.climb,
+            spec.camera_height,
+            spec.floor_spacing,
+            spec.inflate2,
+            spec.clear_cap**2,
+            self.probe_radius,
+            self.lookahead,
+            sim.forward_step,
+            math.radians(sim.turn_angle),
+            self.max_pops,
+            self.sight,
+            math.radians(self.keep_forward),
+            actions,
+            self._drop if self.look_down else None,
+            self._probe if self.look_down else None,
+            2.0,
+            int(round(spec.band * 100.0)) if self.share_slots else 0,
+        )
         if self.look_down:
             actions = self._look(actions, foot)
         self._steps += 1

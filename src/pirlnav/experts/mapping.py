@@ -140,8 +140,9 @@ def _grow(box, s, i, j):
 
 
 @nb.njit(cache=True)
-def _put_all(height, low, box, e, i, j, h, stairs, bases, band, size, only_unknown,
-             flags=None, guess=0):  # fmt: skip
+def _put_all(
+    height, low, box, e, i, j, h, stairs, bases, band, size, only_unknown, flags=None, guess=0
+):
     """Record a point in every slot whose band holds it.
 
     Below a slot's floor plane only stairs belong to it: anything else there (the walls of
@@ -165,26 +166,73 @@ def _put_all(height, low, box, e, i, j, h, stairs, bases, band, size, only_unkno
 
 
 @nb.njit(cache=True)
-def _fill_segment(height, low, box, e, x0, y0, x1, y1, h, stairs, bases, band, cell, size,
-                  half, only_unknown, flags=None, guess=0):  # fmt: skip
+def _fill_segment(
+    height,
+    low,
+    box,
+    e,
+    x0,
+    y0,
+    x1,
+    y1,
+    h,
+    stairs,
+    bases,
+    band,
+    cell,
+    size,
+    half,
+    only_unknown,
+    flags=None,
+    guess=0,
+):
     """Record height h along the planar segment (x0, y0)-(x1, y1) (metres, map frame)."""
     n = int(math.ceil(math.hypot(x1 - x0, y1 - y0) / (0.5 * cell))) + 1
     for k in range(n + 1):
         t = k / n
         i = int(math.floor((x0 + t * (x1 - x0)) / cell)) + half
         j = int(math.floor((y0 + t * (y1 - y0)) / cell)) + half
-        _put_all(height, low, box, e, i, j, h, stairs, bases, band, size, only_unknown, flags,
-                 guess)  # fmt: skip
+        _put_all(
+            height, low, box, e, i, j, h, stairs, bases, band, size, only_unknown, flags, guess
+        )
 
 
 @nb.njit(cache=True, parallel=True)
 def integrate_kernel(
-    depth, cats, gps, compass, foot, goal, bump_xy, has_bump, stairs_id,
-    height, low, flags, clear2, sem, goal_cells,
-    focal, depth_min, depth_max, normalized, cam_h, cell, floor_spacing, band, climb,
-    clear_cap, stop_cells, fill_gap, body_radius, out_goal_pixels, out_new_goal, pitch=None,
-    share=False, weak=False,
-):  # fmt: skip
+    depth,
+    cats,
+    gps,
+    compass,
+    foot,
+    goal,
+    bump_xy,
+    has_bump,
+    stairs_id,
+    height,
+    low,
+    flags,
+    clear2,
+    sem,
+    goal_cells,
+    focal,
+    depth_min,
+    depth_max,
+    normalized,
+    cam_h,
+    cell,
+    floor_spacing,
+    band,
+    climb,
+    clear_cap,
+    stop_cells,
+    fill_gap,
+    body_radius,
+    out_goal_pixels,
+    out_new_goal,
+    pitch=None,
+    share=False,
+    weak=False,
+):
     """Fold one batch of observations into the maps (see the module docstring).
 
     `pitch` (N,) is each camera's tilt in radians (> 0 looks up); None: level cameras.
@@ -273,10 +321,28 @@ def integrate_kernel(
                     # On a flight, what stands within the body's height above the feet nearby
                     # is the stairwell's (its side walls), in every slot: below a slot's floor
                     # plane too, where it would else be dropped and the walls be unknown.
-                    wall = (share and on_flight and h - foot_cm > climb_cm
-                            and (x - gx) ** 2 + (y - gy) ** 2 <= 4.0)  # fmt: skip
-                    _put_all(height, low, box, e, i, j, h, k == stairs_id or wall, bases,
-                             band_cm, size, False, flags, seen)  # fmt: skip
+                    wall = (
+                        share
+                        and on_flight
+                        and h - foot_cm > climb_cm
+                        and (x - gx) ** 2 + (y - gy) ** 2 <= 4.0
+                    )
+                    _put_all(
+                        height,
+                        low,
+                        box,
+                        e,
+                        i,
+                        j,
+                        h,
+                        k == stairs_id or wall,
+                        bases,
+                        band_cm,
+                        size,
+                        False,
+                        flags,
+                        seen,
+                    )
         # Join floor-level points of neighbouring pixels: far floor rows are sparser than cells.
         for r in range(H):
             for c in range(W):
@@ -291,16 +357,50 @@ def integrate_kernel(
                     gap = math.hypot(px[r2, c2] - px[r, c], py[r2, c2] - py[r, c])
                     if cell < gap <= fill_gap:
                         st_ = cats[e, r, c] == stairs_id or cats[e, r2, c2] == stairs_id
-                        _fill_segment(height, low, box, e, px[r, c], py[r, c], px[r2, c2],
-                                      py[r2, c2], ph[r, c], st_, bases, band_cm, cell, size,
-                                      half, False, flags, guessed)  # fmt: skip
+                        _fill_segment(
+                            height,
+                            low,
+                            box,
+                            e,
+                            px[r, c],
+                            py[r, c],
+                            px[r2, c2],
+                            py[r2, c2],
+                            ph[r, c],
+                            st_,
+                            bases,
+                            band_cm,
+                            cell,
+                            size,
+                            half,
+                            False,
+                            flags,
+                            guessed,
+                        )
         # The floor between the feet and the lowest visible floor row, where still unknown.
         for c in range(W):
             r = H - 1
             if ok[r, c] and abs(ph[r, c] - foot_cm) <= fill_cm:
-                _fill_segment(height, low, box, e, gx, gy, px[r, c], py[r, c], foot_cm,
-                              cats[e, r, c] == stairs_id, bases, band_cm, cell, size, half,
-                              True, flags, guessed)  # fmt: skip
+                _fill_segment(
+                    height,
+                    low,
+                    box,
+                    e,
+                    gx,
+                    gy,
+                    px[r, c],
+                    py[r, c],
+                    foot_cm,
+                    cats[e, r, c] == stairs_id,
+                    bases,
+                    band_cm,
+                    cell,
+                    size,
+                    half,
+                    True,
+                    flags,
+                    guessed,
+                )
         # The agent's own cell is at its (known) elevation, and so is the rest of the body's
         # disc where still unknown (on stairs that guess may be a tread off; seeing corrects it).
         i0 = int(math.floor(gx / cell)) + half
@@ -320,8 +420,22 @@ def integrate_kernel(
                 if di * di + dj * dj <= (body_radius / cell) ** 2 + 0.5:
                     i = int(math.floor(x / cell)) + half
                     j = int(math.floor(y / cell)) + half
-                    _put_all(height, low, box, e, i, j, foot_cm, True, bases, band_cm, size,
-                             True, flags, guessed)  # fmt: skip
+                    _put_all(
+                        height,
+                        low,
+                        box,
+                        e,
+                        i,
+                        j,
+                        foot_cm,
+                        True,
+                        bases,
+                        band_cm,
+                        size,
+                        True,
+                        flags,
+                        guessed,
+                    )
         if has_bump[e]:
             for k in range(bump_xy.shape[1]):
                 i = int(math.floor(bump_xy[e, k, 0] / cell)) + half
@@ -337,8 +451,7 @@ def integrate_kernel(
                     _grow(box, s, box[s + 1, 1], box[s + 1, 3])
                 if box[s, 1] >= 0:
                     share_cm = bases[s + 1] - band_cm if s + 1 < L else 32767
-                    _derive(height, low, flags, clear2, e, s, box[s], climb, clear_cap,
-                            share_cm)  # fmt: skip
+                    _derive(height, low, flags, clear2, e, s, box[s], climb, clear_cap, share_cm)
         else:
             for s in range(L):
                 if box[s, 1] >= 0:

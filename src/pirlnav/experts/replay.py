@@ -46,8 +46,13 @@ class DemoReplayer(DemoCursor):
     them by house.
     """
 
-    def __init__(self, demos: DemoDataset, houses: list[House], config: EnvConfig | None = None,
-                 shuffle: bool = False):  # fmt: skip
+    def __init__(
+        self,
+        demos: DemoDataset,
+        houses: list[House],
+        config: EnvConfig | None = None,
+        shuffle: bool = False,
+    ):
         config = config or EnvConfig()
         self.demos = demos
         bad = np.flatnonzero(np.diff(demos.offsets) == 0)
@@ -66,8 +71,10 @@ class DemoReplayer(DemoCursor):
     def load_state_dict(self, state: dict) -> None:
         """Continue from a state_dict; the current observation is rendered again."""
         if "position" not in state["env"]:
-            raise ValueError("the replay state was saved by a frame-cache replayer (it holds no "
-                             "poses): resume with the frame cache on")  # fmt: skip
+            raise ValueError(
+                "the replay state was saved by a frame-cache replayer (it holds no "
+                "poses): resume with the frame cache on"
+            )
         self.env.load_state_dict(state["env"])
         self.step_in_demo = np.asarray(state["step_in_demo"]).copy()
         self.obs = self.env.observe()
@@ -87,15 +94,18 @@ class DemoReplayer(DemoCursor):
         if np.any(done != ended):
             e = int(np.flatnonzero(done != ended)[0])
             ep = self.demos.episodes.episodes[info["episode_index"][e]]
-            raise DemoFileError(f"demo {ep.episode_id} ({ep.scene_id}) does not replay: the "
-                                f"episode {'ended' if done[e] else 'goes on'} at step "
-                                f"{self.step_in_demo[e]} of {length[e]}")  # fmt: skip
+            raise DemoFileError(
+                f"demo {ep.episode_id} ({ep.scene_id}) does not replay: the "
+                f"episode {'ended' if done[e] else 'goes on'} at step "
+                f"{self.step_in_demo[e]} of {length[e]}"
+            )
         self.step_in_demo[done] = 0
         return obs, actions, done, info
 
 
-def verify_replay(demos: DemoDataset, houses: list[House], config: EnvConfig | None = None,
-                  atol: float = 1e-4) -> int:  # fmt: skip
+def verify_replay(
+    demos: DemoDataset, houses: list[House], config: EnvConfig | None = None, atol: float = 1e-4
+) -> int:
     """Replay every demo once and check poses and success against the recorded ones.
 
     Returns the number of demos checked; DemoFileError names the first that differs.
@@ -115,8 +125,10 @@ def verify_replay(demos: DemoDataset, houses: list[House], config: EnvConfig | N
                 got = np.array(trace[e])
                 ep = demos.episodes.episodes[i]
                 if got.shape != want.shape or not np.allclose(got, want, atol=atol):
-                    raise DemoFileError(f"demo {ep.episode_id} ({ep.scene_id}): replayed poses "
-                                        "differ from the recorded ones")  # fmt: skip
+                    raise DemoFileError(
+                        f"demo {ep.episode_id} ({ep.scene_id}): replayed poses "
+                        "differ from the recorded ones"
+                    )
                 if bool(info["success"][e]) != bool(demos.success[i]):
                     raise DemoFileError(f"demo {ep.episode_id}: replay success differs")
                 checked.add(i)

@@ -34,9 +34,26 @@ TURN_COST = 0.05
 # notice an edit there. Compiling takes about a second, once per process.
 @nb.njit(cache=False)
 def _sp_kernel(
-    house, pos, yaw, dist, field_offset, fields, dims, offset, height, navigable, origin, vs,
-    climb, vertical, success_distance, forward_step, turn, turn_cost, out,
-):  # fmt: skip
+    house,
+    pos,
+    yaw,
+    dist,
+    field_offset,
+    fields,
+    dims,
+    offset,
+    height,
+    navigable,
+    origin,
+    vs,
+    climb,
+    vertical,
+    success_distance,
+    forward_step,
+    turn,
+    turn_cost,
+    out,
+):
     n_turns = int(round(2.0 * math.pi / turn))
     for e in range(house.shape[0]):
         if dist[e] < success_distance:
@@ -47,13 +64,38 @@ def _sp_kernel(
         for j in range(n_turns):
             kk = j - (n_turns - 1) // 2  # turns to the left (> 0) or right (< 0)
             x, y, z, moved = forward_move(
-                k, pos[e, 0], pos[e, 1], pos[e, 2], yaw[e] + kk * turn, forward_step, dims,
-                offset, height, navigable, origin, vs, climb,
-            )  # fmt: skip
+                k,
+                pos[e, 0],
+                pos[e, 1],
+                pos[e, 2],
+                yaw[e] + kk * turn,
+                forward_step,
+                dims,
+                offset,
+                height,
+                navigable,
+                origin,
+                vs,
+                climb,
+            )
             if moved <= 0.0:
                 continue
-            d = point_distance(k, x, y, z, fields, field_offset[e], dims, offset, height,
-                               navigable, origin, vs, climb, vertical)  # fmt: skip
+            d = point_distance(
+                k,
+                x,
+                y,
+                z,
+                fields,
+                field_offset[e],
+                dims,
+                offset,
+                height,
+                navigable,
+                origin,
+                vs,
+                climb,
+                vertical,
+            )
             score = d + turn_cost * abs(kk)
             if score < best_score:
                 best_k, best_score = kk, score
@@ -78,9 +120,24 @@ class ShortestPathExpert:
         dist = geodesic_distance(bank, env.house, env.position, env.fields, env.field_offset)
         out = np.empty(env.num_envs, np.int64)
         _sp_kernel(
-            env.house, env.position, env.yaw, dist, env.field_offset, env.fields, bank.dims,
-            bank.offset, bank.height, bank.navigable, bank.origin, bank.voxel_size, bank.climb,
-            bank.vertical, env.config.task.success_distance, sim.forward_step, math.radians(sim.turn_angle),
-            self.turn_cost, out,
-        )  # fmt: skip
+            env.house,
+            env.position,
+            env.yaw,
+            dist,
+            env.field_offset,
+            env.fields,
+            bank.dims,
+            bank.offset,
+            bank.height,
+            bank.navigable,
+            bank.origin,
+            bank.voxel_size,
+            bank.climb,
+            bank.vertical,
+            env.config.task.success_distance,
+            sim.forward_step,
+            math.radians(sim.turn_angle),
+            self.turn_cost,
+            out,
+        )
         return out

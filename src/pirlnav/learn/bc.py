@@ -104,8 +104,10 @@ class BCConfig:
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
         if self.num_envs % self.num_minibatches:
-            raise ValueError(f"num_envs ({self.num_envs}) must be a multiple of "
-                             f"num_minibatches ({self.num_minibatches})")  # fmt: skip
+            raise ValueError(
+                f"num_envs ({self.num_envs}) must be a multiple of "
+                f"num_minibatches ({self.num_minibatches})"
+            )
         if self.optimizer not in ("adam", "adamw"):
             raise ValueError(f"optimizer must be adam or adamw, got {self.optimizer!r}")
         if not self.lr > 0:
@@ -133,18 +135,28 @@ def inflection_coefficient(demos: DemoDataset, override: float | None = None) ->
     return override or float(demos.meta.get("inflection_coefficient", 1.0))
 
 
-def step_weights(first: np.ndarray, labels: np.ndarray, prev_labels: np.ndarray, coef: float,
-                 stop_weight: float | None = None) -> np.ndarray:  # fmt: skip
+def step_weights(
+    first: np.ndarray,
+    labels: np.ndarray,
+    prev_labels: np.ndarray,
+    coef: float,
+    stop_weight: float | None = None,
+) -> np.ndarray:
     """Loss weights (N,) of one step: `coef` on an episode's first step and where the label
     changes (an inflection), 1 elsewhere; `stop_weight`, when given, on STOP labels."""
     w = np.where(first | (labels != prev_labels), coef, 1.0)
     return w if stop_weight is None else np.where(labels == STOP, stop_weight, w)
 
 
-def replay_rollout(replayer: DemoReplayer | CachedReplayer, steps: int, coef: float,
-                   stop_weight: float | None = None, semantic: bool = False,
-                   keys: tuple[str, ...] = OBS_KEYS,
-                   distance: bool = False) -> dict[str, np.ndarray]:  # fmt: skip
+def replay_rollout(
+    replayer: DemoReplayer | CachedReplayer,
+    steps: int,
+    coef: float,
+    stop_weight: float | None = None,
+    semantic: bool = False,
+    keys: tuple[str, ...] = OBS_KEYS,
+    distance: bool = False,
+) -> dict[str, np.ndarray]:
     """`steps` steps of teacher-forced demo replay: observations `keys` (T, N, ...; give the
     policy's `obs_keys` to keep only what it reads), labels, previous actions, masks (0 where a
     demo starts) and inflection weights (coef on the first step of a demo and where the action
@@ -163,9 +175,12 @@ def replay_rollout(replayer: DemoReplayer | CachedReplayer, steps: int, coef: fl
         masks.append(~first)
         weights.append(step_weights(first, a, p, coef, stop_weight))
     batch = {k: np.stack([o[k] for o in obs_t]) for k in obs_t[0]}
-    batch.update(labels=np.stack(labels), prev_actions=np.stack(prev),
-                 masks=np.stack(masks).astype(np.float32),
-                 weights=np.stack(weights).astype(np.float32))  # fmt: skip
+    batch.update(
+        labels=np.stack(labels),
+        prev_actions=np.stack(prev),
+        masks=np.stack(masks).astype(np.float32),
+        weights=np.stack(weights).astype(np.float32),
+    )
     return batch
 
 
@@ -200,10 +215,16 @@ def _columns(value: np.ndarray | Tensor, envs: np.ndarray, key: str, device) -> 
     return value.to(device=device, dtype=BATCH_DTYPES[key])
 
 
-def bc_loss(policy, batch: Mapping[str, np.ndarray | Tensor], envs: np.ndarray,
-            hidden: torch.Tensor, generator: torch.Generator | None = None,
-            amp: bool = False, semantic_head: SemanticHead | None = None,
-            distance: bool = False):  # fmt: skip
+def bc_loss(
+    policy,
+    batch: Mapping[str, np.ndarray | Tensor],
+    envs: np.ndarray,
+    hidden: torch.Tensor,
+    generator: torch.Generator | None = None,
+    amp: bool = False,
+    semantic_head: SemanticHead | None = None,
+    distance: bool = False,
+):
     """Inflection-weighted cross-entropy of `policy` on the envs `envs` of a replayed batch,
     from recurrent state `hidden`: (loss, logits (T, n, A), labels (T, n), final hidden,
     auxiliary losses). The last is a dict the caller weighs and adds: with `semantic_head`,
@@ -224,11 +245,13 @@ def bc_loss(policy, batch: Mapping[str, np.ndarray | Tensor], envs: np.ndarray,
         logits, _, hidden, state = policy.heads_and_state(x, t["masks"], hidden)
         if semantic:
             features = x[..., : policy.cfg.visual_size].flatten(0, 1)
-            aux["semantic"] = semantic_loss(semantic_head, features,
-                                            t["semantic_targets"].flatten(0, 1))  # fmt: skip
+            aux["semantic"] = semantic_loss(
+                semantic_head, features, t["semantic_targets"].flatten(0, 1)
+            )
         if distance:
             aux["distance"], aux["distance_error_m"] = distance_loss(
-                policy.goal_distance(state), t["distance_targets"])
+                policy.goal_distance(state), t["distance_targets"]
+            )
     logits = logits.float()
     loss = weighted_cross_entropy(logits, t["labels"], t["weights"])
     return loss, logits, t["labels"], hidden, aux
@@ -239,8 +262,9 @@ def sim_config(policy_cfg) -> SimConfig:
     return SimConfig(height=policy_cfg.image_size, width=policy_cfg.image_size)
 
 
-def bc_frame_cache(cfg: BCConfig, demos: DemoDataset, houses: list[House],
-                   root) -> FrameCache | None:  # fmt: skip
+def bc_frame_cache(
+    cfg: BCConfig, demos: DemoDataset, houses: list[House], root
+) -> FrameCache | None:
     """The frame cache BC with `cfg` reads (under `root`, built when missing); None when
     `cfg.frame_cache` is off or the cache would not fit on the disk (BC then replays)."""
     from pirlnav.learn.demo_frames import frame_cache
@@ -250,8 +274,15 @@ def bc_frame_cache(cfg: BCConfig, demos: DemoDataset, houses: list[House],
     if not cfg.frame_cache:
         return None
     pcfg = preset(cfg.preset, cfg.policy)  # its image size and inputs (no head changes them)
-    return frame_cache(demos, houses, sim_config(pcfg), obs_keys_of(pcfg), cfg.semantic_aux > 0,
-                       cfg.distance_aux > 0, root)  # fmt: skip
+    return frame_cache(
+        demos,
+        houses,
+        sim_config(pcfg),
+        obs_keys_of(pcfg),
+        cfg.semantic_aux > 0,
+        cfg.distance_aux > 0,
+        root,
+    )
 
 
 class BCTrainer:
@@ -259,17 +290,25 @@ class BCTrainer:
 
     progress_name = "bc"
 
-    def __init__(self, cfg: BCConfig, demos: DemoDataset, houses: list[House],
-                 run: RunDir | None = None, frames: FrameCache | None = None):  # fmt: skip
+    def __init__(
+        self,
+        cfg: BCConfig,
+        demos: DemoDataset,
+        houses: list[House],
+        run: RunDir | None = None,
+        frames: FrameCache | None = None,
+    ):
         """`frames`: the demos' frame cache (`demo_frames.frame_cache`, made for this policy's
         image size and `frame_names`); None replays the demos through the simulator."""
         self._setup(cfg, run)
         if frames is None:
-            self.replayer = DemoReplayer(demos, houses, self.env_config(),
-                                         shuffle=cfg.shuffle_demos)  # fmt: skip
+            self.replayer = DemoReplayer(
+                demos, houses, self.env_config(), shuffle=cfg.shuffle_demos
+            )
         else:
-            self.replayer = CachedReplayer(demos, frames, cfg.num_envs, cfg.seed,
-                                           shuffle=cfg.shuffle_demos)  # fmt: skip
+            self.replayer = CachedReplayer(
+                demos, frames, cfg.num_envs, cfg.seed, shuffle=cfg.shuffle_demos
+            )
         self.coef = inflection_coefficient(demos, cfg.inflection_coef)
 
     def _setup(self, cfg: BCConfig, run: RunDir | None) -> None:
@@ -301,8 +340,9 @@ class BCTrainer:
         self.to_device = HostToDevice(self.device)
         opt = torch.optim.AdamW if cfg.optimizer == "adamw" else torch.optim.Adam
         # fused: one kernel for all parameters, ~6 ms less per step on CPU for small models
-        self.optimizer = opt(params, lr=cfg.lr, eps=cfg.eps, weight_decay=cfg.weight_decay,
-                             fused=True)  # fmt: skip
+        self.optimizer = opt(
+            params, lr=cfg.lr, eps=cfg.eps, weight_decay=cfg.weight_decay, fused=True
+        )
         self.num_updates = math.ceil(cfg.total_steps / (cfg.num_envs * cfg.rollout_length))
         self.scheduler = torch.optim.lr_scheduler.LambdaLR(
             self.optimizer, lambda u: max(0.0, 1.0 - u / self.num_updates)
@@ -315,8 +355,9 @@ class BCTrainer:
 
     def env_config(self) -> EnvConfig:
         """The envs' settings: the policy's image size, cfg.num_envs envs, cfg.seed."""
-        return EnvConfig(sim=sim_config(self.policy_cfg), num_envs=self.cfg.num_envs,
-                         seed=self.cfg.seed)  # fmt: skip
+        return EnvConfig(
+            sim=sim_config(self.policy_cfg), num_envs=self.cfg.num_envs, seed=self.cfg.seed
+        )
 
     @property
     def steps_per_update(self) -> int:
@@ -325,9 +366,15 @@ class BCTrainer:
 
     def collect(self) -> dict[str, np.ndarray]:
         """One rollout of demo replay: observations, labels, previous actions, masks, weights."""
-        return replay_rollout(self.replayer, self.cfg.rollout_length, self.coef,
-                              self.cfg.stop_weight, self.semantic_head is not None,
-                              self.policy.obs_keys, self.cfg.distance_aux > 0)  # fmt: skip
+        return replay_rollout(
+            self.replayer,
+            self.cfg.rollout_length,
+            self.coef,
+            self.cfg.stop_weight,
+            self.semantic_head is not None,
+            self.policy.obs_keys,
+            self.cfg.distance_aux > 0,
+        )
 
     def learn(self, batch: Mapping[str, np.ndarray | Tensor]) -> dict[str, float]:
         """Gradient steps on one rollout, one per minibatch of envs."""
@@ -343,7 +390,13 @@ class BCTrainer:
         losses, accs, auxes = [], [], []
         for mb in np.array_split(envs, cfg.num_minibatches):
             loss, logits, labels, hidden, aux = bc_loss(
-                self.policy, batch, mb, self.hidden[:, mb], self.augment_rng, cfg.amp, head,
+                self.policy,
+                batch,
+                mb,
+                self.hidden[:, mb],
+                self.augment_rng,
+                cfg.amp,
+                head,
                 distance,
             )
             self.optimizer.zero_grad(set_to_none=True)
@@ -364,10 +417,16 @@ class BCTrainer:
         self.scheduler.step()
         self.update += 1
         self.steps += self.steps_per_update
-        out = {"loss": float(np.mean(losses_)), "accuracy": float(np.mean(accs_)),
-               "lr": float(self.optimizer.param_groups[0]["lr"])}  # fmt: skip
-        names = {"semantic": "semantic_loss", "distance": "distance_loss",
-                 "distance_error_m": "distance_error_m"}  # fmt: skip
+        out = {
+            "loss": float(np.mean(losses_)),
+            "accuracy": float(np.mean(accs_)),
+            "lr": float(self.optimizer.param_groups[0]["lr"]),
+        }
+        names = {
+            "semantic": "semantic_loss",
+            "distance": "distance_loss",
+            "distance_error_m": "distance_error_m",
+        }
         for k in auxes[0]:
             out[names[k]] = float(torch.stack([a[k] for a in auxes]).mean())
         return out
@@ -385,8 +444,11 @@ class BCTrainer:
         return {
             "policy": self.policy.state_dict(),
             "policy_config": asdict(self.policy_cfg),
-            **({"semantic_head": self.semantic_head.state_dict()}
-               if self.semantic_head is not None else {}),
+            **(
+                {"semantic_head": self.semantic_head.state_dict()}
+                if self.semantic_head is not None
+                else {}
+            ),
             "bc_config": asdict(self.cfg),
             "optimizer": self.optimizer.state_dict(),
             "scheduler": self.scheduler.state_dict(),
@@ -416,12 +478,21 @@ class BCTrainer:
         """Train to total_steps (or `max_updates` more updates), logging and checkpointing."""
         from tqdm import tqdm
 
-        bar = tqdm(total=self.num_updates * self.steps_per_update, initial=self.steps,
-                   unit="step", unit_scale=True, desc=self.progress_name, dynamic_ncols=True,
-                   disable=None if progress else True)  # fmt: skip
+        bar = tqdm(
+            total=self.num_updates * self.steps_per_update,
+            initial=self.steps,
+            unit="step",
+            unit_scale=True,
+            desc=self.progress_name,
+            dynamic_ncols=True,
+            disable=None if progress else True,
+        )
         metrics: dict[str, float] = {}
-        stop = self.num_updates if max_updates is None else min(self.num_updates,
-                                                                self.update + max_updates)  # fmt: skip
+        stop = (
+            self.num_updates
+            if max_updates is None
+            else min(self.num_updates, self.update + max_updates)
+        )
         while self.update < stop:
             t0 = time.perf_counter()
             metrics = self.learn(self.collect())

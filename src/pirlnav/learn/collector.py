@@ -28,9 +28,18 @@ from pirlnav.task.env import ObjectNavEnv
 class RolloutCollector:
     """N envs of one worker acting with a policy into a `RolloutStorage`."""
 
-    def __init__(self, env: ObjectNavEnv, policy: ObjectNavPolicy, rollout_length: int,
-                 cache_features: bool, with_bc: bool, generator: torch.Generator,
-                 success_window: int, device: torch.device, amp: bool = False):  # fmt: skip
+    def __init__(
+        self,
+        env: ObjectNavEnv,
+        policy: ObjectNavPolicy,
+        rollout_length: int,
+        cache_features: bool,
+        with_bc: bool,
+        generator: torch.Generator,
+        success_window: int,
+        device: torch.device,
+        amp: bool = False,
+    ):
         self.env, self.device, self.amp = env, device, amp
         self.generator = generator  # CPU: action sampling (shared with the updater's shuffles)
         self.cache_features = cache_features
@@ -44,10 +53,16 @@ class RolloutCollector:
         self.prev_actions = torch.zeros(n, dtype=torch.long, device=device)
         self.masks = torch.zeros(n, device=device)
         self.storage = RolloutStorage(
-            rollout_length, n, self.hidden, cfg.image_size,
-            policy.rnn_input_size if cache_features else None, self.obs_keys,
-            cfg.num_actions, with_bc, device,
-        )  # fmt: skip
+            rollout_length,
+            n,
+            self.hidden,
+            cfg.image_size,
+            policy.rnn_input_size if cache_features else None,
+            self.obs_keys,
+            cfg.num_actions,
+            with_bc,
+            device,
+        )
         self.episodes: deque = deque(maxlen=success_window)
 
     def policy_obs(self) -> dict[str, torch.Tensor]:
@@ -56,8 +71,9 @@ class RolloutCollector:
         return self.to_device({k: self.obs[k] for k in keys}, {k: OBS_DTYPES[k] for k in keys})
 
     @torch.no_grad()
-    def collect(self, policy: ObjectNavPolicy, bc_policy: ObjectNavPolicy | None, workers,
-                update: int) -> dict[str, float]:  # fmt: skip
+    def collect(
+        self, policy: ObjectNavPolicy, bc_policy: ObjectNavPolicy | None, workers, update: int
+    ) -> dict[str, float]:
         """One rollout (maybe preempted by `workers`); returns finished-episode counts, the
         steps collected and the seconds spent in the env."""
         st = self.storage
@@ -74,13 +90,18 @@ class RolloutCollector:
             probs = torch.softmax(logits, -1)
             action_cpu = torch.multinomial(probs.cpu(), 1, generator=self.generator)[:, 0]
             action = action_cpu.to(self.device, non_blocking=True)
-            step = {"prev_actions": self.prev_actions, "masks": self.masks, "actions": action,
-                    "logprobs": torch.log(probs.gather(1, action[:, None])[:, 0]),
-                    "values": value}  # fmt: skip
+            step = {
+                "prev_actions": self.prev_actions,
+                "masks": self.masks,
+                "actions": action,
+                "logprobs": torch.log(probs.gather(1, action[:, None])[:, 0]),
+                "values": value,
+            }
             if bc_policy is not None:
                 with autocast(self.device, self.amp):
-                    bc_logits, _, self.bc_hidden = bc_policy.heads(x[None], self.masks[None],
-                                                                   self.bc_hidden)  # fmt: skip
+                    bc_logits, _, self.bc_hidden = bc_policy.heads(
+                        x[None], self.masks[None], self.bc_hidden
+                    )
                 step["bc_logits"] = bc_logits[0].float()
             step.update({"features": x} if self.cache_features else {k: obs[k] for k in st.obs})
             t_env = time.perf_counter()
@@ -92,8 +113,9 @@ class RolloutCollector:
             self.prev_actions = action
             self.masks = torch.from_numpy((~done).astype(np.float32)).to(self.device)
             for e in np.flatnonzero(done):
-                self.episodes.append((float(info["success"][e]), float(info["spl"][e]),
-                                      float(info["soft_spl"][e])))  # fmt: skip
+                self.episodes.append(
+                    (float(info["success"][e]), float(info["spl"][e]), float(info["soft_spl"][e]))
+                )
             done_eps += int(done.sum())
             succ += int(info["success"][done].sum())
         workers.finish_rollout(update)

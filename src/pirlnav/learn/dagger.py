@@ -69,8 +69,7 @@ class ExpertRelabeller:
         from pirlnav.experts.frontier import FE_STYLES, FrontierExpert
 
         self.env, self.beta, self.seed = env, float(beta), int(seed)
-        self.expert = FrontierExpert(env.num_envs, env.config.sim, seed=seed,
-                                     **FE_STYLES[fe_style])  # fmt: skip
+        self.expert = FrontierExpert(env.num_envs, env.config.sim, seed=seed, **FE_STYLES[fe_style])
         self.episodes: deque = deque(maxlen=100)  # success of the last finished episodes
         self.restart(seed)
 
@@ -94,8 +93,9 @@ class ExpertRelabeller:
         self._labelled = True
         return self.expert.act(obs, env.semantic_category(obs["semantic"]), elevation)
 
-    def step(self, labels: np.ndarray, policy_actions: np.ndarray
-             ) -> tuple[np.ndarray, np.ndarray, dict]:  # fmt: skip
+    def step(
+        self, labels: np.ndarray, policy_actions: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, dict]:
         """Take each env's expert action (probability beta) or policy action; returns the
         actions taken, done and the env's info."""
         if not self._labelled:
@@ -124,8 +124,14 @@ class DaggerTrainer(BCTrainer):
 
     progress_name = "dagger"
 
-    def __init__(self, cfg: DaggerConfig, dataset: EpisodeDataset, houses: list[House],
-                 init_state: dict | None = None, run: RunDir | None = None):  # fmt: skip
+    def __init__(
+        self,
+        cfg: DaggerConfig,
+        dataset: EpisodeDataset,
+        houses: list[House],
+        init_state: dict | None = None,
+        run: RunDir | None = None,
+    ):
         self._setup(cfg, run)
         if init_state is not None:
             from pirlnav.policy.net import load_policy_weights
@@ -152,27 +158,38 @@ class DaggerTrainer(BCTrainer):
             keys = policy.obs_keys
             t_obs = self.to_device({k: obs[k] for k in keys}, {k: OBS_DTYPES[k] for k in keys})
             m = torch.from_numpy(mask).to(device)
-            logits, _, hidden = policy(t_obs, torch.from_numpy(rel.prev_actions).to(device), m,
-                                       hidden)  # fmt: skip
+            logits, _, hidden = policy(
+                t_obs, torch.from_numpy(rel.prev_actions).to(device), m, hidden
+            )
             probs = torch.softmax(logits.float(), -1).cpu()
             action = torch.multinomial(probs, 1, generator=self.act_rng)[:, 0].numpy()
-            obs_t.append(observed(rel.env, obs, self.semantic_head is not None, keys,
-                                  self.cfg.distance_aux > 0))  # fmt: skip
+            obs_t.append(
+                observed(
+                    rel.env, obs, self.semantic_head is not None, keys, self.cfg.distance_aux > 0
+                )
+            )
             labels.append(label)
             prev.append(rel.prev_actions.copy())
             masks.append(mask)
-            weights.append(step_weights(rel.first, label, rel.prev_labels, self.coef,
-                                        self.cfg.stop_weight))  # fmt: skip
+            weights.append(
+                step_weights(rel.first, label, rel.prev_labels, self.coef, self.cfg.stop_weight)
+            )
             taken, _, _ = rel.step(label, action)
             overridden += int(np.sum(taken != action))
             agree += int(np.sum(action == label))
         batch = {k: np.stack([o[k] for o in obs_t]) for k in obs_t[0]}
-        batch.update(labels=np.stack(labels), prev_actions=np.stack(prev),
-                     masks=np.stack(masks), weights=np.stack(weights).astype(np.float32))
+        batch.update(
+            labels=np.stack(labels),
+            prev_actions=np.stack(prev),
+            masks=np.stack(masks),
+            weights=np.stack(weights).astype(np.float32),
+        )
         steps = self.steps_per_update
-        self._collect_stats = {"sampled_agreement": agree / steps,
-                               "expert_overrides": overridden / steps,
-                               "train_success": rel.success_rate()}  # fmt: skip
+        self._collect_stats = {
+            "sampled_agreement": agree / steps,
+            "expert_overrides": overridden / steps,
+            "train_success": rel.success_rate(),
+        }
         return batch
 
     def learn(self, batch) -> dict[str, float]:

@@ -44,8 +44,13 @@ CODE_PACKAGES = ("sim", "task")
 """The subpackages whose source makes the frames (renderer, motion, sensors, goals)."""
 
 
-def observed(env, obs: Mapping[str, np.ndarray], semantic: bool,
-             keys: tuple[str, ...], distance: bool = False) -> dict[str, np.ndarray]:  # fmt: skip
+def observed(
+    env,
+    obs: Mapping[str, np.ndarray],
+    semantic: bool,
+    keys: tuple[str, ...],
+    distance: bool = False,
+) -> dict[str, np.ndarray]:
     """What a batch keeps of one step's observations: `keys` (the policy's), with `semantic`
     the frames' `semantic_targets` (from the env's instance-to-category tables), and with
     `distance` the `distance_targets`: each env's geodesic distance (m) to the goal from the
@@ -93,8 +98,10 @@ def demos_digest(demos: DemoDataset) -> str:
     for a in (demos.actions, demos.offsets, demos.positions, demos.yaws):
         h.update(np.ascontiguousarray(a).tobytes())
     eps = demos.episodes
-    episodes = [[e.scene_id, [float(x) for x in e.start_position], float(e.start_yaw),
-                 e.object_category] for e in eps.episodes]  # fmt: skip
+    episodes = [
+        [e.scene_id, [float(x) for x in e.start_position], float(e.start_yaw), e.object_category]
+        for e in eps.episodes
+    ]
     h.update(json.dumps(episodes).encode())
     for e in {(e.scene_id, e.object_category): e for e in eps.episodes}.values():
         for g in eps.goals_of(e):
@@ -105,8 +112,13 @@ def demos_digest(demos: DemoDataset) -> str:
 
 def frames_key(demos: DemoDataset, sim: SimConfig, names: tuple[str, ...]) -> dict:
     """What a cache's frames are made from (its key.json)."""
-    return {"demos": demos_digest(demos), "frames": int(demos.offsets[-1]),
-            "sim": asdict(sim), "arrays": list(names), "code": code_digest()}  # fmt: skip
+    return {
+        "demos": demos_digest(demos),
+        "frames": int(demos.offsets[-1]),
+        "sim": asdict(sim),
+        "arrays": list(names),
+        "code": code_digest(),
+    }
 
 
 def key_digest(key: dict) -> str:
@@ -124,8 +136,9 @@ class FrameCache:
     def __init__(self, folder: str | os.PathLike):
         self.folder = Path(folder)
         self.key = json.loads((self.folder / "key.json").read_text())
-        self.arrays = {n: np.load(self.folder / f"{n}.npy", mmap_mode="r")
-                       for n in self.key["arrays"]}  # fmt: skip
+        self.arrays = {
+            n: np.load(self.folder / f"{n}.npy", mmap_mode="r") for n in self.key["arrays"]
+        }
 
     @property
     def nbytes(self) -> int:
@@ -137,8 +150,14 @@ class FrameCache:
         return {n: np.asarray(self.arrays[n][rows]) for n in names}
 
 
-def _sample_frame(demos: DemoDataset, houses: list[House], sim: SimConfig,
-                  keys: tuple[str, ...], semantic: bool, distance: bool) -> dict:  # fmt: skip
+def _sample_frame(
+    demos: DemoDataset,
+    houses: list[House],
+    sim: SimConfig,
+    keys: tuple[str, ...],
+    semantic: bool,
+    distance: bool,
+) -> dict:
     rep = DemoReplayer(demos.subset([0]), houses, EnvConfig(sim=sim, num_envs=1))
     return demo_frame(rep, keys, semantic, distance)
 
@@ -148,9 +167,16 @@ def cache_bytes(frame: Mapping[str, np.ndarray], total: int) -> int:
     return total * sum(a[0].nbytes for a in frame.values())
 
 
-def build_frame_cache(demos: DemoDataset, houses: list[House], sim: SimConfig,
-                      keys: tuple[str, ...], semantic: bool, distance: bool, folder: Path,
-                      progress: bool = True) -> FrameCache:  # fmt: skip
+def build_frame_cache(
+    demos: DemoDataset,
+    houses: list[House],
+    sim: SimConfig,
+    keys: tuple[str, ...],
+    semantic: bool,
+    distance: bool,
+    folder: Path,
+    progress: bool = True,
+) -> FrameCache:
     """Render every step of every demo once into `folder` (made complete or not at all)."""
     from tqdm import tqdm
 
@@ -164,12 +190,24 @@ def build_frame_cache(demos: DemoDataset, houses: list[House], sim: SimConfig,
     try:
         rep = DemoReplayer(demos, houses, EnvConfig(sim=sim, num_envs=min(BUILD_ENVS, len(demos))))
         first = demo_frame(rep, keys, semantic, distance)
-        out = {n: np.lib.format.open_memmap(tmp / f"{n}.npy", mode="w+", dtype=first[n].dtype,
-                                            shape=(total, *first[n].shape[1:]))
-               for n in names}  # fmt: skip
+        out = {
+            n: np.lib.format.open_memmap(
+                tmp / f"{n}.npy",
+                mode="w+",
+                dtype=first[n].dtype,
+                shape=(total, *first[n].shape[1:]),
+            )
+            for n in names
+        }
         filled = np.zeros(total, bool)
-        bar = tqdm(total=total, unit="frame", unit_scale=True, desc="frame cache",
-                   dynamic_ncols=True, disable=None if progress else True)  # fmt: skip
+        bar = tqdm(
+            total=total,
+            unit="frame",
+            unit_scale=True,
+            desc="frame cache",
+            dynamic_ncols=True,
+            disable=None if progress else True,
+        )
         frame = first
         while True:
             rows = demos.offsets[rep.episode_index] + rep.step_in_demo
@@ -197,9 +235,17 @@ def build_frame_cache(demos: DemoDataset, houses: list[House], sim: SimConfig,
     return FrameCache(folder)
 
 
-def frame_cache(demos: DemoDataset, houses: list[House], sim: SimConfig, keys: tuple[str, ...],
-                semantic: bool, distance: bool, root: str | os.PathLike, out=None,
-                progress: bool = True) -> FrameCache | None:  # fmt: skip
+def frame_cache(
+    demos: DemoDataset,
+    houses: list[House],
+    sim: SimConfig,
+    keys: tuple[str, ...],
+    semantic: bool,
+    distance: bool,
+    root: str | os.PathLike,
+    out=None,
+    progress: bool = True,
+) -> FrameCache | None:
     """The cache of these demos' frames under `root`: opened when made already, built when not;
     None (with one line on `out` saying why) when it would not fit on the disk."""
     out = out or sys.stdout
@@ -207,16 +253,23 @@ def frame_cache(demos: DemoDataset, houses: list[House], sim: SimConfig, keys: t
     folder = Path(root) / key_digest(frames_key(demos, sim, names))
     if (folder / "key.json").is_file():
         return FrameCache(folder)
-    need = cache_bytes(_sample_frame(demos, houses, sim, keys, semantic, distance),
-                       int(demos.offsets[-1]))  # fmt: skip
+    need = cache_bytes(
+        _sample_frame(demos, houses, sim, keys, semantic, distance), int(demos.offsets[-1])
+    )
     Path(root).mkdir(parents=True, exist_ok=True)
     free = shutil.disk_usage(root).free
     if need + DISK_MARGIN > free:
-        print(f"frame cache: {need / 2**30:.1f} GiB would not fit in {root} "
-              f"({free / 2**30:.1f} GiB free); BC replays the demos instead", file=out)  # fmt: skip
+        print(
+            f"frame cache: {need / 2**30:.1f} GiB would not fit in {root} "
+            f"({free / 2**30:.1f} GiB free); BC replays the demos instead",
+            file=out,
+        )
         return None
-    print(f"frame cache: rendering {int(demos.offsets[-1]):,} demo frames once into {folder} "
-          f"({need / 2**30:.2f} GiB)", file=out)  # fmt: skip
+    print(
+        f"frame cache: rendering {int(demos.offsets[-1]):,} demo frames once into {folder} "
+        f"({need / 2**30:.2f} GiB)",
+        file=out,
+    )
     return build_frame_cache(demos, houses, sim, keys, semantic, distance, folder, progress)
 
 
@@ -224,8 +277,14 @@ class CachedReplayer(DemoCursor):
     """N envs walking through demos as `DemoReplayer` does (same episode queue, same order),
     reading each step's frame from a FrameCache instead of rendering it."""
 
-    def __init__(self, demos: DemoDataset, cache: FrameCache, num_envs: int, seed: int | None,
-                 shuffle: bool = False):  # fmt: skip
+    def __init__(
+        self,
+        demos: DemoDataset,
+        cache: FrameCache,
+        num_envs: int,
+        seed: int | None,
+        shuffle: bool = False,
+    ):
         if cache.key["frames"] != int(demos.offsets[-1]):
             raise ValueError(f"{cache.folder}: a cache of other demos")
         self.demos, self.cache = demos, cache
@@ -250,16 +309,19 @@ class CachedReplayer(DemoCursor):
 
     def state_dict(self) -> dict:
         """DemoReplayer's state keys that say where each env is (resume, with or without env)."""
-        return {"env": {"episode_index": self.episode_index.copy(), **self.queue.state_dict()},
-                "step_in_demo": self.step_in_demo.copy()}  # fmt: skip
+        return {
+            "env": {"episode_index": self.episode_index.copy(), **self.queue.state_dict()},
+            "step_in_demo": self.step_in_demo.copy(),
+        }
 
     def load_state_dict(self, state: dict) -> None:
         """Continue from a state_dict of either replayer."""
         env = state["env"]
         index = np.asarray(env["episode_index"], np.int64)
         if index.shape != self.episode_index.shape:
-            raise ValueError(f"replayer state has {len(index)} envs, expected "
-                             f"{len(self.episode_index)}")  # fmt: skip
+            raise ValueError(
+                f"replayer state has {len(index)} envs, expected {len(self.episode_index)}"
+            )
         self.episode_index = index.copy()
         self.queue.load_state_dict(env)
         self.step_in_demo = np.asarray(state["step_in_demo"], np.int64).copy()

@@ -59,15 +59,17 @@ class ForcedStep:
 
 
 @torch.no_grad()
-def teacher_forced(policy, demos: DemoDataset, houses: list[House],
-                   num_envs: int = 16) -> Iterator[ForcedStep]:  # fmt: skip
+def teacher_forced(
+    policy, demos: DemoDataset, houses: list[House], num_envs: int = 16
+) -> Iterator[ForcedStep]:
     """Replay every demo once with teacher forcing (the env takes the demo's action) while the
     policy reads the same observations, its recurrent state carried along each demo; one
     ForcedStep per env step, covering each demo step exactly once."""
     size = policy.cfg.image_size
     n = min(num_envs, len(demos))
-    rep = DemoReplayer(demos, houses, EnvConfig(sim=SimConfig(height=size, width=size),
-                                                num_envs=n), shuffle=False)  # fmt: skip
+    rep = DemoReplayer(
+        demos, houses, EnvConfig(sim=SimConfig(height=size, width=size), num_envs=n), shuffle=False
+    )
     device = policy.device
     hidden = policy.initial_hidden(n)
     masks = torch.zeros(n, device=device)
@@ -94,10 +96,17 @@ def teacher_forced(policy, demos: DemoDataset, houses: list[House],
             new = int(rep.env.episode_index[e])
             counting[e] = new not in started
             started.add(new)
-        yield ForcedStep(idx[c], step_in[c], want[c], prev[c],
-                         logits[0][c].double().cpu().numpy(),
-                         value[0][c].reshape(-1).double().cpu().numpy(), distance[c],
-                         None if estimate is None else estimate[c], ended)
+        yield ForcedStep(
+            idx[c],
+            step_in[c],
+            want[c],
+            prev[c],
+            logits[0][c].double().cpu().numpy(),
+            value[0][c].reshape(-1).double().cpu().numpy(),
+            distance[c],
+            None if estimate is None else estimate[c],
+            ended,
+        )
         idx = rep.env.episode_index.copy()
 
 
@@ -145,11 +154,17 @@ def demo_agreement(policy, demos: DemoDataset, houses: list[House], num_envs: in
     total = confusion.sum()
     extra = {}
     if estimates:  # the goal-distance head's error along the demos (learn/distance_aux.py)
-        extra["distance_head"] = distance_errors(np.concatenate(estimates),
-                                                 np.concatenate(distances))  # fmt: skip
-    per_action = {ACTION_NAMES[a]: {"steps": int(confusion[a].sum()),
-                                    "accuracy": float(confusion[a, a] / max(confusion[a].sum(), 1))}
-                  for a in range(NUM_POLICY_ACTIONS) if confusion[a].sum()}  # fmt: skip
+        extra["distance_head"] = distance_errors(
+            np.concatenate(estimates), np.concatenate(distances)
+        )
+    per_action = {
+        ACTION_NAMES[a]: {
+            "steps": int(confusion[a].sum()),
+            "accuracy": float(confusion[a, a] / max(confusion[a].sum(), 1)),
+        }
+        for a in range(NUM_POLICY_ACTIONS)
+        if confusion[a].sum()
+    }
     return {
         "demos": scored,
         "steps": int(total),
@@ -158,9 +173,14 @@ def demo_agreement(policy, demos: DemoDataset, houses: list[House], num_envs: in
         "confusion": confusion.tolist(),
         "inflection_accuracy": float(infl[1, 1] / max(infl[1].sum(), 1)),
         "other_accuracy": float(infl[0, 1] / max(infl[0].sum(), 1)),
-        "along_demo": [{"from": PHASE_BINS[i], "to": min(PHASE_BINS[i + 1], 1.0),
-                        "accuracy": float(phase_hits[i] / max(phase_count[i], 1))}
-                       for i in range(len(PHASE_BINS) - 1)],  # fmt: skip
+        "along_demo": [
+            {
+                "from": PHASE_BINS[i],
+                "to": min(PHASE_BINS[i + 1], 1.0),
+                "accuracy": float(phase_hits[i] / max(phase_count[i], 1)),
+            }
+            for i in range(len(PHASE_BINS) - 1)
+        ],
         "stop_probability_walking": float(np.mean(walk_stop_p)) if walk_stop_p else 0.0,
         "stop_probability_at_goal": float(np.mean(goal_stop_p)) if goal_stop_p else 0.0,
         "no_early_stop": float(np.mean(survive)) if survive else 0.0,

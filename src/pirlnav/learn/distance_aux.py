@@ -44,8 +44,15 @@ def distance_errors(predicted_m: np.ndarray, true_m: np.ndarray) -> list[dict]:
     for lo, hi in pairwise(DISTANCE_BINS):
         m = (t >= lo) & (t < hi)
         err = np.abs(p[m] - t[m])
-        out.append({"from": lo, "to": hi, "steps": int(m.sum()),
-                    "mae": float(err.mean()) if m.any() else None,
-                    "median_relative": float(np.median(err / np.maximum(t[m], 0.1)))
-                    if m.any() else None})  # fmt: skip
+        out.append(
+            {
+                "from": lo,
+                "to": hi,
+                "steps": int(m.sum()),
+                "mae": float(err.mean()) if m.any() else None,
+                "median_relative": float(np.median(err / np.maximum(t[m], 0.1)))
+                if m.any()
+                else None,
+            }
+        )
     return out

@@ -175,12 +175,18 @@ def _free_port() -> int:
 
 
 def _entry(rank: int, world_size: int, port: int, fn, args: tuple) -> None:
-    os.environ.update(MASTER_ADDR="127.0.0.1", MASTER_PORT=str(port), RANK=str(rank),
-                      WORLD_SIZE=str(world_size), LOCAL_RANK=str(rank),
-                      LOCAL_WORLD_SIZE=str(world_size))  # fmt: skip
+    os.environ.update(
+        MASTER_ADDR="127.0.0.1",
+        MASTER_PORT=str(port),
+        RANK=str(rank),
+        WORLD_SIZE=str(world_size),
+        LOCAL_RANK=str(rank),
+        LOCAL_WORLD_SIZE=str(world_size),
+    )
     share_cores(world_size)
-    dist.init_process_group("gloo", init_method=f"tcp://127.0.0.1:{port}", rank=rank,
-                            world_size=world_size)  # fmt: skip
+    dist.init_process_group(
+        "gloo", init_method=f"tcp://127.0.0.1:{port}", rank=rank, world_size=world_size
+    )
     try:
         fn(rank, *args)
     finally:
@@ -221,6 +227,13 @@ def train_worker(rank: int, spec: dict) -> None:
         metrics.append(trainer.train_update())
     seconds = time.perf_counter() - t0
     flat = torch.cat([p.detach().flatten() for p in trainer.policy.parameters()])
-    save_atomic({"params": flat, "metrics": metrics, "preempted": workers.preempted,
-                 "steps": trainer.steps, "seconds": seconds},
-                Path(spec["out"]) / f"rank-{rank}.pt")  # fmt: skip
+    save_atomic(
+        {
+            "params": flat,
+            "metrics": metrics,
+            "preempted": workers.preempted,
+            "steps": trainer.steps,
+            "seconds": seconds,
+        },
+        Path(spec["out"]) / f"rank-{rank}.pt",
+    )

@@ -59,20 +59,43 @@ RECIPES = {
     r.name: r
     for r in (
         Recipe("pirlnav", "critic learning, then critic decay and actor warm-up (PIRLNav)"),
-        Recipe("naive", "random critic, everything trains from the start",
-               critic_init="random", critic_phase=False),  # fmt: skip
+        Recipe(
+            "naive",
+            "random critic, everything trains from the start",
+            critic_init="random",
+            critic_phase=False,
+        ),
         Recipe("critic-only", "+ critic learning", critic_decay=False, actor_warmup=False),
         Recipe("critic-decay", "+ critic learning, critic decay", actor_warmup=False),
         Recipe("actor-warmup", "+ critic learning, actor warm-up", critic_decay=False),
-        Recipe("vpt", "zero critic, KL to the BC policy instead of entropy (VPT)",
-               critic_init="zero", critic_phase=False, kl_to_bc=True),  # fmt: skip
-        Recipe("dapg", "PIRLNav's schedule plus a decaying BC loss on replayed demos (DAPG-"
-               "style; not in the paper)", bc_loss=True),  # fmt: skip
-        Recipe("pirlnav-encoder", "PIRLNav's schedule with the visual encoder and embeddings "
-               "training at the actor's rate (an ablation of the paper's frozen encoder; not "
-               "in the paper)", frozen=()),  # fmt: skip
-        Recipe("scratch", "PPO from random weights, every group trains", from_bc=False,
-               critic_init="random", critic_phase=False, frozen=()),  # fmt: skip
+        Recipe(
+            "vpt",
+            "zero critic, KL to the BC policy instead of entropy (VPT)",
+            critic_init="zero",
+            critic_phase=False,
+            kl_to_bc=True,
+        ),
+        Recipe(
+            "dapg",
+            "PIRLNav's schedule plus a decaying BC loss on replayed demos (DAPG-"
+            "style; not in the paper)",
+            bc_loss=True,
+        ),
+        Recipe(
+            "pirlnav-encoder",
+            "PIRLNav's schedule with the visual encoder and embeddings "
+            "training at the actor's rate (an ablation of the paper's frozen encoder; not "
+            "in the paper)",
+            frozen=(),
+        ),
+        Recipe(
+            "scratch",
+            "PPO from random weights, every group trains",
+            from_bc=False,
+            critic_init="random",
+            critic_phase=False,
+            frozen=(),
+        ),
     )
 }
 
@@ -104,8 +127,16 @@ class LRSchedule:
     scratch_lr: float
 
     @classmethod
-    def build(cls, recipe_name: str, total_steps: int, critic_until: float, warmup_until: float,
-              critic_lr: float, final_lr: float, scratch_lr: float) -> LRSchedule:  # fmt: skip
+    def build(
+        cls,
+        recipe_name: str,
+        total_steps: int,
+        critic_until: float,
+        warmup_until: float,
+        critic_lr: float,
+        final_lr: float,
+        scratch_lr: float,
+    ) -> LRSchedule:
         """A schedule whose fractional boundaries (<= 1) are resolved against total_steps."""
         c0 = resolve_steps(critic_until, total_steps)
         c1 = max(resolve_steps(warmup_until, total_steps), c0)
@@ -114,8 +145,15 @@ class LRSchedule:
     @classmethod
     def from_config(cls, cfg) -> LRSchedule:
         """The schedule of a PPOConfig (or any object with its field names)."""
-        return cls.build(cfg.recipe, cfg.total_steps, cfg.critic_until, cfg.warmup_until,
-                         cfg.critic_lr, cfg.final_lr, cfg.scratch_lr)  # fmt: skip
+        return cls.build(
+            cfg.recipe,
+            cfg.total_steps,
+            cfg.critic_until,
+            cfg.warmup_until,
+            cfg.critic_lr,
+            cfg.final_lr,
+            cfg.scratch_lr,
+        )
 
 
 def learning_rates(schedule: LRSchedule, step: float) -> dict[str, float]:
@@ -132,6 +170,11 @@ def learning_rates(schedule: LRSchedule, step: float) -> dict[str, float]:
         frac = 1.0 if c1 <= c0 else min(1.0, (step - c0) / (c1 - c0))
         critic = s.critic_lr * (1 - frac) + s.final_lr * frac if r.critic_decay else s.final_lr
         actor = s.final_lr * frac if r.actor_warmup else s.final_lr
-    rates = {"actor": actor, "critic": critic, "rnn": min(actor, critic),
-             "visual_encoder": actor, "embeddings": actor}  # fmt: skip
+    rates = {
+        "actor": actor,
+        "critic": critic,
+        "rnn": min(actor, critic),
+        "visual_encoder": actor,
+        "embeddings": actor,
+    }
     return {g: (0.0 if g in r.frozen else rates[g]) for g in GROUPS}

@@ -85,8 +85,13 @@ def plot_runs(runs: list[Path], out: Path, labels: list[str] | None = None) -> N
         for ax, (key, title, log) in zip(axes, panels, strict=True):
             xs, ys = series(rows, key)
             if xs:
-                ax.plot(xs, ys if key.startswith("lr") else smooth(ys), color=colour,
-                        label=label, lw=1.4)  # fmt: skip
+                ax.plot(
+                    xs,
+                    ys if key.startswith("lr") else smooth(ys),
+                    color=colour,
+                    label=label,
+                    lw=1.4,
+                )
             if key == "lr_actor":
                 cx, cy = series(rows, "lr_critic")
                 if cx:

@@ -135,15 +135,23 @@ class PPOConfig:
     def validate(self) -> None:
         """ValueError naming the first bad field."""
         recipe(self.recipe)
-        for name in ("num_envs", "rollout_length", "ppo_epochs", "num_minibatches",
-                     "total_steps", "success_window"):  # fmt: skip
+        for name in (
+            "num_envs",
+            "rollout_length",
+            "ppo_epochs",
+            "num_minibatches",
+            "total_steps",
+            "success_window",
+        ):
             if getattr(self, name) < 1:
                 raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
         if self.seed < 0:  # numpy's generators refuse it later, without naming the field
             raise ValueError(f"seed must be >= 0, got {self.seed}")
         if self.num_envs < self.num_minibatches:
-            raise ValueError(f"num_envs ({self.num_envs}) must be at least num_minibatches "
-                             f"({self.num_minibatches})")  # fmt: skip
+            raise ValueError(
+                f"num_envs ({self.num_envs}) must be at least num_minibatches "
+                f"({self.num_minibatches})"
+            )
         from pirlnav.devices import DEVICE_CHOICES, DeviceError
 
         text = str(self.device).strip().lower()
@@ -163,7 +171,8 @@ class PPOConfig:
                 at = resolve_steps(getattr(self, name), self.total_steps)
                 if at >= self.total_steps:
                     raise ValueError(
-                        f"{name} (--{name.replace('_', '-')}) is at step {at:,.0f}, at or past the end of the run "
+                        f"{name} (--{name.replace('_', '-')}) is at step {at:,.0f}, at or past "
+                        "the end of the run "
                         f"({self.total_steps:,} steps), so the actor would never train fully; "
                         f"give it as a fraction of the run (e.g. 0.1) or train longer"
                     )
@@ -172,9 +181,11 @@ class PPOConfig:
         """A copy whose window boundaries are absolute env steps (fractions resolved against
         total_steps), as saved in a run's config.json, so a resume with other --steps keeps
         them where they were."""
-        return replace(self, critic_until=resolve_steps(self.critic_until, self.total_steps),
-                       warmup_until=resolve_steps(self.warmup_until, self.total_steps))  # fmt: skip
-
+        return replace(
+            self,
+            critic_until=resolve_steps(self.critic_until, self.total_steps),
+            warmup_until=resolve_steps(self.warmup_until, self.total_steps),
+        )
 
 
 class SingleProcess:
@@ -219,9 +230,17 @@ class PPOTrainer:
     layer (default: one process); `demos`, `demo_houses` the DAPG recipe's demonstrations.
     """
 
-    def __init__(self, cfg: PPOConfig, dataset: EpisodeDataset, houses: list[House],
-                 init: dict | None = None, run: RunDir | None = None,
-                 workers=None, demos=None, demo_houses: list[House] | None = None):  # fmt: skip
+    def __init__(
+        self,
+        cfg: PPOConfig,
+        dataset: EpisodeDataset,
+        houses: list[House],
+        init: dict | None = None,
+        run: RunDir | None = None,
+        workers=None,
+        demos=None,
+        demo_houses: list[House] | None = None,
+    ):
         from pirlnav.policy.config import preset
         from pirlnav.policy.net import ObjectNavPolicy, policy_from_state, with_elevation
 
@@ -259,17 +278,35 @@ class PPOTrainer:
         rank = self.workers.rank
         # one CPU generator per worker: action sampling and minibatch shuffles
         self.sample_rng = torch.Generator().manual_seed(cfg.seed + 7919 * rank)
-        self.updater = PPOUpdater(cfg, self.policy, self.bc_policy, cache_features,
-                                  self.sample_rng, self.workers, self.device, cfg.amp)  # fmt: skip
+        self.updater = PPOUpdater(
+            cfg,
+            self.policy,
+            self.bc_policy,
+            cache_features,
+            self.sample_rng,
+            self.workers,
+            self.device,
+            cfg.amp,
+        )
         size = self.policy_cfg.image_size
         task = TaskConfig(slack_reward=cfg.slack_reward, distance_reward_scale=cfg.distance_reward)
-        env_cfg = EnvConfig(sim=SimConfig(height=size, width=size), task=task,
-                            num_envs=cfg.num_envs, seed=cfg.seed + 1000 * rank)  # fmt: skip
+        env_cfg = EnvConfig(
+            sim=SimConfig(height=size, width=size),
+            task=task,
+            num_envs=cfg.num_envs,
+            seed=cfg.seed + 1000 * rank,
+        )
         self.collector = RolloutCollector(
-            ObjectNavEnv(dataset, houses, env_cfg, shuffle=True), self.policy, cfg.rollout_length,
-            cache_features, self.bc_policy is not None, self.sample_rng, cfg.success_window,
-            self.device, cfg.amp,
-        )  # fmt: skip
+            ObjectNavEnv(dataset, houses, env_cfg, shuffle=True),
+            self.policy,
+            cfg.rollout_length,
+            cache_features,
+            self.bc_policy is not None,
+            self.sample_rng,
+            cfg.success_window,
+            self.device,
+            cfg.amp,
+        )
         self.update = 0
         self.steps = 0
         self.demo_replay = None
@@ -278,8 +315,9 @@ class PPOTrainer:
 
             if demos is None:
                 raise ValueError(f"recipe {cfg.recipe} replays demos: give --demos")
-            demo_cfg = EnvConfig(sim=env_cfg.sim, num_envs=cfg.bc_envs,
-                                 seed=cfg.seed + 1000 * rank + 17)  # fmt: skip
+            demo_cfg = EnvConfig(
+                sim=env_cfg.sim, num_envs=cfg.bc_envs, seed=cfg.seed + 1000 * rank + 17
+            )
             self.demo_replay = DemoReplayer(demos, demo_houses or houses, demo_cfg, shuffle=True)
             self.demo_coef = inflection_coefficient(demos)
             self.demo_hidden = self.policy.initial_hidden(cfg.bc_envs).to(self.device)
@@ -347,21 +385,27 @@ class PPOTrainer:
         counts = self.collect()
         demo_batch = None
         if self.demo_replay is not None and rates["actor"] > 0:  # nothing to shape before
-            demo_batch = replay_rollout(self.demo_replay, self.cfg.rollout_length, self.demo_coef,
-                                        keys=self.policy.obs_keys)  # fmt: skip
+            demo_batch = replay_rollout(
+                self.demo_replay, self.cfg.rollout_length, self.demo_coef, keys=self.policy.obs_keys
+            )
         t1 = time.perf_counter()
         losses = self.learn(demo_batch)
         t2 = time.perf_counter()
         w = self.workers
         window = self.collector.window()
-        totals = w.sum({
-            "steps": counts["steps"], "episodes": counts["episodes"],
-            "successes": counts["successes"], "window_success": float(window[:, 0].sum()),
-            "window_spl": float(window[:, 1].sum()), "window_soft_spl": float(window[:, 2].sum()),
-            "window_n": float(len(window)), **{f"loss/{k}": v for k, v in losses.items()},
-        })  # fmt: skip
-        steps, eps, succ, w_n = (totals[k] for k in ("steps", "episodes", "successes",
-                                                     "window_n"))  # fmt: skip
+        totals = w.sum(
+            {
+                "steps": counts["steps"],
+                "episodes": counts["episodes"],
+                "successes": counts["successes"],
+                "window_success": float(window[:, 0].sum()),
+                "window_spl": float(window[:, 1].sum()),
+                "window_soft_spl": float(window[:, 2].sum()),
+                "window_n": float(len(window)),
+                **{f"loss/{k}": v for k, v in losses.items()},
+            }
+        )
+        steps, eps, succ, w_n = (totals[k] for k in ("steps", "episodes", "successes", "window_n"))
         self.steps += int(steps)
         self.update += 1
         metrics = {k: totals[f"loss/{k}"] / w.world_size for k in sorted(losses)}
@@ -370,15 +414,19 @@ class PPOTrainer:
             return totals[key] / w_n if w_n else float("nan")
 
         metrics.update(
-            success=window_mean("window_success"), spl=window_mean("window_spl"),
+            success=window_mean("window_success"),
+            spl=window_mean("window_spl"),
             soft_spl=window_mean("window_soft_spl"),
-            episodes=int(eps), update_steps=int(steps),
+            episodes=int(eps),
+            update_steps=int(steps),
             rollout_success=succ / eps if eps else float("nan"),
             rho=self.rho if self.bc_policy is not None else 0.0,
-            rollout_s=t1 - t0, env_s=counts["env_s"], learn_s=t2 - t1,
+            rollout_s=t1 - t0,
+            env_s=counts["env_s"],
+            learn_s=t2 - t1,
             steps_per_s=steps / (t2 - t0),
             **{f"lr_{g}": rates[g] for g in ("actor", "critic", "rnn")},
-        )  # fmt: skip
+        )
         metrics["bc_loss_coef"] = self.bc_coef if self.demo_replay is not None else 0.0
         self.updater.decay(kl=self.bc_policy is not None, bc=demo_batch is not None)
         return metrics
@@ -412,7 +460,8 @@ class PPOTrainer:
             "policy": {k: v.cpu() for k, v in self.policy.state_dict().items()},
             "policy_config": asdict(self.policy_cfg),
             "ppo_config": asdict(self.cfg),
-            "bc_policy": None if self.bc_policy is None
+            "bc_policy": None
+            if self.bc_policy is None
             else {k: v.cpu() for k, v in self.bc_policy.state_dict().items()},
             "optimizer": _to_cpu(self.optimizer.state_dict()),
             "update": self.update,
@@ -421,7 +470,7 @@ class PPOTrainer:
             "bc_coef": self.bc_coef,
             "world_size": self.workers.world_size,
             "workers": ranks,
-        }  # fmt: skip
+        }
 
     def load_state_dict(self, state: dict, envs: bool = True) -> None:
         """Continue from a state_dict (same episodes, houses and config), written on any
@@ -456,21 +505,30 @@ class PPOTrainer:
         from tqdm import tqdm
 
         main = self.workers.is_main
-        bar = tqdm(total=self.cfg.total_steps, initial=min(self.steps, self.cfg.total_steps),
-                   unit="step", unit_scale=True, desc=self.cfg.recipe, dynamic_ncols=True,
-                   disable=None if (progress and main) else True)  # fmt: skip
+        bar = tqdm(
+            total=self.cfg.total_steps,
+            initial=min(self.steps, self.cfg.total_steps),
+            unit="step",
+            unit_scale=True,
+            desc=self.cfg.recipe,
+            dynamic_ncols=True,
+            disable=None if (progress and main) else True,
+        )
         metrics: dict[str, float] = {}
         done_updates = 0
         checkpoints = self.run is not None or self.workers.world_size > 1  # a collective
-        while self.steps < self.cfg.total_steps and (max_updates is None
-                                                     or done_updates < max_updates):  # fmt: skip
+        while self.steps < self.cfg.total_steps and (
+            max_updates is None or done_updates < max_updates
+        ):
             before = self.steps
             metrics = self.train_update()
             done_updates += 1
             bar.update(min(self.steps, self.cfg.total_steps) - min(before, self.cfg.total_steps))
-            bar.set_postfix(success=f"{metrics['success']:.2f}",
-                            vloss=f"{metrics['value_loss']:.3f}",
-                            sps=f"{metrics['steps_per_s']:.0f}")  # fmt: skip
+            bar.set_postfix(
+                success=f"{metrics['success']:.2f}",
+                vloss=f"{metrics['value_loss']:.3f}",
+                sps=f"{metrics['steps_per_s']:.0f}",
+            )
             if self.run is not None and main:
                 self.run.log(self.steps, metrics)
             last = self.steps >= self.cfg.total_steps

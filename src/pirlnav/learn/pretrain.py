@@ -101,9 +101,13 @@ class PretrainConfig:
 
 
 def sample_poses(
-    node_pos: list[np.ndarray], n: int, rng: np.random.Generator, camera_height: float,
-    pitch_prob: float, voxel_size: float,
-) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:  # fmt: skip
+    node_pos: list[np.ndarray],
+    n: int,
+    rng: np.random.Generator,
+    camera_height: float,
+    pitch_prob: float,
+    voxel_size: float,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """n random camera poses over houses whose navigable node positions are `node_pos[k]`
     (m_k, 3): house index (n,), camera position (n, 3), yaw (n,) uniform, pitch (n,) 0 or
     +-30 degrees with probability `pitch_prob`. Houses are drawn uniformly, then a node."""
@@ -125,10 +129,15 @@ def sample_poses(
 
 
 def render_frames(
-    houses: list[House], n: int, size: int, rng: np.random.Generator,
-    sim: SimConfig | None = None, pitch_prob: float = 0.1, chunk: int = 1024,
+    houses: list[House],
+    n: int,
+    size: int,
+    rng: np.random.Generator,
+    sim: SimConfig | None = None,
+    pitch_prob: float = 0.1,
+    chunk: int = 1024,
     progress: bool = True,
-) -> np.ndarray:  # fmt: skip
+) -> np.ndarray:
     """n RGB frames uint8 (n, size, size, 3) from random navigable poses in `houses`, rendered
     by the batched renderer, `chunk` cameras per call."""
     from tqdm import tqdm
@@ -142,15 +151,21 @@ def render_frames(
         raise ValueError("no houses to render frames in")
     navs = [build_navgrid(h, sim.agent_radius, sim.agent_height, sim.max_climb) for h in houses]
     node_pos = [nav.node_positions(np.flatnonzero(nav.navigable.ravel())) for nav in navs]
-    house, pos, yaw, pitch = sample_poses(node_pos, n, rng, sim.camera_height, pitch_prob,
-                                          navs[0].voxel_size)  # fmt: skip
+    house, pos, yaw, pitch = sample_poses(
+        node_pos, n, rng, sim.camera_height, pitch_prob, navs[0].voxel_size
+    )
     renderer = Renderer(build_world_bank(houses), size, size, sim.hfov)
     frames = np.empty((n, size, size, 3), np.uint8)
     out = None
     for lo in tqdm(range(0, n, chunk), desc="render", unit="chunk", disable=not progress):
         hi = min(n, lo + chunk)
-        out = renderer.render(house[lo:hi], pos[lo:hi], yaw[lo:hi], pitch[lo:hi],
-                              out if out is not None and len(out["rgb"]) == hi - lo else None)
+        out = renderer.render(
+            house[lo:hi],
+            pos[lo:hi],
+            yaw[lo:hi],
+            pitch[lo:hi],
+            out if out is not None and len(out["rgb"]) == hi - lo else None,
+        )
         frames[lo:hi] = out["rgb"]
     return frames
 
@@ -188,9 +203,13 @@ def random_grayscale(x: Tensor, p: float, generator: torch.Generator) -> Tensor:
 
 
 def make_view(
-    frames: Tensor, cfg: PolicyConfig, encoder: VisualEncoder, crop_scale: float,
-    g: torch.Generator, flip: bool = False,
-) -> Tensor:  # fmt: skip
+    frames: Tensor,
+    cfg: PolicyConfig,
+    encoder: VisualEncoder,
+    crop_scale: float,
+    g: torch.Generator,
+    flip: bool = False,
+) -> Tensor:
     """One augmented view of uint8 frames (B, H, W, 3), ready for `encoder.encode`: random
     resized crop (+ flip) and random grayscale, then the policy's own colour jitter and random
     shift and the encoder's normalisation (one fused numba pass on CPU, as in BC)."""
@@ -198,8 +217,9 @@ def make_view(
     x = random_grayscale(random_resized_crop(x, crop_scale, g, flip), 0.2, g)
     u8 = x.mul_(255.0).round_().clamp_(0, 255).to(torch.uint8).permute(0, 2, 3, 1)
     if can_fuse(u8, encoder.image_size):
-        return augment_frames(u8, g, cfg.jitter, cfg.shift_pad_px, encoder.scale, encoder.shift,
-                              channels_last=True)  # fmt: skip
+        return augment_frames(
+            u8, g, cfg.jitter, cfg.shift_pad_px, encoder.scale, encoder.shift, channels_last=True
+        )
     x = augment(u8.permute(0, 3, 1, 2).float().div_(255.0), g, cfg.jitter, cfg.shift_pad_px)
     return encoder.prepare(x)
 
@@ -209,8 +229,12 @@ def make_view(
 
 def mlp(cin: int, hidden: int, cout: int) -> nn.Sequential:
     """Linear - BatchNorm - ReLU - Linear, BYOL's projector / predictor shape."""
-    return nn.Sequential(nn.Linear(cin, hidden), nn.BatchNorm1d(hidden), nn.ReLU(inplace=True),
-                         nn.Linear(hidden, cout))  # fmt: skip
+    return nn.Sequential(
+        nn.Linear(cin, hidden),
+        nn.BatchNorm1d(hidden),
+        nn.ReLU(inplace=True),
+        nn.Linear(hidden, cout),
+    )
 
 
 def cosine_loss(p: Tensor, z: Tensor) -> Tensor:
@@ -230,8 +254,9 @@ class EncoderPretrainer:
     def __init__(self, cfg: PretrainConfig, policy_cfg: PolicyConfig, frames: np.ndarray):
         cfg.validate()
         if frames.ndim != 4 or frames.shape[-1] != 3 or frames.dtype != np.uint8:
-            raise ValueError(f"frames must be uint8 (N, H, W, 3), got {frames.dtype} "
-                             f"{frames.shape}")  # fmt: skip
+            raise ValueError(
+                f"frames must be uint8 (N, H, W, 3), got {frames.dtype} {frames.shape}"
+            )
         self.cfg, self.policy_cfg = cfg, policy_cfg
         self.frames = torch.from_numpy(frames)
         self.generator = torch.Generator().manual_seed(cfg.seed)
@@ -244,8 +269,12 @@ class EncoderPretrainer:
             for m in head.modules():
                 if isinstance(m, nn.Linear):  # seeded, not torch's global generator
                     nn.init.kaiming_uniform_(m.weight, a=math.sqrt(5), generator=self.generator)
-                    nn.init.uniform_(m.bias, -1 / math.sqrt(m.in_features),
-                                     1 / math.sqrt(m.in_features), generator=self.generator)
+                    nn.init.uniform_(
+                        m.bias,
+                        -1 / math.sqrt(m.in_features),
+                        1 / math.sqrt(m.in_features),
+                        generator=self.generator,
+                    )
         self.online = nn.Sequential(self.encoder, self.projector)
         self.target = copy.deepcopy(self.online).requires_grad_(False)
         params = list(self.online.parameters()) + list(self.predictor.parameters())
@@ -253,9 +282,12 @@ class EncoderPretrainer:
         warm = max(1, cfg.steps // 20)
         self.scheduler = torch.optim.lr_scheduler.LambdaLR(
             self.optimizer,
-            lambda s: (s + 1) / warm if s < warm
-            else 0.5 * (1 + math.cos(math.pi * (s - warm) / max(1, cfg.steps - warm))),
-        )  # fmt: skip
+            lambda s: (
+                (s + 1) / warm
+                if s < warm
+                else 0.5 * (1 + math.cos(math.pi * (s - warm) / max(1, cfg.steps - warm)))
+            ),
+        )
         self.step_count = 0
 
     @torch.no_grad()
@@ -272,8 +304,12 @@ class EncoderPretrainer:
         cfg, g = self.cfg, self.generator
         idx = torch.randint(0, len(self.frames), (cfg.batch,), generator=g)
         batch = self.frames[idx]
-        views = torch.cat([make_view(batch, self.policy_cfg, self.encoder, cfg.crop_scale, g,
-                                     cfg.flip) for _ in "12"])  # fmt: skip
+        views = torch.cat(
+            [
+                make_view(batch, self.policy_cfg, self.encoder, cfg.crop_scale, g, cfg.flip)
+                for _ in "12"
+            ]
+        )
         views = views.contiguous(memory_format=torch.channels_last)  # faster convs on CPU
         self.online.train()
         z = self.projector(self.encoder.encode(views))
@@ -295,8 +331,10 @@ class EncoderPretrainer:
 def encoder_file_state(encoder: VisualEncoder, meta: dict) -> dict:
     """What `save_encoder` writes: the encoder's weights under `state_dict`, keys as the
     policy's `visual_encoder` names them, and plain metadata."""
-    return {"state_dict": {k: v.detach().clone() for k, v in encoder.state_dict().items()},
-            "meta": meta}  # fmt: skip
+    return {
+        "state_dict": {k: v.detach().clone() for k, v in encoder.state_dict().items()},
+        "meta": meta,
+    }
 
 
 def save_encoder(path: str | Path, encoder: VisualEncoder, meta: dict) -> Path:
@@ -327,8 +365,9 @@ def check_encoder_file(path: str | Path, preset: str) -> None:
         raise ValueError(f"{path}: not a readable encoder checkpoint ({cause})") from e
 
 
-def train_houses(data_dir: str | Path, house_preset: str, n: int,
-                 benchmark: str = "v2") -> list[House]:  # fmt: skip
+def train_houses(
+    data_dir: str | Path, house_preset: str, n: int, benchmark: str = "v2"
+) -> list[House]:
     """The first n train-split houses of a preset made by `benchmark`'s house generator,
     generated into (or read from) DATA/houses."""
     from pirlnav.sim.generate import load_or_generate
@@ -336,14 +375,19 @@ def train_houses(data_dir: str | Path, house_preset: str, n: int,
     from pirlnav.task.episodes import split_seeds
 
     version = get_benchmark(benchmark).generator
-    return [load_or_generate(houses_dir(data_dir), house_preset, s, version=version)
-            for s in split_seeds("train", n)]  # fmt: skip
+    return [
+        load_or_generate(houses_dir(data_dir), house_preset, s, version=version)
+        for s in split_seeds("train", n)
+    ]
 
 
 def pretrain_encoder(
-    cfg: PretrainConfig, houses: list[House], out: str | Path, progress: bool = True,
+    cfg: PretrainConfig,
+    houses: list[House],
+    out: str | Path,
+    progress: bool = True,
     policy_cfg: PolicyConfig | None = None,
-) -> dict:  # fmt: skip
+) -> dict:
     """Render `cfg.frames` frames in `houses`, pretrain the visual encoder of `cfg.preset` (or
     `policy_cfg`) for `cfg.steps` steps, write it to `out`; returns the metadata written."""
     from tqdm import tqdm
@@ -352,8 +396,9 @@ def pretrain_encoder(
     policy_cfg = policy_cfg or policy_preset(cfg.preset)
     t0 = time.time()
     rng = np.random.default_rng(cfg.seed)
-    frames = render_frames(houses, cfg.frames, policy_cfg.image_size, rng,
-                           pitch_prob=cfg.pitch_prob, progress=progress)  # fmt: skip
+    frames = render_frames(
+        houses, cfg.frames, policy_cfg.image_size, rng, pitch_prob=cfg.pitch_prob, progress=progress
+    )
     t_render = time.time() - t0
     trainer = EncoderPretrainer(cfg, policy_cfg, frames)
     history, recent = [], []

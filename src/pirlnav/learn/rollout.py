@@ -46,9 +46,18 @@ def gae(
 class RolloutStorage:
     """Preallocated tensors of one rollout; `insert` one step, `view` the filled part."""
 
-    def __init__(self, t_len: int, n: int, hidden: Tensor, image_size: int,
-                 feature_size: int | None, obs_keys: tuple[str, ...], num_actions: int,
-                 with_bc_logits: bool, device: torch.device | str = "cpu"):  # fmt: skip
+    def __init__(
+        self,
+        t_len: int,
+        n: int,
+        hidden: Tensor,
+        image_size: int,
+        feature_size: int | None,
+        obs_keys: tuple[str, ...],
+        num_actions: int,
+        with_bc_logits: bool,
+        device: torch.device | str = "cpu",
+    ):
         self.t_len, self.n, self.t = t_len, n, 0
         self.device = torch.device(device)
 
@@ -57,9 +66,11 @@ class RolloutStorage:
 
         self.hidden0 = hidden.to(self.device, copy=True)  # GRU state before step 0
         self.features = z(feature_size) if feature_size else None
-        self.obs = {} if feature_size else {
-            k: z(*OBS_SPECS[k][1](image_size), dtype=OBS_SPECS[k][0]) for k in obs_keys
-        }  # fmt: skip
+        self.obs = (
+            {}
+            if feature_size
+            else {k: z(*OBS_SPECS[k][1](image_size), dtype=OBS_SPECS[k][0]) for k in obs_keys}
+        )
         self.prev_actions = z(dtype=torch.int64)
         self.masks = z()
         self.actions = z(dtype=torch.int64)

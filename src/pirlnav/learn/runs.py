@@ -45,13 +45,17 @@ class RunDir:
         self.ckpt_dir = checkpoints_dir(self.path)
         exists = (self.ckpt_dir / LAST).exists()
         if exists and not resume:
-            raise RunError(f"{self.path}: a run is already there; pass --resume to continue it "
-                           "or choose another --name")  # fmt: skip
+            raise RunError(
+                f"{self.path}: a run is already there; pass --resume to continue it "
+                "or choose another --name"
+            )
         if resume:
             config = resumed_config(self.path, config)
         self.config = config
         self.path.mkdir(parents=True, exist_ok=True)
-        write_bytes_atomic(self.path / "config.json", json.dumps(config, indent=1, default=str).encode())
+        write_bytes_atomic(
+            self.path / "config.json", json.dumps(config, indent=1, default=str).encode()
+        )
         self._tb = None
 
     def tensorboard(self):

@@ -34,9 +34,7 @@ def semantic_targets(counts: np.ndarray, pixels: int) -> np.ndarray:
     (N, NUM_OBJECT_CATEGORIES) out of `pixels`: in sight (>= VISIBLE_FRACTION), then close
     (>= NEAR_FRACTION)."""
     share = counts / pixels
-    return np.concatenate([share >= VISIBLE_FRACTION, share >= NEAR_FRACTION], 1).astype(
-        np.float32
-    )
+    return np.concatenate([share >= VISIBLE_FRACTION, share >= NEAR_FRACTION], 1).astype(np.float32)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -60,8 +58,13 @@ def object_pixel_counts(env, semantic: np.ndarray) -> np.ndarray:
     """(N, NUM_OBJECT_CATEGORIES) pixels of each object category in the instance images
     (N, H, W) of `env`'s envs in their current houses; one pass, no per-pixel category image
     (written with numba: numpy's lookup and bincount took ~9% of a BC update)."""
-    return _object_pixel_counts(np.ascontiguousarray(semantic), env.house, env.category_offset,
-                                env.category_table, NUM_OBJECT_CATEGORIES)  # fmt: skip
+    return _object_pixel_counts(
+        np.ascontiguousarray(semantic),
+        env.house,
+        env.category_offset,
+        env.category_table,
+        NUM_OBJECT_CATEGORIES,
+    )
 
 
 class SemanticHead(nn.Module):

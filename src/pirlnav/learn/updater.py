@@ -23,8 +23,16 @@ from pirlnav.learn.finetune import GROUPS
 from pirlnav.learn.rollout import RolloutStorage, gae
 from pirlnav.policy.net import ObjectNavPolicy
 
-LOSS_METRICS = ("policy_loss", "value_loss", "entropy", "kl_bc", "clip_frac", "approx_kl",
-                "grad_norm", "bc_loss")  # fmt: skip
+LOSS_METRICS = (
+    "policy_loss",
+    "value_loss",
+    "entropy",
+    "kl_bc",
+    "clip_frac",
+    "approx_kl",
+    "grad_norm",
+    "bc_loss",
+)
 
 
 def kl_divergence(bc_logits: torch.Tensor, logits: torch.Tensor) -> torch.Tensor:
@@ -34,8 +42,9 @@ def kl_divergence(bc_logits: torch.Tensor, logits: torch.Tensor) -> torch.Tensor
     return (bc_logp.exp() * (bc_logp - F.log_softmax(logits, -1))).sum(-1)
 
 
-def clipped_surrogate(logp: torch.Tensor, old_logp: torch.Tensor, adv: torch.Tensor,
-                      clip: float) -> tuple[torch.Tensor, torch.Tensor]:  # fmt: skip
+def clipped_surrogate(
+    logp: torch.Tensor, old_logp: torch.Tensor, adv: torch.Tensor, clip: float
+) -> tuple[torch.Tensor, torch.Tensor]:
     """PPO's policy loss -mean(min(r A, clip(r, 1 - clip, 1 + clip) A)) and the ratios r."""
     ratio = torch.exp(logp - old_logp)
     surrogate = torch.min(ratio * adv, ratio.clamp(1 - clip, 1 + clip) * adv)
@@ -50,9 +59,17 @@ class PPOUpdater:
     data-parallel layer.
     """
 
-    def __init__(self, cfg, policy: ObjectNavPolicy, bc_policy: ObjectNavPolicy | None,
-                 cache_features: bool, generator: torch.Generator, workers,
-                 device: torch.device, amp: bool = False):  # fmt: skip
+    def __init__(
+        self,
+        cfg,
+        policy: ObjectNavPolicy,
+        bc_policy: ObjectNavPolicy | None,
+        cache_features: bool,
+        generator: torch.Generator,
+        workers,
+        device: torch.device,
+        amp: bool = False,
+    ):
         self.cfg, self.policy, self.bc_policy = cfg, policy, bc_policy
         self.cache_features, self.generator, self.workers = cache_features, generator, workers
         self.device, self.amp = device, amp
@@ -85,17 +102,31 @@ class PPOUpdater:
             logits, values, _ = p.heads(x, masks, st.hidden0[:, envs])
         return logits.float(), values[..., 0].float()
 
-    def learn(self, st: RolloutStorage, next_value: torch.Tensor, demo_batch: dict | None = None,
-              demo_hidden: torch.Tensor | None = None) -> dict[str, float]:  # fmt: skip
+    def learn(
+        self,
+        st: RolloutStorage,
+        next_value: torch.Tensor,
+        demo_batch: dict | None = None,
+        demo_hidden: torch.Tensor | None = None,
+    ) -> dict[str, float]:
         """PPO epochs over the rollout in `st` bootstrapped by `next_value` (N,), plus the
         DAPG BC loss on `demo_batch` from `demo_hidden` (updated in place with the last
         epoch's final states); returns this worker's mean losses."""
         cfg, p = self.cfg, self.policy
-        demo_chunks = (np.array_split(np.arange(cfg.bc_envs), cfg.num_minibatches)
-                       if demo_batch is not None else [])  # fmt: skip
+        demo_chunks = (
+            np.array_split(np.arange(cfg.bc_envs), cfg.num_minibatches)
+            if demo_batch is not None
+            else []
+        )
         t_len = st.t
-        adv, returns = gae(st.rewards[:t_len], st.values[:t_len], st.dones[:t_len], next_value,
-                           cfg.gamma, cfg.gae_lambda)  # fmt: skip
+        adv, returns = gae(
+            st.rewards[:t_len],
+            st.values[:t_len],
+            st.dones[:t_len],
+            next_value,
+            cfg.gamma,
+            cfg.gae_lambda,
+        )
         if cfg.normalize_advantage:
             adv = (adv - adv.mean()) / (adv.std() + 1e-5)
         trainable = [q for q in p.parameters() if q.requires_grad]

@@ -92,8 +92,10 @@ class PolicyConfig:
             raise ValueError(f"policy jitter must be 4 values >= 0 with hue <= 0.5: {self.jitter}")
         if self.encoder == "cnn":
             if self.cnn_norm and any(c % 8 for c in self.cnn_channels):
-                raise ValueError(f"policy cnn_norm needs cnn_channels divisible by 8 (its "
-                                 f"GroupNorm groups), got {self.cnn_channels}")  # fmt: skip
+                raise ValueError(
+                    f"policy cnn_norm needs cnn_channels divisible by 8 (its "
+                    f"GroupNorm groups), got {self.cnn_channels}"
+                )
             n = len(self.cnn_channels)
             if n == 0 or self.cnn_stem <= 0 or self.image_size % (self.cnn_stem << (n - 1)):
                 raise ValueError(
@@ -182,6 +184,8 @@ def parse_overrides(items: list[str]) -> dict[str, object]:
                 raise ValueError
             out[key.strip()] = ast.literal_eval(text.strip())
         except (ValueError, SyntaxError):
-            raise ValueError(f"policy override {item!r}: expected FIELD=VALUE with a Python "
-                             "literal value, e.g. image_size=96") from None  # fmt: skip
+            raise ValueError(
+                f"policy override {item!r}: expected FIELD=VALUE with a Python "
+                "literal value, e.g. image_size=96"
+            ) from None
     return out

@@ -75,8 +75,9 @@ def obs_keys_of(cfg: PolicyConfig) -> tuple[str, ...]:
 class ObjectNavPolicy(nn.Module):
     """PIRLNav's policy network at any `PolicyConfig` size; see the module doc for the API."""
 
-    def __init__(self, cfg: PolicyConfig, generator: torch.Generator | None = None,
-                 initialise: bool = True) -> None:  # fmt: skip
+    def __init__(
+        self, cfg: PolicyConfig, generator: torch.Generator | None = None, initialise: bool = True
+    ) -> None:
         """Build the network for `cfg`, its weights drawn from `generator` (seed 0 when None);
         `initialise=False` skips that, for weights about to be loaded (the orthogonal init of
         the paper's 2x2048 GRU takes seconds)."""
@@ -182,8 +183,16 @@ class ObjectNavPolicy(nn.Module):
         fuse = generator is not None and self.cfg.augment
         if fuse and can_fuse(obs["rgb"], enc.image_size, depth):
             # channels_last: oneDNN's convolutions (backward most) are faster on NHWC on CPUs.
-            x = augment_frames(obs["rgb"], generator, self.cfg.jitter, self.cfg.shift_pad_px,
-                               enc.scale, enc.shift, depth, channels_last=True)  # fmt: skip
+            x = augment_frames(
+                obs["rgb"],
+                generator,
+                self.cfg.jitter,
+                self.cfg.shift_pad_px,
+                enc.scale,
+                enc.shift,
+                depth,
+                channels_last=True,
+            )
             return self.visual_fc(enc.encode(x))
         x = obs["rgb"].permute(0, 3, 1, 2)
         if self.cfg.use_depth:
@@ -277,8 +286,9 @@ class ObjectNavPolicy(nn.Module):
         logits, values, hidden, _ = self.heads_and_state(x, masks, hidden)
         return logits, values, hidden
 
-    def heads_and_state(self, x: Tensor, masks: Tensor,
-                        hidden: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:  # fmt: skip
+    def heads_and_state(
+        self, x: Tensor, masks: Tensor, hidden: Tensor
+    ) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         """`heads`, and the GRU outputs (T, N, H) the heads read (for `goal_distance`)."""
         out, hidden = self.run_rnn(x, masks, hidden)
         return self.actor(out), self.critic(out), hidden, out
@@ -314,8 +324,10 @@ def load_policy_weights(policy: ObjectNavPolicy, weights: Mapping) -> None:
     fresh = {k for k in policy.state_dict() if k.startswith("distance_head.")} - set(weights)
     result = policy.load_state_dict(weights, strict=not fresh)
     if fresh and (result.unexpected_keys or set(result.missing_keys) - fresh):
-        raise ValueError(f"policy weights do not match: missing {result.missing_keys}, "
-                         f"unexpected {result.unexpected_keys}")
+        raise ValueError(
+            f"policy weights do not match: missing {result.missing_keys}, "
+            f"unexpected {result.unexpected_keys}"
+        )
 
 
 def policy_from_state(state: Mapping) -> ObjectNavPolicy:

@@ -95,8 +95,9 @@ def forward_move(k, x0, y0, z0, yaw, step, dims, offset, height, navigable, orig
     done = 0.0
     for i in range(1, n_sub + 1):
         s = step * i / n_sub
-        node = node_near(k, x0 + s * fx, z0 + s * fz, h, climb, dims, offset, height, navigable,
-                         origin, vs)  # fmt: skip
+        node = node_near(
+            k, x0 + s * fx, z0 + s * fz, h, climb, dims, offset, height, navigable, origin, vs
+        )
         if node < 0:
             break
         h = height[offset[k] + node]
@@ -106,9 +107,25 @@ def forward_move(k, x0, y0, z0, yaw, step, dims, offset, height, navigable, orig
 
 @nb.njit(cache=True)
 def _step_kernel(
-    actions, house, pos, yaw, pitch, dims, offset, height, navigable, origin, vs, climb,
-    vertical, forward_step, turn, tilt, out_collided, out_moved,
-):  # fmt: skip
+    actions,
+    house,
+    pos,
+    yaw,
+    pitch,
+    dims,
+    offset,
+    height,
+    navigable,
+    origin,
+    vs,
+    climb,
+    vertical,
+    forward_step,
+    turn,
+    tilt,
+    out_collided,
+    out_moved,
+):
     for e in range(actions.shape[0]):
         a = actions[e]
         out_collided[e] = False
@@ -124,9 +141,20 @@ def _step_kernel(
         elif a == MOVE_FORWARD:
             k = house[e]
             x, y, z, done = forward_move(
-                k, pos[e, 0], pos[e, 1], pos[e, 2], yaw[e], forward_step, dims, offset, height,
-                navigable, origin, vs, climb,
-            )  # fmt: skip
+                k,
+                pos[e, 0],
+                pos[e, 1],
+                pos[e, 2],
+                yaw[e],
+                forward_step,
+                dims,
+                offset,
+                height,
+                navigable,
+                origin,
+                vs,
+                climb,
+            )
             out_collided[e] = done < forward_step
             rise = y - pos[e, 1]
             pos[e, 0], pos[e, 1], pos[e, 2] = x, y, z
@@ -153,21 +181,38 @@ def step_agents(
     collided = np.empty(n, np.bool_)
     moved = np.empty(n, np.float64)
     _step_kernel(
-        np.asarray(actions, np.int64), house, pos, yaw, pitch, bank.dims, bank.offset,
-        bank.height, bank.navigable, bank.origin, bank.voxel_size, bank.climb, bank.vertical,
-        float(forward_step), float(turn_angle), float(tilt_angle), collided, moved,
-    )  # fmt: skip
+        np.asarray(actions, np.int64),
+        house,
+        pos,
+        yaw,
+        pitch,
+        bank.dims,
+        bank.offset,
+        bank.height,
+        bank.navigable,
+        bank.origin,
+        bank.voxel_size,
+        bank.climb,
+        bank.vertical,
+        float(forward_step),
+        float(turn_angle),
+        float(tilt_angle),
+        collided,
+        moved,
+    )
     return collided, moved
 
 
 @nb.njit(cache=True)
-def point_distance(k, x, y, z, fields, field_offset, dims, offset, height, navigable, origin, vs,
-                   climb, vertical):  # fmt: skip
+def point_distance(
+    k, x, y, z, fields, field_offset, dims, offset, height, navigable, origin, vs, climb, vertical
+):
     """Geodesic distance at a world point from a per-node field of house k: the smallest
     neighbouring column's value plus the straight hop to its centre (in 3-D where the house's
     paths count height, `vertical[k]`); inf off the grid."""
-    node = node_near(k, x, z, (y - origin[k, 1]) / vs[k], climb, dims, offset, height,
-                     navigable, origin, vs)  # fmt: skip
+    node = node_near(
+        k, x, z, (y - origin[k, 1]) / vs[k], climb, dims, offset, height, navigable, origin, vs
+    )
     if node < 0:
         return np.inf
     L, X, Z = dims[k, 0], dims[k, 1], dims[k, 2]
@@ -198,14 +243,37 @@ def point_distance(k, x, y, z, fields, field_offset, dims, offset, height, navig
 
 @nb.njit(cache=True)
 def _distance_kernel(
-    house, pos, field_offset, fields, dims, offset, height, navigable, origin, vs, climb,
-    vertical, out,
-):  # fmt: skip
+    house,
+    pos,
+    field_offset,
+    fields,
+    dims,
+    offset,
+    height,
+    navigable,
+    origin,
+    vs,
+    climb,
+    vertical,
+    out,
+):
     for e in range(house.shape[0]):
         out[e] = point_distance(
-            house[e], pos[e, 0], pos[e, 1], pos[e, 2], fields, field_offset[e], dims, offset,
-            height, navigable, origin, vs, climb, vertical,
-        )  # fmt: skip
+            house[e],
+            pos[e, 0],
+            pos[e, 1],
+            pos[e, 2],
+            fields,
+            field_offset[e],
+            dims,
+            offset,
+            height,
+            navigable,
+            origin,
+            vs,
+            climb,
+            vertical,
+        )
 
 
 def geodesic_distance(
@@ -218,10 +286,20 @@ def geodesic_distance(
     """
     out = np.empty(len(house), np.float64)
     _distance_kernel(
-        house, pos, np.asarray(field_offset, np.int64), fields, bank.dims, bank.offset,
-        bank.height, bank.navigable, bank.origin, bank.voxel_size, bank.climb, bank.vertical,
+        house,
+        pos,
+        np.asarray(field_offset, np.int64),
+        fields,
+        bank.dims,
+        bank.offset,
+        bank.height,
+        bank.navigable,
+        bank.origin,
+        bank.voxel_size,
+        bank.climb,
+        bank.vertical,
         out,
-    )  # fmt: skip
+    )
     return out
 
 

@@ -39,7 +39,9 @@ ROOM_TYPES: tuple[str, ...] = (
 ROOM_TYPE_ID: dict[str, int] = {name: i for i, name in enumerate(ROOM_TYPES)}
 
 # Texture kinds the renderer knows (see sim/render.py, `_texture`).
-TEXTURE_PLAIN, TEXTURE_WOOD, TEXTURE_TILES, TEXTURE_FABRIC, TEXTURE_STRIPES, TEXTURE_NOISE = range(6)
+TEXTURE_PLAIN, TEXTURE_WOOD, TEXTURE_TILES, TEXTURE_FABRIC, TEXTURE_STRIPES, TEXTURE_NOISE = range(
+    6
+)
 
 
 def goal_category_id(name: str) -> int:

@@ -34,7 +34,8 @@ def semantic_color(instance: np.ndarray | int) -> np.ndarray:
     """A distinct 24-bit colour per instance id (an odd multiplier is a bijection mod 2^24)."""
     code = (np.asarray(instance, np.uint64) * np.uint64(2654435761)) % np.uint64(1 << 24)
     return np.stack([(code >> np.uint64(s)) & np.uint64(255) for s in (16, 8, 0)], -1).astype(
-        np.uint8)  # fmt: skip
+        np.uint8
+    )
 
 
 def surface_quads(solid: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

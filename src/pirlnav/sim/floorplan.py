@@ -102,6 +102,7 @@ class StairStyle:
     """dm range (both ends included) of a flight's width between its walls."""
 
 
+# fmt: off
 STAIR_STYLES = MappingProxyType({
     # v1: 13 treads of 0.3 m, each rising 0.2 m, exactly the body's largest climb (0.2 m).
     1: StairStyle((STAIR_RUN,) * STAIR_STEPS, (10, 12)),
@@ -109,7 +110,8 @@ STAIR_STYLES = MappingProxyType({
     # steps of half the climb limit, the nearest a 0.1 m voxel grid comes to the sloped ramp
     # habitat-sim's navmesh makes of a flight (docs/benchmark.md, "Stairs").
     2: StairStyle((2, 1) * STAIR_STEPS, (10, 12)),
-})  # fmt: skip
+})
+# fmt: on
 """The stair style of each house generator version."""
 
 
@@ -147,8 +149,11 @@ class Placement:
     z: int
 
 
-def make_floorplan(programme: Sequence[Sequence[str]], rng: np.random.Generator,
-                   style: StairStyle = STAIR_STYLES[1]) -> FloorPlan:  # fmt: skip
+def make_floorplan(
+    programme: Sequence[Sequence[str]],
+    rng: np.random.Generator,
+    style: StairStyle = STAIR_STYLES[1],
+) -> FloorPlan:
     """Lay out the rooms of each storey (programme[s] lists room types; with two storeys each
     list starts with the stair hall "hallway"), connect them by doors and place the stairs
     (their width drawn from `style`)."""

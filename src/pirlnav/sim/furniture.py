@@ -120,8 +120,14 @@ def element_rect(e: Element) -> Rect:
 
 # --- finishes -------------------------------------------------------------------------------
 
-_WOODS = ((0.72, 0.55, 0.36), (0.45, 0.29, 0.17), (0.56, 0.33, 0.20), (0.83, 0.76, 0.64),
-          (0.28, 0.19, 0.12), (0.63, 0.47, 0.30))  # fmt: skip
+_WOODS = (
+    (0.72, 0.55, 0.36),
+    (0.45, 0.29, 0.17),
+    (0.56, 0.33, 0.20),
+    (0.83, 0.76, 0.64),
+    (0.28, 0.19, 0.12),
+    (0.63, 0.47, 0.30),
+)
 
 
 def _u(rng: np.random.Generator, lo: float, hi: float) -> float:
@@ -550,8 +556,11 @@ def shelf(rng: np.random.Generator) -> Model:
 
 def lamp(rng: np.random.Generator, kind: str = "floor") -> Model:
     """A round base, a pole and a bright cylindrical shade (floor or table lamp)."""
-    lo, hi = ((1.4, 0.12, 0.15, 0.25), (1.75, 0.18, 0.22, 0.35)) if kind == "floor" else (
-        (0.35, 0.06, 0.1, 0.15), (0.5, 0.09, 0.15, 0.22))  # fmt: skip
+    lo, hi = (
+        ((1.4, 0.12, 0.15, 0.25), (1.75, 0.18, 0.22, 0.35))
+        if kind == "floor"
+        else ((0.35, 0.06, 0.1, 0.15), (0.5, 0.09, 0.15, 0.22))
+    )
     h, br, sr, shh = (float(x) for x in rng.uniform(lo, hi))
     w = 2 * max(br, sr)
     c, metal = w / 2, (_metal(rng) if rng.random() < 0.6 else _dark(rng))
@@ -564,7 +573,25 @@ def lamp(rng: np.random.Generator, kind: str = "floor") -> Model:
     return Model("lamp", (w, h, w), parts)
 
 
-_ALL = (chair, bed, plant, toilet, tv_monitor, sofa, table, cabinet, sink, bathtub, counter,
-        armchair, shelf, lamp, nightstand, wardrobe, fridge, desk)  # fmt: skip
+_ALL = (
+    chair,
+    bed,
+    plant,
+    toilet,
+    tv_monitor,
+    sofa,
+    table,
+    cabinet,
+    sink,
+    bathtub,
+    counter,
+    armchair,
+    shelf,
+    lamp,
+    nightstand,
+    wardrobe,
+    fridge,
+    desk,
+)
 BUILDERS: Mapping[str, Callable[..., Model]] = MappingProxyType({f.__name__: f for f in _ALL})
 """Category name -> builder(rng, ...) of one instance."""

@@ -2,8 +2,9 @@
 and the on-disk cache.
 
 Everything is drawn from `np.random.default_rng([version, preset.number, seed])`, so a
-(generator version, preset, seed) triple fixes every voxel. Vertical layout per storey: a slab of round(0.2 / voxel)
-layers, then round(2.4 / voxel) clear layers; the roof slab closes the grid.
+(generator version, preset, seed) triple fixes every voxel. Vertical layout per storey: a slab
+of round(0.2 / voxel) layers, then round(2.4 / voxel) clear layers; the roof slab closes the
+grid.
 """
 
 from __future__ import annotations
@@ -61,16 +62,25 @@ _BED2, _LIVING = (
     ("hallway", "bedroom", "bedroom", "bathroom"),
     ("hallway", "living_room", "kitchen"),
 )
+# fmt: off
 HOUSE_PRESETS = MappingProxyType({
-    "S": HousePreset(1, 0.0, ("living_room", "bedroom", "bathroom"), (0, 3), (), (0, 0), (), (0, 0)),
+    "S": HousePreset(1, 0.0, ("living_room", "bedroom", "bathroom"), (0, 3), (), (0, 0),
+                     (), (0, 0)),
     "M": HousePreset(2, 0.5, ("living_room", "kitchen", "bedroom", "bathroom"), (1, 4),
                      _LIVING, (0, 2), _BED2, (0, 1)),
     "L": HousePreset(3, 1.0, (), (0, 0), (*_LIVING, "dining_room"), (1, 2), _BED2, (1, 2)),
-})  # fmt: skip
+})
+# fmt: on
 """Named presets: S one storey 3–6 rooms; M 5–10 rooms on one or two storeys; L two storeys."""
 
-_SINGLE_POOL = (("kitchen", 5.0), ("bedroom", 3.0), ("office", 2.0), ("dining_room", 2.0),
-                ("hallway", 1.0), ("bathroom", 1.0))  # fmt: skip
+_SINGLE_POOL = (
+    ("kitchen", 5.0),
+    ("bedroom", 3.0),
+    ("office", 2.0),
+    ("dining_room", 2.0),
+    ("hallway", 1.0),
+    ("bathroom", 1.0),
+)
 _LOWER_POOL = (("dining_room", 3.0), ("office", 2.0), ("bathroom", 2.0), ("bedroom", 1.0))
 _UPPER_POOL = (("bedroom", 3.0), ("office", 2.0), ("bathroom", 1.5))
 
@@ -343,8 +353,9 @@ def _door_box(axis: int, w0: int, w1: int):
     return lambda a0, a1: (a0, w0, a1, w1)
 
 
-def generate_house(preset: str, seed: int, voxel_size: float = 0.1,
-                   version: int = GENERATOR_VERSION) -> House:  # fmt: skip
+def generate_house(
+    preset: str, seed: int, voxel_size: float = 0.1, version: int = GENERATOR_VERSION
+) -> House:
     """Generate the house of a preset and seed with a generator version (GENERATOR_VERSIONS),
     voxelised at voxel_size metres (0.02–0.1)."""
     spec = _preset(preset)
@@ -364,8 +375,7 @@ def generate_house(preset: str, seed: int, voxel_size: float = 0.1,
     raise RuntimeError(f"could not furnish a {preset} house for seed {seed}")
 
 
-def _paint(plan: FloorPlan, layout, preset: str, seed: int, v: float, rng,
-           version: int) -> House:  # fmt: skip
+def _paint(plan: FloorPlan, layout, preset: str, seed: int, v: float, rng, version: int) -> House:
     def q(n: int) -> int:  # plan decimetres to voxels
         return math.floor(n * DM / v + 0.5)
 
@@ -436,8 +446,12 @@ def _paint(plan: FloorPlan, layout, preset: str, seed: int, v: float, rng,
         ends = np.cumsum(runs)
         for k in range(1, len(runs) + 1):
             rise = round(k * (t + h) / len(runs))  # 2.6 m over the treads: the top is flush
-            tread_rect = (st.x + int(ends[k - 1]) - runs[k - 1], st.z, st.x + int(ends[k - 1]),
-                          st.z + st.width)  # fmt: skip
+            tread_rect = (
+                st.x + int(ends[k - 1]) - runs[k - 1],
+                st.z,
+                st.x + int(ends[k - 1]),
+                st.z + st.width,
+            )
             fill(tread_rect, sf[s], sf[s] + rise - 1, sm, sid)
             fill(tread_rect, sf[s] + rise - 1, sf[s] + rise, tm, sid)
         side = (st.z + st.width, st.z + st.width + 1)
@@ -467,8 +481,14 @@ def _paint(plan: FloorPlan, layout, preset: str, seed: int, v: float, rng,
         lo, hi = np.array([s.start for s in sl]), np.array([s.stop for s in sl])
         bbox[n] = np.concatenate([origin + lo * v, origin + hi * v])
     return House(
-        seed=int(seed), preset=preset, voxel_size=v, origin=origin, material=mat, instance=ins,
-        storey_floor=np.array(sf, np.int32), storey_ceiling=np.array(sc, np.int32),
+        seed=int(seed),
+        preset=preset,
+        voxel_size=v,
+        origin=origin,
+        material=mat,
+        instance=ins,
+        storey_floor=np.array(sf, np.int32),
+        storey_ceiling=np.array(sc, np.int32),
         palette=np.array([f.rgb for f in tab.finishes], np.float32),
         texture=np.array([f.texture for f in tab.finishes], np.int8),
         texture_scale=np.array([f.scale for f in tab.finishes], np.float32),
@@ -477,8 +497,9 @@ def _paint(plan: FloorPlan, layout, preset: str, seed: int, v: float, rng,
         instance_bbox=bbox,
         room_type=np.array([ROOM_TYPE_ID[room.room_type] for room in plan.rooms], np.int32),
         room_storey=np.array([room.storey for room in plan.rooms], np.int32),
-        room_rect=(origin[[0, 2, 0, 2]] + rects * v).astype(np.float32), version=version,
-    )  # fmt: skip
+        room_rect=(origin[[0, 2, 0, 2]] + rects * v).astype(np.float32),
+        version=version,
+    )
 
 
 def _paint_item(mat, ins, tab: _Tables, p: Placement, room, r: int, floor_y, y_max, v) -> None:
@@ -507,9 +528,12 @@ def _symmetry(mat, ins, rects, sym: int):
 
 
 def load_or_generate(
-    cache_dir: str | os.PathLike, preset: str, seed: int, voxel_size: float = 0.1,
+    cache_dir: str | os.PathLike,
+    preset: str,
+    seed: int,
+    voxel_size: float = 0.1,
     version: int = GENERATOR_VERSION,
-) -> House:  # fmt: skip
+) -> House:
     """The cached house of (preset, seed) made by generator `version`, generated and saved
     first if its file is missing; an unreadable file or one made with other parameters raises
     HouseFileError."""

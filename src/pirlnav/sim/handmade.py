@@ -22,7 +22,8 @@ def handmade_house(
     voxel_size: float = 0.1,
     seed: int = 0,
 ) -> House:
-    """One room of width (x) by depth (z) metres with boxes (category, xmin, ymin, zmin, xmax, ymax, zmax)."""
+    """One room of width (x) by depth (z) metres with boxes (category, xmin, ymin, zmin, xmax,
+    ymax, zmax)."""
     vs = voxel_size
     slab = round(SLAB / vs)
     clear = round(CLEAR_HEIGHT / vs)

@@ -122,8 +122,9 @@ def _array_fields() -> list[str]:
     return [f.name for f in fields(House) if f.name != "version"]
 
 
-def house_path(cache_dir: str | os.PathLike, preset: str, seed: int,
-               version: int = GENERATOR_VERSION) -> Path:  # fmt: skip
+def house_path(
+    cache_dir: str | os.PathLike, preset: str, seed: int, version: int = GENERATOR_VERSION
+) -> Path:
     """Where a house lives in a cache folder: one subfolder per generator version."""
     return Path(cache_dir) / f"v{version}" / f"{preset}-{seed:06d}.npz"
 
@@ -148,8 +149,10 @@ def load_house(path: str | os.PathLike) -> House:
     except (OSError, KeyError, ValueError, zipfile.BadZipFile, EOFError) as err:
         raise HouseFileError(f"{path}: not a readable house file ({err})") from None
     if version not in GENERATOR_VERSIONS:
-        raise HouseFileError(f"{path}: generator version {version}, expected one of "
-                             f"{', '.join(str(v) for v in GENERATOR_VERSIONS)}")  # fmt: skip
+        raise HouseFileError(
+            f"{path}: generator version {version}, expected one of "
+            f"{', '.join(str(v) for v in GENERATOR_VERSIONS)}"
+        )
     values["version"] = version
     values["seed"] = int(values["seed"])
     values["preset"] = str(values["preset"])

@@ -64,9 +64,24 @@ def _texture(kind, freq, u, v, ix, iy, iz):
 
 @nb.njit(cache=True, fastmath=True, inline="always")
 def _shade(
-    out_rgb, e, r, c, pm, face, wx, wy, wz, ix, iy, iz, t,
-    palette, texture, texture_frequency, face_shade,
-):  # fmt: skip
+    out_rgb,
+    e,
+    r,
+    c,
+    pm,
+    face,
+    wx,
+    wy,
+    wz,
+    ix,
+    iy,
+    iz,
+    t,
+    palette,
+    texture,
+    texture_frequency,
+    face_shade,
+):
     """Write the colour of a hit: material pm's colour x texture x face light x distance."""
     if face < 2:
         tu, tv = wz, wy
@@ -82,14 +97,31 @@ def _shade(
     out_rgb[e, r, c, 2] = np.uint8(palette[pm, 2] * light)
 
 
-
 @nb.njit(cache=True, fastmath=True)
 def _cast_pixel(
-    k, ox, oy, oz, dx, dy, dz,
-    dims, voxel_offset, material, instance, distance, full_material, full_instance,
-    slab_offset, slab_top_material, slab_top_instance, slab_bottom_material, slab_bottom_instance,
-    storey_floor, storey_ceiling, num_storeys,
-):  # fmt: skip
+    k,
+    ox,
+    oy,
+    oz,
+    dx,
+    dy,
+    dz,
+    dims,
+    voxel_offset,
+    material,
+    instance,
+    distance,
+    full_material,
+    full_instance,
+    slab_offset,
+    slab_top_material,
+    slab_top_instance,
+    slab_bottom_material,
+    slab_bottom_instance,
+    storey_floor,
+    storey_ceiling,
+    num_storeys,
+):
     """First hit of one ray in house k, origin and direction in voxel units.
 
     Returns (t, material, instance, face, hx, hy, hz): t is the ray parameter (the camera
@@ -214,13 +246,40 @@ def _cast_pixel(
 
 @nb.njit(parallel=True, cache=True, fastmath=True)
 def pixel_kernel(
-    envs, house_index, cam_pos, yaw, pitch, focal, height, width,
-    dims, voxel_offset, material, instance, distance, full_material, full_instance,
-    slab_offset, slab_top_material, slab_top_instance, slab_bottom_material, slab_bottom_instance,
-    storey_floor, storey_ceiling, num_storeys, origin, voxel_size,
-    palette_offset, palette, texture, texture_frequency, face_shade,
-    out_rgb, out_depth, out_inst,
-):  # fmt: skip
+    envs,
+    house_index,
+    cam_pos,
+    yaw,
+    pitch,
+    focal,
+    height,
+    width,
+    dims,
+    voxel_offset,
+    material,
+    instance,
+    distance,
+    full_material,
+    full_instance,
+    slab_offset,
+    slab_top_material,
+    slab_top_instance,
+    slab_bottom_material,
+    slab_bottom_instance,
+    storey_floor,
+    storey_ceiling,
+    num_storeys,
+    origin,
+    voxel_size,
+    palette_offset,
+    palette,
+    texture,
+    texture_frequency,
+    face_shade,
+    out_rgb,
+    out_depth,
+    out_inst,
+):
     for row in nb.prange(envs.shape[0] * height):
         j = row // height
         r = row - j * height
@@ -244,12 +303,29 @@ def pixel_kernel(
             dy = (fy + v * uy) / vs
             dz = (fz + u * rz + v * uz) / vs
             t, m, inst, face, hx, hy, hz = _cast_pixel(
-                k, ox, oy, oz, dx, dy, dz,
-                dims, voxel_offset, material, instance, distance, full_material, full_instance,
-                slab_offset, slab_top_material, slab_top_instance,
-                slab_bottom_material, slab_bottom_instance,
-                storey_floor, storey_ceiling, num_storeys,
-            )  # fmt: skip
+                k,
+                ox,
+                oy,
+                oz,
+                dx,
+                dy,
+                dz,
+                dims,
+                voxel_offset,
+                material,
+                instance,
+                distance,
+                full_material,
+                full_instance,
+                slab_offset,
+                slab_top_material,
+                slab_top_instance,
+                slab_bottom_material,
+                slab_bottom_instance,
+                storey_floor,
+                storey_ceiling,
+                num_storeys,
+            )
             out_depth[e, r, c] = t
             out_inst[e, r, c] = inst
             if m == 0:
@@ -258,20 +334,51 @@ def pixel_kernel(
                 out_rgb[e, r, c, 2] = 0
                 continue
             _shade(
-                out_rgb, e, r, c, pal0 + m, face, hx * vs, hy * vs, hz * vs,
-                int(math.floor(hx)), int(math.floor(hy)), int(math.floor(hz)), t,
-                palette, texture, texture_frequency, face_shade,
-            )  # fmt: skip
+                out_rgb,
+                e,
+                r,
+                c,
+                pal0 + m,
+                face,
+                hx * vs,
+                hy * vs,
+                hz * vs,
+                int(math.floor(hx)),
+                int(math.floor(hy)),
+                int(math.floor(hz)),
+                t,
+                palette,
+                texture,
+                texture_frequency,
+                face_shade,
+            )
 
 
 @nb.njit(parallel=True, cache=True)
 def rays_kernel(
-    k, origins, directions,
-    dims, voxel_offset, material, instance, distance, full_material, full_instance,
-    slab_offset, slab_top_material, slab_top_instance, slab_bottom_material, slab_bottom_instance,
-    storey_floor, storey_ceiling, num_storeys, origin, voxel_size,
-    out_t, out_inst,
-):  # fmt: skip
+    k,
+    origins,
+    directions,
+    dims,
+    voxel_offset,
+    material,
+    instance,
+    distance,
+    full_material,
+    full_instance,
+    slab_offset,
+    slab_top_material,
+    slab_top_instance,
+    slab_bottom_material,
+    slab_bottom_instance,
+    storey_floor,
+    storey_ceiling,
+    num_storeys,
+    origin,
+    voxel_size,
+    out_t,
+    out_inst,
+):
     vs = voxel_size[k]
     for i in nb.prange(origins.shape[0]):
         t, m, inst, face, hx, hy, hz = _cast_pixel(
@@ -279,33 +386,82 @@ def rays_kernel(
             (origins[i, 0] - origin[k, 0]) / vs,
             (origins[i, 1] - origin[k, 1]) / vs,
             (origins[i, 2] - origin[k, 2]) / vs,
-            directions[i, 0] / vs, directions[i, 1] / vs, directions[i, 2] / vs,
-            dims, voxel_offset, material, instance, distance, full_material, full_instance,
-            slab_offset, slab_top_material, slab_top_instance,
-            slab_bottom_material, slab_bottom_instance,
-            storey_floor, storey_ceiling, num_storeys,
-        )  # fmt: skip
+            directions[i, 0] / vs,
+            directions[i, 1] / vs,
+            directions[i, 2] / vs,
+            dims,
+            voxel_offset,
+            material,
+            instance,
+            distance,
+            full_material,
+            full_instance,
+            slab_offset,
+            slab_top_material,
+            slab_top_instance,
+            slab_bottom_material,
+            slab_bottom_instance,
+            storey_floor,
+            storey_ceiling,
+            num_storeys,
+        )
         out_t[i] = t
         out_inst[i] = inst
 
 
 @nb.njit(cache=True, fastmath=True, inline="always")
 def _write_hit(
-    e, r, c, lam, face, k, ix, iy, iz, px, py, pz,
-    dims, voxel_offset, full_material, full_instance, origin, vs,
-    palette_offset, palette, texture, texture_frequency, face_shade,
-    out_rgb, out_depth, out_inst,
-):  # fmt: skip
+    e,
+    r,
+    c,
+    lam,
+    face,
+    k,
+    ix,
+    iy,
+    iz,
+    px,
+    py,
+    pz,
+    dims,
+    voxel_offset,
+    full_material,
+    full_instance,
+    origin,
+    vs,
+    palette_offset,
+    palette,
+    texture,
+    texture_frequency,
+    face_shade,
+    out_rgb,
+    out_depth,
+    out_inst,
+):
     Y = dims[k, 1]
     Z = dims[k, 2]
     idx = voxel_offset[k] + (ix * Y + iy) * Z + iz
     out_depth[e, r, c] = lam
     out_inst[e, r, c] = full_instance[idx]
     _shade(
-        out_rgb, e, r, c, palette_offset[k] + full_material[idx], face,
-        origin[k, 0] + px * vs, origin[k, 1] + py * vs, origin[k, 2] + pz * vs,
-        ix, iy, iz, lam, palette, texture, texture_frequency, face_shade,
-    )  # fmt: skip
+        out_rgb,
+        e,
+        r,
+        c,
+        palette_offset[k] + full_material[idx],
+        face,
+        origin[k, 0] + px * vs,
+        origin[k, 1] + py * vs,
+        origin[k, 2] + pz * vs,
+        ix,
+        iy,
+        iz,
+        lam,
+        palette,
+        texture,
+        texture_frequency,
+        face_shade,
+    )
 
 
 @nb.njit(cache=True, inline="always")
@@ -320,12 +476,38 @@ def _unresolved_bounds(out_depth, e, c, lo, hi):
 
 @nb.njit(parallel=True, cache=True, fastmath=True)
 def columns_kernel(
-    envs, house_index, cam_pos, yaw, focal, height, width,
-    dims, voxel_offset, full_material, full_instance, run_base, run_offset, run_lo, run_hi,
-    column_skip, storey_floor, storey_ceiling, num_storeys,
-    origin, voxel_size, palette_offset, palette, texture, texture_frequency, face_shade,
-    row_v, row_inv, out_rgb, out_depth, out_inst,
-):  # fmt: skip
+    envs,
+    house_index,
+    cam_pos,
+    yaw,
+    focal,
+    height,
+    width,
+    dims,
+    voxel_offset,
+    full_material,
+    full_instance,
+    run_base,
+    run_offset,
+    run_lo,
+    run_hi,
+    column_skip,
+    storey_floor,
+    storey_ceiling,
+    num_storeys,
+    origin,
+    voxel_size,
+    palette_offset,
+    palette,
+    texture,
+    texture_frequency,
+    face_shade,
+    row_v,
+    row_inv,
+    out_rgb,
+    out_depth,
+    out_inst,
+):
     inf = 1e30
     c0 = 0.5 * height - 0.5  # row r looks along v = (c0 - r) / focal
     for job in nb.prange(envs.shape[0] * width):
@@ -377,8 +559,10 @@ def columns_kernel(
             d = column_skip[col]
             # Every unresolved ray must still be inside the camera's storey (not below its
             # floor after dropping through a stairwell), rows lo..hi bounding their heights.
-            if d > 0 and fl >= 0 and (
-                oy + l0 * row_v[lo] * inv_vs < ce and oy + l0 * row_v[hi] * inv_vs >= fl
+            if (
+                d > 0
+                and fl >= 0
+                and (oy + l0 * row_v[lo] * inv_vs < ce and oy + l0 * row_v[hi] * inv_vs >= fl)
             ):
                 # Leave the square of bare columns [i - d + 1, i + d) around this one.
                 ex = inf
@@ -413,11 +597,33 @@ def columns_kernel(
                         jx = min(max(int(math.floor(px)), ix - d + 1), ix + d - 1)
                         jz = min(max(int(math.floor(pz)), iz - d + 1), iz + d - 1)
                         _write_hit(
-                            e, r, c, lam, 2 + plane, k, jx, yp - 1 + plane, jz, px, yp, pz,
-                            dims, voxel_offset, full_material, full_instance, origin, vs,
-                            palette_offset, palette, texture, texture_frequency, face_shade,
-                            out_rgb, out_depth, out_inst,
-                        )  # fmt: skip
+                            e,
+                            r,
+                            c,
+                            lam,
+                            2 + plane,
+                            k,
+                            jx,
+                            yp - 1 + plane,
+                            jz,
+                            px,
+                            yp,
+                            pz,
+                            dims,
+                            voxel_offset,
+                            full_material,
+                            full_instance,
+                            origin,
+                            vs,
+                            palette_offset,
+                            palette,
+                            texture,
+                            texture_frequency,
+                            face_shade,
+                            out_rgb,
+                            out_depth,
+                            out_inst,
+                        )
                 lo, hi = _unresolved_bounds(out_depth, e, c, lo, hi)
                 if lo > hi:
                     break
@@ -461,29 +667,95 @@ def columns_kernel(
                     if a <= y0 < b:
                         iy = min(max(int(math.floor(y0)), a), b - 1)
                         _write_hit(
-                            e, r, c, l0, face, k, ix, iy, iz, ox + l0 * hx, y0, oz + l0 * hz,
-                            dims, voxel_offset, full_material, full_instance, origin, vs,
-                            palette_offset, palette, texture, texture_frequency, face_shade,
-                            out_rgb, out_depth, out_inst,
-                        )  # fmt: skip
+                            e,
+                            r,
+                            c,
+                            l0,
+                            face,
+                            k,
+                            ix,
+                            iy,
+                            iz,
+                            ox + l0 * hx,
+                            y0,
+                            oz + l0 * hz,
+                            dims,
+                            voxel_offset,
+                            full_material,
+                            full_instance,
+                            origin,
+                            vs,
+                            palette_offset,
+                            palette,
+                            texture,
+                            texture_frequency,
+                            face_shade,
+                            out_rgb,
+                            out_depth,
+                            out_inst,
+                        )
                     elif y0 >= b and dyl < 0.0:
                         lam = (b - oy) * vs * row_inv[r]
                         if lam <= l1:
                             _write_hit(
-                                e, r, c, lam, 2, k, ix, b - 1, iz, ox + lam * hx, b, oz + lam * hz,
-                                dims, voxel_offset, full_material, full_instance, origin, vs,
-                                palette_offset, palette, texture, texture_frequency, face_shade,
-                                out_rgb, out_depth, out_inst,
-                            )  # fmt: skip
+                                e,
+                                r,
+                                c,
+                                lam,
+                                2,
+                                k,
+                                ix,
+                                b - 1,
+                                iz,
+                                ox + lam * hx,
+                                b,
+                                oz + lam * hz,
+                                dims,
+                                voxel_offset,
+                                full_material,
+                                full_instance,
+                                origin,
+                                vs,
+                                palette_offset,
+                                palette,
+                                texture,
+                                texture_frequency,
+                                face_shade,
+                                out_rgb,
+                                out_depth,
+                                out_inst,
+                            )
                     elif y0 < a and dyl > 0.0:
                         lam = (a - oy) * vs * row_inv[r]
                         if lam <= l1:
                             _write_hit(
-                                e, r, c, lam, 3, k, ix, a, iz, ox + lam * hx, a, oz + lam * hz,
-                                dims, voxel_offset, full_material, full_instance, origin, vs,
-                                palette_offset, palette, texture, texture_frequency, face_shade,
-                                out_rgb, out_depth, out_inst,
-                            )  # fmt: skip
+                                e,
+                                r,
+                                c,
+                                lam,
+                                3,
+                                k,
+                                ix,
+                                a,
+                                iz,
+                                ox + lam * hx,
+                                a,
+                                oz + lam * hz,
+                                dims,
+                                voxel_offset,
+                                full_material,
+                                full_instance,
+                                origin,
+                                vs,
+                                palette_offset,
+                                palette,
+                                texture,
+                                texture_frequency,
+                                face_shade,
+                                out_rgb,
+                                out_depth,
+                                out_inst,
+                            )
                 lo, hi = _unresolved_bounds(out_depth, e, c, lo, hi)
             if lo > hi:
                 break

@@ -59,9 +59,9 @@ class NavGrid:
     def node_positions(self, nodes: np.ndarray) -> np.ndarray:
         """World positions (n, 3) of node ids (n,): column centre, on the walking plane."""
         L, X, Z = self.shape
-        l, rest = np.divmod(np.asarray(nodes), X * Z)
+        layer, rest = np.divmod(np.asarray(nodes), X * Z)
         x, z = np.divmod(rest, Z)
-        y = self.height[l, x, z]
+        y = self.height[layer, x, z]
         vs = self.voxel_size
         return self.origin + np.stack([(x + 0.5) * vs, y * vs, (z + 0.5) * vs], axis=-1)
 
@@ -105,7 +105,9 @@ def walking_surfaces(
     body_v = int(np.ceil(body / voxel_size - 1e-6))
     climb_v = int(round(climb / voxel_size))
     pad = np.concatenate([occupied, np.ones((X, body_v + 1, Z), bool)], axis=1)
-    count = np.concatenate([np.zeros((X, 1, Z), np.int32), np.cumsum(pad, axis=1, dtype=np.int32)], 1)
+    count = np.concatenate(
+        [np.zeros((X, 1, Z), np.int32), np.cumsum(pad, axis=1, dtype=np.int32)], 1
+    )
     y = np.arange(Y)
     solid_below = np.zeros_like(occupied)
     solid_below[:, 1:, :] = occupied[:, :-1, :]
@@ -160,7 +162,9 @@ def _shifted(height: np.ndarray, dx: int, dz: int) -> np.ndarray:
     return out
 
 
-def _build_graph(height: np.ndarray, climb: int, vs: float, vertical: bool = False) -> sparse.csr_matrix:
+def _build_graph(
+    height: np.ndarray, climb: int, vs: float, vertical: bool = False
+) -> sparse.csr_matrix:
     """Undirected edges between existing nodes of compatible height (see _MOVES); with
     `vertical`, each as long as its 3-D move (the height change included)."""
     L, X, Z = height.shape

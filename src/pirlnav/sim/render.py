@@ -26,8 +26,9 @@ def focal_length(width: int, hfov_deg: float = SimConfig.hfov) -> float:
     return 0.5 * width / math.tan(math.radians(hfov_deg) / 2.0)
 
 
-def normalise_depth(depth: np.ndarray, lo: float = SimConfig.depth_min,
-                    hi: float = SimConfig.depth_max) -> np.ndarray:  # fmt: skip
+def normalise_depth(
+    depth: np.ndarray, lo: float = SimConfig.depth_min, hi: float = SimConfig.depth_max
+) -> np.ndarray:
     """Habitat's normalised depth: clip to [lo, hi] m, then map to [0, 1] (a float32 copy; the
     env applies the same kernel in place)."""
     out = np.array(depth, np.float32)
@@ -38,8 +39,7 @@ def normalise_depth(depth: np.ndarray, lo: float = SimConfig.depth_min,
 class Renderer:
     """Renders batches of camera poses in a WorldBank into preallocated output arrays."""
 
-    def __init__(self, bank: WorldBank, height: int, width: int,
-                 hfov_deg: float = SimConfig.hfov):  # fmt: skip
+    def __init__(self, bank: WorldBank, height: int, width: int, hfov_deg: float = SimConfig.hfov):
         if height < 1 or width < 1:
             raise ValueError(f"resolution must be positive, got {height}x{width}")
         if not 0.0 < hfov_deg < 180.0:
@@ -92,15 +92,40 @@ class Renderer:
             return out
         b = self.bank
         pixel_kernel(
-            np.flatnonzero(~level), house_index, cam_pos, yaw, pitch,
-            self.focal, self.height, self.width,
-            b.dims, b.voxel_offset, b.material, b.instance, b.distance, b.full_material,
-            b.full_instance, b.slab_offset, b.slab_top_material, b.slab_top_instance,
-            b.slab_bottom_material, b.slab_bottom_instance,
-            b.storey_floor, b.storey_ceiling, b.num_storeys, b.origin, b.voxel_size,
-            b.palette_offset, b.palette, b.texture, b.texture_frequency, FACE_SHADE,
-            out["rgb"], out["depth"], out["instance"],
-        )  # fmt: skip
+            np.flatnonzero(~level),
+            house_index,
+            cam_pos,
+            yaw,
+            pitch,
+            self.focal,
+            self.height,
+            self.width,
+            b.dims,
+            b.voxel_offset,
+            b.material,
+            b.instance,
+            b.distance,
+            b.full_material,
+            b.full_instance,
+            b.slab_offset,
+            b.slab_top_material,
+            b.slab_top_instance,
+            b.slab_bottom_material,
+            b.slab_bottom_instance,
+            b.storey_floor,
+            b.storey_ceiling,
+            b.num_storeys,
+            b.origin,
+            b.voxel_size,
+            b.palette_offset,
+            b.palette,
+            b.texture,
+            b.texture_frequency,
+            FACE_SHADE,
+            out["rgb"],
+            out["depth"],
+            out["instance"],
+        )
         return out
 
 
@@ -116,12 +141,26 @@ def cast_rays(
         int(house),
         np.ascontiguousarray(origins, np.float64),
         np.ascontiguousarray(directions, np.float64),
-        b.dims, b.voxel_offset, b.material, b.instance, b.distance, b.full_material,
-        b.full_instance, b.slab_offset, b.slab_top_material, b.slab_top_instance,
-        b.slab_bottom_material, b.slab_bottom_instance,
-        b.storey_floor, b.storey_ceiling, b.num_storeys, b.origin, b.voxel_size,
-        out_t, out_inst,
-    )  # fmt: skip
+        b.dims,
+        b.voxel_offset,
+        b.material,
+        b.instance,
+        b.distance,
+        b.full_material,
+        b.full_instance,
+        b.slab_offset,
+        b.slab_top_material,
+        b.slab_top_instance,
+        b.slab_bottom_material,
+        b.slab_bottom_instance,
+        b.storey_floor,
+        b.storey_ceiling,
+        b.num_storeys,
+        b.origin,
+        b.voxel_size,
+        out_t,
+        out_inst,
+    )
     return out_t, out_inst
 
 
@@ -129,11 +168,35 @@ def render_level(renderer: Renderer, envs: np.ndarray, house_index, cam_pos, yaw
     """Render the level cameras `envs` of a batch into `out` (see Renderer.render)."""
     b = renderer.bank
     columns_kernel(
-        envs, house_index, cam_pos, yaw, renderer.focal, renderer.height, renderer.width,
-        b.dims, b.voxel_offset, b.full_material, b.full_instance, b.run_base, b.run_offset,
-        b.run_lo, b.run_hi, b.column_skip, b.storey_floor, b.storey_ceiling, b.num_storeys,
-        b.origin, b.voxel_size, b.palette_offset, b.palette, b.texture,
-        b.texture_frequency, renderer.face_shade, renderer.row_v, renderer.row_inv, out["rgb"],
+        envs,
+        house_index,
+        cam_pos,
+        yaw,
+        renderer.focal,
+        renderer.height,
+        renderer.width,
+        b.dims,
+        b.voxel_offset,
+        b.full_material,
+        b.full_instance,
+        b.run_base,
+        b.run_offset,
+        b.run_lo,
+        b.run_hi,
+        b.column_skip,
+        b.storey_floor,
+        b.storey_ceiling,
+        b.num_storeys,
+        b.origin,
+        b.voxel_size,
+        b.palette_offset,
+        b.palette,
+        b.texture,
+        b.texture_frequency,
+        renderer.face_shade,
+        renderer.row_v,
+        renderer.row_inv,
+        out["rgb"],
         out["depth"],
         out["instance"],
-    )  # fmt: skip
+    )

@@ -130,7 +130,8 @@ def split_slabs(house: House) -> dict[str, np.ndarray]:
 
 
 def chessboard_distance(solid: np.ndarray) -> np.ndarray:
-    """uint8 chessboard distance (voxels) from each voxel to the nearest solid one, capped at 255."""
+    """uint8 chessboard distance (voxels) from each voxel to the nearest solid one (at most
+    255)."""
     if not solid.any():
         return np.full(solid.shape, 255, np.uint8)
     dist = ndimage.distance_transform_cdt(~solid, metric="chessboard")

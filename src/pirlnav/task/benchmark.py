@@ -38,8 +38,9 @@ class Benchmark:
 
     def episode_config(self, per_house: int = 20, goal_floor: str = "any") -> EpisodeConfig:
         """The sampler's settings (Habitat's numbers, EpisodeConfig's defaults)."""
-        return EpisodeConfig(episodes_per_house=per_house, sampler=self.sampler,
-                             goal_floor=goal_floor)  # fmt: skip
+        return EpisodeConfig(
+            episodes_per_house=per_house, sampler=self.sampler, goal_floor=goal_floor
+        )
 
     def split_size(self, split: str) -> tuple[int, int]:
         """(houses, episodes per house) of a split made with no size given: the full val or
@@ -54,12 +55,14 @@ class Benchmark:
         return self.rl_house_start if split == "train" else 0
 
 
+# fmt: off
 BENCHMARKS = MappingProxyType({
     "v1": Benchmark("v1", generator=1, sampler="v1", eval_houses=10, eval_per_house=20,
                     rl_house_start=0, fe_style="grid"),
     "v2": Benchmark("v2", generator=2, sampler="habitat", eval_houses=50, eval_per_house=20,
                     rl_house_start=500_000, fe_style="stairs"),
-})  # fmt: skip
+})
+# fmt: on
 """The versions, by name."""
 DEFAULT_BENCHMARK = "v2"
 """The version new data is made for."""
@@ -98,9 +101,11 @@ def dataset_benchmark(dataset) -> str | None:
     return benchmark_of_generator(versions.pop()) if len(versions) == 1 else None
 
 
+# fmt: off
 HM3D_REFERENCE = MappingProxyType({
     "HM3D ObjectNav v1 val (published)": {"episodes": 2000, "houses": 20},
-})  # fmt: skip
+})
+# fmt: on
 """Published numbers of HM3D ObjectNav v1 (objectnav_hm3d_v1, the 2022 challenge's) for the
 stats table: 20 val scenes of 120 (80 train / 20 val / 20 test, aihabitat.org/challenge/2022),
 2,000 val episodes (as reported by papers evaluating on it). Its distance distributions,

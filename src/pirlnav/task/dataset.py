@@ -71,8 +71,10 @@ def with_scene_format(dataset: EpisodeDataset, scene_format: str) -> EpisodeData
     for scene in dataset.scenes:
         _, _, version = parse_scene(scene)  # ValueError for a scene that is no embedded house
         ids[scene] = scene_id(scene_name(scene), scene_format, version)
-    goals = {goal_key(ids[ep.scene_id], ep.object_category): dataset.goals_of(ep)
-             for ep in dataset.episodes}  # fmt: skip
+    goals = {
+        goal_key(ids[ep.scene_id], ep.object_category): dataset.goals_of(ep)
+        for ep in dataset.episodes
+    }
     eps = [replace(ep, scene_id=ids[ep.scene_id]) for ep in dataset.episodes]
     return EpisodeDataset(eps, goals, header=dataset.header)
 
@@ -113,7 +115,9 @@ def merge_raw(raw: dict | None, new: dict, fresh: dict) -> dict:
     keys are kept in their order; keys `raw` lacks are added only when they changed."""
     if raw is None:
         return new
-    out = {k: (v if k not in new or _same(new[k], fresh.get(k)) else new[k]) for k, v in raw.items()}
+    out = {
+        k: (v if k not in new or _same(new[k], fresh.get(k)) else new[k]) for k, v in raw.items()
+    }
     out.update({k: v for k, v in new.items() if k not in raw and not _same(v, fresh.get(k))})
     return out
 
@@ -121,7 +125,9 @@ def merge_raw(raw: dict | None, new: dict, fresh: dict) -> dict:
 def goal_to_json(goal: Goal) -> dict:
     """Habitat ObjectGoal dict, view points facing the object (or the dict it was read from)."""
     new = _goal_json(goal)
-    return new if goal.raw is None else merge_raw(goal.raw, new, _goal_json(goal_from_json(goal.raw)))
+    return (
+        new if goal.raw is None else merge_raw(goal.raw, new, _goal_json(goal_from_json(goal.raw)))
+    )
 
 
 def _goal_json(goal: Goal) -> dict:
@@ -167,7 +173,9 @@ def goal_from_json(d: dict) -> Goal:
         radius=float(d.get("radius") or 0.0),
         room_id=room if isinstance(room, int) else -1,
         room_name=str(d.get("room_name") or ""),
-        view_points=np.asarray([v["agent_state"]["position"] for v in vps], np.float64).reshape(-1, 3),
+        view_points=np.asarray([v["agent_state"]["position"] for v in vps], np.float64).reshape(
+            -1, 3
+        ),
         view_point_iou=np.asarray([v.get("iou", 1.0) for v in vps], np.float64),
         raw=d,
     )
@@ -177,12 +185,17 @@ def episode_to_json(ep: Episode) -> dict:
     """Habitat ObjectGoalNavEpisode dict (goals empty: they come from goals_by_category), or
     the dict it was read from with the fields changed since."""
     new = _episode_json(ep)
-    return new if ep.raw is None else merge_raw(ep.raw, new, _episode_json(episode_from_json(ep.raw)))
+    return (
+        new if ep.raw is None else merge_raw(ep.raw, new, _episode_json(episode_from_json(ep.raw)))
+    )
 
 
 def _episode_json(ep: Episode) -> dict:
-    info = {"geodesic_distance": round(ep.geodesic_distance, 4),
-            "euclidean_distance": round(ep.euclidean_distance, 4), **ep.info}  # fmt: skip
+    info = {
+        "geodesic_distance": round(ep.geodesic_distance, 4),
+        "euclidean_distance": round(ep.euclidean_distance, 4),
+        **ep.info,
+    }
     return {
         "episode_id": ep.episode_id,
         "scene_id": ep.scene_id,
@@ -266,15 +279,22 @@ def write_dataset(dataset: EpisodeDataset, folder: str | os.PathLike, split: str
     folder.parent.mkdir(parents=True, exist_ok=True)
     tmp = Path(tempfile.mkdtemp(dir=folder.parent, prefix=f".{folder.name}."))
     try:
-        header = dataset.header if dataset.header is not None else {
-            **category_maps(), "goals_by_category": {}}  # fmt: skip
+        header = (
+            dataset.header
+            if dataset.header is not None
+            else {**category_maps(), "goals_by_category": {}}
+        )
         _write_json_gz(tmp / f"{split}.json.gz", {"episodes": [], **header})
         for scene in dataset.scenes:
             name = scene_name(scene)
             eps = [episode_to_json(e) for e in dataset.episodes if e.scene_id == scene]
-            goals = {k: [goal_to_json(g) for g in v] for k, v in scene_goals(dataset, scene).items()}
-            _write_json_gz(tmp / "content" / f"{name}.json.gz",
-                           content_file(eps, goals, dataset.content_headers.get(name)))  # fmt: skip
+            goals = {
+                k: [goal_to_json(g) for g in v] for k, v in scene_goals(dataset, scene).items()
+            }
+            _write_json_gz(
+                tmp / "content" / f"{name}.json.gz",
+                content_file(eps, goals, dataset.content_headers.get(name)),
+            )
         old = None
         if folder.exists():
             old = folder.with_name(f".{folder.name}.old")
@@ -301,7 +321,9 @@ def add_file(dataset: EpisodeDataset, data: dict, path: Path) -> list[Episode]:
             if d.get("goals") and key not in dataset.goals_by_category:
                 dataset.goals_by_category[key] = [goal_from_json(g) for g in d["goals"]]
     except (KeyError, TypeError, ValueError, IndexError) as err:
-        raise DatasetError(f"{path}: malformed episode or goal ({type(err).__name__}: {err})") from None
+        raise DatasetError(
+            f"{path}: malformed episode or goal ({type(err).__name__}: {err})"
+        ) from None
     dataset.episodes.extend(eps)
     return eps
 
@@ -335,11 +357,15 @@ def read_dataset(path: str | os.PathLike, check_categories: bool = True) -> Epis
         dataset.content_headers[name] = file_header(data)
     for ep in dataset.episodes:
         if check_categories and ep.object_category not in GOAL_CATEGORIES:
-            raise DatasetError(f"{path}: episode {ep.episode_id} has unknown category "
-                               f"{ep.object_category!r}; known: {', '.join(GOAL_CATEGORIES)}")  # fmt: skip
+            raise DatasetError(
+                f"{path}: episode {ep.episode_id} has unknown category "
+                f"{ep.object_category!r}; known: {', '.join(GOAL_CATEGORIES)}"
+            )
         if not dataset.goals_of(ep):
-            raise DatasetError(f"{path}: episode {ep.episode_id} has no goals for "
-                               f"{goal_key(ep.scene_id, ep.object_category)}")  # fmt: skip
+            raise DatasetError(
+                f"{path}: episode {ep.episode_id} has no goals for "
+                f"{goal_key(ep.scene_id, ep.object_category)}"
+            )
     return dataset
 
 
@@ -436,8 +462,10 @@ def dataset_from_house_seeds(
     from pirlnav.task.benchmark import get_benchmark
 
     bench = get_benchmark(benchmark)
-    jobs = [(str(cache_dir), preset, int(s), episodes_per_house, categories, goal_floor,
-             bench.name) for s in seeds]  # fmt: skip
+    jobs = [
+        (str(cache_dir), preset, int(s), episodes_per_house, categories, goal_floor, bench.name)
+        for s in seeds
+    ]
     wrap = progress or (lambda it: it)
     dataset = EpisodeDataset()
     if bench.sampler != "v1":  # v1's files have the project's plain header, as they always had
@@ -454,8 +482,13 @@ def dataset_from_house_seeds(
     return dataset
 
 
-def house_part(house: House, episodes_per_house: int, categories: tuple[str, ...] | None,
-               goal_floor: str = "any", sampler: str | None = None) -> tuple:  # fmt: skip
+def house_part(
+    house: House,
+    episodes_per_house: int,
+    categories: tuple[str, ...] | None,
+    goal_floor: str = "any",
+    sampler: str | None = None,
+) -> tuple:
     """(episodes numbered from 0 or, with the `habitat` sampler, candidates by category to
     deal out, goals by category) of one house; `sampler` defaults to its benchmark's."""
     from pirlnav.config import SimConfig, TaskConfig
@@ -465,8 +498,9 @@ def house_part(house: House, episodes_per_house: int, categories: tuple[str, ...
 
     sim, task = SimConfig(), TaskConfig()
     bench = BENCHMARKS[benchmark_of_generator(house.version)]
-    cfg = replace(bench.episode_config(episodes_per_house, goal_floor),
-                  sampler=sampler or bench.sampler)  # fmt: skip
+    cfg = replace(
+        bench.episode_config(episodes_per_house, goal_floor), sampler=sampler or bench.sampler
+    )
     nav = build_navgrid(house, sim.agent_radius, sim.agent_height, sim.max_climb)
     if cfg.sampler == "habitat":
         return house_candidates(house, nav, sim, task, cfg, categories)

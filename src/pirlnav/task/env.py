@@ -201,9 +201,21 @@ class ObjectNavEnv:
         self._start(np.arange(self.num_envs))
         return self.observe()
 
-    _STATE = ("house", "position", "yaw", "pitch", "episode_index", "start_position",
-              "start_yaw", "goal", "field_offset", "steps", "path_length", "collisions",
-              "distance")  # fmt: skip
+    _STATE = (
+        "house",
+        "position",
+        "yaw",
+        "pitch",
+        "episode_index",
+        "start_position",
+        "start_yaw",
+        "goal",
+        "field_offset",
+        "steps",
+        "path_length",
+        "collisions",
+        "distance",
+    )
 
     def state_dict(self) -> dict:
         """Everything that moves: per-env state, the episode queue and its generator (resume)."""
@@ -215,8 +227,9 @@ class ObjectNavEnv:
         for k in self._STATE:
             value = np.asarray(state[k])
             if value.shape != getattr(self, k).shape:
-                raise ValueError(f"env state {k} has shape {value.shape}, expected "
-                                 f"{getattr(self, k).shape}")  # fmt: skip
+                raise ValueError(
+                    f"env state {k} has shape {value.shape}, expected {getattr(self, k).shape}"
+                )
             setattr(self, k, value.copy())
         self._queue.load_state_dict(state)
 
@@ -265,16 +278,24 @@ class ObjectNavEnv:
             raise ValueError(f"actions must be in 0..{NUM_ACTIONS - 1}")
         sim = self.config.sim
         collided, moved = step_agents(
-            self.nav_bank, actions, self.house, self.position, self.yaw, self.pitch,
-            sim.forward_step, math.radians(sim.turn_angle), math.radians(sim.tilt_angle),
-        )  # fmt: skip
+            self.nav_bank,
+            actions,
+            self.house,
+            self.position,
+            self.yaw,
+            self.pitch,
+            sim.forward_step,
+            math.radians(sim.turn_angle),
+            math.radians(sim.tilt_angle),
+        )
         self.steps += 1
         self.path_length += moved
         self.collisions += collided
         t = self.episodes
         idx = self.episode_index
-        dist = geodesic_distance(self.nav_bank, self.house, self.position, self.fields,
-                                 self.field_offset)  # fmt: skip
+        dist = geodesic_distance(
+            self.nav_bank, self.house, self.position, self.fields, self.field_offset
+        )
         stop = actions == STOP
         succeeded = metrics.success(stop, dist, task.success_distance)
         progress = np.where(np.isfinite(dist), self.distance - dist, 0.0)

@@ -29,8 +29,13 @@ def quantiles(values: np.ndarray) -> dict[str, float] | None:
     v = v[np.isfinite(v)]
     if len(v) == 0:
         return None
-    return {"min": float(v.min()), "median": float(np.median(v)),
-            "p90": float(np.percentile(v, 90)), "max": float(v.max()), "mean": float(v.mean())}  # fmt: skip
+    return {
+        "min": float(v.min()),
+        "median": float(np.median(v)),
+        "p90": float(np.percentile(v, 90)),
+        "max": float(v.max()),
+        "mean": float(v.mean()),
+    }
 
 
 def storey_changes(dataset: EpisodeDataset, houses: list[House]) -> np.ndarray:
@@ -60,7 +65,9 @@ def storey_changes(dataset: EpisodeDataset, houses: list[House]) -> np.ndarray:
     return out
 
 
-def goal_in_first_frame(dataset: EpisodeDataset, houses: list[House], batch: int = 256) -> np.ndarray:
+def goal_in_first_frame(
+    dataset: EpisodeDataset, houses: list[House], batch: int = 256
+) -> np.ndarray:
     """Per episode, whether its goal category covers >= VISIBLE_SHARE of the first frame
     (rendered at the start pose, camera level)."""
     from pirlnav.config import SimConfig
@@ -80,7 +87,11 @@ def goal_in_first_frame(dataset: EpisodeDataset, houses: list[House], batch: int
     for lo in range(0, len(eps), batch):
         chunk = eps[lo : lo + batch]
         k = np.array([index[scene_name(e.scene_id)] for e in chunk], np.int64)
-        cam = np.array([e.start_position for e in chunk], np.float64) + [0.0, sim.camera_height, 0.0]
+        cam = np.array([e.start_position for e in chunk], np.float64) + [
+            0.0,
+            sim.camera_height,
+            0.0,
+        ]
         yaw = np.array([e.start_yaw for e in chunk], np.float64)
         inst = renderer.render(k, cam, yaw, np.zeros(len(chunk)))["instance"]
         for j, e in enumerate(chunk):
@@ -108,10 +119,13 @@ def episode_stats(dataset: EpisodeDataset, houses: list[House] | None) -> dict:
         "geodesic_distance": quantiles(geo),
         "geodesic_euclidean_ratio": quantiles(ratio),
         "share_ratio_below_1_1": float(np.mean(ratio[np.isfinite(ratio)] < 1.1))
-        if np.isfinite(ratio).any() else None,
-        "cross_storey": None, "cross_storey_episodes": None, "cross_storey_by_category": None,
+        if np.isfinite(ratio).any()
+        else None,
+        "cross_storey": None,
+        "cross_storey_episodes": None,
+        "cross_storey_by_category": None,
         "goal_visible_at_start": None,
-    }  # fmt: skip
+    }
     if houses is not None and eps:
         cross = storey_changes(dataset, houses)
         names = np.array([e.object_category for e in eps])
@@ -137,18 +151,28 @@ def stats_markdown(columns: dict[str, dict], reference: dict[str, dict] | None =
             return v
         return f"{100 * v:.1f}%" if pct else (f"{v:,}" if isinstance(v, int) else f"{v:.2f}")
 
-    rows = [("episodes", "episodes", None, False), ("houses", "houses", None, False),
-            ("benchmark", "benchmark", None, False)]  # fmt: skip
+    rows = [
+        ("episodes", "episodes", None, False),
+        ("houses", "houses", None, False),
+        ("benchmark", "benchmark", None, False),
+    ]
     rows += [(f"{c} episodes", "categories", c, False) for c in GOAL_CATEGORIES]
-    rows += [(f"geodesic distance {q} (m)", "geodesic_distance", q, False)
-             for q in ("min", "median", "mean", "p90", "max")]  # fmt: skip
-    rows += [(f"geodesic / Euclidean {q}", "geodesic_euclidean_ratio", q, False)
-             for q in ("min", "median", "p90", "max")]  # fmt: skip
-    rows += [("ratio below 1.1", "share_ratio_below_1_1", None, True),
-             ("goal on another storey", "cross_storey", None, True),
-             ("goal in view in the first frame", "goal_visible_at_start", None, True)]  # fmt: skip
+    rows += [
+        (f"geodesic distance {q} (m)", "geodesic_distance", q, False)
+        for q in ("min", "median", "mean", "p90", "max")
+    ]
+    rows += [
+        (f"geodesic / Euclidean {q}", "geodesic_euclidean_ratio", q, False)
+        for q in ("min", "median", "p90", "max")
+    ]
+    rows += [
+        ("ratio below 1.1", "share_ratio_below_1_1", None, True),
+        ("goal on another storey", "cross_storey", None, True),
+        ("goal in view in the first frame", "goal_visible_at_start", None, True),
+    ]
     lines = ["| | " + " | ".join(cols) + " |", "| --- |" + " ---: |" * len(cols)]
     for label, key, sub, pct in rows:
-        lines.append(f"| {label} | " + " | ".join(cell(s, key, sub, pct) for s in cols.values())
-                     + " |")  # fmt: skip
+        lines.append(
+            f"| {label} | " + " | ".join(cell(s, key, sub, pct) for s in cols.values()) + " |"
+        )
     return "\n".join(lines) + "\n"

@@ -47,13 +47,16 @@ SCENE_FORMATS = ("embedded", "glb")
 """`scene_id` forms: the embedded house's name, or the `.glb` that `export-scene` writes."""
 
 
-def scene_id(house: House | str, scene_format: str = "embedded",
-             version: int = GENERATOR_VERSION) -> str:  # fmt: skip
+def scene_id(
+    house: House | str, scene_format: str = "embedded", version: int = GENERATOR_VERSION
+) -> str:
     """Habitat `scene_id` of a house (or of a house name made by generator `version`),
     `embedded/vVERSION/NAME`, plus `.glb` in the glb format: the file `pirlnav export-scene`
     writes, to be put in a scenes folder's embedded/vVERSION/."""
     if scene_format not in SCENE_FORMATS:
-        raise ValueError(f"unknown scene format {scene_format!r}; known: {', '.join(SCENE_FORMATS)}")
+        raise ValueError(
+            f"unknown scene format {scene_format!r}; known: {', '.join(SCENE_FORMATS)}"
+        )
     name, version = (house, version) if isinstance(house, str) else (house.name, house.version)
     return f"embedded/v{version}/{name}{'.glb' if scene_format == 'glb' else ''}"
 
@@ -84,7 +87,9 @@ def parse_scene(scene: str) -> tuple[str, int, int]:
     try:
         preset, seed = parse_house_name(scene_name(scene))
     except ValueError:
-        raise ValueError(f"scene id {scene!r} does not name an embedded house (PRESET-SEED)") from None
+        raise ValueError(
+            f"scene id {scene!r} does not name an embedded house (PRESET-SEED)"
+        ) from None
     parts = f"/{scene}".split("/")
     versions = [int(p[1:]) for p in parts[:-1] if p[:1] == "v" and p[1:].isdigit()]
     if not versions or versions[-1] not in GENERATOR_VERSIONS:
@@ -218,8 +223,9 @@ def check_episode_config(cfg: EpisodeConfig) -> None:
     if cfg.sampler not in SAMPLERS:
         raise ValueError(f"unknown episode sampler {cfg.sampler!r}; known: {', '.join(SAMPLERS)}")
     if cfg.goal_floor not in GOAL_FLOORS:
-        raise ValueError(f"goal_floor must be one of {', '.join(GOAL_FLOORS)}, got "
-                         f"{cfg.goal_floor!r}")  # fmt: skip
+        raise ValueError(
+            f"goal_floor must be one of {', '.join(GOAL_FLOORS)}, got {cfg.goal_floor!r}"
+        )
 
 
 def island_radius(nav: NavGrid) -> float:
@@ -250,8 +256,9 @@ def field_with_sources(nav: NavGrid, points: np.ndarray) -> tuple[np.ndarray, np
     n = nav.graph.shape[0]
     if len(src) == 0:
         return np.full(n, np.inf, np.float32), np.full(n, -1, np.int64)
-    dist, _, sources = csgraph.dijkstra(nav.graph, directed=False, indices=src, min_only=True,
-                                        return_predecessors=True)  # fmt: skip
+    dist, _, sources = csgraph.dijkstra(
+        nav.graph, directed=False, indices=src, min_only=True, return_predecessors=True
+    )
     return dist.astype(np.float32), sources.astype(np.int64)
 
 
@@ -270,9 +277,13 @@ def _start_nodes(house: House, nav: NavGrid, cfg: EpisodeConfig):
 
 
 def habitat_candidates(
-    house: House, nav: NavGrid, goals: dict[str, list[Goal]], rng: np.random.Generator,
-    cfg: EpisodeConfig, count: int,
-) -> dict[str, list[Episode]]:  # fmt: skip
+    house: House,
+    nav: NavGrid,
+    goals: dict[str, list[Goal]],
+    rng: np.random.Generator,
+    cfg: EpisodeConfig,
+    count: int,
+) -> dict[str, list[Episode]]:
     """`count` episodes for each goal category that has a valid start, in a random order of
     the categories (`balance_categories` breaks ties in it), each drawn as Habitat's
     generators draw a start: uniform over the navigable storey floors (not the stairs), with
@@ -297,29 +308,41 @@ def habitat_candidates(
         ok &= source[nodes] >= 0
         if cfg.goal_floor != "any":
             goal_floor = nearest_goal_floor(nav_bank, nav, house, node_pos, cat_goals)
-            ok &= (goal_floor != node_floor) if cfg.goal_floor == "other" else (
-                goal_floor == node_floor)  # fmt: skip
-        weight = np.where(ok, straightness_rate(d / np.maximum(euclid, 1e-9),
-                                                cfg.straightness_ratio), 0.0)  # fmt: skip
+            ok &= (
+                (goal_floor != node_floor)
+                if cfg.goal_floor == "other"
+                else (goal_floor == node_floor)
+            )
+        weight = np.where(
+            ok, straightness_rate(d / np.maximum(euclid, 1e-9), cfg.straightness_ratio), 0.0
+        )
         if weight.sum() <= 0:
             continue
         picks = rng.choice(len(nodes), size=count, p=weight / weight.sum())
         episodes = []
         for j in picks:
             room = room_at(house, node_pos[j])
-            episodes.append(Episode(
-                episode_id="", scene_id=scene_id(house), start_position=node_pos[j],
-                start_yaw=float(rng.uniform(-math.pi, math.pi)), object_category=name,
-                geodesic_distance=float(d[j]), euclidean_distance=float(euclid[j]),
-                start_room=ROOM_TYPES[house.room_type[room]] if room >= 0 else None))  # fmt: skip
+            episodes.append(
+                Episode(
+                    episode_id="",
+                    scene_id=scene_id(house),
+                    start_position=node_pos[j],
+                    start_yaw=float(rng.uniform(-math.pi, math.pi)),
+                    object_category=name,
+                    geodesic_distance=float(d[j]),
+                    euclidean_distance=float(euclid[j]),
+                    start_room=ROOM_TYPES[house.room_type[room]] if room >= 0 else None,
+                )
+            )
         out[name] = episodes
     return out
 
 
 def balance_categories(
-    candidates: list[dict[str, list[Episode]]], per_house: int,
+    candidates: list[dict[str, list[Episode]]],
+    per_house: int,
     counts: dict[str, int] | None = None,
-) -> list[list[Episode]]:  # fmt: skip
+) -> list[list[Episode]]:
     """Deal out `per_house` episodes to each house (in order) from its candidates by category
     (`habitat_candidates`): each episode goes to the house's category with the fewest
     episodes so far over all houses dealt (`counts`, updated in place; ties in the order of
@@ -339,8 +362,9 @@ def balance_categories(
     return out
 
 
-def nearest_goal_floor(nav_bank: NavBank, nav: NavGrid, house: House,
-                       node_pos: np.ndarray, goals: list[Goal]) -> np.ndarray:  # fmt: skip
+def nearest_goal_floor(
+    nav_bank: NavBank, nav: NavGrid, house: House, node_pos: np.ndarray, goals: list[Goal]
+) -> np.ndarray:
     """For each position in `node_pos`, the storey (`House.storeys_at`, the evaluator's rule)
     of the geodesically nearest view point of `goals`; -1 where none is reachable."""
     points = np.concatenate([g.view_points for g in goals])
@@ -358,7 +382,11 @@ def room_at(house: House, position: np.ndarray) -> int:
     x, y, z = (float(v) for v in position)
     for r in range(len(house.room_type)):
         x0, z0, x1, z1 = house.room_rect[r]
-        if x0 <= x <= x1 and z0 <= z <= z1 and abs(house.floor_height(house.room_storey[r]) - y) < 0.5:
+        if (
+            x0 <= x <= x1
+            and z0 <= z <= z1
+            and abs(house.floor_height(house.room_storey[r]) - y) < 0.5
+        ):
             return r
     return -1
 
@@ -383,8 +411,11 @@ def sample_episodes(
         ok = on_floor & np.isfinite(d) & (d >= cfg.min_distance) & (d <= cfg.max_distance)
         if cfg.goal_floor != "any":
             goal_floor = nearest_goal_floor(nav_bank, nav, house, node_pos, cat_goals)
-            ok &= (goal_floor != node_floor) if cfg.goal_floor == "other" else (
-                goal_floor == node_floor)  # fmt: skip
+            ok &= (
+                (goal_floor != node_floor)
+                if cfg.goal_floor == "other"
+                else (goal_floor == node_floor)
+            )
         if ok.any():
             per_category[name] = (np.flatnonzero(ok), d, cat_goals)
     if not per_category:
@@ -414,9 +445,13 @@ def sample_episodes(
 
 
 def house_candidates(
-    house: House, nav: NavGrid, sim: SimConfig, task: TaskConfig, cfg: EpisodeConfig,
+    house: House,
+    nav: NavGrid,
+    sim: SimConfig,
+    task: TaskConfig,
+    cfg: EpisodeConfig,
     categories: tuple[str, ...] | None = None,
-) -> tuple[dict[str, list[Episode]], dict[str, list[Goal]]]:  # fmt: skip
+) -> tuple[dict[str, list[Episode]], dict[str, list[Goal]]]:
     """(`habitat_candidates` with cfg.episodes_per_house per category, goals) of one house,
     deterministic from its seed; `categories` limits the goal categories."""
     goals = house_goals(house, nav, sim, task, categories)
@@ -424,8 +459,13 @@ def house_candidates(
     return habitat_candidates(house, nav, goals, rng, cfg, cfg.episodes_per_house), goals
 
 
-def house_goals(house: House, nav: NavGrid, sim: SimConfig, task: TaskConfig,
-                categories: tuple[str, ...] | None = None) -> dict[str, list[Goal]]:  # fmt: skip
+def house_goals(
+    house: House,
+    nav: NavGrid,
+    sim: SimConfig,
+    task: TaskConfig,
+    categories: tuple[str, ...] | None = None,
+) -> dict[str, list[Goal]]:
     """The goals by category of one house, limited to `categories` (None: all present)."""
     goals = find_goals(house, nav, build_world_bank([house]), 0, sim, task)
     if categories is not None:

@@ -54,8 +54,9 @@ def draw_episode(
     sim = SimConfig()
     renderer = Renderer(build_world_bank([house]), resolution, resolution, sim.hfov)
     cam = episode.start_position + np.array([0.0, sim.camera_height, 0.0])
-    out = renderer.render(np.zeros(1, np.int64), cam[None], np.array([episode.start_yaw]),
-                          np.zeros(1))  # fmt: skip
+    out = renderer.render(
+        np.zeros(1, np.int64), cam[None], np.array([episode.start_yaw]), np.zeros(1)
+    )
     start_storey = house.storey_at(episode.start_position[1])
     storeys = house.num_storeys
     fig = plt.figure(figsize=(8.5 + 6.5 * storeys, 5.6))
@@ -77,21 +78,33 @@ def draw_episode(
         ax.imshow(img, extent=extent, interpolation="nearest")
         for r in np.flatnonzero(house.room_storey == storey):
             x0, z0, x1, z1 = house.room_rect[r]
-            ax.text((x0 + x1) / 2, (z0 + z1) / 2, ROOM_TYPES[house.room_type[r]].replace("_", " "),
-                    ha="center", va="center", fontsize=7, color="0.35")  # fmt: skip
+            ax.text(
+                (x0 + x1) / 2,
+                (z0 + z1) / 2,
+                ROOM_TYPES[house.room_type[r]].replace("_", " "),
+                ha="center",
+                va="center",
+                fontsize=7,
+                color="0.35",
+            )
         for g in goals:
             b = house.instance_bbox[g.object_id]
             if house.storey_at(b[1]) != storey:
                 continue
-            ax.add_patch(Rectangle((b[0], b[2]), b[3] - b[0], b[5] - b[2], fill=False, lw=2.0,
-                                   ec="red"))  # fmt: skip
+            ax.add_patch(
+                Rectangle((b[0], b[2]), b[3] - b[0], b[5] - b[2], fill=False, lw=2.0, ec="red")
+            )
             if len(g.view_points):
-                ax.scatter(g.view_points[:, 0], g.view_points[:, 2], s=2, c="red", alpha=0.35,
-                           lw=0)  # fmt: skip
+                ax.scatter(g.view_points[:, 0], g.view_points[:, 2], s=2, c="red", alpha=0.35, lw=0)
         if path is not None and len(path) > 1:
             on = np.abs(path[:, 1] - house.floor_height(storey)) < 1.3
-            ax.plot(np.where(on, path[:, 0], np.nan), np.where(on, path[:, 2], np.nan), "-",
-                    color="royalblue", lw=1.6)  # fmt: skip
+            ax.plot(
+                np.where(on, path[:, 0], np.nan),
+                np.where(on, path[:, 2], np.nan),
+                "-",
+                color="royalblue",
+                lw=1.6,
+            )
         if storey == start_storey:
             sx, sz = episode.start_position[0], episode.start_position[2]
             fx, fz = -math.sin(episode.start_yaw), -math.cos(episode.start_yaw)
@@ -105,7 +118,8 @@ def draw_episode(
         f"{house.name}, episode {episode.episode_id}: find a {episode.object_category} "
         f"(d0 {episode.geodesic_distance:.1f} m, {len(goals)} instances, "
         f"{sum(len(g.view_points) for g in goals)} view points)",
-        fontsize=11, color=colours[goal_id] * 0.8,
-    )  # fmt: skip
+        fontsize=11,
+        color=colours[goal_id] * 0.8,
+    )
     fig.tight_layout()
     return fig

@@ -9,8 +9,14 @@ from __future__ import annotations
 import shutil
 import time
 
-KEY_OF_ACTION = {"MOVE_FORWARD": "w", "TURN_LEFT": "a", "TURN_RIGHT": "d", "LOOK_UP": "q",
-                 "LOOK_DOWN": "e", "STOP": " "}  # fmt: skip
+KEY_OF_ACTION = {
+    "MOVE_FORWARD": "w",
+    "TURN_LEFT": "a",
+    "TURN_RIGHT": "d",
+    "LOOK_UP": "q",
+    "LOOK_DOWN": "e",
+    "STOP": " ",
+}
 
 
 def find_browser() -> tuple[str, str] | str:
@@ -22,8 +28,10 @@ def find_browser() -> tuple[str, str] | str:
     browser = shutil.which("chromium") or shutil.which("chromium-browser")
     driver = shutil.which("chromedriver")
     if not browser or not driver:
-        return ("no chromium / chromedriver on PATH (Debian: apt-get install chromium "
-                "chromium-driver; `make install` tries this)")  # fmt: skip
+        return (
+            "no chromium / chromedriver on PATH (Debian: apt-get install chromium "
+            "chromium-driver; `make install` tries this)"
+        )
     return browser, driver
 
 
@@ -38,8 +46,15 @@ def chrome(width: int = 1180, height: int = 820, args: tuple[str, ...] = ()):
         raise RuntimeError(found)
     options = webdriver.ChromeOptions()
     options.binary_location = found[0]
-    for arg in ("--headless=new", "--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage",
-                f"--window-size={width},{height}", "--hide-scrollbars", *args):  # fmt: skip
+    for arg in (
+        "--headless=new",
+        "--no-sandbox",
+        "--disable-gpu",
+        "--disable-dev-shm-usage",
+        f"--window-size={width},{height}",
+        "--hide-scrollbars",
+        *args,
+    ):
         options.add_argument(arg)
     return webdriver.Chrome(service=Service(found[1]), options=options)
 
@@ -61,8 +76,9 @@ def open_page(driver, url: str) -> None:
     wait_for(driver, "window.teleop && window.teleop.state.session && !window.teleop.state.done")
 
 
-def press_actions(driver, actions: list[str], keys: dict | None = None,
-                  timeout: float = 30.0) -> list[dict]:  # fmt: skip
+def press_actions(
+    driver, actions: list[str], keys: dict | None = None, timeout: float = 30.0
+) -> list[dict]:
     """Press the key of each action (`keys` overrides KEY_OF_ACTION), one at a time, waiting
     for its frame; the page's latency records of these presses."""
     from selenium.webdriver.common.action_chains import ActionChains

@@ -55,9 +55,14 @@ class TeleopEpisode:
         self.done, self.success = bool(done[0]), bool(info["success"][0])
         if not self.done:  # a finished env has moved on to its next episode: keep the last view
             self.obs = obs
-        return {"position": [float(v) for v in info["position"][0]],
-                "yaw": float(info["yaw"][0]), "done": self.done, "success": self.success,
-                "spl": float(info["spl"][0]), "collided": bool(info["collided"][0])}  # fmt: skip
+        return {
+            "position": [float(v) for v in info["position"][0]],
+            "yaw": float(info["yaw"][0]),
+            "done": self.done,
+            "success": self.success,
+            "spl": float(info["spl"][0]),
+            "collided": bool(info["collided"][0]),
+        }
 
     @property
     def position(self) -> list[float]:
@@ -83,11 +88,15 @@ class TeleopEpisode:
                 c0, r0 = max(c0 - 1, 0), max(r0 - 1, 0)
                 c1, r1 = min(c1 + 1, rgb.shape[1] - 1), min(r1 + 1, rgb.shape[0] - 1)
                 draw_box(rgb, r0, c0, r1, c1, (230, 30, 30))
-            maps.append({"image": png_data_url(rgb), "extent": [x0, x1, z0, z1],
-                         "floor_y": float(house.floor_height(storey))})  # fmt: skip
+            maps.append(
+                {
+                    "image": png_data_url(rgb),
+                    "extent": [x0, x1, z0, z1],
+                    "floor_y": float(house.floor_height(storey)),
+                }
+            )
         return {"storeys": maps, "storey": int(house.storey_at(self.episode.start_position[1]))}
 
     def storey(self) -> int:
         """The storey the agent stands on."""
         return int(self.house.storey_at(self.env.position[0, 1]))
-

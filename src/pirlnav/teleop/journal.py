@@ -104,16 +104,20 @@ def _check(attempts: dict[str, Attempt], rec: dict, where: str) -> None:
         action, yaw = int(rec["action"]), float(rec["yaw"])
         position = [float(v) for v in rec["position"]]
         if len(position) != 3 or not 0 <= action < 256 or math.isnan(yaw):
-            raise JournalError(f"{where}: not a step (action {action}, position {position}, "
-                               f"yaw {yaw})")
+            raise JournalError(
+                f"{where}: not a step (action {action}, position {position}, yaw {yaw})"
+            )
     elif kind == "end":
         if int(rec["steps"]) != len(att.actions):
-            raise JournalError(f"{where}: ends after {rec['steps']} steps, recorded "
-                               f"{len(att.actions)}")  # fmt: skip
+            raise JournalError(
+                f"{where}: ends after {rec['steps']} steps, recorded {len(att.actions)}"
+            )
         for other in attempts.values():
             if other.status == "ended" and other.key == att.key:
-                raise JournalError(f"{where}: episode {att.episode_id} of {att.scene_id} "
-                                   f"was already recorded (attempt {other.attempt})")
+                raise JournalError(
+                    f"{where}: episode {att.episode_id} of {att.scene_id} "
+                    f"was already recorded (attempt {other.attempt})"
+                )
     elif kind != "abandon":
         raise JournalError(f"{where}: unknown record kind {kind!r}")
 
@@ -145,8 +149,7 @@ def _parse(line: bytes, attempts: dict[str, Attempt], where: str) -> dict:
     except (ValueError, TypeError, KeyError, RecursionError) as err:
         if isinstance(err, JournalError):
             raise
-        raise JournalError(f"{where}: not a journal record ({type(err).__name__}: "
-                           f"{err})") from None  # fmt: skip
+        raise JournalError(f"{where}: not a journal record ({type(err).__name__}: {err})") from None
     return rec
 
 
@@ -197,8 +200,10 @@ def repair_journal(path: str | os.PathLike) -> list[str]:
                 continue
             k = closed_by.pop(att.attempt)
             del kept[k]
-            notes.append(f"dropped {path.name}:{k}: an abandon of attempt {att.attempt}, "
-                         "which went on (another server's)")
+            notes.append(
+                f"dropped {path.name}:{k}: an abandon of attempt {att.attempt}, "
+                "which went on (another server's)"
+            )
         _commit(attempts, rec)
         if rec["kind"] == "abandon":
             closed_by[rec["attempt"]] = n
@@ -231,17 +236,22 @@ def lock_journal(path: Path):
         fh.seek(0)
         holder = fh.read().strip() or "holder unknown"
         fh.close()
-        raise JournalLocked(f"{path}: in use by another pirlnav teleop ({holder}); one "
-                            "server per dataset: stop that one, or record into another "
-                            "--data-dir") from None
+        raise JournalLocked(
+            f"{path}: in use by another pirlnav teleop ({holder}); one "
+            "server per dataset: stop that one, or record into another "
+            "--data-dir"
+        ) from None
     except OSError as err:  # e.g. a file system without locks
         fh.close()
-        raise JournalError(f"{lock}: cannot be locked ({err.strerror or err}); record into a "
-                           "--data-dir on a local disk") from None
+        raise JournalError(
+            f"{lock}: cannot be locked ({err.strerror or err}); record into a "
+            "--data-dir on a local disk"
+        ) from None
     fh.seek(0)
     fh.truncate()
-    fh.write(f"pid {os.getpid()} on {socket.gethostname()} since "
-             f"{time.strftime('%Y-%m-%d %H:%M:%S')}\n")
+    fh.write(
+        f"pid {os.getpid()} on {socket.gethostname()} since {time.strftime('%Y-%m-%d %H:%M:%S')}\n"
+    )
     fh.flush()
     return fh
 
@@ -267,8 +277,13 @@ class Journal:
             self._fd = os.open(self.path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
             self.discarded = [a for a in self.attempts.values() if a.status == "open"]
             for att in self.discarded:
-                self.append({"kind": "abandon", "attempt": att.attempt,
-                             "reason": "interrupted: the server stopped mid-episode"})  # fmt: skip
+                self.append(
+                    {
+                        "kind": "abandon",
+                        "attempt": att.attempt,
+                        "reason": "interrupted: the server stopped mid-episode",
+                    }
+                )
         except BaseException:
             self.close()
             raise

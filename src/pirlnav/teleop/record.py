@@ -23,8 +23,9 @@ from pirlnav.teleop.journal import Attempt
 class Recorder:
     """Writes the demos of ended attempts into one HD dataset folder (atomically, per house)."""
 
-    def __init__(self, folder: str | os.PathLike, split: str, episodes: EpisodeDataset,
-                 extra: dict):  # fmt: skip
+    def __init__(
+        self, folder: str | os.PathLike, split: str, episodes: EpisodeDataset, extra: dict
+    ):
         self.folder, self.split, self.extra = Path(folder), split, extra
         self.episodes = episodes
         self.by_key = {(e.scene_id, e.episode_id): e for e in episodes.episodes}
@@ -51,8 +52,10 @@ class Recorder:
             if not mine:
                 continue
             demos = [self.demo(a) for a in mine]
-            goals = {goal_key(scene, d.episode.object_category):
-                     self.episodes.goals_of(d.episode) for d in demos}  # fmt: skip
+            goals = {
+                goal_key(scene, d.episode.object_category): self.episodes.goals_of(d.episode)
+                for d in demos
+            }
             _, seed = parse_scene_id(scene)
             shard = Shard(os.path.basename(scene), seed, demos, goals, len(mine))
             write_shard(self.folder, shard)

@@ -11,8 +11,8 @@ Errors are a 4xx with `{"error": "<one line>"}`; the server keeps serving. Who m
 (OriginGuard, TokenMiddleware):
 
 - on loopback, a request's Host must name this machine (localhost, 127.x or ::1, among them
-  the bound address; any port, so an SSH tunnel works): a page on another name that resolves here (DNS
-  rebinding) gets 421;
+  the bound address; any port, so an SSH tunnel works): a page on another name that resolves
+  here (DNS rebinding) gets 421;
 - everywhere, a POST or DELETE needs an Origin (or, without one, a Referer) of the page's own
   origin, http://HOST where HOST is the request's Host, and a JSON content type: another
   origin gets 403, another content type 415. So no other web page can drive it: a browser
@@ -49,9 +49,11 @@ from pirlnav.teleop.sessions import Teleop, TeleopError
 
 MAX_BODY = 4096
 """Bytes a request body may have (an action is a few dozen)."""
-STATIC = {"/": ("index.html", "text/html; charset=utf-8"),
-          "/teleop.js": ("teleop.js", "text/javascript; charset=utf-8"),
-          "/teleop.css": ("teleop.css", "text/css; charset=utf-8")}  # fmt: skip
+STATIC = {
+    "/": ("index.html", "text/html; charset=utf-8"),
+    "/teleop.js": ("teleop.js", "text/javascript; charset=utf-8"),
+    "/teleop.css": ("teleop.css", "text/css; charset=utf-8"),
+}
 TOKEN_HEADER = "x-teleop-token"
 TOKEN_COOKIE = "teleop_token"
 
@@ -103,8 +105,10 @@ async def read_json(request: Request, required: bool) -> dict:
 def make_app(teleop: Teleop, token: str | None = None, loopback: bool = True) -> Starlette:
     """The ASGI app over a Teleop; with `token`, every request must carry it; `loopback`
     (served on this machine only) checks the Host header too (OriginGuard)."""
-    files = {path: ((resources.files("pirlnav.teleop") / "static" / name).read_bytes(), kind)
-             for path, (name, kind) in STATIC.items()}  # fmt: skip
+    files = {
+        path: ((resources.files("pirlnav.teleop") / "static" / name).read_bytes(), kind)
+        for path, (name, kind) in STATIC.items()
+    }
 
     async def page(request: Request) -> Response:
         body, kind = files[request.url.path]
@@ -149,8 +153,14 @@ def make_app(teleop: Teleop, token: str | None = None, loopback: bool = True) ->
         Route("/api/sessions/{sid}/next", next_episode, methods=["POST"]),
         Route("/api/sessions/{sid}", end, methods=["DELETE"]),
     ]
-    app = Starlette(routes=routes, exception_handlers={
-        TeleopError: teleop_error, HTTPException: http_error, Exception: server_error})
+    app = Starlette(
+        routes=routes,
+        exception_handlers={
+            TeleopError: teleop_error,
+            HTTPException: http_error,
+            Exception: server_error,
+        },
+    )
     if token is not None:
         app.add_middleware(TokenMiddleware, token=token)
     app.add_middleware(OriginGuard, check_host=loopback)  # outermost: runs first
@@ -178,8 +188,11 @@ class OriginGuard:
             name = host_name(host)
             if not (name in LOOPBACK_NAMES or is_loopback(name)):
                 shown = host[:80] or "(none)"
-                return error(421, f"Host {shown!r} is not this server's address: open the "
-                             "page as http://127.0.0.1:PORT/ or http://localhost:PORT/")
+                return error(
+                    421,
+                    f"Host {shown!r} is not this server's address: open the "
+                    "page as http://127.0.0.1:PORT/ or http://localhost:PORT/",
+                )
         if request.method not in ("POST", "DELETE"):
             return None
         origin = request.headers.get("origin")
@@ -187,15 +200,24 @@ class OriginGuard:
             parts = urlsplit(request.headers["referer"])
             origin = f"{parts.scheme}://{parts.netloc}"
         if origin is None:
-            return error(403, f"a {request.method} needs an Origin header of this page's own "
-                         f"origin (http://{host})")
+            return error(
+                403,
+                f"a {request.method} needs an Origin header of this page's own "
+                f"origin (http://{host})",
+            )
         if origin.lower() != f"http://{host}".lower():
-            return error(403, f"requests from {origin[:80]!r} are refused: only this page's "
-                         f"own origin (http://{host}) may drive the server")
+            return error(
+                403,
+                f"requests from {origin[:80]!r} are refused: only this page's "
+                f"own origin (http://{host}) may drive the server",
+            )
         kind = request.headers.get("content-type", "").split(";")[0].strip().lower()
         if kind not in JSON_TYPES:
-            return error(415, "the body must be declared JSON (Content-Type: "
-                         f"application/json), got {kind or 'none'!r}")
+            return error(
+                415,
+                "the body must be declared JSON (Content-Type: "
+                f"application/json), got {kind or 'none'!r}",
+            )
         return None
 
     async def __call__(self, scope, receive, send):
@@ -227,18 +249,22 @@ class TokenMiddleware:
             await self.app(scope, receive, send)
             return
         request = Request(scope)
-        given = (request.headers.get(TOKEN_HEADER) or request.query_params.get("token")
-                 or request.cookies.get(TOKEN_COOKIE) or "")  # fmt: skip
+        given = (
+            request.headers.get(TOKEN_HEADER)
+            or request.query_params.get("token")
+            or request.cookies.get(TOKEN_COOKIE)
+            or ""
+        )
         if not secrets.compare_digest(given.encode(), self.token):
             await error(401, "missing or wrong access token (see the server's output)")(
-                scope, receive, send)
+                scope, receive, send
+            )
             return
 
         async def send_with_cookie(message):
             if message["type"] == "http.response.start":
                 cookie = f"{TOKEN_COOKIE}={given}; Path=/; HttpOnly; SameSite=Strict"
-                message["headers"] = [*message.get("headers", []),
-                                      (b"set-cookie", cookie.encode())]  # fmt: skip
+                message["headers"] = [*message.get("headers", []), (b"set-cookie", cookie.encode())]
             await send(message)
 
         await self.app(scope, receive, send_with_cookie)
@@ -258,8 +284,13 @@ def listen(host: str, port: int) -> socket.socket:
 
 
 @contextmanager
-def serve_in_thread(teleop: Teleop, host: str = "127.0.0.1", port: int = 0,
-                    token: str | None = None, loopback: bool | None = None) -> Iterator[str]:
+def serve_in_thread(
+    teleop: Teleop,
+    host: str = "127.0.0.1",
+    port: int = 0,
+    token: str | None = None,
+    loopback: bool | None = None,
+) -> Iterator[str]:
     """Serve `teleop` from a thread while the block runs (tests, benchmarks); yields the
     base URL. `loopback` (default: whether `host` is) checks the Host header."""
     import uvicorn
@@ -296,12 +327,17 @@ def serve(teleop: Teleop, host: str = "127.0.0.1", port: int = 8765, out=print) 
         url = f"http://{shown}:{bound}/" + (f"?token={token}" if token else "")
         app = make_app(teleop, token, loopback=token is None)
         info = teleop.info()
-        left = (f"{info['episodes'] - info['recorded']} of {info['episodes']} episodes to "
-                "record" if not teleop.practice else "practice: nothing recorded")
+        left = (
+            f"{info['episodes'] - info['recorded']} of {info['episodes']} episodes to record"
+            if not teleop.practice
+            else "practice: nothing recorded"
+        )
         out(f"pirlnav teleop: {url}  ({left})", flush=True)
         if token:
-            out(f"pirlnav teleop: access token {token} (not loopback: every request needs it)",
-                flush=True)  # fmt: skip
+            out(
+                f"pirlnav teleop: access token {token} (not loopback: every request needs it)",
+                flush=True,
+            )
         config = uvicorn.Config(app, log_level="warning", access_log=False, lifespan="off")
         uvicorn.Server(config).run(sockets=[sock])
     finally:

@@ -55,17 +55,27 @@ def parse_action(value) -> int:
     if isinstance(value, int) and not isinstance(value, bool) and 0 <= value < len(ACTION_NAMES):
         return value
     shown = repr(value)[:40]
-    raise TeleopError(400, f"unknown action {shown}; known: {', '.join(ACTION_NAMES)} or "
-                      f"0..{len(ACTION_NAMES) - 1}")  # fmt: skip
+    raise TeleopError(
+        400,
+        f"unknown action {shown}; known: {', '.join(ACTION_NAMES)} or 0..{len(ACTION_NAMES) - 1}",
+    )
 
 
 class Teleop:
     """The sessions over one episode dataset, recording into one HD demo folder."""
 
-    def __init__(self, episodes: EpisodeDataset, houses_dir: str | os.PathLike,
-                 folder: str | os.PathLike, split: str, resolution: int = 256,
-                 practice: bool = False, session_timeout: float = 1800.0,
-                 clock=time.monotonic, extra: dict | None = None):  # fmt: skip
+    def __init__(
+        self,
+        episodes: EpisodeDataset,
+        houses_dir: str | os.PathLike,
+        folder: str | os.PathLike,
+        split: str,
+        resolution: int = 256,
+        practice: bool = False,
+        session_timeout: float = 1800.0,
+        clock=time.monotonic,
+        extra: dict | None = None,
+    ):
         self.episodes, self.houses_dir = episodes, Path(houses_dir)
         self.resolution, self.practice, self.timeout = resolution, practice, session_timeout
         self.clock = clock
@@ -91,12 +101,18 @@ class Teleop:
                 index = set(self.keys)
                 for att in self.journal.attempts.values():
                     if att.key not in index:
-                        raise JournalError(f"{self.journal.path}: records episode "
-                                           f"{att.episode_id} of {att.scene_id}, which the "
-                                           "episodes given do not have; give the episodes it "
-                                           "was made with")  # fmt: skip
-                self.recorder = Recorder(folder, split, episodes, {"resolution": resolution,
-                                         "keep_failed": True, **(extra or {})})  # fmt: skip
+                        raise JournalError(
+                            f"{self.journal.path}: records episode "
+                            f"{att.episode_id} of {att.scene_id}, which the "
+                            "episodes given do not have; give the episodes it "
+                            "was made with"
+                        )
+                self.recorder = Recorder(
+                    folder,
+                    split,
+                    episodes,
+                    {"resolution": resolution, "keep_failed": True, **(extra or {})},
+                )
                 self.recorder.rebuild(list(self.journal.attempts.values()))
             except BaseException:
                 self.journal.close()
@@ -131,19 +147,29 @@ class Teleop:
         for i in range(n):
             if i not in recorded and i not in self.held:
                 return i
-        raise TeleopError(409, f"no episode left: {len(recorded)} of {n} are recorded and the "
-                          "rest are being driven; start the server with more --episodes")
+        raise TeleopError(
+            409,
+            f"no episode left: {len(recorded)} of {n} are recorded and the "
+            "rest are being driven; start the server with more --episodes",
+        )
 
     def _start(self, session_id: str) -> Session:
         i = self._take()
         ep = self.episodes.episodes[i]
-        run = TeleopEpisode(ep, self.episodes.goals_of(ep), self._house(ep.scene_id),
-                            self.resolution)  # fmt: skip
+        run = TeleopEpisode(
+            ep, self.episodes.goals_of(ep), self._house(ep.scene_id), self.resolution
+        )
         attempt = None
         if self.journal is not None:
             attempt = secrets.token_hex(8)
-            self.journal.append({"kind": "start", "attempt": attempt, "scene_id": ep.scene_id,
-                                 "episode_id": ep.episode_id})  # fmt: skip
+            self.journal.append(
+                {
+                    "kind": "start",
+                    "attempt": attempt,
+                    "scene_id": ep.scene_id,
+                    "episode_id": ep.episode_id,
+                }
+            )
         self.held[i] = session_id
         return Session(session_id, i, run, attempt, self.clock())
 
@@ -166,22 +192,31 @@ class Teleop:
         s = self.sessions.get(session_id)
         if s is None:
             if session_id in self.expired:
-                raise TeleopError(410, f"session expired after {self.timeout:.0f} s idle; "
-                                  "create a new one")  # fmt: skip
+                raise TeleopError(
+                    410, f"session expired after {self.timeout:.0f} s idle; create a new one"
+                )
             raise TeleopError(404, "unknown session")
         s.last_seen = self.clock()
         return s
 
     def _describe(self, s: Session) -> dict:
         ep = s.episode.episode
-        out = {"session": s.id, "episode_id": ep.episode_id, "scene_id": ep.scene_id,
-               "category": ep.object_category,
-               "instruction": f"Find a {ep.object_category.replace('_', ' ')}",
-               "step": 0, "max_steps": s.episode.max_steps, "done": False,
-               "practice": self.practice, "frame": s.episode.frame()}  # fmt: skip
+        out = {
+            "session": s.id,
+            "episode_id": ep.episode_id,
+            "scene_id": ep.scene_id,
+            "category": ep.object_category,
+            "instruction": f"Find a {ep.object_category.replace('_', ' ')}",
+            "step": 0,
+            "max_steps": s.episode.max_steps,
+            "done": False,
+            "practice": self.practice,
+            "frame": s.episode.frame(),
+        }
         if self.practice:
-            out.update(map=s.episode.practice_map(), position=s.episode.position,
-                       yaw=float(ep.start_yaw))
+            out.update(
+                map=s.episode.practice_map(), position=s.episode.position, yaw=float(ep.start_yaw)
+            )
         return out
 
     # -- the API ------------------------------------------------------------------------------
@@ -210,8 +245,13 @@ class Teleop:
                 self.held.pop(s.index, None)
                 if self.recorder is not None:
                     self._record(run.episode.scene_id)
-            out = {"action": ACTION_NAMES[a], "step": run.steps, "done": r["done"],
-                   "success": r["success"], "frame": None if r["done"] else run.frame()}
+            out = {
+                "action": ACTION_NAMES[a],
+                "step": run.steps,
+                "done": r["done"],
+                "success": r["success"],
+                "frame": None if r["done"] else run.frame(),
+            }
             if r["done"]:
                 out["spl"] = r["spl"]
             if self.practice:
@@ -225,22 +265,44 @@ class Teleop:
         is offered again (TeleopError 503)."""
         run = s.episode
         try:
-            self.journal.append({"kind": "step", "attempt": s.attempt, "t": run.steps,
-                                 "action": action, "position": r["position"], "yaw": r["yaw"]})
+            self.journal.append(
+                {
+                    "kind": "step",
+                    "attempt": s.attempt,
+                    "t": run.steps,
+                    "action": action,
+                    "position": r["position"],
+                    "yaw": r["yaw"],
+                }
+            )
             if r["done"]:
-                self.journal.append({"kind": "end", "attempt": s.attempt,
-                                     "success": r["success"], "steps": run.steps})  # fmt: skip
+                self.journal.append(
+                    {
+                        "kind": "end",
+                        "attempt": s.attempt,
+                        "success": r["success"],
+                        "steps": run.steps,
+                    }
+                )
         except OSError as err:
             self.held.pop(s.index, None)
             del self.sessions[s.id]
             try:  # best effort: the attempt is abandoned at the next start otherwise
-                self.journal.append({"kind": "abandon", "attempt": s.attempt,
-                                     "reason": f"the journal could not be written: {err}"})
+                self.journal.append(
+                    {
+                        "kind": "abandon",
+                        "attempt": s.attempt,
+                        "reason": f"the journal could not be written: {err}",
+                    }
+                )
             except OSError:
                 pass
-            raise TeleopError(503, f"the journal could not be written ({err}): this step (or "
-                              "the episode's end) was not recorded, so the episode is lost "
-                              "and will be offered again; start a new session") from None
+            raise TeleopError(
+                503,
+                f"the journal could not be written ({err}): this step (or "
+                "the episode's end) was not recorded, so the episode is lost "
+                "and will be offered again; start a new session",
+            ) from None
 
     def _record(self, scene: str) -> None:
         """Write an ended episode's house into the demo dataset. The journal already holds
@@ -249,10 +311,13 @@ class Teleop:
         try:
             self.recorder.write(list(self.journal.attempts.values()), {scene})
         except OSError as err:
-            raise TeleopError(503, f"the episode is recorded in the journal, but the demo "
-                              f"dataset could not be written ({err}); it is written at the "
-                              "next episode's end or when the server restarts: start the "
-                              "next episode") from None
+            raise TeleopError(
+                503,
+                f"the episode is recorded in the journal, but the demo "
+                f"dataset could not be written ({err}); it is written at the "
+                "next episode's end or when the server restarts: start the "
+                "next episode",
+            ) from None
 
     def next(self, session_id: str) -> dict:
         """The session's next episode, once its current one has ended."""
@@ -277,16 +342,23 @@ class Teleop:
         with self.lock:
             self._expire()
             rec = len(self.recorded())
-            return {"actions": list(ACTION_NAMES), "resolution": self.resolution,
-                    "practice": self.practice, "episodes": len(self.keys), "recorded": rec,
-                    "in_progress": len(self.held), "sessions": len(self.sessions)}  # fmt: skip
+            return {
+                "actions": list(ACTION_NAMES),
+                "resolution": self.resolution,
+                "practice": self.practice,
+                "episodes": len(self.keys),
+                "recorded": rec,
+                "in_progress": len(self.held),
+                "sessions": len(self.sessions),
+            }
 
     def warm_up(self) -> None:
         """Compile the simulator's kernels (level and tilted views) before the first person
         waits for them; nothing is journaled."""
         ep = self.episodes.episodes[0]
-        run = TeleopEpisode(ep, self.episodes.goals_of(ep), self._house(ep.scene_id),
-                            self.resolution)  # fmt: skip
+        run = TeleopEpisode(
+            ep, self.episodes.goals_of(ep), self._house(ep.scene_id), self.resolution
+        )
         for a in (5, 4, 2, 3, 1):  # look down, up, turns, forward
             run.step(a)
             run.frame()
