@@ -71,7 +71,8 @@ def test_schedule_from_the_config_resolves_fractions_once():
     s = LRSchedule.from_config(PPOConfig(total_steps=1000, critic_until=0.1, warmup_until=0.3))
     assert (s.recipe.name, s.critic_until, s.warmup_until) == ("pirlnav", 100, 300)
     assert (s.critic_lr, s.final_lr, s.scratch_lr) == (2.5e-4, 1.5e-5, 2.5e-4)
-    assert LRSchedule.from_config(PPOConfig()).critic_until == 8e6  # absolute stays absolute
+    absolute = PPOConfig(total_steps=10**7, critic_until=8e6, warmup_until=9e6)
+    assert LRSchedule.from_config(absolute).critic_until == 8e6  # absolute stays absolute
 
 
 def test_pirlnav_schedule_at_chosen_steps():
