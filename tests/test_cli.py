@@ -162,7 +162,7 @@ def test_bc_and_finetune_take_several_folders(monkeypatch):
     assert seen["rl"] == ["e/S/train", "e/M/train"]
 
 
-@pytest.mark.parametrize("command", ["compare", "reproduce", "eval"])  # quickstart: no %
+@pytest.mark.parametrize("command", ["compare", "eval"])  # the help texts with a %
 def test_help_shows_percent_signs_once(command, capsys):
     with pytest.raises(SystemExit) as e:
         main([command, "--help"])
