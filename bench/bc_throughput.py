@@ -8,8 +8,10 @@ cache, `learn/demo_frames.py`, then the gradient steps); `replay_samples_per_s` 
 updates with every frame rendered by replaying the demos (the path before the cache, and BC's
 with --no-frame-cache); `network_only_samples_per_s` the same updates on one ready-made
 rollout, so the differences are what getting the frames costs. `cache_build_s` is the one-off
-rendering of the cache. Medians of --updates timed updates after two warm-up updates, the
-three ways interleaved update by update (this machine is noisy).
+rendering of the cache. Medians over three rounds of --updates timed updates per way, after
+two warm-up updates each (this machine is noisy; each way runs its updates back to back, as a
+BC run does: interleaving them update by update evicted each other's caches and cost the
+cached way about a quarter).
 """
 
 from __future__ import annotations
@@ -64,19 +66,25 @@ def main() -> None:
     for tr in (cached, replayed):
         for _ in range(2):
             tr.learn(tr.collect())
+    # Blocks of --updates updates per way, in three rounds: one way's updates run back to back
+    # (as in a BC run), and the rounds spread the machine's drift over all three ways.
     full, replay, collect, net = [], [], [], []
-    for _ in range(args.updates):
-        for tr, times in ((cached, full), (replayed, replay)):
+    for _ in range(3):
+        for _ in range(args.updates):
             t0 = time.perf_counter()
-            batch = tr.collect()
+            batch = cached.collect()
             t1 = time.perf_counter()
-            tr.learn(batch)
-            times.append(time.perf_counter() - t0)
-            if tr is cached:
-                collect.append(t1 - t0)
-        t0 = time.perf_counter()
-        cached.learn(batch)
-        net.append(time.perf_counter() - t0)
+            cached.learn(batch)
+            full.append(time.perf_counter() - t0)
+            collect.append(t1 - t0)
+        for _ in range(args.updates):
+            t0 = time.perf_counter()
+            replayed.learn(replayed.collect())
+            replay.append(time.perf_counter() - t0)
+        for _ in range(args.updates):
+            t0 = time.perf_counter()
+            cached.learn(batch)
+            net.append(time.perf_counter() - t0)
     n = cached.steps_per_update
     out = {
         "preset": args.preset,
