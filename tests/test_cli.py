@@ -24,7 +24,7 @@ def data(tmp_path_factory):
             "episodes",
             "--data-dir",
             str(root),
-            "--preset",
+            "--house-preset",
             "S",
             "--split",
             "val",
@@ -39,7 +39,9 @@ def data(tmp_path_factory):
 
 def test_houses_and_episodes(data, capsys):
     main(["houses", "--data-dir", str(data), "--preset", "S", "--split", "val", "--num", "2"])
-    assert "2 S houses of val" in capsys.readouterr().out
+    out = capsys.readouterr()
+    assert "2 S houses of val" in out.out
+    assert out.err.count("\n") == 1 and "note: --preset is now --house-preset" in out.err
     ds = read_dataset(data / "episodes" / "v2" / "S" / "val")
     assert len(ds.episodes) == 8 and len(ds.scenes) == 2
 
@@ -69,7 +71,7 @@ def test_episode_categories_filter(data, tmp_path):
             "episodes",
             "--data-dir",
             str(data),
-            "--preset",
+            "--house-preset",
             "S",
             "--split",
             "val",
@@ -88,7 +90,7 @@ def test_episode_categories_filter(data, tmp_path):
 
 def test_bad_inputs(data, tmp_path, capsys):
     d = ["--data-dir", str(data)]
-    run_bad(["houses", *d, "--preset", "XL"], capsys, "unknown house preset")
+    run_bad(["houses", *d, "--house-preset", "XL"], capsys, "unknown house preset")
     run_bad(["houses", *d, "--num", "0"], capsys, "--num must be at least 1")
     run_bad(["houses", *d, "--split", "dev"], capsys, "unknown split")
     run_bad(["episodes", *d, "--categories", "bed,unicorn"], capsys, "unknown goal category")
@@ -180,3 +182,17 @@ def test_every_help_page_prints(capsys):
             main([*argv, "--help"])
         assert e.value.code == 0, argv
         assert "%%" not in capsys.readouterr().out, argv
+
+
+def test_old_flag_spellings_still_work_with_one_line_naming_the_new(capsys):
+    from pirlnav.cli import build_parser
+
+    parser = build_parser()
+    args = parser.parse_args(["dagger", "--init", "runs/bc"])
+    assert args.init == "runs/bc"
+    assert capsys.readouterr().err.strip() == "pirlnav dagger: note: --init is now --from"
+    args = parser.parse_args(["episodes", "--preset", "M"])
+    assert args.preset == "M"
+    assert "note: --preset is now --house-preset" in capsys.readouterr().err
+    assert parser.parse_args(["dagger", "--from", "runs/bc"]).init == "runs/bc"
+    assert capsys.readouterr().err == ""  # the new spelling: no note

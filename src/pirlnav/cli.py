@@ -415,7 +415,7 @@ def cmd_dagger(args) -> None:
     from pirlnav.learn.dagger import DaggerConfig
 
     if not args.resume and not args.init:
-        raise UsageError("dagger: give --init BC_RUN (a run folder or checkpoint), or --resume")
+        raise UsageError("dagger: give --from BC_RUN (a run folder or checkpoint), or --resume")
     cfg = DaggerConfig(
         init=str(Path(args.init).resolve()) if args.init else "",
         num_envs=args.envs,
@@ -764,10 +764,24 @@ class _Renamed(argparse.Action):
         raise SystemExit(EXIT_BAD_INPUT)
 
 
+class _Deprecated(argparse.Action):
+    """An old spelling of a flag that still works: it sets the new flag's value and prints one
+    line naming the new spelling."""
+
+    def __init__(self, option_strings, dest, new: str = "", **kwargs):
+        super().__init__(option_strings, dest, help=argparse.SUPPRESS, **kwargs)
+        self.new = new
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(f"{parser.prog}: note: {option_string} is now {self.new}", file=sys.stderr)
+        setattr(namespace, self.dest, values)
+
+
 def _house_preset(
     p, text: str = "house size preset: S (1 floor, 3-6 rooms) or M (1-2 floors, 5-10 rooms)"
 ) -> None:
-    p.add_argument("--house-preset", "--preset", dest="preset", default="S", help=text)
+    p.add_argument("--house-preset", dest="preset", default="S", help=text)
+    p.add_argument("--preset", dest="preset", action=_Deprecated, new="--house-preset")
 
 
 def _benchmark(p, what: str = "the houses and episodes it makes") -> None:
@@ -1092,8 +1106,12 @@ def build_parser() -> argparse.ArgumentParser:
         "(resumable; docs/agent.md)",
     )
     p.add_argument(
-        "--init", default=None, help="BC run folder or checkpoint .pt to start from (its network)"
+        "--from",
+        dest="init",
+        default=None,
+        help="BC run folder or checkpoint .pt to start from (its network)",
     )
+    p.add_argument("--init", dest="init", action=_Deprecated, new="--from")
     p.add_argument(
         "--episodes",
         default=None,

@@ -132,7 +132,7 @@ def test_cli_dagger_runs_resumes_and_starts_from_its_bc_checkpoint(ppo_world, ca
         "dagger",
         "--data-dir",
         str(root),
-        "--init",
+        "--from",
         str(root / "bc.pt"),
         "--episodes",
         str(ppo_world["folder"]),
@@ -169,9 +169,9 @@ def test_bad_inputs(ppo_world, tmp_path, bad):
     root = ppo_world["root"]
 
     d = ["dagger", "--data-dir", str(root), "--episodes", str(ppo_world["folder"])]
-    bad(d, "give --init")
-    bad([*d, "--init", str(tmp_path / "none.pt")], "none.pt")
-    bad([*d, "--init", str(root / "bc.pt"), "--beta", "1.5"], "beta must be in [0, 1]")
-    bad([*d, "--init", str(root / "bc.pt"), "--envs", "3"], "multiple of num_minibatches")
-    bad([*d, "--init", str(root / "bc.pt"), "--semantic-aux", "-1"], "semantic_aux must be")
+    bad(d, "give --from")
+    bad([*d, "--from", str(tmp_path / "none.pt")], "none.pt")
+    bad([*d, "--from", str(root / "bc.pt"), "--beta", "1.5"], "beta must be in [0, 1]")
+    bad([*d, "--from", str(root / "bc.pt"), "--envs", "3"], "multiple of num_minibatches")
+    bad([*d, "--from", str(root / "bc.pt"), "--semantic-aux", "-1"], "semantic_aux must be")
     assert not (root / "runs" / "dagger-none").exists()
