@@ -2,6 +2,7 @@
 
 import functools
 import json
+from pathlib import Path
 
 import pytest
 
@@ -142,6 +143,39 @@ def test_quickstart_tiny_interrupted_then_resumed(tmp_path, monkeypatch):
     assert bc_config["semantic_aux"] == SCALES["tiny"].semantic_aux == 5.0  # BC's aux loss
     assert results["sizes"]["semantic_aux"] == 5.0 and "auxiliary loss" in report
     assert (root / "curves.png").exists() and list((root / "videos").glob("*.gif"))
+    check_stamps(tmp_path)
+
+
+STAMPS = Path(__file__).with_name("quickstart_tiny_stamps.json")
+
+
+def stage_stamps(data) -> dict:
+    """Every stage.json the quickstart wrote under DATA, with DATA written as "DATA" and the
+    inputs' sizes and times dropped (their paths kept): what a refactor must leave alone."""
+    out = {}
+    for path in sorted(Path(data).rglob("stage.json")):
+        text = path.read_text().replace(str(data), "DATA")
+        stamp = json.loads(text)
+        stamp["inputs"] = sorted(stamp.get("inputs", {}))
+        out[str(path.parent.relative_to(data))] = stamp
+    return out
+
+
+def check_stamps(data) -> None:
+    """The tiny quickstart's stage keys are the recorded ones. A change that alters them
+    makes every finished quickstart set its stages aside and redo them (hours at the large
+    scale): keep the keys (stages.UNSTAMPED_DEFAULTS for a new config field), or, when old runs
+    must be redone, write the new keys with `PIRLNAV_WRITE_STAMPS=1 pytest -k
+    interrupted_then_resumed` and say so in the commit."""
+    import os
+
+    got = stage_stamps(data)
+    if os.environ.get("PIRLNAV_WRITE_STAMPS"):
+        STAMPS.write_text(json.dumps(got, indent=1, sort_keys=True) + "\n")
+    want = json.loads(STAMPS.read_text())
+    assert got.keys() == want.keys()
+    for folder in want:
+        assert got[folder] == want[folder], folder
 
 
 def test_unknown_scale_is_one_line(tmp_path, capsys):
