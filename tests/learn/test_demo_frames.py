@@ -160,9 +160,12 @@ def test_an_interrupted_build_leaves_no_cache(demos, monkeypatch):
         )
     assert list((root / "broken").iterdir()) == []
     monkeypatch.setattr(demo_frames, "demo_frame", real)
+    said = io.StringIO()
     made = frame_cache(
-        d, houses, SIM, OBS_KEYS, False, False, root / "broken", io.StringIO(), progress=False
+        d, houses, SIM, OBS_KEYS, False, False, root / "broken", said, progress=False
     )
     assert isinstance(made, FrameCache) and made.nbytes > 32 * 32 * 3 * d.offsets[-1]
+    lines = said.getvalue().splitlines()  # what a log shows when the bar is off (no terminal)
+    assert len(lines) == 2 and "rendering" in lines[0] and "made in" in lines[1]
     sample = demo_frames._sample_frame(d, houses, SIM, OBS_KEYS, False, False)
     assert demo_frames.cache_bytes(sample, int(d.offsets[-1])) == made.nbytes  # the estimate

@@ -270,7 +270,12 @@ def frame_cache(
         f"({need / 2**30:.2f} GiB)",
         file=out,
     )
-    return build_frame_cache(demos, houses, sim, keys, semantic, distance, folder, progress)
+    import time
+
+    t0 = time.perf_counter()
+    cache = build_frame_cache(demos, houses, sim, keys, semantic, distance, folder, progress)
+    print(f"frame cache: made in {time.perf_counter() - t0:.0f} s", file=out)
+    return cache
 
 
 class CachedReplayer(DemoCursor):
