@@ -560,7 +560,9 @@ def finetune(
 
         demos = load_demos(cfg.demos)
         demo_houses = load_houses(demos.episodes, houses_dir(data_dir))
-    trainer = PPOTrainer(cfg, dataset, house_list, state0, run, workers, demos, demo_houses)
+    trainer = PPOTrainer(
+        cfg, dataset, house_list, state0, run, workers, demos, demo_houses, frames_dir(data_dir)
+    )
     if resume and ckpt.exists():
         trainer.load_state_dict(load_checkpoint(ckpt))  # every rank: its own envs and RNGs
         if run is not None:

@@ -178,3 +178,31 @@ def test_dapg_bc_term_fits_the_demos_during_rl(room, room_dataset):
     assert m["bc_loss_coef"] == 5.0
     with pytest.raises(ValueError, match="give --demos"):
         PPOTrainer(cfg, room_dataset, [room], random_bc_state())
+
+
+def test_dapg_from_the_frame_cache_trains_the_same_weights(room, room_dataset, tmp_path):
+    from pirlnav.learn.demo_frames import CachedReplayer
+
+    demos = hand_demos(room_dataset, 4)
+    cfg = PPOConfig(
+        recipe="dapg",
+        num_envs=4,
+        rollout_length=9,
+        total_steps=10**6,
+        critic_until=0.0,
+        warmup_until=0.0,
+        bc_envs=4,
+        seed=0,
+    )
+    state = random_bc_state()
+    cached = PPOTrainer(cfg, room_dataset, [room], state, demos=demos, frames_root=tmp_path)
+    replayed = PPOTrainer(cfg, room_dataset, [room], state, demos=demos)
+    assert isinstance(cached.demo_replay, CachedReplayer) and any(tmp_path.iterdir())
+    assert not isinstance(replayed.demo_replay, CachedReplayer)
+    for _ in range(3):
+        a, b = cached.train_update(), replayed.train_update()
+        assert a["bc_loss"] == b["bc_loss"] > 0
+    for (name, p), q in zip(
+        cached.policy.state_dict().items(), replayed.policy.state_dict().values(), strict=True
+    ):
+        assert torch.equal(p, q), name

@@ -131,6 +131,10 @@ class PPOConfig:
     cuda:N; under DD-PPO auto and cuda mean cuda:LOCAL_RANK. The simulator renders on the CPU."""
     amp: bool = False
     """bf16 autocast of the forward passes on CUDA (losses in fp32); no effect on the CPU."""
+    frame_cache: bool = True
+    """DAPG: read the demos' frames from their frame cache (`learn/demo_frames.py`, as BC does;
+    the same batches, so not part of a run's stamp) where the trainer is given a folder for it;
+    False renders them by replay on every update."""
 
     def validate(self) -> None:
         """ValueError naming the first bad field."""
@@ -240,7 +244,10 @@ class PPOTrainer:
         workers=None,
         demos=None,
         demo_houses: list[House] | None = None,
+        frames_root=None,
     ):
+        """`frames_root`: where DAPG's demo frame cache lives (DATA/frames); None (or
+        cfg.frame_cache off) replays the demos through the simulator."""
         from pirlnav.policy.config import preset
         from pirlnav.policy.net import ObjectNavPolicy, policy_from_state, with_elevation
 
@@ -318,7 +325,29 @@ class PPOTrainer:
             demo_cfg = EnvConfig(
                 sim=env_cfg.sim, num_envs=cfg.bc_envs, seed=cfg.seed + 1000 * rank + 17
             )
-            self.demo_replay = DemoReplayer(demos, demo_houses or houses, demo_cfg, shuffle=True)
+            frames = None
+            if cfg.frame_cache and frames_root is not None:
+                from pirlnav.learn.demo_frames import frame_cache
+
+                frames = frame_cache(
+                    demos,
+                    demo_houses or houses,
+                    env_cfg.sim,
+                    self.policy.obs_keys,
+                    False,
+                    False,
+                    frames_root,
+                )
+            if frames is None:
+                self.demo_replay = DemoReplayer(
+                    demos, demo_houses or houses, demo_cfg, shuffle=True
+                )
+            else:  # the same demos in the same envs at the same steps, read instead of rendered
+                from pirlnav.learn.demo_frames import CachedReplayer
+
+                self.demo_replay = CachedReplayer(
+                    demos, frames, cfg.bc_envs, demo_cfg.seed, shuffle=True
+                )
             self.demo_coef = inflection_coefficient(demos)
             self.demo_hidden = self.policy.initial_hidden(cfg.bc_envs).to(self.device)
 
