@@ -10,13 +10,11 @@ import numpy as np
 import pytest
 
 import pirlnav.cli as cli
+from pirlnav.experiments.pipeline import SCALES
 from pirlnav.experiments.quickstart import SCALES as QUICKSTART_SCALES
-from pirlnav.experiments.reproduce import (
-    SCALES,
-    pick_equal_train_success,
-    reproduce,
-)
+from pirlnav.experiments.reproduce import reproduce
 from pirlnav.experiments.reproduce_report import PAPER_TABLE2, TABLE2_NAMES
+from pirlnav.experiments.sources import pick_equal_train_success
 from pirlnav.experts.demos import load_demos
 
 
@@ -195,7 +193,7 @@ def test_sources(data, sources, table2):
 def test_sources_take_hd_once_enough_is_recorded(tmp_path):
     from types import SimpleNamespace
 
-    from pirlnav.experiments.reproduce import with_hd
+    from pirlnav.experiments.sources import with_hd
 
     p = SimpleNamespace(data=tmp_path, sc=SCALES["tiny"], presets=("S",), benchmark="v2")
     hd = tmp_path / "demos" / "v2" / "hd" / "S" / "train"
@@ -296,7 +294,7 @@ def test_second_call_is_cached(data, table2, sources, scaling, capsys):
 def test_equal_train_success_finetunes_the_picked_checkpoint(data, sources, monkeypatch):
     """Tiny BC never succeeds, so every pick is the final checkpoint; force an earlier one to
     check that the variant finetunes and evaluates the checkpoint it picked."""
-    import pirlnav.experiments.reproduce as rp
+    import pirlnav.experiments.sources as rp
 
     def first(ts):
         return {
@@ -317,7 +315,7 @@ def test_equal_train_success_finetunes_the_picked_checkpoint(data, sources, monk
 
 
 def test_bc_pieces_keep_checkpoints_on_the_save_grid():
-    from pirlnav.experiments.reproduce import _chunk_steps
+    from pirlnav.experiments.pipeline import chunk_steps as _chunk_steps
 
     d = SCALES["default"]  # 977 updates of 1024 steps, 5 kept checkpoints
     assert _chunk_steps(d) == [u * 1024 for u in (200, 400, 600, 800, 977)]
@@ -356,7 +354,7 @@ def test_bad_input_exits_2(tmp_path, capsys, argv, match):
 def bc_in_pieces(data, scale: str):
     """(run folder, stage) of a BC of the scale kept at 3 points, in a fresh Pipeline (what a
     new invocation builds)."""
-    from pirlnav.experiments.reproduce import Pipeline
+    from pirlnav.experiments.pipeline import Pipeline
 
     p = Pipeline("killed", scale, data, 1, data / "out" / f"killed-{scale}")
     p.bc(p.runs / "bc", data / "demos/v2/fe/S/train", keeps=3)
@@ -403,7 +401,7 @@ def test_bc_pieces_resume_after_a_kill_between_checkpoints(data, table2, monkeyp
     from dataclasses import replace
 
     from pirlnav import api
-    from pirlnav.experiments import reproduce as rp
+    from pirlnav.experiments import pipeline as rp
     from pirlnav.experiments.stages import last_step
 
     spu = 4 * 64  # the tiny scale's envs x 64 samples per update
@@ -445,7 +443,7 @@ def test_curves_older_than_their_runs_are_redrawn(data, table2):
 def test_a_scales_semantic_loss_reaches_its_bc_run(data, table2, monkeypatch):
     from dataclasses import replace
 
-    from pirlnav.experiments import reproduce as rp
+    from pirlnav.experiments import pipeline as rp
 
     monkeypatch.setitem(rp.SCALES, "tiny-aux", replace(SCALES["tiny"], semantic_aux=2.0))
     p = rp.Pipeline("table2", "tiny-aux", data, 1, data / "out" / "aux")
@@ -465,7 +463,7 @@ def test_two_presets_train_together_and_evaluate_on_each(tmp_path, monkeypatch):
     every evaluation on each preset's val, and a paired table per preset after the first."""
     from dataclasses import replace
 
-    from pirlnav.experiments import reproduce as rp
+    from pirlnav.experiments import pipeline as rp
 
     monkeypatch.setitem(rp.SCALES, "tiny-sm", replace(SCALES["tiny"], presets=("S", "M")))
     res = reproduce("scaling", str(tmp_path), "tiny-sm", out=str(tmp_path / "out"))

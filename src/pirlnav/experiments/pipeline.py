@@ -1,0 +1,473 @@
+"""The reproduce experiments' pipeline: their scales, the stage estimates, and `Pipeline`, which
+builds an experiment's cached stages (episodes, demos, BC, RL, evaluations), each one call of
+`pirlnav.api`; table2.py, sources.py and scaling.py each use it for one experiment."""
+
+from __future__ import annotations
+
+import json
+import math
+import shutil
+from dataclasses import dataclass
+from pathlib import Path
+
+from pirlnav import api
+from pirlnav.atomic import atomic_path, write_text_atomic
+from pirlnav.experiments.quickstart import eval_name
+from pirlnav.experiments.stages import (
+    Call,
+    FirstDemos,
+    Stage,
+    adopt_twin,
+    copyable_twin,
+    demo_count,
+    last_step,
+    one_or_all,
+    output_done,
+    run_output_stage,
+    run_stages,
+    run_training,
+    stage_key,
+    stamp_matches,
+    train_done,
+    trained_fraction,
+)
+from pirlnav.layout import (
+    checkpoint_file,
+    demos_dir,
+    episodes_dir,
+    kept_checkpoint,
+    last_checkpoint,
+    run_dir,
+    runs_dir,
+)
+
+TABLE2_RECIPES = ("naive", "critic-only", "critic-decay", "actor-warmup", "vpt", "pirlnav")
+
+
+SOURCES = ("sp", "fe")
+
+
+@dataclass(frozen=True)
+class ReproduceScale:
+    """Sizes of one reproduction. `default` is the paper's recipe at a few hours per experiment
+    on 2 CPU cores, where BC stays near 10% val success; `strong` is the quickstart's agent (BC
+    3M steps with the semantic loss, ~35%), where Table 2's recipes can be told apart."""
+
+    demos: int = 1500
+    """Demonstrations per source for table2 and sources (the paper: 20k HD, 240k SP, 70k FE)."""
+    demos_per_house: int = 5
+    """Episodes tried per train house for the demos (more houses, more varied demos)."""
+    rl_houses: int = 400
+    """Train houses of the RL episodes (20 each): beyond the demos' (docs/agent.md)."""
+    scaling_demos: tuple[int, ...] = (250, 500, 1000, 1500)
+    """FE demo counts of the scaling experiment (each BC uses the first n of one dataset)."""
+    bc_steps: int = 1_000_000
+    """BC env steps of every BC run (paper: 500M for Table 2, ~12M per source in section 6)."""
+    semantic_aux: float = 0.0
+    """Weight of BC's auxiliary semantic loss (`bc --semantic-aux`; not in the paper, 0: off)."""
+    rl_steps: int = 600_000
+    """RL env steps of every finetuning run (paper: 300M)."""
+    seeds: int = 2
+    """RL seeds per method (--seeds overrides)."""
+    critic_until: float = 0.1
+    """End of the critic phase, fraction of rl_steps (paper: 8M of 300M)."""
+    warmup_until: float = 0.2
+    """End of the transition window, fraction of rl_steps (paper: 12M of 300M)."""
+    critic_lr: float = 1e-3
+    """Critic rate in phase 1 (paper: 2.5e-4 over 300M steps; larger here for short runs)."""
+    final_lr: float = 2.5e-4
+    """Actor / critic rate after the window (paper: 1.5e-5; larger here for short runs: at 1.5e-5
+    and 1e-4 the policy did not move measurably in 600k steps, docs/results.md)."""
+    entropy_coef: float = 0.001
+    """Entropy bonus (public code 0.01: with this sparse reward it dominated and halved the
+    training success, docs/results.md)."""
+    rl_envs: int = 64
+    """Environments per RL update (64 x 64 = 4,096 steps; paper: 128 x 64)."""
+    val_houses: int = 10
+    val_per_house: int = 20
+    eval_episodes: int = 200
+    """Val episodes of every evaluation (unseen houses)."""
+    train_eval_episodes: int = 100
+    """Train-split episodes of each BC checkpoint's train-success evaluation (sources)."""
+    bc_keeps: int = 5
+    """BC checkpoints kept along each sources BC run (for the equal-train-success variant)."""
+    envs: int = 16
+    """Environments per BC / RL / eval run."""
+    presets: tuple[str, ...] = ("S",)
+    """House presets: each gets `demos` demos per source, `rl_houses` RL houses and its own val
+    episodes; every BC and RL run trains on all of them together and every evaluation runs on
+    each preset's val (the first preset's in EVAL, the others' in EVAL-PRESET). The report's
+    tables are the first preset's; each other preset gets its paired table."""
+
+
+# fmt: off
+SCALES = {
+    "default": ReproduceScale(),
+    "strong": ReproduceScale(bc_steps=3_000_000, semantic_aux=5.0, rl_steps=1_000_000, seeds=3,
+                             scaling_demos=(250, 500, 1000, 1500)),
+    "small": ReproduceScale(demos=500, scaling_demos=(100, 250, 500), bc_steps=200_000,
+                            rl_steps=150_000, rl_houses=150, seeds=1, val_houses=5,
+                            val_per_house=20, eval_episodes=100, train_eval_episodes=50,
+                            bc_keeps=4, rl_envs=32),
+    "tiny": ReproduceScale(demos=8, demos_per_house=6, rl_houses=2, scaling_demos=(4, 8),
+                           bc_steps=4 * 64 * 3, rl_steps=4 * 64 * 3, seeds=1,
+                           critic_until=0.34, warmup_until=0.67,
+                           val_houses=2, val_per_house=2, eval_episodes=2,
+                           train_eval_episodes=2, bc_keeps=3, envs=4, rl_envs=4),
+    # The quickstart's `large` agent on S and M houses (issue 10): its demos, BC and RL
+    # sizes per preset, with 1M-step RL runs so that table2's 18 fit: 2.3 h measured with
+    # the demos made (2026-12-16; sources and scaling take longer; the time-left line says).
+    "large": ReproduceScale(presets=("S", "M"), demos=3000, bc_steps=10_000_000,
+                            semantic_aux=5.0, rl_steps=1_000_000, seeds=3,
+                            scaling_demos=(750, 1500, 3000)),
+}
+# fmt: on
+
+
+RATES = {"demo-fe": 0.1, "demo-sp": 0.055, "bc": 1 / 3700, "rl": 1 / 3900, "eval": 0.07}
+
+
+OVERHEAD_S = 1.0
+
+
+PRESET_COST = {"S": 1.0, "M": 2.5}
+"""Cost of a demo or an episode in a preset's houses against S's (FE demos on M took 2.5x S's
+time per demo, 2026-12-16: 1,500 of each, and 3,000 of each in the large quickstart with its
+pauses taken out); presets not measured count as M."""
+
+
+def preset_cost(preset: str) -> float:
+    return PRESET_COST.get(preset, PRESET_COST["M"])
+
+
+class Pipeline:
+    """The stages of one experiment and the API calls they make."""
+
+    def __init__(
+        self, experiment: str, scale: str, data: Path, seeds: int, root: Path, benchmark: str = "v2"
+    ):
+        self.experiment, self.data, self.sc, self.seeds = experiment, data, SCALES[scale], seeds
+        self.root, self.benchmark = root, benchmark
+        # Runs, evaluations and episodes are per scale and benchmark, so they never mix in one
+        # data folder (the default benchmark's runs in SCALE, another's in SCALE-BENCHMARK).
+        self.runs = (
+            run_dir(data, "reproduce")
+            / experiment
+            / (scale if benchmark == "v2" else f"{scale}-{benchmark}")
+        )
+        self.evals = self.runs / "evals"
+        self.presets = self.sc.presets
+        self.episode_dirs = {
+            (h, split): episodes_dir(data, h, f"reproduce-{scale}/{split}", benchmark)
+            for h in self.presets
+            for split in ("train", "val")
+        }
+        sc = self.sc
+        self.d = {"data_dir": str(data)}
+        self.b = {"benchmark": benchmark}
+        self.stages: list[Stage] = []
+        self.train_houses = sc.rl_houses
+        """Houses of the RL training episodes (20 each)."""
+
+    def add(
+        self, name: str, estimate: float, done, run, twin=None, progress=None, kind: str = ""
+    ) -> None:
+        self.stages.append(Stage(name, OVERHEAD_S + estimate, done, run, twin, progress, kind))
+
+    def rel(self, run: Path) -> str:
+        return str(run.relative_to(runs_dir(self.data)))
+
+    # -- data ------------------------------------------------------------------------------
+    def where(self, h: str) -> str:
+        """' in M houses' in a stage's name when there are several presets."""
+        return f" in {h} houses" if len(self.presets) > 1 else ""
+
+    def episodes(self) -> None:
+        ep, sc = self.episode_dirs, self.sc
+        houses = {"val": sc.val_houses, "train": self.train_houses}
+        per_house = {"val": sc.val_per_house, "train": 20}
+        calls = {
+            (h, split): Call(
+                api.make_episodes,
+                {
+                    "split": split,
+                    "preset": h,
+                    "houses": houses[split],
+                    "per_house": per_house[split],
+                    "out": str(ep[h, split]),
+                    **self.d,
+                    **self.b,
+                },
+            )
+            for h, split in ep
+        }
+
+        def done(k) -> bool:
+            return output_done(ep[k], calls[k], made=f"{k[1]}.json.gz")
+
+        def run():
+            for k in ep:
+                if not done(k):
+                    run_output_stage(ep[k], calls[k])
+
+        # the quickstart's same episodes: 55 s for S, 150 s for S and M (2026-12-16)
+        self.add(
+            "houses and episodes",
+            45 * sum(map(preset_cost, self.presets)),
+            lambda: all(map(done, ep)),
+            run,
+        )
+
+    def demos(self, source: str, n: int) -> None:
+        """Make the source's dataset of every preset hold at least `n` demos."""
+        for h in self.presets:
+            folder = demos_dir(self.data, source, h, "train", self.benchmark)
+            self.add(
+                f"{n} {source.upper()} demonstrations{self.where(h)}",
+                RATES[f"demo-{source}"] * n * preset_cost(h),
+                lambda folder=folder: demo_count(folder) >= n,
+                Call(
+                    api.collect_demos,
+                    {
+                        "source": source,
+                        "preset": h,
+                        "num": n,
+                        "per_house": self.sc.demos_per_house,
+                        "envs": 2 * self.sc.envs,
+                        **self.d,
+                        **self.b,
+                    },
+                ),
+                kind=f"demo-{source}",
+            )
+
+    def first_demos(self, source: str, n: int):
+        """The folder holding exactly the first `n` demos of the source (a stage writes a
+        subset folder when the dataset has more): one FirstDemos, or one per preset."""
+        firsts = []
+        for h in self.presets:
+            first = FirstDemos(demos_dir(self.data, source, h, "train", self.benchmark), n)
+            self.stages.append(first.stage(f"first {n} {source.upper()} demos{self.where(h)}"))
+            firsts.append(first)
+        return one_or_all(firsts)
+
+    # -- training --------------------------------------------------------------------------
+    def bc(self, run: Path, demos, keeps: int = 1) -> None:
+        """BC for bc_steps; with keeps > 1 it runs in `keeps` resumed pieces of one schedule
+        (the hidden --max-updates) and keeps the checkpoint after each as ckpt-STEP.pt."""
+        sc = self.sc
+        spu = sc.envs * 64
+        _, chunk = bc_pieces(sc, keeps)
+        every = 10 if chunk % 10 == 0 else chunk  # last.pt must land on every piece's end
+
+        def keep(step: int) -> None:  # the last piece keeps its own ckpt-STEP.pt
+            kept = kept_checkpoint(run, step)
+            if 0 < step < sc.bc_steps and (step // spu) % chunk == 0 and not kept.exists():
+                with atomic_path(kept) as tmp:
+                    shutil.copyfile(last_checkpoint(run), tmp)
+
+        from pirlnav.learn.bc import BCConfig
+
+        # the demo folder (a FirstDemos) is resolved when the call's key is taken or it runs
+        call = Call(
+            api.train_bc,
+            {
+                "demos": demos,
+                "name": self.rel(run),
+                **self.d,
+                "cfg": BCConfig(
+                    total_steps=sc.bc_steps,
+                    num_envs=sc.envs,
+                    checkpoint_every=every,
+                    semantic_aux=sc.semantic_aux,
+                ),
+            },
+        )
+
+        def go():
+            if keeps == 1 and adopt_twin(run, call, sc.bc_steps, runs_dir(self.data)):
+                return True  # the same BC finished elsewhere (the quickstart's, another one's)
+            # a run made otherwise is set aside by the first run_training: nothing of it kept;
+            # steps are the checkpoint's, which a resume goes on from (`last_step`)
+            step = last_step(run) if stamp_matches(run, stage_key(call)) else 0
+            keep(step)  # an interrupted earlier call may have stopped before keeping it
+            while not train_done(run, call, sc.bc_steps):
+                to_next = chunk - (step // spu) % chunk  # back onto the grid after a kill
+                run_training(run, call, max_updates=to_next)
+                before, step = step, last_step(run)
+                if step <= before:
+                    raise RuntimeError(f"{run}: BC made no progress past step {step}")
+                keep(step)
+
+        def twin():  # a BC kept in pieces has checkpoints a twin may lack: it trains
+            return None if keeps > 1 else copyable_twin(run, call, sc.bc_steps, runs_dir(self.data))
+
+        self.add(
+            f"BC {self.rel(run)}, {sc.bc_steps:,} steps",
+            RATES["bc"] * sc.bc_steps,
+            lambda: train_done(run, call, sc.bc_steps),
+            go,
+            twin,
+            lambda: trained_fraction(run, call, sc.bc_steps),
+            kind="bc",
+        )
+
+    def finetune_call(self, run: Path, init, recipe: str, seed: int) -> Call:
+        """`api.finetune` of a BC run folder or checkpoint into `run`."""
+        from pirlnav.learn.ppo import PPOConfig
+
+        sc = self.sc
+        cfg = PPOConfig(
+            recipe=recipe,
+            total_steps=sc.rl_steps,
+            critic_until=sc.critic_until,
+            warmup_until=sc.warmup_until,
+            critic_lr=sc.critic_lr,
+            final_lr=sc.final_lr,
+            entropy_coef=sc.entropy_coef,
+            seed=seed,
+            num_envs=sc.rl_envs,
+        )
+        episodes = one_or_all([str(self.episode_dirs[h, "train"]) for h in self.presets])
+        return Call(
+            api.finetune,
+            {"cfg": cfg, "init": str(init), "name": self.rel(run), "episodes": episodes, **self.d},
+        )
+
+    def finetune_done(self, run: Path, init, recipe: str, seed: int) -> bool:
+        """The run exists, made by this call, and reached rl_steps."""
+        return train_done(run, self.finetune_call(run, init, recipe, seed), self.sc.rl_steps)
+
+    def run_finetune(self, run: Path, init, recipe: str, seed: int) -> bool:
+        """Finetune into `run` (resumed if begun with the same call), or copy the same
+        finetuning from the same policy when it finished elsewhere (True: copied)."""
+        call = self.finetune_call(run, init, recipe, seed)
+        if adopt_twin(run, call, self.sc.rl_steps, runs_dir(self.data)):
+            return True
+        run_training(run, call)
+        return False
+
+    def finetune_twin(self, run: Path, init, recipe: str, seed: int) -> Path | None:
+        """The finished run that `run_finetune` would copy (None: it trains)."""
+        return copyable_twin(
+            run, self.finetune_call(run, init, recipe, seed), self.sc.rl_steps, runs_dir(self.data)
+        )
+
+    def finetune(self, run: Path, init, recipe: str, seed: int) -> None:
+        """A stage: RL finetuning of `init` with a recipe."""
+        sc = self.sc
+        self.add(
+            f"RL {self.rel(run)} ({recipe}, seed {seed}), {sc.rl_steps:,} steps",
+            RATES["rl"] * sc.rl_steps,
+            lambda: self.finetune_done(run, init, recipe, seed),
+            lambda: self.run_finetune(run, init, recipe, seed),
+            lambda: self.finetune_twin(run, init, recipe, seed),
+            lambda: trained_fraction(run, self.finetune_call(run, init, recipe, seed), sc.rl_steps),
+            kind="rl",
+        )
+
+    def at(self, out: Path, h: str) -> Path:
+        """An evaluation folder on preset h's episodes: `out` itself for the first preset,
+        OUT-H for the others (the quickstart's rule, `eval_name`)."""
+        return Path(out).with_name(eval_name(Path(out).name, h, self.presets))
+
+    def eval_call(self, out: Path, target, split: str, episodes: int | None, h: str) -> Call:
+        """`api.evaluate` of a run folder or checkpoint into `out` on preset h's episodes."""
+        n = episodes or self.sc.eval_episodes
+        # v2 evaluates subsets spread over every house (v1 took the file's first episodes)
+        subset = {} if self.benchmark == "v1" else {"subset": "houses"}
+        return Call(
+            api.evaluate,
+            {
+                "target": str(target),
+                "split": split,
+                "episodes": str(self.episode_dirs[h, split]),
+                "num_episodes": n,
+                "envs": self.sc.envs,
+                "sample": True,
+                "out": str(self.at(out, h)),
+                **self.d,
+                **subset,
+            },
+        )
+
+    def eval_outputs(self, out: Path, target, split: str, episodes: int | None) -> list:
+        """(folder, call, inputs) of the evaluation on each preset."""
+        inputs = (checkpoint_file(target),)
+        return [
+            (self.at(out, h), self.eval_call(out, target, split, episodes, h), inputs)
+            for h in self.presets
+        ]
+
+    def eval_done(self, out: Path, target, split: str = "val", episodes: int | None = None):
+        """results.json exists on every preset, made by this call from the checkpoint as it
+        is now."""
+        return all(output_done(*o) for o in self.eval_outputs(out, target, split, episodes))
+
+    def run_eval(self, out: Path, target, split: str = "val", episodes: int | None = None) -> None:
+        """Evaluate into `out` (and OUT-H), each stamped with the call and the checkpoint."""
+        for o in self.eval_outputs(out, target, split, episodes):
+            if not output_done(*o):
+                run_output_stage(*o)
+
+    def evaluate(self, out: Path, target, split: str = "val", episodes: int | None = None) -> None:
+        """A stage: evaluation of a run folder or checkpoint into `out`, on every preset."""
+        n = episodes or self.sc.eval_episodes
+        where = f" of {', '.join(self.presets)}" if len(self.presets) > 1 else ""
+        self.add(
+            f"evaluate {out.relative_to(self.evals)} on {n} {split} episodes{where}",
+            self.eval_estimate(n),
+            lambda: self.eval_done(out, target, split, n),
+            lambda: self.run_eval(out, target, split, n),
+            kind="eval",
+        )
+
+    def eval_estimate(self, episodes: int) -> float:
+        """Seconds of an evaluation of `episodes` on every preset."""
+        return RATES["eval"] * episodes * sum(map(preset_cost, self.presets))
+
+    def execute(self) -> dict[str, float]:
+        """Run the stages; seconds per stage, an earlier run's where cached."""
+        times_path = self.runs / "stage_seconds.json"
+        previous = json.loads(times_path.read_text()) if times_path.exists() else {}
+        seconds = run_stages(self.stages, f"reproduce {self.experiment}")
+        seconds = {k: v or previous.get(k, 0.0) for k, v in seconds.items()}
+        write_text_atomic(times_path, json.dumps(seconds, indent=1))
+        return seconds
+
+
+def overall(path: Path) -> dict:
+    """success / SPL / soft SPL means and 95% intervals of one results.json."""
+    r = json.loads(path.read_text())
+    o = r["overall"]
+    return (
+        {k: o[k]["mean"] for k in ("success", "spl", "soft_spl")}
+        | {f"{k}_ci95": o[k]["ci95"] for k in ("success", "spl", "soft_spl")}
+        | {"episodes": r["episodes"]}
+    )
+
+
+def other_presets(p: Pipeline, arms: dict[str, list[Path]], gains=()) -> dict[str, dict]:
+    """The experiment's arms (name: the first preset's evaluation folders) on each other
+    preset's val episodes: over seeds and paired against the first arm, with the `gains`
+    (pairs of arm names) paired (`evaluate.compare`)."""
+    from pirlnav.evaluate.compare import compare
+
+    return {
+        h: compare({name: [p.at(f, h) for f in folders] for name, folders in arms.items()}, gains)
+        for h in p.presets[1:]
+    }
+
+
+def bc_pieces(sc: ReproduceScale, keeps: int) -> tuple[int, int]:
+    """(BC updates, updates per piece) of a BC run kept at `keeps` points; pieces are whole
+    tens of updates when long enough, so the usual checkpoint every 10 updates lands on them."""
+    updates = math.ceil(sc.bc_steps / (sc.envs * 64))  # the CLI's BC rollouts are 64 steps
+    chunk = max(1, math.ceil(updates / keeps))
+    return updates, (math.ceil(chunk / 10) * 10 if updates >= 10 * keeps else chunk)
+
+
+def chunk_steps(sc: ReproduceScale) -> list[int]:
+    """Env steps of the checkpoints kept along a sources BC run (see Pipeline.bc)."""
+    updates, chunk = bc_pieces(sc, sc.bc_keeps)
+    return [min(u, updates) * sc.envs * 64 for u in range(chunk, updates + chunk, chunk)]
