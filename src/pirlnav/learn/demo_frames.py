@@ -23,6 +23,7 @@ import json
 import os
 import shutil
 import sys
+import time
 from collections.abc import Mapping
 from dataclasses import asdict
 from pathlib import Path
@@ -175,13 +176,14 @@ def build_frame_cache(
     semantic: bool,
     distance: bool,
     folder: Path,
+    key: dict,
     progress: bool = True,
 ) -> FrameCache:
-    """Render every step of every demo once into `folder` (made complete or not at all)."""
+    """Render every step of every demo once into `folder` (made complete or not at all);
+    `key`: its `frames_key`, written as key.json."""
     from tqdm import tqdm
 
     names = frame_names(keys, semantic, distance)
-    key = frames_key(demos, sim, names)
     total = int(demos.offsets[-1])
     folder = Path(folder)
     tmp = folder.with_name(f".{folder.name}.tmp-{os.getpid()}")
@@ -250,7 +252,8 @@ def frame_cache(
     None (with one line on `out` saying why) when it would not fit on the disk."""
     out = out or sys.stdout
     names = frame_names(keys, semantic, distance)
-    folder = Path(root) / key_digest(frames_key(demos, sim, names))
+    key = frames_key(demos, sim, names)  # hashes every demo and the source: made once here
+    folder = Path(root) / key_digest(key)
     if (folder / "key.json").is_file():
         return FrameCache(folder)
     need = cache_bytes(
@@ -270,10 +273,8 @@ def frame_cache(
         f"({need / 2**30:.2f} GiB)",
         file=out,
     )
-    import time
-
     t0 = time.perf_counter()
-    cache = build_frame_cache(demos, houses, sim, keys, semantic, distance, folder, progress)
+    cache = build_frame_cache(demos, houses, sim, keys, semantic, distance, folder, key, progress)
     print(f"frame cache: made in {time.perf_counter() - t0:.0f} s", file=out)
     return cache
 
