@@ -29,7 +29,8 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
 from pirlnav.experts.collect import collect_demos  # noqa: E402
 from pirlnav.experts.demos import load_demos  # noqa: E402
-from pirlnav.learn.bc import BCConfig, BCTrainer, bc_frame_cache  # noqa: E402
+from pirlnav.learn.bc import BCTrainer, bc_frame_cache  # noqa: E402
+from pirlnav.learn.configs import BCConfig  # noqa: E402
 from pirlnav.task.env import load_houses  # noqa: E402
 
 

@@ -59,7 +59,8 @@ def bc_throughput(
     preset: str, device: torch.device, amp: bool, envs: int, seconds: float, demos, houses
 ) -> dict:
     """BC samples/s end to end and network only, with `envs` envs x 64 steps per update."""
-    from pirlnav.learn.bc import BCConfig, BCTrainer
+    from pirlnav.learn.bc import BCTrainer
+    from pirlnav.learn.configs import BCConfig
 
     cfg = BCConfig(preset=preset, num_envs=envs, total_steps=10**9, device=str(device), amp=amp)
     tr = BCTrainer(cfg, demos, houses)
@@ -83,7 +84,8 @@ def ppo_throughput(
 ) -> dict:
     """PPO env steps/s end to end (rollout + 2 epochs x 2 minibatches), pirlnav recipe phase 2."""
     from pirlnav.layout import load_checkpoint, save_atomic
-    from pirlnav.learn.ppo import PPOConfig, PPOTrainer
+    from pirlnav.learn.configs import PPOConfig
+    from pirlnav.learn.ppo import PPOTrainer
     from pirlnav.policy.config import preset as policy_preset
     from pirlnav.policy.net import ObjectNavPolicy
 

@@ -28,8 +28,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
 from pirlnav.cli import main as cli  # noqa: E402
 from pirlnav.layout import save_atomic  # noqa: E402
+from pirlnav.learn.configs import PPOConfig  # noqa: E402
 from pirlnav.learn.distributed import spawn_local, train_worker  # noqa: E402
-from pirlnav.learn.ppo import PPOConfig, PPOTrainer  # noqa: E402
+from pirlnav.learn.ppo import PPOTrainer  # noqa: E402
 from pirlnav.policy.config import preset  # noqa: E402
 from pirlnav.policy.net import ObjectNavPolicy  # noqa: E402
 from pirlnav.task.dataset import read_dataset  # noqa: E402

@@ -192,7 +192,7 @@ def test_old_flag_spellings_still_work_with_one_line_naming_the_new(capsys):
     assert args.init == "runs/bc"
     assert capsys.readouterr().err.strip() == "pirlnav dagger: note: --init is now --from"
     args = parser.parse_args(["episodes", "--preset", "M"])
-    assert args.preset == "M"
+    assert args.house_preset == "M"
     assert "note: --preset is now --house-preset" in capsys.readouterr().err
     assert parser.parse_args(["dagger", "--from", "runs/bc"]).init == "runs/bc"
     assert capsys.readouterr().err == ""  # the new spelling: no note

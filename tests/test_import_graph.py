@@ -23,6 +23,7 @@ FLOORS = (
     ("evaluate",),
     ("api",),
     ("experiments",),
+    ("cli_flags",),
     ("cli",),
 )
 """Bottom to top (README, Layout). A module of a floor imports from its own subpackage (or

@@ -10,8 +10,7 @@ import torch
 
 from pirlnav import api
 from pirlnav.cli import main
-from pirlnav.learn.bc import BCConfig
-from pirlnav.learn.ppo import PPOConfig
+from pirlnav.learn.configs import BCConfig, PPOConfig
 
 SRC = Path(api.__file__).parent
 

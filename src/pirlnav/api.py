@@ -1,8 +1,8 @@
 """The Python API: the whole recipe as functions, which the CLI and the experiments both call.
 
     from pirlnav import api
-    from pirlnav.learn.bc import BCConfig
-    from pirlnav.learn.ppo import PPOConfig
+    from pirlnav.learn.configs import BCConfig
+    from pirlnav.learn.configs import PPOConfig
 
     api.make_episodes("val", houses=10, per_house=20)
     demos = api.collect_demos("fe", num=1500, per_house=5)
@@ -36,8 +36,7 @@ from pirlnav.layout import (
 
 if TYPE_CHECKING:  # the heavy modules load when a function runs, so `import pirlnav.api` is fast
     from pirlnav.evaluate.evaluator import Summary
-    from pirlnav.learn.bc import BCConfig
-    from pirlnav.learn.ppo import PPOConfig
+    from pirlnav.learn.configs import BCConfig, PPOConfig
 
 PathLike = str | os.PathLike
 BASELINE_AGENTS = ("random", "forward", "oracle", "fe")
@@ -393,7 +392,8 @@ def train_bc(
     config.json (only `cfg.total_steps` may change); `max_updates` stops early (the run stays
     resumable)."""
     from pirlnav.experts.demos import load_demo_folders
-    from pirlnav.learn.bc import BCConfig, BCTrainer, bc_frame_cache
+    from pirlnav.learn.bc import BCTrainer, bc_frame_cache
+    from pirlnav.learn.configs import BCConfig
     from pirlnav.learn.runs import RunDir
     from pirlnav.policy.config import preset as policy_preset
     from pirlnav.task.env import load_houses
@@ -442,7 +442,8 @@ def train_dagger(
     20, sampled when missing). The network is the checkpoint's. `resume` continues the run
     with its own config.json (only the total steps may change)."""
     from pirlnav.layout import checkpoint_file, load_checkpoint
-    from pirlnav.learn.dagger import DaggerConfig, DaggerTrainer
+    from pirlnav.learn.configs import DaggerConfig
+    from pirlnav.learn.dagger import DaggerTrainer
     from pirlnav.learn.runs import RunDir
     from pirlnav.task.dataset import read_dataset
     from pirlnav.task.env import load_houses
@@ -501,9 +502,10 @@ def finetune(
     so a resume with another total keeps them. Under torchrun (WORLD_SIZE > 1) this is one
     DD-PPO worker; only rank 0 writes the run."""
     from pirlnav.layout import checkpoint_file, load_checkpoint
+    from pirlnav.learn.configs import PPOConfig
     from pirlnav.learn.distributed import init_from_env
     from pirlnav.learn.finetune import recipe as get_recipe
-    from pirlnav.learn.ppo import PPOConfig, PPOTrainer
+    from pirlnav.learn.ppo import PPOTrainer
     from pirlnav.learn.runs import RunDir, resumed_config
     from pirlnav.policy.config import preset as policy_preset
     from pirlnav.task.dataset import read_datasets

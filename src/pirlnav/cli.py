@@ -10,9 +10,10 @@ import argparse
 import json
 import os
 import sys
+from dataclasses import replace
 from pathlib import Path
 
-from pirlnav.config import PAPER_CRITIC_FRACTION, PAPER_WARMUP_FRACTION
+from pirlnav.cli_flags import add_config_flags, config_from_args
 from pirlnav.layout import houses_dir
 
 EXIT_BAD_INPUT = 2
@@ -46,7 +47,7 @@ def cmd_houses(args) -> None:
     from pirlnav.api import make_houses
 
     r = make_houses(
-        args.preset,
+        args.house_preset,
         args.split,
         _positive("--num", args.num),
         args.start,
@@ -54,9 +55,17 @@ def cmd_houses(args) -> None:
         benchmark=args.benchmark,
     )
     print(
-        f"{len(r.names)} {args.preset} houses of {args.split} in {r.cache}: "
+        f"{len(r.names)} {args.house_preset} houses of {args.split} in {r.cache}: "
         f"{r.mean_rooms:.1f} rooms and {r.mean_storeys:.2f} storeys on average"
     )
+
+
+def _houses_flags(p) -> None:
+    _house_preset(p)
+    _benchmark(p, "the houses (which house generator)")
+    p.add_argument("--split", default="train", help="train, val or test (disjoint seed ranges)")
+    p.add_argument("--num", type=int, default=10, help="number of houses")
+    p.add_argument("--start", type=int, default=0, help="index of the first house in the split")
 
 
 def cmd_episodes(args) -> None:
@@ -79,7 +88,7 @@ def cmd_episodes(args) -> None:
     }
     r = make_episodes(
         args.split,
-        preset=args.preset,
+        preset=args.house_preset,
         start=args.start,
         categories=args.categories,
         scene_format=args.scene_format,
@@ -90,6 +99,68 @@ def cmd_episodes(args) -> None:
         **sizes,
     )
     print(f"{r.episodes} episodes in {r.houses} houses ({args.benchmark}) -> {r.path}")
+
+
+def _episodes_flags(p) -> None:
+    p.add_argument(
+        "action",
+        nargs="?",
+        choices=["make", "stats"],
+        default="make",
+        help="make (default) or stats (counts by category and storey change, "
+        "distance and straightness distributions, goal in the first frame)",
+    )
+    p.add_argument("path", nargs="?", help="`stats`: the split folder or its json.gz")
+    p.add_argument(
+        "--against",
+        nargs="+",
+        default=None,
+        metavar="DIR",
+        help="`stats`: more splits to set beside it (e.g. the same split of benchmark v1)",
+    )
+    p.add_argument(
+        "--json",
+        action="store_true",
+        help="`stats`: one JSON object of DIR's numbers instead of the table",
+    )
+    _house_preset(p)
+    _benchmark(p)
+    p.add_argument("--split", default="val", help="train, val or test")
+    p.add_argument(
+        "--houses",
+        type=int,
+        default=None,
+        help="number of houses (default: the benchmark's full val / test split, v2: 50; train 400)",
+    )
+    p.add_argument(
+        "--start",
+        type=int,
+        default=None,
+        help="index of the first house in the "
+        "split (default 0; train: RL's first house, v2: 500000, past every demo "
+        "house)",
+    )
+    p.add_argument("--per-house", type=int, default=None, help="episodes per house (default 20)")
+    p.add_argument(
+        "--categories", default=None, help="comma-separated goal categories (default: all six)"
+    )
+    p.add_argument(
+        "--goal-floor",
+        default="any",
+        help="any (Habitat's sampling), other (only "
+        "starts whose nearest goal is on another storey: the episodes that need the "
+        "stairs) or same (nearest goal on the start's storey)",
+    )
+    p.add_argument(
+        "--out", default=None, help="output folder (default: DATA/episodes/BENCHMARK/PRESET/SPLIT)"
+    )
+    p.add_argument(
+        "--scene-format",
+        default="embedded",
+        help="scene_id form: embedded "
+        "(embedded/v2/S-000000) or glb (embedded/v2/S-000000.glb, the file "
+        "`export-scene` writes; put it in a scenes folder's embedded/v2/)",
+    )
 
 
 def _episode_stats(args) -> None:
@@ -141,6 +212,14 @@ def cmd_export_scene(args) -> None:
     print(f"{house.name}: {n} instances -> " + ", ".join(str(p) for p in paths.values()))
 
 
+def _export_scene_flags(p) -> None:
+    p.add_argument(
+        "house", help="house name, e.g. S-1000000 (generated into DATA/houses when missing)"
+    )
+    p.add_argument("--out", required=True, help="output folder")
+    _benchmark(p, "the house (which house generator)")
+
+
 def cmd_show(args) -> None:
     """Draw one episode (egocentric views at its start and a top-down map) to a PNG."""
     from pirlnav.experts.demos import load_demos
@@ -181,6 +260,18 @@ def cmd_show(args) -> None:
     print(f"wrote {out}")
 
 
+def _show_flags(p) -> None:
+    p.add_argument(
+        "episodes",
+        help="a split's <split>.json.gz or its folder, or a demo "
+        "dataset folder (its path is drawn)",
+    )
+    p.add_argument("--episode", default=None, help="episode id (default: use --index)")
+    p.add_argument("--index", type=int, default=0, help="episode position in the file")
+    p.add_argument("--resolution", type=int, default=256, help="egocentric image size")
+    p.add_argument("--out", default=None, help="PNG path (default: episode-HOUSE-ID.png)")
+
+
 def cmd_demos(args) -> None:
     """Generate a demo dataset (resumable), or print the statistics of one."""
     from pirlnav.api import collect_demos
@@ -214,7 +305,7 @@ def cmd_demos(args) -> None:
     r = collect_demos(
         args.source,
         args.split,
-        preset=args.preset,
+        preset=args.house_preset,
         num=_positive("--num", args.num),
         per_house=_positive("--per-house", args.per_house),
         envs=_positive("--envs", args.envs),
@@ -229,6 +320,46 @@ def cmd_demos(args) -> None:
         f"{meta['demos']} {args.source} demos ({meta['steps']} steps, expert success "
         f"{100 * meta['expert_success_rate']:.1f}%) -> {r.path}"
     )
+
+
+def _demos_flags(p) -> None:
+    p.add_argument(
+        "action",
+        nargs="?",
+        choices=["make", "stats", "check", "stairs"],
+        default="make",
+        help="make (default); stats (also of a Habitat-Web demo "
+        "file or folder); check (content/*.json.gz against index.npz); stairs (the "
+        "demos that change storey, into --out: for `finetune --recipe dapg`)",
+    )
+    p.add_argument(
+        "path",
+        nargs="?",
+        help="dataset folder (or Habitat-Web file) for `stats`, `check` and `stairs`",
+    )
+    p.add_argument("--out", default=None, help="`stairs`: the new dataset's folder")
+    p.add_argument(
+        "--source",
+        default="sp",
+        help="sp (shortest path) or fe (frontier exploration); hd demos come from `pirlnav teleop`",
+    )
+    p.add_argument("--split", default="train", help="train, val or test")
+    _house_preset(p)
+    p.add_argument("--num", type=int, default=100, help="number of demos in the dataset")
+    p.add_argument("--per-house", type=int, default=20, help="episodes tried per house")
+    p.add_argument("--envs", type=int, default=32, help="environments run together")
+    p.add_argument("--resolution", type=int, default=64, help="camera size (FE maps from depth)")
+    p.add_argument("--keep-failed", action="store_true", help="also keep demos that fail")
+    p.add_argument(
+        "--fe-style",
+        default=None,
+        choices=FE_STYLE_NAMES,
+        help="FE expert's path following: grid (aim 0.4 m along the grid path), "
+        "smooth (straight lines up to 2 m, fewer zig-zags; docs/agent.md) or stairs "
+        "(grid, and it takes flights of stairs down and up: docs/benchmark.md); "
+        "default: the benchmark's (v1 grid, v2 stairs)",
+    )
+    _benchmark(p, "the houses and episodes of the demos")
 
 
 def _demo_stats(path: Path, check: bool) -> None:
@@ -355,6 +486,40 @@ def cmd_teleop(args) -> None:
     serve(teleop, args.host, args.port)
 
 
+def _teleop_flags(p) -> None:
+    p.add_argument(
+        "--host",
+        default="127.0.0.1",
+        help="address to listen on (default "
+        "127.0.0.1; any other prints an access token that every request needs). "
+        "Only the page's own origin may send steps, and one server may record into "
+        "a data folder at a time (README: what is protected)",
+    )
+    p.add_argument("--port", type=int, default=8765, help="port (default 8765; 0: any free)")
+    p.add_argument("--resolution", type=int, default=256, help="egocentric view size (256)")
+    p.add_argument(
+        "--episodes",
+        "--episodes-file",
+        default=None,
+        help="Habitat json.gz "
+        "episodes of embedded houses (default DATA/episodes/BENCHMARK/S/teleop: "
+        "train episodes of the demo houses, made if missing); demos go to "
+        "DATA/demos/BENCHMARK/hd/PRESET/SPLIT",
+    )
+    p.add_argument(
+        "--practice",
+        action="store_true",
+        help="show the top-down map and the path; nothing is recorded",
+    )
+    p.add_argument(
+        "--session-timeout",
+        type=float,
+        default=1800.0,
+        help="seconds a session may sit idle before its episode is given back (default 1800)",
+    )
+    _benchmark(p, "the default episodes")
+
+
 def _teleop_episodes(args) -> Path:
     """Teleop's default episodes: DATA/episodes/BENCHMARK/S/teleop, train episodes of the demo
     houses (from train house 0, before RL's first: human demos are demos), made if missing."""
@@ -379,25 +544,11 @@ def _teleop_episodes(args) -> Path:
 def cmd_bc(args) -> None:
     """Behaviour cloning on a demo dataset into data/runs/NAME (resumable)."""
     from pirlnav.api import train_bc
-    from pirlnav.learn.bc import BCConfig
     from pirlnav.policy.config import parse_overrides
 
-    cfg = BCConfig(
-        preset=args.policy_preset,
-        policy=parse_overrides(args.policy_set),
-        num_envs=args.envs,
-        total_steps=args.steps,
-        seed=args.seed,
-        checkpoint_every=args.checkpoint_every,
-        inflection_coef=args.inflection_coef,
-        stop_weight=args.stop_weight,
-        semantic_aux=args.semantic_aux,
-        distance_aux=args.distance_aux,
-        encoder=str(Path(args.encoder).resolve()) if args.encoder else None,
-        device=args.device,
-        amp=args.amp,
-        frame_cache=not args.no_frame_cache,
-    )
+    cfg = config_from_args(args, policy=parse_overrides(args.policy_set))
+    if cfg.encoder:
+        cfg = replace(cfg, encoder=str(Path(cfg.encoder).resolve()))
     r = train_bc(
         args.demos,
         cfg,
@@ -409,33 +560,41 @@ def cmd_bc(args) -> None:
     print(f"bc: {r.steps} steps, loss {r.metrics.get('loss', float('nan')):.4f} -> {r.checkpoint}")
 
 
+def _bc_flags(p) -> None:
+    from pirlnav.learn.configs import BCConfig
+
+    p.add_argument(
+        "--demos",
+        required=True,
+        nargs="+",
+        help="demo dataset folder (pirlnav demos); several are joined, e.g. the S and the M demos",
+    )
+    p.add_argument(
+        "--policy-set",
+        nargs="+",
+        default=[],
+        metavar="FIELD=VALUE",
+        help="override fields of the policy preset (PolicyConfig), e.g. "
+        "--policy-set image_size=96 cnn_stem=6, or cnn_channels=(32,64,128)",
+    )
+    _run_flags(p, "bc-SOURCE-POLICYPRESET, from the dataset's meta.json")
+    add_config_flags(p, BCConfig, exclude=("policy",))
+    p.add_argument("--preset", action=_Renamed, new="--policy-preset")
+
+
 def cmd_dagger(args) -> None:
     """DAgger from a BC run: the learner drives train episodes, the FE expert labels them."""
     from pirlnav.api import train_dagger
-    from pirlnav.learn.dagger import DaggerConfig
 
-    if not args.resume and not args.init:
+    cfg = config_from_args(args)
+    if not args.resume and not cfg.init:
         raise UsageError("dagger: give --from BC_RUN (a run folder or checkpoint), or --resume")
-    cfg = DaggerConfig(
-        init=str(Path(args.init).resolve()) if args.init else "",
-        num_envs=args.envs,
-        total_steps=args.steps,
-        seed=args.seed,
-        lr=args.lr,
-        beta=args.beta,
-        fe_style=args.fe_style,
-        checkpoint_every=args.checkpoint_every,
-        inflection_coef=args.inflection_coef,
-        stop_weight=args.stop_weight,
-        semantic_aux=args.semantic_aux,
-        distance_aux=args.distance_aux,
-        device=args.device,
-        amp=args.amp,
-    )
+    if cfg.init:
+        cfg = replace(cfg, init=str(Path(cfg.init).resolve()))
     r = train_dagger(
         cfg,
         episodes=args.episodes,
-        house_preset=_check_preset(args.preset),
+        house_preset=_check_preset(args.house_preset),
         houses=_positive("--houses", args.houses),
         name=args.name,
         resume=args.resume,
@@ -450,26 +609,43 @@ def cmd_dagger(args) -> None:
     )
 
 
+def _dagger_flags(p) -> None:
+    from pirlnav.learn.configs import DaggerConfig
+
+    p.add_argument(
+        "--episodes",
+        default=None,
+        help="episode folder the learner drives "
+        "(default DATA/episodes/BENCHMARK/PRESET/train, made if missing)",
+    )
+    _house_preset(p)
+    p.add_argument(
+        "--houses",
+        type=int,
+        default=400,
+        help="train houses when the episodes are made (x 20 episodes)",
+    )
+    _benchmark(p, "the default episodes")
+    _run_flags(p, "dagger-INIT")
+    # the checkpoint brings the policy; DAgger drives episodes, it replays no demos
+    add_config_flags(
+        p,
+        DaggerConfig,
+        exclude=("preset", "policy", "encoder", "shuffle_demos", "frame_cache"),
+        choices={"fe_style": FE_STYLE_NAMES},
+    )
+    p.add_argument("--init", dest="init", action=_Deprecated, new="--from")
+
+
 def cmd_pretrain_encoder(args) -> None:
     """Self-supervised visual-encoder pretraining on frames of train-split houses."""
-    from pirlnav.learn.pretrain import PretrainConfig, pretrain_encoder, train_houses
-
-    cfg = PretrainConfig(
-        preset=args.policy_preset,
-        house_preset=args.house_preset,
-        houses=args.houses,
-        frames=args.frames,
-        steps=args.steps,
-        batch=args.batch,
-        momentum=args.momentum,
-        flip=args.flip,
-        seed=args.seed,
-    )
-    cfg.validate()
+    from pirlnav.learn.pretrain import pretrain_encoder, train_houses
     from pirlnav.policy.config import preset as policy_preset
 
+    cfg = config_from_args(args)
+    cfg.validate()
     policy_preset(cfg.preset)
-    name = f"{args.policy_preset}-{args.house_preset}.pt"
+    name = f"{cfg.preset}-{cfg.house_preset}.pt"
     out = Path(args.out or Path(args.data_dir) / "encoders" / name)
     houses = train_houses(args.data_dir, cfg.house_preset, cfg.houses, args.benchmark)
     meta = pretrain_encoder(cfg, houses, out)
@@ -481,6 +657,20 @@ def cmd_pretrain_encoder(args) -> None:
     )
 
 
+def _pretrain_encoder_flags(p) -> None:
+    from pirlnav.learn.configs import PretrainConfig
+
+    p.add_argument(
+        "--out",
+        default=None,
+        help="encoder .pt (a .json of what made it is "
+        "written beside it; default DATA/encoders/PRESET-HOUSEPRESET.pt)",
+    )
+    _benchmark(p, "the houses")
+    add_config_flags(p, PretrainConfig)
+    p.add_argument("--preset", action=_Renamed, new="--policy-preset")
+
+
 def cmd_eval(args) -> None:
     """Evaluate an agent on a split: success, SPL, soft SPL, distance, per category, videos."""
     from pirlnav.api import evaluate
@@ -490,7 +680,7 @@ def cmd_eval(args) -> None:
         args.target,
         episodes=args.episodes,
         split=args.split,
-        house_preset=args.preset,
+        house_preset=args.house_preset,
         num_episodes=args.num_episodes,
         envs=args.envs,
         sample=args.sample,
@@ -508,6 +698,49 @@ def cmd_eval(args) -> None:
     print(f"results in {r.path}")
 
 
+def _eval_flags(p) -> None:
+    p.add_argument(
+        "target", help="agent: random, forward, oracle, a checkpoint .pt or a run folder"
+    )
+    p.add_argument("--sample", action="store_true", help="sample policy actions (default argmax)")
+    p.add_argument(
+        "--split",
+        default="val",
+        help="split to evaluate on (default val, not the demonstration split)",
+    )
+    _house_preset(p, "house preset of the split (S, M)")
+    p.add_argument(
+        "--episodes",
+        "--episodes-file",
+        dest="episodes",
+        default=None,
+        help="episode folder or json.gz (default "
+        "DATA/episodes/BENCHMARK/PRESET/SPLIT, made if missing)",
+    )
+    p.add_argument(
+        "--num-episodes",
+        dest="num_episodes",
+        type=int,
+        default=None,
+        help="evaluate N episodes (default all; which ones: --subset)",
+    )
+    p.add_argument(
+        "--subset",
+        default="first",
+        choices=["first", "houses"],
+        help="with --num-episodes: the first N of the file (first), or N spread "
+        "over every house, categories balanced (houses)",
+    )
+    _benchmark(p, "the default episodes")
+    _device(p)
+    p.add_argument("--envs", type=int, default=16, help="environments run together")
+    p.add_argument("--resolution", type=int, default=64, help="camera size")
+    p.add_argument("--video", type=int, default=0, help="write K episode GIFs")
+    p.add_argument("--seed", type=int, default=0, help="seed of stochastic agents")
+    p.add_argument("--forward-steps", type=int, default=10, help="steps of the forward agent")
+    p.add_argument("--out", default=None, help="output folder (default DATA/evals/NAME)")
+
+
 def _check_episodes_folder(args) -> None:
     """`--episodes` names a folder (it once was eval's count: say so rather than 'missing')."""
     values = [args.episodes] if isinstance(args.episodes, str) else args.episodes or []
@@ -519,57 +752,21 @@ def _check_episodes_folder(args) -> None:
             )
 
 
-FINETUNE_OVERRIDES = (
-    "critic_until",
-    "warmup_until",
-    "critic_lr",
-    "final_lr",
-    "scratch_lr",
-    "entropy_coef",
-    "demos",
-    "bc_loss_coef",
-    "bc_loss_decay",
-    "slack_reward",
-    "distance_reward",
-    "ppo_epochs",
-    "num_minibatches",
-    "rollout_length",
-    "normalize_advantage",
-    "gamma",
-    "elevation",
-)
-"""PPOConfig fields `finetune` / `ppo` set only when their flag is given."""
-
-
 def cmd_finetune(args) -> None:
     """RL finetuning of a BC checkpoint with a recipe (or PPO from scratch), resumable, DD-PPO
     under torchrun."""
     from pirlnav.api import finetune
     from pirlnav.learn.finetune import recipe
-    from pirlnav.learn.ppo import PPOConfig
 
     _check_episodes_folder(args)
-    if recipe(args.recipe).from_bc and not args.init:
-        raise UsageError(f"recipe {args.recipe} needs --from BC_CHECKPOINT (a .pt or a run folder)")
-    overrides = {
-        k: getattr(args, k) for k in FINETUNE_OVERRIDES if getattr(args, k, None) is not None
-    }
-    cfg = PPOConfig(
-        recipe=args.recipe,
-        preset=args.policy_preset,
-        num_envs=args.envs,
-        total_steps=args.steps,
-        seed=args.seed,
-        checkpoint_every=args.checkpoint_every,
-        device=args.device,
-        amp=args.amp,
-        **overrides,
-    )
+    cfg = config_from_args(args)
+    if recipe(cfg.recipe).from_bc and not args.init:
+        raise UsageError(f"recipe {cfg.recipe} needs --from BC_CHECKPOINT (a .pt or a run folder)")
     r = finetune(
         cfg,
         init=args.init,
         episodes=args.episodes,
-        house_preset=args.preset,
+        house_preset=args.house_preset,
         houses=args.houses,
         name=args.name,
         resume=args.resume,
@@ -579,9 +776,53 @@ def cmd_finetune(args) -> None:
     )
     if _is_main_rank():
         print(
-            f"{args.recipe}: {r.steps} steps, training success "
+            f"{cfg.recipe}: {r.steps} steps, training success "
             f"{r.metrics.get('success', float('nan')):.3f} -> {r.checkpoint}"
         )
+
+
+def _finetune_flags(p, scratch: bool = False) -> None:
+    """`finetune`'s flags, or `ppo`'s (`scratch`: no checkpoint, no recipe)."""
+    from pirlnav.learn.configs import PPOConfig
+
+    if scratch:
+        p.set_defaults(init=None)
+    else:
+        p.add_argument(
+            "--from",
+            dest="init",
+            default=None,
+            help="BC checkpoint .pt or run folder to start from",
+        )
+    _house_preset(p, "house preset of the training episodes (S, M)")
+    p.add_argument(
+        "--episodes",
+        "--episodes-file",
+        dest="episodes",
+        default=None,
+        nargs="+",
+        help="training episodes folder; several are joined (default "
+        "DATA/episodes/BENCHMARK/PRESET/train, made if missing)",
+    )
+    p.add_argument(
+        "--houses",
+        type=int,
+        default=50,
+        help="houses of the default training episodes when they are made",
+    )
+    _benchmark(p, "the default training episodes")
+    _run_flags(p, "RECIPE-CHECKPOINT")
+    add_config_flags(
+        p,
+        PPOConfig,
+        exclude=("recipe",) if scratch else (),
+        fixed={"recipe": "scratch"} if scratch else None,
+    )
+    p.add_argument("--policy", action=_Renamed, new="--policy-preset")
+
+
+def _ppo_flags(p) -> None:
+    _finetune_flags(p, scratch=True)
 
 
 def _is_main_rank() -> bool:
@@ -639,6 +880,20 @@ def cmd_agreement(args) -> None:
         print(f"-> {args.out}")
 
 
+def _agreement_flags(p) -> None:
+    p.add_argument("target", help="checkpoint .pt or run folder")
+    p.add_argument("--demos", required=True, help="demo dataset folder")
+    p.add_argument("--envs", type=int, default=16, help="environments replaying together")
+    p.add_argument(
+        "--stairs",
+        action="store_true",
+        help="also probe the demos that change "
+        "storey: the policy's action shares, its agreement and its critic's value "
+        "before, near, on and after the flight (M demos)",
+    )
+    p.add_argument("--out", default=None, help="also write the numbers as JSON")
+
+
 def _print_stairs_probe(r: dict) -> None:
     short = {
         "STOP": "S",
@@ -685,6 +940,12 @@ def cmd_plot(args) -> None:
     print(f"plot of {len(args.runs)} runs -> {out}")
 
 
+def _plot_flags(p) -> None:
+    p.add_argument("runs", nargs="+", help="run folders (with metrics.jsonl)")
+    p.add_argument("--out", default="runs.png", help="PNG path (default runs.png)")
+    p.add_argument("--labels", default=None, help="comma-separated legend labels")
+
+
 def cmd_quickstart(args) -> None:
     """The main job: houses, FE demos, BC, PIRLNav finetuning, evaluation and a report."""
     from pirlnav.experiments.quickstart import quickstart
@@ -694,787 +955,7 @@ def cmd_quickstart(args) -> None:
     )
 
 
-def cmd_reproduce(args) -> None:
-    """One of the paper's experiments at a scale this machine can run, with a report."""
-    from pirlnav.experiments.reproduce import reproduce
-
-    reproduce(
-        args.experiment,
-        args.data_dir,
-        args.scale,
-        args.seeds,
-        args.out,
-        evals=args.evals,
-        seed=args.seed,
-        plan=args.plan,
-        benchmark=args.benchmark,
-    )
-
-
-def cmd_failures(args) -> None:
-    """Label every failed episode of evaluations with a failure mode; failures.json, .md, PNG."""
-    from pirlnav.evaluate.failures_report import failures_report
-
-    bodies = failures_report(args.evals, args.out, args.data_dir, gifs=not args.no_gifs)
-    for name, b in bodies.items():
-        top = sorted(b["modes"].items(), key=lambda kv: -kv[1]["count"])
-        print(
-            f"{name}: {b['failed']} of {b['episodes']} episodes failed; "
-            + ", ".join(f"{m} {v['count']}" for m, v in top if v["count"])
-        )
-    out = args.out or (args.evals[0] if len(args.evals) == 1 else "failures")
-    print(f"report in {Path(out) / 'failures.md'}")
-
-
-def cmd_compare(args) -> None:
-    """Arms of evaluations over seeds: mean ± 95% over seeds, paired vs the first arm."""
-    from pirlnav.atomic import write_text_atomic
-    from pirlnav.evaluate.compare import compare, to_markdown
-
-    arms = {}
-    for spec in args.arm:
-        name, sep, paths = spec.partition("=")
-        if not sep or not name or not paths:
-            raise UsageError(f"--arm {spec!r}: expected NAME=EVAL[,EVAL...]")
-        if name in arms:
-            raise UsageError(f"--arm {name}: given twice")
-        arms[name] = [p for p in paths.split(",") if p]
-    gains = []
-    for spec in args.gain or []:
-        to, sep, frm = spec.partition("=")
-        if not sep or not to or not frm:
-            raise UsageError(f"--gain {spec!r}: expected ARM=FROM_ARM (e.g. rl=bc)")
-        gains.append((to, frm))
-    result = compare(arms, gains)
-    print(to_markdown(result), end="")
-    if args.json:
-        write_text_atomic(Path(args.json), json.dumps(result, indent=1))
-        print(f"-> {args.json}")
-
-
-class _Renamed(argparse.Action):
-    """An old spelling of a flag whose meaning changed: one line naming the new one, exit 2."""
-
-    def __init__(self, option_strings, dest, new: str = "", **kwargs):
-        super().__init__(option_strings, argparse.SUPPRESS, nargs="?", help=argparse.SUPPRESS)
-        self.new = new
-
-    def __call__(self, parser, namespace, values, option_string=None):
-        print(f"{parser.prog}: error: {option_string} is now {self.new}", file=sys.stderr)
-        raise SystemExit(EXIT_BAD_INPUT)
-
-
-class _Deprecated(argparse.Action):
-    """An old spelling of a flag that still works: it sets the new flag's value and prints one
-    line naming the new spelling."""
-
-    def __init__(self, option_strings, dest, new: str = "", **kwargs):
-        super().__init__(option_strings, dest, help=argparse.SUPPRESS, **kwargs)
-        self.new = new
-
-    def __call__(self, parser, namespace, values, option_string=None):
-        print(f"{parser.prog}: note: {option_string} is now {self.new}", file=sys.stderr)
-        setattr(namespace, self.dest, values)
-
-
-def _house_preset(
-    p, text: str = "house size preset: S (1 floor, 3-6 rooms) or M (1-2 floors, 5-10 rooms)"
-) -> None:
-    p.add_argument("--house-preset", dest="preset", default="S", help=text)
-    p.add_argument("--preset", dest="preset", action=_Deprecated, new="--house-preset")
-
-
-def _benchmark(p, what: str = "the houses and episodes it makes") -> None:
-    from pirlnav.task.benchmark import BENCHMARKS, DEFAULT_BENCHMARK
-
-    p.add_argument(
-        "--benchmark",
-        default=DEFAULT_BENCHMARK,
-        choices=list(BENCHMARKS),
-        help=f"benchmark version of {what} (default {DEFAULT_BENCHMARK}; docs/benchmark.md)",
-    )
-
-
-def _device(p, amp: bool = True) -> None:
-    from pirlnav.devices import DEVICE_CHOICES
-
-    p.add_argument(
-        "--device",
-        default="auto",
-        help=f"{DEVICE_CHOICES} (default auto: CUDA "
-        "when available); the simulator renders on the CPU either way",
-    )
-    if amp:
-        p.add_argument(
-            "--amp", action="store_true", help="bf16 autocast on CUDA (no effect on the CPU)"
-        )
-
-
-def _semantic_aux(p, frames: str) -> None:
-    p.add_argument(
-        "--semantic-aux",
-        type=float,
-        default=0.0,
-        metavar="W",
-        help="weight of an "
-        "auxiliary loss: predict from the visual features which objects each frame "
-        f"shows, from the {frames} frames' semantics (not in the paper; default 0: "
-        "off; docs/agent.md)",
-    )
-    p.add_argument(
-        "--distance-aux",
-        type=float,
-        default=0.0,
-        metavar="W",
-        help="weight of an "
-        "auxiliary loss: a head on the policy's state estimates the geodesic "
-        "distance to the goal (the paper's section-7 guideline for the last mile; "
-        "not in its agent; default 0: off, no head; learn/distance_aux.py)",
-    )
-
-
-def _policy_preset(p, old: str) -> None:
-    p.add_argument(
-        "--policy-preset",
-        default="tiny",
-        help="policy preset: tiny (64 px CNN, "
-        "GRU 256), small (128 px, GRU 512) or paper (ResNet-50 GN, GRU 2x2048)",
-    )
-    p.add_argument(old, action=_Renamed, new="--policy-preset")
-
-
-def build_parser() -> argparse.ArgumentParser:
-    """The argument parser of every sub-command."""
-    parser = argparse.ArgumentParser(
-        prog="pirlnav",
-        description="PIRLNav on an embedded simulator of procedurally generated houses.",
-    )
-    sub = parser.add_subparsers(dest="command", required=True)
-
-    def add(name, func, help_text):
-        # help is %-formatted by argparse, a description is not: one text for both
-        p = sub.add_parser(name, help=help_text, description=help_text.replace("%%", "%"))
-        p.add_argument(
-            "--data-dir", default="data", help="root of houses/, episodes/, runs/ (default: ./data)"
-        )
-        p.set_defaults(func=func)
-        return p
-
-    p = add("houses", cmd_houses, "generate a split's houses into the cache (data/houses)")
-    _house_preset(p)
-    _benchmark(p, "the houses (which house generator)")
-    p.add_argument("--split", default="train", help="train, val or test (disjoint seed ranges)")
-    p.add_argument("--num", type=int, default=10, help="number of houses")
-    p.add_argument("--start", type=int, default=0, help="index of the first house in the split")
-
-    p = add(
-        "episodes",
-        cmd_episodes,
-        "sample ObjectNav episodes as Habitat's generators do "
-        "and write Habitat json.gz, or `episodes stats DIR`: what a split holds",
-    )
-    p.add_argument(
-        "action",
-        nargs="?",
-        choices=["make", "stats"],
-        default="make",
-        help="make (default) or stats (counts by category and storey change, "
-        "distance and straightness distributions, goal in the first frame)",
-    )
-    p.add_argument("path", nargs="?", help="`stats`: the split folder or its json.gz")
-    p.add_argument(
-        "--against",
-        nargs="+",
-        default=None,
-        metavar="DIR",
-        help="`stats`: more splits to set beside it (e.g. the same split of benchmark v1)",
-    )
-    p.add_argument(
-        "--json",
-        action="store_true",
-        help="`stats`: one JSON object of DIR's numbers instead of the table",
-    )
-    _house_preset(p)
-    _benchmark(p)
-    p.add_argument("--split", default="val", help="train, val or test")
-    p.add_argument(
-        "--houses",
-        type=int,
-        default=None,
-        help="number of houses (default: the benchmark's full val / test split, v2: 50; train 400)",
-    )
-    p.add_argument(
-        "--start",
-        type=int,
-        default=None,
-        help="index of the first house in the "
-        "split (default 0; train: RL's first house, v2: 500000, past every demo "
-        "house)",
-    )
-    p.add_argument("--per-house", type=int, default=None, help="episodes per house (default 20)")
-    p.add_argument(
-        "--categories", default=None, help="comma-separated goal categories (default: all six)"
-    )
-    p.add_argument(
-        "--goal-floor",
-        default="any",
-        help="any (Habitat's sampling), other (only "
-        "starts whose nearest goal is on another storey: the episodes that need the "
-        "stairs) or same (nearest goal on the start's storey)",
-    )
-    p.add_argument(
-        "--out", default=None, help="output folder (default: DATA/episodes/BENCHMARK/PRESET/SPLIT)"
-    )
-
-    p.add_argument(
-        "--scene-format",
-        default="embedded",
-        help="scene_id form: embedded "
-        "(embedded/v2/S-000000) or glb (embedded/v2/S-000000.glb, the file "
-        "`export-scene` writes; put it in a scenes folder's embedded/v2/)",
-    )
-
-    p = add(
-        "export-scene",
-        cmd_export_scene,
-        "write a house as a habitat-sim scene: .glb, "
-        ".semantic.glb, .semantic.txt (HM3D layout), stage and scene dataset configs",
-    )
-    p.add_argument(
-        "house", help="house name, e.g. S-1000000 (generated into DATA/houses when missing)"
-    )
-    p.add_argument("--out", required=True, help="output folder")
-    _benchmark(p, "the house (which house generator)")
-
-    p = add("show", cmd_show, "draw an episode: egocentric views and a top-down map (PNG)")
-    p.add_argument(
-        "episodes",
-        help="a split's <split>.json.gz or its folder, or a demo "
-        "dataset folder (its path is drawn)",
-    )
-    p.add_argument("--episode", default=None, help="episode id (default: use --index)")
-    p.add_argument("--index", type=int, default=0, help="episode position in the file")
-    p.add_argument("--resolution", type=int, default=256, help="egocentric image size")
-    p.add_argument("--out", default=None, help="PNG path (default: episode-HOUSE-ID.png)")
-
-    p = add(
-        "demos",
-        cmd_demos,
-        "generate expert demonstrations (resumable), or `demos stats PATH` / `demos check PATH`",
-    )
-    p.add_argument(
-        "action",
-        nargs="?",
-        choices=["make", "stats", "check", "stairs"],
-        default="make",
-        help="make (default); stats (also of a Habitat-Web demo "
-        "file or folder); check (content/*.json.gz against index.npz); stairs (the "
-        "demos that change storey, into --out: for `finetune --recipe dapg`)",
-    )
-    p.add_argument(
-        "path",
-        nargs="?",
-        help="dataset folder (or Habitat-Web file) for `stats`, `check` and `stairs`",
-    )
-    p.add_argument("--out", default=None, help="`stairs`: the new dataset's folder")
-    p.add_argument(
-        "--source",
-        default="sp",
-        help="sp (shortest path) or fe (frontier exploration); hd demos come from `pirlnav teleop`",
-    )
-    p.add_argument("--split", default="train", help="train, val or test")
-    _house_preset(p)
-    p.add_argument("--num", type=int, default=100, help="number of demos in the dataset")
-    p.add_argument("--per-house", type=int, default=20, help="episodes tried per house")
-    p.add_argument("--envs", type=int, default=32, help="environments run together")
-    p.add_argument("--resolution", type=int, default=64, help="camera size (FE maps from depth)")
-    p.add_argument("--keep-failed", action="store_true", help="also keep demos that fail")
-    p.add_argument(
-        "--fe-style",
-        default=None,
-        choices=FE_STYLE_NAMES,
-        help="FE expert's path following: grid (aim 0.4 m along the grid path), "
-        "smooth (straight lines up to 2 m, fewer zig-zags; docs/agent.md) or stairs "
-        "(grid, and it takes flights of stairs down and up: docs/benchmark.md); "
-        "default: the benchmark's (v1 grid, v2 stairs)",
-    )
-    _benchmark(p, "the houses and episodes of the demos")
-
-    p = add(
-        "teleop",
-        cmd_teleop,
-        "serve a browser page to record human (HD) demonstrations by keyboard, and its JSON API",
-    )
-    p.add_argument(
-        "--host",
-        default="127.0.0.1",
-        help="address to listen on (default "
-        "127.0.0.1; any other prints an access token that every request needs). "
-        "Only the page's own origin may send steps, and one server may record into "
-        "a data folder at a time (README: what is protected)",
-    )
-    p.add_argument("--port", type=int, default=8765, help="port (default 8765; 0: any free)")
-    p.add_argument("--resolution", type=int, default=256, help="egocentric view size (256)")
-    p.add_argument(
-        "--episodes",
-        "--episodes-file",
-        default=None,
-        help="Habitat json.gz "
-        "episodes of embedded houses (default DATA/episodes/BENCHMARK/S/teleop: "
-        "train episodes of the demo houses, made if missing); demos go to "
-        "DATA/demos/BENCHMARK/hd/PRESET/SPLIT",
-    )
-    p.add_argument(
-        "--practice",
-        action="store_true",
-        help="show the top-down map and the path; nothing is recorded",
-    )
-    p.add_argument(
-        "--session-timeout",
-        type=float,
-        default=1800.0,
-        help="seconds a session may sit idle before its episode is given back (default 1800)",
-    )
-    _benchmark(p, "the default episodes")
-
-    p = add("bc", cmd_bc, "behaviour cloning on demonstrations (inflection weighted, resumable)")
-    p.add_argument(
-        "--demos",
-        required=True,
-        nargs="+",
-        help="demo dataset folder (pirlnav demos); several are joined, e.g. the S and the M demos",
-    )
-    _policy_preset(p, "--preset")
-    p.add_argument(
-        "--policy-set",
-        nargs="+",
-        default=[],
-        metavar="FIELD=VALUE",
-        help="override fields of the policy preset (PolicyConfig), e.g. "
-        "--policy-set image_size=96 cnn_stem=6, or cnn_channels=(32,64,128)",
-    )
-    _device(p)
-    p.add_argument("--steps", type=int, default=200_000, help="environment steps to train")
-    p.add_argument("--envs", type=int, default=16, help="environments replaying demos")
-    p.add_argument(
-        "--name",
-        default=None,
-        help="run name (default bc-SOURCE-POLICYPRESET, from the dataset's meta.json)",
-    )
-    p.add_argument(
-        "--resume",
-        action="store_true",
-        help="continue the run from its last checkpoint, same schedule and optimiser state",
-    )
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--checkpoint-every", type=int, default=10, help="updates between checkpoints")
-    p.add_argument(
-        "--inflection-coef",
-        type=float,
-        default=None,
-        help="default: the dataset's all steps / inflection steps",
-    )
-    p.add_argument(
-        "--stop-weight",
-        type=float,
-        default=None,
-        help="loss weight of the expert's STOP steps (default: the inflection "
-        "coefficient, as the paper; lower: fewer early STOPs)",
-    )
-    p.add_argument("--max-updates", type=int, default=None, help=argparse.SUPPRESS)
-    p.add_argument(
-        "--encoder",
-        default=None,
-        help="start from a pretrained visual encoder "
-        "(a `pirlnav pretrain-encoder` .pt, or an OVRL-style checkpoint); default: "
-        "random init",
-    )
-    _semantic_aux(p, "replayed")
-    p.add_argument(
-        "--no-frame-cache",
-        action="store_true",
-        help="render every demo frame on "
-        "every pass instead of once into DATA/frames (the same batches either way; "
-        "the cache takes ~12 KiB a frame at 64x64 RGB; learn/demo_frames.py)",
-    )
-
-    p = add(
-        "dagger",
-        cmd_dagger,
-        "DAgger from a BC run: the policy drives train episodes "
-        "and the FE expert labels every step it reaches; trains on those labels "
-        "(resumable; docs/agent.md)",
-    )
-    p.add_argument(
-        "--from",
-        dest="init",
-        default=None,
-        help="BC run folder or checkpoint .pt to start from (its network)",
-    )
-    p.add_argument("--init", dest="init", action=_Deprecated, new="--from")
-    p.add_argument(
-        "--episodes",
-        default=None,
-        help="episode folder the learner drives "
-        "(default DATA/episodes/BENCHMARK/PRESET/train, made if missing)",
-    )
-    _house_preset(p)
-    p.add_argument(
-        "--houses",
-        type=int,
-        default=400,
-        help="train houses when the episodes are made (x 20 episodes)",
-    )
-    _device(p)
-    p.add_argument(
-        "--steps",
-        type=int,
-        default=1_000_000,
-        help="environment steps to train",
-    )
-    p.add_argument("--envs", type=int, default=16, help="environments run together")
-    p.add_argument(
-        "--beta",
-        type=float,
-        default=0.5,
-        help="probability that a step takes the "
-        "expert's action instead of the policy's (default 0.5; at 0 the labels "
-        "follow a plan the policy cannot see, docs/agent.md)",
-    )
-    p.add_argument(
-        "--lr", type=float, default=2.5e-4, help="peak learning rate, decayed linearly to 0"
-    )
-    p.add_argument(
-        "--fe-style",
-        default="grid",
-        choices=FE_STYLE_NAMES,
-        help="the labelling FE expert's path following (as `demos --fe-style`)",
-    )
-    p.add_argument("--name", default=None, help="run name (default dagger-INIT)")
-    p.add_argument(
-        "--resume",
-        action="store_true",
-        help="continue the run from its last "
-        "checkpoint (weights, optimiser, schedule; new episodes)",
-    )
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--checkpoint-every", type=int, default=10, help="updates between checkpoints")
-    p.add_argument(
-        "--inflection-coef",
-        type=float,
-        default=None,
-        help="weight of the steps where the expert's label changes (default 1: none)",
-    )
-    p.add_argument("--stop-weight", type=float, default=None, help="loss weight of STOP labels")
-    _semantic_aux(p, "driven")
-    _benchmark(p, "the default episodes")
-    p.add_argument("--max-updates", type=int, default=None, help=argparse.SUPPRESS)
-
-    p = add(
-        "compare",
-        cmd_compare,
-        "compare evaluations of the same episodes, each arm one or "
-        "more seeds: success per seed, mean with a 95%% interval over seeds, the "
-        "difference against the first arm paired over episodes and over seeds (Welch's t: "
-        "the one that counts how runs vary with their seed), per-category success",
-    )
-    p.add_argument(
-        "--arm",
-        action="append",
-        required=True,
-        metavar="NAME=EVAL[,EVAL...]",
-        help="an arm and its evaluations (eval folders, their results.json, or run "
-        "folders with eval-val/), one per seed; repeat for each arm",
-    )
-    p.add_argument(
-        "--gain",
-        action="append",
-        metavar="ARM=FROM_ARM",
-        help="also the gain of ARM over FROM_ARM (e.g. rl=bc: BC -> RL minus its "
-        "BC), paired over episodes, and each gain against the first --gain: "
-        "whether RL gains more from one BC than from another; repeatable",
-    )
-    p.add_argument("--json", default=None, help="also write the numbers to this JSON file")
-
-    p = add(
-        "pretrain-encoder",
-        cmd_pretrain_encoder,
-        "self-supervised pretraining (BYOL, no "
-        "labels) of a policy preset's visual encoder on frames rendered from random poses "
-        "in train-split houses; for `pirlnav bc --encoder`",
-    )
-    _policy_preset(p, "--preset")
-    p.add_argument("--house-preset", default="S", help="house size preset (S, M)")
-    p.add_argument(
-        "--houses",
-        type=int,
-        default=100,
-        help="first N train-split houses to render in (generated into DATA/houses if missing)",
-    )
-    p.add_argument(
-        "--frames",
-        type=int,
-        default=16384,
-        help="frames rendered once, reused every step (uint8: 12 KB each at 64 px)",
-    )
-    p.add_argument(
-        "--steps",
-        type=int,
-        default=1000,
-        help="gradient steps",
-    )
-    p.add_argument("--batch", type=int, default=256, help="frames per step, two views each")
-    p.add_argument(
-        "--momentum",
-        type=float,
-        default=0.99,
-        help="EMA rate of the target network (BYOL); 0 gives SimSiam",
-    )
-    p.add_argument(
-        "--flip",
-        action="store_true",
-        help="also mirror views left-right (off by default: left and right matter for navigation)",
-    )
-    p.add_argument("--seed", type=int, default=0, help="seed of poses, weights, augmentations")
-    p.add_argument(
-        "--out",
-        default=None,
-        help="encoder .pt (a .json of what made it is "
-        "written beside it; default DATA/encoders/PRESET-HOUSEPRESET.pt)",
-    )
-    _benchmark(p, "the houses")
-
-    p = add(
-        "eval",
-        cmd_eval,
-        "evaluate an agent on a split (success, SPL, soft SPL, per "
-        "category, 95%% CIs; JSON, Markdown, GIFs)",
-    )
-    p.add_argument(
-        "target", help="agent: random, forward, oracle, a checkpoint .pt or a run folder"
-    )
-    p.add_argument("--sample", action="store_true", help="sample policy actions (default argmax)")
-    p.add_argument(
-        "--split",
-        default="val",
-        help="split to evaluate on (default val, not the demonstration split)",
-    )
-    _house_preset(p, "house preset of the split (S, M)")
-    p.add_argument(
-        "--episodes",
-        "--episodes-file",
-        dest="episodes",
-        default=None,
-        help="episode folder or json.gz (default "
-        "DATA/episodes/BENCHMARK/PRESET/SPLIT, made if missing)",
-    )
-    p.add_argument(
-        "--num-episodes",
-        dest="num_episodes",
-        type=int,
-        default=None,
-        help="evaluate N episodes (default all; which ones: --subset)",
-    )
-    p.add_argument(
-        "--subset",
-        default="first",
-        choices=["first", "houses"],
-        help="with --num-episodes: the first N of the file (first), or N spread "
-        "over every house, categories balanced (houses)",
-    )
-    _benchmark(p, "the default episodes")
-    _device(p, amp=False)
-    p.add_argument("--envs", type=int, default=16, help="environments run together")
-    p.add_argument("--resolution", type=int, default=64, help="camera size")
-    p.add_argument("--video", type=int, default=0, help="write K episode GIFs")
-    p.add_argument("--seed", type=int, default=0, help="seed of stochastic agents")
-    p.add_argument("--forward-steps", type=int, default=10, help="steps of the forward agent")
-    p.add_argument("--out", default=None, help="output folder (default DATA/evals/NAME)")
-
-    for cmd, func, text in (
-        (
-            "finetune",
-            cmd_finetune,
-            "RL-finetune a BC checkpoint with a recipe (pirlnav, naive, "
-            "critic-only, critic-decay, actor-warmup, vpt); DD-PPO under torchrun",
-        ),
-        ("ppo", cmd_finetune, "PPO from scratch (the `scratch` recipe); DD-PPO under torchrun"),
-    ):
-        p = add(cmd, func, text)
-        if cmd == "finetune":
-            p.add_argument(
-                "--from",
-                dest="init",
-                default=None,
-                help="BC checkpoint .pt or run folder to start from",
-            )
-            p.add_argument(
-                "--recipe",
-                default="pirlnav",
-                help="pirlnav (default), naive, "
-                "critic-only, critic-decay, actor-warmup, vpt, dapg (pirlnav + a "
-                "BC loss on --demos; not in the paper) or pirlnav-encoder (pirlnav "
-                "with the visual encoder training too; not in the paper)",
-            )
-        else:
-            p.set_defaults(recipe="scratch", init=None)
-        _policy_preset(p, "--policy")  # a BC checkpoint brings its own policy
-        p.add_argument("--steps", type=int, default=1_000_000, help="env steps over all workers")
-        p.add_argument("--envs", type=int, default=16, help="environments per worker")
-        _house_preset(p, "house preset of the training episodes (S, M)")
-        _device(p)
-        p.add_argument(
-            "--episodes",
-            "--episodes-file",
-            dest="episodes",
-            default=None,
-            nargs="+",
-            help="training episodes folder; several are joined (default "
-            "DATA/episodes/BENCHMARK/PRESET/train, made if missing)",
-        )
-        p.add_argument(
-            "--houses",
-            type=int,
-            default=50,
-            help="houses of the default training episodes when they are made",
-        )
-        _benchmark(p, "the default training episodes")
-        p.add_argument(
-            "--critic-until",
-            type=float,
-            default=PAPER_CRITIC_FRACTION,
-            help="end of the critic phase in env steps, or a fraction of --steps if "
-            "<= 1 (default 8/300: the paper's 8M of 300M at any run length)",
-        )
-        p.add_argument(
-            "--warmup-until",
-            type=float,
-            default=PAPER_WARMUP_FRACTION,
-            help="end of the transition window, steps or fraction (default 12/300: "
-            "the paper's 12M of 300M)",
-        )
-        p.add_argument(
-            "--critic-lr", type=float, default=None, help="critic rate in phase 1 (paper: 2.5e-4)"
-        )
-        p.add_argument(
-            "--final-lr",
-            type=float,
-            default=None,
-            help="actor / critic rate after the window (paper: 1.5e-5)",
-        )
-        p.add_argument("--scratch-lr", type=float, default=None, help="PPO-from-scratch rate")
-        p.add_argument("--entropy-coef", type=float, default=None, help="entropy bonus (0.01)")
-        p.add_argument(
-            "--ppo-epochs", type=int, default=None, help="passes over each rollout (paper: 2)"
-        )
-        p.add_argument(
-            "--minibatches",
-            dest="num_minibatches",
-            type=int,
-            default=None,
-            help="minibatches per pass, split by environment (paper: 2)",
-        )
-        p.add_argument(
-            "--rollout-length", type=int, default=None, help="steps per env per update (paper: 64)"
-        )
-        p.add_argument(
-            "--normalize-advantage",
-            action=argparse.BooleanOptionalAction,
-            default=None,
-            help="standardise advantages per update (paper: off)",
-        )
-        p.add_argument(
-            "--gamma", type=float, default=None, help="discount of the returns (paper: 0.99)"
-        )
-        p.add_argument(
-            "--elevation",
-            action="store_true",
-            default=None,
-            help="the policy also "
-            "reads the height above the start (a BC without that input gains a "
-            "zero-initialised one, so it starts acting as it did; paper: 2-D GPS)",
-        )
-        p.add_argument(
-            "--demos",
-            default=None,
-            help="dapg recipe: demo dataset folder whose replay gives the BC loss",
-        )
-        p.add_argument(
-            "--bc-loss-coef",
-            type=float,
-            default=None,
-            help="dapg: weight of the BC loss at the start (0.1)",
-        )
-        p.add_argument(
-            "--bc-loss-decay",
-            type=float,
-            default=None,
-            help="dapg: the weight's factor per update (0.999)",
-        )
-        p.add_argument(
-            "--slack-reward", type=float, default=None, help="reward every step (paper: 0)"
-        )
-        p.add_argument(
-            "--distance-reward",
-            type=float,
-            default=None,
-            help="weight of the "
-            "decrease in geodesic distance to the goal (paper: 0, sparse success)",
-        )
-        p.add_argument("--name", default=None, help="run name (default RECIPE-CHECKPOINT)")
-        p.add_argument(
-            "--resume", action="store_true", help="continue the run from its last checkpoint"
-        )
-        p.add_argument("--seed", type=int, default=0)
-        p.add_argument(
-            "--checkpoint-every", type=int, default=10, help="updates between checkpoints"
-        )
-        p.add_argument("--max-updates", type=int, default=None, help=argparse.SUPPRESS)
-
-    p = add(
-        "agreement",
-        cmd_agreement,
-        "how a policy imitates its expert: per-action "
-        "accuracy and agreement along demos, replayed with teacher forcing (use held-out "
-        "demos, e.g. `pirlnav demos --split val`)",
-    )
-    p.add_argument("target", help="checkpoint .pt or run folder")
-    p.add_argument("--demos", required=True, help="demo dataset folder")
-    p.add_argument("--envs", type=int, default=16, help="environments replaying together")
-    p.add_argument(
-        "--stairs",
-        action="store_true",
-        help="also probe the demos that change "
-        "storey: the policy's action shares, its agreement and its critic's value "
-        "before, near, on and after the flight (M demos)",
-    )
-    p.add_argument("--out", default=None, help="also write the numbers as JSON")
-    p = add("plot", cmd_plot, "plot success, critic loss and learning rates of runs (PNG)")
-    p.add_argument("runs", nargs="+", help="run folders (with metrics.jsonl)")
-    p.add_argument("--out", default="runs.png", help="PNG path (default runs.png)")
-    p.add_argument("--labels", default=None, help="comma-separated legend labels")
-
-    p = add(
-        "failures",
-        cmd_failures,
-        "label every failed episode of evaluations with a "
-        "failure mode (paper section 7); failures.json, failures.md, a bar chart, GIFs",
-    )
-    p.add_argument("evals", nargs="+", help="evaluation folders (pirlnav eval's output)")
-    p.add_argument(
-        "--out",
-        default=None,
-        help="report folder (default: the evaluation folder when one is given, else ./failures)",
-    )
-    p.add_argument("--no-gifs", action="store_true", help="skip the GIF of each mode")
-
-    p = add(
-        "quickstart",
-        cmd_quickstart,
-        "the main job: S houses, FE demos, BC, PIRLNav RL "
-        "finetuning, evaluation on val and test and a report (cached stages: rerun to "
-        "resume)",
-    )
+def _quickstart_flags(p) -> None:
     p.add_argument(
         "--scale",
         default="default",
@@ -1500,12 +981,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plan", action="store_true", help=PLAN_HELP)
     _benchmark(p, "its houses, episodes and demos")
 
-    p = add(
-        "reproduce",
-        cmd_reproduce,
-        "reproduce a paper experiment (table2, sources, "
-        "scaling) at a chosen scale, with a report beside the paper's numbers",
+
+def cmd_reproduce(args) -> None:
+    """One of the paper's experiments at a scale this machine can run, with a report."""
+    from pirlnav.experiments.reproduce import reproduce
+
+    reproduce(
+        args.experiment,
+        args.data_dir,
+        args.scale,
+        args.seeds,
+        args.out,
+        evals=args.evals,
+        seed=args.seed,
+        plan=args.plan,
+        benchmark=args.benchmark,
     )
+
+
+def _reproduce_flags(p) -> None:
     p.add_argument(
         "experiment",
         help="table2 (RL-finetuning ablations and VPT), sources (SP "
@@ -1540,6 +1034,275 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument("--plan", action="store_true", help=PLAN_HELP)
     _benchmark(p, "its houses, episodes and demos")
+
+
+def cmd_failures(args) -> None:
+    """Label every failed episode of evaluations with a failure mode; failures.json, .md, PNG."""
+    from pirlnav.evaluate.failures_report import failures_report
+
+    bodies = failures_report(args.evals, args.out, args.data_dir, gifs=not args.no_gifs)
+    for name, b in bodies.items():
+        top = sorted(b["modes"].items(), key=lambda kv: -kv[1]["count"])
+        print(
+            f"{name}: {b['failed']} of {b['episodes']} episodes failed; "
+            + ", ".join(f"{m} {v['count']}" for m, v in top if v["count"])
+        )
+    out = args.out or (args.evals[0] if len(args.evals) == 1 else "failures")
+    print(f"report in {Path(out) / 'failures.md'}")
+
+
+def _failures_flags(p) -> None:
+    p.add_argument("evals", nargs="+", help="evaluation folders (pirlnav eval's output)")
+    p.add_argument(
+        "--out",
+        default=None,
+        help="report folder (default: the evaluation folder when one is given, else ./failures)",
+    )
+    p.add_argument("--no-gifs", action="store_true", help="skip the GIF of each mode")
+
+
+def cmd_compare(args) -> None:
+    """Arms of evaluations over seeds: mean ± 95% over seeds, paired vs the first arm."""
+    from pirlnav.atomic import write_text_atomic
+    from pirlnav.evaluate.compare import compare, to_markdown
+
+    arms = {}
+    for spec in args.arm:
+        name, sep, paths = spec.partition("=")
+        if not sep or not name or not paths:
+            raise UsageError(f"--arm {spec!r}: expected NAME=EVAL[,EVAL...]")
+        if name in arms:
+            raise UsageError(f"--arm {name}: given twice")
+        arms[name] = [p for p in paths.split(",") if p]
+    gains = []
+    for spec in args.gain or []:
+        to, sep, frm = spec.partition("=")
+        if not sep or not to or not frm:
+            raise UsageError(f"--gain {spec!r}: expected ARM=FROM_ARM (e.g. rl=bc)")
+        gains.append((to, frm))
+    result = compare(arms, gains)
+    print(to_markdown(result), end="")
+    if args.json:
+        write_text_atomic(Path(args.json), json.dumps(result, indent=1))
+        print(f"-> {args.json}")
+
+
+def _compare_flags(p) -> None:
+    p.add_argument(
+        "--arm",
+        action="append",
+        required=True,
+        metavar="NAME=EVAL[,EVAL...]",
+        help="an arm and its evaluations (eval folders, their results.json, or run "
+        "folders with eval-val/), one per seed; repeat for each arm",
+    )
+    p.add_argument(
+        "--gain",
+        action="append",
+        metavar="ARM=FROM_ARM",
+        help="also the gain of ARM over FROM_ARM (e.g. rl=bc: BC -> RL minus its "
+        "BC), paired over episodes, and each gain against the first --gain: "
+        "whether RL gains more from one BC than from another; repeatable",
+    )
+    p.add_argument("--json", default=None, help="also write the numbers to this JSON file")
+
+
+class _Renamed(argparse.Action):
+    """An old spelling of a flag whose meaning changed: one line naming the new one, exit 2."""
+
+    def __init__(self, option_strings, dest, new: str = "", **kwargs):
+        super().__init__(option_strings, argparse.SUPPRESS, nargs="?", help=argparse.SUPPRESS)
+        self.new = new
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(f"{parser.prog}: error: {option_string} is now {self.new}", file=sys.stderr)
+        raise SystemExit(EXIT_BAD_INPUT)
+
+
+class _Deprecated(argparse.Action):
+    """An old spelling of a flag that still works: it sets the new flag's value and prints one
+    line naming the new spelling."""
+
+    def __init__(self, option_strings, dest, new: str = "", **kwargs):
+        super().__init__(option_strings, dest, help=argparse.SUPPRESS, **kwargs)
+        self.new = new
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        print(f"{parser.prog}: note: {option_string} is now {self.new}", file=sys.stderr)
+        setattr(namespace, self.dest, values)
+
+
+def _house_preset(
+    p, text: str = "house size preset: S (1 floor, 3-6 rooms) or M (1-2 floors, 5-10 rooms)"
+) -> None:
+    p.add_argument("--house-preset", default="S", help=text)
+    p.add_argument("--preset", dest="house_preset", action=_Deprecated, new="--house-preset")
+
+
+def _run_flags(p, default_name: str) -> None:
+    """A training run's name, --resume, and the tests' --max-updates."""
+    p.add_argument("--name", default=None, help=f"run name (default {default_name})")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue the run from its last checkpoint: weights, optimiser, schedule "
+        "(its own config.json; only --steps may change)",
+    )
+    p.add_argument("--max-updates", type=int, default=None, help=argparse.SUPPRESS)
+
+
+def _benchmark(p, what: str = "the houses and episodes it makes") -> None:
+    from pirlnav.task.benchmark import BENCHMARKS, DEFAULT_BENCHMARK
+
+    p.add_argument(
+        "--benchmark",
+        default=DEFAULT_BENCHMARK,
+        choices=list(BENCHMARKS),
+        help=f"benchmark version of {what} (default {DEFAULT_BENCHMARK}; docs/benchmark.md)",
+    )
+
+
+def _device(p) -> None:
+    from pirlnav.devices import DEVICE_CHOICES
+
+    p.add_argument(
+        "--device",
+        default="auto",
+        help=f"{DEVICE_CHOICES} (default auto: CUDA "
+        "when available); the simulator renders on the CPU either way",
+    )
+
+
+COMMANDS = (
+    ("houses", cmd_houses, _houses_flags, "generate a split's houses into the cache (data/houses)"),
+    (
+        "episodes",
+        cmd_episodes,
+        _episodes_flags,
+        "sample ObjectNav episodes as Habitat's generators do "
+        "and write Habitat json.gz, or `episodes stats DIR`: what a split holds",
+    ),
+    (
+        "export-scene",
+        cmd_export_scene,
+        _export_scene_flags,
+        "write a house as a habitat-sim scene: .glb, "
+        ".semantic.glb, .semantic.txt (HM3D layout), stage and scene dataset configs",
+    ),
+    ("show", cmd_show, _show_flags, "draw an episode: egocentric views and a top-down map (PNG)"),
+    (
+        "demos",
+        cmd_demos,
+        _demos_flags,
+        "generate expert demonstrations (resumable), or `demos stats PATH` / `demos check PATH`",
+    ),
+    (
+        "teleop",
+        cmd_teleop,
+        _teleop_flags,
+        "serve a browser page to record human (HD) demonstrations by keyboard, and its JSON API",
+    ),
+    (
+        "bc",
+        cmd_bc,
+        _bc_flags,
+        "behaviour cloning on demonstrations (inflection weighted, resumable)",
+    ),
+    (
+        "dagger",
+        cmd_dagger,
+        _dagger_flags,
+        "DAgger from a BC run: the policy drives train episodes "
+        "and the FE expert labels every step it reaches; trains on those labels "
+        "(resumable; docs/agent.md)",
+    ),
+    (
+        "compare",
+        cmd_compare,
+        _compare_flags,
+        "compare evaluations of the same episodes, each arm one or "
+        "more seeds: success per seed, mean with a 95%% interval over seeds, the "
+        "difference against the first arm paired over episodes and over seeds (Welch's t: "
+        "the one that counts how runs vary with their seed), per-category success",
+    ),
+    (
+        "pretrain-encoder",
+        cmd_pretrain_encoder,
+        _pretrain_encoder_flags,
+        "self-supervised pretraining (BYOL, no "
+        "labels) of a policy preset's visual encoder on frames rendered from random poses "
+        "in train-split houses; for `pirlnav bc --encoder`",
+    ),
+    (
+        "eval",
+        cmd_eval,
+        _eval_flags,
+        "evaluate an agent on a split (success, SPL, soft SPL, per "
+        "category, 95%% CIs; JSON, Markdown, GIFs)",
+    ),
+    (
+        "finetune",
+        cmd_finetune,
+        _finetune_flags,
+        "RL-finetune a BC checkpoint with a recipe (pirlnav, naive, critic-only, "
+        "critic-decay, actor-warmup, vpt); DD-PPO under torchrun",
+    ),
+    (
+        "ppo",
+        cmd_finetune,
+        _ppo_flags,
+        "PPO from scratch (the `scratch` recipe); DD-PPO under torchrun",
+    ),
+    (
+        "agreement",
+        cmd_agreement,
+        _agreement_flags,
+        "how a policy imitates its expert: per-action "
+        "accuracy and agreement along demos, replayed with teacher forcing (use held-out "
+        "demos, e.g. `pirlnav demos --split val`)",
+    ),
+    ("plot", cmd_plot, _plot_flags, "plot success, critic loss and learning rates of runs (PNG)"),
+    (
+        "failures",
+        cmd_failures,
+        _failures_flags,
+        "label every failed episode of evaluations with a "
+        "failure mode (paper section 7); failures.json, failures.md, a bar chart, GIFs",
+    ),
+    (
+        "quickstart",
+        cmd_quickstart,
+        _quickstart_flags,
+        "the main job: S houses, FE demos, BC, PIRLNav RL "
+        "finetuning, evaluation on val and test and a report (cached stages: rerun to "
+        "resume)",
+    ),
+    (
+        "reproduce",
+        cmd_reproduce,
+        _reproduce_flags,
+        "reproduce a paper experiment (table2, sources, "
+        "scaling) at a chosen scale, with a report beside the paper's numbers",
+    ),
+)
+"""(name, function, flags, help) of every sub-command, in `pirlnav --help`'s order."""
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of every sub-command (COMMANDS)."""
+    parser = argparse.ArgumentParser(
+        prog="pirlnav",
+        description="PIRLNav on an embedded simulator of procedurally generated houses.",
+    )
+    sub = parser.add_subparsers(dest="command", required=True)
+    for name, func, flags, help_text in COMMANDS:
+        # help is %-formatted by argparse, a description is not: one text for both
+        p = sub.add_parser(name, help=help_text, description=help_text.replace("%%", "%"))
+        p.add_argument(
+            "--data-dir", default="data", help="root of houses/, episodes/, runs/ (default: ./data)"
+        )
+        flags(p)
+        p.set_defaults(func=func)
     return parser
 
 

@@ -125,7 +125,7 @@ def test_a_field_added_at_its_default_leaves_old_stamps_and_digests_matching(tmp
 
     import torch
 
-    from pirlnav.learn.ppo import PPOConfig
+    from pirlnav.learn.configs import PPOConfig
     from pirlnav.learn.runs import policy_digest
     from pirlnav.policy.config import preset
 
@@ -164,8 +164,7 @@ def test_default_configs_key_the_fields_finished_runs_were_stamped_with():
     (hours of BC) would be set aside and retrained: give the new field's default in
     stages.UNSTAMPED_DEFAULTS, or change this list on purpose when old runs must be redone."""
     from pirlnav.experiments.stages import jsonable
-    from pirlnav.learn.bc import BCConfig
-    from pirlnav.learn.ppo import PPOConfig
+    from pirlnav.learn.configs import BCConfig, PPOConfig
     from pirlnav.policy.config import preset
 
     for cfg in (BCConfig(), PPOConfig(), preset("tiny")):

@@ -11,7 +11,8 @@ from pirlnav.cli import main
 from pirlnav.experts.collect import collect_demos
 from pirlnav.experts.demos import load_demos
 from pirlnav.layout import load_checkpoint
-from pirlnav.learn.bc import BCConfig, BCTrainer, weighted_cross_entropy
+from pirlnav.learn.bc import BCTrainer, weighted_cross_entropy
+from pirlnav.learn.configs import BCConfig
 from pirlnav.sim.agent import STOP
 from pirlnav.task.env import load_houses
 

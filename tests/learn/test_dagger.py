@@ -10,7 +10,8 @@ from pirlnav.cli import main
 from pirlnav.config import EnvConfig, SimConfig
 from pirlnav.experts.collect import run_expert
 from pirlnav.layout import load_checkpoint
-from pirlnav.learn.dagger import DaggerConfig, DaggerTrainer, ExpertRelabeller
+from pirlnav.learn.configs import DaggerConfig
+from pirlnav.learn.dagger import DaggerTrainer, ExpertRelabeller
 from pirlnav.sim.agent import TURN_LEFT
 from pirlnav.task.dataset import EpisodeDataset
 from pirlnav.task.env import ObjectNavEnv
@@ -41,7 +42,7 @@ def drive(rel, policy_actions, max_steps=600):
 
 
 def test_defaults_are_bcs_but_the_rate_and_who_drives():
-    from pirlnav.learn.bc import BCConfig
+    from pirlnav.learn.configs import BCConfig
 
     d, b = DaggerConfig(), BCConfig()
     assert (d.beta, d.lr, d.fe_style) == (0.5, 2.5e-4, "grid")  # measured in docs/agent.md

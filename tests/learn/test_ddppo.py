@@ -8,9 +8,10 @@ import torch
 import torch.distributed as dist
 
 from pirlnav.layout import load_checkpoint, save_atomic
+from pirlnav.learn.configs import PPOConfig
 from pirlnav.learn.distributed import Workers, spawn_local, train_worker, workers_needed
 from pirlnav.learn.finetune import learning_rates
-from pirlnav.learn.ppo import PPOConfig, PPOTrainer, SingleProcess
+from pirlnav.learn.ppo import PPOTrainer, SingleProcess
 from pirlnav.learn.updater import PPOUpdater
 from pirlnav.policy.net import policy_from_state
 from pirlnav.task.dataset import read_dataset

@@ -12,7 +12,8 @@ from pirlnav.experts.collect import collect_demos
 from pirlnav.experts.demos import load_demos
 from pirlnav.experts.replay import DemoReplayer
 from pirlnav.learn import demo_frames
-from pirlnav.learn.bc import BCConfig, BCTrainer, bc_frame_cache, replay_rollout
+from pirlnav.learn.bc import BCTrainer, bc_frame_cache, replay_rollout
+from pirlnav.learn.configs import BCConfig
 from pirlnav.learn.demo_frames import CachedReplayer, FrameCache, frame_cache
 from pirlnav.policy.net import OBS_KEYS
 from pirlnav.task.env import load_houses

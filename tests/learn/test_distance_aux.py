@@ -9,7 +9,8 @@ import pytest
 import torch
 from test_learning import hand_demos
 
-from pirlnav.learn.bc import BCConfig, BCTrainer
+from pirlnav.learn.bc import BCTrainer
+from pirlnav.learn.configs import BCConfig
 from pirlnav.learn.diagnose import demo_agreement
 from pirlnav.learn.distance_aux import DISTANCE_BINS, distance_errors, distance_loss
 from pirlnav.policy.config import preset
@@ -80,7 +81,8 @@ def test_bc_learns_the_distance_and_agreement_reports_it(room, room_dataset):
 def test_rl_finetunes_a_policy_with_the_head_and_leaves_the_head_alone(room, room_dataset):
     from dataclasses import asdict
 
-    from pirlnav.learn.ppo import PPOConfig, PPOTrainer
+    from pirlnav.learn.configs import PPOConfig
+    from pirlnav.learn.ppo import PPOTrainer
 
     bc = ObjectNavPolicy(
         replace(preset("tiny"), distance_head=True), torch.Generator().manual_seed(1)

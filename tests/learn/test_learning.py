@@ -12,9 +12,10 @@ import pytest
 import torch
 
 from pirlnav.experts.demos import DemoDataset
-from pirlnav.learn.bc import BCConfig, BCTrainer
+from pirlnav.learn.bc import BCTrainer
+from pirlnav.learn.configs import BCConfig, PPOConfig
 from pirlnav.learn.diagnose import demo_agreement
-from pirlnav.learn.ppo import PPOConfig, PPOTrainer
+from pirlnav.learn.ppo import PPOTrainer
 from pirlnav.policy.config import preset
 from pirlnav.policy.net import ObjectNavPolicy
 from pirlnav.sim.agent import MOVE_FORWARD, STOP, TURN_LEFT, TURN_RIGHT

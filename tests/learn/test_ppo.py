@@ -9,8 +9,9 @@ import torch
 
 from pirlnav.cli import main
 from pirlnav.layout import load_checkpoint
+from pirlnav.learn.configs import PPOConfig
 from pirlnav.learn.finetune import RECIPES, LRSchedule, learning_rates
-from pirlnav.learn.ppo import PPOConfig, PPOTrainer, kl_divergence
+from pirlnav.learn.ppo import PPOTrainer, kl_divergence
 from pirlnav.learn.rollout import gae
 
 
@@ -378,11 +379,10 @@ def test_window_boundaries_are_saved_absolute_and_kept_on_resume(world):
 
 def test_default_window_is_the_papers_fraction():
     from pirlnav.cli import build_parser
+    from pirlnav.cli_flags import config_from_args
 
     args = build_parser().parse_args(["finetune", "--from", "x.pt", "--steps", "300000000"])
-    cfg = PPOConfig(
-        total_steps=args.steps, critic_until=args.critic_until, warmup_until=args.warmup_until
-    ).resolved()
+    cfg = config_from_args(args).resolved()
     assert (cfg.critic_until, cfg.warmup_until) == pytest.approx((8e6, 12e6))
 
 

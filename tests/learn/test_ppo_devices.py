@@ -7,7 +7,8 @@ import pytest
 import torch
 
 from pirlnav.devices import DeviceError
-from pirlnav.learn.ppo import PPOConfig, PPOTrainer
+from pirlnav.learn.configs import PPOConfig
+from pirlnav.learn.ppo import PPOTrainer
 
 
 def small(**kw):

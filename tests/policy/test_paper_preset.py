@@ -15,8 +15,9 @@ import pytest
 import torch
 
 from pirlnav.experts.demos import DemoDataset
-from pirlnav.learn.bc import BCConfig, BCTrainer
-from pirlnav.learn.ppo import PPOConfig, PPOTrainer
+from pirlnav.learn.bc import BCTrainer
+from pirlnav.learn.configs import BCConfig, PPOConfig
+from pirlnav.learn.ppo import PPOTrainer
 from pirlnav.sim.agent import MOVE_FORWARD, STOP, TURN_LEFT
 from pirlnav.task.dataset import EpisodeDataset
 

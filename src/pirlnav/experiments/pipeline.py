@@ -266,7 +266,7 @@ class Pipeline:
                 with atomic_path(kept) as tmp:
                     shutil.copyfile(last_checkpoint(run), tmp)
 
-        from pirlnav.learn.bc import BCConfig
+        from pirlnav.learn.configs import BCConfig
 
         # the demo folder (a FirstDemos) is resolved when the call's key is taken or it runs
         call = Call(
@@ -314,7 +314,7 @@ class Pipeline:
 
     def finetune_call(self, run: Path, init, recipe: str, seed: int) -> Call:
         """`api.finetune` of a BC run folder or checkpoint into `run`."""
-        from pirlnav.learn.ppo import PPOConfig
+        from pirlnav.learn.configs import PPOConfig
 
         sc = self.sc
         cfg = PPOConfig(

@@ -147,8 +147,7 @@ def quickstart(
     {"plan_seconds": ...}."""
     from pirlnav import api
     from pirlnav.layout import checkpoint_file, demos_dir, episodes_dir, runs_dir
-    from pirlnav.learn.bc import BCConfig
-    from pirlnav.learn.ppo import PPOConfig
+    from pirlnav.learn.configs import BCConfig, PPOConfig
     from pirlnav.task.benchmark import get_benchmark
 
     if scale not in SCALES:

@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict
 
 import numpy as np
 import torch
@@ -29,6 +29,7 @@ from pirlnav.config import EnvConfig, SimConfig
 from pirlnav.devices import autocast, resolve_device
 from pirlnav.experts.demos import DemoDataset
 from pirlnav.experts.replay import DemoReplayer
+from pirlnav.learn.configs import BCConfig
 from pirlnav.learn.demo_frames import CachedReplayer, FrameCache, demo_frame, frame_names
 from pirlnav.learn.distance_aux import distance_loss
 from pirlnav.learn.runs import RunDir
@@ -37,89 +38,6 @@ from pirlnav.policy.net import OBS_DTYPES, OBS_KEYS
 from pirlnav.policy.transfer import HostToDevice
 from pirlnav.sim.agent import STOP
 from pirlnav.sim.house import House
-
-
-@dataclass
-class BCConfig:
-    """Behaviour-cloning hyperparameters; defaults are the paper's (REFERENCE.md)."""
-
-    preset: str = "tiny"
-    """Policy preset (pirlnav.policy.config.PRESETS)."""
-    policy: dict = field(default_factory=dict)
-    """PolicyConfig fields that override the preset's (e.g. {"image_size": 96})."""
-    num_envs: int = 16
-    """Environments replaying demos together (paper: 8 per GPU on 64 GPUs)."""
-    rollout_length: int = 64
-    """Steps per env per update (paper: 64)."""
-    num_minibatches: int = 2
-    """Groups of envs, one gradient step each, per update (paper: 2)."""
-    lr: float = 1e-3
-    """Peak learning rate, decayed linearly to 0 (paper: 1e-3)."""
-    eps: float = 1e-5
-    """Adam epsilon (paper: 1e-5)."""
-    weight_decay: float = 0.0
-    """Weight decay (paper: 0)."""
-    optimizer: str = "adam"
-    """adam (paper) or adamw (public code)."""
-    max_grad_norm: float = 0.2
-    """Gradient-norm clip (public code: 0.2)."""
-    total_steps: int = 200_000
-    """Environment steps of experience to train on (paper: 500M)."""
-    inflection_coef: float | None = None
-    """Weight of inflection steps; None takes the dataset's all-steps / inflection-steps."""
-    stop_weight: float | None = None
-    """Weight of the expert's STOP steps; None weighs them as the inflection steps they are
-    (the paper). Lower makes STOP less likely where the expert walks on (docs/agent.md)."""
-    checkpoint_every: int = 10
-    """Updates between checkpoints (last.pt)."""
-    keep_every: int = 0
-    """Updates between kept checkpoints ckpt-STEP.pt (0: never)."""
-    seed: int = 0
-    """Seed of the weights, augmentations and demo order."""
-    shuffle_demos: bool = True
-    """Replay the demos in a new seeded order every epoch (False: dataset order, grouped by
-    house, as before; measured in docs/agent.md)."""
-    device: str = "auto"
-    """Where the policy and its updates run: auto (CUDA when available), cpu, cuda, cuda:N."""
-    amp: bool = False
-    """bf16 autocast of the forward passes on CUDA (no effect on the CPU)."""
-    encoder: str | None = None
-    """Pretrained visual-encoder file loaded before BC (`pirlnav pretrain-encoder`; OVRL-style
-    layouts too); None starts from random weights."""
-    semantic_aux: float = 0.0
-    """Weight of the auxiliary loss that predicts, from the visual features, which objects each
-    frame shows (`learn/semantic_aux.py`; not in the paper); 0 = off (the paper)."""
-    distance_aux: float = 0.0
-    """Weight of the auxiliary loss of the policy's goal-distance head (`learn/distance_aux.py`;
-    the paper's section-7 guideline, not its agent); > 0 gives the policy the head
-    (PolicyConfig.distance_head); 0 = off (the paper)."""
-    frame_cache: bool = True
-    """Render each demo frame once into DATA/frames and train from there (`learn/demo_frames.py`;
-    the same batches bit for bit, so not part of a run's stamp); False replays the demos
-    through the simulator on every pass, as before."""
-
-    def validate(self) -> None:
-        """ValueError naming the first bad field."""
-        for name in ("num_envs", "rollout_length", "num_minibatches", "total_steps"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
-        if self.num_envs % self.num_minibatches:
-            raise ValueError(
-                f"num_envs ({self.num_envs}) must be a multiple of "
-                f"num_minibatches ({self.num_minibatches})"
-            )
-        if self.optimizer not in ("adam", "adamw"):
-            raise ValueError(f"optimizer must be adam or adamw, got {self.optimizer!r}")
-        if not self.lr > 0:
-            raise ValueError(f"lr must be positive, got {self.lr}")
-        if self.stop_weight is not None and not self.stop_weight > 0:
-            raise ValueError(f"stop_weight must be positive, got {self.stop_weight}")
-        for name in ("semantic_aux", "distance_aux"):
-            if not getattr(self, name) >= 0:
-                raise ValueError(f"{name} must be at least 0, got {getattr(self, name)}")
-        if self.seed < 0:  # numpy's generators refuse it later, without naming the field
-            raise ValueError(f"seed must be >= 0, got {self.seed}")
-        resolve_device(self.device)  # DeviceError (a ValueError): malformed, or no such device
 
 
 def weighted_cross_entropy(logits: torch.Tensor, labels: torch.Tensor, weights: torch.Tensor):

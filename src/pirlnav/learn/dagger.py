@@ -17,44 +17,18 @@ expert's maps are not checkpointed), so a resumed run is not bit-identical to an
 from __future__ import annotations
 
 from collections import deque
-from dataclasses import dataclass
 
 import numpy as np
 import torch
 
-from pirlnav.learn.bc import BCConfig, BCTrainer, step_weights
+from pirlnav.learn.bc import BCTrainer, step_weights
+from pirlnav.learn.configs import DaggerConfig
 from pirlnav.learn.demo_frames import observed
 from pirlnav.learn.runs import RunDir
 from pirlnav.policy.net import OBS_DTYPES
 from pirlnav.sim.house import House
 from pirlnav.task.dataset import EpisodeDataset
 from pirlnav.task.env import ObjectNavEnv
-
-
-@dataclass
-class DaggerConfig(BCConfig):
-    """BC's settings plus where DAgger starts and who drives; not in the paper."""
-
-    init: str = ""
-    """BC checkpoint .pt or run folder to start from ("" starts from random weights)."""
-    beta: float = 0.5
-    """Probability that a step takes the expert's action instead of the policy's. 0 (the
-    learner drives every step, as in DAgger's later iterations) made 83% of the labels turns
-    towards a plan the policy cannot see, and the policy worse; 0.5 keeps the expert's plan
-    coherent (docs/agent.md)."""
-    fe_style: str = "grid"
-    """The labelling expert's settings (experts/frontier.FE_STYLES); `grid` made the demos."""
-    lr: float = 2.5e-4
-    """Peak learning rate, decayed linearly to 0 (lower than BC's 1e-3: it starts trained)."""
-
-    def validate(self) -> None:
-        """ValueError naming the first bad field."""
-        from pirlnav.experts.collect import check_fe_style
-
-        super().validate()
-        if not 0.0 <= self.beta <= 1.0:
-            raise ValueError(f"beta must be in [0, 1], got {self.beta}")
-        check_fe_style(self.fe_style)
 
 
 class ExpertRelabeller:

@@ -212,7 +212,8 @@ def train_worker(rank: int, spec: dict) -> None:
     from pathlib import Path
 
     from pirlnav.layout import load_checkpoint, save_atomic
-    from pirlnav.learn.ppo import PPOConfig, PPOTrainer
+    from pirlnav.learn.configs import PPOConfig
+    from pirlnav.learn.ppo import PPOTrainer
     from pirlnav.task.dataset import read_dataset
     from pirlnav.task.env import load_houses
 

@@ -24,13 +24,11 @@ from __future__ import annotations
 import copy
 import math
 import time
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict
 
 import torch
 
 from pirlnav.config import (
-    PAPER_CRITIC_FRACTION,
-    PAPER_WARMUP_FRACTION,
     EnvConfig,
     SimConfig,
     TaskConfig,
@@ -38,7 +36,8 @@ from pirlnav.config import (
 from pirlnav.devices import resolve_device
 from pirlnav.learn.bc import inflection_coefficient, replay_rollout
 from pirlnav.learn.collector import RolloutCollector
-from pirlnav.learn.finetune import LRSchedule, learning_rates, recipe, resolve_steps
+from pirlnav.learn.configs import PPOConfig
+from pirlnav.learn.finetune import LRSchedule, learning_rates, recipe
 from pirlnav.learn.runs import RunDir
 from pirlnav.learn.updater import PPOUpdater, kl_divergence
 from pirlnav.sim.house import House
@@ -46,150 +45,6 @@ from pirlnav.task.dataset import EpisodeDataset
 from pirlnav.task.env import ObjectNavEnv
 
 __all__ = ["PPOConfig", "PPOTrainer", "SingleProcess", "kl_divergence"]
-
-
-@dataclass
-class PPOConfig:
-    """PPO / DD-PPO hyperparameters; defaults are the paper's (REFERENCE.md, paper Table 8)."""
-
-    recipe: str = "pirlnav"
-    """Finetune recipe (learn/finetune.py RECIPES); `scratch` is PPO from random weights."""
-    preset: str = "tiny"
-    """Policy preset when not loading BC weights (`scratch`)."""
-    num_envs: int = 16
-    """Environments per worker (paper: 8 per GPU on 16 GPUs)."""
-    rollout_length: int = 64
-    """Steps per env per update (paper: 64)."""
-    ppo_epochs: int = 2
-    """Passes over each rollout (paper: 2; public code: 4)."""
-    num_minibatches: int = 2
-    """Groups of envs per epoch, one gradient step each (paper: 2)."""
-    clip: float = 0.2
-    """PPO ratio clip (paper: 0.2)."""
-    gamma: float = 0.99
-    """Discount (paper: 0.99)."""
-    gae_lambda: float = 0.95
-    """GAE lambda, the paper's tau (0.95)."""
-    value_loss_coef: float = 0.5
-    """Weight of 0.5 (R - V)^2 (paper: 0.5)."""
-    entropy_coef: float = 0.01
-    """Entropy bonus (public code: 0.01; VPT replaces it by the KL term)."""
-    normalize_advantage: bool = False
-    """Paper: no advantage normalisation."""
-    max_grad_norm: float = 0.2
-    """Gradient-norm clip (paper: 0.2)."""
-    eps: float = 1e-5
-    """Adam epsilon (paper: 1e-5)."""
-    critic_lr: float = 2.5e-4
-    """Critic rate in phase 1 and at the window's start (paper: 2.5e-4)."""
-    final_lr: float = 1.5e-5
-    """Actor and critic rate after the window; naive and VPT use it throughout (paper: 1.5e-5)."""
-    scratch_lr: float = 2.5e-4
-    """Rate of every group for PPO from scratch (habitat's PPO default)."""
-    critic_until: float = PAPER_CRITIC_FRACTION
-    """End of phase 1 / start of the window, env steps; <= 1 means a fraction of total_steps
-    (default: the paper's 8M of 300M, as a fraction, so it holds at any run length)."""
-    warmup_until: float = PAPER_WARMUP_FRACTION
-    """End of the window, env steps, or a fraction (default: the paper's 12M of 300M)."""
-    kl_coef: float = 0.2
-    """VPT: rho at the start (paper: 0.2)."""
-    kl_decay: float = 0.995
-    """VPT: rho is multiplied by this after each update (paper: 0.995)."""
-    sync_frac: float = 0.6
-    """DD-PPO: preempt once this fraction of workers finished their rollout (paper: 0.6)."""
-    demos: str | None = None
-    """DAPG recipe: the demo dataset folder replayed for its BC loss."""
-    bc_loss_coef: float = 0.1
-    """DAPG: weight of the inflection-weighted BC loss at the start."""
-    bc_loss_decay: float = 0.999
-    """DAPG: the weight is multiplied by this after each update."""
-    bc_envs: int = 16
-    """DAPG: envs replaying demos, rollout_length steps per update, split into the PPO
-    minibatches."""
-    slack_reward: float = 0.0
-    """Reward added every step (paper: none; the public code's -1e-3 is never read)."""
-    distance_reward: float = 0.0
-    """Weight of the decrease in geodesic distance to the goal per step (paper: 0, sparse
-    success only; PPO from scratch here uses it as a reference, docs/agent.md)."""
-    elevation: bool = False
-    """The policy also reads the `elevation` sensor (height above the start): a BC policy
-    without it gains a zero-initialised GRU input (`policy.net.with_elevation`: it acts as
-    before, and the GRU trains in every recipe); PPO from scratch gets its preset with it.
-    Paper: off (Habitat's ObjectNav GPS is 2-D)."""
-    total_steps: int = 1_000_000
-    """Env steps of experience over all workers (paper: 300M)."""
-    success_window: int = 100
-    """Training episodes in the running success / SPL means."""
-    checkpoint_every: int = 10
-    """Updates between checkpoints (last.pt)."""
-    keep_every: int = 0
-    """Updates between kept checkpoints ckpt-STEP.pt (0: never)."""
-    seed: int = 0
-    """Seed of the weights (scratch), action sampling and episode order."""
-    device: str = "auto"
-    """Where the policy, rollouts and updates live: auto (CUDA when present), cpu, cuda or
-    cuda:N; under DD-PPO auto and cuda mean cuda:LOCAL_RANK. The simulator renders on the CPU."""
-    amp: bool = False
-    """bf16 autocast of the forward passes on CUDA (losses in fp32); no effect on the CPU."""
-    frame_cache: bool = True
-    """DAPG: read the demos' frames from their frame cache (`learn/demo_frames.py`, as BC does;
-    the same batches, so not part of a run's stamp) where the trainer is given a folder for it;
-    False renders them by replay on every update."""
-
-    def validate(self) -> None:
-        """ValueError naming the first bad field."""
-        recipe(self.recipe)
-        for name in (
-            "num_envs",
-            "rollout_length",
-            "ppo_epochs",
-            "num_minibatches",
-            "total_steps",
-            "success_window",
-        ):
-            if getattr(self, name) < 1:
-                raise ValueError(f"{name} must be at least 1, got {getattr(self, name)}")
-        if self.seed < 0:  # numpy's generators refuse it later, without naming the field
-            raise ValueError(f"seed must be >= 0, got {self.seed}")
-        if self.num_envs < self.num_minibatches:
-            raise ValueError(
-                f"num_envs ({self.num_envs}) must be at least num_minibatches "
-                f"({self.num_minibatches})"
-            )
-        from pirlnav.devices import DEVICE_CHOICES, DeviceError
-
-        text = str(self.device).strip().lower()
-        if text not in ("auto", "cpu", "cuda") and not (
-            text.startswith("cuda:") and text[5:].isdigit()
-        ):
-            raise DeviceError(f"device {self.device!r}: expected {DEVICE_CHOICES}")
-        if not 0 < self.sync_frac <= 1:
-            raise ValueError(f"sync_frac must be in (0, 1], got {self.sync_frac}")
-        for name in ("gamma", "gae_lambda"):
-            if not 0 <= getattr(self, name) <= 1:
-                raise ValueError(f"{name} must be in [0, 1], got {getattr(self, name)}")
-        if min(self.critic_until, self.warmup_until) < 0:
-            raise ValueError("critic_until and warmup_until must be >= 0")
-        if recipe(self.recipe).critic_phase:
-            for name in ("critic_until", "warmup_until"):
-                at = resolve_steps(getattr(self, name), self.total_steps)
-                if at >= self.total_steps:
-                    raise ValueError(
-                        f"{name} (--{name.replace('_', '-')}) is at step {at:,.0f}, at or past "
-                        "the end of the run "
-                        f"({self.total_steps:,} steps), so the actor would never train fully; "
-                        f"give it as a fraction of the run (e.g. 0.1) or train longer"
-                    )
-
-    def resolved(self) -> PPOConfig:
-        """A copy whose window boundaries are absolute env steps (fractions resolved against
-        total_steps), as saved in a run's config.json, so a resume with other --steps keeps
-        them where they were."""
-        return replace(
-            self,
-            critic_until=resolve_steps(self.critic_until, self.total_steps),
-            warmup_until=resolve_steps(self.warmup_until, self.total_steps),
-        )
 
 
 class SingleProcess:

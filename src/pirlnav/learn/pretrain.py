@@ -28,7 +28,7 @@ import copy
 import json
 import math
 import time
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -38,64 +38,13 @@ from torch import Tensor, nn
 
 from pirlnav.config import SimConfig
 from pirlnav.layout import houses_dir
+from pirlnav.learn.configs import PretrainConfig
 from pirlnav.policy.augment import augment
 from pirlnav.policy.config import PolicyConfig
 from pirlnav.policy.config import preset as policy_preset
 from pirlnav.policy.encoders import VisualEncoder, init_encoder, make_encoder
 from pirlnav.policy.fused_augment import augment_frames, can_fuse
 from pirlnav.sim.house import House
-
-
-@dataclass
-class PretrainConfig:
-    """Encoder pretraining: frames, objective and optimiser."""
-
-    preset: str = "tiny"
-    """Policy preset whose visual encoder (and resolution) is pretrained."""
-    house_preset: str = "S"
-    """House size preset of the train-split houses the frames come from."""
-    houses: int = 100
-    """Train-split houses to render frames in (the first N seeds of the split)."""
-    frames: int = 16384
-    """Frames rendered once and reused over the steps."""
-    steps: int = 1000
-    """Gradient steps."""
-    batch: int = 256
-    """Frames per step (each gives two views)."""
-    lr: float = 1e-3
-    """Peak Adam learning rate, cosine-decayed to 0 after a 5% warm-up."""
-    weight_decay: float = 1e-5
-    """Adam(W) weight decay."""
-    momentum: float = 0.99
-    """EMA rate of the target network (BYOL); 0 uses the online network itself (SimSiam)."""
-    proj_hidden: int = 512
-    """Hidden width of the projector and predictor MLPs."""
-    proj_dim: int = 128
-    """Output width of the projector and predictor."""
-    crop_scale: float = 0.35
-    """Smallest area fraction of the random resized crop."""
-    flip: bool = False
-    """Mirror half the views left-right (BYOL does). Off by default: navigation is not
-    mirror-symmetric (TURN_LEFT vs TURN_RIGHT); measured, it did not change BC (both stuck)."""
-    pitch_prob: float = 0.1
-    """Fraction of frames with the camera tilted up or down by one LOOK step (30 degrees)."""
-    seed: int = 0
-    """Seed of the poses, weights, augmentations and batches."""
-
-    def validate(self) -> None:
-        """ValueError naming the first bad field."""
-        for name in ("houses", "frames", "steps", "batch", "proj_hidden", "proj_dim"):
-            if int(getattr(self, name)) < 1:
-                raise ValueError(f"pretrain {name} must be at least 1, got {getattr(self, name)}")
-        if self.batch < 2:
-            raise ValueError(f"pretrain batch must be at least 2 (batch norm), got {self.batch}")
-        if not 0.0 <= self.momentum < 1.0:
-            raise ValueError(f"pretrain momentum must be in [0, 1), got {self.momentum}")
-        if not 0.0 < self.crop_scale <= 1.0 or not 0.0 <= self.pitch_prob <= 1.0:
-            raise ValueError("pretrain crop_scale must be in (0, 1] and pitch_prob in [0, 1]")
-        if not self.lr > 0:
-            raise ValueError(f"pretrain lr must be positive, got {self.lr}")
-
 
 # -- frames -----------------------------------------------------------------------------------
 
