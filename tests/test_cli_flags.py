@@ -107,3 +107,22 @@ def test_dagger_keeps_its_own_defaults_where_they_differ_from_bcs():
     dagger = build_parser()._subparsers._group_actions[0].choices["dagger"]
     flags = {o for a in dagger._actions for o in a.option_strings}
     assert "--frame-cache" not in flags and "--policy-preset" not in flags and "--beta" in flags
+
+
+def test_a_bc_config_file_keeps_its_policy_fields_unless_policy_set_is_given(tmp_path, monkeypatch):
+    import pirlnav.api as api
+
+    path = tmp_path / "config.json"
+    path.write_text(json.dumps({"command": "bc", "demos": ["d"], "policy": {"image_size": 96}}))
+    argv = ["bc", "--demos", "d", "--config", str(path)]
+    seen = []
+
+    def fake_bc(demos, cfg, **kw):
+        seen.append(cfg.policy)
+        raise SystemExit(0)
+
+    monkeypatch.setattr(api, "train_bc", fake_bc)
+    for extra in ([], ["--policy-set", "gru_hidden=128"]):
+        with pytest.raises(SystemExit):
+            main([*argv, *extra])
+    assert seen == [{"image_size": 96}, {"gru_hidden": 128}]

@@ -546,7 +546,8 @@ def cmd_bc(args) -> None:
     from pirlnav.api import train_bc
     from pirlnav.policy.config import parse_overrides
 
-    cfg = config_from_args(args, policy=parse_overrides(args.policy_set))
+    policy = {"policy": parse_overrides(args.policy_set)} if args.policy_set else {}
+    cfg = config_from_args(args, **policy)  # else a --config file's policy fields, or none
     if cfg.encoder:
         cfg = replace(cfg, encoder=str(Path(cfg.encoder).resolve()))
     r = train_bc(
