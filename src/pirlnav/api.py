@@ -1,8 +1,7 @@
 """The Python API: the whole recipe as functions, which the CLI and the experiments both call.
 
     from pirlnav import api
-    from pirlnav.learn.configs import BCConfig
-    from pirlnav.learn.configs import PPOConfig
+    from pirlnav.learn.configs import BCConfig, PPOConfig
 
     api.make_episodes("val", houses=10, per_house=20)
     demos = api.collect_demos("fe", num=1500, per_house=5)
@@ -26,17 +25,19 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from pirlnav.layout import (
+    checkpoint_file,
     episodes_dir,
     evals_dir,
     frames_dir,
     houses_dir,
     last_checkpoint,
+    load_checkpoint,
     run_dir,
 )
 
 if TYPE_CHECKING:  # the heavy modules load when a function runs, so `import pirlnav.api` is fast
     from pirlnav.evaluate.evaluator import Summary
-    from pirlnav.learn.configs import BCConfig, PPOConfig
+    from pirlnav.learn.configs import BCConfig, PPOConfig, PretrainConfig
 
 PathLike = str | os.PathLike
 BASELINE_AGENTS = ("random", "forward", "oracle", "fe")
@@ -682,6 +683,61 @@ def evaluate(
     extra = {"split": split, "preset": preset, "benchmark": dataset_benchmark(dataset)}
     summary, _ = run_evaluation(agent, str(target), dataset, houses, out_dir, cfg, n, video, extra)
     return EvalResult(out_dir, summary, preset, split)
+
+
+def pretrain_encoder(
+    cfg: PretrainConfig | None = None,
+    *,
+    out: PathLike | None = None,
+    data_dir: PathLike = "data",
+    benchmark: str = "v2",
+) -> tuple[Path, dict]:
+    """Self-supervised (BYOL) pretraining of `cfg.preset`'s visual encoder on frames rendered in
+    the first `cfg.houses` train houses of `cfg.house_preset`; writes the encoder to `out`
+    (default DATA/encoders/PRESET-HOUSEPRESET.pt) and a .json of what made it beside it.
+    Returns (path, that metadata), for `train_bc(..., BCConfig(encoder=path))`."""
+    from pirlnav.learn.configs import PretrainConfig
+    from pirlnav.learn.pretrain import pretrain_encoder as pretrain
+    from pirlnav.learn.pretrain import train_houses
+    from pirlnav.policy.config import preset as policy_preset
+
+    cfg = cfg or PretrainConfig()
+    cfg.validate()
+    policy_preset(cfg.preset)  # a ValueError naming the presets, before any house is made
+    check_house_preset(cfg.house_preset)
+    path = Path(out or Path(data_dir) / "encoders" / f"{cfg.preset}-{cfg.house_preset}.pt")
+    houses = train_houses(data_dir, cfg.house_preset, cfg.houses, benchmark)
+    return path, pretrain(cfg, houses, path)
+
+
+def agreement(
+    target: PathLike,
+    demos: PathLike,
+    *,
+    envs: int = 16,
+    stairs: bool = False,
+    data_dir: PathLike = "data",
+) -> dict:
+    """How a policy (a checkpoint or run folder) imitates its expert along demos, replayed
+    with teacher forcing (learn/diagnose.demo_agreement: per-action accuracy, agreement along
+    the demo, STOP probabilities, the goal-distance head's error). `stairs` adds the stairs
+    probe (evaluate/stairs.stairs_probe) of the demos that change storey, and the result is
+    then {"agreement": ..., "stairs": ...}."""
+    from pirlnav.experts.demos import load_demos
+    from pirlnav.learn.diagnose import demo_agreement
+    from pirlnav.policy.net import policy_from_state
+    from pirlnav.task.env import load_houses
+
+    envs = positive("envs", envs)
+    policy = policy_from_state(load_checkpoint(checkpoint_file(target))).eval()
+    dataset = load_demos(demos)
+    houses = load_houses(dataset.episodes, houses_dir(data_dir))
+    r = demo_agreement(policy, dataset, houses, envs)
+    if stairs:
+        from pirlnav.evaluate.stairs import stairs_probe
+
+        r = {"agreement": r, "stairs": stairs_probe(policy, dataset, houses, envs)}
+    return r
 
 
 def episodes_preset(dataset, default: str) -> str:

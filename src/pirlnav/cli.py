@@ -640,16 +640,11 @@ def _dagger_flags(p) -> None:
 
 def cmd_pretrain_encoder(args) -> None:
     """Self-supervised visual-encoder pretraining on frames of train-split houses."""
-    from pirlnav.learn.pretrain import pretrain_encoder, train_houses
-    from pirlnav.policy.config import preset as policy_preset
+    from pirlnav.api import pretrain_encoder
 
-    cfg = config_from_args(args)
-    cfg.validate()
-    policy_preset(cfg.preset)
-    name = f"{cfg.preset}-{cfg.house_preset}.pt"
-    out = Path(args.out or Path(args.data_dir) / "encoders" / name)
-    houses = train_houses(args.data_dir, cfg.house_preset, cfg.houses, args.benchmark)
-    meta = pretrain_encoder(cfg, houses, out)
+    out, meta = pretrain_encoder(
+        config_from_args(args), out=args.out, data_dir=args.data_dir, benchmark=args.benchmark
+    )
     print(
         f"pretrain-encoder: {meta['steps']} steps on {meta['frames']} frames of "
         f"{meta['houses']} houses, loss {meta['final_loss']:.4f}, embedding std "
@@ -832,16 +827,12 @@ def _is_main_rank() -> bool:
 
 def cmd_agreement(args) -> None:
     """Per-action accuracy and per-step agreement of a policy with the expert along demos."""
-    from pirlnav.experts.demos import load_demos
-    from pirlnav.layout import checkpoint_file, load_checkpoint
-    from pirlnav.learn.diagnose import demo_agreement
-    from pirlnav.policy.net import policy_from_state
-    from pirlnav.task.env import load_houses
+    from pirlnav.api import agreement
 
-    policy = policy_from_state(load_checkpoint(checkpoint_file(args.target))).eval()
-    demos = load_demos(args.demos)
-    houses = load_houses(demos.episodes, houses_dir(args.data_dir))
-    r = demo_agreement(policy, demos, houses, _positive("--envs", args.envs))
+    out = agreement(
+        args.target, args.demos, envs=args.envs, stairs=args.stairs, data_dir=args.data_dir
+    )
+    r = out["agreement"] if args.stairs else out
     print(
         f"{args.target} on {r['demos']} demos of {args.demos} ({r['steps']} steps): "
         f"agreement {100 * r['accuracy']:.1f}% (inflection steps "
@@ -870,14 +861,11 @@ def cmd_agreement(args) -> None:
             )
         )
     if args.stairs:
-        from pirlnav.evaluate.stairs import stairs_probe
-
-        r = {"agreement": r, "stairs": stairs_probe(policy, demos, houses, args.envs)}
-        _print_stairs_probe(r["stairs"])
+        _print_stairs_probe(out["stairs"])
     if args.out:
         from pirlnav.atomic import write_text_atomic
 
-        write_text_atomic(Path(args.out), json.dumps(r, indent=1))
+        write_text_atomic(Path(args.out), json.dumps(out, indent=1))
         print(f"-> {args.out}")
 
 
