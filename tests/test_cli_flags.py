@@ -126,3 +126,14 @@ def test_a_bc_config_file_keeps_its_policy_fields_unless_policy_set_is_given(tmp
         with pytest.raises(SystemExit):
             main([*argv, *extra])
     assert seen == [{"image_size": 96}, {"gru_hidden": 128}]
+
+
+def test_the_parser_is_built_without_importing_torch():
+    """The configs and the device names are plain Python: `pirlnav --help` loads no torch."""
+    import subprocess
+    import sys
+
+    code = "import sys; from pirlnav.cli import build_parser; build_parser(); print(sorted("
+    code += "m for m in ('torch', 'numpy') if m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert "torch" not in out.stdout, out.stdout

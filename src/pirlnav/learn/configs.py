@@ -245,13 +245,9 @@ class PPOConfig:
                 f"num_envs ({self.num_envs}) must be at least num_minibatches "
                 f"({self.num_minibatches})"
             )
-        from pirlnav.devices import DEVICE_CHOICES, DeviceError
+        from pirlnav.devices import device_name
 
-        text = str(self.device).strip().lower()
-        if text not in ("auto", "cpu", "cuda") and not (
-            text.startswith("cuda:") and text[5:].isdigit()
-        ):
-            raise DeviceError(f"device {self.device!r}: expected {DEVICE_CHOICES}")
+        device_name(self.device)  # the name only: DD-PPO workers map it to their own GPU
         if not 0 < self.sync_frac <= 1:
             raise ValueError(f"sync_frac must be in (0, 1], got {self.sync_frac}")
         for name in ("gamma", "gae_lambda"):
