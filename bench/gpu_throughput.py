@@ -33,6 +33,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
 from pirlnav.devices import resolve_device  # noqa: E402
+from pirlnav.layout import episodes_dir  # noqa: E402
 
 PRESETS = ("tiny", "small", "paper")
 
@@ -167,7 +168,7 @@ def main() -> None:
                 load_houses(demos.episodes, houses_dir),
             )
         if args.skip != "ppo":
-            episodes = Path(args.data_dir) / "episodes" / "S" / "train"
+            episodes = episodes_dir(args.data_dir, "S", "train")
             if not episodes.exists():
                 with contextlib.redirect_stdout(sys.stderr):  # keep stdout one JSON object
                     cli(

@@ -7,8 +7,13 @@
 `steps_per_s` is env steps of all workers over the wall time of --updates timed updates (after
 two warm-up updates). The finetune recipes are timed in their phase 2 (actor, GRU and critic all
 training; phase 1 is cheaper). The split shows where the time goes: the simulator (env.step),
-acting (policy inference while collecting) and learning (PPO epochs). The starting weights are
-the preset's random init saved as a "BC" checkpoint: speed does not depend on their values.
+acting (policy inference while collecting) and learning (PPO epochs).
+
+The starting weights are the preset's random init saved as a "BC" checkpoint, or `--init`, a
+real BC checkpoint. They matter for the simulator's share: a random policy takes LOOK_UP and
+LOOK_DOWN a third of the time, so about half its cameras are tilted and take the per-pixel
+renderer (about 6x a level camera's cost at 64x64), while a BC policy from FE demos almost
+never tilts. `level_camera_fraction` says which case a number is.
 """
 
 from __future__ import annotations
@@ -27,7 +32,7 @@ import torch
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
 from pirlnav.cli import main as cli  # noqa: E402
-from pirlnav.layout import save_atomic  # noqa: E402
+from pirlnav.layout import episodes_dir, load_checkpoint, save_atomic  # noqa: E402
 from pirlnav.learn.configs import PPOConfig  # noqa: E402
 from pirlnav.learn.distributed import spawn_local, train_worker  # noqa: E402
 from pirlnav.learn.ppo import PPOTrainer  # noqa: E402
@@ -45,13 +50,25 @@ def main() -> None:
     ap.add_argument("--workers", type=int, default=1, help="DD-PPO workers (local gloo group)")
     ap.add_argument("--envs", type=int, default=16, help="environments per worker")
     ap.add_argument("--updates", type=int, default=5, help="timed updates")
+    ap.add_argument(
+        "--init",
+        default=None,
+        help="BC checkpoint (.pt or run folder) to start from (default: "
+        "the preset's random init, whose random LOOK actions tilt half the cameras)",
+    )
     ap.add_argument("--data-dir", default="data")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    folder = Path(args.data_dir) / "episodes" / "S" / "train"
+    folder = episodes_dir(args.data_dir, "S", "train")
     if not folder.exists():
         cli(["episodes", "--data-dir", args.data_dir, "--split", "train", "--houses", "20"])
-    policy = ObjectNavPolicy(preset(args.preset))
+    if args.init:
+        from pirlnav.layout import checkpoint_file
+        from pirlnav.policy.net import policy_from_state
+
+        policy = policy_from_state(load_checkpoint(checkpoint_file(args.init)))
+    else:
+        policy = ObjectNavPolicy(preset(args.preset))
     cfg = PPOConfig(
         recipe=args.recipe,
         preset=args.preset,
@@ -65,7 +82,6 @@ def main() -> None:
         save_atomic({"policy": policy.state_dict(), "policy_config": asdict(policy.cfg)}, init)
         if args.workers == 1:
             torch.set_num_threads(2)
-            from pirlnav.layout import load_checkpoint
 
             dataset = read_dataset(folder)
             tr = PPOTrainer(
@@ -76,6 +92,15 @@ def main() -> None:
             )
             for _ in range(2):
                 tr.train_update()
+            env, counts = tr.collector.env, {"level": 0, "cameras": 0}
+            step = env.step
+
+            def counted_step(actions):
+                counts["level"] += int(np.sum(env.pitch == 0.0))
+                counts["cameras"] += len(actions)
+                return step(actions)
+
+            env.step = counted_step
             t0 = time.perf_counter()
             metrics = [tr.train_update() for _ in range(args.updates)]
             seconds = time.perf_counter() - t0
@@ -110,7 +135,10 @@ def main() -> None:
         "acting_fraction": (parts["rollout_s"] - parts["env_s"]) / total,
         "learning_fraction": parts["learn_s"] / total,
         "parameters": sum(p.numel() for p in policy.parameters()),
+        "init": args.init or "random",
     }
+    if args.workers == 1:
+        out["level_camera_fraction"] = counts["level"] / max(counts["cameras"], 1)
     if args.json:
         print(json.dumps(out))
     else:
@@ -119,6 +147,11 @@ def main() -> None:
             f"env steps/s end to end (sim {100 * out['sim_fraction']:.0f}%, acting "
             f"{100 * out['acting_fraction']:.0f}%, learning "
             f"{100 * out['learning_fraction']:.0f}%)"
+            + (
+                f", level cameras {100 * out['level_camera_fraction']:.0f}%"
+                if "level_camera_fraction" in out
+                else ""
+            )
         )
 
 
