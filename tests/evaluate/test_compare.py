@@ -138,3 +138,20 @@ def test_bad_inputs_are_one_line(tmp_path, bad):
     arm = json.loads(text)["arms"]["a"]
     assert arm["success"] == 0.25 and arm["success_ci95"] is None  # one seed: null, not NaN
     assert "NaN" not in text  # strict JSON readers refuse NaN
+
+
+def test_an_over_seeds_difference_says_how_many_seeds_would_find_it(tmp_path):
+    from pirlnav.evaluate.intervals import pooled_sd, seeds_to_detect
+
+    cats = ("bed",) * 8
+    w = lambda name, s: write(tmp_path / name, s, cats, per_house=1)  # noqa: E731
+    a = [w("a0", [1, 0, 0, 0] * 2), w("a1", [1, 1, 0, 0] * 2)]
+    b = [w("b0", [1, 1, 1, 0] * 2), w("b1", [1, 1, 0, 1] * 2)]
+    r = compare({"a": a, "b": b})
+    total = r["arms"]["b"]["total_vs_first"]
+    sd, _ = pooled_sd([0.25, 0.5], [0.75, 0.75])
+    assert total["seed_sd"] == pytest.approx(sd)
+    p = r["arms"]["b"]["paired_vs_first"]
+    assert total["seeds_needed"] == seeds_to_detect(0.375, sd, p["se"], 7)
+    assert total["seeds_needed"] is not None and total["seeds_needed"] >= 2
+    assert f"| {total['seeds_needed']} |" in to_markdown(r)

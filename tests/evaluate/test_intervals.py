@@ -63,3 +63,26 @@ def test_combined_half_widths_and_json_safe():
         "a": [None, 1.0],
         "b": [2, None],
     }
+
+
+def test_pooled_sd_is_each_group_about_its_own_mean():
+    from pirlnav.evaluate.intervals import pooled_sd
+
+    sd, df = pooled_sd([0.1, 0.3], [0.5, 0.6, 0.7])
+    assert df == 3 and sd == pytest.approx(np.sqrt((0.02 + 0.02) / 3))
+    assert pooled_sd([0.4], [0.5])[1] == 0  # one seed each: no spread known
+
+
+def test_seeds_to_detect_is_the_first_count_whose_detectable_difference_is_small_enough():
+    from pirlnav.evaluate.intervals import detectable, seeds_to_detect
+
+    n = seeds_to_detect(0.10, 0.05)
+    assert detectable(0.05 * np.sqrt(2 / n), 2 * n - 2) <= 0.10
+    assert detectable(0.05 * np.sqrt(2 / (n - 1)), 2 * n - 4) > 0.10  # one fewer is not enough
+    # a larger spread or a smaller effect needs more seeds (half the effect: about 4x as many
+    # once t is near normal; 6 -> 17 here, t at 10 df being wider than at 32)
+    assert seeds_to_detect(0.10, 0.08) > n and seeds_to_detect(0.05, 0.05) > 2 * n
+    # the houses' part does not shrink with seeds: an effect below its own floor never shows
+    assert seeds_to_detect(0.05, 0.05, fixed_se=0.03) is None
+    assert seeds_to_detect(0.10, 0.05, fixed_se=0.02, fixed_df=49) > n
+    assert seeds_to_detect(0.0, 0.05) is None and seeds_to_detect(0.1, float("nan")) is None

@@ -13,7 +13,9 @@ shifts every episode alike), so when both arms have two or more seeds there is a
 difference of the seed means with Welch's interval (t, Welch–Satterthwaite degrees of
 freedom) and both together: the test for "is this recipe better", where the paired one tests
 "are these policies different on these episodes". Each difference also states the smallest
-difference it could detect (80% power at 5%), so "inside the noise" has a number.
+difference it could detect (80% power at 5%), so "inside the noise" has a number, and the
+over-seeds difference the seeds per arm it would need (`intervals.seeds_to_detect`: the two
+arms' pooled seed spread, the houses' part held fixed) to be found, were it the true one.
 
 Gains (`gains`, `pirlnav compare --gain RL=BC`): an arm's per-episode success minus another
 arm's, its starting point's (BC → RL minus its own BC), paired and clustered by house; and,
@@ -29,7 +31,15 @@ from pathlib import Path
 import numpy as np
 from scipy import stats
 
-from pirlnav.evaluate.intervals import clustered_se, combined, detectable, json_safe, t_critical
+from pirlnav.evaluate.intervals import (
+    clustered_se,
+    combined,
+    detectable,
+    json_safe,
+    pooled_sd,
+    seeds_to_detect,
+    t_critical,
+)
 
 
 def results_file(path: str | Path) -> Path:
@@ -161,10 +171,14 @@ def compare(arms: dict[str, list[str | Path]], gains: list[tuple[str, str]] = ()
                 arm["seeds_vs_first"] = {"mean": diff, "ci95": half}
                 se_w, df_w = welch_se(first_seeds, per_seed)
                 se = float(np.hypot(p["se"], se_w))
+                sd, _ = pooled_sd(first_seeds, per_seed)
                 arm["total_vs_first"] = {
                     "mean": diff,
                     "ci95": combined(p["ci95"], half),
                     "detectable": detectable(se, min(groups - 1, df_w)),
+                    "seed_sd": sd,
+                    # seeds per arm that would find this difference, were it the true one
+                    "seeds_needed": seeds_to_detect(diff, sd, p["se"], groups - 1),
                 }
         out[name] = arm
     result = {"episodes": len(keys), "houses": int(len(set(houses))), "arms": out}
@@ -197,6 +211,13 @@ def _detectable(d: dict | None) -> str:
     return f"{100 * d['detectable']:.1f}" if d and d.get("detectable") is not None else ""
 
 
+def _seeds_needed(d: dict | None) -> str:
+    """Seeds per arm an over-seeds difference needs; "> 100" when more; blank with no test."""
+    if not d:
+        return ""
+    return "> 100" if d.get("seeds_needed") is None else str(d["seeds_needed"])
+
+
 def to_markdown(result: dict) -> str:
     """A table of the arms: seeds, success per seed, mean ± 95% (over seeds and houses),
     paired vs the first (clustered by house) with the smallest difference it detects, over
@@ -213,12 +234,13 @@ def to_markdown(result: dict) -> str:
         "by house; detectable: the smallest true difference that comparison finds with "
         "80% power at 5%; over seeds: the difference of the seed means (Welch's t) and "
         "its interval with the paired one's added, which also counts how runs vary with "
-        "their seed.",
+        "their seed; seeds needed: seeds per arm at which that test finds this difference "
+        "with 80% power, were it the true one (the arms' pooled seed spread; > 100: more).",
         "",
         "| arm | seeds | success per seed (%) | mean (%) | paired vs first (points) | "
         "detectable (points) | over seeds and houses vs first (points) | "
-        "detectable (points) | " + " | ".join(cats) + " |",
-        "| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | "
+        "detectable (points) | seeds needed | " + " | ".join(cats) + " |",
+        "| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | "
         + " | ".join("---:" for _ in cats)
         + " |",
     ]
@@ -232,6 +254,7 @@ def to_markdown(result: dict) -> str:
             + f"{_detectable(a.get('paired_vs_first'))} | "
             + f"{_points(a.get('total_vs_first'))} | "
             + f"{_detectable(a.get('total_vs_first'))} | "
+            + f"{_seeds_needed(a.get('total_vs_first'))} | "
             + " | ".join(pct(a["per_category"].get(c, float("nan"))) for c in cats)
             + " |"
         )

@@ -85,6 +85,41 @@ def detectable(se: float, df: float) -> float:
     return (t_critical(df) + t_critical(df, POWER)) * se
 
 
+def pooled_sd(*groups) -> tuple[float, int]:
+    """(pooled standard deviation, its degrees of freedom) of several groups of values (e.g.
+    each arm's success per seed), each group about its own mean; NaN with no degree of
+    freedom."""
+    groups = [np.asarray(g, np.float64) for g in groups]
+    df = sum(len(g) - 1 for g in groups if len(g) > 1)
+    if df < 1:
+        return float("nan"), 0
+    ss = sum(float(((g - g.mean()) ** 2).sum()) for g in groups if len(g) > 1)
+    return math.sqrt(ss / df), df
+
+
+def seeds_to_detect(
+    effect: float,
+    seed_sd: float,
+    fixed_se: float = 0.0,
+    fixed_df: float = math.inf,
+    max_seeds: int = 100,
+) -> int | None:
+    """Seeds per arm at which a comparison of two arms over seeds finds a true difference of
+    `effect` with 80% power at 5%: the difference of two means of n seeds each, standard
+    deviation `seed_sd` per run (standard error seed_sd * sqrt(2 / n), 2n - 2 degrees of
+    freedom), plus a part that more seeds do not shrink, `fixed_se` with `fixed_df` (the
+    houses' part of the paired difference). None when `max_seeds` are not enough, or the
+    fixed part alone hides the effect."""
+    effect = abs(effect)
+    if not (effect > 0 and seed_sd == seed_sd and fixed_se == fixed_se):
+        return None
+    for n in range(2, max_seeds + 1):
+        se = math.sqrt(fixed_se**2 + 2 * seed_sd**2 / n)
+        if detectable(se, min(fixed_df, 2 * n - 2)) <= effect:
+            return n
+    return None
+
+
 def json_safe(obj):
     """`obj` with every NaN float replaced by None (JSON null: strict readers refuse NaN),
     through dicts, lists and tuples."""
