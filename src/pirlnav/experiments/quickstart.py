@@ -38,6 +38,29 @@ from pirlnav.experts.demos import demo_meta
 
 
 @dataclass(frozen=True)
+class StageSeconds:
+    """Seconds each quickstart stage takes on the 2-core machine, for the time-left display
+    (the running line rescales them by the pace of finished stages of the same kind)."""
+
+    episodes: float
+    """Houses and episodes of every preset."""
+    demos: float
+    """FE demos of one preset."""
+    bc: float
+    rl: float
+    val_bc: float
+    """Evaluation of BC on one preset's val episodes."""
+    val_rl: float
+    test_bc: float
+    """Evaluation of BC on one preset's test episodes."""
+    test_rl: float
+
+    def evaluation(self, policy: str, split: str) -> float:
+        """The estimate of evaluating `policy` (bc or pirlnav) on `split` (val or test)."""
+        return getattr(self, f"{split}_{'bc' if policy == 'bc' else 'rl'}")
+
+
+@dataclass(frozen=True)
 class QuickstartScale:
     """Sizes of one quickstart; `default` fits the 30-minute budget on 2 CPU cores."""
 
@@ -90,11 +113,9 @@ class QuickstartScale:
     """House presets: each gets `demos` FE demos, `rl_houses` RL houses and its own val
     episodes; BC and RL train on all of them together; results.json's `bc` / `pirlnav` are the
     first preset's, `presets` has every one's."""
-    estimates: tuple[float, ...] = (70, 200, 850, 590, 20, 20, 5, 45, 50)
-    """Seconds per stage on the 2-core machine, for the time-left display: episodes (all
-    presets), demos (per preset), BC, RL, val evaluation of BC and of BC -> RL (per preset),
-    report, test evaluation of BC and of BC -> RL (per preset). v2's run of 2026-12-20 divided
-    by that day's 1.7x slowdown (docs/results.md)."""
+    estimates: StageSeconds = StageSeconds(70, 200, 850, 590, 20, 20, 45, 50)
+    """Seconds per stage: v2's run of 2026-12-20 divided by that day's 1.7x slowdown
+    (docs/results.md)."""
 
 
 SCALES = {
@@ -109,7 +130,7 @@ SCALES = {
         bc_steps=10_000_000,
         rl_steps=6_000_000,
         test_episodes=1000,
-        estimates=(200, 800, 2960, 1790, 40, 40, 5, 150, 150),
+        estimates=StageSeconds(200, 800, 2960, 1790, 40, 40, 150, 150),
     ),
     "tiny": QuickstartScale(
         demos=12,
@@ -124,7 +145,7 @@ SCALES = {
         videos=1,
         envs=4,
         rl_envs=4,
-        estimates=(5, 10, 10, 10, 5, 5, 1, 5, 5),
+        estimates=StageSeconds(5, 10, 10, 10, 5, 5, 5, 5),
     ),
 }
 EVAL_SPLITS = ("val", "test")
@@ -275,10 +296,9 @@ def quickstart(
             },
         )
         where = f"{h} {split}" if several else split
-        slot = (4 if name == "bc" else 5) if split == "val" else (7 if name == "bc" else 8)
         return Stage(
             f"evaluate {'BC' if name == 'bc' else 'BC -> RL'} on {n} {where} episodes",
-            sc.estimates[slot],
+            sc.estimates.evaluation(name, split),
             lambda: output_done(out, call, (checkpoint_file(run),)),
             lambda: run_output_stage(out, call, (checkpoint_file(run),)),
             kind="eval",
@@ -294,14 +314,14 @@ def quickstart(
         where = f" in {h} houses" if several else ""
         return Stage(
             f"{sc.demos} FE demonstrations{where}",
-            sc.estimates[1],
+            sc.estimates.demos,
             done,
             demo_call[h],
             kind="demo-fe",
         )
 
     stages = [
-        Stage("houses and episodes", sc.estimates[0], episodes_done, episodes),
+        Stage("houses and episodes", sc.estimates.episodes, episodes_done, episodes),
         *[demo_stage(h) for h in presets],
         *[
             first[h].stage(f"first {sc.demos} FE demos" + (f" of {h}" if several else ""))
@@ -309,7 +329,7 @@ def quickstart(
         ],
         Stage(
             f"BC, {sc.bc_steps:,} steps",
-            sc.estimates[2],
+            sc.estimates.bc,
             lambda: train_done(bc_run, bc_call, sc.bc_steps),
             lambda: adopt_twin(bc_run, bc_call, sc.bc_steps, runs) or run_training(bc_run, bc_call),
             twin=lambda: copyable_twin(bc_run, bc_call, sc.bc_steps, runs),
@@ -318,7 +338,7 @@ def quickstart(
         ),
         Stage(
             f"RL finetuning (pirlnav), {sc.rl_steps:,} steps",
-            sc.estimates[3],
+            sc.estimates.rl,
             lambda: train_done(rl_run, rl_call, sc.rl_steps),
             lambda: run_training(rl_run, rl_call),
             progress=lambda: trained_fraction(rl_run, rl_call, sc.rl_steps),
