@@ -137,3 +137,14 @@ def test_the_parser_is_built_without_importing_torch():
     code += "m for m in ('torch', 'numpy') if m in sys.modules))"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert "torch" not in out.stdout, out.stdout
+
+
+def test_an_old_spelling_sets_its_field_only_when_given(tmp_path):
+    """dagger's deprecated --init shares --from's field: absent, it must not overwrite the
+    config's default or a --config file's value with None."""
+    assert config_from_args(build_parser().parse_args(["dagger", "--resume"])).init == ""
+    path = tmp_path / "config.json"
+    path.write_text(json.dumps({"command": "dagger", "init": "/runs/bc", "beta": 0.25}))
+    args = build_parser().parse_args(["dagger", "--resume", "--config", str(path)])
+    cfg = config_from_args(args)
+    assert (cfg.init, cfg.beta) == ("/runs/bc", 0.25)

@@ -635,7 +635,10 @@ def _dagger_flags(p) -> None:
         exclude=("preset", "policy", "encoder", "shuffle_demos", "frame_cache"),
         choices={"fe_style": FE_STYLE_NAMES},
     )
-    p.add_argument("--init", dest="init", action=_Deprecated, new="--from")
+    # no default of its own: a flag that sets a config field only when given (cli_flags.py)
+    p.add_argument(
+        "--init", dest="init", action=_Deprecated, new="--from", default=argparse.SUPPRESS
+    )
 
 
 def cmd_pretrain_encoder(args) -> None:
