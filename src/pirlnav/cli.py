@@ -285,7 +285,7 @@ def cmd_demos(args) -> None:
         _demo_stats(Path(args.path), check=args.action == "check")
         return
     if args.action == "stairs":
-        from pirlnav.experts.demos import load_demos, write_storey_changing_demos
+        from pirlnav.api import storey_changing_demos
 
         if not args.path or not args.out:
             raise UsageError(
@@ -293,12 +293,10 @@ def cmd_demos(args) -> None:
                 "demos stairs data/demos/v2/fe/M/train --out data/demos/v2/fe/"
                 "M/train-stairs"
             )
-        src, dst = Path(args.path), Path(args.out)
-        load_demos(src)  # one line naming the file if it is not a dataset
-        if dst.resolve() == src.resolve():
+        if Path(args.out).resolve() == Path(args.path).resolve():
             raise UsageError("--out must be another folder than the dataset")
-        n = write_storey_changing_demos(src, dst, houses_dir(args.data_dir))
-        print(f"{n} demos of {src} change storey -> {dst}")
+        r = storey_changing_demos(args.path, args.out, data_dir=args.data_dir)
+        print(f"{r.meta['demos']} demos of {args.path} change storey -> {r.path}")
         return
     if args.path:
         raise UsageError(f"unexpected argument {args.path!r} (did you mean `demos stats`?)")
@@ -995,13 +993,16 @@ def _reproduce_flags(p) -> None:
     p.add_argument(
         "experiment",
         help="table2 (RL-finetuning ablations and VPT), sources (SP "
-        "vs FE demos), scaling (success against the number of demos) or failures "
+        "vs FE demos), scaling (success against the number of demos), stairs (levers for "
+        "the stairs against PIRLNav's finetuning, judged on M's cross-storey val episodes; "
+        "needs M houses: --scale large) or failures "
         "(failure modes of the quickstart's policies; --scale picks which quickstart)",
     )
     p.add_argument(
         "--scale",
         default="default",
-        help="tiny (tests), small, default (the paper's BC without our semantic loss), "
+        help="tiny and tiny-sm (tests; -sm: S and M houses), small, default (the paper's BC "
+        "without our semantic loss), "
         "strong (the quickstart's BC with the semantic loss) or large (the quickstart's "
         "large agent on S and M houses, 1M-step RL runs; it reuses the demos and BC of "
         "`quickstart --scale large` in the same data folder); for failures, which "
@@ -1274,7 +1275,8 @@ COMMANDS = (
         cmd_reproduce,
         _reproduce_flags,
         "reproduce a paper experiment (table2, sources, "
-        "scaling) at a chosen scale, with a report beside the paper's numbers",
+        "scaling; and stairs, levers for the stairs) at a chosen scale, with a report beside "
+        "the paper's numbers",
     ),
 )
 """(name, function, flags, help) of every sub-command, in `pirlnav --help`'s order."""

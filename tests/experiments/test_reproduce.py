@@ -4,6 +4,7 @@ experiments), its cache, and its bad input."""
 import functools
 import json
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -458,14 +459,10 @@ def test_a_scales_semantic_loss_reaches_its_bc_run(data, table2, monkeypatch):
     )
 
 
-def test_two_presets_train_together_and_evaluate_on_each(tmp_path, monkeypatch):
+def test_two_presets_train_together_and_evaluate_on_each(tmp_path):
     """A scale of S and M houses: demos and episodes per preset, every BC and RL run on both,
     every evaluation on each preset's val, and a paired table per preset after the first."""
-    from dataclasses import replace
-
-    from pirlnav.experiments import pipeline as rp
-
-    monkeypatch.setitem(rp.SCALES, "tiny-sm", replace(SCALES["tiny"], presets=("S", "M")))
+    assert SCALES["tiny-sm"] == replace(SCALES["tiny"], presets=("S", "M"))
     res = reproduce("scaling", str(tmp_path), "tiny-sm", out=str(tmp_path / "out"))
     runs = tmp_path / "runs/reproduce/scaling/tiny-sm"
     bc = json.loads((runs / "bc-n8/config.json").read_text())
@@ -612,3 +609,52 @@ def test_a_plan_of_failures_is_a_clear_error(tmp_path, capsys):
     assert exc.value.code == 2 and "--plan is for the experiments that train" in (
         capsys.readouterr().err
     )
+
+
+def test_stairs_levers_change_one_thing_each_and_are_judged_on_cross_storey_episodes(tmp_path):
+    from pirlnav.evaluate.failures_report import load_eval
+    from pirlnav.experiments.stairs import DISTANCE_REWARD, LEVERS
+
+    res = reproduce("stairs", str(tmp_path), "tiny-sm", out=str(tmp_path / "out"))
+    runs = tmp_path / "runs/reproduce/stairs/tiny-sm"
+    cfg = {lever: json.loads((runs / f"{lever}-s0/config.json").read_text()) for lever in LEVERS}
+    base = cfg["pirlnav"]
+    changed = {
+        lever: {k for k in base if k not in ("name",) and c.get(k) != base[k]}
+        for lever, c in cfg.items()
+    }
+    assert changed == {
+        "pirlnav": set(),
+        "mix": {"episodes"},
+        "dapg": {"recipe", "demos"},
+        "distance": {"distance_reward"},
+        "encoder": {"recipe"},
+    }
+    extra = str(tmp_path / "episodes/v2/M/reproduce-tiny-sm/train-other")
+    assert cfg["mix"]["episodes"] == [*base["episodes"], extra]
+    assert cfg["dapg"]["demos"] == str(tmp_path / "demos/v2/fe/M/train-stairs")
+    assert cfg["distance"]["distance_reward"] == DISTANCE_REWARD
+    assert cfg["encoder"]["recipe"] == "pirlnav-encoder" and cfg["dapg"]["recipe"] == "dapg"
+    # the stairs demos change storey, the judged episodes all need the stairs
+    stairs_demos = load_demos(tmp_path / "demos/v2/fe/M/train-stairs")
+    assert 0 < len(stairs_demos) < len(load_demos(tmp_path / "demos/v2/fe/M/train"))
+    _, traj = load_eval(runs / "evals/pirlnav-s0-M-cross")
+    assert traj.num_episodes == res["cross_episodes"] > 0
+    assert np.all(traj["goal_floor"] != traj["start_floor"])
+    assert [r["key"] for r in res["rows"]] == ["bc", *LEVERS]
+    for r in res["rows"]:
+        numbers_ok(r["cross"])
+        assert set(r["stairs"][0]) >= {"approached", "attempted", "reached", "success"}
+    assert list(res["cross_paired"]["arms"]) == ["BC → RL (pirlnav)"] + [
+        f"lever: {lever}" for lever in LEVERS[1:]
+    ]
+    report = (tmp_path / "out/report.md").read_text()
+    assert "# Levers for the stairs" in report and "cross-storey val episodes, paired" in report
+    assert "## On M val houses" in report  # every arm on M's whole val split too
+
+
+def test_stairs_needs_m_houses(tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        cli.main(["reproduce", "stairs", "--scale", "tiny", "--data-dir", str(tmp_path)])
+    err = capsys.readouterr().err.strip()
+    assert exc.value.code == 2 and len(err.splitlines()) == 1 and "needs M houses" in err

@@ -154,7 +154,7 @@ def plot_modes(groups: dict[str, dict[str, float]], out: Path, title: str = "") 
     plt.close(fig)
 
 
-def _houses(traj: Trajectories, data_dir: str | os.PathLike, indices: list[int]) -> dict:
+def episode_houses(traj: Trajectories, data_dir: str | os.PathLike, indices: list[int]) -> dict:
     """The houses of some episodes, from the house cache (generated again when absent)."""
     from pirlnav.sim.generate import load_or_generate
     from pirlnav.task.episodes import parse_scene, scene_name
@@ -304,7 +304,7 @@ def failures_report(
     for name, folder, (body, traj, labels) in zip(names, folders, analysed):
         cross = np.flatnonzero(traj["goal_floor"] != traj["start_floor"]).tolist()
         if cross:  # what the agent did on the stairs (evaluate/stairs.py)
-            hs = houses or _houses(traj, data_dir, cross)
+            hs = houses or episode_houses(traj, data_dir, cross)
             body["stairs"] = summarise_stairs(stair_episodes(traj, hs))
         write_text_atomic(folder / "failures.json", json.dumps(body, indent=1))
         bodies[name] = body
@@ -314,7 +314,7 @@ def failures_report(
         for lab in labels:
             first.setdefault(lab.mode, lab)
         idx = [lab.index for lab in first.values()]
-        hs = houses or _houses(traj, data_dir, idx)
+        hs = houses or episode_houses(traj, data_dir, idx)
         written = write_videos(traj, list(first.values()), idx, hs, out / "gifs" / name, name)
         gif_paths[name] = {m: p.relative_to(out).as_posix() for m, p in zip(first, written)}
     plot_modes(

@@ -114,6 +114,13 @@ SCALES = {
                            critic_until=0.34, warmup_until=0.67,
                            val_houses=2, val_per_house=2, eval_episodes=2,
                            train_eval_episodes=2, bc_keeps=3, envs=4, rl_envs=4),
+    # tiny on S and M houses: for the tests of experiments that need M's stairs (stairs)
+    "tiny-sm": ReproduceScale(demos=8, demos_per_house=6, rl_houses=2, scaling_demos=(4, 8),
+                              bc_steps=4 * 64 * 3, rl_steps=4 * 64 * 3, seeds=1,
+                              critic_until=0.34, warmup_until=0.67,
+                              val_houses=2, val_per_house=2, eval_episodes=2,
+                              train_eval_episodes=2, bc_keeps=3, envs=4, rl_envs=4,
+                              presets=("S", "M")),
     # The quickstart's `large` agent on S and M houses (issue 10): its demos, BC and RL
     # sizes per preset, with 1M-step RL runs so that table2's 18 fit: 2.3 h measured with
     # the demos made (2026-12-16; sources and scaling take longer; the time-left line says).
@@ -312,8 +319,18 @@ class Pipeline:
             kind="bc",
         )
 
-    def finetune_call(self, run: Path, init, recipe: str, seed: int) -> Call:
-        """`api.finetune` of a BC run folder or checkpoint into `run`."""
+    def finetune_call(
+        self,
+        run: Path,
+        init,
+        recipe: str,
+        seed: int,
+        overrides: dict | None = None,
+        extra_episodes: tuple = (),
+    ) -> Call:
+        """`api.finetune` of a BC run folder or checkpoint into `run`; `overrides`: PPOConfig
+        fields set otherwise than the scale's, `extra_episodes`: episode folders joined to the
+        training episodes (without either, the call every experiment made before)."""
         from pirlnav.learn.configs import PPOConfig
 
         sc = self.sc
@@ -327,42 +344,48 @@ class Pipeline:
             entropy_coef=sc.entropy_coef,
             seed=seed,
             num_envs=sc.rl_envs,
+            **(overrides or {}),
         )
-        episodes = one_or_all([str(self.episode_dirs[h, "train"]) for h in self.presets])
+        train = [str(self.episode_dirs[h, "train"]) for h in self.presets]
+        episodes = one_or_all([*train, *map(str, extra_episodes)])
         return Call(
             api.finetune,
             {"cfg": cfg, "init": str(init), "name": self.rel(run), "episodes": episodes, **self.d},
         )
 
-    def finetune_done(self, run: Path, init, recipe: str, seed: int) -> bool:
-        """The run exists, made by this call, and reached rl_steps."""
-        return train_done(run, self.finetune_call(run, init, recipe, seed), self.sc.rl_steps)
+    def finetune_done(self, run: Path, init, recipe: str, seed: int, **change) -> bool:
+        """The run exists, made by this call, and reached rl_steps (`change`: finetune_call's
+        overrides and extra_episodes)."""
+        call = self.finetune_call(run, init, recipe, seed, **change)
+        return train_done(run, call, self.sc.rl_steps)
 
-    def run_finetune(self, run: Path, init, recipe: str, seed: int) -> bool:
+    def run_finetune(self, run: Path, init, recipe: str, seed: int, **change) -> bool:
         """Finetune into `run` (resumed if begun with the same call), or copy the same
         finetuning from the same policy when it finished elsewhere (True: copied)."""
-        call = self.finetune_call(run, init, recipe, seed)
+        call = self.finetune_call(run, init, recipe, seed, **change)
         if adopt_twin(run, call, self.sc.rl_steps, runs_dir(self.data)):
             return True
         run_training(run, call)
         return False
 
-    def finetune_twin(self, run: Path, init, recipe: str, seed: int) -> Path | None:
+    def finetune_twin(self, run: Path, init, recipe: str, seed: int, **change) -> Path | None:
         """The finished run that `run_finetune` would copy (None: it trains)."""
-        return copyable_twin(
-            run, self.finetune_call(run, init, recipe, seed), self.sc.rl_steps, runs_dir(self.data)
-        )
+        call = self.finetune_call(run, init, recipe, seed, **change)
+        return copyable_twin(run, call, self.sc.rl_steps, runs_dir(self.data))
 
-    def finetune(self, run: Path, init, recipe: str, seed: int) -> None:
-        """A stage: RL finetuning of `init` with a recipe."""
+    def finetune(self, run: Path, init, recipe: str, seed: int, **change) -> None:
+        """A stage: RL finetuning of `init` with a recipe (`change`: finetune_call's
+        overrides and extra_episodes)."""
         sc = self.sc
         self.add(
             f"RL {self.rel(run)} ({recipe}, seed {seed}), {sc.rl_steps:,} steps",
             RATES["rl"] * sc.rl_steps,
-            lambda: self.finetune_done(run, init, recipe, seed),
-            lambda: self.run_finetune(run, init, recipe, seed),
-            lambda: self.finetune_twin(run, init, recipe, seed),
-            lambda: trained_fraction(run, self.finetune_call(run, init, recipe, seed), sc.rl_steps),
+            lambda: self.finetune_done(run, init, recipe, seed, **change),
+            lambda: self.run_finetune(run, init, recipe, seed, **change),
+            lambda: self.finetune_twin(run, init, recipe, seed, **change),
+            lambda: trained_fraction(
+                run, self.finetune_call(run, init, recipe, seed, **change), sc.rl_steps
+            ),
             kind="rl",
         )
 

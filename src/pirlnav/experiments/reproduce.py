@@ -5,10 +5,12 @@
              BC train success (paper section 6)
     scaling  BC and BC -> RL against the number of FE demonstrations (the paper's teaser)
     failures the failure modes of the quickstart's policies (paper section 7; trains nothing)
+    stairs   levers for the stairs against PIRLNav's finetuning, on M houses' episodes that
+             need them (not the paper's; issue 34)
 
-Each experiment is a file of its own (table2.py, sources.py, scaling.py, failures.py) that adds
-its stages to a `pipeline.Pipeline`; this module checks the arguments, runs the pipeline and
-writes the report (reproduce_report.py).
+Each experiment is a file of its own (table2.py, sources.py, scaling.py, stairs.py,
+failures.py) that adds its stages to a `pipeline.Pipeline`; this module checks the arguments,
+runs the pipeline and writes the report (reproduce_report.py).
 
 Every step is a cached `Stage` that makes one call of `pirlnav.api` (`make_episodes`,
 `collect_demos`, `train_bc`, `finetune`, `evaluate`: the functions under the ordinary
@@ -32,12 +34,13 @@ from pirlnav.experiments.sources import sources
 from pirlnav.experiments.stages import (
     plan_stages,
 )
+from pirlnav.experiments.stairs import stairs
 from pirlnav.experiments.table2 import table2
 from pirlnav.layout import (
     reproduce_dir,
 )
 
-EXPERIMENTS = ("table2", "sources", "scaling", "failures")
+EXPERIMENTS = ("table2", "sources", "scaling", "stairs", "failures")
 
 
 def reproduce(
@@ -83,8 +86,8 @@ def reproduce(
     root = Path(out) if out else reproduce_dir(data, experiment)
     p = Pipeline(experiment, scale, data, n_seeds, root, get_benchmark(benchmark).name)
     p.episodes()
-    build = {"table2": table2, "sources": sources, "scaling": scaling}[experiment]
-    finish = build(p)
+    build = {"table2": table2, "sources": sources, "scaling": scaling, "stairs": stairs}
+    finish = build[experiment](p)
     if plan:
         return {"plan_seconds": plan_stages(p.stages, f"reproduce {experiment}")}
     seconds = p.execute()

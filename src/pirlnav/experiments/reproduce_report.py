@@ -564,6 +564,46 @@ def _scaling(res: dict) -> list[str]:
     return lines + _gains(res, "Does the RL gain shrink as the demos grow? Paired")
 
 
+def _stairs(res: dict) -> list[str]:
+    """The stairs levers: S and M val success, success on M's cross-storey val episodes and
+    what the agent did on the flight, each lever against the baseline."""
+    from pirlnav.evaluate.compare import to_markdown
+
+    pct = lambda x: "—" if x is None or x != x else f"{100 * x:.0f}%"  # noqa: E731
+    mean = lambda rs, k: sum(r[k] for r in rs) / len(rs)  # noqa: E731 -- over seeds
+    first, *others = house_presets(res)
+    lines = [
+        f"# Levers for the stairs (embedded {houses(res)} houses)",
+        "",
+        "One FE BC, then PIRLNav finetuning and each lever for the stairs from it "
+        "(experiments/stairs.py says what each changes). Success on "
+        f"{first} val, on M val, and on {res['cross_episodes']} M val episodes whose nearest "
+        "goal is on another storey than the start (`goal_floor` other); on those, the share "
+        "of episodes in which the agent came to the flight, stepped onto it and reached the "
+        "goal's storey (means over seeds; ± over seeds).",
+        "",
+        *_setup(res),
+        f"| arm | runs | {first} val success (%) | M cross-storey success (%) | approached the "
+        "flight | stepped on it | reached the goal's storey |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    for r in res["rows"]:
+        st = r["stairs"]
+        lines.append(
+            f"| {r['method']} | {r['runs']} | {_pm(r, 'success')} | {_pm(r['cross'], 'success')} "
+            f"| {pct(mean(st, 'approached'))} | {pct(mean(st, 'attempted'))} | "
+            f"{pct(mean(st, 'reached'))} |"
+        )
+    lines += [
+        "",
+        "## On M's cross-storey val episodes, paired against the baseline",
+        "",
+        to_markdown(res["cross_paired"]),
+        "",
+    ]
+    return lines
+
+
 def _gains(res: dict, title: str) -> list[str]:
     """A section of RL's paired gains over its own BC on the val episodes (earlier
     results.json have none)."""
@@ -593,7 +633,8 @@ def _presets(res: dict) -> list[str]:
 
 def write(root: Path, res: dict) -> None:
     """report.md and results.json of one experiment."""
-    body = {"table2": _table2, "sources": _sources, "scaling": _scaling}[res["experiment"]](res)
+    bodies = {"table2": _table2, "sources": _sources, "scaling": _scaling, "stairs": _stairs}
+    body = bodies[res["experiment"]](res)
     write_text_atomic(root / "report.md", "\n".join([*body, *_presets(res), *_footer(res)]))
     write_text_atomic(root / "results.json", json.dumps(res, indent=1))
 
