@@ -148,3 +148,17 @@ def test_an_old_spelling_sets_its_field_only_when_given(tmp_path):
     args = build_parser().parse_args(["dagger", "--resume", "--config", str(path)])
     cfg = config_from_args(args)
     assert (cfg.init, cfg.beta) == ("/runs/bc", 0.25)
+
+
+def test_a_toml_config_sets_the_same_fields(tmp_path, capsys):
+    path = tmp_path / "rl.toml"
+    path.write_text('recipe = "vpt"\ngamma = 0.995\nnum_envs = 8\nnormalize_advantage = true\n')
+    cfg = config_from_args(
+        build_parser().parse_args(["finetune", "--from", "b.pt", "--config", str(path)])
+    )
+    assert (cfg.recipe, cfg.gamma, cfg.num_envs, cfg.normalize_advantage) == ("vpt", 0.995, 8, True)
+    path.write_text("gamma = \n")
+    with pytest.raises(SystemExit) as exc:
+        main(["ppo", "--config", str(path)])
+    err = capsys.readouterr().err.strip()
+    assert exc.value.code == 2 and "not TOML" in err and str(path) in err

@@ -18,6 +18,7 @@ import dataclasses
 import inspect
 import json
 import textwrap
+import tomllib
 import types
 import typing
 from pathlib import Path
@@ -126,19 +127,23 @@ def add_config_flags(
         "--config",
         default=None,
         metavar="FILE",
-        help=f"JSON object of {cls.__name__} fields (e.g. a run's config.json) read "
-        "before the flags, which override it",
+        help=f"{cls.__name__} fields from a TOML file (.toml) or a JSON object (e.g. a run's "
+        "config.json), read before the flags, which override it",
     )
     parser.set_defaults(config_class=cls, config_fields=tuple(names), config_fixed=fixed or {})
 
 
 def read_config_file(cls, path: str | Path, command: str | None = None) -> dict:
-    """The fields a JSON config file sets: ValueError naming the file and the first bad key."""
+    """The fields a config file sets, TOML (.toml) or JSON (anything else, e.g. a run's
+    config.json): ValueError naming the file and the first bad key."""
     path = Path(path)
+    text = path.read_text()
     try:
-        data = json.loads(path.read_text())
+        data = tomllib.loads(text) if path.suffix == ".toml" else json.loads(text)
     except json.JSONDecodeError as err:
         raise ValueError(f"{path}: not JSON ({err})") from None
+    except tomllib.TOMLDecodeError as err:
+        raise ValueError(f"{path}: not TOML ({err})") from None
     if not isinstance(data, dict):
         raise ValueError(f"{path}: expected a JSON object of {cls.__name__} fields")
     run_record = "command" in data
