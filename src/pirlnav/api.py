@@ -330,14 +330,14 @@ def storey_changing_demos(
     """The demos of a dataset that end on another storey than they start (the climbs and
     descents of M houses) as a dataset of their own in `out`: for `finetune` with the `dapg`
     recipe, a BC loss on the stairs during RL. ValueError when `out` is the dataset itself."""
-    from pirlnav.experts.demos import load_demos, write_storey_changing_demos
+    from pirlnav.experts.demos import demo_meta, load_demos, write_storey_changing_demos
 
     src, dst = Path(demos), Path(out)
     load_demos(src)  # one line naming the file if it is not a dataset
     if dst.resolve() == src.resolve():
-        raise ValueError("the storey-changing demos need another folder than the dataset")
+        raise ValueError(f"{dst}: the storey-changing demos need another folder than the dataset")
     write_storey_changing_demos(src, dst, houses_dir(data_dir))
-    return DemosResult(dst, load_demos(dst).meta)
+    return DemosResult(dst, demo_meta(dst))
 
 
 def _paths(paths: PathLike | Sequence[PathLike]) -> PathLike | list[PathLike]:

@@ -293,8 +293,6 @@ def cmd_demos(args) -> None:
                 "demos stairs data/demos/v2/fe/M/train --out data/demos/v2/fe/"
                 "M/train-stairs"
             )
-        if Path(args.out).resolve() == Path(args.path).resolve():
-            raise UsageError("--out must be another folder than the dataset")
         r = storey_changing_demos(args.path, args.out, data_dir=args.data_dir)
         print(f"{r.meta['demos']} demos of {args.path} change storey -> {r.path}")
         return

@@ -62,16 +62,28 @@ def field_docs(cls) -> dict[str, str]:
     return docs
 
 
-def field_kind(cls, name: str) -> tuple[type, bool]:
-    """(scalar type, None allowed) of a field: int, float, str or bool, from its annotation."""
-    hint = typing.get_type_hints(cls)[name]
-    args = typing.get_args(hint)
-    if typing.get_origin(hint) in (typing.Union, types.UnionType):
-        kinds = [a for a in args if a is not type(None)]
-        if len(kinds) != 1:
-            raise TypeError(f"{cls.__name__}.{name}: no flag for the union {hint}")
-        return kinds[0], type(None) in args
-    return hint, False
+def field_kinds(cls) -> dict[str, tuple[type, bool]]:
+    """{field: (type, None allowed)} of a dataclass, from its annotations (`X | None` gives X)."""
+    out = {}
+    for name, hint in typing.get_type_hints(cls).items():
+        args = typing.get_args(hint)
+        if typing.get_origin(hint) in (typing.Union, types.UnionType):
+            kinds = [a for a in args if a is not type(None)]
+            if len(kinds) != 1:
+                raise TypeError(f"{cls.__name__}.{name}: no flag for the union {hint}")
+            out[name] = kinds[0], type(None) in args
+        else:
+            out[name] = hint, False
+    return out
+
+
+def _fits(value, kind: type, optional: bool) -> bool:
+    """Whether a config file's value suits a field (an int for a float; no bool for a number)."""
+    if value is None:
+        return optional
+    if isinstance(value, bool):
+        return kind is bool
+    return isinstance(value, kind) or (kind is float and isinstance(value, int))
 
 
 def field_defaults(cls) -> dict:
@@ -98,19 +110,17 @@ def add_config_flags(
     cls,
     *,
     exclude: tuple[str, ...] = (),
-    helps: dict[str, str] | None = None,
     choices: dict[str, typing.Sequence] | None = None,
     fixed: dict | None = None,
 ) -> None:
-    """A flag for every field of `cls` but `exclude`, and `--config FILE`. `helps` replaces a
-    field's docstring where the command says it better; `choices` limits a field's values;
-    `fixed` are values the command sets, with no flag (e.g. `ppo`'s recipe)."""
-    docs, defaults = field_docs(cls), field_defaults(cls)
+    """A flag for every field of `cls` but `exclude`, and `--config FILE`. `choices` limits a
+    field's values; `fixed` are values the command sets, with no flag (e.g. `ppo`'s recipe)."""
+    docs, defaults, kinds = field_docs(cls), field_defaults(cls), field_kinds(cls)
     names = [f.name for f in dataclasses.fields(cls) if f.name not in exclude]
     group = parser.add_argument_group(f"settings ({cls.__name__} fields)")
     for name in names:
-        kind, _ = field_kind(cls, name)
-        text = _help((helps or {}).get(name) or docs.get(name, ""), defaults.get(name))
+        kind, _ = kinds[name]
+        text = _help(docs.get(name, ""), defaults.get(name))
         options = dict(dest=name, default=argparse.SUPPRESS, help=text)
         if kind is bool:
             options["action"] = argparse.BooleanOptionalAction
@@ -149,21 +159,15 @@ def read_config_file(cls, path: str | Path, command: str | None = None) -> dict:
     run_record = "command" in data
     if run_record and command and data["command"] != command:
         raise ValueError(f"{path}: the config of a `{data['command']}` run, not of `{command}`")
-    known = {f.name for f in dataclasses.fields(cls)}
+    kinds = field_kinds(cls)
     out = {}
     for key, value in data.items():
-        if key not in known:
+        if key not in kinds:
             if run_record and key in RUN_RECORD_KEYS:
                 continue
             raise ValueError(f"{path}: {key!r} is not a {cls.__name__} field")
-        kind, optional = field_kind(cls, key)
-        ok = (value is None and optional) or (
-            isinstance(value, kind)
-            or (kind is float and isinstance(value, int) and not isinstance(value, bool))
-        )
-        if kind is int and isinstance(value, bool):
-            ok = False
-        if not ok:
+        kind, optional = kinds[key]
+        if not _fits(value, kind, optional):
             raise ValueError(
                 f"{path}: {key} must be {'null or ' if optional else ''}a {kind.__name__}, "
                 f"got {value!r}"

@@ -7,7 +7,7 @@ from __future__ import annotations
 import json
 import math
 import shutil
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from pirlnav import api
@@ -114,13 +114,6 @@ SCALES = {
                            critic_until=0.34, warmup_until=0.67,
                            val_houses=2, val_per_house=2, eval_episodes=2,
                            train_eval_episodes=2, bc_keeps=3, envs=4, rl_envs=4),
-    # tiny on S and M houses: for the tests of experiments that need M's stairs (stairs)
-    "tiny-sm": ReproduceScale(demos=8, demos_per_house=6, rl_houses=2, scaling_demos=(4, 8),
-                              bc_steps=4 * 64 * 3, rl_steps=4 * 64 * 3, seeds=1,
-                              critic_until=0.34, warmup_until=0.67,
-                              val_houses=2, val_per_house=2, eval_episodes=2,
-                              train_eval_episodes=2, bc_keeps=3, envs=4, rl_envs=4,
-                              presets=("S", "M")),
     # The quickstart's `large` agent on S and M houses (issue 10): its demos, BC and RL
     # sizes per preset, with 1M-step RL runs so that table2's 18 fit: 2.3 h measured with
     # the demos made (2026-12-16; sources and scaling take longer; the time-left line says).
@@ -129,6 +122,8 @@ SCALES = {
                             scaling_demos=(750, 1500, 3000)),
 }
 # fmt: on
+SCALES["tiny-sm"] = replace(SCALES["tiny"], presets=("S", "M"))
+"""tiny on S and M houses: for the tests of experiments that need M's stairs (stairs)."""
 
 
 RATES = {"demo-fe": 0.1, "demo-sp": 0.055, "bc": 1 / 3700, "rl": 1 / 3900, "eval": 0.07}

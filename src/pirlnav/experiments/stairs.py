@@ -158,30 +158,20 @@ def stairs(p: Pipeline):
             summary = summarise_stairs(stair_episodes(traj, episode_houses(traj, p.data, idx)))
             return summary["all"]
 
-        arms = {"BC → RL (pirlnav)": [ev / run.name for run in runs["pirlnav"]]}
-        cross_arms = {"BC → RL (pirlnav)": [ev / f"{r.name}-M-cross" for r in runs["pirlnav"]]}
-        rows = [
-            {
-                **report.row("BC", "bc", [overall(ev / "bc" / "results.json")]),
-                "cross": report.seed_stats([overall(ev / "bc-M-cross" / "results.json")]),
-                "stairs": [on_stairs(ev / "bc-M-cross")],
-            }
-        ]
-        for lever, seed_runs in runs.items():
-            name = "BC → RL (pirlnav)" if lever == "pirlnav" else f"lever: {lever}"
-            if lever != "pirlnav":
-                arms[name] = [ev / run.name for run in seed_runs]
-                cross_arms[name] = [ev / f"{r.name}-M-cross" for r in seed_runs]
+        def row(name: str, key: str, seed_runs: list) -> dict:
             folders = [ev / f"{r.name}-M-cross" for r in seed_runs]
-            rows.append(
-                {
-                    **report.row(
-                        name, lever, [overall(ev / r.name / "results.json") for r in seed_runs]
-                    ),
-                    "cross": report.seed_stats([overall(f / "results.json") for f in folders]),
-                    "stairs": [on_stairs(f) for f in folders],
-                }
-            )
+            evals = [overall(ev / r.name / "results.json") for r in seed_runs]
+            return {
+                **report.row(name, key, evals),
+                "cross": report.seed_stats([overall(f / "results.json") for f in folders]),
+                "stairs": [on_stairs(f) for f in folders],
+            }
+
+        names = {lever: f"lever: {lever}" for lever in LEVERS} | {"pirlnav": "BC → RL (pirlnav)"}
+        rows = [row("BC", "bc", [bc])] + [row(names[k], k, v) for k, v in runs.items()]
+        # the baseline first (LEVERS' order): every lever is paired against it
+        arms = {names[k]: [ev / r.name for r in v] for k, v in runs.items()}
+        cross_arms = {names[k]: [ev / f"{r.name}-M-cross" for r in v] for k, v in runs.items()}
         return {
             "rows": rows,
             "cross_paired": compare(cross_arms),
