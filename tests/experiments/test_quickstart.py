@@ -289,7 +289,7 @@ def test_two_presets_train_together_and_report_each(tmp_path, monkeypatch, capsy
     assert "Cite as: pirlnav-objectnav v2, S test, " in report
     assert results["sizes"]["demos"] == 2 * tiny.demos
     out = capsys.readouterr().out
-    assert "M test episodes" in out and "first 12 FE demos of S" in out
+    assert "test episodes of S, M" in out and "first 12 FE demos in S houses" in out
 
 
 def test_a_second_seed_trains_beside_the_first_on_the_same_data(tmp_path, capsys):

@@ -357,7 +357,7 @@ def bc_in_pieces(data, scale: str):
     new invocation builds)."""
     from pirlnav.experiments.pipeline import Pipeline
 
-    p = Pipeline("killed", scale, data, 1, data / "out" / f"killed-{scale}")
+    p = Pipeline.reproduce("killed", scale, data, 1, data / "out" / f"killed-{scale}")
     p.bc(p.runs / "bc", data / "demos/v2/fe/S/train", keeps=3)
     return p.runs / "bc", p.stages[0]
 
@@ -447,7 +447,7 @@ def test_a_scales_semantic_loss_reaches_its_bc_run(data, table2, monkeypatch):
     from pirlnav.experiments import pipeline as rp
 
     monkeypatch.setitem(rp.SCALES, "tiny-aux", replace(SCALES["tiny"], semantic_aux=2.0))
-    p = rp.Pipeline("table2", "tiny-aux", data, 1, data / "out" / "aux")
+    p = rp.Pipeline.reproduce("table2", "tiny-aux", data, 1, data / "out" / "aux")
     p.bc(p.runs / "bc", data / "demos/v2/fe/S/train")
     assert not p.stages[0].done()
     p.stages[0].run()

@@ -26,6 +26,7 @@ def reproduce_failures(
     from pirlnav.evaluate.failures_report import failures_report
     from pirlnav.experiments import quickstart as qs
     from pirlnav.experiments import reproduce_report as report
+    from pirlnav.experiments.pipeline import eval_name
 
     if scale not in qs.SCALES:
         raise ValueError(
@@ -39,7 +40,7 @@ def reproduce_failures(
     for h in presets:
         suffix = f" ({h})" if len(presets) > 1 else ""
         for label, policy in (("BC", "bc"), ("BC -> RL", "pirlnav")):
-            folders[label + suffix] = quick / qs.eval_name(policy, h, presets)
+            folders[label + suffix] = quick / eval_name(policy, h, presets)
     command = (
         f"pirlnav quickstart --data-dir {data}"
         + (f" --scale {scale}" if scale != "default" else "")

@@ -1,6 +1,7 @@
-"""The reproduce experiments' pipeline: their scales, the stage estimates, and `Pipeline`, which
-builds an experiment's cached stages (episodes, demos, BC, RL, evaluations), each one call of
-`pirlnav.api`; table2.py, sources.py and scaling.py each use it for one experiment."""
+"""The experiments' pipeline: the reproduce scales, the stage estimates by stage kind, and
+`Pipeline`, which builds an experiment's cached stages (episodes, demos, BC, RL, evaluations),
+each one call of `pirlnav.api`. The quickstart (quickstart.py) is one use of it, and each
+reproduce experiment (table2.py, sources.py, scaling.py, stairs.py) another."""
 
 from __future__ import annotations
 
@@ -12,7 +13,6 @@ from pathlib import Path
 
 from pirlnav import api
 from pirlnav.atomic import atomic_path, write_text_atomic
-from pirlnav.experiments.quickstart import eval_name
 from pirlnav.experiments.stages import (
     Call,
     FirstDemos,
@@ -23,6 +23,7 @@ from pirlnav.experiments.stages import (
     last_step,
     one_or_all,
     output_done,
+    plan_stages,
     run_output_stage,
     run_stages,
     run_training,
@@ -31,6 +32,7 @@ from pirlnav.experiments.stages import (
     train_done,
     trained_fraction,
 )
+from pirlnav.experts.demos import demo_meta
 from pirlnav.layout import (
     checkpoint_file,
     demos_dir,
@@ -126,7 +128,18 @@ SCALES["tiny-sm"] = replace(SCALES["tiny"], presets=("S", "M"))
 """tiny on S and M houses: for the tests of experiments that need M's stairs (stairs)."""
 
 
-RATES = {"demo-fe": 0.1, "demo-sp": 0.055, "bc": 1 / 3700, "rl": 1 / 3900, "eval": 0.07}
+RATES = {
+    "episodes": 45.0,
+    "demo-fe": 0.1,
+    "demo-sp": 0.055,
+    "bc": 1 / 3700,
+    "rl": 1 / 3900,
+    "eval": 0.07,
+}
+"""Seconds per unit of each stage kind on the 2-core machine, for the time-left display (which
+rescales them by the pace of finished stages of the same kind): `episodes` per preset's houses
+and episodes, `demo-*` per demo, `bc` and `rl` per env step, `eval` per episode and preset.
+Demos and episodes in M houses cost more (PRESET_COST)."""
 
 
 OVERHEAD_S = 1.0
@@ -135,7 +148,8 @@ OVERHEAD_S = 1.0
 PRESET_COST = {"S": 1.0, "M": 2.5}
 """Cost of a demo or an episode in a preset's houses against S's (FE demos on M took 2.5x S's
 time per demo, 2026-12-16: 1,500 of each, and 3,000 of each in the large quickstart with its
-pauses taken out); presets not measured count as M."""
+pauses taken out); presets not measured count as M. Evaluation takes about as long on M as on
+S (1,000 test episodes: 121-137 s on S, 144-152 s on M, 2026-12-21), so it is not weighted."""
 
 
 def preset_cost(preset: str) -> float:
@@ -143,33 +157,66 @@ def preset_cost(preset: str) -> float:
 
 
 class Pipeline:
-    """The stages of one experiment and the API calls they make."""
+    """The stages of one experiment and the API calls they make: its runs under `runs`, its
+    episodes in DATA/episodes/BENCHMARK/PRESET/EPISODES_TAG/SPLIT, its estimates from `rates`
+    (seconds per unit, by stage kind: RATES). `subset`: how an evaluation picks fewer episodes
+    than its file has (api.evaluate's `subset`)."""
 
     def __init__(
-        self, experiment: str, scale: str, data: Path, seeds: int, root: Path, benchmark: str = "v2"
+        self,
+        label: str,
+        sc,
+        data: Path,
+        runs: Path,
+        episodes_tag: str,
+        *,
+        seeds: int = 1,
+        root: Path | None = None,
+        benchmark: str = "v2",
+        splits: tuple[str, ...] = ("train", "val"),
+        rates: dict[str, float] = RATES,
+        subset: str = "houses",
     ):
-        self.experiment, self.data, self.sc, self.seeds = experiment, data, SCALES[scale], seeds
-        self.root, self.benchmark = root, benchmark
-        # Runs, evaluations and episodes are per scale and benchmark, so they never mix in one
-        # data folder (the default benchmark's runs in SCALE, another's in SCALE-BENCHMARK).
-        self.runs = (
-            run_dir(data, "reproduce")
-            / experiment
-            / (scale if benchmark == "v2" else f"{scale}-{benchmark}")
-        )
+        self.label, self.data, self.sc, self.seeds = label, data, sc, seeds
+        self.runs, self.root, self.benchmark = runs, root or runs, benchmark
+        self.rates, self.subset = rates, subset
         self.evals = self.runs / "evals"
-        self.presets = self.sc.presets
+        self.presets = sc.presets
         self.episode_dirs = {
-            (h, split): episodes_dir(data, h, f"reproduce-{scale}/{split}", benchmark)
+            (h, split): episodes_dir(data, h, f"{episodes_tag}/{split}", benchmark)
             for h in self.presets
-            for split in ("train", "val")
+            for split in splits
         }
-        sc = self.sc
         self.d = {"data_dir": str(data)}
         self.b = {"benchmark": benchmark}
         self.stages: list[Stage] = []
         self.train_houses = sc.rl_houses
         """Houses of the RL training episodes (20 each)."""
+
+    @classmethod
+    def reproduce(
+        cls, experiment: str, scale: str, data: Path, seeds: int, root: Path, benchmark: str = "v2"
+    ) -> Pipeline:
+        """The pipeline of `pirlnav reproduce EXPERIMENT`. Runs, evaluations and episodes are per
+        scale and benchmark, so they never mix in one data folder (the default benchmark's runs
+        in SCALE, another's in SCALE-BENCHMARK); v1 evaluates a file's first episodes, as its
+        documented results did."""
+        tag = scale if benchmark == "v2" else f"{scale}-{benchmark}"
+        return cls(
+            f"reproduce {experiment}",
+            SCALES[scale],
+            data,
+            run_dir(data, "reproduce") / experiment / tag,
+            f"reproduce-{scale}",
+            seeds=seeds,
+            root=root,
+            benchmark=benchmark,
+            subset="first" if benchmark == "v1" else "houses",
+        )
+
+    def estimate(self, kind: str, units: float) -> float:
+        """Seconds of `units` of a stage kind's work (RATES)."""
+        return self.rates[kind] * units
 
     def add(
         self, name: str, estimate: float, done, run, twin=None, progress=None, kind: str = ""
@@ -185,17 +232,23 @@ class Pipeline:
         return f" in {h} houses" if len(self.presets) > 1 else ""
 
     def episodes(self) -> None:
+        """One stage making every preset's episodes of every split: val and test with the
+        scale's sizes (None: the benchmark's full split), train of `train_houses` houses."""
         ep, sc = self.episode_dirs, self.sc
-        houses = {"val": sc.val_houses, "train": self.train_houses}
-        per_house = {"val": sc.val_per_house, "train": 20}
+
+        def size(split: str) -> tuple:
+            if split == "train":
+                return self.train_houses, 20
+            return sc.val_houses, sc.val_per_house
+
         calls = {
             (h, split): Call(
                 api.make_episodes,
                 {
                     "split": split,
                     "preset": h,
-                    "houses": houses[split],
-                    "per_house": per_house[split],
+                    "houses": size(split)[0],
+                    "per_house": size(split)[1],
                     "out": str(ep[h, split]),
                     **self.d,
                     **self.b,
@@ -212,29 +265,36 @@ class Pipeline:
                 if not done(k):
                     run_output_stage(ep[k], calls[k])
 
-        # the quickstart's same episodes: 55 s for S, 150 s for S and M (2026-12-16)
         self.add(
             "houses and episodes",
-            45 * sum(map(preset_cost, self.presets)),
+            self.estimate("episodes", sum(map(preset_cost, self.presets))),
             lambda: all(map(done, ep)),
             run,
+            kind="episodes",
         )
 
     def demos(self, source: str, n: int) -> None:
         """Make the source's dataset of every preset hold at least `n` demos."""
+        per_house = self.sc.demos_per_house
+
+        def done(folder: Path) -> bool:  # collect_demos refuses a folder of another per_house
+            return (
+                demo_count(folder) >= n and demo_meta(folder).get("episodes_per_house") == per_house
+            )
+
         for h in self.presets:
             folder = demos_dir(self.data, source, h, "train", self.benchmark)
             self.add(
                 f"{n} {source.upper()} demonstrations{self.where(h)}",
-                RATES[f"demo-{source}"] * n * preset_cost(h),
-                lambda folder=folder: demo_count(folder) >= n,
+                self.estimate(f"demo-{source}", n * preset_cost(h)),
+                lambda folder=folder: done(folder),
                 Call(
                     api.collect_demos,
                     {
                         "source": source,
                         "preset": h,
                         "num": n,
-                        "per_house": self.sc.demos_per_house,
+                        "per_house": per_house,
                         "envs": 2 * self.sc.envs,
                         **self.d,
                         **self.b,
@@ -254,21 +314,22 @@ class Pipeline:
         return one_or_all(firsts)
 
     # -- training --------------------------------------------------------------------------
-    def bc(self, run: Path, demos, keeps: int = 1) -> None:
+    def bc(self, run: Path, demos, keeps: int = 1, seed: int = 0) -> None:
         """BC for bc_steps; with keeps > 1 it runs in `keeps` resumed pieces of one schedule
         (the hidden --max-updates) and keeps the checkpoint after each as ckpt-STEP.pt."""
+        from pirlnav.learn.configs import BCConfig
+
         sc = self.sc
         spu = sc.envs * 64
         _, chunk = bc_pieces(sc, keeps)
-        every = 10 if chunk % 10 == 0 else chunk  # last.pt must land on every piece's end
+        # last.pt must land on every piece's end (one piece: the usual every 10 updates)
+        every = 10 if keeps == 1 or chunk % 10 == 0 else chunk
 
         def keep(step: int) -> None:  # the last piece keeps its own ckpt-STEP.pt
             kept = kept_checkpoint(run, step)
             if 0 < step < sc.bc_steps and (step // spu) % chunk == 0 and not kept.exists():
                 with atomic_path(kept) as tmp:
                     shutil.copyfile(last_checkpoint(run), tmp)
-
-        from pirlnav.learn.configs import BCConfig
 
         # the demo folder (a FirstDemos) is resolved when the call's key is taken or it runs
         call = Call(
@@ -282,13 +343,18 @@ class Pipeline:
                     num_envs=sc.envs,
                     checkpoint_every=every,
                     semantic_aux=sc.semantic_aux,
+                    seed=seed,
                 ),
             },
         )
 
+        call.kwargs["cfg"].validate()  # a bad setting fails now, not after the demos' stages
+
         def go():
-            if keeps == 1 and adopt_twin(run, call, sc.bc_steps, runs_dir(self.data)):
-                return True  # the same BC finished elsewhere (the quickstart's, another one's)
+            if keeps == 1:  # the same BC finished elsewhere (the quickstart's, another one's)
+                return adopt_twin(run, call, sc.bc_steps, runs_dir(self.data)) or run_training(
+                    run, call
+                )
             # a run made otherwise is set aside by the first run_training: nothing of it kept;
             # steps are the checkpoint's, which a resume goes on from (`last_step`)
             step = last_step(run) if stamp_matches(run, stage_key(call)) else 0
@@ -306,7 +372,7 @@ class Pipeline:
 
         self.add(
             f"BC {self.rel(run)}, {sc.bc_steps:,} steps",
-            RATES["bc"] * sc.bc_steps,
+            self.estimate("bc", sc.bc_steps),
             lambda: train_done(run, call, sc.bc_steps),
             go,
             twin,
@@ -372,9 +438,10 @@ class Pipeline:
         """A stage: RL finetuning of `init` with a recipe (`change`: finetune_call's
         overrides and extra_episodes)."""
         sc = self.sc
+        self.finetune_call(run, init, recipe, seed, **change).kwargs["cfg"].validate()
         self.add(
             f"RL {self.rel(run)} ({recipe}, seed {seed}), {sc.rl_steps:,} steps",
-            RATES["rl"] * sc.rl_steps,
+            self.estimate("rl", sc.rl_steps),
             lambda: self.finetune_done(run, init, recipe, seed, **change),
             lambda: self.run_finetune(run, init, recipe, seed, **change),
             lambda: self.finetune_twin(run, init, recipe, seed, **change),
@@ -386,72 +453,103 @@ class Pipeline:
 
     def at(self, out: Path, h: str) -> Path:
         """An evaluation folder on preset h's episodes: `out` itself for the first preset,
-        OUT-H for the others (the quickstart's rule, `eval_name`)."""
-        return Path(out).with_name(eval_name(Path(out).name, h, self.presets))
+        OUT-H for the others, with a -test suffix kept last (OUT-H-test; `eval_name`)."""
+        out = Path(out)
+        base, test = (out.name[:-5], "test") if out.name.endswith("-test") else (out.name, "val")
+        return out.with_name(eval_name(base, h, self.presets, test))
 
-    def eval_call(self, out: Path, target, split: str, episodes: int | None, h: str) -> Call:
-        """`api.evaluate` of a run folder or checkpoint into `out` on preset h's episodes."""
-        n = episodes or self.sc.eval_episodes
-        # v2 evaluates subsets spread over every house (v1 took the file's first episodes)
-        subset = {} if self.benchmark == "v1" else {"subset": "houses"}
+    def eval_call(
+        self, out: Path, target, split: str, episodes: int | None, h: str, video: int = 0
+    ) -> Call:
+        """`api.evaluate` of a run folder or checkpoint into `out` on preset h's episodes of
+        `split` (the episodes file names the split), `video` GIFs on the first preset."""
+        subset = {} if self.subset == "first" else {"subset": self.subset}
         return Call(
             api.evaluate,
             {
                 "target": str(target),
-                "split": split,
                 "episodes": str(self.episode_dirs[h, split]),
-                "num_episodes": n,
+                "num_episodes": episodes or self.sc.eval_episodes,
                 "envs": self.sc.envs,
                 "sample": True,
+                "video": video if h == self.presets[0] else 0,
                 "out": str(self.at(out, h)),
                 **self.d,
                 **subset,
             },
         )
 
-    def eval_outputs(self, out: Path, target, split: str, episodes: int | None) -> list:
+    def eval_outputs(
+        self, out: Path, target, split: str, episodes: int | None, video: int = 0
+    ) -> list:
         """(folder, call, inputs) of the evaluation on each preset."""
         inputs = (checkpoint_file(target),)
         return [
-            (self.at(out, h), self.eval_call(out, target, split, episodes, h), inputs)
+            (self.at(out, h), self.eval_call(out, target, split, episodes, h, video), inputs)
             for h in self.presets
         ]
 
-    def eval_done(self, out: Path, target, split: str = "val", episodes: int | None = None):
+    def eval_done(
+        self, out: Path, target, split: str = "val", episodes: int | None = None, video: int = 0
+    ) -> bool:
         """results.json exists on every preset, made by this call from the checkpoint as it
         is now."""
-        return all(output_done(*o) for o in self.eval_outputs(out, target, split, episodes))
+        outputs = self.eval_outputs(out, target, split, episodes, video)
+        return all(output_done(*o) for o in outputs)
 
-    def run_eval(self, out: Path, target, split: str = "val", episodes: int | None = None) -> None:
+    def run_eval(
+        self, out: Path, target, split: str = "val", episodes: int | None = None, video: int = 0
+    ) -> None:
         """Evaluate into `out` (and OUT-H), each stamped with the call and the checkpoint."""
-        for o in self.eval_outputs(out, target, split, episodes):
+        for o in self.eval_outputs(out, target, split, episodes, video):
             if not output_done(*o):
                 run_output_stage(*o)
 
-    def evaluate(self, out: Path, target, split: str = "val", episodes: int | None = None) -> None:
-        """A stage: evaluation of a run folder or checkpoint into `out`, on every preset."""
+    def evaluate(
+        self,
+        out: Path,
+        target,
+        split: str = "val",
+        episodes: int | None = None,
+        video: int = 0,
+        label: str | None = None,
+    ) -> None:
+        """A stage: evaluation of a run folder or checkpoint into `out` (a name ending in -test
+        for test), on every preset; `label` names it in the stage's line (default: `out`)."""
         n = episodes or self.sc.eval_episodes
         where = f" of {', '.join(self.presets)}" if len(self.presets) > 1 else ""
         self.add(
-            f"evaluate {out.relative_to(self.evals)} on {n} {split} episodes{where}",
+            f"evaluate {label or out.relative_to(self.evals)} on {n} {split} episodes{where}",
             self.eval_estimate(n),
-            lambda: self.eval_done(out, target, split, n),
-            lambda: self.run_eval(out, target, split, n),
+            lambda: self.eval_done(out, target, split, n, video),
+            lambda: self.run_eval(out, target, split, n, video),
             kind="eval",
         )
 
     def eval_estimate(self, episodes: int) -> float:
         """Seconds of an evaluation of `episodes` on every preset."""
-        return RATES["eval"] * episodes * sum(map(preset_cost, self.presets))
+        return self.estimate("eval", episodes * len(self.presets))
+
+    def plan(self) -> float:
+        """Print the stages left and their estimate; run nothing (`stages.plan_stages`)."""
+        return plan_stages(self.stages, self.label)
 
     def execute(self) -> dict[str, float]:
         """Run the stages; seconds per stage, an earlier run's where cached."""
         times_path = self.runs / "stage_seconds.json"
         previous = json.loads(times_path.read_text()) if times_path.exists() else {}
-        seconds = run_stages(self.stages, f"reproduce {self.experiment}")
-        seconds = {k: v or previous.get(k, 0.0) for k, v in seconds.items()}
+        seconds = run_stages(self.stages, self.label)
+        seconds = {k: v or previous.get(k, 0.0) for k, v in seconds.items()}  # cached: earlier
         write_text_atomic(times_path, json.dumps(seconds, indent=1))
         return seconds
+
+
+def eval_name(policy: str, preset: str, presets: tuple[str, ...], split: str = "val") -> str:
+    """The evaluation folder of a policy (bc, pirlnav, a run's name) on a preset's val or test
+    episodes: the first preset's val is the policy's name, as when the quickstart had one
+    preset and one split; other presets add -PRESET, test adds -test."""
+    name = policy if preset == presets[0] else f"{policy}-{preset}"
+    return name if split == "val" else f"{name}-test"
 
 
 def overall(path: Path) -> dict:

@@ -13,51 +13,12 @@ from __future__ import annotations
 
 import json
 import shutil
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from pirlnav.atomic import write_text_atomic
-from pirlnav.experiments.stages import (
-    Call,
-    FirstDemos,
-    Stage,
-    adopt_twin,
-    copyable_twin,
-    demo_count,
-    fmt_seconds,
-    one_or_all,
-    output_done,
-    plan_stages,
-    run_output_stage,
-    run_stages,
-    run_training,
-    train_done,
-    trained_fraction,
-)
-from pirlnav.experts.demos import demo_meta
-
-
-@dataclass(frozen=True)
-class StageSeconds:
-    """Seconds each quickstart stage takes on the 2-core machine, for the time-left display
-    (the running line rescales them by the pace of finished stages of the same kind)."""
-
-    episodes: float
-    """Houses and episodes of every preset."""
-    demos: float
-    """FE demos of one preset."""
-    bc: float
-    rl: float
-    val_bc: float
-    """Evaluation of BC on one preset's val episodes."""
-    val_rl: float
-    test_bc: float
-    """Evaluation of BC on one preset's test episodes."""
-    test_rl: float
-
-    def evaluation(self, policy: str, split: str) -> float:
-        """The estimate of evaluating `policy` (bc or pirlnav) on `split` (val or test)."""
-        return getattr(self, f"{split}_{'bc' if policy == 'bc' else 'rl'}")
+from pirlnav.experiments.pipeline import Pipeline, eval_name
+from pirlnav.experiments.stages import fmt_seconds
 
 
 @dataclass(frozen=True)
@@ -113,24 +74,32 @@ class QuickstartScale:
     """House presets: each gets `demos` FE demos, `rl_houses` RL houses and its own val
     episodes; BC and RL train on all of them together; results.json's `bc` / `pirlnav` are the
     first preset's, `presets` has every one's."""
-    estimates: StageSeconds = StageSeconds(70, 200, 850, 590, 20, 20, 45, 50)
-    """Seconds per stage: v2's run of 2026-12-20 divided by that day's 1.7x slowdown
-    (docs/results.md)."""
+    rates: dict[str, float] = field(
+        default_factory=lambda: {
+            "episodes": 70.0,
+            "demo-fe": 0.13,
+            "bc": 850 / 3e6,
+            "rl": 590 / 2.5e6,
+            "eval": 0.1,
+        }
+    )
+    """Seconds per unit by stage kind (pipeline.RATES's units), for the time-left display:
+    v2's run of 2026-12-20 divided by that day's 1.7x slowdown (docs/results.md)."""
 
 
 SCALES = {
     "default": QuickstartScale(),
     # S and M houses for >= 70% on S val and >= 45% on M val in <= 3 h (issue 10): from an
     # empty folder on 2 cores, 1.75 h, BC 60.0 -> BC -> RL 74.5% on S, 35.5 -> 47.5% on M; seed
-    # 1: 49.5 -> 77.5% and 30.0 -> 54.5% (2026-12-16, docs/results.md). Estimates: seed 0's
-    # stage times (demos: S's and M's mean).
+    # 1: 49.5 -> 77.5% and 30.0 -> 54.5% (2026-12-16, docs/results.md). Rates: seed 0's
+    # stage times.
     "large": QuickstartScale(
         presets=("S", "M"),
         demos=3000,
         bc_steps=10_000_000,
         rl_steps=6_000_000,
         test_episodes=1000,
-        estimates=StageSeconds(200, 800, 2960, 1790, 40, 40, 150, 150),
+        rates={"episodes": 57.0, "demo-fe": 0.15, "bc": 2.96e-4, "rl": 2.98e-4, "eval": 0.15},
     ),
     "tiny": QuickstartScale(
         demos=12,
@@ -145,11 +114,54 @@ SCALES = {
         videos=1,
         envs=4,
         rl_envs=4,
-        estimates=StageSeconds(5, 10, 10, 10, 5, 5, 5, 5),
+        rates={"episodes": 5.0, "demo-fe": 0.8, "bc": 0.013, "rl": 0.013, "eval": 0.8},
     ),
 }
 EVAL_SPLITS = ("val", "test")
 """Splits every policy is evaluated on: val (for choosing) and test (for reporting)."""
+
+
+def quickstart_pipeline(
+    data_dir: str = "data",
+    scale: str = "default",
+    out: str | None = None,
+    seed: int = 0,
+    benchmark: str = "v2",
+) -> Pipeline:
+    """The quickstart's stages: houses and episodes, FE demos, BC, RL with the pirlnav
+    recipe, and the evaluations of BC and BC -> RL on every preset's val and test."""
+    from pirlnav.layout import runs_dir
+    from pirlnav.task.benchmark import get_benchmark
+
+    if scale not in SCALES:
+        raise ValueError(f"unknown quickstart scale {scale!r}; expected one of {', '.join(SCALES)}")
+    sc = SCALES[scale]
+    bench = get_benchmark(benchmark).name
+    data = Path(data_dir)
+    root = Path(out) if out else runs_dir(data) / run_folder(scale, seed, bench)
+    p = Pipeline(
+        "quickstart",
+        sc,
+        data,
+        root,
+        f"quickstart-{scale}",
+        benchmark=bench,
+        splits=("train", *EVAL_SPLITS),
+        rates=sc.rates,
+    )
+    bc_run, rl_run = root / "bc", root / "pirlnav"
+    p.episodes()
+    p.demos("fe", sc.demos)
+    # BC sees exactly the first sc.demos of each dataset, should a larger scale have added more
+    p.bc(bc_run, p.first_demos("fe", sc.demos), seed=seed)
+    p.finetune(rl_run, bc_run, "pirlnav", seed)
+    for split in EVAL_SPLITS:
+        n = sc.eval_episodes if split == "val" else sc.test_episodes
+        for name, run, label in (("bc", bc_run, "BC"), ("pirlnav", rl_run, "BC -> RL")):
+            out_dir = p.evals / eval_name(name, sc.presets[0], sc.presets, split)
+            video = sc.videos if split == "test" else 0
+            p.evaluate(out_dir, run, split, n, video, label=label)
+    return p
 
 
 def quickstart(
@@ -166,199 +178,14 @@ def quickstart(
     same, so two seeds pair over the same val and test episodes with `pirlnav compare`.
     `plan`: print what is left to do and its estimate, run nothing, and return
     {"plan_seconds": ...}."""
-    from pirlnav import api
-    from pirlnav.layout import checkpoint_file, demos_dir, episodes_dir, runs_dir
-    from pirlnav.learn.configs import BCConfig, PPOConfig
-    from pirlnav.task.benchmark import get_benchmark
-
-    if scale not in SCALES:
-        raise ValueError(f"unknown quickstart scale {scale!r}; expected one of {', '.join(SCALES)}")
-    sc = SCALES[scale]
-    bench = get_benchmark(benchmark)
-    data = Path(data_dir)
-    runs = runs_dir(data)
-    root = Path(out) if out else runs / run_folder(scale, seed, bench.name)
-    d = {"data_dir": str(data)}
-    presets, several = sc.presets, len(sc.presets) > 1
-    demos = {h: demos_dir(data, "fe", h, "train", bench.name) for h in presets}
-    # BC sees exactly the first sc.demos of each dataset, should a larger scale have added more
-    first = {h: FirstDemos(demos[h], sc.demos) for h in presets}
-    bc_run, rl_run = root / "bc", root / "pirlnav"
-    runs_rel = lambda p: str(p.relative_to(runs))  # noqa: E731 -- run names
-    ep = {
-        (h, split): episodes_dir(data, h, f"quickstart-{scale}/{split}", bench.name)
-        for h in presets
-        for split in ("train", *EVAL_SPLITS)
-    }
-    b = {"benchmark": bench.name}
-    ep_call = {}
-    for h in presets:
-        for split in EVAL_SPLITS:
-            ep_call[h, split] = Call(
-                api.make_episodes,
-                {
-                    "split": split,
-                    "preset": h,
-                    "houses": sc.val_houses,
-                    "per_house": sc.val_per_house,
-                    "out": str(ep[h, split]),
-                    **d,
-                    **b,
-                },
-            )
-        ep_call[h, "train"] = Call(
-            api.make_episodes,
-            {
-                "split": "train",
-                "preset": h,
-                "houses": sc.rl_houses,
-                "per_house": 20,
-                "out": str(ep[h, "train"]),
-                **d,
-                **b,
-            },
-        )
-    demo_call = {
-        h: Call(
-            api.collect_demos,
-            {
-                "source": "fe",
-                "preset": h,
-                "num": sc.demos,
-                "per_house": sc.demos_per_house,
-                "envs": 2 * sc.envs,
-                **d,
-                **b,
-            },
-        )
-        for h in presets
-    }
-    bc_cfg = BCConfig(
-        total_steps=sc.bc_steps, num_envs=sc.envs, semantic_aux=sc.semantic_aux, seed=seed
-    )
-    bc_call = Call(
-        api.train_bc,
-        {
-            "demos": one_or_all([first[h] for h in presets]),
-            "name": runs_rel(bc_run),
-            **d,
-            "cfg": bc_cfg,
-        },
-    )
-    rl_cfg = PPOConfig(
-        recipe="pirlnav",
-        total_steps=sc.rl_steps,
-        critic_until=sc.critic_until,
-        warmup_until=sc.warmup_until,
-        critic_lr=sc.critic_lr,
-        final_lr=sc.final_lr,
-        entropy_coef=sc.entropy_coef,
-        num_envs=sc.rl_envs,
-        seed=seed,
-    )
-    for cfg in (bc_cfg, rl_cfg):
-        cfg.validate()  # a bad setting fails now, not after the demos' stages
-    rl_call = Call(
-        api.finetune,
-        {
-            "cfg": rl_cfg,
-            "init": str(bc_run),
-            "episodes": one_or_all([str(ep[h, "train"]) for h in presets]),
-            "name": runs_rel(rl_run),
-            **d,
-        },
-    )
-
-    def episodes_done() -> bool:
-        return all(output_done(ep[k], ep_call[k], made=f"{k[1]}.json.gz") for k in ep)
-
-    def episodes():
-        for k in ep:
-            if not output_done(ep[k], ep_call[k], made=f"{k[1]}.json.gz"):
-                run_output_stage(ep[k], ep_call[k])
-
-    def eval_stage(name: str, run: Path, h: str, split: str) -> Stage:
-        out = root / "evals" / eval_name(name, h, presets, split)
-        n = sc.eval_episodes if split == "val" else sc.test_episodes
-        video = sc.videos if h == presets[0] and split == "test" else 0
-        call = Call(
-            api.evaluate,
-            {
-                "target": str(run),
-                "episodes": str(ep[h, split]),
-                "num_episodes": n,
-                "envs": sc.envs,
-                "subset": "houses",
-                "sample": True,
-                "video": video,
-                "out": str(out),
-                **d,
-            },
-        )
-        where = f"{h} {split}" if several else split
-        return Stage(
-            f"evaluate {'BC' if name == 'bc' else 'BC -> RL'} on {n} {where} episodes",
-            sc.estimates.evaluation(name, split),
-            lambda: output_done(out, call, (checkpoint_file(run),)),
-            lambda: run_output_stage(out, call, (checkpoint_file(run),)),
-            kind="eval",
-        )
-
-    def demo_stage(h: str) -> Stage:
-        def done() -> bool:  # collect_demos refuses a folder of another --per-house
-            return (
-                demo_count(demos[h]) >= sc.demos
-                and demo_meta(demos[h]).get("episodes_per_house") == sc.demos_per_house
-            )
-
-        where = f" in {h} houses" if several else ""
-        return Stage(
-            f"{sc.demos} FE demonstrations{where}",
-            sc.estimates.demos,
-            done,
-            demo_call[h],
-            kind="demo-fe",
-        )
-
-    stages = [
-        Stage("houses and episodes", sc.estimates.episodes, episodes_done, episodes),
-        *[demo_stage(h) for h in presets],
-        *[
-            first[h].stage(f"first {sc.demos} FE demos" + (f" of {h}" if several else ""))
-            for h in presets
-        ],
-        Stage(
-            f"BC, {sc.bc_steps:,} steps",
-            sc.estimates.bc,
-            lambda: train_done(bc_run, bc_call, sc.bc_steps),
-            lambda: adopt_twin(bc_run, bc_call, sc.bc_steps, runs) or run_training(bc_run, bc_call),
-            twin=lambda: copyable_twin(bc_run, bc_call, sc.bc_steps, runs),
-            progress=lambda: trained_fraction(bc_run, bc_call, sc.bc_steps),
-            kind="bc",
-        ),
-        Stage(
-            f"RL finetuning (pirlnav), {sc.rl_steps:,} steps",
-            sc.estimates.rl,
-            lambda: train_done(rl_run, rl_call, sc.rl_steps),
-            lambda: run_training(rl_run, rl_call),
-            progress=lambda: trained_fraction(rl_run, rl_call, sc.rl_steps),
-            kind="rl",
-        ),
-        *[
-            eval_stage(name, run, h, split)
-            for split in EVAL_SPLITS
-            for h in presets
-            for name, run in (("bc", bc_run), ("pirlnav", rl_run))
-        ],
-    ]
+    p = quickstart_pipeline(data_dir, scale, out, seed, benchmark)
     if plan:
-        return {"plan_seconds": plan_stages(stages, "quickstart")}
-    times_path = root / "stage_seconds.json"
-    previous = json.loads(times_path.read_text()) if times_path.exists() else {}
-    seconds = run_stages(stages, "quickstart")
-    seconds = {k: v or previous.get(k, 0.0) for k, v in seconds.items()}  # cached: earlier time
-    write_text_atomic(times_path, json.dumps(seconds, indent=1))
-    results = write_report(root, bc_run, rl_run, seconds, scale, presets, bench.name)
+        return {"plan_seconds": p.plan()}
+    seconds = p.execute()
+    root = p.root
+    results = write_report(
+        root, root / "bc", root / "pirlnav", seconds, scale, p.presets, p.benchmark
+    )
     for h, r in results["presets"].items():
         t = r["test"]
         print(
@@ -378,14 +205,6 @@ def run_folder(scale: str, seed: int = 0, benchmark: str = "v2") -> str:
     name = "quickstart" if scale == "default" else f"quickstart-{scale}"
     name += "" if benchmark == "v2" else f"-{benchmark}"
     return name if seed == 0 else f"{name}-seed{seed}"
-
-
-def eval_name(policy: str, preset: str, presets: tuple[str, ...], split: str = "val") -> str:
-    """The evaluation folder of a policy (bc, pirlnav) on a preset's val or test episodes:
-    the first preset's val is the policy's name, as when the quickstart had one preset and one
-    split; other presets add -PRESET, test adds -test."""
-    name = policy if preset == presets[0] else f"{policy}-{preset}"
-    return name if split == "val" else f"{name}-test"
 
 
 def _overall(path: Path) -> dict:

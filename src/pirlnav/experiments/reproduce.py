@@ -31,9 +31,6 @@ from pirlnav.experiments.failures import reproduce_failures
 from pirlnav.experiments.pipeline import SCALES, Pipeline, other_presets
 from pirlnav.experiments.scaling import scaling
 from pirlnav.experiments.sources import sources
-from pirlnav.experiments.stages import (
-    plan_stages,
-)
 from pirlnav.experiments.stairs import stairs
 from pirlnav.experiments.table2 import table2
 from pirlnav.layout import (
@@ -84,12 +81,12 @@ def reproduce(
         raise ValueError(f"--seeds must be at least 1, got {n_seeds}")
     data = Path(data_dir)
     root = Path(out) if out else reproduce_dir(data, experiment)
-    p = Pipeline(experiment, scale, data, n_seeds, root, get_benchmark(benchmark).name)
+    p = Pipeline.reproduce(experiment, scale, data, n_seeds, root, get_benchmark(benchmark).name)
     p.episodes()
     build = {"table2": table2, "sources": sources, "scaling": scaling, "stairs": stairs}
     finish = build[experiment](p)
     if plan:
-        return {"plan_seconds": plan_stages(p.stages, f"reproduce {experiment}")}
+        return {"plan_seconds": p.plan()}
     seconds = p.execute()
     results = finish()
     arms, gains = results.pop("arms"), results.pop("gain_pairs", ())

@@ -6,7 +6,6 @@ from __future__ import annotations
 from pathlib import Path
 
 from pirlnav.experiments.pipeline import (
-    RATES,
     SOURCES,
     Pipeline,
     chunk_steps,
@@ -136,7 +135,7 @@ def sources(p: Pipeline):
             p.add(
                 f"RL (pirlnav, seed {s}) from the {src.upper()} BC checkpoint nearest the "
                 "common train success",
-                RATES["rl"] * sc.rl_steps,
+                p.estimate("rl", sc.rl_steps),
                 rl_done,
                 rl_go,
                 kind="rl",
