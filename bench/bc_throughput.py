@@ -55,7 +55,10 @@ def main() -> None:
     demos = load_demos(folder)
     houses = load_houses(demos.episodes, Path(args.data_dir) / "houses")
     cfg = BCConfig(
-        preset=args.preset, num_envs=args.envs, total_steps=10**9, semantic_aux=args.semantic_aux
+        policy_preset=args.preset,
+        num_envs=args.envs,
+        total_steps=10**9,
+        semantic_aux=args.semantic_aux,
     )
     root = Path(args.data_dir) / "frames"
     t0 = time.perf_counter()

@@ -43,7 +43,9 @@ def main() -> None:
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     torch.set_num_threads(2)
-    folder = api.episodes_or_default(None, data_dir=args.data_dir, preset=args.preset, split="val")
+    folder = api.episodes_or_default(
+        None, data_dir=args.data_dir, house_preset=args.preset, split="val"
+    )
     with tempfile.TemporaryDirectory() as tmp:
         target = args.checkpoint
         if target is None:

@@ -63,7 +63,9 @@ def bc_throughput(
     from pirlnav.learn.bc import BCTrainer
     from pirlnav.learn.configs import BCConfig
 
-    cfg = BCConfig(preset=preset, num_envs=envs, total_steps=10**9, device=str(device), amp=amp)
+    cfg = BCConfig(
+        policy_preset=preset, num_envs=envs, total_steps=10**9, device=str(device), amp=amp
+    )
     tr = BCTrainer(cfg, demos, houses)
     for _ in range(2):
         tr.learn(tr.collect())
@@ -92,7 +94,7 @@ def ppo_throughput(
 
     kw = dict(
         recipe="pirlnav",
-        preset=preset,
+        policy_preset=preset,
         num_envs=envs,
         total_steps=10**9,
         critic_until=0.0,

@@ -71,7 +71,7 @@ def main() -> None:
         policy = ObjectNavPolicy(preset(args.preset))
     cfg = PPOConfig(
         recipe=args.recipe,
-        preset=args.preset,
+        policy_preset=args.preset,
         num_envs=args.envs,
         total_steps=10**9,
         critic_until=0.0,

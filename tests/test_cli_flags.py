@@ -162,3 +162,20 @@ def test_a_toml_config_sets_the_same_fields(tmp_path, capsys):
         main(["ppo", "--config", str(path)])
     err = capsys.readouterr().err.strip()
     assert exc.value.code == 2 and "not TOML" in err and str(path) in err
+
+
+def test_a_run_saved_before_the_preset_rename_keeps_its_policy_preset(tmp_path, capsys):
+    """Runs saved `preset` for what is now `policy_preset`: --config of their config.json and
+    a resume read it as the new field (a dropped key would silently train `tiny`)."""
+    from pirlnav.learn.runs import resumed_config
+
+    record = tmp_path / "config.json"
+    record.write_text(json.dumps({"command": "bc", "demos": "d", "preset": "small", "lr": 3e-4}))
+    args = build_parser().parse_args(["bc", "--demos", "d", "--config", str(record)])
+    cfg = config_from_args(args)
+    assert (cfg.policy_preset, cfg.lr) == ("small", 3e-4)
+    assert "'preset' is now 'policy_preset'" in capsys.readouterr().err
+    resumed = resumed_config(tmp_path, dataclasses.asdict(BCConfig(total_steps=7)))
+    assert (resumed["policy_preset"], resumed["total_steps"]) == ("small", 7)
+    assert "preset" not in resumed
+    assert not hasattr(BCConfig(), "preset") and not hasattr(PPOConfig(), "preset")

@@ -76,7 +76,7 @@ def test_the_recipe_returns_result_objects(recipe):
     saved = json.loads((rl.path / "config.json").read_text())
     assert saved["critic_until"] == 0.25 * rl.steps  # resolved to absolute steps and kept
     assert (ev.path / "results.json").is_file() and 0.0 <= ev.success <= 1.0
-    assert ev.summary.episodes == 2 and (ev.preset, ev.split) == ("S", "val")
+    assert ev.summary.episodes == 2 and (ev.house_preset, ev.split) == ("S", "val")
 
 
 def test_evaluation_labels_come_from_the_episodes_not_the_flag_defaults(recipe):
@@ -103,7 +103,7 @@ def test_api_raises_instead_of_exiting(recipe, tmp_path):
     with pytest.raises(ValueError, match="not an agent"):
         api.evaluate("teleporter", data_dir=data)
     with pytest.raises(ValueError, match="unknown house preset 'XL'"):
-        api.make_episodes("val", preset="XL", data_dir=tmp_path)
+        api.make_episodes("val", house_preset="XL", data_dir=tmp_path)
     with pytest.raises(ValueError, match="needs a BC checkpoint"):
         api.finetune(
             PPOConfig(total_steps=4096, critic_until=0.1, warmup_until=0.2), data_dir=tmp_path

@@ -99,7 +99,7 @@ class EvalResult:
 
     path: Path
     summary: Summary = field(repr=False)
-    preset: str = "S"
+    house_preset: str = "S"
     """The house preset(s) of the episodes, as `episodes_preset` names them."""
     split: str = "val"
     """The split evaluated: the episode file's name when episodes were given."""
@@ -147,7 +147,7 @@ def _progress(iterable: Iterable, desc: str, enabled: bool, total: int | None = 
 
 
 def make_houses(
-    preset: str = "S",
+    house_preset: str = "S",
     split: str = "train",
     num: int = 10,
     start: int = 0,
@@ -162,13 +162,13 @@ def make_houses(
     from pirlnav.task.benchmark import get_benchmark
     from pirlnav.task.episodes import split_seeds
 
-    check_house_preset(preset)
+    check_house_preset(house_preset)
     version = get_benchmark(benchmark).generator
     seeds = split_seeds(split, positive("num", num), start)
     cache = houses_dir(data_dir)
     names, rooms, storeys = [], 0, 0
-    for seed in _progress(seeds, f"houses {preset}/{split}", progress):
-        house = load_or_generate(cache, preset, seed, version=version)
+    for seed in _progress(seeds, f"houses {house_preset}/{split}", progress):
+        house = load_or_generate(cache, house_preset, seed, version=version)
         names.append(house.name)
         rooms += len(house.room_type)
         storeys += house.num_storeys
@@ -191,7 +191,7 @@ def parse_categories(text: str | Sequence[str] | None) -> tuple[str, ...] | None
 def make_episodes(
     split: str = "val",
     *,
-    preset: str = "S",
+    house_preset: str = "S",
     houses: int | None = None,
     per_house: int | None = None,
     start: int | None = None,
@@ -217,7 +217,7 @@ def make_episodes(
     from pirlnav.task.dataset import dataset_from_house_seeds, with_scene_format, write_dataset
     from pirlnav.task.episodes import GOAL_FLOORS, SCENE_FORMATS, split_seeds
 
-    check_house_preset(preset)
+    check_house_preset(house_preset)
     bench = get_benchmark(benchmark)
     full_houses, full_per_house = bench.split_size(split)
     houses = full_houses if houses is None else houses
@@ -236,14 +236,14 @@ def make_episodes(
         workers = max(1, min(os.cpu_count() or 1, len(seeds) // 16))
     dataset = dataset_from_house_seeds(
         houses_dir(data_dir),
-        preset,
+        house_preset,
         seeds,
         positive("per_house", per_house),
         cats,
         workers=positive("workers", workers),
         goal_floor=goal_floor,
         benchmark=bench.name,
-        progress=lambda it: _progress(it, f"episodes {preset}/{split}", progress, len(seeds)),
+        progress=lambda it: _progress(it, f"episodes {house_preset}/{split}", progress, len(seeds)),
     )
     if not dataset.episodes:
         raise ValueError(
@@ -252,7 +252,7 @@ def make_episodes(
         )
     if scene_format != "embedded":
         dataset = with_scene_format(dataset, scene_format)
-    folder = Path(out) if out else episodes_dir(data_dir, preset, split, bench.name)
+    folder = Path(out) if out else episodes_dir(data_dir, house_preset, split, bench.name)
     path = write_dataset(dataset, folder, split)
     return EpisodesResult(Path(path), len(dataset.episodes), len(dataset.scenes))
 
@@ -261,7 +261,7 @@ def episodes_or_default(
     episodes: PathLike | None,
     *,
     data_dir: PathLike,
-    preset: str,
+    house_preset: str,
     split: str,
     houses: int | None = None,
     per_house: int | None = None,
@@ -271,11 +271,11 @@ def episodes_or_default(
     missing (`make_episodes`'s sizes when none are given)."""
     if episodes:
         return Path(episodes)
-    folder = episodes_dir(data_dir, check_house_preset(preset), split, benchmark)
+    folder = episodes_dir(data_dir, check_house_preset(house_preset), split, benchmark)
     if not folder.exists():
         make_episodes(
             split,
-            preset=preset,
+            house_preset=house_preset,
             houses=houses,
             per_house=per_house,
             data_dir=data_dir,
@@ -288,7 +288,7 @@ def collect_demos(
     source: str = "sp",
     split: str = "train",
     *,
-    preset: str = "S",
+    house_preset: str = "S",
     num: int = 100,
     per_house: int = 20,
     envs: int = 32,
@@ -306,11 +306,11 @@ def collect_demos(
     from pirlnav.experts.collect import collect_demos as collect
     from pirlnav.experts.demos import load_demos
 
-    check_house_preset(preset)
+    check_house_preset(house_preset)
     folder = collect(
         source,
         split,
-        preset,
+        house_preset,
         positive("num", num),
         data_dir,
         per_house=positive("per_house", per_house),
@@ -418,13 +418,13 @@ def train_bc(
     cfg = cfg or BCConfig()
     cfg.validate()
     _check_device(cfg.device)
-    policy_preset(cfg.preset, cfg.policy)  # unknown presets and fields fail before any work
+    policy_preset(cfg.policy_preset, cfg.policy)  # unknown presets and fields fail before any work
     if cfg.encoder and not resume:  # a bad encoder file fails before the run folder exists
         from pirlnav.learn.pretrain import check_encoder_file
 
-        check_encoder_file(cfg.encoder, cfg.preset)
+        check_encoder_file(cfg.encoder, cfg.policy_preset)
     dataset = load_demo_folders(_paths(demos))
-    name = name or f"bc-{dataset.meta.get('source', 'demos')}-{cfg.preset}"
+    name = name or f"bc-{dataset.meta.get('source', 'demos')}-{cfg.policy_preset}"
     run = RunDir(
         run_dir(data_dir, name),
         {"command": "bc", "demos": _path_json(demos), **asdict(cfg)},
@@ -474,11 +474,11 @@ def train_dagger(
         if "policy_config" not in init_state:
             raise ValueError(f"{cfg.init}: not a policy checkpoint (no policy_config)")
         cfg = replace(cfg, policy=init_state["policy_config"])
-    name = name or f"dagger-{Path(cfg.init).stem if cfg.init else cfg.preset}"
+    name = name or f"dagger-{Path(cfg.init).stem if cfg.init else cfg.policy_preset}"
     folder = episodes_or_default(
         episodes,
         data_dir=data_dir,
-        preset=house_preset,
+        house_preset=house_preset,
         split="train",
         houses=houses,
         benchmark=benchmark,
@@ -541,7 +541,7 @@ def finetune(
             )
         state0 = load_checkpoint(checkpoint_file(init))
     else:
-        policy_preset(cfg.preset)
+        policy_preset(cfg.policy_preset)
     if r.bc_loss and not cfg.demos:
         raise ValueError(f"recipe {cfg.recipe} replays demos: give --demos DEMO_FOLDER (cfg.demos)")
     workers = init_from_env(cfg.sync_frac, device=cfg.device)
@@ -552,7 +552,7 @@ def finetune(
         else episodes_or_default(
             None,
             data_dir=data_dir,
-            preset=house_preset,
+            house_preset=house_preset,
             split="train",
             houses=houses,
             benchmark=benchmark,
@@ -560,7 +560,7 @@ def finetune(
     )
     dataset = read_datasets(folder)
     house_list = load_houses(dataset, houses_dir(data_dir))
-    name = name or f"{cfg.recipe}-{Path(init).stem if init else cfg.preset}"
+    name = name or f"{cfg.recipe}-{Path(init).stem if init else cfg.policy_preset}"
     run_path = run_dir(data_dir, name)
     ckpt = last_checkpoint(run_path)
     if resume:  # every rank reads the saved config (only rank 0 makes a RunDir)
@@ -673,7 +673,7 @@ def evaluate(
     if subset not in ("first", "houses"):
         raise ValueError(f"subset must be first or houses, got {subset!r}")
     folder = episodes_or_default(
-        episodes, data_dir=data_dir, preset=house_preset, split=split, benchmark=benchmark
+        episodes, data_dir=data_dir, house_preset=house_preset, split=split, benchmark=benchmark
     )
     dataset = read_dataset(folder)
     if subset == "houses" and num_episodes:
@@ -708,9 +708,9 @@ def pretrain_encoder(
     data_dir: PathLike = "data",
     benchmark: str = "v2",
 ) -> tuple[Path, dict]:
-    """Self-supervised (BYOL) pretraining of `cfg.preset`'s visual encoder on frames rendered in
-    the first `cfg.houses` train houses of `cfg.house_preset`; writes the encoder to `out`
-    (default DATA/encoders/PRESET-HOUSEPRESET.pt) and a .json of what made it beside it.
+    """Self-supervised (BYOL) pretraining of `cfg.policy_preset`'s visual encoder on frames
+    rendered in the first `cfg.houses` train houses of `cfg.house_preset`; writes the encoder to
+    `out` (default DATA/encoders/PRESET-HOUSEPRESET.pt) and a .json of what made it beside it.
     Returns (path, that metadata), for `train_bc(..., BCConfig(encoder=path))`."""
     from pirlnav.learn.configs import PretrainConfig
     from pirlnav.learn.pretrain import pretrain_encoder as pretrain
@@ -719,9 +719,9 @@ def pretrain_encoder(
 
     cfg = cfg or PretrainConfig()
     cfg.validate()
-    policy_preset(cfg.preset)  # a ValueError naming the presets, before any house is made
+    policy_preset(cfg.policy_preset)  # a ValueError naming the presets, before any house is made
     check_house_preset(cfg.house_preset)
-    path = Path(out or Path(data_dir) / "encoders" / f"{cfg.preset}-{cfg.house_preset}.pt")
+    path = Path(out or Path(data_dir) / "encoders" / f"{cfg.policy_preset}-{cfg.house_preset}.pt")
     houses = train_houses(data_dir, cfg.house_preset, cfg.houses, benchmark)
     return path, pretrain(cfg, houses, path)
 

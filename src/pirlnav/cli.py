@@ -88,7 +88,7 @@ def cmd_episodes(args) -> None:
     }
     r = make_episodes(
         args.split,
-        preset=args.house_preset,
+        house_preset=args.house_preset,
         start=args.start,
         categories=args.categories,
         scene_format=args.scene_format,
@@ -301,7 +301,7 @@ def cmd_demos(args) -> None:
     r = collect_demos(
         args.source,
         args.split,
-        preset=args.house_preset,
+        house_preset=args.house_preset,
         num=_positive("--num", args.num),
         per_house=_positive("--per-house", args.per_house),
         envs=_positive("--envs", args.envs),
@@ -526,7 +526,7 @@ def _teleop_episodes(args) -> Path:
     if not folder.exists():
         make_episodes(
             "train",
-            preset="S",
+            house_preset="S",
             houses=400,
             per_house=20,
             start=0,
@@ -628,7 +628,7 @@ def _dagger_flags(p) -> None:
     add_config_flags(
         p,
         DaggerConfig,
-        exclude=("preset", "policy", "encoder", "shuffle_demos", "frame_cache"),
+        exclude=("policy_preset", "policy", "encoder", "shuffle_demos", "frame_cache"),
         choices={"fe_style": FE_STYLE_NAMES},
     )
     # no default of its own: a flag that sets a config field only when given (cli_flags.py)
@@ -689,7 +689,7 @@ def cmd_eval(args) -> None:
         benchmark=args.benchmark,
         subset=args.subset,
     )
-    print(r.summary.to_markdown(f"{args.target} on {r.preset}/{r.split}"))
+    print(r.summary.to_markdown(f"{args.target} on {r.house_preset}/{r.split}"))
     print(f"results in {r.path}")
 
 

@@ -17,6 +17,7 @@ import ast
 import dataclasses
 import inspect
 import json
+import sys
 import textwrap
 import tomllib
 import types
@@ -27,12 +28,10 @@ FLAG_NAMES = {
     "num_envs": "--envs",
     "total_steps": "--steps",
     "num_minibatches": "--minibatches",
-    "preset": "--policy-preset",
     "init": "--from",
 }
 """Fields whose flag differs from the field's name, on purpose: the short words a user types
-(--envs, --steps, --minibatches), --policy-preset because a bare `preset` on this command line
-is the house preset, and --from for the checkpoint a run starts from."""
+(--envs, --steps, --minibatches), and --from for the checkpoint a run starts from."""
 
 RUN_RECORD_KEYS = ("command", "from", "demos", "episodes")
 """Keys of a run's config.json that describe the run, not its config: `--config` skips them."""
@@ -156,6 +155,11 @@ def read_config_file(cls, path: str | Path, command: str | None = None) -> dict:
         raise ValueError(f"{path}: not TOML ({err})") from None
     if not isinstance(data, dict):
         raise ValueError(f"{path}: expected a JSON object of {cls.__name__} fields")
+    from pirlnav.learn.configs import RENAMED_FIELDS, upgrade_fields
+
+    for old in RENAMED_FIELDS.keys() & data.keys():
+        print(f"{path}: {old!r} is now {RENAMED_FIELDS[old]!r}", file=sys.stderr)
+    data = upgrade_fields(data)
     run_record = "command" in data
     if run_record and command and data["command"] != command:
         raise ValueError(f"{path}: the config of a `{data['command']}` run, not of `{command}`")

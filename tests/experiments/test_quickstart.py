@@ -251,7 +251,7 @@ def test_two_presets_train_together_and_report_each(tmp_path, monkeypatch, capsy
     # more S demos than the scale's (a larger scale collected them): BC sees the first ones
     api.collect_demos(
         "fe",
-        preset="S",
+        house_preset="S",
         num=tiny.demos + 6,
         per_house=tiny.demos_per_house,
         envs=4,

@@ -50,3 +50,31 @@ def test_a_resumed_run_counts_only_its_steps_left(tmp_path):
     text = out.getvalue()
     assert "BC: to run, about 6.0 min (resumes 40% of the way)" in text
     assert "RL: to run, about 5.0 min\n" in text and "about 11.0 min left in all" in text
+
+
+def test_a_stamp_written_before_the_preset_renames_still_matches(tmp_path):
+    """The quickstart's recorded stamps, spelled as they were before `preset` became
+    `house_preset` (API calls) and `policy_preset` (configs), match the keys made today, so
+    finished stages stay done; a stamp of another preset does not."""
+    from pathlib import Path
+
+    from pirlnav.experiments.stages import stamp_matches, upgrade_stamp
+
+    new = json.loads(Path(__file__).with_name("quickstart_tiny_stamps.json").read_text())
+
+    def old_spelling(stamp: dict) -> dict:
+        args = {("preset" if k == "house_preset" else k): v for k, v in stamp["args"].items()}
+        if isinstance(args.get("cfg"), dict) and "policy_preset" in args["cfg"]:
+            cfg = dict(args["cfg"])
+            args["cfg"] = {("preset" if k == "policy_preset" else k): v for k, v in cfg.items()}
+        return {**stamp, "args": args}
+
+    olds = {folder: old_spelling(stamp) for folder, stamp in new.items()}
+    assert sum(olds[f] != new[f] for f in new) >= 5  # episodes, demos, BC, RL were renamed
+    for folder, stamp in new.items():
+        assert upgrade_stamp(olds[folder]) == stamp, folder
+    write_stamp(tmp_path / "bc", olds["runs/quickstart-tiny/bc"])
+    assert stamp_matches(tmp_path / "bc", new["runs/quickstart-tiny/bc"])
+    other = json.loads(json.dumps(new["runs/quickstart-tiny/bc"]))
+    other["args"]["cfg"]["policy_preset"] = "small"
+    assert not stamp_matches(tmp_path / "bc", other)

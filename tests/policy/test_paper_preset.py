@@ -49,7 +49,7 @@ def flat(policy) -> torch.Tensor:
 def bc_trainer(room, room_dataset):
     """A BC trainer of the paper's policy: 2 envs x 2 steps per update, one minibatch."""
     cfg = BCConfig(
-        preset="paper",
+        policy_preset="paper",
         num_envs=2,
         rollout_length=2,
         num_minibatches=1,
@@ -90,7 +90,7 @@ def test_paper_preset_one_bc_update(bc_trainer):
 def test_paper_preset_one_ppo_update_from_the_bc_weights(bc_trainer, room, room_dataset):
     cfg = PPOConfig(
         recipe="pirlnav",
-        preset="paper",
+        policy_preset="paper",
         num_envs=2,
         rollout_length=2,
         num_minibatches=1,

@@ -32,7 +32,7 @@ def test_v1_houses_and_episodes_are_made_again_bit_for_bit(tmp_path):
 
     r = api.make_episodes(
         "val",
-        preset="S",
+        house_preset="S",
         houses=2,
         per_house=20,
         out=tmp_path / "v1",
@@ -116,7 +116,7 @@ def test_rl_houses_are_apart_from_the_demo_houses(tmp_path):
     v2 = get_benchmark("v2")
     r = api.make_episodes(
         "train",
-        preset="S",
+        house_preset="S",
         houses=2,
         per_house=3,
         out=tmp_path / "rl",
@@ -126,7 +126,7 @@ def test_rl_houses_are_apart_from_the_demo_houses(tmp_path):
     seeds = {parse_scene_id(s)[1] for s in read_dataset(r.folder).scenes}
     assert min(seeds) == v2.rl_house_start
     demos = api.collect_demos(
-        "sp", preset="S", num=4, per_house=2, envs=4, data_dir=tmp_path, progress=False
+        "sp", house_preset="S", num=4, per_house=2, envs=4, data_dir=tmp_path, progress=False
     )
     demo_seeds = set(demos.meta["houses"])
     assert max(demo_seeds) < v2.rl_house_start and demos.meta["benchmark"] == "v2"

@@ -246,7 +246,7 @@ class Pipeline:
                 api.make_episodes,
                 {
                     "split": split,
-                    "preset": h,
+                    "house_preset": h,
                     "houses": size(split)[0],
                     "per_house": size(split)[1],
                     "out": str(ep[h, split]),
@@ -292,7 +292,7 @@ class Pipeline:
                     api.collect_demos,
                     {
                         "source": source,
-                        "preset": h,
+                        "house_preset": h,
                         "num": n,
                         "per_house": per_house,
                         "envs": 2 * self.sc.envs,

@@ -165,13 +165,36 @@ def stage_key(call: Call, inputs: tuple[Path, ...] = ()) -> dict:
     return {**call.key(), "inputs": {str(p): signature(p) for p in inputs}}
 
 
+RENAMED_ARGS = {"preset": "house_preset"}
+"""API keywords renamed since stamps were written: old name -> new (make_episodes' and
+collect_demos' house preset; configs' own renames are learn.configs.RENAMED_FIELDS)."""
+
+
+def upgrade_stamp(stamp):
+    """A stamp as read, with the names it was written under before a rename given their new
+    ones, so that a stage finished before the rename stays done."""
+    from pirlnav.learn.configs import upgrade_fields
+
+    args = stamp.get("args") if isinstance(stamp, dict) else None
+    if not isinstance(args, dict):
+        return stamp
+    args = {RENAMED_ARGS.get(k, k): v for k, v in args.items()}
+    if isinstance(args.get("cfg"), dict):
+        args["cfg"] = upgrade_fields(args["cfg"])
+    return {**stamp, "args": args}
+
+
+def read_stamp(folder: Path):
+    """The folder's stamp, upgraded (`upgrade_stamp`); None when it has none or it is not JSON."""
+    try:
+        return upgrade_stamp(json.loads((Path(folder) / STAMP).read_text()))
+    except (FileNotFoundError, ValueError):
+        return None
+
+
 def stamp_matches(folder: Path, key: dict) -> bool:
     """The folder's stamp says it was made by exactly `key`."""
-    path = Path(folder) / STAMP
-    try:
-        return json.loads(path.read_text()) == key
-    except (FileNotFoundError, ValueError):
-        return False
+    return read_stamp(folder) == key
 
 
 def write_stamp(folder: Path, key: dict) -> None:
@@ -275,10 +298,7 @@ def finished_twin(run: Path, key: dict, steps: int, runs: Path) -> Path | None:
         other = stamp.parent.resolve()
         if other == run or any(".stale-" in part for part in other.parts):
             continue
-        try:
-            theirs = json.loads(stamp.read_text())
-        except ValueError:
-            continue
+        theirs = read_stamp(other)
         if (
             isinstance(theirs, dict)
             and theirs.get("call") == key.get("call")

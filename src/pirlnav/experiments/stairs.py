@@ -92,7 +92,7 @@ def stairs(p: Pipeline):
             api.make_episodes,
             {
                 "split": split,
-                "preset": "M",
+                "house_preset": "M",
                 "houses": sizes[split][0],
                 "per_house": sizes[split][1],
                 "goal_floor": "other",

@@ -191,7 +191,7 @@ def bc_frame_cache(
 
     if not cfg.frame_cache:
         return None
-    pcfg = preset(cfg.preset, cfg.policy)  # its image size and inputs (no head changes them)
+    pcfg = preset(cfg.policy_preset, cfg.policy)  # its image size and inputs (no head changes them)
     return frame_cache(
         demos,
         houses,
@@ -240,7 +240,7 @@ class BCTrainer:
         self.device = resolve_device(cfg.device)
         torch.manual_seed(cfg.seed)
         overrides = {**cfg.policy, **({"distance_head": True} if cfg.distance_aux > 0 else {})}
-        self.policy_cfg = preset(cfg.preset, overrides)
+        self.policy_cfg = preset(cfg.policy_preset, overrides)
         # Built on the CPU from a CPU generator: the same initial weights on every device.
         self.policy = ObjectNavPolicy(self.policy_cfg, torch.Generator().manual_seed(cfg.seed))
         self.encoder_report = None

@@ -14,12 +14,26 @@ from dataclasses import dataclass, field, replace
 from pirlnav.config import PAPER_CRITIC_FRACTION, PAPER_WARMUP_FRACTION
 from pirlnav.learn.finetune import recipe, resolve_steps
 
+RENAMED_FIELDS = {"preset": "policy_preset"}
+"""Config fields renamed since runs were saved: old name -> new. A run's config.json and its
+stage stamp written before keep their old names; `upgrade_fields` reads them as new."""
+
+
+def upgrade_fields(values: dict) -> dict:
+    """A saved config dict (a run's config.json, a stamp's `cfg`) with RENAMED_FIELDS' old
+    names given their new ones (a key saved under its new name wins)."""
+    out = {RENAMED_FIELDS.get(k, k): v for k, v in values.items() if k not in RENAMED_FIELDS}
+    for old, new in RENAMED_FIELDS.items():
+        if old in values and new not in out:
+            out[new] = values[old]
+    return out
+
 
 @dataclass
 class BCConfig:
     """Behaviour-cloning hyperparameters; defaults are the paper's (REFERENCE.md)."""
 
-    preset: str = "tiny"
+    policy_preset: str = "tiny"
     """Policy preset (pirlnav.policy.config.PRESETS): tiny (64 px CNN, GRU 256), small
     (128 px, GRU 512) or paper (ResNet-50 GN, GRU 2x2048)."""
     policy: dict = field(default_factory=dict)
@@ -142,7 +156,7 @@ class PPOConfig:
     actor-warmup, vpt, dapg (pirlnav + a BC loss on `demos`; not in the paper) or
     pirlnav-encoder (the visual encoder trains too; not in the paper); `scratch` is PPO from
     random weights (`pirlnav ppo`)."""
-    preset: str = "tiny"
+    policy_preset: str = "tiny"
     """Policy preset when not loading BC weights (`scratch`; a BC checkpoint brings its own):
     tiny, small or paper (pirlnav.policy.config.PRESETS)."""
     num_envs: int = 16
@@ -281,7 +295,7 @@ class PPOConfig:
 class PretrainConfig:
     """Encoder pretraining: frames, objective and optimiser."""
 
-    preset: str = "tiny"
+    policy_preset: str = "tiny"
     """Policy preset whose visual encoder (and resolution) is pretrained."""
     house_preset: str = "S"
     """House size preset of the train-split houses the frames come from."""

@@ -128,7 +128,7 @@ class PPOTrainer:
                 torch.nn.init.zeros_(self.policy.critic.bias)
         else:
             extra = {"elevation": True} if cfg.elevation else None
-            self.policy = ObjectNavPolicy(preset(cfg.preset, extra), gen)
+            self.policy = ObjectNavPolicy(preset(cfg.policy_preset, extra), gen)
         self.policy.to(self.device)
         self.workers.broadcast_module(self.policy)
         self.policy_cfg = self.policy.cfg

@@ -337,12 +337,13 @@ def pretrain_encoder(
     progress: bool = True,
     policy_cfg: PolicyConfig | None = None,
 ) -> dict:
-    """Render `cfg.frames` frames in `houses`, pretrain the visual encoder of `cfg.preset` (or
-    `policy_cfg`) for `cfg.steps` steps, write it to `out`; returns the metadata written."""
+    """Render `cfg.frames` frames in `houses`, pretrain the visual encoder of
+    `cfg.policy_preset` (or `policy_cfg`) for `cfg.steps` steps, write it to `out`; returns the
+    metadata written."""
     from tqdm import tqdm
 
     cfg.validate()
-    policy_cfg = policy_cfg or policy_preset(cfg.preset)
+    policy_cfg = policy_cfg or policy_preset(cfg.policy_preset)
     t0 = time.time()
     rng = np.random.default_rng(cfg.seed)
     frames = render_frames(

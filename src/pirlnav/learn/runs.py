@@ -33,7 +33,9 @@ def resumed_config(path: str | os.PathLike, config: dict) -> dict:
     saved_path = Path(path) / "config.json"
     if not saved_path.exists():
         return config
-    saved = json.loads(saved_path.read_text())
+    from pirlnav.learn.configs import upgrade_fields
+
+    saved = upgrade_fields(json.loads(saved_path.read_text()))  # a run saved before a rename
     return {**saved, **{k: v for k, v in config.items() if k in RESUME_OVERRIDES}}
 
 
