@@ -96,3 +96,30 @@ if __name__ == "__main__":
     for k, names in enumerate(FLOORS):
         for name in names:
             print(f"{k} {name:12s} -> {', '.join(sorted(graph.get(name, ()))) or '-'}")
+
+
+CLI_MAY_IMPORT = {
+    "pirlnav.api": "the work of every command",
+    "pirlnav.experiments.quickstart": "the floor above the API: pipelines of API calls",
+    "pirlnav.experiments.reproduce": "the same",
+    "pirlnav.cli_flags": "flags made from the configs",
+    "pirlnav.learn.configs": "the configs a command's flags set",
+    "pirlnav.policy.config": "parsing --policy-set's text into config fields",
+    "pirlnav.task.benchmark": "--benchmark's choices",
+    "pirlnav.devices": "--device's choices",
+    "pirlnav.layout": "where things are",
+    "pirlnav.atomic": "writing --json files",
+}
+"""What cli.py may import, and why: every command goes through `pirlnav.api` (or an
+experiment built on it); the rest only makes and checks the flags."""
+
+
+def test_every_command_does_its_work_through_the_api():
+    tree = ast.parse((SRC / "cli.py").read_text())
+    imported = {
+        node.module
+        for node in ast.walk(tree)
+        if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith("pirlnav")
+    }
+    assert "pirlnav.api" in imported
+    assert imported <= CLI_MAY_IMPORT.keys(), sorted(imported - CLI_MAY_IMPORT.keys())

@@ -10,6 +10,10 @@
                       init=bc.path, name="rl")
     print(api.evaluate(rl.path, split="val", num_episodes=200, sample=True).success)
 
+The read-only commands are functions here too (`episode_stats`, `demo_stats`, `show_episode`,
+`export_scene`, `plot_runs`, `failures`, `compare`, `teleop`), so every command of the CLI is
+one call of this module (or of an experiment built on it: quickstart, reproduce).
+
 Each function takes typed values (configs from `learn/`), does its work under `data_dir`
 (houses/, episodes/, demos/, runs/, evals/) and returns a small result object. Problems with
 the input raise ValueError subclasses with one-line messages (DatasetError, DemoFileError,
@@ -536,8 +540,8 @@ def finetune(
     if r.from_bc:
         if not init:
             raise ValueError(
-                f"recipe {cfg.recipe} needs a BC checkpoint to start from (init: "
-                "a .pt or a run folder)"
+                f"recipe {cfg.recipe} needs a BC checkpoint to start from (init; on the "
+                "command line --from): a .pt or a run folder"
             )
         state0 = load_checkpoint(checkpoint_file(init))
     else:
@@ -768,3 +772,292 @@ def episodes_preset(dataset, default: str) -> str:
         except ValueError:
             continue
     return "+".join(sorted(presets)) or default
+
+
+# -- the read-only commands: statistics, pictures, comparisons ---------------------------------
+
+
+def episode_stats(episodes: PathLike, *, data_dir: PathLike = "data") -> dict:
+    """A split's statistics (`pirlnav episodes stats`, task/episode_stats.py): counts by
+    category and storey change, geodesic distance, geodesic/Euclidean ratio and first-frame
+    goal visibility; storeys and first frames need embedded houses and are left out for
+    others (HM3D's)."""
+    from pirlnav.task.dataset import read_dataset
+    from pirlnav.task.env import load_houses
+    from pirlnav.task.episode_stats import episode_stats as stats
+    from pirlnav.task.episodes import parse_scene
+
+    dataset = read_dataset(episodes)
+    try:
+        for scene in dataset.scenes:
+            parse_scene(scene)
+        houses = load_houses(dataset, houses_dir(data_dir))
+    except ValueError:  # not embedded houses (HM3D): no storeys or first frames
+        houses = None
+    return stats(dataset, houses)
+
+
+def episode_stats_table(columns: dict[str, dict]) -> str:
+    """A markdown table of `episode_stats` of several splits (name: stats) beside HM3D
+    ObjectNav's published numbers (docs/benchmark.md)."""
+    from pirlnav.task.benchmark import HM3D_REFERENCE
+    from pirlnav.task.episode_stats import stats_markdown
+
+    return stats_markdown(columns, HM3D_REFERENCE)
+
+
+@dataclass(frozen=True)
+class SceneExport:
+    """An embedded house written as a habitat-sim scene."""
+
+    house: str
+    instances: int
+    """Object instances in the semantic scene."""
+    paths: dict[str, Path]
+    """glb, semantics and configs by kind (sim/export.py)."""
+
+
+def export_scene(
+    house: str, out: PathLike, *, data_dir: PathLike = "data", benchmark: str = "v2"
+) -> SceneExport:
+    """Write house `house` (e.g. S-1000000; generated into DATA/houses when missing, with the
+    benchmark's house generator) as a habitat-sim scene into `out`."""
+    from pirlnav.sim.export import export_scene as export
+    from pirlnav.sim.generate import load_or_generate
+    from pirlnav.task.benchmark import get_benchmark
+    from pirlnav.task.episodes import parse_house_name
+
+    preset, seed = parse_house_name(house)
+    h = load_or_generate(
+        houses_dir(data_dir),
+        check_house_preset(preset),
+        seed,
+        version=get_benchmark(benchmark).generator,
+    )
+    paths = export(h, out)
+    return SceneExport(h.name, int((h.instance_category[1:] >= 0).sum()), paths)
+
+
+def show_episode(
+    episodes: PathLike,
+    *,
+    episode: str | None = None,
+    index: int = 0,
+    resolution: int = 256,
+    out: PathLike | None = None,
+    data_dir: PathLike = "data",
+) -> Path:
+    """Draw one episode of a split (or of a demo dataset, with the demo's path) to a PNG:
+    egocentric views at its start and a top-down map. `episode`: its id, else its `index` in
+    the file; `out` default episode-HOUSE-ID.png. Returns the PNG's path."""
+    from pirlnav.experts.demos import load_demos
+    from pirlnav.sim.generate import load_or_generate
+    from pirlnav.sim.navmesh import build_navgrid
+    from pirlnav.task.dataset import read_dataset
+    from pirlnav.task.episodes import parse_scene
+    from pirlnav.task.show import draw_episode, save_figure_atomic
+
+    if not 8 <= resolution <= 2048:
+        raise ValueError(f"resolution (--resolution) must be in 8..2048, got {resolution}")
+    demos = load_demos(episodes) if (Path(episodes) / "index.npz").is_file() else None
+    dataset = demos.episodes if demos else read_dataset(episodes)
+    ids = [e.episode_id for e in dataset.episodes]
+    if episode is not None:
+        if episode not in ids:
+            raise ValueError(f"{episodes}: no episode with id {episode!r}")
+        index = ids.index(episode)
+    elif not 0 <= index < len(ids):
+        raise ValueError(f"index (--index) must be in 0..{len(ids) - 1}, got {index}")
+    ep = dataset.episodes[index]
+    preset, seed, version = parse_scene(ep.scene_id)
+    house = load_or_generate(houses_dir(data_dir), preset, seed, version=version)
+    fig = draw_episode(
+        house,
+        build_navgrid(house),
+        ep,
+        dataset.goals_of(ep),
+        path=demos.poses_of(index)[0] if demos else None,
+        resolution=resolution,
+    )
+    path = Path(out or f"episode-{house.name}-{ep.episode_id}.png")
+    save_figure_atomic(fig, path)
+    return path
+
+
+def demo_stats(path: PathLike, *, check: bool = False) -> dict:
+    """Statistics of a demo dataset (`pirlnav demos stats`): a project folder through its
+    index, a Habitat-Web file or folder without one from its JSON. {meta, indexed, scenes,
+    lengths (min, median, max, over_limit: demos PIRLNav's loader drops), action_shares,
+    turns (zig-zag and reversal shares), foreign_scenes (not embedded houses: not replayed,
+    not verified), checked (with `check`: demos whose Habitat-Web copy matches the index)}."""
+    import numpy as np
+
+    from pirlnav.experts.demos import (
+        FORK_MAX_REPLAY,
+        check_demos,
+        load_demos,
+        read_habitat_demos,
+        turn_patterns,
+    )
+    from pirlnav.task.episodes import parse_scene_id
+
+    path = Path(path)
+    indexed = (path / "index.npz").is_file()
+    if check and not indexed:
+        raise ValueError(f"{path}: no index.npz to check the Habitat-Web files against")
+    demos = load_demos(path) if indexed else read_habitat_demos(path)
+    meta = demos.meta
+    lengths = np.diff(demos.offsets)
+    foreign = []
+    for scene in [] if indexed else demos.episodes.scenes:
+        try:
+            parse_scene_id(scene)
+        except ValueError:
+            foreign.append(scene)
+    steps = max(meta["steps"], 1)
+    return {
+        "meta": meta,
+        "indexed": indexed,
+        "scenes": len(demos.episodes.scenes),
+        "lengths": None
+        if not len(lengths)
+        else {
+            "min": int(lengths.min()),
+            "median": int(np.median(lengths)),
+            "max": int(lengths.max()),
+            "over_limit": int((lengths + 1 > FORK_MAX_REPLAY).sum()),
+            "limit": FORK_MAX_REPLAY,
+        },
+        "action_shares": {k: v / steps for k, v in meta["action_histogram"].items()},
+        "turns": turn_patterns(demos.actions, demos.offsets),
+        "foreign_scenes": foreign,
+        "checked": check_demos(path) if check else None,
+    }
+
+
+def plot_runs(runs: Sequence[PathLike], out: PathLike, labels: list[str] | None = None) -> Path:
+    """A PNG of several runs' curves against env steps (RL: success, critic loss, rates; BC:
+    loss, accuracy, rate). Returns its path."""
+    from pirlnav.learn.plot import plot_runs as plot
+
+    plot([Path(r) for r in runs], Path(out), labels=labels)
+    return Path(out)
+
+
+def failures(
+    evals: Sequence[PathLike],
+    out: PathLike | None = None,
+    *,
+    gifs: bool = True,
+    data_dir: PathLike = "data",
+) -> dict[str, dict]:
+    """Every failed episode of evaluation folders labelled with a failure mode (paper section
+    7): failures.json, failures.md and a PNG in `out` (default: the one evaluation folder, else
+    ./failures); returns each folder's counts by mode."""
+    from pirlnav.evaluate.failures_report import failures_report
+
+    return failures_report(list(evals), out, data_dir, gifs=gifs)
+
+
+def compare(arms: dict[str, list[PathLike]], gains: Sequence[tuple[str, str]] = ()) -> dict:
+    """Arms of evaluations over seeds (evaluate/compare.py): each arm's mean and 95% interval
+    over seeds and houses, paired against the first arm with the smallest difference it could
+    detect, and each gain (to, from) paired over episodes."""
+    from pirlnav.evaluate.compare import compare as compare_arms
+
+    return compare_arms(arms, list(gains))
+
+
+def compare_table(result: dict) -> str:
+    """`compare`'s result as the markdown tables `pirlnav compare` prints."""
+    from pirlnav.evaluate.compare import to_markdown
+
+    return to_markdown(result)
+
+
+@dataclass(frozen=True)
+class TeleopPage:
+    """What `teleop` serves: the recording sessions of a split's episodes, and where the
+    demos go (`serve_teleop` serves it)."""
+
+    teleop: object
+    """teleop.sessions.Teleop: the sessions, the journal and the writer."""
+    episodes: Path
+    out: Path
+    """DATA/demos/BENCHMARK/hd/PRESET/SPLIT (nothing is written in practice mode)."""
+
+
+def teleop(
+    episodes: PathLike | None = None,
+    *,
+    resolution: int = 256,
+    practice: bool = False,
+    session_timeout: float = 1800.0,
+    data_dir: PathLike = "data",
+    benchmark: str = "v2",
+) -> TeleopPage:
+    """The human-demonstration page's sessions over `episodes` (default DATA/episodes/
+    BENCHMARK/S/teleop: train episodes of the demo houses, made when missing), recording HD
+    demos of one house preset into DATA/demos/BENCHMARK/hd/PRESET/SPLIT."""
+    from pirlnav.layout import demos_dir
+    from pirlnav.task.benchmark import dataset_benchmark
+    from pirlnav.task.dataset import read_dataset
+    from pirlnav.task.episodes import parse_scene_id
+    from pirlnav.teleop.sessions import Teleop
+
+    if not 16 <= resolution <= 1024:
+        raise ValueError(f"resolution (--resolution) must be in 16..1024, got {resolution}")
+    if session_timeout <= 0:
+        raise ValueError(
+            f"session_timeout (--session-timeout) must be positive, got {session_timeout}"
+        )
+    if episodes:
+        folder = Path(episodes)
+    else:  # train houses from 0, before RL's first: human demos are demos
+        folder = episodes_dir(data_dir, "S", "teleop", benchmark)
+        if not folder.exists():
+            make_episodes(
+                "train",
+                house_preset="S",
+                houses=400,
+                per_house=20,
+                start=0,
+                out=folder,
+                data_dir=data_dir,
+                benchmark=benchmark,
+            )
+    dataset = read_dataset(folder)
+    if not dataset.episodes:
+        raise ValueError(f"{folder}: has no episodes")
+    presets = {parse_scene_id(s)[0] for s in dataset.scenes}
+    if len(presets) != 1:
+        raise ValueError(f"{folder}: mixes house presets {sorted(presets)}; give one preset")
+    preset = presets.pop()
+    top = folder if folder.name.endswith(".json.gz") else next(folder.glob("*.json.gz"))
+    split = top.name.removesuffix(".json.gz")
+    out = demos_dir(data_dir, "hd", preset, split, dataset_benchmark(dataset) or "v2")
+    t = Teleop(
+        dataset,
+        houses_dir(data_dir),
+        out,
+        split,
+        resolution,
+        practice,
+        session_timeout,
+        extra={"preset": preset, "episodes": str(folder)},
+    )
+    return TeleopPage(t, folder, out)
+
+
+def check_port(port: int) -> int:
+    """`port` when it is a TCP port (0: any free one), else a ValueError."""
+    if not 0 <= port <= 65535:
+        raise ValueError(f"port (--port) must be in 0..65535, got {port}")
+    return port
+
+
+def serve_teleop(page: TeleopPage, host: str = "127.0.0.1", port: int = 8765) -> None:
+    """Serve the page until interrupted (teleop/server.py: Host, Origin and token checks)."""
+    from pirlnav.teleop.server import serve
+
+    serve(page.teleop, host, check_port(port))

@@ -14,7 +14,6 @@ from dataclasses import replace
 from pathlib import Path
 
 from pirlnav.cli_flags import add_config_flags, config_from_args
-from pirlnav.layout import houses_dir
 
 EXIT_BAD_INPUT = 2
 FE_STYLE_NAMES = ("grid", "smooth", "stairs")
@@ -166,50 +165,26 @@ def _episodes_flags(p) -> None:
 def _episode_stats(args) -> None:
     """`episodes stats DIR [--against DIR ...]`: a table of each split's statistics beside
     HM3D's published ones (docs/benchmark.md), or DIR's as one JSON object."""
-    from pirlnav.task.dataset import read_dataset
-    from pirlnav.task.env import load_houses
-    from pirlnav.task.episode_stats import episode_stats, stats_markdown
-    from pirlnav.task.episodes import parse_scene
+    from pirlnav.api import episode_stats, episode_stats_table
 
     if not args.path:
         raise UsageError(
             "episodes stats needs a split folder (or its json.gz), e.g. data/episodes/v2/S/val"
         )
-    columns = {}
-    for path in [args.path, *(args.against or [])]:
-        dataset = read_dataset(path)
-        try:
-            for scene in dataset.scenes:
-                parse_scene(scene)
-            houses = load_houses(dataset, houses_dir(args.data_dir))
-        except ValueError:  # not embedded houses (HM3D): no storeys or first frames
-            houses = None
-        columns[str(path)] = episode_stats(dataset, houses)
+    paths = [args.path] if args.json else [args.path, *(args.against or [])]
+    columns = {str(p): episode_stats(p, data_dir=args.data_dir) for p in paths}
     if args.json:
         print(json.dumps(columns[str(args.path)], indent=1))
         return
-    from pirlnav.task.benchmark import HM3D_REFERENCE
-
-    print(stats_markdown(columns, HM3D_REFERENCE), end="")
+    print(episode_stats_table(columns), end="")
 
 
 def cmd_export_scene(args) -> None:
     """Write an embedded house as a habitat-sim scene (glb, semantics, configs)."""
-    from pirlnav.sim.export import export_scene
-    from pirlnav.sim.generate import load_or_generate
-    from pirlnav.task.benchmark import get_benchmark
-    from pirlnav.task.episodes import parse_house_name
+    from pirlnav.api import export_scene
 
-    preset, seed = parse_house_name(args.house)
-    house = load_or_generate(
-        houses_dir(args.data_dir),
-        _check_preset(preset),
-        seed,
-        version=get_benchmark(args.benchmark).generator,
-    )
-    paths = export_scene(house, args.out)
-    n = int((house.instance_category[1:] >= 0).sum())
-    print(f"{house.name}: {n} instances -> " + ", ".join(str(p) for p in paths.values()))
+    r = export_scene(args.house, args.out, data_dir=args.data_dir, benchmark=args.benchmark)
+    print(f"{r.house}: {r.instances} instances -> " + ", ".join(str(p) for p in r.paths.values()))
 
 
 def _export_scene_flags(p) -> None:
@@ -222,41 +197,16 @@ def _export_scene_flags(p) -> None:
 
 def cmd_show(args) -> None:
     """Draw one episode (egocentric views at its start and a top-down map) to a PNG."""
-    from pirlnav.experts.demos import load_demos
-    from pirlnav.sim.generate import load_or_generate
-    from pirlnav.sim.navmesh import build_navgrid
-    from pirlnav.task.dataset import read_dataset
-    from pirlnav.task.episodes import parse_scene
-    from pirlnav.task.show import draw_episode, save_figure_atomic
+    from pirlnav.api import show_episode
 
-    if args.resolution < 8 or args.resolution > 2048:
-        raise UsageError(f"--resolution must be in 8..2048, got {args.resolution}")
-    is_demos = (Path(args.episodes) / "index.npz").is_file()
-    demos = load_demos(args.episodes) if is_demos else None
-    dataset = demos.episodes if demos else read_dataset(args.episodes)
-    ids = [e.episode_id for e in dataset.episodes]
-    if args.episode is not None:
-        if args.episode not in ids:
-            raise UsageError(f"{args.episodes}: no episode with id {args.episode!r}")
-        index = ids.index(args.episode)
-    else:
-        if not 0 <= args.index < len(dataset.episodes):
-            raise UsageError(f"--index must be in 0..{len(dataset.episodes) - 1}")
-        index = args.index
-    episode = dataset.episodes[index]
-    path = demos.poses_of(index)[0] if demos else None
-    preset, seed, version = parse_scene(episode.scene_id)
-    house = load_or_generate(houses_dir(args.data_dir), preset, seed, version=version)
-    fig = draw_episode(
-        house,
-        build_navgrid(house),
-        episode,
-        dataset.goals_of(episode),
-        path=path,
+    out = show_episode(
+        args.episodes,
+        episode=args.episode,
+        index=args.index,
         resolution=args.resolution,
+        out=args.out,
+        data_dir=args.data_dir,
     )
-    out = Path(args.out or f"episode-{house.name}-{episode.episode_id}.png")
-    save_figure_atomic(fig, out)
     print(f"wrote {out}")
 
 
@@ -359,23 +309,12 @@ def _demos_flags(p) -> None:
 
 
 def _demo_stats(path: Path, check: bool) -> None:
-    """`demos stats` / `demos check`: a project folder through its index (and, for check, its
-    Habitat-Web copy against it); a Habitat-Web file or folder without an index from its JSON."""
-    import numpy as np
+    """`demos stats` / `demos check`: `api.demo_stats`, printed."""
+    from pirlnav.api import demo_stats
 
-    from pirlnav.experts.demos import (
-        FORK_MAX_REPLAY,
-        check_demos,
-        load_demos,
-        read_habitat_demos,
-        turn_patterns,
-    )
-    from pirlnav.task.episodes import parse_scene_id
-
-    indexed = (path / "index.npz").is_file()
-    if indexed:
-        demos = load_demos(path)
-        meta = demos.meta
+    r = demo_stats(path, check=check)
+    meta = r["meta"]
+    if r["indexed"]:
         print(
             f"{path}: {meta['demos']} {meta['source']} demos of {meta['split']} "
             f"({meta.get('preset', '?')} houses, {len(meta['houses'])} houses)"
@@ -385,101 +324,61 @@ def _demo_stats(path: Path, check: bool) -> None:
             f"{100 * meta['expert_success_rate']:.1f}% of {meta['attempted_episodes']} episodes"
         )
     else:
-        if check:
-            raise UsageError(f"{path}: no index.npz to check the Habitat-Web files against")
-        demos = read_habitat_demos(path)
-        meta = demos.meta
         print(
             f"{path}: {meta['demos']} Habitat-Web demos in {meta['files']} file(s), "
-            f"{len(demos.episodes.scenes)} scenes"
+            f"{r['scenes']} scenes"
         )
         print(f"  steps {meta['steps']}, mean length {meta['mean_length']:.1f}")
-    lengths = np.diff(demos.offsets)
-    if len(lengths):
+    if (n := r["lengths"]) is not None:
         print(
-            f"  length min {lengths.min()}, median {int(np.median(lengths))}, max "
-            f"{lengths.max()}; {int((lengths + 1 > FORK_MAX_REPLAY).sum())} demos over "
-            f"PIRLNav's limit (reference_replay > {FORK_MAX_REPLAY} entries: its loader drops "
-            "them)"
+            f"  length min {n['min']}, median {n['median']}, max {n['max']}; "
+            f"{n['over_limit']} demos over PIRLNav's limit (reference_replay > {n['limit']} "
+            "entries: its loader drops them)"
         )
-    steps = max(meta["steps"], 1)
-    shares = (f"{k} {v / steps:.1%}" for k, v in meta["action_histogram"].items())
-    print("  actions " + ", ".join(shares))
+    print("  actions " + ", ".join(f"{k} {v:.1%}" for k, v in r["action_shares"].items()))
     print(
         f"  inflection coefficient {meta['inflection_coefficient']:.4f} "
         f"({meta['inflection_steps']} inflection steps)"
     )
-    turns = turn_patterns(demos.actions, demos.offsets)
+    turns = r["turns"]
     print(
         f"  zig-zags (F, turn, F, opposite turn) {turns['zigzag_share']:.1%} of steps, "
         f"reversals (a turn undone at once) {turns['reversal_share']:.1%}"
     )
-    if not indexed:
-        foreign = []
-        for scene in demos.episodes.scenes:
-            try:
-                parse_scene_id(scene)
-            except ValueError:
-                foreign.append(scene)
-        if foreign:
-            print(
-                f"  not checked: {len(foreign)} scenes are not embedded houses (e.g. "
-                f"{foreign[0]}), so the demos cannot be replayed here: success, SPL and "
-                "poses are not verified; statistics come from the actions alone"
-            )
-    if check:
-        n = check_demos(path)
+    if foreign := r["foreign_scenes"]:
         print(
-            f"  check: content/*.json.gz and index.npz agree on all {n} demos "
+            f"  not checked: {len(foreign)} scenes are not embedded houses (e.g. "
+            f"{foreign[0]}), so the demos cannot be replayed here: success, SPL and "
+            "poses are not verified; statistics come from the actions alone"
+        )
+    if check:
+        print(
+            f"  check: content/*.json.gz and index.npz agree on all {r['checked']} demos "
             "(keys, actions, poses, success)"
         )
 
 
 def cmd_teleop(args) -> None:
     """Serve the browser page that records human (HD) demonstrations."""
-    from pirlnav.layout import demos_dir
-    from pirlnav.task.dataset import read_dataset
-    from pirlnav.task.episodes import parse_scene_id
-    from pirlnav.teleop.server import serve
-    from pirlnav.teleop.sessions import Teleop
+    from pirlnav.api import check_port, serve_teleop, teleop
 
-    if not 16 <= args.resolution <= 1024:
-        raise UsageError(f"--resolution must be in 16..1024, got {args.resolution}")
-    if not 0 <= args.port <= 65535:
-        raise UsageError(f"--port must be in 0..65535, got {args.port}")
-    if args.session_timeout <= 0:
-        raise UsageError(f"--session-timeout must be positive, got {args.session_timeout}")
-    folder = Path(args.episodes) if args.episodes else _teleop_episodes(args)
-    dataset = read_dataset(folder)
-    if not dataset.episodes:
-        raise UsageError(f"{folder}: has no episodes")
-    presets = {parse_scene_id(s)[0] for s in dataset.scenes}
-    if len(presets) != 1:
-        raise UsageError(f"{folder}: mixes house presets {sorted(presets)}; give one preset")
-    preset = presets.pop()
-    top = folder if folder.name.endswith(".json.gz") else next(folder.glob("*.json.gz"))
-    split = top.name.removesuffix(".json.gz")
-    from pirlnav.task.benchmark import dataset_benchmark
-
-    out = demos_dir(args.data_dir, "hd", preset, split, dataset_benchmark(dataset) or "v2")
-    teleop = Teleop(
-        dataset,
-        houses_dir(args.data_dir),
-        out,
-        split,
-        args.resolution,
-        args.practice,
-        args.session_timeout,
-        extra={"preset": preset, "episodes": str(folder)},
+    check_port(args.port)  # before the episodes are read (or made)
+    page = teleop(
+        args.episodes,
+        resolution=args.resolution,
+        practice=args.practice,
+        session_timeout=args.session_timeout,
+        data_dir=args.data_dir,
+        benchmark=args.benchmark,
     )
-    for note in teleop.repaired:
+    for note in page.teleop.repaired:
         print(f"pirlnav teleop: repaired the journal: {note}", flush=True)
     print(
-        f"pirlnav teleop: {len(dataset.episodes)} episodes of {folder}; "
-        + ("practice, nothing recorded" if args.practice else f"demos -> {out}"),
+        f"pirlnav teleop: {len(page.teleop.keys)} episodes of {page.episodes}; "
+        + ("practice, nothing recorded" if args.practice else f"demos -> {page.out}"),
         flush=True,
     )
-    serve(teleop, args.host, args.port)
+    serve_teleop(page, args.host, args.port)
 
 
 def _teleop_flags(p) -> None:
@@ -514,27 +413,6 @@ def _teleop_flags(p) -> None:
         help="seconds a session may sit idle before its episode is given back (default 1800)",
     )
     _benchmark(p, "the default episodes")
-
-
-def _teleop_episodes(args) -> Path:
-    """Teleop's default episodes: DATA/episodes/BENCHMARK/S/teleop, train episodes of the demo
-    houses (from train house 0, before RL's first: human demos are demos), made if missing."""
-    from pirlnav.api import make_episodes
-    from pirlnav.layout import episodes_dir
-
-    folder = episodes_dir(args.data_dir, "S", "teleop", args.benchmark)
-    if not folder.exists():
-        make_episodes(
-            "train",
-            house_preset="S",
-            houses=400,
-            per_house=20,
-            start=0,
-            out=folder,
-            data_dir=args.data_dir,
-            benchmark=args.benchmark,
-        )
-    return folder
 
 
 def cmd_bc(args) -> None:
@@ -751,12 +629,9 @@ def cmd_finetune(args) -> None:
     """RL finetuning of a BC checkpoint with a recipe (or PPO from scratch), resumable, DD-PPO
     under torchrun."""
     from pirlnav.api import finetune
-    from pirlnav.learn.finetune import recipe
 
     _check_episodes_folder(args)
     cfg = config_from_args(args)
-    if recipe(cfg.recipe).from_bc and not args.init:
-        raise UsageError(f"recipe {cfg.recipe} needs --from BC_CHECKPOINT (a .pt or a run folder)")
     r = finetune(
         cfg,
         init=args.init,
@@ -919,12 +794,10 @@ def _print_stairs_probe(r: dict) -> None:
 
 def cmd_plot(args) -> None:
     """Success, critic loss and learning rates against env steps for several runs (PNG)."""
-    from pirlnav.learn.plot import plot_runs
+    from pirlnav.api import plot_runs
 
-    out = Path(args.out)
-    plot_runs(
-        [Path(r) for r in args.runs], out, labels=args.labels.split(",") if args.labels else None
-    )
+    labels = args.labels.split(",") if args.labels else None
+    out = plot_runs(args.runs, args.out, labels=labels)
     print(f"plot of {len(args.runs)} runs -> {out}")
 
 
@@ -1029,9 +902,9 @@ def _reproduce_flags(p) -> None:
 
 def cmd_failures(args) -> None:
     """Label every failed episode of evaluations with a failure mode; failures.json, .md, PNG."""
-    from pirlnav.evaluate.failures_report import failures_report
+    from pirlnav.api import failures
 
-    bodies = failures_report(args.evals, args.out, args.data_dir, gifs=not args.no_gifs)
+    bodies = failures(args.evals, args.out, gifs=not args.no_gifs, data_dir=args.data_dir)
     for name, b in bodies.items():
         top = sorted(b["modes"].items(), key=lambda kv: -kv[1]["count"])
         print(
@@ -1054,8 +927,8 @@ def _failures_flags(p) -> None:
 
 def cmd_compare(args) -> None:
     """Arms of evaluations over seeds: mean ± 95% over seeds, paired vs the first arm."""
+    from pirlnav.api import compare, compare_table
     from pirlnav.atomic import write_text_atomic
-    from pirlnav.evaluate.compare import compare, to_markdown
 
     arms = {}
     for spec in args.arm:
@@ -1072,7 +945,7 @@ def cmd_compare(args) -> None:
             raise UsageError(f"--gain {spec!r}: expected ARM=FROM_ARM (e.g. rl=bc)")
         gains.append((to, frm))
     result = compare(arms, gains)
-    print(to_markdown(result), end="")
+    print(compare_table(result), end="")
     if args.json:
         write_text_atomic(Path(args.json), json.dumps(result, indent=1))
         print(f"-> {args.json}")

@@ -293,7 +293,7 @@ def test_bad_inputs(world, tmp_path, bad):
     root, _, _, _, _ = world
 
     d = ["--data-dir", str(root)]
-    bad(["finetune", *d], "needs --from")
+    bad(["finetune", *d], "needs a BC checkpoint to start from (init; on the command line --from)")
     bad(["finetune", *d, "--from", str(tmp_path / "none.pt")], "no such checkpoint")
     bad(["finetune", *d, "--from", str(root / "bc.pt"), "--recipe", "magic"], "unknown recipe")
     bad(["finetune", *d, "--from", str(root / "bc.pt"), "--seed", "-1"], "seed must be >= 0")
