@@ -84,7 +84,8 @@ class SingleProcess:
 class PPOTrainer:
     """PPO on ObjectNav envs with a finetune recipe; see the module docstring.
 
-    `init` is a BC checkpoint (policy weights and config) for every recipe but `scratch`;
+    `init_state` is a loaded BC checkpoint (policy weights and config; `api.finetune`'s `init`
+    is its path) for every recipe but `scratch`;
     `run` the run folder that rank 0 logs and checkpoints into; `workers` the data-parallel
     layer (default: one process); `demos`, `demo_houses` the DAPG recipe's demonstrations.
     """
@@ -94,7 +95,7 @@ class PPOTrainer:
         cfg: PPOConfig,
         dataset: EpisodeDataset,
         houses: list[House],
-        init: dict | None = None,
+        init_state: dict | None = None,
         run: RunDir | None = None,
         workers=None,
         demos=None,
@@ -110,14 +111,14 @@ class PPOTrainer:
         self.cfg, self.run = cfg, run
         self.workers = workers or SingleProcess()
         self.recipe = recipe(cfg.recipe)
-        if self.recipe.from_bc and init is None:
+        if self.recipe.from_bc and init_state is None:
             raise ValueError(f"recipe {cfg.recipe} finetunes a BC policy: give its checkpoint")
         self.device = self.workers.device_for(cfg.device)  # DeviceError where CUDA is absent
         self.schedule = LRSchedule.from_config(cfg)
         torch.manual_seed(cfg.seed)
         gen = torch.Generator().manual_seed(cfg.seed)
         if self.recipe.from_bc:
-            self.policy = policy_from_state(init)
+            self.policy = policy_from_state(init_state)
             if cfg.elevation:
                 self.policy = with_elevation(self.policy)
             if self.recipe.critic_init != "random":
