@@ -145,12 +145,12 @@ def test_a_field_added_at_its_default_leaves_old_stamps_and_digests_matching(tmp
 
 KEYED_FIELDS = {
     "BCConfig": "amp checkpoint_every encoder eps inflection_coef keep_every lr max_grad_norm "
-    "num_envs num_minibatches optimizer policy preset rollout_length seed semantic_aux "
+    "num_envs num_minibatches optimizer policy policy_preset rollout_length seed semantic_aux "
     "shuffle_demos stop_weight total_steps weight_decay",
     "PPOConfig": "amp bc_envs bc_loss_coef bc_loss_decay checkpoint_every clip critic_lr "
     "critic_until demos distance_reward entropy_coef eps final_lr gae_lambda gamma keep_every "
-    "kl_coef kl_decay max_grad_norm normalize_advantage num_envs num_minibatches ppo_epochs "
-    "preset recipe rollout_length scratch_lr seed slack_reward success_window sync_frac "
+    "kl_coef kl_decay max_grad_norm normalize_advantage num_envs num_minibatches policy_preset "
+    "ppo_epochs recipe rollout_length scratch_lr seed slack_reward success_window sync_frac "
     "total_steps value_loss_coef warmup_until",
     "PolicyConfig": "augment base_planes cnn_channels cnn_norm cnn_stem compressed_size "
     "embed_size encoder groups hidden_size image_size jitter num_actions num_goals rnn_layers "
@@ -162,7 +162,9 @@ def test_default_configs_key_the_fields_finished_runs_were_stamped_with():
     """The fields a default config puts in a stage's key are those of the stamps on disk. A
     field added to BCConfig, PPOConfig or PolicyConfig changes every key, and every finished run
     (hours of BC) would be set aside and retrained: give the new field's default in
-    stages.UNSTAMPED_DEFAULTS, or change this list on purpose when old runs must be redone."""
+    stages.UNSTAMPED_DEFAULTS, a renamed one its old name in learn.configs.RENAMED_FIELDS (old
+    stamps are read with the new name), or change this list on purpose when old runs must be
+    redone."""
     from pirlnav.experiments.stages import jsonable
     from pirlnav.learn.configs import BCConfig, PPOConfig
     from pirlnav.policy.config import preset
