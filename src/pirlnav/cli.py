@@ -171,7 +171,7 @@ def _episode_stats(args) -> None:
         raise UsageError(
             "episodes stats needs a split folder (or its json.gz), e.g. data/episodes/v2/S/val"
         )
-    paths = [args.path] if args.json else [args.path, *(args.against or [])]
+    paths = [args.path, *(args.against or [])]
     columns = {str(p): episode_stats(p, data_dir=args.data_dir) for p in paths}
     if args.json:
         print(json.dumps(columns[str(args.path)], indent=1))

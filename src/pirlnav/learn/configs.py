@@ -22,7 +22,7 @@ stage stamp written before keep their old names; `upgrade_fields` reads them as 
 def upgrade_fields(values: dict) -> dict:
     """A saved config dict (a run's config.json, a stamp's `cfg`) with RENAMED_FIELDS' old
     names given their new ones (a key saved under its new name wins)."""
-    out = {RENAMED_FIELDS.get(k, k): v for k, v in values.items() if k not in RENAMED_FIELDS}
+    out = {k: v for k, v in values.items() if k not in RENAMED_FIELDS}
     for old, new in RENAMED_FIELDS.items():
         if old in values and new not in out:
             out[new] = values[old]
