@@ -22,6 +22,7 @@ RunError, DeviceError, ...); only `pirlnav.cli` turns them into an error line an
 
 from __future__ import annotations
 
+import json
 import os
 from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, field, replace
@@ -500,6 +501,12 @@ def train_dagger(
     return _train(trainer, run, state, max_updates)
 
 
+def _saved_config(run: Path) -> dict:
+    """A run folder's config.json ({} before its first start)."""
+    path = run / "config.json"
+    return json.loads(path.read_text()) if path.exists() else {}
+
+
 def finetune(
     cfg: PPOConfig,
     *,
@@ -520,7 +527,8 @@ def finetune(
     DATA/episodes/BENCHMARK/HOUSE_PRESET/train (`houses` houses x 20 from RL's first train
     house, sampled when missing). Window
     boundaries given as fractions of cfg.total_steps are resolved to absolute steps and saved,
-    so a resume with another total keeps them. Under torchrun (WORLD_SIZE > 1) this is one
+    so a resume with another total keeps them; `resume` takes `init` and `episodes` from the
+    run's config.json when they are not given. Under torchrun (WORLD_SIZE > 1) this is one
     DD-PPO worker; only rank 0 writes the run."""
     from pirlnav.layout import checkpoint_file, load_checkpoint
     from pirlnav.learn.configs import PPOConfig
@@ -532,6 +540,12 @@ def finetune(
     from pirlnav.task.dataset import read_datasets
     from pirlnav.task.env import load_houses
 
+    name = name or f"{cfg.recipe}-{Path(init).stem if init else cfg.policy_preset}"
+    run_path = run_dir(data_dir, name)
+    if resume:  # the run's own config, BC start and episodes unless given again
+        saved = _saved_config(run_path)
+        init, episodes = init or saved.get("from"), episodes or saved.get("episodes")
+        cfg = PPOConfig(**_fields_of(PPOConfig, resumed_config(run_path, asdict(cfg))))
     r = get_recipe(cfg.recipe)
     cfg.validate()
     _check_device(cfg.device)
@@ -564,12 +578,7 @@ def finetune(
     )
     dataset = read_datasets(folder)
     house_list = load_houses(dataset, houses_dir(data_dir))
-    name = name or f"{cfg.recipe}-{Path(init).stem if init else cfg.policy_preset}"
-    run_path = run_dir(data_dir, name)
     ckpt = last_checkpoint(run_path)
-    if resume:  # every rank reads the saved config (only rank 0 makes a RunDir)
-        cfg = PPOConfig(**_fields_of(PPOConfig, resumed_config(run_path, asdict(cfg))))
-        cfg.validate()
     run_cfg = {
         "command": "finetune" if init else "ppo",
         "from": str(init) if init else None,

@@ -279,8 +279,10 @@ def test_cli_finetune_killed_then_resumed_and_plotted(world, kill_after_checkpoi
     kill_after_checkpoint(args, run / "checkpoints" / "last.pt")
     killed_at = load_checkpoint(run / "checkpoints" / "last.pt")["update"]
     assert 1 <= killed_at < 60
-    main([*args, "--resume", "--max-updates", "2"])
+    again = [a for a in args if a not in ("--from", str(root / "bc.pt"))]
+    main([*again, "--resume", "--max-updates", "2"])  # its BC start from its config.json
     assert load_checkpoint(run / "checkpoints" / "last.pt")["update"] == killed_at + 2
+    assert json.loads((run / "config.json").read_text())["from"] == str(root / "bc.pt")
     lines = [json.loads(x) for x in (run / "metrics.jsonl").read_text().splitlines()]
     steps = [int(m["step"]) for m in lines]
     assert steps == sorted(set(steps))
