@@ -20,9 +20,16 @@ from pirlnav.experiments.stages import (
 
 
 def test_default_scale_is_the_paper_recipe_shape():
+    from pirlnav.learn.finetune import resolve_steps
+
+    for sc in SCALES.values():  # critic phase, then the window, inside the run
+        critic, window = (resolve_steps(x, sc.rl_steps) for x in (sc.critic_until, sc.warmup_until))
+        assert 0 < critic < window < sc.rl_steps
     sc = SCALES["default"]
-    assert sc.critic_until < sc.warmup_until < 1  # fractions of the RL steps
     assert sc.eval_episodes >= 200 and sc.rl_steps > 0 and sc.bc_steps > 0
+    # a longer default run is the 2.5M-step run continued: its schedule in steps, not fractions
+    assert (sc.rl_steps, sc.critic_until, sc.warmup_until) == (3_500_000, 250_000, 500_000)
+    assert sc.eval_envs == 64 and SCALES["large"].eval_envs is None  # large: as measured
     with pytest.raises(AttributeError):
         sc.rl_steps = 1  # frozen: a scale is a fixed recipe
 
@@ -124,16 +131,16 @@ def test_quickstart_tiny_interrupted_then_resumed(tmp_path, monkeypatch):
     real_main(["quickstart", "--data-dir", str(tmp_path), "--scale", "tiny"])
     assert bc_ckpt.stat().st_mtime_ns == stamp  # BC was not redone
     results = json.loads((root / "results.json").read_text())
-    for name in ("bc", "pirlnav"):
-        assert set(results[name]) >= {"success", "spl", "soft_spl"}
-        assert 0.0 <= results[name]["success"] <= 1.0
-    assert results["seconds"] > 0
     tiny = SCALES["tiny"]
-    assert (
-        results["benchmark"] == "v2"
-        and results["test"]["pirlnav"]["episodes"] == tiny.test_episodes
-    )
-    assert results["test"]["bc"]["houses"] == tiny.val_houses  # the subset spans every house
+    for name in ("bc", "pirlnav"):  # the headline: the test split, with clustered intervals
+        arm = results[name]
+        assert set(arm) >= {"success", "spl", "soft_spl", "success_ci95_clustered"}
+        assert arm["split"] == "test" and arm["episodes"] == tiny.test_episodes
+        assert 0.0 <= arm["success"] <= 1.0 and arm["success_ci95_clustered"] >= 0.0
+        assert results["val"][name]["split"] == "val"
+        assert results["val"][name]["episodes"] == tiny.eval_episodes
+    assert results["seconds"] > 0 and results["benchmark"] == "v2"
+    assert results["bc"]["houses"] == tiny.val_houses  # the subset spans every house
     test_eval = json.loads((root / "evals" / "pirlnav-test" / "results.json").read_text())
     assert test_eval["split"] == "test" and test_eval["benchmark"] == "v2"
     assert "clustered by house" in test_eval["interval"]
@@ -262,11 +269,13 @@ def test_two_presets_train_together_and_report_each(tmp_path, monkeypatch, capsy
     root = tmp_path / "runs" / "quickstart-tiny-sm"
     results = json.loads((root / "results.json").read_text())
     assert list(results["presets"]) == ["S", "M"]
-    assert results["bc"] == results["presets"]["S"]["bc"]  # the first preset's, as before
+    assert results["bc"] == results["presets"]["S"]["test"]["bc"]  # the first preset's
+    assert results["val"] == results["presets"]["S"]["val"]
     for h in ("S", "M"):
         r = results["presets"][h]
-        assert r["pirlnav"]["episodes"] == tiny.eval_episodes
-        assert {"mean", "ci95"} <= set(r["paired_success_difference"])
+        assert r["val"]["pirlnav"]["episodes"] == tiny.eval_episodes
+        assert r["test"]["pirlnav"]["episodes"] == tiny.test_episodes
+        assert {"mean", "ci95"} <= set(r["test"]["paired_success_difference"])
     bc_config = json.loads((root / "bc" / "config.json").read_text())
     s_demos, m_demos = bc_config["demos"]
     assert s_demos.endswith(f"S/train-first{tiny.demos}") and m_demos.endswith("M/train")

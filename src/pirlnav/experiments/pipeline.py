@@ -95,6 +95,8 @@ class ReproduceScale:
     """BC checkpoints kept along each sources BC run (for the equal-train-success variant)."""
     envs: int = 16
     """Environments per BC / RL / eval run."""
+    eval_envs: int | None = None
+    """Environments per evaluation (None: envs)."""
     presets: tuple[str, ...] = ("S",)
     """House presets: each gets `demos` demos per source, `rl_houses` RL houses and its own val
     episodes; every BC and RL run trains on all of them together and every evaluation runs on
@@ -470,7 +472,7 @@ class Pipeline:
                 "target": str(target),
                 "episodes": str(self.episode_dirs[h, split]),
                 "num_episodes": episodes or self.sc.eval_episodes,
-                "envs": self.sc.envs,
+                "envs": self.sc.eval_envs or self.sc.envs,
                 "sample": True,
                 "video": video if h == self.presets[0] else 0,
                 "out": str(self.at(out, h)),
@@ -553,13 +555,14 @@ def eval_name(policy: str, preset: str, presets: tuple[str, ...], split: str = "
 
 
 def overall(path: Path) -> dict:
-    """success / SPL / soft SPL means and 95% intervals of one results.json."""
+    """success / SPL / soft SPL means and 95% intervals of one evaluation's results.json, its
+    episodes and houses."""
     r = json.loads(path.read_text())
     o = r["overall"]
     return (
         {k: o[k]["mean"] for k in ("success", "spl", "soft_spl")}
         | {f"{k}_ci95": o[k]["ci95"] for k in ("success", "spl", "soft_spl")}
-        | {"episodes": r["episodes"]}
+        | {"episodes": r["episodes"], "houses": r.get("houses")}
     )
 
 

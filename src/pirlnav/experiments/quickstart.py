@@ -17,7 +17,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from pirlnav.atomic import write_text_atomic
-from pirlnav.experiments.pipeline import Pipeline, eval_name
+from pirlnav.experiments.pipeline import Pipeline, eval_name, overall
 from pirlnav.experiments.stages import fmt_seconds
 
 
@@ -40,10 +40,12 @@ class QuickstartScale:
     semantic_aux: float = 5.0
     """Weight of BC's auxiliary semantic loss (`bc --semantic-aux`; not in the paper): from the
     3M-step BC's 20.5% val success to 36.0% at 5 (28.5% at 1), docs/agent.md."""
-    rl_steps: int = 2_500_000
+    rl_steps: int = 3_500_000
     """RL env steps. From the paper's BC RL was the strongest lever (31.0% val at 3M, 47.0% at 6M,
-    docs/agent.md); from the BC with the semantic loss, 2.5M steps gave 58.5% from an empty
-    folder in 28.3 min (3M: 57.0% in 31.6 min, 5M: 57.5% in 38.9 min on slow days)."""
+    docs/agent.md). On v2 from the BC with the semantic loss, RL still gains at 2.5M: on all
+    1,000 v2 S val episodes, the same runs at 2.5M / 3.5M / 4M steps gave 47.4 / 53.6 / 57.6%
+    (seed 0) and 41.4 / 46.7 / 46.0% (seed 1); 3.5M is what the 30-minute budget holds now that
+    BC reads its frames from the cache (docs/results.md, "re-balanced")."""
     val_houses: int | None = None
     """Houses of the val and test splits (None: the benchmark's full split, v2: 50)."""
     val_per_house: int | None = None
@@ -54,14 +56,21 @@ class QuickstartScale:
     """Test episodes of each evaluation, spread over every test house (the headline)."""
     videos: int = 3
     envs: int = 16
-    """Environments of demo collection (x2), BC and evaluation."""
+    """Environments of demo collection (x2) and BC (and of evaluation when eval_envs is None)."""
+    eval_envs: int | None = 64
+    """Environments of each evaluation (None: envs): 1,000 episodes in 57 s at 64 against 81
+    s at 16 (docs/performance.md); each env samples its own actions, so the count is part of
+    what an evaluation's numbers are."""
     rl_envs: int = 64
     """Environments per RL update (64 x 64 = 4,096 steps, half the paper's 8,192 per update;
     with 16 the finetuned policy collapsed late in a 1.5M-step run)."""
-    critic_until: float = 0.1
-    """End of the critic phase, as a fraction of rl_steps (paper: 8M of 300M)."""
-    warmup_until: float = 0.2
-    """End of the transition window, fraction of rl_steps (paper: 12M of 300M)."""
+    critic_until: float = 250_000
+    """End of the critic phase: env steps, or a fraction of rl_steps when <= 1 (paper: 8M of
+    300M). 250k steps is where the 2.5M-step quickstart ended it (0.1), so a longer run is
+    that run continued."""
+    warmup_until: float = 500_000
+    """End of the transition window: env steps, or a fraction of rl_steps when <= 1 (paper:
+    12M of 300M; the 2.5M-step quickstart's 0.2)."""
     critic_lr: float = 1e-3
     """Critic rate in phase 1 (paper: 2.5e-4 over 300M steps; larger for a run this short)."""
     final_lr: float = 2.5e-4
@@ -80,11 +89,12 @@ class QuickstartScale:
             "demo-fe": 0.13,
             "bc": 850 / 3e6,
             "rl": 590 / 2.5e6,
-            "eval": 0.1,
+            "eval": 0.07,
         }
     )
     """Seconds per unit by stage kind (pipeline.RATES's units), for the time-left display:
-    v2's run of 2026-12-20 divided by that day's 1.7x slowdown (docs/results.md)."""
+    v2's run of 2026-12-20 divided by that day's 1.7x slowdown (docs/results.md); evaluation
+    at 64 envs, 1.4x the 16 envs' rate (docs/performance.md)."""
 
 
 SCALES = {
@@ -99,6 +109,9 @@ SCALES = {
         bc_steps=10_000_000,
         rl_steps=6_000_000,
         test_episodes=1000,
+        critic_until=0.1,
+        warmup_until=0.2,
+        eval_envs=None,
         rates={"episodes": 57.0, "demo-fe": 0.15, "bc": 2.96e-4, "rl": 2.98e-4, "eval": 0.15},
     ),
     "tiny": QuickstartScale(
@@ -114,6 +127,9 @@ SCALES = {
         videos=1,
         envs=4,
         rl_envs=4,
+        critic_until=0.1,
+        warmup_until=0.2,
+        eval_envs=None,
         rates={"episodes": 5.0, "demo-fe": 0.8, "bc": 0.013, "rl": 0.013, "eval": 0.8},
     ),
 }
@@ -187,12 +203,12 @@ def quickstart(
         root, root / "bc", root / "pirlnav", seconds, scale, p.presets, p.benchmark
     )
     for h, r in results["presets"].items():
-        t = r["test"]
+        t, v = r["test"], r["val"]
         print(
             f"quickstart: BC success {100 * t['bc']['success']:.1f}%, BC -> RL "
             f"{100 * t['pirlnav']['success']:.1f}% on {t['pirlnav']['episodes']} {h} test "
-            f"episodes of {t['pirlnav']['houses']} houses (val: {100 * r['bc']['success']:.1f}"
-            f"% and {100 * r['pirlnav']['success']:.1f}%)"
+            f"episodes of {t['pirlnav']['houses']} houses (val: {100 * v['bc']['success']:.1f}"
+            f"% and {100 * v['pirlnav']['success']:.1f}%)"
         )
     print(f"quickstart: report in {root / 'report.md'}")
     return results
@@ -207,14 +223,11 @@ def run_folder(scale: str, seed: int = 0, benchmark: str = "v2") -> str:
     return name if seed == 0 else f"{name}-seed{seed}"
 
 
-def _overall(path: Path) -> dict:
-    r = json.loads(path.read_text())
-    o = r["overall"]
-    return (
-        {k: o[k]["mean"] for k in ("success", "spl", "soft_spl")}
-        | {f"{k}_ci95": o[k]["ci95"] for k in ("success", "spl", "soft_spl")}
-        | {"episodes": r["episodes"], "houses": r.get("houses")}
-    )
+def arm_numbers(path: Path, split: str) -> dict:
+    """One policy's numbers on one split from its evaluation's results.json: success, SPL and
+    soft SPL, their 95% intervals clustered by house (`*_ci95_clustered`), episodes, houses."""
+    numbers = {k.replace("_ci95", "_ci95_clustered"): v for k, v in overall(path).items()}
+    return {"split": split} | numbers
 
 
 def paired_difference(bc_path: Path, rl_path: Path) -> tuple[float, float, int, int]:
@@ -270,7 +283,7 @@ def _split_results(root: Path, h: str, presets: tuple[str, ...], split: str) -> 
         for n in ("bc", "pirlnav")
     }
     diff, half, only_rl, only_bc = paired_difference(paths["bc"], paths["pirlnav"])
-    return {n: _overall(path) for n, path in paths.items()} | {
+    return {n: arm_numbers(path, split) for n, path in paths.items()} | {
         "paired_success_difference": {
             "mean": diff,
             "ci95": half,
@@ -290,27 +303,25 @@ def write_report(
     benchmark: str = "v2",
 ) -> dict:
     """report.md, results.json and curves.png from the runs and evaluations under `root`.
-    results.json's `bc` / `pirlnav` are the first preset's val numbers (as before the test
-    split was used); `test` holds its test numbers, the ones to report."""
+    results.json's `bc` / `pirlnav` (with their paired difference) are the first preset's test
+    numbers, the ones to report; `val` holds its val numbers (for choosing); `presets` has
+    every preset's `test` and `val`."""
     from pirlnav.evaluate.evaluator import INTERVAL
     from pirlnav.learn.plot import plot_runs
 
-    by_preset = {}
-    for h in presets:
-        by_preset[h] = _split_results(root, h, presets, "val")
-        by_preset[h]["test"] = _split_results(root, h, presets, "test")
+    by_preset = {h: {s: _split_results(root, h, presets, s) for s in EVAL_SPLITS} for h in presets}
     first = by_preset[presets[0]]
     total = float(sum(seconds.values()))
     st = run_settings(bc_run, rl_run)
     results = {
-        "bc": first["bc"],
-        "pirlnav": first["pirlnav"],
-        "test": first["test"],
+        "bc": first["test"]["bc"],
+        "pirlnav": first["test"]["pirlnav"],
+        "paired_success_difference": first["test"]["paired_success_difference"],
+        "val": first["val"],
         "benchmark": benchmark,
         "seconds": total,
         "scale": scale,
         "sizes": st,
-        "paired_success_difference": first["paired_success_difference"],
         "presets": by_preset,
     }
     plot_runs([rl_run], root / "curves.png", labels=["BC -> RL (pirlnav)"])
@@ -325,13 +336,13 @@ def write_report(
             videos.append(dst.relative_to(root))
 
     def pct(r: dict, k: str) -> str:
-        half = r[k + "_ci95"]
+        half = r[k + "_ci95_clustered"]
         return f"{100 * r[k]:.1f} ± " + ("—" if half is None else f"{100 * half:.1f}")
 
     table, verdicts = [], []
     for h, r in by_preset.items():
         for label, key in (("BC", "bc"), ("BC -> RL (pirlnav)", "pirlnav")):
-            t, v = r["test"][key], r[key]
+            t, v = r["test"][key], r["val"][key]
             table.append(
                 f"| {label} | {h} | {t['episodes']} in {t['houses']} | "
                 f"**{pct(t, 'success')}** | {pct(t, 'spl')} | {pct(t, 'soft_spl')} | "

@@ -121,7 +121,7 @@ def stairs(p: Pipeline):
                 "target": str(target),
                 "split": "val",
                 "episodes": str(cross["val"]),
-                "envs": sc.envs,
+                "envs": sc.eval_envs or sc.envs,
                 "sample": True,
                 "out": str(out),
                 **d,
