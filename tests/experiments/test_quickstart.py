@@ -367,3 +367,14 @@ def test_quickstart_plan_writes_nothing(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "[quickstart 1/" in out and "to run" in out and "nothing was run" in out
     assert not any(tmp_path.iterdir())
+
+
+def test_a_report_folder_outside_the_runs_folder_names_its_runs_by_their_path(tmp_path):
+    from pirlnav.experiments.quickstart import quickstart_pipeline
+    from pirlnav.layout import run_dir
+
+    data, out = tmp_path / "data", tmp_path / "elsewhere" / "qs"
+    p = quickstart_pipeline(str(data), "tiny", out=str(out))
+    assert p.rel(out / "bc") == str((out / "bc").resolve())
+    assert run_dir(data, p.rel(out / "bc")) == (out / "bc").resolve()  # the API's run folder
+    assert p.rel(data / "runs" / "quickstart" / "bc") == "quickstart/bc"

@@ -226,7 +226,12 @@ class Pipeline:
         self.stages.append(Stage(name, OVERHEAD_S + estimate, done, run, twin, progress, kind))
 
     def rel(self, run: Path) -> str:
-        return str(run.relative_to(runs_dir(self.data)))
+        """A run's name for the API: its path under DATA/runs, or its absolute path when it is
+        elsewhere (`quickstart --out`; DATA/runs / an absolute name is that name)."""
+        try:
+            return str(run.relative_to(runs_dir(self.data)))
+        except ValueError:
+            return str(run.resolve())
 
     # -- data ------------------------------------------------------------------------------
     def where(self, h: str) -> str:

@@ -87,14 +87,15 @@ class QuickstartScale:
         default_factory=lambda: {
             "episodes": 70.0,
             "demo-fe": 0.13,
-            "bc": 850 / 3e6,
+            "bc": 570 / 3e6,
             "rl": 590 / 2.5e6,
             "eval": 0.07,
         }
     )
     """Seconds per unit by stage kind (pipeline.RATES's units), for the time-left display:
-    v2's run of 2026-12-20 divided by that day's 1.7x slowdown (docs/results.md); evaluation
-    at 64 envs, 1.4x the 16 envs' rate (docs/performance.md)."""
+    v2's run of 2026-12-20 divided by that day's 1.7x slowdown (docs/results.md); BC from the
+    frame cache (the bench's 1.55x over replay, and about 40 s to make it); evaluation at 64
+    envs (docs/performance.md)."""
 
 
 SCALES = {
