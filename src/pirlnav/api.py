@@ -22,7 +22,6 @@ RunError, DeviceError, ...); only `pirlnav.cli` turns them into an error line an
 
 from __future__ import annotations
 
-import json
 import os
 from collections.abc import Iterable, Sequence
 from dataclasses import asdict, dataclass, field, replace
@@ -501,12 +500,6 @@ def train_dagger(
     return _train(trainer, run, state, max_updates)
 
 
-def _saved_config(run: Path) -> dict:
-    """A run folder's config.json ({} before its first start)."""
-    path = run / "config.json"
-    return json.loads(path.read_text()) if path.exists() else {}
-
-
 def finetune(
     cfg: PPOConfig,
     *,
@@ -542,10 +535,10 @@ def finetune(
 
     name = name or f"{cfg.recipe}-{Path(init).stem if init else cfg.policy_preset}"
     run_path = run_dir(data_dir, name)
-    if resume:  # the run's own config, BC start and episodes unless given again
-        saved = _saved_config(run_path)
+    if resume:  # every rank: the run's own config, BC start and episodes unless given again
+        saved = resumed_config(run_path, asdict(cfg))
         init, episodes = init or saved.get("from"), episodes or saved.get("episodes")
-        cfg = PPOConfig(**_fields_of(PPOConfig, resumed_config(run_path, asdict(cfg))))
+        cfg = PPOConfig(**_fields_of(PPOConfig, saved))
     r = get_recipe(cfg.recipe)
     cfg.validate()
     _check_device(cfg.device)

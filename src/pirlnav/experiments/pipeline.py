@@ -225,6 +225,11 @@ class Pipeline:
     ) -> None:
         self.stages.append(Stage(name, OVERHEAD_S + estimate, done, run, twin, progress, kind))
 
+    @property
+    def eval_envs(self) -> int:
+        """Environments of each evaluation: the scale's eval_envs, else its envs."""
+        return self.sc.eval_envs or self.sc.envs
+
     def rel(self, run: Path) -> str:
         """A run's name for the API: its path under DATA/runs, or its absolute path when it is
         elsewhere (`quickstart --out`; DATA/runs / an absolute name is that name)."""
@@ -477,7 +482,7 @@ class Pipeline:
                 "target": str(target),
                 "episodes": str(self.episode_dirs[h, split]),
                 "num_episodes": episodes or self.sc.eval_episodes,
-                "envs": self.sc.eval_envs or self.sc.envs,
+                "envs": self.eval_envs,
                 "sample": True,
                 "video": video if h == self.presets[0] else 0,
                 "out": str(self.at(out, h)),

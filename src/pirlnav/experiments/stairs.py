@@ -121,7 +121,7 @@ def stairs(p: Pipeline):
                 "target": str(target),
                 "split": "val",
                 "episodes": str(cross["val"]),
-                "envs": sc.eval_envs or sc.envs,
+                "envs": p.eval_envs,
                 "sample": True,
                 "out": str(out),
                 **d,
