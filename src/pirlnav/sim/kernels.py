@@ -97,7 +97,8 @@ def _shade(
     out_rgb[e, r, c, 2] = np.uint8(palette[pm, 2] * light)
 
 
-@nb.njit(cache=True, fastmath=True)
+# Inlined: called per pixel, the call and its 7-tuple return cost ~40% of a tilted frame.
+@nb.njit(cache=True, fastmath=True, inline="always")
 def _cast_pixel(
     k,
     ox,
