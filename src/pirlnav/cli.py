@@ -301,7 +301,7 @@ def _demos_flags(p) -> None:
         default=None,
         choices=FE_STYLE_NAMES,
         help="FE expert's path following: grid (aim 0.4 m along the grid path), "
-        "smooth (straight lines up to 2 m, fewer zig-zags; docs/agent.md) or stairs "
+        "smooth (straight lines up to 2 m, fewer zig-zags; docs/agent-v1.md) or stairs "
         "(grid, and it takes flights of stairs down and up: docs/benchmark.md); "
         "default: the benchmark's (v1 grid, v2 stairs)",
     )
@@ -1078,7 +1078,7 @@ COMMANDS = (
         _dagger_flags,
         "DAgger from a BC run: the policy drives train episodes "
         "and the FE expert labels every step it reaches; trains on those labels "
-        "(resumable; docs/agent.md)",
+        "(resumable; docs/agent-v1.md)",
     ),
     (
         "compare",

@@ -7,7 +7,7 @@ per-episode success averaged over the seeds, clustered by house) and the two tog
 in quadrature: what another machine's seeds on another draw of houses would see), and
 per-category success (mean over seeds). Against the first arm: the paired difference over the
 same episodes, each episode's success first averaged over the arm's seeds, clustered by house,
-which removes the episodes' own difficulty and the splits' category mix (docs/agent.md). It
+which removes the episodes' own difficulty and the splits' category mix (docs/agent-v1.md). It
 does not see how much a whole run varies with its seed (a seed that is better everywhere
 shifts every episode alike), so when both arms have two or more seeds there is also the
 difference of the seed means with Welch's interval (t, Welch–Satterthwaite degrees of

@@ -60,7 +60,7 @@ class ReproduceScale:
     demos_per_house: int = 5
     """Episodes tried per train house for the demos (more houses, more varied demos)."""
     rl_houses: int = 400
-    """Train houses of the RL episodes (20 each): beyond the demos' (docs/agent.md)."""
+    """Train houses of the RL episodes (20 each): beyond the demos' (docs/agent-v1.md)."""
     scaling_demos: tuple[int, ...] = (250, 500, 1000, 1500)
     """FE demo counts of the scaling experiment (each BC uses the first n of one dataset)."""
     bc_steps: int = 1_000_000

@@ -29,20 +29,20 @@ class QuickstartScale:
     """FE demonstrations."""
     demos_per_house: int = 5
     """Episodes tried per train house, so about demos / demos_per_house houses (the first
-    quickstart took 20: 75 houses; 5 gives 300, measured in docs/agent.md)."""
+    quickstart took 20: 75 houses; 5 gives 300, measured in docs/agent-v1.md)."""
     rl_houses: int = 400
     """Train houses of the RL episodes (20 each), from the benchmark's first RL house: in v2
     other houses than the demos' (Benchmark.rl_house_start), so RL never finetunes on a
     demo's episode (in v1 they overlapped the demos' houses)."""
     bc_steps: int = 3_000_000
     """BC env steps (1M underfits: training accuracy 0.63-0.68; 3M reached 0.75 and 20.5% val
-    success, docs/agent.md)."""
+    success, docs/agent-v1.md)."""
     semantic_aux: float = 5.0
     """Weight of BC's auxiliary semantic loss (`bc --semantic-aux`; not in the paper): from the
-    3M-step BC's 20.5% val success to 36.0% at 5 (28.5% at 1), docs/agent.md."""
+    3M-step BC's 20.5% val success to 36.0% at 5 (28.5% at 1), docs/agent-v1.md."""
     rl_steps: int = 3_500_000
     """RL env steps. From the paper's BC RL was the strongest lever (31.0% val at 3M, 47.0% at 6M,
-    docs/agent.md). On v2 from the BC with the semantic loss, RL still gains at 2.5M: on all
+    docs/agent-v1.md). On v2 from the BC with the semantic loss, RL still gains at 2.5M: on all
     1,000 v2 S val episodes, the same runs at 2.5M / 3.5M / 4M steps gave 47.4 / 53.6 / 57.6%
     (seed 0) and 41.4 / 46.7 / 46.0% (seed 1); 3.5M is what the 30-minute budget holds now that
     BC reads its frames from the cache (docs/results.md, "re-balanced")."""

@@ -33,7 +33,7 @@ from pirlnav.layout import checkpoint_file, demos_dir, episodes_dir
 LEVERS = ("pirlnav", "mix", "dapg", "distance", "encoder")
 """The arms, the baseline first."""
 DISTANCE_REWARD = 1.0
-"""Weight of the distance lever's shaping (docs/agent.md measured it with PPO from scratch)."""
+"""Weight of the distance lever's shaping (docs/agent-v1.md measured it with PPO from scratch)."""
 
 
 def lever_change(lever: str, stairs_demos: str, stairs_episodes: str) -> tuple[str, dict]:

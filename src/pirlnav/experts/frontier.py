@@ -58,7 +58,7 @@ FE_STYLES = {
 """Named FrontierExpert settings: `grid` aims 0.4 m along its 8-connected grid path and
 turns whenever the aim is half a turn off (the demos measured first); `smooth` aims at the
 farthest path node in a straight line within 2 m and keeps walking while the aim is within
-25 degrees (fewer zig-zags and inflections; measured in docs/agent.md); `stairs` is `grid`
+25 degrees (fewer zig-zags and inflections; measured in docs/agent-v1.md); `stairs` is `grid`
 that also crosses flights of stairs between storeys: it looks down (LOOK_DOWN) where its path
 goes down a flight or it would step into the unknown, and up again (LOOK_UP) on a floor, and
 maps the tilted views; the walls of a flight seen from it, cut off or dropped by the slots'

@@ -60,7 +60,7 @@ class BCConfig:
     """Weight of inflection steps; None takes the dataset's all-steps / inflection-steps."""
     stop_weight: float | None = None
     """Weight of the expert's STOP steps; None weighs them as the inflection steps they are
-    (the paper). Lower makes STOP less likely where the expert walks on (docs/agent.md)."""
+    (the paper). Lower makes STOP less likely where the expert walks on (docs/agent-v1.md)."""
     checkpoint_every: int = 10
     """Updates between checkpoints (last.pt)."""
     keep_every: int = 0
@@ -69,7 +69,7 @@ class BCConfig:
     """Seed of the weights, augmentations and demo order."""
     shuffle_demos: bool = True
     """Replay the demos in a new seeded order every epoch (False: dataset order, grouped by
-    house, as before; measured in docs/agent.md)."""
+    house, as before; measured in docs/agent-v1.md)."""
     device: str = "auto"
     """Where the policy and its updates run: auto (CUDA when available), cpu, cuda, cuda:N."""
     amp: bool = False
@@ -131,7 +131,7 @@ class DaggerConfig(BCConfig):
     """Probability that a step takes the expert's action instead of the policy's. 0 (the
     learner drives every step, as in DAgger's later iterations) made 83% of the labels turns
     towards a plan the policy cannot see, and the policy worse; 0.5 keeps the expert's plan
-    coherent (docs/agent.md)."""
+    coherent (docs/agent-v1.md)."""
     fe_style: str = "grid"
     """The labelling expert's settings (experts/frontier.FE_STYLES); `grid` made the demos."""
     lr: float = 2.5e-4
@@ -213,7 +213,7 @@ class PPOConfig:
     """Reward added every step (paper: none; the public code's -1e-3 is never read)."""
     distance_reward: float = 0.0
     """Weight of the decrease in geodesic distance to the goal per step (paper: 0, sparse
-    success only; PPO from scratch here uses it as a reference, docs/agent.md)."""
+    success only; PPO from scratch here uses it as a reference, docs/agent-v1.md)."""
     elevation: bool = False
     """The policy also reads the `elevation` sensor (height above the start): a BC policy
     without it gains a zero-initialised GRU input (`policy.net.with_elevation`: it acts as

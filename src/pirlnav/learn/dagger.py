@@ -1,7 +1,7 @@
 """DAgger: the FE expert labels the states the learner itself reaches (Ross et al., 2011).
 
 BC trains on the expert's states only; on unseen episodes the policy drifts off them into
-states no demo shows, and nothing taught it to recover (docs/agent.md: BC plateaus at ~20%
+states no demo shows, and nothing taught it to recover (docs/agent-v1.md: BC plateaus at ~20%
 val success whatever the demos, steps or weights). Here N envs run train episodes. At every
 step the frontier-exploration expert, mapping from the same observations it always reads
 (depth, semantics, GPS, compass, elevation), proposes its action: that is the label. The env

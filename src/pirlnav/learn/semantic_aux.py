@@ -1,6 +1,6 @@
 """An auxiliary loss for BC: say from the visual features which objects the frame shows.
 
-Not in the paper (docs/agent.md, "An auxiliary semantic loss"). During BC the replayed envs
+Not in the paper (docs/agent-v1.md, "An auxiliary semantic loss"). During BC the replayed envs
 render each frame's semantic instances anyway; from them, for every object category (the six
 goals and the twelve distractors, `sim.categories`), two labels: the category covers at least
 `VISIBLE_FRACTION` of the frame (in sight), and at least `NEAR_FRACTION` (close, as it is

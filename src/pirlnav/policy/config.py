@@ -32,7 +32,7 @@ class PolicyConfig:
     """`cnn` only: GroupNorm (8 groups) after every conv, as the paper's ResNet has. Without
     it BC stalled at the majority action on 2 of 4 seeds of `tiny` (seed 0, the default, does
     not) and with a wider encoder; off by default because the one quickstart with it ran 31.4
-    min and gave 31.5% (docs/agent.md)."""
+    min and gave 31.5% (docs/agent-v1.md)."""
     image_size: int = 256
     """Square input resolution; other frame sizes are resized and centre-cropped to it."""
     use_depth: bool = False
@@ -40,7 +40,8 @@ class PolicyConfig:
     elevation: bool = False
     """Feed the height above the episode's start (the `elevation` sensor, Habitat's 3-D GPS
     axis) to the GRU as one more input. Habitat's ObjectNav GPS is 2-D, so off: a deviation, to
-    measure whether RL keeps the stairs when the policy can tell storeys apart (docs/agent.md)."""
+    measure whether RL keeps the stairs when the policy can tell storeys apart (docs/agent-v1.md;
+    it does not)."""
     distance_head: bool = False
     """A linear head on the GRU output estimating the geodesic distance to the nearest goal
     (log(1 + metres); `ObjectNavPolicy.goal_distance`), trained by BC's `distance_aux` loss:
