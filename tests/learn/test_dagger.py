@@ -45,7 +45,7 @@ def test_defaults_are_bcs_but_the_rate_and_who_drives():
     from pirlnav.learn.configs import BCConfig
 
     d, b = DaggerConfig(), BCConfig()
-    assert (d.beta, d.lr, d.fe_style) == (0.5, 2.5e-4, "grid")  # measured in docs/agent.md
+    assert (d.beta, d.lr, d.fe_style) == (0.5, 2.5e-4, "grid")  # measured in docs/agent-v1.md
     assert (d.rollout_length, d.num_minibatches, d.max_grad_norm) == (
         b.rollout_length,
         b.num_minibatches,
