@@ -173,19 +173,17 @@ def test_episode_start_ignores_hidden_and_prev_action():
 
 @pytest.mark.parametrize("name", ["tiny", "small"])
 def test_frames_normalised_in_their_own_layout_match_the_channels_first_path(name):
-    # Acting and evaluation normalise uint8 (B, S, S, 3) frames without permuting them first
-    # (prepare_channels_last): the encoder must see the same numbers, bit for bit, in the same
-    # layout as through `prepare` on the channels-first view.
+    # `prepare` normalises the channels-first view of uint8 (B, S, S, 3) frames, as acting and
+    # evaluation pass them, in the frames' own layout: the encoder must see the same numbers,
+    # bit for bit, in the same channels-last layout as the general path gives.
     policy = ObjectNavPolicy(preset(name)).eval()
     enc = policy.visual_encoder
-    rgb = fake_obs(policy.cfg, (5,))["rgb"]
-    reference = enc.prepare(rgb.permute(0, 3, 1, 2))
-    fast = enc.prepare_channels_last(rgb)
-    assert torch.equal(fast, reference) and fast.stride() == reference.stride()
+    view = fake_obs(policy.cfg, (5,))["rgb"].permute(0, 3, 1, 2)
+    fast = enc.prepare(view)
+    general = enc.prepare(view.contiguous()).contiguous(memory_format=torch.channels_last)
+    assert torch.equal(fast, general) and fast.stride() == general.stride()
     with torch.no_grad():
-        assert torch.equal(
-            policy.visual_features({"rgb": rgb}), policy.visual_fc(enc.encode(reference))
-        )
+        assert torch.equal(enc.encode(fast), enc.encode(general))
 
 
 def test_resnet18_depth_and_resize():

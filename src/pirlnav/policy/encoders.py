@@ -176,8 +176,8 @@ class VisualEncoder(nn.Module):
         self.register_buffer("scale", 1.0 / std, persistent=False)
         self.register_buffer("scale_u8", 1.0 / (255.0 * std), persistent=False)
         self.register_buffer("shift", -mean / std, persistent=False)
-        # The RGB constants once per pixel of a model-size frame (S, S, 3), for
-        # `prepare_channels_last`: there the normalisation runs over contiguous memory.
+        # The RGB constants once per pixel of a model-size frame (S, S, 3), for `prepare` on
+        # frames laid out as the simulator gives them.
         per_pixel = (cfg.image_size, cfg.image_size, 3)
         scale_hwc = self.scale_u8[0, :3, 0, 0].expand(per_pixel).contiguous()
         shift_hwc = self.shift[0, :3, 0, 0].expand(per_pixel).contiguous()
@@ -185,7 +185,18 @@ class VisualEncoder(nn.Module):
         self.register_buffer("shift_hwc", shift_hwc, persistent=False)
 
     def prepare(self, x: Tensor) -> Tensor:
-        """uint8 frames, or floats in [0, 1], (B, C, H, W) -> normalised float (B, C, S, S)."""
+        """uint8 frames, or floats in [0, 1], (B, C, H, W) -> normalised float (B, C, S, S).
+
+        uint8 RGB frames at the model's size that are the channels-first view of (B, S, S, 3)
+        frames, as the simulator gives them, are normalised in that layout: the same numbers
+        in the same (channels-last) layout as below, about 4x faster on CPUs, because on the
+        view the elementwise loops run over 3 channels at a time."""
+        s = self.image_size
+        if x.dtype == torch.uint8 and x.shape[1:] == (3, s, s):
+            hwc = x.permute(0, 2, 3, 1)
+            if hwc.is_contiguous():
+                normalised = torch.addcmul(self.shift_hwc, hwc.float(), self.scale_u8_hwc)
+                return normalised.permute(0, 3, 1, 2)
         if x.dtype == torch.uint8:
             x, scale = x.float(), self.scale_u8
         elif x.is_floating_point():
@@ -194,13 +205,6 @@ class VisualEncoder(nn.Module):
             raise TypeError(f"visual encoder expects uint8 or float frames, got {x.dtype}")
         x = fit_image(x, self.image_size)
         return torch.addcmul(self.shift.to(x.dtype), x, scale.to(x.dtype))
-
-    def prepare_channels_last(self, rgb: Tensor) -> Tensor:
-        """uint8 RGB frames as the simulator gives them, (B, S, S, 3) at the model's size ->
-        what `prepare` makes of their channels-first view: the same numbers in the same
-        (channels-last) layout, about 4x faster on CPUs. On the view the elementwise ops loop
-        over 3 channels at a time; here they run over whole contiguous frames."""
-        return torch.addcmul(self.shift_hwc, rgb.float(), self.scale_u8_hwc).permute(0, 3, 1, 2)
 
     def encode(self, x: Tensor) -> Tensor:
         """Already prepared (resized, normalised) frames (B, C, S, S) -> features (B, D)."""

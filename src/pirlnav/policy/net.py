@@ -194,15 +194,7 @@ class ObjectNavPolicy(nn.Module):
                 channels_last=True,
             )
             return self.visual_fc(enc.encode(x))
-        rgb = obs["rgb"]
-        if (
-            not fuse
-            and depth is None
-            and rgb.dtype == torch.uint8
-            and rgb.shape[1:] == (enc.image_size, enc.image_size, 3)
-        ):  # acting and evaluation's frames: normalised in their own layout
-            return self.visual_fc(enc.encode(enc.prepare_channels_last(rgb)))
-        x = rgb.permute(0, 3, 1, 2)
+        x = obs["rgb"].permute(0, 3, 1, 2)
         if self.cfg.use_depth:
             x = x.float().div_(255.0) if x.dtype == torch.uint8 else x
             x = torch.cat([x, obs["depth"].permute(0, 3, 1, 2).to(x.dtype)], 1)
