@@ -857,6 +857,7 @@ def cmd_reproduce(args) -> None:
         seed=args.seed,
         plan=args.plan,
         benchmark=args.benchmark,
+        recipes=args.recipes.split(",") if args.recipes else None,
     )
 
 
@@ -884,6 +885,13 @@ def _reproduce_flags(p) -> None:
         "--seeds", type=int, default=None, help="RL seeds per method (default: the scale's)"
     )
     p.add_argument("--out", default=None, help="report folder (default DATA/reproduce/EXPERIMENT)")
+    p.add_argument(
+        "--recipes",
+        default=None,
+        help="table2: which recipes, comma-separated, pirlnav among them (default all: "
+        "naive,critic-only,critic-decay,actor-warmup,vpt,pirlnav); fewer recipes leave "
+        "time for more seeds",
+    )
     p.add_argument(
         "--evals",
         nargs="*",

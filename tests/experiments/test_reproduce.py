@@ -130,6 +130,33 @@ def test_table2(data, table2):
     assert "paired against PIRLNav" in report and "first 10% of RL steps" in report
     assert "against PIRLNav's frozen actor (points) |" in report
     assert (root / "curves.png").stat().st_size > 0
+    # v2: every run also on the test split, for reporting; val above is for choosing
+    test = table2["test"]
+    assert [r["key"] for r in test["rows"]] == [r["key"] for r in rows]
+    assert list(test["paired"]["arms"]) == list(arms)
+    runs = Path(table2["runs"])
+    for r in test["rows"]:
+        assert r["episodes"] == SCALES["tiny"].test_episodes
+        name = "bc" if r["key"] == "bc" else f"{r['key']}-s0"
+        evaluated = json.loads((runs / "evals" / f"{name}-test" / "results.json").read_text())
+        assert evaluated["split"] == "test", evaluated["split"]
+        assert r["success"] == pytest.approx(evaluated["overall"]["success"]["mean"])
+    assert "test (for reporting)" in report and "val (for choosing)" in report
+    assert report.index("test (for reporting)") < report.index("val (for choosing)")
+
+
+def test_table2_runs_the_recipes_asked_for(data, table2):
+    root = data / "out" / "table2-some"
+    res = reproduce("table2", str(data), "tiny", out=str(root), recipes=["pirlnav", "naive"])
+    assert res["recipes"] == ["naive", "pirlnav"]  # Table 2's order
+    for rows in (res["rows"], res["test"]["rows"]):
+        assert [r["key"] for r in rows] == ["bc", "naive", "pirlnav"]
+    assert list(res["paired"]["arms"]) == [TABLE2_NAMES["pirlnav"], TABLE2_NAMES["naive"], "BC"]
+    same = {r["key"]: r["success"] for r in table2["test"]["rows"]}  # the same runs, cached
+    assert {r["key"]: r["success"] for r in res["test"]["rows"]} == {
+        k: same[k] for k in ("bc", "naive", "pirlnav")
+    }
+    assert f"| {TABLE2_NAMES['vpt']} |" not in (root / "report.md").read_text()
 
 
 def test_sources(data, sources, table2):
@@ -342,6 +369,9 @@ def test_pick_equal_train_success():
         (["reproduce", "table3"], "unknown experiment 'table3'"),
         (["reproduce", "table2", "--scale", "huge"], "unknown reproduce scale 'huge'"),
         (["reproduce", "scaling", "--seeds", "0"], "--seeds must be at least 1"),
+        (["reproduce", "table2", "--recipes", "naive,vpt"], "--recipes must include pirlnav"),
+        (["reproduce", "table2", "--recipes", "dagger,pirlnav"], "unknown recipe 'dagger'"),
+        (["reproduce", "sources", "--recipes", "pirlnav"], "--recipes is for `reproduce table2`"),
     ],
 )
 def test_bad_input_exits_2(tmp_path, capsys, argv, match):

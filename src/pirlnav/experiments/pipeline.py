@@ -89,6 +89,14 @@ class ReproduceScale:
     val_per_house: int = 20
     eval_episodes: int = 200
     """Val episodes of every evaluation (unseen houses)."""
+    test_houses: int | None = None
+    """Houses of the test split on benchmark v2 (None: the benchmark's full split, 50)."""
+    test_per_house: int | None = None
+    """Test episodes per house (None: the benchmark's, 20)."""
+    test_episodes: int = 500
+    """Test episodes of each v2 test evaluation, spread over every test house (the quickstart's
+    count): what table2 reports; val stays for choosing. v1 reproductions evaluate val only,
+    as their documented results did."""
     train_eval_episodes: int = 100
     """Train-split episodes of each BC checkpoint's train-success evaluation (sources)."""
     bc_keeps: int = 5
@@ -117,12 +125,13 @@ SCALES = {
                            bc_steps=4 * 64 * 3, rl_steps=4 * 64 * 3, seeds=1,
                            critic_until=0.34, warmup_until=0.67,
                            val_houses=2, val_per_house=2, eval_episodes=2,
+                           test_houses=2, test_per_house=2, test_episodes=2,
                            train_eval_episodes=2, bc_keeps=3, envs=4, rl_envs=4),
     # The quickstart's `large` agent on S and M houses (issue 10): its demos, BC and RL
     # sizes per preset, with 1M-step RL runs so that table2's 18 fit: 2.3 h measured with
     # the demos made (2026-12-16; sources and scaling take longer; the time-left line says).
     "large": ReproduceScale(presets=("S", "M"), demos=3000, bc_steps=10_000_000,
-                            semantic_aux=5.0, rl_steps=1_000_000, seeds=3,
+                            semantic_aux=5.0, rl_steps=1_000_000, seeds=3, test_episodes=1000,
                             scaling_demos=(750, 1500, 3000)),
 }
 # fmt: on
@@ -213,6 +222,7 @@ class Pipeline:
             seeds=seeds,
             root=root,
             benchmark=benchmark,
+            splits=("train", "val") if benchmark == "v1" else ("train", "val", "test"),
             subset="first" if benchmark == "v1" else "houses",
         )
 
@@ -251,6 +261,8 @@ class Pipeline:
         def size(split: str) -> tuple:
             if split == "train":
                 return self.train_houses, 20
+            if split == "test":
+                return sc.test_houses, sc.test_per_house
             return sc.val_houses, sc.val_per_house
 
         calls = {
@@ -537,6 +549,18 @@ class Pipeline:
             lambda: self.run_eval(out, target, split, n, video),
             kind="eval",
         )
+
+    @property
+    def has_test(self) -> bool:
+        """Whether the pipeline has test episodes (v2 reproductions; v1's report val only)."""
+        return any(split == "test" for _, split in self.episode_dirs)
+
+    def evaluate_test(self, out: Path, target) -> None:
+        """A stage: evaluation of a run on the scale's test_episodes into OUT-test (none
+        without a test split): for reporting, where `evaluate`'s val is for choosing."""
+        if self.has_test:
+            test = out.with_name(f"{out.name}-test")
+            self.evaluate(test, target, "test", self.sc.test_episodes)
 
     def eval_estimate(self, episodes: int) -> float:
         """Seconds of an evaluation of `episodes` on every preset."""

@@ -47,9 +47,13 @@ class QuickstartScale:
     (seed 0) and 41.4 / 46.7 / 46.0% (seed 1); 3.5M is what the 30-minute budget holds now that
     BC reads its frames from the cache (docs/results.md, "re-balanced")."""
     val_houses: int | None = None
-    """Houses of the val and test splits (None: the benchmark's full split, v2: 50)."""
+    """Houses of the val split (None: the benchmark's full split, v2: 50)."""
     val_per_house: int | None = None
-    """Episodes per house of the val and test splits (None: the benchmark's, 20)."""
+    """Episodes per house of the val split (None: the benchmark's, 20)."""
+    test_houses: int | None = None
+    """Houses of the test split (None: the benchmark's full split, v2: 50)."""
+    test_per_house: int | None = None
+    """Episodes per house of the test split (None: the benchmark's, 20)."""
     eval_episodes: int = 200
     """Val episodes of each evaluation, spread over every val house (a subset in v2)."""
     test_episodes: int = 500
@@ -123,6 +127,8 @@ SCALES = {
         rl_steps=4 * 64 * 3,
         val_houses=2,
         val_per_house=3,
+        test_houses=2,
+        test_per_house=3,
         eval_episodes=6,
         test_episodes=4,
         videos=1,

@@ -28,7 +28,7 @@ from dataclasses import asdict
 from pathlib import Path
 
 from pirlnav.experiments.failures import reproduce_failures
-from pirlnav.experiments.pipeline import SCALES, Pipeline, other_presets
+from pirlnav.experiments.pipeline import SCALES, TABLE2_RECIPES, Pipeline, other_presets
 from pirlnav.experiments.scaling import scaling
 from pirlnav.experiments.sources import sources
 from pirlnav.experiments.stairs import stairs
@@ -50,11 +50,13 @@ def reproduce(
     seed: int | None = None,
     plan: bool = False,
     benchmark: str = "v2",
+    recipes: list[str] | None = None,
 ) -> dict:
     """Run (or finish) one experiment on a benchmark's houses and episodes; returns what its
     results.json holds. `evals`: more evaluation folders for `failures`; `seed`: which
     quickstart seed `failures` reads; `plan`: print the stages left and their estimate, run
-    nothing, return {"plan_seconds": ...}."""
+    nothing, return {"plan_seconds": ...}; `recipes`: table2's recipes to run (default all;
+    PIRLNav among them, since every other is paired against it)."""
     from pirlnav.experiments import reproduce_report as report
     from pirlnav.task.benchmark import get_benchmark
 
@@ -73,6 +75,8 @@ def reproduce(
         raise ValueError("--evals is for `reproduce failures` only")
     if seed is not None:
         raise ValueError("--seed is for `reproduce failures` only (the experiments take --seeds)")
+    if recipes is not None:
+        recipes = check_recipes(experiment, recipes)
     if scale not in SCALES:
         raise ValueError(f"unknown reproduce scale {scale!r}; expected one of {', '.join(SCALES)}")
     sc = SCALES[scale]
@@ -84,7 +88,7 @@ def reproduce(
     p = Pipeline.reproduce(experiment, scale, data, n_seeds, root, get_benchmark(benchmark).name)
     p.episodes()
     build = {"table2": table2, "sources": sources, "scaling": scaling, "stairs": stairs}
-    finish = build[experiment](p)
+    finish = table2(p, recipes) if recipes else build[experiment](p)
     if plan:
         return {"plan_seconds": p.plan()}
     seconds = p.execute()
@@ -107,7 +111,24 @@ def reproduce(
         "runs": str(p.runs),
         "data_dir": str(data),
     }
+    if recipes:
+        meta["recipes"] = list(recipes)
     results = {**meta, **results, "presets": other_presets(p, arms, gains)}
     report.write(root, results)
     print(f"reproduce {experiment}: report in {root / 'report.md'}")
     return results
+
+
+def check_recipes(experiment: str, recipes: list[str]) -> tuple[str, ...]:
+    """table2's recipes in Table 2's order, or ValueError: another experiment, an unknown
+    recipe, or none of them PIRLNav (each recipe is paired against it)."""
+    if experiment != "table2":
+        raise ValueError("--recipes is for `reproduce table2` only")
+    unknown = [r for r in recipes if r not in TABLE2_RECIPES]
+    if unknown:
+        raise ValueError(
+            f"unknown recipe {unknown[0]!r}; expected some of {', '.join(TABLE2_RECIPES)}"
+        )
+    if "pirlnav" not in recipes:
+        raise ValueError("--recipes must include pirlnav: every other recipe is paired against it")
+    return tuple(r for r in TABLE2_RECIPES if r in recipes)

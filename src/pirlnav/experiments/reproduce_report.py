@@ -354,15 +354,10 @@ def _table2(res: dict) -> list[str]:
         "finetuning recipe from it; success and SPL on val, mean ± 95% interval over seeds (t).",
         "",
         *_setup(res),
-        "| method | runs | success (%) | SPL (%) | eval 95% CI of success (±) | paper success "
-        "| paper SPL |",
-        "| --- | ---: | ---: | ---: | ---: | ---: | ---: |",
-        *[
-            f"| {r['method']} | {r['runs']} | {_pm(r, 'success')} | {_pm(r, 'spl')} | "
-            + ("—" if r["success_ci95"] is None else f"{100 * r['success_ci95']:.1f}")
-            + f" | {r['paper_success']} | {r['paper_spl']} |"
-            for r in rows
-        ],
+        *_table2_test(res),
+        f"## On {house_presets(res)[0]} val (for choosing)" if res.get("test") else "",
+        "",
+        *_table2_rows(rows),
         "",
         "## Training success along RL (seed 0)",
         "",
@@ -425,6 +420,48 @@ def _table2(res: dict) -> list[str]:
         "",
     ]
     return lines
+
+
+def _table2_rows(rows: list[dict]) -> list[str]:
+    """Each method's success and SPL over seeds beside the paper's."""
+    return [
+        "| method | runs | success (%) | SPL (%) | eval 95% CI of success (±) | paper success "
+        "| paper SPL |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: |",
+        *[
+            f"| {r['method']} | {r['runs']} | {_pm(r, 'success')} | {_pm(r, 'spl')} | "
+            + ("—" if r["success_ci95"] is None else f"{100 * r['success_ci95']:.1f}")
+            + f" | {r['paper_success']} | {r['paper_spl']} |"
+            for r in rows
+        ],
+    ]
+
+
+def _table2_test(res: dict) -> list[str]:
+    """The test split's section (v2 reproductions; none before they had one): every method
+    over seeds, then paired against PIRLNav with what each comparison can detect."""
+    from pirlnav.evaluate.compare import to_markdown
+
+    test = res.get("test")
+    if not test:
+        return []
+    n = test["rows"][0]["episodes"]
+    return [
+        f"## On {house_presets(res)[0]} test (for reporting)",
+        "",
+        f"Every run evaluated on the same {n} test episodes of unseen houses, none of them "
+        "seen in choosing anything; ± is over seeds (t), the interval of one evaluation is "
+        "clustered by house.",
+        "",
+        *_table2_rows(test["rows"]),
+        "",
+        "Paired against PIRLNav on the same test episodes (each recipe's per-episode success "
+        "averaged over its seeds); a difference inside its interval is smaller than the "
+        "comparison's detectable size, which is the finding to quote.",
+        "",
+        to_markdown(test["paired"]),
+        "",
+    ]
 
 
 def _ci(d: dict, k: str, sign: bool = False) -> str:

@@ -10,8 +10,9 @@ from pirlnav.experiments.pipeline import (
 )
 
 
-def table2(p: Pipeline):
-    """One FE BC checkpoint, every Table 2 recipe for `seeds` seeds, all evaluated on val."""
+def table2(p: Pipeline, recipes: tuple[str, ...] = TABLE2_RECIPES):
+    """One FE BC checkpoint, the Table 2 recipes (all, or a subset with PIRLNav) for `seeds`
+    seeds, all evaluated on val and, on v2, on test (what the report leads with)."""
     from pirlnav.evaluate.compare import compare
     from pirlnav.experiments import reproduce_report as report
 
@@ -21,11 +22,14 @@ def table2(p: Pipeline):
     bc = p.runs / "bc"
     p.bc(bc, demos)
     p.evaluate(ev / "bc", bc)
-    runs = {r: [p.runs / f"{r}-s{s}" for s in range(p.seeds)] for r in TABLE2_RECIPES}
-    for r, seed_runs in runs.items():
-        for s, run in enumerate(seed_runs):
+    p.evaluate_test(ev / "bc", bc)
+    runs = {r: [p.runs / f"{r}-s{s}" for s in range(p.seeds)] for r in recipes}
+    for s in range(p.seeds):  # seed by seed: a run stopped early has every recipe's first seeds
+        for r in recipes:
+            run = runs[r][s]
             p.finetune(run, bc, r, s)
             p.evaluate(ev / run.name, run)
+            p.evaluate_test(ev / run.name, run)
     curves = p.root / "curves.png"
 
     def curves_done() -> bool:  # the report folder may hold another scale's picture
@@ -41,23 +45,30 @@ def table2(p: Pipeline):
 
     p.add("curves of seed 0 of every recipe", 3, curves_done, plot)
 
-    def finish() -> dict:
-        rows = [report.row("BC", "bc", [overall(ev / "bc" / "results.json")])]
+    def table(suffix: str) -> tuple[list[dict], dict]:
+        """(rows, arms) of the evaluations named RUN+suffix: "" val, "-test" test."""
+        rows = [report.row("BC", "bc", [overall(ev / f"bc{suffix}" / "results.json")])]
         for r, seed_runs in runs.items():
-            row = report.row(
-                report.TABLE2_NAMES[r],
-                r,
-                [overall(ev / run.name / "results.json") for run in seed_runs],
-            )
-            row["training_success"] = report.early_late(seed_runs[0])
-            row["early_training_success"] = report.early_over_seeds(seed_runs, sc.rl_steps)
-            rows.append(row)
-        report.against_frozen_actor(rows, "pirlnav", sc.critic_until)
+            evals = [overall(ev / f"{run.name}{suffix}" / "results.json") for run in seed_runs]
+            rows.append(report.row(report.TABLE2_NAMES[r], r, evals))
         for row in rows:
             row["paper_success"], row["paper_spl"] = report.PAPER_TABLE2[row["key"]]
         order = ["pirlnav", *(r for r in runs if r != "pirlnav")]  # paired against PIRLNav
-        arms = {report.TABLE2_NAMES[r]: [ev / run.name for run in runs[r]] for r in order}
-        arms |= {"BC": [ev / "bc"]}
-        return {"rows": rows, "paired": compare(arms), "figures": ["curves.png"], "arms": arms}
+        arms = {
+            report.TABLE2_NAMES[r]: [ev / f"{run.name}{suffix}" for run in runs[r]] for r in order
+        }
+        return rows, arms | {"BC": [ev / f"bc{suffix}"]}
+
+    def finish() -> dict:
+        rows, arms = table("")
+        for row, seed_runs in zip(rows[1:], runs.values()):
+            row["training_success"] = report.early_late(seed_runs[0])
+            row["early_training_success"] = report.early_over_seeds(seed_runs, sc.rl_steps)
+        report.against_frozen_actor(rows, "pirlnav", sc.critic_until)
+        out = {"rows": rows, "paired": compare(arms), "figures": ["curves.png"], "arms": arms}
+        if p.has_test:
+            test_rows, test_arms = table("-test")
+            out["test"] = {"rows": test_rows, "paired": compare(test_arms)}
+        return out
 
     return finish
