@@ -264,6 +264,13 @@ def test_scaling(data, scaling):
     assert "the per-episode difference from `BC → RL, 4 demos` − `BC, 4 demos`'s gain" in report
     assert "| BC → RL, 8 demos − BC, 8 demos | " in report
     assert (root / "scaling.png").stat().st_size > 0
+    # v2: every policy also on test, RL's gains paired there too
+    test = scaling["test"]
+    assert [r["demos"] for r in test["rows"]] == [4, 8]
+    for r, g in zip(test["rows"], test["gains"]):
+        assert r["bc"]["episodes"] == SCALES["tiny"].test_episodes
+        assert g["mean"] == pytest.approx(r["rl"]["success"] - r["bc"]["success"])
+    assert report.index("test (for reporting)") < report.index("val (for choosing)")
     # the BC on all 8 demos is table2's and sources' FE BC: copied from one, not trained again
     runs = data / "runs" / "reproduce"
     mine = (runs / "scaling/tiny/bc-n8/metrics.jsonl").read_text()

@@ -573,6 +573,9 @@ def _scaling(res: dict) -> list[str]:
         "over seeds (t).",
         "",
         *_setup(res),
+        *_scaling_test(res),
+        f"## On {house_presets(res)[0]} val (for choosing)" if res.get("test") else "",
+        "",
         "| demos | BC val success (%) | BC → RL val success (%) | RL gain (points) | BC val SPL "
         "(%) | BC → RL val SPL (%) |",
         "| ---: | ---: | ---: | ---: | ---: | ---: |",
@@ -599,6 +602,33 @@ def _scaling(res: dict) -> list[str]:
     for r in rows:
         lines += [f"### {r['demos']} demos", "", to_markdown(r["paired"]), ""]
     return lines + _gains(res, "Does the RL gain shrink as the demos grow? Paired")
+
+
+def _scaling_test(res: dict) -> list[str]:
+    """scaling's test section (v2 reproductions): BC and BC -> RL per demo count, and RL's
+    paired gains with what each comparison detects."""
+    from pirlnav.evaluate.compare import gains_markdown
+
+    test = res.get("test")
+    if not test:
+        return []
+    return [
+        f"## On {house_presets(res)[0]} test (for reporting)",
+        "",
+        f"Every policy on the same {test['rows'][0]['bc']['episodes']} test episodes of unseen "
+        "houses; BC → RL's ± is over seeds (t).",
+        "",
+        "| demos | BC test success (%) | BC → RL test success (%) | BC test SPL (%) | "
+        "BC → RL test SPL (%) |",
+        "| ---: | ---: | ---: | ---: | ---: |",
+        *[
+            f"| {r['demos']} | {100 * r['bc']['success']:.1f} | {_pm(r['rl'], 'success')} | "
+            f"{100 * r['bc']['spl']:.1f} | {_pm(r['rl'], 'spl')} |"
+            for r in test["rows"]
+        ],
+        "",
+        gains_markdown(test["gains"]),
+    ]
 
 
 def _stairs(res: dict) -> list[str]:

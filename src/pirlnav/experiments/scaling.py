@@ -10,7 +10,8 @@ from pirlnav.experiments.pipeline import (
 
 
 def scaling(p: Pipeline):
-    """BC on the first n FE demos for every n, BC -> RL (pirlnav) of each."""
+    """BC on the first n FE demos for every n, BC -> RL (pirlnav) of each; on v2 each also on
+    test, for reporting."""
     from pirlnav.evaluate.compare import compare
     from pirlnav.experiments import reproduce_report as report
 
@@ -21,10 +22,24 @@ def scaling(p: Pipeline):
         bc = p.runs / f"bc-n{n}"
         p.bc(bc, p.first_demos("fe", n))
         p.evaluate(ev / bc.name, bc)
+        p.evaluate_test(ev / bc.name, bc)
         for s in range(p.seeds):
             run = p.runs / f"pirlnav-n{n}-s{s}"
             p.finetune(run, bc, "pirlnav", s)
             p.evaluate(ev / run.name, run)
+            p.evaluate_test(ev / run.name, run)
+
+    def test_table() -> dict:
+        """On test (v2): BC and BC -> RL per demo count over seeds, and RL's paired gains."""
+        arms, rows = {}, []
+        for n in ns:
+            bc = ev / f"bc-n{n}-test"
+            rls = [ev / f"pirlnav-n{n}-s{s}-test" for s in range(p.seeds)]
+            arms[f"BC, {n} demos"], arms[f"BC → RL, {n} demos"] = [bc], rls
+            rl = report.seed_stats([overall(r / "results.json") for r in rls])
+            rows.append({"demos": n, "bc": overall(bc / "results.json"), "rl": rl})
+        pairs = [(f"BC → RL, {n} demos", f"BC, {n} demos") for n in ns]
+        return {"rows": rows, "gains": compare(arms, pairs)["gains"]}
 
     def finish() -> dict:
         rows = []
@@ -56,12 +71,13 @@ def scaling(p: Pipeline):
             arms[f"BC → RL, {n} demos"] = [ev / f"pirlnav-n{n}-s{s}" for s in range(p.seeds)]
         # RL's gain over its own BC at each n, and its change from the fewest demos' gain
         pairs = [(f"BC → RL, {n} demos", f"BC, {n} demos") for n in ns]
-        return {
+        out = {
             "rows": rows,
             "paper": report.PAPER_SCALING,
             "figures": ["scaling.png"],
             "arms": arms,
             "gain_pairs": pairs,
         }
+        return out | ({"test": test_table()} if p.has_test else {})
 
     return finish
