@@ -87,8 +87,13 @@ def reproduce(
     root = Path(out) if out else reproduce_dir(data, experiment)
     p = Pipeline.reproduce(experiment, scale, data, n_seeds, root, get_benchmark(benchmark).name)
     p.episodes()
-    build = {"table2": table2, "sources": sources, "scaling": scaling, "stairs": stairs}
-    finish = table2(p, recipes) if recipes else build[experiment](p)
+    build = {
+        "table2": lambda pipeline: table2(pipeline, recipes or TABLE2_RECIPES),
+        "sources": sources,
+        "scaling": scaling,
+        "stairs": stairs,
+    }
+    finish = build[experiment](p)
     if plan:
         return {"plan_seconds": p.plan()}
     seconds = p.execute()

@@ -355,8 +355,7 @@ def _table2(res: dict) -> list[str]:
         "",
         *_setup(res),
         *_table2_test(res),
-        f"## On {house_presets(res)[0]} val (for choosing)" if res.get("test") else "",
-        "",
+        *_val_heading(res),
         *_table2_rows(rows),
         "",
         "## Training success along RL (seed 0)",
@@ -420,6 +419,11 @@ def _table2(res: dict) -> list[str]:
         "",
     ]
     return lines
+
+
+def _val_heading(res: dict) -> list[str]:
+    """The heading of the val tables after a test section (none without one)."""
+    return [f"## On {house_presets(res)[0]} val (for choosing)", ""] if res.get("test") else []
 
 
 def _table2_rows(rows: list[dict]) -> list[str]:
@@ -574,8 +578,7 @@ def _scaling(res: dict) -> list[str]:
         "",
         *_setup(res),
         *_scaling_test(res),
-        f"## On {house_presets(res)[0]} val (for choosing)" if res.get("test") else "",
-        "",
+        *_val_heading(res),
         "| demos | BC val success (%) | BC → RL val success (%) | RL gain (points) | BC val SPL "
         "(%) | BC → RL val SPL (%) |",
         "| ---: | ---: | ---: | ---: | ---: | ---: |",

@@ -29,17 +29,31 @@ def scaling(p: Pipeline):
             p.evaluate(ev / run.name, run)
             p.evaluate_test(ev / run.name, run)
 
+    def arms(suffix: str) -> dict[str, list]:
+        """BC's and BC -> RL's evaluation folders per demo count: suffix "" val, "-test" test."""
+        out = {}
+        for n in ns:
+            out[f"BC, {n} demos"] = [ev / f"bc-n{n}{suffix}"]
+            out[f"BC → RL, {n} demos"] = [ev / f"pirlnav-n{n}-s{s}{suffix}" for s in range(p.seeds)]
+        return out
+
+    # RL's gain over its own BC at each n, and its change from the fewest demos' gain
+    pairs = [(f"BC → RL, {n} demos", f"BC, {n} demos") for n in ns]
+
     def test_table() -> dict:
         """On test (v2): BC and BC -> RL per demo count over seeds, and RL's paired gains."""
-        arms, rows = {}, []
-        for n in ns:
-            bc = ev / f"bc-n{n}-test"
-            rls = [ev / f"pirlnav-n{n}-s{s}-test" for s in range(p.seeds)]
-            arms[f"BC, {n} demos"], arms[f"BC → RL, {n} demos"] = [bc], rls
-            rl = report.seed_stats([overall(r / "results.json") for r in rls])
-            rows.append({"demos": n, "bc": overall(bc / "results.json"), "rl": rl})
-        pairs = [(f"BC → RL, {n} demos", f"BC, {n} demos") for n in ns]
-        return {"rows": rows, "gains": compare(arms, pairs)["gains"]}
+        test = arms("-test")
+        rows = [
+            {
+                "demos": n,
+                "bc": overall(test[f"BC, {n} demos"][0] / "results.json"),
+                "rl": report.seed_stats(
+                    [overall(r / "results.json") for r in test[f"BC → RL, {n} demos"]]
+                ),
+            }
+            for n in ns
+        ]
+        return {"rows": rows, "gains": compare(test, pairs)["gains"]}
 
     def finish() -> dict:
         rows = []
@@ -65,17 +79,11 @@ def scaling(p: Pipeline):
                 }
             )
         report.plot_scaling(rows, p.root / "scaling.png")
-        arms = {}
-        for n in ns:
-            arms[f"BC, {n} demos"] = [ev / f"bc-n{n}"]
-            arms[f"BC → RL, {n} demos"] = [ev / f"pirlnav-n{n}-s{s}" for s in range(p.seeds)]
-        # RL's gain over its own BC at each n, and its change from the fewest demos' gain
-        pairs = [(f"BC → RL, {n} demos", f"BC, {n} demos") for n in ns]
         out = {
             "rows": rows,
             "paper": report.PAPER_SCALING,
             "figures": ["scaling.png"],
-            "arms": arms,
+            "arms": arms(""),
             "gain_pairs": pairs,
         }
         return out | ({"test": test_table()} if p.has_test else {})
