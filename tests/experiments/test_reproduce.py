@@ -201,8 +201,29 @@ def test_sources(data, sources, table2):
     times = sources["stage_seconds"]
     evals = {f"evaluate that {src} run (seed 0) on 2 val episodes" for src in ("SP", "FE")}
     assert evals <= set(times)
-    # val: both BCs, both sources' RL at equal steps and at equal train success; train: 3 kept
-    assert sum(k.startswith("evaluate") for k in times) == 2 + 2 + 2 + 2 * 3  # checkpoints each
+    # val and test: both BCs, both sources' RL at equal steps and at equal train success;
+    # train: 3 kept checkpoints each
+    assert sum(k.startswith("evaluate") for k in times) == 2 * (2 + 2 + 2) + 2 * 3
+    # v2: every policy also on test, each stage paired against FE there, RL's gains too
+    test = sources["test"]
+    assert [r["source"] for r in test["rows"]] == ["sp", "fe"]
+    assert list(test["paired"]) == list(paired)
+    runs = Path(sources["runs"])
+    for r in test["rows"]:
+        src = r["source"]
+        assert r["bc"]["episodes"] == SCALES["tiny"].test_episodes
+        for key, folder in (("bc", f"bc-{src}"), ("rl_equal_steps", f"rl-{src}-0000000768-s0")):
+            evaluated = json.loads((runs / "evals" / f"{folder}-test" / "results.json").read_text())
+            assert evaluated["split"] == "test", evaluated["split"]
+            assert r[key]["success"] == pytest.approx(evaluated["overall"]["success"]["mean"])
+    t_fe, t_sp = test["gains"]
+    bc_sp_test = test["paired"]["BC"]["arms"]["BC SP"]
+    rl_sp_test = test["paired"]["BC → RL, equal BC steps"]["arms"]["BC → RL SP"]
+    assert t_sp["mean"] == pytest.approx(rl_sp_test["success"] - bc_sp_test["success"])
+    assert t_sp["vs_first"]["mean"] == pytest.approx(t_sp["mean"] - t_fe["mean"])
+    assert "### BC → RL, equal BC train success, test" in report
+    assert report.index("test (for reporting)") < report.index("val (for choosing)")
+    assert report.index("val (for choosing)") < report.index("## Equal BC steps")
     assert rows[0]["rl_equal_steps"]["success_seeds_ci95"] is None
     for src in ("sp", "fe"):
         ckpts = sorted(

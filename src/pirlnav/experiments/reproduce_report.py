@@ -485,10 +485,13 @@ def _sources(res: dict) -> list[str]:
         + f" (embedded {houses(res)} houses)",
         "",
         f"BC on {res['sizes']['demos']} demos of each source, then RL finetuning (PIRLNav "
-        "recipe); success on val, BC → RL's mean ± 95% interval over seeds (t).",
+        "recipe); success on val (on v2 test first, for reporting), BC → RL's mean ± 95% "
+        "interval over seeds (t).",
         "",
         *([f"{res['hd']}.", ""] if res.get("hd") else []),
         *_setup(res),
+        *_sources_test(res),
+        *_val_heading(res),
         "## Equal BC steps",
         "",
         "Both sources' final BC checkpoints, after the same number of BC steps.",
@@ -564,6 +567,46 @@ def _sources(res: dict) -> list[str]:
         for what, paired in res["paired"].items():
             lines += [f"### {what}", "", to_markdown(paired), ""]
     return lines + _gains(res, "RL's gain over its own BC, equal BC steps, paired")
+
+
+def _sources_test(res: dict) -> list[str]:
+    """sources' test section (v2 reproductions): BC and both variants of BC -> RL per source,
+    each stage paired against FE, and RL's gains over its own BC, with what each detects."""
+    from pirlnav.evaluate.compare import gains_markdown, to_markdown
+
+    test = res.get("test")
+    if not test:
+        return []
+    lines = [
+        f"## On {house_presets(res)[0]} test (for reporting)",
+        "",
+        f"Every policy on the same {test['rows'][0]['bc']['episodes']} test episodes of unseen "
+        "houses, none of them seen in choosing anything (the equal-train-success checkpoints "
+        "are picked on train episodes); BC → RL's ± is over seeds (t).",
+        "",
+        "| source | BC test success (%) | BC test SPL (%) | BC → RL, equal BC steps (%) | "
+        "BC → RL, equal BC train success (%) |",
+        "| --- | ---: | ---: | ---: | ---: |",
+        *[
+            f"| {r['source'].upper()} | {100 * r['bc']['success']:.1f} | "
+            f"{100 * r['bc']['spl']:.1f} | {_pm(r['rl_equal_steps'], 'success')} | "
+            f"{_pm(r['rl_equal_train_success'], 'success')} |"
+            for r in test["rows"]
+        ],
+        "",
+        "Each source paired against FE on the same test episodes (per-episode success averaged "
+        "over the seeds); a difference inside its interval is smaller than the comparison's "
+        "detectable size, which is the finding to quote.",
+        "",
+    ]
+    for what, paired in test["paired"].items():
+        lines += [f"### {what}, test", "", to_markdown(paired), ""]
+    return lines + [
+        "### RL's gain over its own BC, equal BC steps, test",
+        "",
+        gains_markdown(test["gains"]),
+        "",
+    ]
 
 
 def _scaling(res: dict) -> list[str]:

@@ -42,7 +42,8 @@ def with_hd(p: Pipeline) -> tuple[tuple[str, ...], str]:
 
 def sources(p: Pipeline):
     """BC on SP and on FE demos (checkpoints kept along the way), BC -> RL at equal BC steps
-    and from the checkpoints of closest-to-equal BC train success."""
+    and from the checkpoints of closest-to-equal BC train success; on v2 every BC and RL run
+    also on test, for reporting (val is for choosing)."""
     from pirlnav.evaluate.compare import compare
     from pirlnav.experiments import reproduce_report as report
 
@@ -67,15 +68,18 @@ def sources(p: Pipeline):
     for src in sources:
         p.bc(bcs[src], p.first_demos(src, sc.demos), keeps=sc.bc_keeps)
         p.evaluate(ev / f"bc-{src}", bcs[src])
+        p.evaluate_test(ev / f"bc-{src}", bcs[src])
     # BC train success of every kept checkpoint: the paper compares sources after BC to equal
     # train success (~48%), REFERENCE.md "Demonstration sources".
     for src in sources:
         for st in steps:
             p.evaluate(train_eval(src, st), ckpt_at(src, st), "train", sc.train_eval_episodes)
-    for src in sources:  # equal BC steps: the final checkpoints
-        for s in range(p.seeds):
-            p.finetune(rl_run(src, final, s), ckpt_at(src, final), "pirlnav", s)
-            p.evaluate(ev / rl_run(src, final, s).name, rl_run(src, final, s))
+    for s in range(p.seeds):  # equal BC steps: the final checkpoints, seed by seed
+        for src in sources:
+            run = rl_run(src, final, s)
+            p.finetune(run, ckpt_at(src, final), "pirlnav", s)
+            p.evaluate(ev / run.name, run)
+            p.evaluate_test(ev / run.name, run)
 
     def train_success() -> dict[str, list[tuple[int, float]]]:
         """Per source, (BC step, train success): the mean over the presets' train episodes."""
@@ -111,6 +115,27 @@ def sources(p: Pipeline):
         sel = selection()
         return None if sel is None else rl_run(src, sel["picked"][src]["step"], seed)
 
+    def evaluate_picked(src: str, s: int, split: str, n: int) -> None:
+        """A stage: evaluation of the source's equal-train-success run of seed `s` on `n`
+        episodes of `split` (into RUN, or RUN-test), once the pick is known."""
+        suffix = "-test" if split == "test" else ""
+
+        def done() -> bool:
+            run = picked(src, s)
+            return run is not None and p.eval_done(ev / f"{run.name}{suffix}", run, split, n)
+
+        def go() -> None:
+            run = picked(src, s)
+            p.run_eval(ev / f"{run.name}{suffix}", run, split, n)
+
+        p.add(
+            f"evaluate that {src.upper()} run (seed {s}) on {n} {split} episodes",
+            p.eval_estimate(n),
+            done,
+            go,
+            kind="eval",
+        )
+
     for src in sources:  # equal train success: runs named by their BC step, so a pick of the
         for s in range(p.seeds):  # final checkpoint reuses the equal-steps run
 
@@ -125,13 +150,6 @@ def sources(p: Pipeline):
                 step = selection()["picked"][src]["step"]
                 return p.run_finetune(rl_run(src, step, s), ckpt_at(src, step), "pirlnav", s)
 
-            def ev_done(src=src, s=s) -> bool:
-                run = picked(src, s)
-                return run is not None and p.eval_done(ev / run.name, run)
-
-            def ev_go(src=src, s=s) -> None:
-                p.run_eval(ev / picked(src, s).name, picked(src, s))
-
             p.add(
                 f"RL (pirlnav, seed {s}) from the {src.upper()} BC checkpoint nearest the "
                 "common train success",
@@ -140,13 +158,9 @@ def sources(p: Pipeline):
                 rl_go,
                 kind="rl",
             )
-            p.add(
-                f"evaluate that {src.upper()} run (seed {s}) on {sc.eval_episodes} val episodes",
-                p.eval_estimate(sc.eval_episodes),
-                ev_done,
-                ev_go,
-                kind="eval",
-            )
+            evaluate_picked(src, s, "val", sc.eval_episodes)
+            if p.has_test:
+                evaluate_picked(src, s, "test", sc.test_episodes)
 
     def finish() -> dict:
         sel, ts = selection(), train_success()
@@ -154,56 +168,80 @@ def sources(p: Pipeline):
             "equal BC steps": {src: final for src in sources},
             "equal BC train success": {src: sel["picked"][src]["step"] for src in sources},
         }
+        order = ["fe", *(src for src in sources if src != "fe")]  # paired against FE
 
-        def rl_evals(src: str, step: int) -> list[Path]:
-            """The val evaluations of the source's RL seeds from its BC checkpoint at `step`."""
-            return [ev / rl_run(src, step, s).name for s in range(p.seeds)]
+        def on_split(suffix: str) -> dict:
+            """BC's and BC -> RL's evaluations named NAME+suffix ("" val, "-test" test): per
+            source the BC and each variant's RL over seeds; per stage every source paired
+            against FE (the paper's main source) on the same episodes, per category; the arms
+            of RL's gain over its own BC at equal steps."""
+            bc = {src: ev / f"bc-{src}{suffix}" for src in sources}
 
-        def stats(src: str, step: int) -> dict:
-            return report.seed_stats([overall(f / "results.json") for f in rl_evals(src, step)])
+            def rl(src: str, step: int) -> list[Path]:
+                return [ev / f"{rl_run(src, step, s).name}{suffix}" for s in range(p.seeds)]
 
-        rows = []
-        for src in sources:
-            st = at["equal BC train success"][src]
-            rows.append(
-                {
-                    "source": src,
-                    "bc_steps": final,
-                    "bc": overall(ev / f"bc-{src}" / "results.json"),
-                    "bc_train_success": dict(ts[src])[final],
-                    "rl_equal_steps": stats(src, final),
-                    "equal_train_success": {
-                        "bc_step": st,
-                        "bc_train_success": sel["picked"][src]["train_success"],
-                        "rl": stats(src, st),
-                    },
-                    "train_success_along_bc": [{"step": a, "success": b} for a, b in ts[src]],
-                    **report.PAPER_SOURCES[src],
-                }
-            )
-        arms = {f"BC {src.upper()}": [ev / f"bc-{src}"] for src in sources} | {
-            f"BC → RL {src.upper()}": rl_evals(src, final) for src in sources
-        }
-        # per stage, every source paired against FE (the paper's main source) on the same
-        # val episodes, with per-category success
-        order = ["fe", *(src for src in sources if src != "fe")]
-        paired = {"BC": compare({f"BC {src.upper()}": [ev / f"bc-{src}"] for src in order})}
-        for what, steps_of in at.items():
-            paired[f"BC → RL, {what}"] = compare(
-                {f"BC → RL {src.upper()}": rl_evals(src, steps_of[src]) for src in order}
-            )
+            def stats(src: str, step: int) -> dict:
+                return report.seed_stats([overall(f / "results.json") for f in rl(src, step)])
+
+            paired = {"BC": compare({f"BC {src.upper()}": [bc[src]] for src in order})}
+            for what, steps_of in at.items():
+                paired[f"BC → RL, {what}"] = compare(
+                    {f"BC → RL {src.upper()}": rl(src, steps_of[src]) for src in order}
+                )
+            return {
+                "bc": {src: overall(bc[src] / "results.json") for src in sources},
+                "rl": {w: {src: stats(src, st[src]) for src in sources} for w, st in at.items()},
+                "paired": paired,
+                "arms": {f"BC {src.upper()}": [bc[src]] for src in sources}
+                | {f"BC → RL {src.upper()}": rl(src, final) for src in sources},
+            }
+
+        val = on_split("")
+        rows = [
+            {
+                "source": src,
+                "bc_steps": final,
+                "bc": val["bc"][src],
+                "bc_train_success": dict(ts[src])[final],
+                "rl_equal_steps": val["rl"]["equal BC steps"][src],
+                "equal_train_success": {
+                    "bc_step": at["equal BC train success"][src],
+                    "bc_train_success": sel["picked"][src]["train_success"],
+                    "rl": val["rl"]["equal BC train success"][src],
+                },
+                "train_success_along_bc": [{"step": a, "success": b} for a, b in ts[src]],
+                **report.PAPER_SOURCES[src],
+            }
+            for src in sources
+        ]
         # RL's gain over its own BC at equal steps, per source, and each against FE's
         pairs = [(f"BC → RL {src.upper()}", f"BC {src.upper()}") for src in order]
         report.plot_sources(rows, sel["target"], tuple(p.presets), p.root / "sources.png")
-        return {
+        out = {
             "rows": rows,
             "train_success_target": sel["target"],
             "figures": ["sources.png"],
             "hd": hd_note,
-            "paired": paired,
-            "arms": arms,
+            "paired": val["paired"],
+            "arms": val["arms"],
             "gain_pairs": pairs,
         }
+        if p.has_test:  # v2: the same policies on test, for reporting
+            test = on_split("-test")
+            out["test"] = {
+                "rows": [
+                    {
+                        "source": src,
+                        "bc": test["bc"][src],
+                        "rl_equal_steps": test["rl"]["equal BC steps"][src],
+                        "rl_equal_train_success": test["rl"]["equal BC train success"][src],
+                    }
+                    for src in sources
+                ],
+                "paired": test["paired"],
+                "gains": compare(test["arms"], pairs)["gains"],
+            }
+        return out
 
     return finish
 
