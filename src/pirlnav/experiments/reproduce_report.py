@@ -421,6 +421,11 @@ def _table2(res: dict) -> list[str]:
     return lines
 
 
+def _test_heading(res: dict) -> list[str]:
+    """The heading of a v2 reproduction's test section, which comes first."""
+    return [f"## On {house_presets(res)[0]} test (for reporting)", ""]
+
+
 def _val_heading(res: dict) -> list[str]:
     """The heading of the val tables after a test section (none without one)."""
     return [f"## On {house_presets(res)[0]} val (for choosing)", ""] if res.get("test") else []
@@ -451,8 +456,7 @@ def _table2_test(res: dict) -> list[str]:
         return []
     n = test["rows"][0]["episodes"]
     return [
-        f"## On {house_presets(res)[0]} test (for reporting)",
-        "",
+        *_test_heading(res),
         f"Every run evaluated on the same {n} test episodes of unseen houses, none of them "
         "seen in choosing anything; ± is over seeds (t), the interval of one evaluation is "
         "clustered by house.",
@@ -578,8 +582,7 @@ def _sources_test(res: dict) -> list[str]:
     if not test:
         return []
     lines = [
-        f"## On {house_presets(res)[0]} test (for reporting)",
-        "",
+        *_test_heading(res),
         f"Every policy on the same {test['rows'][0]['bc']['episodes']} test episodes of unseen "
         "houses, none of them seen in choosing anything (the equal-train-success checkpoints "
         "are picked on train episodes); BC → RL's ± is over seeds (t).",
@@ -659,8 +662,7 @@ def _scaling_test(res: dict) -> list[str]:
     if not test:
         return []
     return [
-        f"## On {house_presets(res)[0]} test (for reporting)",
-        "",
+        *_test_heading(res),
         f"Every policy on the same {test['rows'][0]['bc']['episodes']} test episodes of unseen "
         "houses; BC → RL's ± is over seeds (t).",
         "",
