@@ -889,8 +889,9 @@ def _reproduce_flags(p) -> None:
         "--recipes",
         default=None,
         help="table2: which recipes, comma-separated, pirlnav among them (default all: "
-        "naive,critic-only,critic-decay,actor-warmup,vpt,pirlnav); fewer recipes leave "
-        "time for more seeds",
+        "naive,critic-only,critic-decay,actor-warmup,vpt,pirlnav); NAME:N gives one recipe "
+        "N seeds instead of --seeds (e.g. naive:7,critic-decay:3,pirlnav:7); fewer recipes "
+        "or seeds leave time for more where a comparison needs them",
     )
     p.add_argument(
         "--evals",

@@ -147,16 +147,22 @@ def test_table2(data, table2):
 
 def test_table2_runs_the_recipes_asked_for(data, table2):
     root = data / "out" / "table2-some"
-    res = reproduce("table2", str(data), "tiny", out=str(root), recipes=["pirlnav", "naive"])
+    res = reproduce("table2", str(data), "tiny", out=str(root), recipes=["pirlnav", "naive:2"])
     assert res["recipes"] == ["naive", "pirlnav"]  # Table 2's order
+    assert res["recipe_seeds"] == {"naive": 2, "pirlnav": SCALES["tiny"].seeds}
     for rows in (res["rows"], res["test"]["rows"]):
         assert [r["key"] for r in rows] == ["bc", "naive", "pirlnav"]
+        assert [r["runs"] for r in rows] == [1, 2, SCALES["tiny"].seeds]  # naive's own count
+    naive = res["test"]["paired"]["arms"][TABLE2_NAMES["naive"]]
+    assert naive["seeds"] == 2
     assert list(res["paired"]["arms"]) == [TABLE2_NAMES["pirlnav"], TABLE2_NAMES["naive"], "BC"]
     same = {r["key"]: r["success"] for r in table2["test"]["rows"]}  # the same runs, cached
     assert {r["key"]: r["success"] for r in res["test"]["rows"]} == {
         k: same[k] for k in ("bc", "naive", "pirlnav")
     }
-    assert f"| {TABLE2_NAMES['vpt']} |" not in (root / "report.md").read_text()
+    text = (root / "report.md").read_text()
+    assert f"| {TABLE2_NAMES['vpt']} |" not in text
+    assert f"RL seeds per method {TABLE2_NAMES['naive']} 2, " in text
 
 
 def test_sources(data, sources, table2):
@@ -399,6 +405,9 @@ def test_pick_equal_train_success():
         (["reproduce", "scaling", "--seeds", "0"], "--seeds must be at least 1"),
         (["reproduce", "table2", "--recipes", "naive,vpt"], "--recipes must include pirlnav"),
         (["reproduce", "table2", "--recipes", "dagger,pirlnav"], "unknown recipe 'dagger'"),
+        (["reproduce", "table2", "--recipes", "naive:0,pirlnav"], "must be at least 1"),
+        (["reproduce", "table2", "--recipes", "naive:x,pirlnav"], "must be at least 1"),
+        (["reproduce", "table2", "--recipes", "naive,naive:3,pirlnav"], "names 'naive' twice"),
         (["reproduce", "sources", "--recipes", "pirlnav"], "--recipes is for `reproduce table2`"),
     ],
 )

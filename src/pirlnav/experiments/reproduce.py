@@ -56,7 +56,9 @@ def reproduce(
     results.json holds. `evals`: more evaluation folders for `failures`; `seed`: which
     quickstart seed `failures` reads; `plan`: print the stages left and their estimate, run
     nothing, return {"plan_seconds": ...}; `recipes`: table2's recipes to run (default all;
-    PIRLNav among them, since every other is paired against it)."""
+    PIRLNav among them, since every other is paired against it), each "NAME" (`seeds` seeds)
+    or "NAME:N" (N seeds, seeds 0 to N - 1), so a comparison that needs more seeds gets them
+    without every recipe paying for them."""
     from pirlnav.experiments import reproduce_report as report
     from pirlnav.task.benchmark import get_benchmark
 
@@ -86,9 +88,10 @@ def reproduce(
     data = Path(data_dir)
     root = Path(out) if out else reproduce_dir(data, experiment)
     p = Pipeline.reproduce(experiment, scale, data, n_seeds, root, get_benchmark(benchmark).name)
+    recipe_seeds = {r: n or n_seeds for r, n in (recipes or dict.fromkeys(TABLE2_RECIPES)).items()}
     p.episodes()
     build = {
-        "table2": lambda pipeline: table2(pipeline, recipes or TABLE2_RECIPES),
+        "table2": lambda pipeline: table2(pipeline, recipe_seeds),
         "sources": sources,
         "scaling": scaling,
         "stairs": stairs,
@@ -118,22 +121,32 @@ def reproduce(
     }
     if recipes:
         meta["recipes"] = list(recipes)
+    if experiment == "table2":
+        meta["recipe_seeds"] = recipe_seeds
     results = {**meta, **results, "presets": other_presets(p, arms, gains)}
     report.write(root, results)
     print(f"reproduce {experiment}: report in {root / 'report.md'}")
     return results
 
 
-def check_recipes(experiment: str, recipes: list[str]) -> tuple[str, ...]:
-    """table2's recipes in Table 2's order, or ValueError: another experiment, an unknown
-    recipe, or none of them PIRLNav (each recipe is paired against it)."""
+def check_recipes(experiment: str, recipes: list[str]) -> dict[str, int | None]:
+    """table2's recipes in Table 2's order, each with its seed count ("NAME:N"; None: --seeds),
+    or ValueError: another experiment, an unknown recipe, a count that is not a positive
+    integer, a recipe named twice, or none of them PIRLNav (each recipe is paired against it)."""
     if experiment != "table2":
         raise ValueError("--recipes is for `reproduce table2` only")
-    unknown = [r for r in recipes if r not in TABLE2_RECIPES]
-    if unknown:
-        raise ValueError(
-            f"unknown recipe {unknown[0]!r}; expected some of {', '.join(TABLE2_RECIPES)}"
-        )
-    if "pirlnav" not in recipes:
+    asked: dict[str, int | None] = {}
+    for item in recipes:
+        name, _, count = item.partition(":")
+        if name not in TABLE2_RECIPES:
+            raise ValueError(
+                f"unknown recipe {name!r}; expected some of {', '.join(TABLE2_RECIPES)}"
+            )
+        if name in asked:
+            raise ValueError(f"--recipes names {name!r} twice")
+        if count and not (count.isdigit() and int(count) >= 1):
+            raise ValueError(f"--recipes {item!r}: the seed count after ':' must be at least 1")
+        asked[name] = int(count) if count else None
+    if "pirlnav" not in asked:
         raise ValueError("--recipes must include pirlnav: every other recipe is paired against it")
-    return tuple(r for r in TABLE2_RECIPES if r in recipes)
+    return {r: asked[r] for r in TABLE2_RECIPES if r in asked}

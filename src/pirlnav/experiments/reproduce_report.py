@@ -296,14 +296,24 @@ def houses(res: dict) -> str:
     return " and ".join(house_presets(res))
 
 
+def _seeds_per_method(res: dict) -> str:
+    """'3 RL seed(s) per method', or each table2 recipe's count when they differ."""
+    counts = res.get("recipe_seeds") or {}
+    if len(set(counts.values())) > 1:
+        return "RL seeds per method " + ", ".join(
+            f"{TABLE2_NAMES[r]} {n}" for r, n in counts.items()
+        )
+    return f"{res['seeds']} RL seed(s) per method"
+
+
 def _setup(res: dict) -> list[str]:
     sz = res["sizes"]
     several = len(house_presets(res)) > 1
     return [
         f"Scale `{res['scale']}`: every BC run trains for {sz['bc_steps']:,} env steps, every RL "
         f"run for {sz['rl_steps']:,} (critic phase to {sz['critic_until']:.0%} of the run, "
-        f"transition window to {sz['warmup_until']:.0%}), {res['seeds']} RL seed(s) per "
-        f"method, tiny policy preset, {houses(res)} houses ({res['train_episodes']} RL training "
+        f"transition window to {sz['warmup_until']:.0%}), {_seeds_per_method(res)}, tiny "
+        "policy preset, {houses(res)} houses ({res['train_episodes']} RL training "
         f"episodes from the first {sz['rl_houses']} train houses"
         f"{' of each preset' if several else ''}, the demos' houses among them); each "
         "evaluation uses "

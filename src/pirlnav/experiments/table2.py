@@ -10,9 +10,10 @@ from pirlnav.experiments.pipeline import (
 )
 
 
-def table2(p: Pipeline, recipes: tuple[str, ...] = TABLE2_RECIPES):
-    """One FE BC checkpoint, the Table 2 recipes (all, or a subset with PIRLNav) for `seeds`
-    seeds, all evaluated on val and, on v2, on test (what the report leads with)."""
+def table2(p: Pipeline, recipes: dict[str, int] | None = None):
+    """One FE BC checkpoint, the Table 2 recipes (all, or a subset with PIRLNav), each for its
+    number of seeds (default `p.seeds`), all evaluated on val and, on v2, on test (what the
+    report leads with)."""
     from pirlnav.evaluate.compare import compare
     from pirlnav.experiments import reproduce_report as report
 
@@ -23,13 +24,14 @@ def table2(p: Pipeline, recipes: tuple[str, ...] = TABLE2_RECIPES):
     p.bc(bc, demos)
     p.evaluate(ev / "bc", bc)
     p.evaluate_test(ev / "bc", bc)
-    runs = {r: [p.runs / f"{r}-s{s}" for s in range(p.seeds)] for r in recipes}
-    for s in range(p.seeds):  # seed by seed: a run stopped early has every recipe's first seeds
-        for r in recipes:
-            run = runs[r][s]
-            p.finetune(run, bc, r, s)
-            p.evaluate(ev / run.name, run)
-            p.evaluate_test(ev / run.name, run)
+    recipes = recipes or dict.fromkeys(TABLE2_RECIPES, p.seeds)
+    runs = {r: [p.runs / f"{r}-s{s}" for s in range(n)] for r, n in recipes.items()}
+    for s in range(max(recipes.values())):  # seed by seed: a stopped run has each recipe's
+        for r, seed_runs in runs.items():  # first seeds
+            if s < len(seed_runs):
+                p.finetune(seed_runs[s], bc, r, s)
+                p.evaluate(ev / seed_runs[s].name, seed_runs[s])
+                p.evaluate_test(ev / seed_runs[s].name, seed_runs[s])
     curves = p.root / "curves.png"
 
     def curves_done() -> bool:  # the report folder may hold another scale's picture
