@@ -725,3 +725,16 @@ def test_stairs_needs_m_houses(tmp_path, capsys):
         cli.main(["reproduce", "stairs", "--scale", "tiny", "--data-dir", str(tmp_path)])
     err = capsys.readouterr().err.strip()
     assert exc.value.code == 2 and len(err.splitlines()) == 1 and "needs M houses" in err
+
+
+def test_evaluation_folders_are_named_per_split_and_preset(tmp_path):
+    from pirlnav.experiments.pipeline import Pipeline, eval_name, split_name
+
+    assert (split_name("bc", "val"), split_name("bc", "test")) == ("bc", "bc-test")
+    assert eval_name("bc", "M", ("S", "M"), "test") == "bc-M-test"  # the split's suffix last
+    p = Pipeline.reproduce("names", "tiny-sm", tmp_path, 1, tmp_path / "out")
+    assert p.presets == ("S", "M")
+    ev = p.evals
+    assert [p.at(ev / "bc", h) for h in p.presets] == [ev / "bc", ev / "bc-M"]
+    assert [p.at(ev / "bc-test", h) for h in p.presets] == [ev / "bc-test", ev / "bc-M-test"]
+    assert not any(tmp_path.iterdir())  # naming touches nothing

@@ -43,6 +43,7 @@ from pirlnav.layout import (
     runs_dir,
 )
 
+TEST_SUFFIX = "-test"  # an evaluation on test: its val folder's name and this (split_name)
 TABLE2_RECIPES = ("naive", "critic-only", "critic-decay", "actor-warmup", "vpt", "pirlnav")
 
 
@@ -479,8 +480,9 @@ class Pipeline:
         """An evaluation folder on preset h's episodes: `out` itself for the first preset,
         OUT-H for the others, with a -test suffix kept last (OUT-H-test; `eval_name`)."""
         out = Path(out)
-        base, test = (out.name[:-5], "test") if out.name.endswith("-test") else (out.name, "val")
-        return out.with_name(eval_name(base, h, self.presets, test))
+        test = out.name.endswith(TEST_SUFFIX)
+        base = out.name.removesuffix(TEST_SUFFIX)
+        return out.with_name(eval_name(base, h, self.presets, "test" if test else "val"))
 
     def eval_call(
         self, out: Path, target, split: str, episodes: int | None, h: str, video: int = 0
@@ -559,7 +561,7 @@ class Pipeline:
         """A stage: evaluation of a run on the scale's test_episodes into OUT-test (none
         without a test split): for reporting, where `evaluate`'s val is for choosing."""
         if self.has_test:
-            test = out.with_name(f"{out.name}-test")
+            test = out.with_name(split_name(out.name, "test"))
             self.evaluate(test, target, "test", self.sc.test_episodes)
 
     def eval_estimate(self, episodes: int) -> float:
@@ -584,8 +586,13 @@ def eval_name(policy: str, preset: str, presets: tuple[str, ...], split: str = "
     """The evaluation folder of a policy (bc, pirlnav, a run's name) on a preset's val or test
     episodes: the first preset's val is the policy's name, as when the quickstart had one
     preset and one split; other presets add -PRESET, test adds -test."""
-    name = policy if preset == presets[0] else f"{policy}-{preset}"
-    return name if split == "val" else f"{name}-test"
+    return split_name(policy if preset == presets[0] else f"{policy}-{preset}", split)
+
+
+def split_name(name: str, split: str) -> str:
+    """An evaluation folder's name on `split`: NAME on val (as when val was the only split),
+    NAME-test on test. Every experiment names its folders through this."""
+    return name if split == "val" else name + TEST_SUFFIX
 
 
 def overall(path: Path) -> dict:

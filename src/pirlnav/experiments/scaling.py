@@ -6,6 +6,7 @@ from __future__ import annotations
 from pirlnav.experiments.pipeline import (
     Pipeline,
     overall,
+    split_name,
 )
 
 
@@ -29,12 +30,14 @@ def scaling(p: Pipeline):
             p.evaluate(ev / run.name, run)
             p.evaluate_test(ev / run.name, run)
 
-    def arms(suffix: str) -> dict[str, list]:
-        """BC's and BC -> RL's evaluation folders per demo count: suffix "" val, "-test" test."""
+    def arms(split: str) -> dict[str, list]:
+        """BC's and BC -> RL's evaluation folders per demo count on `split` (val or test)."""
         out = {}
         for n in ns:
-            out[f"BC, {n} demos"] = [ev / f"bc-n{n}{suffix}"]
-            out[f"BC → RL, {n} demos"] = [ev / f"pirlnav-n{n}-s{s}{suffix}" for s in range(p.seeds)]
+            out[f"BC, {n} demos"] = [ev / split_name(f"bc-n{n}", split)]
+            out[f"BC → RL, {n} demos"] = [
+                ev / split_name(f"pirlnav-n{n}-s{s}", split) for s in range(p.seeds)
+            ]
         return out
 
     # RL's gain over its own BC at each n, and its change from the fewest demos' gain
@@ -42,7 +45,7 @@ def scaling(p: Pipeline):
 
     def test_table() -> dict:
         """On test (v2): BC and BC -> RL per demo count over seeds, and RL's paired gains."""
-        test = arms("-test")
+        test = arms("test")
         rows = [
             {
                 "demos": n,

@@ -10,6 +10,7 @@ from pirlnav.experiments.pipeline import (
     Pipeline,
     chunk_steps,
     overall,
+    split_name,
 )
 from pirlnav.experiments.stages import (
     demo_count,
@@ -118,15 +119,14 @@ def sources(p: Pipeline):
     def evaluate_picked(src: str, s: int, split: str, n: int) -> None:
         """A stage: evaluation of the source's equal-train-success run of seed `s` on `n`
         episodes of `split` (into RUN, or RUN-test), once the pick is known."""
-        suffix = "-test" if split == "test" else ""
 
         def done() -> bool:
             run = picked(src, s)
-            return run is not None and p.eval_done(ev / f"{run.name}{suffix}", run, split, n)
+            return run is not None and p.eval_done(ev / split_name(run.name, split), run, split, n)
 
         def go() -> None:
             run = picked(src, s)
-            p.run_eval(ev / f"{run.name}{suffix}", run, split, n)
+            p.run_eval(ev / split_name(run.name, split), run, split, n)
 
         p.add(
             f"evaluate that {src.upper()} run (seed {s}) on {n} {split} episodes",
@@ -170,15 +170,15 @@ def sources(p: Pipeline):
         }
         order = ["fe", *(src for src in sources if src != "fe")]  # paired against FE
 
-        def on_split(suffix: str) -> dict:
-            """BC's and BC -> RL's evaluations named NAME+suffix ("" val, "-test" test): per
+        def on_split(split: str) -> dict:
+            """BC's and BC -> RL's evaluations on `split` (val or test): per
             source the BC and each variant's RL over seeds; per stage every source paired
             against FE (the paper's main source) on the same episodes, per category; the arms
             of RL's gain over its own BC at equal steps."""
-            bc = {src: ev / f"bc-{src}{suffix}" for src in sources}
+            bc = {src: ev / split_name(f"bc-{src}", split) for src in sources}
 
             def rl(src: str, step: int) -> list[Path]:
-                return [ev / f"{rl_run(src, step, s).name}{suffix}" for s in range(p.seeds)]
+                return [ev / split_name(rl_run(src, step, s).name, split) for s in range(p.seeds)]
 
             def stats(src: str, step: int) -> dict:
                 return report.seed_stats([overall(f / "results.json") for f in rl(src, step)])
@@ -196,7 +196,7 @@ def sources(p: Pipeline):
                 | {f"BC → RL {src.upper()}": rl(src, final) for src in sources},
             }
 
-        val = on_split("")
+        val = on_split("val")
         rows = [
             {
                 "source": src,
@@ -227,7 +227,7 @@ def sources(p: Pipeline):
             "gain_pairs": pairs,
         }
         if p.has_test:  # v2: the same policies on test, for reporting
-            test = on_split("-test")
+            test = on_split("test")
             out["test"] = {
                 "rows": [
                     {

@@ -7,6 +7,7 @@ from pirlnav.experiments.pipeline import (
     TABLE2_RECIPES,
     Pipeline,
     overall,
+    split_name,
 )
 
 
@@ -47,29 +48,31 @@ def table2(p: Pipeline, recipes: dict[str, int] | None = None):
 
     p.add("curves of seed 0 of every recipe", 3, curves_done, plot)
 
-    def table(suffix: str) -> tuple[list[dict], dict]:
-        """(rows, arms) of the evaluations named RUN+suffix: "" val, "-test" test."""
-        rows = [report.row("BC", "bc", [overall(ev / f"bc{suffix}" / "results.json")])]
+    def table(split: str) -> tuple[list[dict], dict]:
+        """(rows, arms) of the evaluations on `split` (val or test)."""
+
+        def on(name: str):
+            return ev / split_name(name, split)
+
+        rows = [report.row("BC", "bc", [overall(on("bc") / "results.json")])]
         for r, seed_runs in runs.items():
-            evals = [overall(ev / f"{run.name}{suffix}" / "results.json") for run in seed_runs]
+            evals = [overall(on(run.name) / "results.json") for run in seed_runs]
             rows.append(report.row(report.TABLE2_NAMES[r], r, evals))
         for row in rows:
             row["paper_success"], row["paper_spl"] = report.PAPER_TABLE2[row["key"]]
         order = ["pirlnav", *(r for r in runs if r != "pirlnav")]  # paired against PIRLNav
-        arms = {
-            report.TABLE2_NAMES[r]: [ev / f"{run.name}{suffix}" for run in runs[r]] for r in order
-        }
-        return rows, arms | {"BC": [ev / f"bc{suffix}"]}
+        arms = {report.TABLE2_NAMES[r]: [on(run.name) for run in runs[r]] for r in order}
+        return rows, arms | {"BC": [on("bc")]}
 
     def finish() -> dict:
-        rows, arms = table("")
+        rows, arms = table("val")
         for row, seed_runs in zip(rows[1:], runs.values()):
             row["training_success"] = report.early_late(seed_runs[0])
             row["early_training_success"] = report.early_over_seeds(seed_runs, sc.rl_steps)
         report.against_frozen_actor(rows, "pirlnav", sc.critic_until)
         out = {"rows": rows, "paired": compare(arms), "figures": ["curves.png"], "arms": arms}
         if p.has_test:
-            test_rows, test_arms = table("-test")
+            test_rows, test_arms = table("test")
             out["test"] = {"rows": test_rows, "paired": compare(test_arms)}
         return out
 
