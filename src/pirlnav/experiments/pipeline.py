@@ -80,10 +80,10 @@ class ReproduceScale:
     """Critic rate in phase 1 (paper: 2.5e-4 over 300M steps; larger here for short runs)."""
     final_lr: float = 2.5e-4
     """Actor / critic rate after the window (paper: 1.5e-5; larger here for short runs: at 1.5e-5
-    and 1e-4 the policy did not move measurably in 600k steps, docs/results.md)."""
+    and 1e-4 the policy did not move measurably in 600k steps, docs/results-v1.md)."""
     entropy_coef: float = 0.001
     """Entropy bonus (public code 0.01: with this sparse reward it dominated and halved the
-    training success, docs/results.md)."""
+    training success, docs/results-v1.md)."""
     rl_envs: int = 64
     """Environments per RL update (64 x 64 = 4,096 steps; paper: 128 x 64)."""
     val_houses: int = 10

@@ -79,10 +79,10 @@ class QuickstartScale:
     """Critic rate in phase 1 (paper: 2.5e-4 over 300M steps; larger for a run this short)."""
     final_lr: float = 2.5e-4
     """Actor / critic rate after the window (paper: 1.5e-5; at 1.5e-5 and 1e-4 the policy did
-    not move measurably in 600k steps, docs/results.md)."""
+    not move measurably in 600k steps, docs/results-v1.md)."""
     entropy_coef: float = 0.001
     """Entropy bonus (public code: 0.01 raised the entropy 0.70 -> 1.06 and halved the
-    training success in 270k steps; 0 let it fall to 0.2-0.4; docs/results.md)."""
+    training success in 270k steps; 0 let it fall to 0.2-0.4; docs/results-v1.md)."""
     presets: tuple[str, ...] = ("S",)
     """House presets: each gets `demos` FE demos, `rl_houses` RL houses and its own val
     episodes; BC and RL train on all of them together; results.json's `bc` / `pirlnav` are the
@@ -106,7 +106,7 @@ SCALES = {
     "default": QuickstartScale(),
     # S and M houses for >= 70% on S val and >= 45% on M val in <= 3 h (issue 10): from an
     # empty folder on 2 cores, 1.75 h, BC 60.0 -> BC -> RL 74.5% on S, 35.5 -> 47.5% on M; seed
-    # 1: 49.5 -> 77.5% and 30.0 -> 54.5% (2026-12-16, docs/results.md). Rates: seed 0's
+    # 1: 49.5 -> 77.5% and 30.0 -> 54.5% (2026-12-16, docs/results-v1.md). Rates: seed 0's
     # stage times.
     "large": QuickstartScale(
         presets=("S", "M"),
