@@ -732,6 +732,8 @@ def test_evaluation_folders_are_named_per_split_and_preset(tmp_path):
 
     assert (split_name("bc", "val"), split_name("bc", "test")) == ("bc", "bc-test")
     assert eval_name("bc", "M", ("S", "M"), "test") == "bc-M-test"  # the split's suffix last
+    with pytest.raises(ValueError, match="split must be 'val' or 'test'"):
+        split_name("bc", "")  # the old suffix spelling: not a split
     p = Pipeline.reproduce("names", "tiny-sm", tmp_path, 1, tmp_path / "out")
     assert p.presets == ("S", "M")
     ev = p.evals

@@ -592,6 +592,8 @@ def eval_name(policy: str, preset: str, presets: tuple[str, ...], split: str = "
 def split_name(name: str, split: str) -> str:
     """An evaluation folder's name on `split`: NAME on val (as when val was the only split),
     NAME-test on test. Every experiment names its folders through this."""
+    if split not in ("val", "test"):
+        raise ValueError(f"split must be 'val' or 'test', got {split!r}")
     return name if split == "val" else name + TEST_SUFFIX
 
 

@@ -86,7 +86,7 @@ def scaling(p: Pipeline):
             "rows": rows,
             "paper": report.PAPER_SCALING,
             "figures": ["scaling.png"],
-            "arms": arms(""),
+            "arms": arms("val"),
             "gain_pairs": pairs,
         }
         return out | ({"test": test_table()} if p.has_test else {})
