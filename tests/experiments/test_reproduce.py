@@ -127,6 +127,7 @@ def test_table2(data, table2):
         assert f"| {name} |" in report
         assert f"| {PAPER_TABLE2[key][0]} | {PAPER_TABLE2[key][1]} |" in report
     assert "| BC | 1 |" in report and "1.5e-5" in report and "(curves.png)" in report
+    assert "tiny policy preset, S houses (" in report  # the setup line, filled in
     assert "paired against PIRLNav" in report and "first 10% of RL steps" in report
     assert "against PIRLNav's frozen actor (points) |" in report
     assert (root / "curves.png").stat().st_size > 0

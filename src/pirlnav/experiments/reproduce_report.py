@@ -313,7 +313,7 @@ def _setup(res: dict) -> list[str]:
         f"Scale `{res['scale']}`: every BC run trains for {sz['bc_steps']:,} env steps, every RL "
         f"run for {sz['rl_steps']:,} (critic phase to {sz['critic_until']:.0%} of the run, "
         f"transition window to {sz['warmup_until']:.0%}), {_seeds_per_method(res)}, tiny "
-        "policy preset, {houses(res)} houses ({res['train_episodes']} RL training "
+        f"policy preset, {houses(res)} houses ({res['train_episodes']} RL training "
         f"episodes from the first {sz['rl_houses']} train houses"
         f"{' of each preset' if several else ''}, the demos' houses among them); each "
         "evaluation uses "
