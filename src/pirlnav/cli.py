@@ -858,6 +858,7 @@ def cmd_reproduce(args) -> None:
         plan=args.plan,
         benchmark=args.benchmark,
         recipes=args.recipes.split(",") if args.recipes else None,
+        demos=args.demos.split(",") if args.demos else None,
     )
 
 
@@ -892,6 +893,13 @@ def _reproduce_flags(p) -> None:
         "naive,critic-only,critic-decay,actor-warmup,vpt,pirlnav); NAME:N gives one recipe "
         "N seeds instead of --seeds (e.g. naive:7,critic-decay:3,pirlnav:7); fewer recipes "
         "or seeds leave time for more where a comparison needs them",
+    )
+    p.add_argument(
+        "--demos",
+        default=None,
+        help="scaling: which demo counts, comma-separated (default the scale's, e.g. "
+        "250,500,1000,1500 at strong; each at most the largest); fewer counts leave time for "
+        "more seeds where a comparison needs them (e.g. --demos 500,1500 --seeds 5)",
     )
     p.add_argument(
         "--evals",

@@ -7,7 +7,7 @@ import pytest
 from scipy import stats
 
 from pirlnav.cli import main
-from pirlnav.evaluate.compare import compare, to_markdown
+from pirlnav.evaluate.compare import compare, finding, to_markdown
 
 
 def write(folder, successes, categories=("bed", "bed", "sofa", "sofa"), order=None, per_house=2):
@@ -155,3 +155,11 @@ def test_an_over_seeds_difference_says_how_many_seeds_would_find_it(tmp_path):
     assert total["seeds_needed"] == seeds_to_detect(0.375, sd, p["se"], 7)
     assert total["seeds_needed"] is not None and total["seeds_needed"] >= 2
     assert f"| {total['seeds_needed']} |" in to_markdown(r)
+
+
+def test_a_finding_reads_holds_does_not_hold_or_the_resolution():
+    assert finding({"mean": 0.10, "ci95": 0.06, "detectable": 0.09}) == "holds"
+    assert finding({"mean": -0.10, "ci95": 0.06, "detectable": 0.09}) == "does not hold"
+    assert finding({"mean": 0.02, "ci95": 0.06, "detectable": 0.087}) == "smaller than 8.7 points"
+    assert finding({"mean": 0.06, "ci95": 0.06, "detectable": 0.09}).startswith("smaller")  # edge
+    assert finding({"mean": 0.1, "ci95": None}) == "" and finding(None) == ""

@@ -11,10 +11,11 @@ import numpy as np
 import pytest
 
 import pirlnav.cli as cli
+from pirlnav.evaluate.compare import finding
 from pirlnav.experiments.pipeline import SCALES
 from pirlnav.experiments.quickstart import SCALES as QUICKSTART_SCALES
 from pirlnav.experiments.reproduce import reproduce
-from pirlnav.experiments.reproduce_report import PAPER_TABLE2, TABLE2_NAMES
+from pirlnav.experiments.reproduce_report import PAPER_TABLE2, TABLE2_NAMES, TABLE2_STEPS
 from pirlnav.experiments.sources import pick_equal_train_success
 from pirlnav.experts.demos import load_demos
 
@@ -131,6 +132,20 @@ def test_table2(data, table2):
     assert "paired against PIRLNav" in report and "first 10% of RL steps" in report
     assert "against PIRLNav's frozen actor (points) |" in report
     assert (root / "curves.png").stat().st_size > 0
+    # the paper's steps, each recipe against the one it adds to, on val and on test
+    for steps in (table2["steps"], table2["test"]["steps"]):
+        assert [(st["to"], st["from"]) for st in steps] == list(TABLE2_STEPS)
+        for st in steps:
+            paper = PAPER_TABLE2[st["to"]][0] - PAPER_TABLE2[st["from"]][0]
+            assert st["paper"] == pytest.approx(paper, abs=0.05)
+            assert st["total"] is None  # one seed each: the paired test alone
+            assert st["finding"] == finding(st["paired"])
+    by_key_test = {r["key"]: r["success"] for r in table2["test"]["rows"]}
+    first = table2["test"]["steps"][0]["paired"]["mean"]
+    assert first == pytest.approx(by_key_test["critic-only"] - by_key_test["naive"])
+    assert "| + critic learning − BC → RL-FT (naive) | +3.1 |" in report
+    assert "| PIRLNav − BC → RL-FT with VPT | +2.2 |" in report
+    assert report.index("The paper's steps on test") < report.index("The paper's steps on val")
     # v2: every run also on the test split, for reporting; val above is for choosing
     test = table2["test"]
     assert [r["key"] for r in test["rows"]] == [r["key"] for r in rows]
@@ -164,6 +179,8 @@ def test_table2_runs_the_recipes_asked_for(data, table2):
     text = (root / "report.md").read_text()
     assert f"| {TABLE2_NAMES['vpt']} |" not in text
     assert f"RL seeds per method {TABLE2_NAMES['naive']} 2, " in text
+    (step,) = res["test"]["steps"]  # the one step among these two recipes
+    assert (step["to"], step["from"]) == ("pirlnav", "naive")
 
 
 def test_sources(data, sources, table2):
@@ -327,6 +344,17 @@ def test_scaling(data, scaling):
     ]
 
 
+def test_scaling_runs_the_demo_counts_asked_for(data, scaling):
+    """--demos 8 runs (here: finds cached) only the 8-demo arms, and says so in results.json."""
+    res = reproduce("scaling", str(data), "tiny", out=str(data / "out" / "scaling-8"), demos=["8"])
+    assert res["demo_counts"] == [8] and [r["demos"] for r in res["rows"]] == [8]
+    assert res["rows"][0] == scaling["rows"][1]  # the same runs and evaluations as all counts'
+    assert [g["to"] for g in res["test"]["gains"]] == ["BC → RL, 8 demos"]
+    report = (data / "out" / "scaling-8" / "report.md").read_text()
+    assert "### 8 demos" in report and "### 4 demos" not in report
+    assert "demo_counts" not in scaling  # the scale's counts: nothing to say
+
+
 def test_second_call_is_cached(data, table2, sources, scaling, capsys):
     stamps = {p: p.stat().st_mtime_ns for p in (data / "runs").rglob("*.pt")}
     stamps |= {p: p.stat().st_mtime_ns for p in (data / "runs").rglob("results.json")}
@@ -410,6 +438,10 @@ def test_pick_equal_train_success():
         (["reproduce", "table2", "--recipes", "naive:x,pirlnav"], "must be at least 1"),
         (["reproduce", "table2", "--recipes", "naive,naive:3,pirlnav"], "names 'naive' twice"),
         (["reproduce", "sources", "--recipes", "pirlnav"], "--recipes is for `reproduce table2`"),
+        (["reproduce", "scaling", "--demos", "0,500"], "'0': each demo count must be a positive"),
+        (["reproduce", "scaling", "--demos", "500,x"], "'x': each demo count must be a positive"),
+        (["reproduce", "scaling", "--demos", "2000"], "holds 1500 demos; choose counts up to 1500"),
+        (["reproduce", "table2", "--demos", "500"], "--demos is for `reproduce scaling` only"),
     ],
 )
 def test_bad_input_exits_2(tmp_path, capsys, argv, match):

@@ -196,6 +196,20 @@ def compare(arms: dict[str, list[str | Path]], gains: list[tuple[str, str]] = ()
     return json_safe(result)
 
 
+def finding(d: dict | None) -> str:
+    """What a difference (`total_vs_first` or `paired_vs_first`) says of a claim that it is
+    positive: "holds" when its 95% interval lies above zero, "does not hold" when below,
+    else "smaller than X points" with X its detectable size (the comparison's resolution);
+    blank without an interval."""
+    if not d or d.get("ci95") is None:
+        return ""
+    if d["mean"] - d["ci95"] > 0:
+        return "holds"
+    if d["mean"] + d["ci95"] < 0:
+        return "does not hold"
+    return f"smaller than {100 * d['detectable']:.1f} points" if d.get("detectable") else ""
+
+
 def _points(d: dict | None) -> str:
     """A difference in points, "+m ± h" ("+m" when its interval is unknown); blank when there
     is none."""

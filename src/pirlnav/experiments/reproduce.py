@@ -51,6 +51,7 @@ def reproduce(
     plan: bool = False,
     benchmark: str = "v2",
     recipes: list[str] | None = None,
+    demos: list[str] | None = None,
 ) -> dict:
     """Run (or finish) one experiment on a benchmark's houses and episodes; returns what its
     results.json holds. `evals`: more evaluation folders for `failures`; `seed`: which
@@ -58,7 +59,8 @@ def reproduce(
     nothing, return {"plan_seconds": ...}; `recipes`: table2's recipes to run (default all;
     PIRLNav among them, since every other is paired against it), each "NAME" (`seeds` seeds)
     or "NAME:N" (N seeds, seeds 0 to N - 1), so a comparison that needs more seeds gets them
-    without every recipe paying for them."""
+    without every recipe paying for them; `demos`: scaling's demo counts (default the
+    scale's), so the comparison that needs seeds gets them without every count paying."""
     from pirlnav.experiments import reproduce_report as report
     from pirlnav.task.benchmark import get_benchmark
 
@@ -82,6 +84,7 @@ def reproduce(
     if scale not in SCALES:
         raise ValueError(f"unknown reproduce scale {scale!r}; expected one of {', '.join(SCALES)}")
     sc = SCALES[scale]
+    demo_counts = check_demos(experiment, demos, sc.scaling_demos)
     n_seeds = sc.seeds if seeds is None else seeds
     if n_seeds < 1:
         raise ValueError(f"--seeds must be at least 1, got {n_seeds}")
@@ -93,7 +96,7 @@ def reproduce(
     build = {
         "table2": lambda pipeline: table2(pipeline, recipe_seeds),
         "sources": sources,
-        "scaling": scaling,
+        "scaling": lambda pipeline: scaling(pipeline, demo_counts),
         "stairs": stairs,
     }
     finish = build[experiment](p)
@@ -123,6 +126,8 @@ def reproduce(
         meta["recipes"] = list(recipes)
     if experiment == "table2":
         meta["recipe_seeds"] = recipe_seeds
+    if demo_counts:
+        meta["demo_counts"] = demo_counts
     results = {**meta, **results, "presets": other_presets(p, arms, gains)}
     report.write(root, results)
     print(f"reproduce {experiment}: report in {root / 'report.md'}")
@@ -150,3 +155,25 @@ def check_recipes(experiment: str, recipes: list[str]) -> dict[str, int | None]:
     if "pirlnav" not in asked:
         raise ValueError("--recipes must include pirlnav: every other recipe is paired against it")
     return {r: asked[r] for r in TABLE2_RECIPES if r in asked}
+
+
+def check_demos(experiment: str, demos: list[str] | None, scale_demos) -> list[int] | None:
+    """scaling's demo counts, sorted (None: the scale's), or ValueError: another experiment,
+    a count that is not a positive integer, or one above the scale's largest (its demo
+    dataset holds that many; a larger one would collect more and retrain the BC it shares)."""
+    if demos is None:
+        return None
+    if experiment != "scaling":
+        raise ValueError("--demos is for `reproduce scaling` only")
+    most = max(scale_demos)
+    counts = []
+    for item in demos:
+        if not (item.strip().isdigit() and int(item) >= 1):
+            raise ValueError(f"--demos {item!r}: each demo count must be a positive integer")
+        if int(item) > most:
+            raise ValueError(
+                f"--demos {item}: this scale's FE dataset holds {most} demos; "
+                f"choose counts up to {most}"
+            )
+        counts.append(int(item))
+    return sorted(set(counts))

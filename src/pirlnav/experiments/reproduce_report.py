@@ -21,6 +21,15 @@ PAPER_TABLE2 = {
     "vpt": (59.7, 28.6),
     "pirlnav": (61.9, 27.9),
 }
+# Table 2's comparisons as the paper reads them: each recipe against the one it adds to
+TABLE2_STEPS = (
+    ("critic-only", "naive"),
+    ("critic-decay", "critic-only"),
+    ("actor-warmup", "critic-only"),
+    ("pirlnav", "critic-only"),
+    ("pirlnav", "naive"),
+    ("pirlnav", "vpt"),
+)
 TABLE2_NAMES = {
     "naive": "BC → RL-FT (naive)",
     "critic-only": "+ critic learning",
@@ -368,6 +377,7 @@ def _table2(res: dict) -> list[str]:
         *_val_heading(res),
         *_table2_rows(rows),
         "",
+        *_table2_steps(res.get("steps", []), "val"),
         "## Training success along RL (seed 0)",
         "",
         "The paper's naive finetuning drops sharply early (its critic is untrained) and then "
@@ -478,6 +488,34 @@ def _table2_test(res: dict) -> list[str]:
         "comparison's detectable size, which is the finding to quote.",
         "",
         to_markdown(test["paired"]),
+        "",
+        *_table2_steps(test.get("steps", []), "test"),
+    ]
+
+
+def _table2_steps(steps: list[dict], split: str) -> list[str]:
+    """The paper's steps (TABLE2_STEPS), each recipe against the one it adds to, with what
+    each finding reads (none when the table has fewer recipes)."""
+    from pirlnav.evaluate.compare import _detectable, _points
+
+    if not steps:
+        return []
+    return [
+        f"The paper's steps on {split}, each recipe against the one it adds to (both on the "
+        "same episodes): the difference of the seed means with its interval over seeds and "
+        "houses (paired only where a recipe has one seed), the paired one, and what the "
+        "finding reads: holds (above zero), does not hold (below) or smaller than the "
+        "comparison's detectable size.",
+        "",
+        "| step | paper (points) | over seeds and houses (points) | paired (points) | "
+        "detectable (points) | finding |",
+        "| --- | ---: | ---: | ---: | ---: | --- |",
+        *[
+            f"| {TABLE2_NAMES[st['to']]} − {TABLE2_NAMES[st['from']]} | {st['paper']:+.1f} | "
+            f"{_points(st['total'])} | {_points(st['paired'])} | "
+            f"{_detectable(st['total'] or st['paired'])} | {st['finding']} |"
+            for st in steps
+        ],
         "",
     ]
 

@@ -10,14 +10,14 @@ from pirlnav.experiments.pipeline import (
 )
 
 
-def scaling(p: Pipeline):
-    """BC on the first n FE demos for every n, BC -> RL (pirlnav) of each; on v2 each also on
-    test, for reporting."""
+def scaling(p: Pipeline, demos: list[int] | None = None):
+    """BC on the first n FE demos for every n (`demos`, default the scale's
+    `scaling_demos`), BC -> RL (pirlnav) of each; on v2 each also on test, for reporting."""
     from pirlnav.evaluate.compare import compare
     from pirlnav.experiments import reproduce_report as report
 
-    sc, ev = p.sc, p.evals
-    ns = sorted(set(sc.scaling_demos))
+    ev = p.evals
+    ns = sorted(set(demos or p.sc.scaling_demos))
     p.demos("fe", ns[-1])
     for n in ns:
         bc = p.runs / f"bc-n{n}"

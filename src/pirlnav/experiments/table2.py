@@ -15,7 +15,7 @@ def table2(p: Pipeline, recipes: dict[str, int] | None = None):
     """One FE BC checkpoint, the Table 2 recipes (all, or a subset with PIRLNav), each for its
     number of seeds (default `p.seeds`), all evaluated on val and, on v2, on test (what the
     report leads with)."""
-    from pirlnav.evaluate.compare import compare
+    from pirlnav.evaluate.compare import compare, finding
     from pirlnav.experiments import reproduce_report as report
 
     sc, ev = p.sc, p.evals
@@ -48,6 +48,28 @@ def table2(p: Pipeline, recipes: dict[str, int] | None = None):
 
     p.add("curves of seed 0 of every recipe", 3, curves_done, plot)
 
+    def steps(split: str) -> list[dict]:
+        """The paper's steps among the recipes run, each against the one it adds to: over
+        seeds and houses when both have two seeds or more, paired always."""
+        out = []
+        for to, frm in report.TABLE2_STEPS:
+            if to in runs and frm in runs:
+                arms = {r: [ev / split_name(run.name, split) for run in runs[r]] for r in (frm, to)}
+                arm = compare(arms)["arms"][to]
+                total, pair = arm.get("total_vs_first"), arm["paired_vs_first"]
+                paper = report.PAPER_TABLE2[to][0] - report.PAPER_TABLE2[frm][0]
+                out.append(
+                    {
+                        "to": to,
+                        "from": frm,
+                        "paper": round(paper, 1),
+                        "total": total,
+                        "paired": pair,
+                        "finding": finding(total or pair),
+                    }
+                )
+        return out
+
     def table(split: str) -> tuple[list[dict], dict]:
         """(rows, arms) of the evaluations on `split` (val or test)."""
 
@@ -70,10 +92,16 @@ def table2(p: Pipeline, recipes: dict[str, int] | None = None):
             row["training_success"] = report.early_late(seed_runs[0])
             row["early_training_success"] = report.early_over_seeds(seed_runs, sc.rl_steps)
         report.against_frozen_actor(rows, "pirlnav", sc.critic_until)
-        out = {"rows": rows, "paired": compare(arms), "figures": ["curves.png"], "arms": arms}
+        out = {
+            "rows": rows,
+            "paired": compare(arms),
+            "steps": steps("val"),
+            "figures": ["curves.png"],
+            "arms": arms,
+        }
         if p.has_test:
             test_rows, test_arms = table("test")
-            out["test"] = {"rows": test_rows, "paired": compare(test_arms)}
+            out["test"] = {"rows": test_rows, "paired": compare(test_arms), "steps": steps("test")}
         return out
 
     return finish
