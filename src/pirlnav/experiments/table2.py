@@ -48,13 +48,17 @@ def table2(p: Pipeline, recipes: dict[str, int] | None = None):
 
     p.add("curves of seed 0 of every recipe", 3, curves_done, plot)
 
+    def on(name: str, split: str):
+        """The evaluation folder of a run (or "bc") on `split` (val or test)."""
+        return ev / split_name(name, split)
+
     def steps(split: str) -> list[dict]:
         """The paper's steps among the recipes run, each against the one it adds to: over
         seeds and houses when both have two seeds or more, paired always."""
         out = []
         for to, frm in report.TABLE2_STEPS:
             if to in runs and frm in runs:
-                arms = {r: [ev / split_name(run.name, split) for run in runs[r]] for r in (frm, to)}
+                arms = {r: [on(run.name, split) for run in runs[r]] for r in (frm, to)}
                 arm = compare(arms)["arms"][to]
                 total, pair = arm.get("total_vs_first"), arm["paired_vs_first"]
                 paper = report.PAPER_TABLE2[to][0] - report.PAPER_TABLE2[frm][0]
@@ -72,19 +76,15 @@ def table2(p: Pipeline, recipes: dict[str, int] | None = None):
 
     def table(split: str) -> tuple[list[dict], dict]:
         """(rows, arms) of the evaluations on `split` (val or test)."""
-
-        def on(name: str):
-            return ev / split_name(name, split)
-
-        rows = [report.row("BC", "bc", [overall(on("bc") / "results.json")])]
+        rows = [report.row("BC", "bc", [overall(on("bc", split) / "results.json")])]
         for r, seed_runs in runs.items():
-            evals = [overall(on(run.name) / "results.json") for run in seed_runs]
+            evals = [overall(on(run.name, split) / "results.json") for run in seed_runs]
             rows.append(report.row(report.TABLE2_NAMES[r], r, evals))
         for row in rows:
             row["paper_success"], row["paper_spl"] = report.PAPER_TABLE2[row["key"]]
         order = ["pirlnav", *(r for r in runs if r != "pirlnav")]  # paired against PIRLNav
-        arms = {report.TABLE2_NAMES[r]: [on(run.name) for run in runs[r]] for r in order}
-        return rows, arms | {"BC": [on("bc")]}
+        arms = {report.TABLE2_NAMES[r]: [on(run.name, split) for run in runs[r]] for r in order}
+        return rows, arms | {"BC": [on("bc", split)]}
 
     def finish() -> dict:
         rows, arms = table("val")
