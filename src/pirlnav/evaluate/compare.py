@@ -210,7 +210,7 @@ def finding(d: dict | None) -> str:
     return f"smaller than {100 * d['detectable']:.1f} points" if d.get("detectable") else ""
 
 
-def _points(d: dict | None) -> str:
+def points_text(d: dict | None) -> str:
     """A difference in points, "+m ± h" ("+m" when its interval is unknown); blank when there
     is none."""
     if not d:
@@ -220,7 +220,7 @@ def _points(d: dict | None) -> str:
     )
 
 
-def _detectable(d: dict | None) -> str:
+def detectable_text(d: dict | None) -> str:
     """A difference's smallest detectable size in points; blank when there is none."""
     return f"{100 * d['detectable']:.1f}" if d and d.get("detectable") is not None else ""
 
@@ -264,10 +264,10 @@ def to_markdown(result: dict) -> str:
         lines.append(
             f"| {name} | {a['seeds']} | "
             + " / ".join(pct(s) for s in a["success_per_seed"])
-            + f" | {mean} | {_points(a.get('paired_vs_first'))} | "
-            + f"{_detectable(a.get('paired_vs_first'))} | "
-            + f"{_points(a.get('total_vs_first'))} | "
-            + f"{_detectable(a.get('total_vs_first'))} | "
+            + f" | {mean} | {points_text(a.get('paired_vs_first'))} | "
+            + f"{detectable_text(a.get('paired_vs_first'))} | "
+            + f"{points_text(a.get('total_vs_first'))} | "
+            + f"{detectable_text(a.get('total_vs_first'))} | "
             + f"{_seeds_needed(a.get('total_vs_first'))} | "
             + " | ".join(pct(a["per_category"].get(c, float("nan"))) for c in cats)
             + " |"
@@ -288,8 +288,8 @@ def gains_markdown(gains: list[dict]) -> str:
         "| --- | ---: | ---: | ---: |",
     ]
     lines += [
-        f"| {g['to']} − {g['from']} | {_points(g)} | {_points(g.get('vs_first'))} | "
-        f"{_detectable(g.get('vs_first') or g)} |"
+        f"| {g['to']} − {g['from']} | {points_text(g)} | {points_text(g.get('vs_first'))} | "
+        f"{detectable_text(g.get('vs_first') or g)} |"
         for g in gains
     ]
     return "\n".join(lines) + "\n"

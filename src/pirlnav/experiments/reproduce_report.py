@@ -496,7 +496,7 @@ def _table2_test(res: dict) -> list[str]:
 def _table2_steps(steps: list[dict], split: str) -> list[str]:
     """The paper's steps (TABLE2_STEPS), each recipe against the one it adds to, with what
     each finding reads (none when the table has fewer recipes)."""
-    from pirlnav.evaluate.compare import _detectable, _points
+    from pirlnav.evaluate.compare import detectable_text, points_text
 
     if not steps:
         return []
@@ -512,8 +512,8 @@ def _table2_steps(steps: list[dict], split: str) -> list[str]:
         "| --- | ---: | ---: | ---: | ---: | --- |",
         *[
             f"| {TABLE2_NAMES[st['to']]} − {TABLE2_NAMES[st['from']]} | {st['paper']:+.1f} | "
-            f"{_points(st['total'])} | {_points(st['paired'])} | "
-            f"{_detectable(st['total'] or st['paired'])} | {st['finding']} |"
+            f"{points_text(st['total'])} | {points_text(st['paired'])} | "
+            f"{detectable_text(st['total'] or st['paired'])} | {st['finding']} |"
             for st in steps
         ],
         "",
